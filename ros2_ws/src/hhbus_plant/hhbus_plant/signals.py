@@ -1,0 +1,101 @@
+"""Plain-Python samples of the graph's messages (field names equal the hhbus_msgs fields).
+
+The core (plant, driver, strategies, in-process loop) speaks only these; node modules copy
+them field by field to and from the ROS messages (`dataclasses.fields`), so the in-process
+loop and the graph exchange exactly the same numbers. Units as in the .msg files (SI).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, fields, replace
+
+VALVE_MODE_DRIVE = 0
+VALVE_MODE_REGENERATION = 1
+VALVE_MODE_DISCHARGE = 2
+VALVE_MODES = (VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION, VALVE_MODE_DISCHARGE)
+
+
+@dataclass(frozen=True)
+class CycleReferenceSample:
+    step: int
+    reference_speed: float  # m/s
+    reference_acceleration: float  # m/s^2
+    road_grade: float  # rad
+    finished: bool = False
+
+
+@dataclass(frozen=True)
+class DriverCommandSample:
+    step: int
+    accelerator_pedal: float  # 0..1
+    brake_pedal: float  # 0..1
+    pedal_compression: float  # -1 (full brake) .. +1 (full accelerator)
+
+
+@dataclass(frozen=True)
+class HstCommandSample:
+    step: int
+    motor_displacement_fraction: float  # 0..1
+    pump_displacement_fraction: float  # 0..1
+    reference_emotor_speed: float  # rad/s, NaN when the map has no optimum
+    valve_mode: int = VALVE_MODE_DRIVE
+
+
+@dataclass(frozen=True)
+class PlantStateSample:
+    step: int
+    time: float
+    vehicle_speed: float
+    vehicle_acceleration: float
+    distance: float
+    road_grade: float
+    tractive_force: float
+    tractive_torque: float
+    friction_brake_force: float
+    road_load_force: float
+    motor_speed: float
+    motor_torque: float
+    motor_displacement_fraction: float
+    motor_flow: float
+    motor_volumetric_efficiency: float
+    motor_mechanical_efficiency: float
+    pump_speed: float
+    pump_torque: float
+    pump_displacement_fraction: float
+    pump_flow: float
+    pump_volumetric_efficiency: float
+    pump_mechanical_efficiency: float
+    pressure: float
+    emotor_speed: float
+    emotor_torque: float
+    emotor_efficiency: float
+    emotor_electric_power: float
+    emotor_mechanical_power: float
+    hst_efficiency: float
+    total_efficiency: float
+    valve_mode: int
+    accumulator_pressure: float
+    accumulator_state_of_charge: float
+    energy_electric: float
+    energy_wheel_positive: float
+    energy_friction_brake: float
+    energy_accumulator: float
+    limit_pressure_relief: bool
+    limit_motor_speed: bool
+    limit_pump_speed: bool
+    limit_emotor_torque: bool
+    limit_emotor_power: bool
+    limit_emotor_speed: bool
+    limit_violations: int
+    rejected_commands: int
+
+
+def field_names(sample_type) -> tuple[str, ...]:
+    """The message field names a sample type carries (header excluded)."""
+    return tuple(f.name for f in fields(sample_type))
+
+
+__all__ = [
+    "CycleReferenceSample", "DriverCommandSample", "HstCommandSample", "PlantStateSample",
+    "VALVE_MODE_DRIVE", "VALVE_MODE_REGENERATION", "VALVE_MODE_DISCHARGE", "VALVE_MODES",
+    "field_names", "replace",
+]
