@@ -1,0 +1,24 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>hhbus_hst_ctrl</name>
+  <version>0.1.0</version>
+  <description>HST displacement strategies (fixed, ideal, fuzzy, pi) behind one interface; hst_ctrl_node.</description>
+  <maintainer email="hhbus-dev@hhbus.org">hhbus developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>hhbus_plant</exec_depend>
+  <exec_depend>hhbus_fuzzy</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>hhbus_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

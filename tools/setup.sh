@@ -1,0 +1,146 @@
+#!/usr/bin/env bash
+# hhbus setup: the Python 3.11 virtual environment (.venv) with the pinned ROS 2 Jazzy
+# wheels and the colcon build of ros2_ws. Idempotent and fast when nothing changed:
+#   - the pip step is keyed on a hash of requirements.txt (stamp inside .venv),
+#   - the build step is keyed on a hash of the packaging files (package.xml, setup.py,
+#     setup.cfg, CMakeLists.txt, resource/), the .msg files and this script
+#     (stamp inside ros2_ws/install).
+# Python sources are symlink-installed: editing or adding a .py under ros2_ws/src is
+# seen without a rebuild; adding an entry point or a message needs one (and gets it).
+#
+# Usage: tools/setup.sh [--quiet] [--force]
+#   --quiet   print nothing when everything is up to date
+#   --force   redo every step
+# Environment: HHBUS_PYTHON (default python3.11), HHBUS_VENV (default <repo>/.venv).
+# Never needs sudo or system folders: everything goes into the repository tree.
+set -euo pipefail
+
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+VENV="${HHBUS_VENV:-$ROOT/.venv}"
+WS="$ROOT/ros2_ws"
+PYTHON="${HHBUS_PYTHON:-python3.11}"
+REQ="$ROOT/requirements.txt"
+REQ_STAMP="$VENV/.hhbus-requirements.sha256"
+BUILD_STAMP="$WS/install/.hhbus-build.sha256"
+
+quiet=0
+force=0
+for arg in "$@"; do
+    case "$arg" in
+        --quiet) quiet=1 ;;
+        --force) force=1 ;;
+        -h|--help) sed -n '2,17p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+        *) echo "setup.sh: unknown argument: $arg" >&2; exit 2 ;;
+    esac
+done
+
+say() { echo "[setup] $*"; }
+die() { echo "[setup] error: $*" >&2; exit 1; }
+
+sha_of_files() {
+    # sha256 over the names and contents of the given files (sorted, stable).
+    local f
+    for f in "$@"; do
+        printf '%s\n' "${f#"$ROOT"/}"
+        sha256sum < "$f"
+    done | sha256sum | cut -d' ' -f1
+}
+
+requirements_key() {
+    { sha256sum < "$REQ"; echo "$PYTHON"; } | sha256sum | cut -d' ' -f1
+}
+
+build_key() {
+    local files
+    mapfile -t files < <(
+        find "$WS/src" \( -name build -o -name install -o -name log -o -name __pycache__ -o -name '*.egg-info' \) -prune -o \
+            -type f \( -name package.xml -o -name setup.py -o -name setup.cfg -o -name CMakeLists.txt \
+                       -o -name '*.msg' -o -name '*.srv' -o -name '*.action' -o -path '*/resource/*' \) -print \
+        | LC_ALL=C sort)
+    files+=("${BASH_SOURCE[0]}")
+    { sha_of_files "${files[@]}"; cat "$REQ_STAMP" 2>/dev/null || true; } | sha256sum | cut -d' ' -f1
+}
+
+stamp_ok() { [[ $force -eq 0 && -f "$1" && "$(cat "$1")" == "$2" ]]; }
+
+# One setup at a time (make test in two shells, ./hhbus while make runs, ...).
+if command -v flock >/dev/null 2>&1; then
+    mkdir -p "$WS"
+    mkdir -p "$WS/log"; exec 9>"$WS/log/.hhbus-setup.lock"
+    flock 9
+fi
+
+# ---------------------------------------------------------------- 1. virtual env
+if [[ ! -x "$VENV/bin/python" ]]; then
+    command -v "$PYTHON" >/dev/null 2>&1 || die "$PYTHON not found; install Python 3.11 (the ROS 2 Jazzy wheels are cp311) or set HHBUS_PYTHON"
+    pyver="$("$PYTHON" -c 'import sys; print("%d.%d" % sys.version_info[:2])')"
+    [[ "$pyver" == "3.11" ]] || die "$PYTHON is Python $pyver; the ROS 2 Jazzy wheels need 3.11 (set HHBUS_PYTHON)"
+    say "creating virtual environment $VENV with $PYTHON ($("$PYTHON" --version 2>&1))"
+    "$PYTHON" -m venv "$VENV"
+    rm -f "$REQ_STAMP"
+fi
+venv_ver="$("$VENV/bin/python" -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null || echo '?')"
+[[ "$venv_ver" == "3.11" ]] || die "$VENV has Python $venv_ver, not 3.11; remove it and run again"
+
+# The ros_wheels_bootstrapper .pth re-executes every interpreter of the venv to set
+# LD_LIBRARY_PATH. Set it ourselves, once, and tell the bootstrapper it is done.
+export PATH="$VENV/bin:$PATH"
+export VIRTUAL_ENV="$VENV"
+export _ROS_WHEELS_BOOTSTRAP_COMPLETE=1
+SITE="$VENV/lib/python3.11/site-packages"
+ld="$VENV/lib"
+for d in "$SITE"/ros_*.libs; do [[ -d "$d" ]] && ld="$ld:$d"; done
+export LD_LIBRARY_PATH="$ld${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+
+# ---------------------------------------------------------------- 2. pip install
+req_key="$(requirements_key)"
+if stamp_ok "$REQ_STAMP" "$req_key"; then
+    [[ $quiet -eq 1 ]] || say "requirements.txt unchanged: skipping pip install"
+else
+    say "installing pinned requirements into $VENV (first time: several minutes)"
+    t0=$SECONDS
+    "$VENV/bin/python" -m pip install --disable-pip-version-check -q -r "$REQ" 2> >(grep -v "^WARNING: Location .file://.* is ignored" >&2)
+    say "pip install done in $((SECONDS - t0)) s"
+
+    # The wheels' exported CMake targets name the interpreter they were built with
+    # (/opt/python/cp311-cp311/...). Point them at this venv's interpreter and numpy.
+    py_inc="$("$VENV/bin/python" -c 'import sysconfig; print(sysconfig.get_paths()["include"])')"
+    np_inc="$("$VENV/bin/python" -c 'import numpy; print(numpy.get_include())')"
+    [[ -f "$py_inc/Python.h" ]] || die "Python.h not found in $py_inc: install the Python 3.11 development headers"
+    mapfile -t stale < <(grep -rl --include='*.cmake' '/opt/python/cp311-cp311' "$VENV/share" "$VENV/lib" 2>/dev/null || true)
+    if [[ ${#stale[@]} -gt 0 ]]; then
+        say "rewriting stale interpreter paths in ${#stale[@]} CMake files -> $py_inc, $np_inc"
+        sed -i \
+            -e "s#/opt/python/cp311-cp311/include/python3\.11#$py_inc#g" \
+            -e "s#/opt/python/cp311-cp311/lib/python3\.11/site-packages/numpy/_core/include#$np_inc#g" \
+            -e "s#/opt/python/cp311-cp311#$VENV#g" \
+            "${stale[@]}"
+    fi
+    rm -f "$BUILD_STAMP"
+    echo "$req_key" > "$REQ_STAMP"
+fi
+
+# ---------------------------------------------------------------- 3. colcon build
+b_key="$(build_key)"
+if stamp_ok "$BUILD_STAMP" "$b_key" && [[ -f "$WS/install/local_setup.sh" ]]; then
+    [[ $quiet -eq 1 ]] || say "packages unchanged: skipping colcon build"
+else
+    say "colcon build --symlink-install in $WS"
+    t0=$SECONDS
+    export AMENT_PREFIX_PATH="$VENV"
+    export CMAKE_PREFIX_PATH="$VENV"
+    unset COLCON_PREFIX_PATH PYTHONPATH
+    log="$WS/log/hhbus-setup-build.log"
+    mkdir -p "$WS/log"
+    if ! (cd "$WS" && colcon --log-base log build --symlink-install \
+            --base-paths src --build-base build --install-base install \
+            --event-handlers console_direct- console_stderr- \
+            --cmake-args -DBUILD_TESTING=OFF "-DPython3_EXECUTABLE=$VENV/bin/python" \
+            > "$log" 2>&1); then
+        tail -n 60 "$log" >&2
+        die "colcon build failed (full log: $log)"
+    fi
+    grep -E '^(Finished|Summary)' "$log" | sed 's/^/[setup]   /' || true
+    echo "$b_key" > "$BUILD_STAMP"
+    say "colcon build done in $((SECONDS - t0)) s"
+fi
