@@ -1,0 +1,32 @@
+# hhbus: the two commands of the README, and a few more.
+#   make run     setup (if needed) + the default scenario (./hhbus run)
+#   make test    setup (if needed) + the whole pytest suite
+#   make setup   venv + pinned requirements + colcon build (tools/setup.sh; skips what is up to date)
+#   make bench   setup (if needed) + every bench/bench_*.py
+#   make clean   remove the colcon build/install/log (keeps .venv)
+SHELL := /bin/bash
+.SHELLFLAGS := -euo pipefail -c
+.DEFAULT_GOAL := help
+PYTEST_ARGS ?= -q
+
+.PHONY: help setup test run bench clean
+
+help:
+	@sed -n '2,6p' Makefile | sed 's/^# \{0,1\}//'
+
+setup:
+	@tools/setup.sh
+
+test: setup
+	tools/env.sh python -m pytest tests $(PYTEST_ARGS)
+
+run: setup
+	./hhbus run
+
+bench: setup
+	@shopt -s nullglob; benches=(bench/bench_*.py); \
+	if [ $${#benches[@]} -eq 0 ]; then echo "make bench: no bench/bench_*.py yet"; exit 0; fi; \
+	for b in "$${benches[@]}"; do echo "== $$b"; tools/env.sh python "$$b"; done
+
+clean:
+	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log

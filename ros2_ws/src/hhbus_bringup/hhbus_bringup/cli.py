@@ -1,0 +1,120 @@
+"""The hhbus command-line interface: ``./hhbus <command> [options]``.
+
+Each subcommand lives in its own module ``hhbus_bringup.commands.<name>`` exposing
+
+    add_parser(subparsers) -> argparse.ArgumentParser   # registers the subcommand
+    run(args) -> int                                     # does the work, returns exit status
+
+and is listed, in help order, in :data:`COMMANDS` below. Adding a command is adding
+its module and one line here. A listed module that does not exist yet is skipped; one
+that fails to import is still listed and, when invoked, reports its import error
+(exit 1), so one broken command never breaks the others.
+
+User errors (:class:`hhbus_plant.errors.HhbusError`, whose message names the input)
+are printed as one line ``hhbus: error: <message>`` on stderr, exit status 2.
+Core code never imports rclpy; commands that need ROS import it inside ``run``.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+import traceback
+from pathlib import Path
+from types import ModuleType
+
+from hhbus_plant.errors import HhbusError
+
+PROG = "hhbus"
+
+#: (command name, module, one-line help used when the module cannot be imported)
+COMMANDS: tuple[tuple[str, str, str], ...] = (
+    ("run", "hhbus_bringup.commands.run", "run a scenario (default: bogota_urban, fuzzy control) and record it"),
+    ("size", "hhbus_bringup.commands.size", "component sizing against a driving cycle"),
+    ("maps", "hhbus_bringup.commands.maps", "build or inspect the optimisation maps"),
+    ("compare", "hhbus_bringup.commands.compare", "compare displacement strategies on a cycle"),
+    ("report", "hhbus_bringup.commands.report", "summary and plots of a recorded run"),
+    ("replay", "hhbus_bringup.commands.replay", "replay a recorded bag onto the graph"),
+    ("info", "hhbus_bringup.commands.info", "print the parameter set and the environment"),
+)
+
+
+def repo_root() -> Path:
+    """The repository root: $HHBUS_ROOT (set by tools/env.sh), else found above this file."""
+    env = os.environ.get("HHBUS_ROOT")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "ros2_ws" / "src").is_dir() and (parent / "requirements.txt").is_file():
+            return parent
+    return Path.cwd()
+
+
+def _load_command(module_name: str) -> tuple[ModuleType | None, str | None]:
+    """Import one command module: (module, None), (None, None) if absent, (None, error) if broken."""
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and module_name.startswith(exc.name):
+            return None, None  # the command's module itself does not exist (yet)
+        return None, f"{type(exc).__name__}: {exc}"
+    except Exception as exc:  # a bug in the command module must not break the others
+        return None, "".join(traceback.format_exception_only(type(exc), exc)).strip()
+    for attr in ("add_parser", "run"):
+        if not callable(getattr(module, attr, None)):
+            return None, f"{module_name} has no callable {attr}()"
+    return module, None
+
+
+def _broken(name: str, error: str):
+    def run(_args: argparse.Namespace) -> int:
+        print(f"{PROG}: command {name!r} is unavailable: {error}", file=sys.stderr)
+        return 1
+    return run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=PROG,
+        description=(
+            "Bench for the series hydrostatic transmission of an electric city bus "
+            "(ROS 2 Jazzy node graph, fuzzy driver and displacement controller, MCAP recording)."),
+        epilog=f"Run '{PROG} <command> --help' for the options of one command.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="<command>", title="commands")
+    for name, module_name, fallback_help in COMMANDS:
+        module, error = _load_command(module_name)
+        if module is not None:
+            sub = module.add_parser(subparsers)
+            if sub is None or sub.get_default("_run") is None:
+                (sub or subparsers.choices[name]).set_defaults(_run=module.run)
+        elif error is not None:
+            sub = subparsers.add_parser(name, help=f"{fallback_help} [unavailable: import failed]")
+            sub.set_defaults(_run=_broken(name, error))
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    run = getattr(args, "_run", None)
+    if run is None:
+        parser.print_help(sys.stderr if args.command is None else sys.stdout)
+        return 2
+    try:
+        status = run(args)
+    except HhbusError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:
+        return 0
+    return int(status or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
