@@ -1,0 +1,45 @@
+# Hydrostatic transmission parameters: the thesis' hydrostatic_transmission.m.
+# Units: Danfoss/Sauer PVW 250 pump (table 6.3) and DuraForce HVM 165 motor (table 6.2).
+# Losses: Wilson's loss-coefficient model of axial-piston units (W. E. Wilson, "Performance
+# criteria for positive displacement pumps and fluid motors", Trans. ASME 71, 1949; as used in
+# H. E. Merritt, "Hydraulic Control Systems", 1967, ch. 4 and J. Ivantysyn & M. Ivantysynova,
+# "Hydrostatic Pumps and Motors", 2001): with D the MAXIMUM displacement (m^3/rad), x the
+# displacement fraction, dp the pressure, w the shaft speed, mu the oil viscosity:
+#   leakage flow   Q_s = C_s * D * dp / mu              (laminar slip, independent of x)
+#   torque loss    T_l = C_v * mu * D * w + C_f * D * dp + T_c
+# Because the losses are referred to the maximum displacement, efficiency collapses at low x.
+# Coefficients calibrated (docs/physics.md, tests/test_physics_units.py) so that the peak total
+# efficiency of each unit is ~90-91 %, within the 88-92 % of DESIGN section 3.
+oil:
+  dynamic_viscosity: 0.028      # Pa*s, ISO VG 46 at ~50 degC (nu ~32 mm^2/s, rho ~870 kg/m^3)
+pump:                           # PVW 250, variable displacement pump (table 6.3)
+  displacement_cc_per_rev: 250.0
+  max_speed_rpm: 1800.0         # max continuous speed
+  nominal_pressure_bar: 350.0
+  rated_torque: 1670.0          # N*m
+  rated_power_kw: 315.0
+  inertia: 0.146                # kg*m^2
+  mass: 212.0                   # kg
+  min_displacement_fraction: 0.10   # 1, lowest swash-plate angle used by the controls (our choice; servo-controlled pumps stroke to 0 but losses make < 0.1 useless)
+  slip_coefficient: 5.0e-9      # C_s, 1
+  viscous_coefficient: 1.5e+5    # C_v, 1
+  friction_coefficient: 0.030   # C_f, 1
+  constant_torque_loss: 8.0     # T_c, N*m (seal and bearing drag)
+motor:                          # DuraForce HVM 165, variable displacement motor (table 6.2)
+  displacement_cc_per_rev: 165.0
+  max_speed_rpm: 3100.0         # max continuous speed
+  nominal_pressure_bar: 420.0
+  rated_torque: 659.0           # N*m
+  rated_power_kw: 214.0
+  inertia: 0.0306               # kg*m^2
+  mass: 75.0                    # kg
+  min_displacement_fraction: 0.10   # 1, our choice (bent-axis/swash motors are controlled down to ~0.1-0.2)
+  slip_coefficient: 5.0e-9
+  viscous_coefficient: 1.5e+5
+  friction_coefficient: 0.030
+  constant_torque_loss: 5.0     # N*m
+transmission:
+  relief_pressure_bar: 350.0    # relief valve setting = the lower unit rating (pump, 350 bar); DESIGN section 4
+  gear_ratio: 4.0               # 1, omega_EM / omega_pump (eq. 5.19). Not in the thesis; chosen: < 5.83 = 10500/1800 so both speed limits hold, and 4 x 422 N*m = 1688 N*m ~ the pump's 1670 N*m rating
+  gear_efficiency: 0.98         # 1, single-stage spur gear (not in the thesis, which takes 1)
+  displacement_rate_limit: 2.5  # 1/s, max |dx/dt| of either displacement (full stroke in 0.4 s, typical electro-proportional servo)

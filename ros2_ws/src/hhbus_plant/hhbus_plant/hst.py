@@ -1,0 +1,161 @@
+"""The coupled quasi-static HST evaluation: steps 3-13 of thesis section 5.3 (eq. 5.1-5.7, 5.12-5.20).
+
+One function, `evaluate_hst`, shared by the backward solver, the optimisation maps and the
+forward plant. All inputs broadcast (numpy), so a whole cycle, or a (torque x speed x Dm x Dp)
+mesh, is one call. Quantities that do not depend on Dp (pressure, motor side) are computed on
+their own, smaller, broadcast shape before the pump side is broadcast against Dp.
+
+Drive mode only (valve A closed, B up): a tractive torque <= 0 is not carried by the HST (the
+friction brakes take it); the units then idle at zero pressure with the e-motor de-energised
+(zero torque and electric power), turning at the kinematic speeds.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hhbus_plant import emotor as em
+from hhbus_plant import hydraulic_units as hu
+from hhbus_plant.params import BusParameters
+from hhbus_plant.vehicle import motor_speed_from_vehicle, wheel_speed
+
+# relative tolerance on limits, so that a point exactly on an envelope is feasible
+LIMIT_TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True)
+class HstOperatingPoint:
+    """Every variable of the HST at the given operating points (arrays; SI units)."""
+    driving: np.ndarray              # tractive torque > 0, carried by the HST
+    tractive_torque: np.ndarray      # N*m at the wheels
+    wheel_speed: np.ndarray          # rad/s
+    pressure: np.ndarray             # Pa
+    motor_speed: np.ndarray          # rad/s
+    motor_shaft_torque: np.ndarray   # N*m to the differential (T_m, eq. 5.17)
+    motor_hydraulic_torque: np.ndarray  # N*m (M_m, eq. 5.3/5.5)
+    motor_flow: np.ndarray           # m^3/s
+    motor_volumetric_efficiency: np.ndarray
+    motor_mechanical_efficiency: np.ndarray
+    pump_speed: np.ndarray           # rad/s (eq. 5.12)
+    pump_hydraulic_torque: np.ndarray  # N*m (M_p, eq. 5.4)
+    pump_shaft_torque: np.ndarray    # N*m (T_p, eq. 5.2)
+    pump_flow: np.ndarray            # m^3/s
+    pump_volumetric_efficiency: np.ndarray
+    pump_mechanical_efficiency: np.ndarray
+    emotor_speed: np.ndarray         # rad/s (eq. 5.19)
+    emotor_torque: np.ndarray        # N*m (eq. 5.1)
+    emotor_efficiency: np.ndarray
+    electric_power: np.ndarray       # W, battery side
+    emotor_mechanical_power: np.ndarray  # W
+    wheel_power: np.ndarray          # W
+    hst_efficiency: np.ndarray       # motor shaft power / pump shaft power (NaN when not driving)
+    total_efficiency: np.ndarray     # wheel power / electric power (NaN when not driving)
+    limit_pressure_relief: np.ndarray
+    limit_motor_speed: np.ndarray
+    limit_pump_speed: np.ndarray
+    limit_emotor_torque: np.ndarray
+    limit_emotor_power: np.ndarray
+    limit_emotor_speed: np.ndarray
+
+    @property
+    def any_limit(self) -> np.ndarray:
+        return (self.limit_pressure_relief | self.limit_motor_speed | self.limit_pump_speed
+                | self.limit_emotor_torque | self.limit_emotor_power | self.limit_emotor_speed)
+
+    @property
+    def feasible(self) -> np.ndarray:
+        return ~self.any_limit
+
+
+LIMIT_NAMES = ("limit_pressure_relief", "limit_motor_speed", "limit_pump_speed",
+               "limit_emotor_torque", "limit_emotor_power", "limit_emotor_speed")
+
+
+def evaluate_hst(params: BusParameters, tractive_torque, vehicle_speed,
+                 motor_displacement_fraction, pump_displacement_fraction,
+                 motor_acceleration=0.0, pump_acceleration=0.0) -> HstOperatingPoint:
+    """Solve the HST for tractive torque (N*m, wheels) at vehicle speed (m/s) and displacements.
+
+    Steps of section 5.3: T_m = T_T / (N_dif eta_dif) (5.17); M_m = T_m + I_m dw_m/dt (5.3);
+    dp from eq. 5.5 (`solve_motor_pressure`); Q_m (5.7) = Q_p (assumption 1) gives w_p (5.12);
+    M_p (5.4); T_p = M_p + I_p dw_p/dt (5.2); w_EM = N w_p (5.19); T_EM = T_p / (N eta_g) +
+    I_EM dw_EM/dt (5.1, 5.20). `motor_acceleration` and `pump_acceleration` (rad/s^2) carry the
+    inertia terms; zero gives the quasi-static point of the optimisation (section 7.1).
+    """
+    vehicle, motor, pump, emotor = params.vehicle, params.motor, params.pump, params.emotor
+    gear = params.transmission
+    tractive_torque = np.asarray(tractive_torque, dtype=float)
+    vehicle_speed = np.asarray(vehicle_speed, dtype=float)
+    x_m = np.asarray(motor_displacement_fraction, dtype=float)
+    x_p = np.asarray(pump_displacement_fraction, dtype=float)
+
+    driving = tractive_torque > 0.0
+    w_w = wheel_speed(vehicle, vehicle_speed)
+    w_m = motor_speed_from_vehicle(vehicle, vehicle_speed)
+    shaft_m = np.where(driving, tractive_torque, 0.0) / (vehicle.differential_ratio * vehicle.differential_efficiency)
+    hydraulic_m = shaft_m + motor.inertia * motor_acceleration
+    pressure = np.where(driving, hu.solve_motor_pressure(motor, hydraulic_m, x_m, w_m), 0.0)
+    pressure = np.maximum(pressure, 0.0)
+    finite_p = np.where(np.isfinite(pressure), pressure, params.max_pressure)
+    q_m = hu.motor_flow(motor, finite_p, x_m, w_m)
+    eff_m = hu.motor_efficiency(motor, finite_p, x_m, w_m)
+
+    # pump side: broadcast against Dp
+    w_p = hu.pump_speed_for_flow(pump, q_m, finite_p, x_p)
+    hydraulic_p = np.where(driving, hu.pump_torque(pump, finite_p, x_p, w_p), 0.0)
+    shaft_p = np.where(driving, hydraulic_p + pump.inertia * pump_acceleration, 0.0)
+    q_p = q_m + 0.0 * w_p
+    eff_p = hu.pump_efficiency(pump, finite_p, x_p, w_p)
+    w_em = gear.gear_ratio * w_p
+    t_em = np.where(driving, shaft_p / (gear.gear_ratio * gear.gear_efficiency)
+                    + emotor.inertia * gear.gear_ratio * pump_acceleration, 0.0)
+    p_mech_em = t_em * w_em
+    p_elec = np.where(driving, em.electric_power(emotor, t_em, w_em), 0.0)
+    eta_em = em.efficiency(emotor, t_em, w_em)
+    wheel_power = np.where(driving, tractive_torque * w_w, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hst_eff = np.where(driving & (shaft_p * w_p > 0), shaft_m * w_m / (shaft_p * w_p), np.nan)
+        total_eff = np.where(driving & (p_elec > 0), wheel_power / p_elec, np.nan)
+
+    tol = 1.0 + LIMIT_TOLERANCE
+    limit_pressure = driving & ~(pressure <= params.max_pressure * tol)
+    limit_motor_speed = np.abs(w_m) > motor.max_speed * tol
+    limit_pump_speed = driving & (np.abs(w_p) > pump.max_speed * tol)
+    limit_em_speed = driving & (np.abs(w_em) > emotor.max_speed * tol)
+    limit_em_torque = driving & (np.abs(t_em) > emotor.max_torque * tol)
+    limit_em_power = driving & (np.abs(p_mech_em) > emotor.max_power * tol)
+
+    shape = np.broadcast(tractive_torque, vehicle_speed, x_m, x_p).shape
+
+    def full(a):
+        return np.broadcast_to(a, shape)
+
+    return HstOperatingPoint(
+        driving=full(driving), tractive_torque=full(tractive_torque), wheel_speed=full(w_w),
+        pressure=full(pressure), motor_speed=full(w_m), motor_shaft_torque=full(shaft_m),
+        motor_hydraulic_torque=full(hydraulic_m), motor_flow=full(q_m),
+        motor_volumetric_efficiency=full(eff_m.volumetric), motor_mechanical_efficiency=full(eff_m.mechanical),
+        pump_speed=full(w_p), pump_hydraulic_torque=full(hydraulic_p), pump_shaft_torque=full(shaft_p),
+        pump_flow=full(q_p), pump_volumetric_efficiency=full(eff_p.volumetric),
+        pump_mechanical_efficiency=full(eff_p.mechanical), emotor_speed=full(w_em),
+        emotor_torque=full(t_em), emotor_efficiency=full(eta_em), electric_power=full(p_elec),
+        emotor_mechanical_power=full(p_mech_em), wheel_power=full(wheel_power),
+        hst_efficiency=full(hst_eff), total_efficiency=full(total_eff),
+        limit_pressure_relief=full(limit_pressure), limit_motor_speed=full(limit_motor_speed),
+        limit_pump_speed=full(limit_pump_speed), limit_emotor_torque=full(limit_em_torque),
+        limit_emotor_power=full(limit_em_power), limit_emotor_speed=full(limit_em_speed))
+
+
+def max_tractive_torque(params: BusParameters, vehicle_speed):
+    """The largest tractive torque at the wheels at a vehicle speed (N*m): the e-motor's maximum
+    power through a 100 % efficient transmission (the thesis' Torque_traction.m), capped by the
+    HST's torque capacity (full motor displacement at the pressure limit, eq. 5.5, 5.17)."""
+    vehicle, motor = params.vehicle, params.motor
+    w_w = wheel_speed(vehicle, vehicle_speed)
+    w_m = motor_speed_from_vehicle(vehicle, vehicle_speed)
+    capacity = (hu.motor_torque(motor, params.max_pressure, 1.0, w_m)
+                * vehicle.differential_ratio * vehicle.differential_efficiency)
+    with np.errstate(divide="ignore"):
+        power_limited = params.emotor.max_power / np.maximum(w_w, 1e-9)
+    return np.minimum(capacity, power_limited)

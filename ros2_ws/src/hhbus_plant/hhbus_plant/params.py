@@ -1,0 +1,295 @@
+"""Bus parameters from YAML (maps/vehicle.yaml, hydrostatic_transmission.yaml, emotor.yaml).
+
+Loaded into frozen dataclasses in SI units and validated: every key present, numeric, in a
+physical range, and consistent (e.g. the e-motor/pump gear against both speed limits).
+Errors name the file and the key.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from hhbus_plant.errors import ParameterError
+
+RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
+CC_PER_REV = 1e-6 / (2.0 * math.pi)  # m^3/rad per cm^3/rev
+BAR = 1e5  # Pa per bar
+
+PARAMETER_FILES = ("vehicle.yaml", "hydrostatic_transmission.yaml", "emotor.yaml")
+
+
+def default_parameter_directory() -> Path:
+    """The repository's maps/ directory (HHBUS_MAPS_DIR overrides)."""
+    import os
+
+    env = os.environ.get("HHBUS_MAPS_DIR")
+    if env:
+        return Path(env)
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "maps" / "vehicle.yaml").is_file():
+            return parent / "maps"
+    raise ParameterError(
+        "cannot find the maps/ directory with vehicle.yaml above "
+        f"{here}; set HHBUS_MAPS_DIR to it")
+
+
+@dataclass(frozen=True)
+class VehicleParameters:
+    mass: float  # kg
+    gravity: float  # m/s^2
+    air_density: float  # kg/m^3
+    drag_coefficient: float
+    frontal_area: float  # m^2
+    rolling_resistance_coefficient: float
+    wheel_radius: float  # m
+    wheel_inertia: float  # kg*m^2, all wheels
+    differential_ratio: float
+    differential_efficiency: float
+    brake_friction_coefficient: float
+
+    @property
+    def equivalent_mass(self) -> float:
+        """Mass plus the wheels' rotational inertia referred to the road (eq. 5.9 with 5.11, 5.14)."""
+        return self.mass + self.wheel_inertia / self.wheel_radius**2
+
+    @property
+    def max_braking_force(self) -> float:
+        """Friction-limited braking force mu*m*g (section 7.3)."""
+        return self.brake_friction_coefficient * self.mass * self.gravity
+
+
+@dataclass(frozen=True)
+class HydraulicUnitParameters:
+    name: str
+    displacement: float  # m^3/rad, maximum
+    max_speed: float  # rad/s
+    nominal_pressure: float  # Pa
+    rated_torque: float  # N*m
+    rated_power: float  # W
+    inertia: float  # kg*m^2
+    mass: float  # kg
+    min_displacement_fraction: float
+    slip_coefficient: float
+    viscous_coefficient: float
+    friction_coefficient: float
+    constant_torque_loss: float  # N*m
+    oil_viscosity: float  # Pa*s
+
+
+@dataclass(frozen=True)
+class EMotorParameters:
+    max_torque: float  # N*m
+    max_power: float  # W
+    max_speed: float  # rad/s
+    inertia: float  # kg*m^2
+    mass: float  # kg
+    copper_loss_coefficient: float
+    iron_loss_coefficient: float
+    windage_loss_coefficient: float
+    constant_loss: float  # W
+
+    @property
+    def base_speed(self) -> float:
+        """Corner of the envelope, max power / max torque (rad/s)."""
+        return self.max_power / self.max_torque
+
+
+@dataclass(frozen=True)
+class TransmissionParameters:
+    relief_pressure: float  # Pa
+    gear_ratio: float  # omega_EM / omega_pump (eq. 5.19)
+    gear_efficiency: float
+    displacement_rate_limit: float  # 1/s
+
+
+@dataclass(frozen=True)
+class BusParameters:
+    vehicle: VehicleParameters
+    pump: HydraulicUnitParameters
+    motor: HydraulicUnitParameters
+    emotor: EMotorParameters
+    transmission: TransmissionParameters
+    source_directory: str
+    source_hash: str  # sha256 over the parameter files' bytes (map provenance)
+
+    @property
+    def max_pressure(self) -> float:
+        """The HST pressure limit: the lower of the unit ratings and the relief setting (Pa)."""
+        return min(self.transmission.relief_pressure, self.pump.nominal_pressure,
+                   self.motor.nominal_pressure)
+
+    @property
+    def top_speed(self) -> float:
+        """Vehicle speed at the hydraulic motor's speed limit (m/s, eq. 5.13, 5.15)."""
+        v = self.vehicle
+        return self.motor.max_speed / v.differential_ratio * v.wheel_radius
+
+    def with_vehicle(self, **changes) -> "BusParameters":
+        """A copy with vehicle fields replaced (e.g. air_density for sea-level comparisons)."""
+        from dataclasses import replace
+
+        return replace(self, vehicle=replace(self.vehicle, **changes))
+
+
+# key: (unit conversion factor to SI, lower bound, upper bound) -- bounds in file units, inclusive
+_VEHICLE_KEYS = {
+    "mass": (1.0, 500.0, 40000.0),
+    "gravity": (1.0, 9.7, 9.9),
+    "air_density": (1.0, 0.5, 1.4),
+    "drag_coefficient": (1.0, 0.2, 1.5),
+    "frontal_area": (1.0, 1.0, 12.0),
+    "rolling_resistance_coefficient": (1.0, 0.002, 0.05),
+    "wheel_radius": (1.0, 0.2, 0.8),
+    "wheel_inertia": (1.0, 0.0, 200.0),
+    "differential_ratio": (1.0, 1.0, 15.0),
+    "differential_efficiency": (1.0, 0.5, 1.0),
+    "brake_friction_coefficient": (1.0, 0.1, 1.2),
+}
+_UNIT_KEYS = {
+    "displacement_cc_per_rev": (CC_PER_REV, 1.0, 2000.0),
+    "max_speed_rpm": (RPM, 100.0, 20000.0),
+    "nominal_pressure_bar": (BAR, 10.0, 700.0),
+    "rated_torque": (1.0, 1.0, 20000.0),
+    "rated_power_kw": (1e3, 1.0, 2000.0),
+    "inertia": (1.0, 0.0, 10.0),
+    "mass": (1.0, 0.0, 2000.0),
+    "min_displacement_fraction": (1.0, 0.01, 0.9),
+    "slip_coefficient": (1.0, 0.0, 1e-6),
+    "viscous_coefficient": (1.0, 0.0, 1e7),
+    "friction_coefficient": (1.0, 0.0, 0.2),
+    "constant_torque_loss": (1.0, 0.0, 200.0),
+}
+_OIL_KEYS = {"dynamic_viscosity": (1.0, 1e-3, 1.0)}
+_TRANSMISSION_KEYS = {
+    "relief_pressure_bar": (BAR, 10.0, 700.0),
+    "gear_ratio": (1.0, 0.2, 20.0),
+    "gear_efficiency": (1.0, 0.5, 1.0),
+    "displacement_rate_limit": (1.0, 0.05, 100.0),
+}
+_EMOTOR_KEYS = {
+    "max_torque": (1.0, 1.0, 5000.0),
+    "max_power_kw": (1e3, 1.0, 2000.0),
+    "max_speed_rpm": (RPM, 100.0, 40000.0),
+    "inertia": (1.0, 0.0, 10.0),
+    "mass": (1.0, 0.0, 2000.0),
+    "copper_loss_coefficient": (1.0, 0.0, 10.0),
+    "iron_loss_coefficient": (1.0, 0.0, 100.0),
+    "windage_loss_coefficient": (1.0, 0.0, 1e-5),
+    "constant_loss": (1.0, 0.0, 1e5),
+}
+
+
+def _read_yaml(path: Path) -> dict:
+    if not path.is_file():
+        raise ParameterError(f"{path}: parameter file not found")
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise ParameterError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise ParameterError(f"{path}: expected a mapping of sections at top level")
+    return data
+
+
+def _section(data: dict, path: Path, name: str) -> dict:
+    if name not in data:
+        raise ParameterError(f"{path}: missing section '{name}'")
+    section = data[name]
+    if not isinstance(section, dict):
+        raise ParameterError(f"{path}: section '{name}' must be a mapping of keys to values")
+    return section
+
+
+def _values(section: dict, path: Path, prefix: str, schema: dict) -> dict:
+    unknown = sorted(set(section) - set(schema))
+    if unknown:
+        raise ParameterError(
+            f"{path}: unknown key '{prefix}.{unknown[0]}' (allowed: {', '.join(schema)})")
+    out = {}
+    for key, (factor, low, high) in schema.items():
+        where = f"{path}: key '{prefix}.{key}'"
+        if key not in section:
+            raise ParameterError(f"{where} is missing")
+        value = section[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f"{where} must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f"{where} must be finite, got {value}")
+        if not low <= value <= high:
+            raise ParameterError(f"{where} = {value:g} is outside the physical range [{low:g}, {high:g}]")
+        out[key] = value * factor
+    return out
+
+
+def _unit(name: str, values: dict, viscosity: float) -> HydraulicUnitParameters:
+    return HydraulicUnitParameters(
+        name=name,
+        displacement=values["displacement_cc_per_rev"],
+        max_speed=values["max_speed_rpm"],
+        nominal_pressure=values["nominal_pressure_bar"],
+        rated_torque=values["rated_torque"],
+        rated_power=values["rated_power_kw"],
+        inertia=values["inertia"],
+        mass=values["mass"],
+        min_displacement_fraction=values["min_displacement_fraction"],
+        slip_coefficient=values["slip_coefficient"],
+        viscous_coefficient=values["viscous_coefficient"],
+        friction_coefficient=values["friction_coefficient"],
+        constant_torque_loss=values["constant_torque_loss"],
+        oil_viscosity=viscosity,
+    )
+
+
+def load_parameters(directory: str | Path | None = None) -> BusParameters:
+    """Read and validate the three parameter files of `directory` (default: the repo's maps/)."""
+    directory = Path(directory) if directory is not None else default_parameter_directory()
+    paths = [directory / name for name in PARAMETER_FILES]
+    digest = hashlib.sha256()
+    raw = []
+    for path in paths:
+        data = _read_yaml(path)
+        digest.update(path.name.encode() + b"\0" + path.read_bytes())
+        raw.append(data)
+    vehicle_path, hst_path, em_path = paths
+    vehicle_data, hst_data, em_data = raw
+
+    vehicle = VehicleParameters(**_values(_section(vehicle_data, vehicle_path, "vehicle"),
+                                          vehicle_path, "vehicle", _VEHICLE_KEYS))
+    viscosity = _values(_section(hst_data, hst_path, "oil"), hst_path, "oil", _OIL_KEYS)["dynamic_viscosity"]
+    pump = _unit("pump", _values(_section(hst_data, hst_path, "pump"), hst_path, "pump", _UNIT_KEYS), viscosity)
+    motor = _unit("motor", _values(_section(hst_data, hst_path, "motor"), hst_path, "motor", _UNIT_KEYS), viscosity)
+    tvals = _values(_section(hst_data, hst_path, "transmission"), hst_path, "transmission", _TRANSMISSION_KEYS)
+    transmission = TransmissionParameters(
+        relief_pressure=tvals["relief_pressure_bar"], gear_ratio=tvals["gear_ratio"],
+        gear_efficiency=tvals["gear_efficiency"], displacement_rate_limit=tvals["displacement_rate_limit"])
+    evals = _values(_section(em_data, em_path, "emotor"), em_path, "emotor", _EMOTOR_KEYS)
+    emotor = EMotorParameters(
+        max_torque=evals["max_torque"], max_power=evals["max_power_kw"], max_speed=evals["max_speed_rpm"],
+        inertia=evals["inertia"], mass=evals["mass"],
+        copper_loss_coefficient=evals["copper_loss_coefficient"],
+        iron_loss_coefficient=evals["iron_loss_coefficient"],
+        windage_loss_coefficient=evals["windage_loss_coefficient"],
+        constant_loss=evals["constant_loss"])
+
+    # consistency: the gear must let the pump reach its speed limit without the e-motor exceeding its own
+    max_gear = emotor.max_speed / pump.max_speed
+    if transmission.gear_ratio > max_gear:
+        raise ParameterError(
+            f"{hst_path}: key 'transmission.gear_ratio' = {transmission.gear_ratio:g} violates the e-motor "
+            f"speed limit: pump at {pump.max_speed / RPM:.0f} rpm would drive the e-motor above "
+            f"{emotor.max_speed / RPM:.0f} rpm; the ratio must be below {max_gear:.3f}")
+    for unit in (pump, motor):
+        if unit.friction_coefficient >= unit.min_displacement_fraction:
+            raise ParameterError(
+                f"{hst_path}: key '{unit.name}.friction_coefficient' = {unit.friction_coefficient:g} must be "
+                f"below '{unit.name}.min_displacement_fraction' = {unit.min_displacement_fraction:g}, "
+                "or the unit cannot transmit torque at its lowest displacement")
+    return BusParameters(vehicle=vehicle, pump=pump, motor=motor, emotor=emotor,
+                         transmission=transmission, source_directory=str(directory),
+                         source_hash=digest.hexdigest())
