@@ -41,6 +41,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from hhbus_plant.errors import CycleError
+from hhbus_plant.signals import CycleReferenceSample
 
 __all__ = [
     "DrivingCycle",
@@ -180,6 +181,16 @@ class DrivingCycle:
 
     def __len__(self) -> int:
         return int(self.time.size)
+
+    def reference(self, k: int) -> CycleReferenceSample:
+        """Sample k as the cycle reference of step k (`finished` on the last sample)."""
+        n = len(self)
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < n:
+            raise IndexError(f"step {k!r} is outside cycle {self.name!r} (0..{n - 1})")
+        k = int(k)
+        return CycleReferenceSample(step=k, reference_speed=float(self.speed[k]),
+                                    reference_acceleration=float(self.acceleration[k]),
+                                    road_grade=float(self.grade[k]), finished=k == n - 1)
 
     @property
     def duration(self) -> float:
