@@ -1,0 +1,273 @@
+"""rosbag2 (MCAP storage) writing, reading and crash recovery for hhbus runs. No rclpy here.
+
+Writing goes through ``rosbags.rosbag2.Writer`` (rosbag2 format version 9, MCAP storage), with
+the message definitions (``ros2msg``) and the ROS type hashes (RIHS01) embedded, so rosbags, the
+mcap library, ``ros2 bag info`` and Foxglove read the result.
+
+Chunking and the loss bound. rosbags' MCAP writer keeps the open chunk in memory and writes it
+when it passes 1 MiB. :class:`BagWriter` closes the chunk earlier, whenever it holds
+``chunk_bytes`` (default 64 KiB) or its first message is ``chunk_period_s`` (default 0.5 s, wall)
+old, and then flushes the file to the OS. A recorder killed with SIGKILL therefore leaves an MCAP
+file whose every complete chunk reads back; what is lost is the open chunk only: at most
+``chunk_bytes`` of messages and at most ``chunk_period_s`` of wall time (plus the messages the
+recorder had not yet taken from DDS). :func:`recover_bag` turns such a file (no summary, no
+metadata.yaml) into a complete rosbag2 directory again.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Iterator
+
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+from hhbus_plant.errors import HhbusError
+
+HHBUS_MSG_TYPES = ("CycleReference", "PlantState", "DriverCommand", "HstCommand")
+DEFAULT_CHUNK_BYTES = 64 * 1024
+DEFAULT_CHUNK_PERIOD_S = 0.5
+
+#: the topics of a run and their types (same table as hhbus_plant.node_common.TOPIC_TYPES,
+#: repeated here so this module needs no rclpy)
+TOPIC_TYPES = {
+    "/hhbus/cycle/reference": "hhbus_msgs/msg/CycleReference",
+    "/hhbus/plant/state": "hhbus_msgs/msg/PlantState",
+    "/hhbus/driver/command": "hhbus_msgs/msg/DriverCommand",
+    "/hhbus/hst/command": "hhbus_msgs/msg/HstCommand",
+    "/clock": "rosgraph_msgs/msg/Clock",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
+
+class BagError(HhbusError):
+    """A bag directory is missing, unreadable or not an hhbus run."""
+
+
+def _msg_dirs() -> list[Path]:
+    dirs = []
+    for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if prefix:
+            dirs.append(Path(prefix) / "share" / "hhbus_msgs" / "msg")
+    # the source tree (running from a checkout without the colcon install on the path)
+    dirs.append(Path(__file__).resolve().parents[2] / "hhbus_msgs" / "msg")
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        cand = parent / "ros2_ws" / "src" / "hhbus_msgs" / "msg"
+        if cand.is_dir():
+            dirs.append(cand)
+            break
+    return dirs
+
+
+_TYPESTORE = None
+
+
+def typestore():
+    """rosbags typestore: ROS 2 Jazzy's standard types plus the hhbus_msgs definitions."""
+    global _TYPESTORE
+    if _TYPESTORE is not None:
+        return _TYPESTORE
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for name in HHBUS_MSG_TYPES:
+        for d in _msg_dirs():
+            path = d / f"{name}.msg"
+            if path.is_file():
+                types.update(get_types_from_msg(path.read_text(), f"hhbus_msgs/msg/{name}"))
+                break
+        else:
+            raise BagError(f"hhbus_msgs/msg/{name}.msg not found (looked in {', '.join(map(str, _msg_dirs()))})")
+    store.register(types)
+    _TYPESTORE = store
+    return store
+
+
+@dataclass
+class _Conn:
+    connection: object
+    count: int = 0
+
+
+class BagWriter:
+    """A rosbag2 (v9, MCAP) writer with bounded chunks; ``write`` takes the CDR bytes as received."""
+
+    def __init__(self, path: str | os.PathLike, topics: dict[str, str],
+                 chunk_bytes: int = DEFAULT_CHUNK_BYTES, chunk_period_s: float = DEFAULT_CHUNK_PERIOD_S,
+                 custom_data: dict[str, str] | None = None):
+        store = typestore()
+        self.path = Path(path)
+        self.chunk_bytes = int(chunk_bytes)
+        self.chunk_period_s = float(chunk_period_s)
+        self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        for key, value in (custom_data or {}).items():
+            self.writer.set_custom_data(key, str(value))
+        self.writer.open()
+        self.conns: dict[str, _Conn] = {}
+        # every connection (and with it every schema) is added before the first message, so
+        # the first chunk carries all schemas and channels: any complete chunk prefix decodes
+        for topic, msgtype in topics.items():
+            self.conns[topic] = _Conn(self.writer.add_connection(topic, msgtype, typestore=store))
+        self._chunk_opened: float | None = None
+        self.chunks_written = 0
+        self.closed = False
+
+    @property
+    def _storage(self):
+        return self.writer.storage
+
+    def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        conn = self.conns[topic]
+        self.writer.write(conn.connection, timestamp_ns, data)
+        conn.count += 1
+        if self._chunk_opened is None:
+            self._chunk_opened = time.monotonic()
+        if self._storage.chunk.bio.tell() >= self.chunk_bytes:
+            self._flush_chunk()
+
+    def tick(self) -> None:
+        """Close the open chunk if it is older than ``chunk_period_s`` (call it from a timer)."""
+        if (self._chunk_opened is not None and not self.closed
+                and time.monotonic() - self._chunk_opened >= self.chunk_period_s):
+            self._flush_chunk()
+
+    def _flush_chunk(self) -> None:
+        storage = self._storage
+        if storage.chunk.msgs:  # only chunks holding messages (the first also holds the schemas)
+            storage.close_chunk()
+            self.chunks_written += 1
+        storage.bio.flush()
+        self._chunk_opened = None
+
+    def counts(self) -> dict[str, int]:
+        return {topic: c.count for topic, c in self.conns.items()}
+
+    def close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.writer.close()
+            try:
+                fd = os.open(self.path, os.O_RDONLY)
+                try:
+                    os.fsync(fd)
+                finally:
+                    os.close(fd)
+            except OSError:
+                pass
+
+
+# ---------------------------------------------------------------------------------- reading
+def bag_dir(path: str | os.PathLike) -> Path:
+    """The rosbag2 directory of ``path``: the directory itself or a run directory holding ``bag/``."""
+    p = Path(path)
+    if (p / "metadata.yaml").is_file():
+        return p
+    if (p / "bag" / "metadata.yaml").is_file():
+        return p / "bag"
+    if p.is_dir() and list(p.glob("*.mcap")):
+        raise BagError(f"{p}: no metadata.yaml (the recorder did not finish); run `hhbus bag recover {p}` "
+                       "or hhbus_bringup.bag.recover_bag")
+    raise BagError(f"{p}: not a rosbag2 directory (no metadata.yaml)")
+
+
+def read_raw(path, topics: Iterable[str] | None = None) -> Iterator[tuple[str, str, int, bytes]]:
+    """(topic, msgtype, timestamp_ns, cdr bytes) of every message, in timestamp order."""
+    with Reader(bag_dir(path)) as reader:
+        wanted = set(topics) if topics is not None else None
+        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        for conn, ts, data in reader.messages(connections=conns):
+            yield conn.topic, conn.msgtype, ts, bytes(data)
+
+
+def read_messages(path, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, object]]:
+    """(topic, timestamp_ns, decoded message) of every message, in timestamp order."""
+    store = typestore()
+    for topic, msgtype, ts, data in read_raw(path, topics):
+        yield topic, ts, store.deserialize_cdr(data, msgtype)
+
+
+def topic_counts(path) -> dict[str, int]:
+    with Reader(bag_dir(path)) as reader:
+        out: dict[str, int] = {}
+        for c in reader.connections:
+            out[c.topic] = out.get(c.topic, 0) + c.msgcount
+        return out
+
+
+def read_mcap_prefix(mcap_path: str | os.PathLike):
+    """Schemas, channels and messages of every complete record of a (possibly truncated) MCAP file.
+
+    Returns (schemas {id: Schema}, channels {id: Channel}, messages [Message], complete: bool);
+    ``complete`` is False when the file ends inside a record (the open chunk of a killed recorder).
+    """
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+
+    schemas, channels, messages = {}, {}, []
+    complete = True
+    with open(mcap_path, "rb") as f:
+        reader = StreamReader(f, skip_magic=False, validate_crcs=True)
+        try:
+            for record in reader.records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Message):
+                    messages.append(record)
+        except Exception:  # noqa: BLE001 - truncated tail (EndOfFile, short read, bad CRC)
+            complete = False
+    return schemas, channels, messages, complete
+
+
+def recover_bag(path: str | os.PathLike) -> dict:
+    """Rewrite the MCAP of an unfinished bag directory (recorder killed) into a complete rosbag2.
+
+    Every message of every complete chunk is kept. Returns {"messages": n, "topics": {...}}.
+    """
+    p = Path(path)
+    mcaps = sorted(p.glob("*.mcap"))
+    if not mcaps:
+        raise BagError(f"{p}: no .mcap file to recover")
+    schemas, channels, messages, _complete = read_mcap_prefix(mcaps[0])
+    store = typestore()
+    tmp = p.with_name(p.name + ".recovering")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_custom_data("hhbus.recovered_from", mcaps[0].name)
+    writer.open()
+    conns = {}
+    for cid, ch in sorted(channels.items()):
+        schema = schemas.get(ch.schema_id)
+        msgtype = schema.name if schema else TOPIC_TYPES.get(ch.topic)
+        try:
+            conns[cid] = writer.add_connection(ch.topic, msgtype, typestore=store)
+        except Exception:  # noqa: BLE001 - unknown type: keep its own definition
+            conns[cid] = writer.add_connection(ch.topic, msgtype, msgdef=schema.data.decode(),
+                                               rihs01="RIHS01_" + "0" * 64)
+    counts: dict[str, int] = {}
+    for m in sorted(messages, key=lambda m: (m.log_time, m.sequence)):
+        conn = conns.get(m.channel_id)
+        if conn is None:
+            continue
+        writer.write(conn, m.log_time, m.data)
+        counts[conn.topic] = counts.get(conn.topic, 0) + 1
+    writer.close()
+    broken = p.with_name(p.name + ".unfinished")
+    if broken.exists():
+        shutil.rmtree(broken)
+    p.rename(broken)
+    tmp.rename(p)
+    # keep the recovered file under the directory's own name and drop the unfinished copy
+    produced = p / f"{tmp.name}.mcap"
+    target = p / f"{p.name}.mcap"
+    if produced.exists() and produced != target:
+        produced.rename(target)
+        meta = (p / "metadata.yaml").read_text().replace(produced.name, target.name)
+        (p / "metadata.yaml").write_text(meta)
+    shutil.rmtree(broken)
+    return {"messages": sum(counts.values()), "topics": counts}

@@ -1,0 +1,91 @@
+"""recorder_node: records every graph topic to a rosbag2 directory (MCAP storage).
+
+Raw (serialized) subscriptions (``raw=True``) on every /hhbus topic, /clock and /diagnostics;
+the received CDR bytes go unchanged into ``hhbus_bringup.bag.BagWriter`` (rosbags, rosbag2 v9,
+MCAP, message definitions embedded). The log time of a message is its own header stamp (read from
+the first 12 CDR bytes, no deserialisation): simulated time in lockstep, wall time in realtime.
+
+On SIGINT/SIGTERM it stops, drains what DDS still holds (until nothing arrived for
+``drain_idle_s``), closes the bag (summary, metadata.yaml) and exits 0. On SIGKILL the MCAP file
+keeps every chunk written so far (see hhbus_bringup.bag for the loss bound).
+"""
+from __future__ import annotations
+
+import importlib
+import time
+
+from hhbus_plant.node_common import (
+    TOPIC_DIAGNOSTICS, TOPIC_TYPES, GraphNode, cdr_stamp_ns, declare, graph_qos, run_node,
+    steady_clock,
+)
+
+from hhbus_bringup.bag import DEFAULT_CHUNK_BYTES, DEFAULT_CHUNK_PERIOD_S, BagWriter
+
+
+def message_class(type_name: str):
+    pkg, _msg, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+class RecorderNode(GraphNode):
+    def __init__(self):
+        super().__init__("recorder_node")
+        output = str(declare(self, "output", ""))
+        if not output:
+            raise ValueError("parameter 'output': the bag directory to create is required")
+        topics = list(declare(self, "topics", list(TOPIC_TYPES)))
+        unknown = [t for t in topics if t not in TOPIC_TYPES]
+        if unknown:
+            raise ValueError(f"parameter 'topics': unknown topic(s) {', '.join(unknown)} "
+                             f"(known: {', '.join(TOPIC_TYPES)})")
+        self.drain_idle_s = float(declare(self, "drain_idle_s", 0.3))
+        self.drain_max_s = float(declare(self, "drain_max_s", 10.0))
+        chunk_bytes = int(declare(self, "chunk_bytes", DEFAULT_CHUNK_BYTES))
+        chunk_period = float(declare(self, "chunk_period_s", DEFAULT_CHUNK_PERIOD_S))
+        self.bag = BagWriter(output, {t: TOPIC_TYPES[t] for t in topics}, chunk_bytes, chunk_period,
+                             custom_data={"hhbus.recorder": "hhbus_bringup.recorder_node"})
+        self.last_rx = time.monotonic()
+        qos = graph_qos()
+        for topic in topics:
+            self.create_subscription(message_class(TOPIC_TYPES[topic]), topic,
+                                     self._writer_for(topic), qos, raw=True)
+        self.create_timer(0.1, self.bag.tick, clock=steady_clock())
+        self.create_timer(1.0, self._report, clock=steady_clock())
+        self.get_logger().info(f"recording {len(topics)} topics to {output}")
+
+    def _writer_for(self, topic: str):
+        write = self.bag.write
+
+        def callback(data: bytes):
+            write(topic, cdr_stamp_ns(data), data)
+            self.last_rx = time.monotonic()
+        return callback
+
+    def _report(self):
+        counts = self.bag.counts()
+        self.publish_diagnostic("ok", f"recording, {sum(counts.values())} messages",
+                                {**{f"count:{t}": n for t, n in counts.items()},
+                                 "chunks": self.bag.chunks_written})
+
+    def drain(self, executor) -> None:
+        start = time.monotonic()
+        self.last_rx = min(self.last_rx, start)
+        while (time.monotonic() - self.last_rx < self.drain_idle_s
+               and time.monotonic() - start < self.drain_max_s):
+            executor.spin_once(timeout_sec=0.05)
+
+    def before_exit(self) -> None:
+        self.bag.close()
+
+    def stats(self) -> dict:
+        out = super().stats()
+        out["recorded"] = self.bag.counts()
+        return out
+
+
+def main(args=None) -> int:
+    return run_node(RecorderNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,79 @@
+"""cycle_node: publishes the driving-cycle reference, one CycleReference per plant step.
+
+Thin shell over ``hhbus_driver.cycles.load_cycle``. Reference k is cycle sample k
+(``DrivingCycle.reference(k)``, ``finished`` on the last one). The node is driven by the plant's
+steps in both modes: on PlantState k it publishes every reference up to k + ``lookahead``
+(default 1), so reference k+1 is already at the driver when state k+1 arrives. References do not
+depend on the state, so this pipelining changes no number of the step order in
+docs/ARCHITECTURE.md; it only takes one message hop off the lockstep critical path.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+from hhbus_msgs.msg import CycleReference, PlantState
+
+from hhbus_plant.node_common import (
+    TOPIC_REFERENCE, TOPIC_STATE, GraphNode, cdr_step, declare, expected_counts, graph_qos,
+    run_node, sample_to_msg, stamp_of,
+)
+
+
+def truncate_cycle(cycle, duration_s: float):
+    """The first ``duration_s`` seconds of a cycle (samples unchanged; 0 or more = the whole cycle)."""
+    if duration_s <= 0:
+        return cycle
+    n = min(len(cycle), int(math.floor(duration_s / cycle.dt + 1e-9)) + 1)
+    if n >= len(cycle):
+        return cycle
+    return dataclasses.replace(cycle, time=cycle.time[:n], speed=cycle.speed[:n],
+                               acceleration=cycle.acceleration[:n], grade=cycle.grade[:n])
+
+
+class CycleNode(GraphNode):
+    def __init__(self):
+        super().__init__("cycle_node")
+        from hhbus_driver.cycles import load_cycle
+
+        self.rate_hz = float(declare(self, "rate_hz", 100.0))
+        if not 10.0 <= self.rate_hz <= 1000.0:
+            raise ValueError(f"parameter 'rate_hz': {self.rate_hz} is outside 10..1000 Hz")
+        self.dt = 1.0 / self.rate_hz
+        self.mode = str(declare(self, "mode", "lockstep"))
+        name = str(declare(self, "cycle", "bogota_urban"))
+        duration = float(declare(self, "duration_s", 0.0))
+        self.lookahead = max(0, int(declare(self, "lookahead", 1)))
+        subs = expected_counts(self, "expected_subscribers", {"reference": 0})
+        self.cycle = truncate_cycle(load_cycle(name, dt=self.dt), duration)
+        self.n = len(self.cycle)
+        qos = graph_qos()
+        self.pub = self.gate.add_publisher(self.create_publisher(CycleReference, TOPIC_REFERENCE, qos),
+                                           subs["reference"])
+        # raw: only the step index is needed, read from the CDR bytes without deserialising
+        self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos, raw=True)
+        self.next_step = 0
+        self._msg = CycleReference()
+        self.get_logger().info(f"cycle {self.cycle.name!r}: {self.n} steps of {self.dt:g} s")
+
+    def _on_state(self, data: bytes):
+        k = cdr_step(data)
+        last = min(self.n - 1, k + self.lookahead)
+        while self.next_step <= last:
+            j = self.next_step
+            stamp = stamp_of(j, self.dt) if self.mode == "lockstep" else self.get_clock().now().to_msg()
+            self.gate.publish(self.pub, sample_to_msg(self.cycle.reference(j), self._msg, stamp))
+            self.next_step += 1
+
+    def stats(self) -> dict:
+        out = super().stats()
+        out.update({"cycle": self.cycle.name, "steps": self.n, "published_up_to": self.next_step - 1})
+        return out
+
+
+def main(args=None) -> int:
+    return run_node(CycleNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,69 @@
+"""driver_node: the (fuzzy) driver on the graph.
+
+Thin shell over ``hhbus_driver.driver.make_driver``: when CycleReference k and PlantState k have
+both arrived (matched by ``step``, in either order) it publishes
+``DriverCommand k = driver.command(reference_k, state_k)``, stamped with the state's stamp.
+"""
+from __future__ import annotations
+
+from hhbus_msgs.msg import CycleReference, DriverCommand, PlantState
+
+from hhbus_plant.node_common import (
+    TOPIC_DRIVER, TOPIC_REFERENCE, TOPIC_STATE, GraphNode, declare, expected_counts, graph_qos,
+    msg_to_sample, run_node, sample_to_msg,
+)
+from hhbus_plant.signals import CycleReferenceSample, PlantStateSample
+
+
+class DriverNode(GraphNode):
+    def __init__(self):
+        super().__init__("driver_node")
+        from hhbus_driver.driver import make_driver
+        from hhbus_plant.params import load_parameters
+
+        self.rate_hz = float(declare(self, "rate_hz", 100.0))
+        if not 10.0 <= self.rate_hz <= 1000.0:
+            raise ValueError(f"parameter 'rate_hz': {self.rate_hz} is outside 10..1000 Hz")
+        maps_dir = str(declare(self, "maps_dir", ""))
+        subs = expected_counts(self, "expected_subscribers", {"driver": 0})
+        self.driver = make_driver(load_parameters(maps_dir or None), 1.0 / self.rate_hz)
+        qos = graph_qos()
+        self.pub = self.gate.add_publisher(self.create_publisher(DriverCommand, TOPIC_DRIVER, qos),
+                                           subs["driver"])
+        self.create_subscription(CycleReference, TOPIC_REFERENCE, self._on_reference, qos)
+        self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos)
+        self.refs: dict[int, CycleReference] = {}
+        self.states: dict[int, PlantState] = {}
+        self.last_answered = -1
+        self._msg = DriverCommand()
+
+    def _on_reference(self, msg: CycleReference):
+        if msg.step > self.last_answered:
+            self.refs[msg.step] = msg
+            self._answer(msg.step)
+
+    def _on_state(self, msg: PlantState):
+        if msg.step > self.last_answered:
+            self.states[msg.step] = msg
+            self._answer(msg.step)
+
+    def _answer(self, k: int):
+        if k not in self.refs or k not in self.states:
+            return
+        ref = self.refs.pop(k)
+        state = self.states.pop(k)
+        cmd = self.driver.command(msg_to_sample(ref, CycleReferenceSample),
+                                  msg_to_sample(state, PlantStateSample))
+        self.gate.publish(self.pub, sample_to_msg(cmd, self._msg, state.header.stamp))
+        self.last_answered = k
+        for buf in (self.refs, self.states):
+            for old in [s for s in buf if s <= k]:
+                del buf[old]
+
+
+def main(args=None) -> int:
+    return run_node(DriverNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

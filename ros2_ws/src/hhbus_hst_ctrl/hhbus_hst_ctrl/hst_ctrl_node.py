@@ -1,0 +1,54 @@
+"""hst_ctrl_node: the displacement controller (strategy fixed | ideal | fuzzy | pi) on the graph.
+
+Thin shell over ``hhbus_hst_ctrl.strategies.make_strategy``: on PlantState k it publishes
+``HstCommand k = strategy.command(state_k)``, stamped with the state's stamp.
+"""
+from __future__ import annotations
+
+from hhbus_msgs.msg import HstCommand, PlantState
+
+from hhbus_plant.node_common import (
+    TOPIC_HST, TOPIC_STATE, GraphNode, declare, expected_counts, graph_qos, msg_to_sample,
+    run_node, sample_to_msg,
+)
+from hhbus_plant.signals import PlantStateSample
+
+STRATEGIES = ("fixed", "ideal", "fuzzy", "pi")
+
+
+class HstCtrlNode(GraphNode):
+    def __init__(self):
+        super().__init__("hst_ctrl_node")
+        from hhbus_hst_ctrl.strategies import make_strategy
+        from hhbus_plant.params import load_parameters
+
+        self.rate_hz = float(declare(self, "rate_hz", 100.0))
+        if not 10.0 <= self.rate_hz <= 1000.0:
+            raise ValueError(f"parameter 'rate_hz': {self.rate_hz} is outside 10..1000 Hz")
+        self.strategy_name = str(declare(self, "strategy", "fuzzy"))
+        if self.strategy_name not in STRATEGIES:
+            raise ValueError(f"parameter 'strategy': {self.strategy_name!r} is not one of {', '.join(STRATEGIES)}")
+        maps_dir = str(declare(self, "maps_dir", ""))
+        subs = expected_counts(self, "expected_subscribers", {"hst": 0})
+        self.strategy = make_strategy(self.strategy_name, load_parameters(maps_dir or None),
+                                      1.0 / self.rate_hz)
+        qos = graph_qos()
+        self.pub = self.gate.add_publisher(self.create_publisher(HstCommand, TOPIC_HST, qos), subs["hst"])
+        self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos)
+        self.last_answered = -1
+        self._msg = HstCommand()
+
+    def _on_state(self, msg: PlantState):
+        if msg.step <= self.last_answered:
+            return  # a duplicate (e.g. a replayed bag looping): answer each step once
+        cmd = self.strategy.command(msg_to_sample(msg, PlantStateSample))
+        self.gate.publish(self.pub, sample_to_msg(cmd, self._msg, msg.header.stamp))
+        self.last_answered = int(msg.step)
+
+
+def main(args=None) -> int:
+    return run_node(HstCtrlNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
