@@ -468,3 +468,22 @@ def test_core_module_does_not_import_rclpy():
             "assert 'rclpy' not in sys.modules and 'matplotlib' not in sys.modules") % (
         [str(ROOT / "ros2_ws" / "src" / p) for p in ("hhbus_driver", "hhbus_plant")],)
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60, env={**os.environ, "PYTHONPATH": ""})
+
+
+def test_docs_statistics_table_is_current():
+    table = cycles.statistics_table(load_cycle(n) for n in list_cycles())
+    docs = (ROOT / "docs" / "cycles.md").read_text()
+    for row in table.splitlines():
+        assert row in docs, f"docs/cycles.md is stale; regenerate the table row: {row}"
+    for name in list_cycles():
+        assert (ROOT / "docs" / "figures" / f"cycle_{name}.png").is_file()
+
+
+def test_command_line(tmp_path, capsys):
+    assert cycles.main(["sort1", "--plot-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| sort1 | 133 |" in out and (tmp_path / "cycle_sort1.png").is_file()
+    bad = write(tmp_path, "time_s,speed_kmh\n0,0\n1,x\n")
+    assert cycles.main([str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "line 3" in err and err.count("\n") == 1

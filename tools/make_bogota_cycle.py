@@ -54,7 +54,7 @@ class Leg:
     note: str = ""
 
 
-# The route: 11 legs, 4.7 km. One red light (leg 6, dwell 8 s is a traffic signal).
+# The route: 11 legs, 4.41 km. One red light (leg 6: its 30 s "dwell" is a traffic signal).
 ROUTE = (
     Leg(380, ((32, None),), 18, note="residential street"),
     Leg(450, ((40, 200), (12, 120), (35, None)), 22, note="crawl behind traffic"),
@@ -70,11 +70,12 @@ ROUTE = (
 )
 
 # Road grade along the route: (start m, end m, grade %), 25 m linear transitions.
+# Legs start at 0, 380, 830, 1150, 1650, 2130, 2390, 2740, 3160, 3680, 4080 m (end 4410 m).
 GRADES = (
-    (1250.0, 1600.0, 3.0),
-    (2320.0, 2650.0, -2.5),
-    (3250.0, 3550.0, 2.0),
-    (3800.0, 4050.0, -3.5),
+    (1250.0, 1600.0, 3.0),  # leg 4
+    (2780.0, 3120.0, -2.5),  # leg 8
+    (3720.0, 4000.0, 2.0),  # leg 10
+    (4120.0, 4380.0, -3.5),  # leg 11
 )
 TRANSITION_M = 25.0
 
