@@ -1,0 +1,233 @@
+"""Physics core: road load, unit losses, e-motor, coupled HST evaluation, backward solver, plant."""
+import math
+import shutil
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from hhbus_plant import emotor as em
+from hhbus_plant import hydraulic_units as hu
+from hhbus_plant.errors import ParameterError
+from hhbus_plant.hst import evaluate_hst, max_tractive_torque
+from hhbus_plant.params import BAR, RPM, default_parameter_directory, load_parameters
+from hhbus_plant.plant import Plant
+from hhbus_plant.signals import DriverCommandSample, HstCommandSample
+from hhbus_plant.solver import solve_backward
+from hhbus_plant.vehicle import road_load, tractive_force, tractive_torque
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_parameters()
+
+
+def _cycle(speed, dt=0.1, grade=0.0):
+    speed = np.asarray(speed, dtype=float)
+    return SimpleNamespace(time=np.arange(speed.size) * dt, speed=speed,
+                           acceleration=np.gradient(speed, dt), grade=grade, dt=dt)
+
+
+def test_constant_speed_on_the_flat_needs_rolling_plus_aero_exactly(params):
+    v = params.vehicle
+    speed = 12.0
+    expected = v.rolling_resistance_coefficient * v.mass * v.gravity + 0.5 * v.air_density * v.drag_coefficient * v.frontal_area * speed**2
+    assert float(tractive_force(v, speed, 0.0)) == pytest.approx(expected, rel=1e-12)
+    assert float(tractive_torque(v, speed, 0.0)) == pytest.approx(expected * v.wheel_radius, rel=1e-12)
+
+
+def test_grade_adds_weight_component(params):
+    v = params.vehicle
+    alpha = math.atan(0.04)
+    load = road_load(v, 10.0, alpha)
+    assert float(load.grade) == pytest.approx(v.mass * v.gravity * math.sin(alpha))
+    assert float(load.rolling) == pytest.approx(v.rolling_resistance_coefficient * v.mass * v.gravity * math.cos(alpha))
+
+
+def test_wheel_energy_is_the_integral_of_force_times_speed(params):
+    t = np.arange(0, 60, 0.05)
+    speed = 8.0 * (1 - np.cos(2 * np.pi * t / 60))
+    sol = solve_backward(_cycle(speed, 0.05), params)
+    assert sol.energy_wheel_positive == pytest.approx(np.sum(np.maximum(sol.tractive_force * speed, 0)) * 0.05)
+    # and the net wheel energy equals the road-load work plus the kinetic energy change (zero here)
+    net = sol.energy_wheel_positive + sol.energy_wheel_negative
+    road_work = np.sum(sol.road_load.total * speed) * 0.05
+    assert net == pytest.approx(road_work, rel=1e-2)
+
+
+def test_eq_5_12_round_trips(params):
+    """Pump speed from motor speed (eq. 5.12) and back through the flows (eq. 5.6, 5.7)."""
+    pressure, x_m, x_p, w_m = 200 * BAR, 0.6, 0.8, 150.0
+    point = evaluate_hst(params, 2000.0, w_m / params.vehicle.differential_ratio * params.vehicle.wheel_radius, x_m, x_p)
+    pressure = float(point.pressure)
+    eta_vm = hu.motor_efficiency(params.motor, pressure, x_m, w_m).volumetric
+    w_p = float(point.pump_speed)
+    eta_vp = hu.pump_efficiency(params.pump, pressure, x_p, w_p).volumetric
+    eq512 = w_m * (x_m * params.motor.displacement) / (x_p * params.pump.displacement) / (eta_vm * eta_vp)
+    assert w_p == pytest.approx(float(eq512), rel=1e-9)
+    assert float(hu.pump_flow(params.pump, pressure, x_p, w_p)) == pytest.approx(float(hu.motor_flow(params.motor, pressure, x_m, w_m)), rel=1e-12)
+
+
+def test_pressure_solution_solves_eq_5_5(params):
+    rng = np.random.default_rng(0)
+    torque = rng.uniform(0, 800, 500)
+    x = rng.uniform(params.motor.min_displacement_fraction, 1, 500)
+    w = rng.uniform(0, params.motor.max_speed, 500)
+    pressure = hu.solve_motor_pressure(params.motor, torque, x, w)
+    eta_m = hu.motor_efficiency(params.motor, pressure, x, w).mechanical
+    np.testing.assert_allclose(pressure * x * params.motor.displacement * eta_m, torque, rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("unit_name,fn", [("pump", hu.pump_efficiency), ("motor", hu.motor_efficiency)])
+def test_unit_efficiency_in_unit_interval_and_falls_with_displacement_at_fixed_torque(params, unit_name, fn):
+    unit = getattr(params, unit_name)
+    x = np.linspace(unit.min_displacement_fraction + 0.05, 1.0, 40)
+    for torque in (100.0, 400.0):
+        for speed in (50.0, 150.0):
+            pressure = torque / (x * unit.displacement)  # same ideal torque at every displacement
+            ok = pressure <= params.max_pressure
+            eff = fn(unit, pressure[ok], x[ok], speed)
+            assert np.all((eff.total > 0) & (eff.total <= 1))
+            assert np.all(np.diff(eff.total) > 0), "efficiency must fall as displacement falls"
+
+
+def test_unit_peak_efficiency_is_calibrated(params):
+    for unit, fn in ((params.pump, hu.pump_efficiency), (params.motor, hu.motor_efficiency)):
+        p = np.linspace(20, 350, 120)[:, None, None] * BAR
+        x = np.linspace(0.1, 1, 46)[None, :, None]
+        w = np.linspace(200, unit.max_speed / RPM, 60)[None, None, :] * RPM
+        peak = float(np.max(fn(unit, p, x, w).total))
+        assert 0.88 <= peak <= 0.92, (unit.name, peak)
+
+
+def test_emotor_envelope_and_peak_efficiency(params):
+    e = params.emotor
+    assert float(em.max_torque(e, 100.0)) == pytest.approx(422.0)
+    assert float(em.max_torque(e, 600.0)) == pytest.approx(151e3 / 600.0)
+    assert float(em.max_torque(e, e.max_speed * 1.01)) == 0.0
+    w = np.linspace(10, e.max_speed, 300)[None, :]
+    t = np.minimum(np.linspace(1, 422, 200)[:, None], em.max_torque(e, w))
+    eta = em.efficiency(e, t, w)
+    assert 0.95 <= float(eta.max()) <= 0.965
+    gen = em.efficiency(e, -t, w)
+    assert np.all((gen >= 0) & (gen <= 1))
+    # generating: battery receives less than the shaft gives
+    assert np.all(em.electric_power(e, -t, w) > -t * w)
+
+
+def test_backward_solver_matches_direct_per_sample_evaluation(params):
+    t = np.arange(0, 40, 0.1)
+    speed = np.clip(np.minimum(t, 40 - t) * 1.0, 0, 14)
+    cycle = _cycle(speed, 0.1)
+    sol = solve_backward(cycle, params, 0.7, 1.0, include_inertia=False)
+    for k in (5, 50, 100, 150, 300):
+        direct = evaluate_hst(params, float(sol.tractive_torque[k]), float(speed[k]), 0.7, 1.0)
+        assert float(sol.hst.electric_power[k]) == pytest.approx(float(direct.electric_power), rel=1e-12)
+        assert float(sol.hst.pressure[k]) == pytest.approx(float(direct.pressure), rel=1e-12)
+
+
+def test_backward_solver_reports_limit_violations(params):
+    speed = np.full(50, 0.97 * params.top_speed)  # Dm = Dp = 1 overspeeds the pump near top speed
+    sol = solve_backward(_cycle(speed), params, 1.0, 1.0)
+    assert sol.limit_counts()["limit_pump_speed"] == 50
+    steep = solve_backward(_cycle(np.linspace(0, 5, 50), 0.1), params, 0.15, 1.0)
+    assert steep.limit_counts()["limit_pressure_relief"] > 0
+
+
+def test_energy_closes_through_the_chain(params):
+    point = evaluate_hst(params, 2500.0, 8.0, 0.8, 1.0)
+    wheel = float(point.wheel_power)
+    assert 0 < wheel < float(point.emotor_mechanical_power) < float(point.electric_power)
+    assert float(point.total_efficiency) == pytest.approx(wheel / float(point.electric_power))
+
+
+def _write_params(tmp_path, file, old, new):
+    src = default_parameter_directory()
+    for name in ("vehicle.yaml", "hydrostatic_transmission.yaml", "emotor.yaml"):
+        shutil.copy(src / name, tmp_path / name)
+    path = tmp_path / file
+    text = path.read_text()
+    assert old in text
+    path.write_text(text.replace(old, new, 1))
+    return tmp_path
+
+
+@pytest.mark.parametrize("file,old,new,expect", [
+    ("vehicle.yaml", "mass: 5600.0", "mass: -5600.0", "'vehicle.mass' = -5600 is outside"),
+    ("vehicle.yaml", "mass: 5600.0", "mass: heavy", "'vehicle.mass' must be a number"),
+    ("vehicle.yaml", "  mass: 5600.0", "  mas: 5600.0", "unknown key 'vehicle.mas'"),
+    ("emotor.yaml", "  max_torque: 422.0", "", "'emotor.max_torque' is missing"),
+    ("hydrostatic_transmission.yaml", "gear_ratio: 4.0", "gear_ratio: 6.5", "'transmission.gear_ratio' = 6.5 violates the e-motor speed limit"),
+    ("hydrostatic_transmission.yaml", "oil:", "oyl:", "missing section 'oil'"),
+])
+def test_bad_parameter_files_are_rejected_with_the_key_named(tmp_path, file, old, new, expect):
+    directory = _write_params(tmp_path, file, old, new)
+    with pytest.raises(ParameterError) as info:
+        load_parameters(directory)
+    assert expect in str(info.value)
+    assert file in str(info.value)
+
+
+def test_parameter_hash_changes_with_content(tmp_path, params):
+    directory = _write_params(tmp_path, "vehicle.yaml", "drag_coefficient: 0.70", "drag_coefficient: 0.71")
+    assert load_parameters(directory).source_hash != params.source_hash
+
+
+def _drive(plant, n, accelerator, brake=0.0, x_m=1.0, x_p=1.0, grade=0.0):
+    state = plant.state
+    for k in range(n):
+        state = plant.step(DriverCommandSample(k, accelerator, brake, accelerator - brake),
+                           HstCommandSample(k, x_m, x_p, math.nan), grade)
+    return state
+
+
+def test_plant_enforces_and_flags_limits(params):
+    plant = Plant(params, 0.01)
+    seen = set()
+    state = plant.state
+    for k in range(9000):
+        state = plant.step(DriverCommandSample(k, 1.0, 0.0, 1.0), HstCommandSample(k, 1.0, 1.0, math.nan), 0.0)
+        assert state.pressure <= params.max_pressure * (1 + 1e-9)
+        assert state.pump_speed <= params.pump.max_speed * (1 + 1e-6)
+        assert state.emotor_torque <= params.emotor.max_torque * (1 + 1e-6)
+        assert state.emotor_mechanical_power <= params.emotor.max_power * (1 + 1e-6)
+        seen |= {n for n in ("limit_pressure_relief", "limit_pump_speed", "limit_emotor_power") if getattr(state, n)}
+    assert seen == {"limit_pressure_relief", "limit_pump_speed", "limit_emotor_power"}
+    assert state.vehicle_speed <= params.top_speed * 1.001
+    assert state.limit_violations > 0
+
+
+def test_plant_rejects_nan_and_clamps_out_of_range(params):
+    plant = Plant(params, 0.01)
+    s = plant.step(DriverCommandSample(0, math.nan, 0.0, 0.0), HstCommandSample(0, math.inf, 2.0, 0.0), 0.0)
+    assert s.rejected_commands == 1
+    assert all(math.isfinite(getattr(s, f)) for f in ("vehicle_speed", "pressure", "emotor_torque", "energy_electric"))
+    assert s.pump_displacement_fraction <= 1.0
+
+
+def test_plant_brakes_to_rest_and_holds(params):
+    plant = Plant(params, 0.01, initial_speed=10.0)
+    s = _drive(plant, 800, 0.0, brake=0.3)
+    assert s.vehicle_speed == 0.0
+    assert s.energy_friction_brake > 0.9 * 0.5 * params.vehicle.mass * 100 * 0.5
+    s = _drive(plant, 100, 0.0, brake=0.3, grade=0.05)  # hill hold
+    assert s.vehicle_speed == 0.0
+
+
+@settings(max_examples=60, deadline=None)
+@given(acc=st.floats(0, 1), brk=st.floats(0, 1), xm=st.floats(-1, 2), xp=st.floats(-1, 2),
+       v0=st.floats(0, 20), grade=st.floats(-0.1, 0.1))
+def test_plant_step_never_produces_nan_from_finite_input(params, acc, brk, xm, xp, v0, grade):
+    plant = Plant(params, 0.01, initial_speed=v0)
+    s = _drive(plant, 5, acc, brk, xm, xp, grade)
+    for name in ("vehicle_speed", "vehicle_acceleration", "pressure", "pump_speed", "emotor_speed",
+                 "emotor_torque", "emotor_electric_power", "energy_electric", "tractive_torque"):
+        assert math.isfinite(getattr(s, name)), name
+
+
+def test_max_tractive_torque_is_capacity_then_power_limited(params):
+    low, high = max_tractive_torque(params, np.array([0.5, 18.0]))
+    assert low > high
+    w_w = 18.0 / params.vehicle.wheel_radius
+    assert float(high) == pytest.approx(params.emotor.max_power / w_w)
