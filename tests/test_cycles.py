@@ -487,3 +487,14 @@ def test_command_line(tmp_path, capsys):
     assert cycles.main([str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: ") and "line 3" in err and err.count("\n") == 1
+
+
+def test_dataclasses_replace_gives_fresh_statistics():
+    import dataclasses
+
+    cycle = load_cycle("sort1")
+    assert cycle.describe()["duration_s"] == 133.0
+    head = dataclasses.replace(cycle, time=cycle.time[:11], speed=cycle.speed[:11],
+                               acceleration=cycle.acceleration[:11], grade=cycle.grade[:11])
+    assert head.describe()["duration_s"] == 10.0 and len(head) == 11
+    assert cycle.describe()["duration_s"] == 133.0

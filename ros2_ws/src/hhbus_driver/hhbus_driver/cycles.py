@@ -639,7 +639,8 @@ def load_cycle(name_or_path: str | os.PathLike = DEFAULT_CYCLE, dt: float | None
                max_speed: float = DEFAULT_MAX_SPEED) -> DrivingCycle:
     """A built-in cycle by name (`list_cycles()`) or a user CSV by path, optionally resampled to dt (s).
 
-    max_speed (m/s, default 80 km/h) is the top speed any sample may reach.
+    max_speed (m/s, default 80 km/h) is the top speed any sample may reach. A string equal to
+    a built-in name always means the built-in; write ``./sort1`` for a file of that name.
     """
     max_speed = _check_max_speed(max_speed)
     if dt is not None:
