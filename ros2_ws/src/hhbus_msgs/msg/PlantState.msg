@@ -9,6 +9,7 @@ float64 distance                         # m, travelled since start
 float64 road_grade                       # rad
 float64 tractive_force                   # N, at the tyre contact patch
 float64 tractive_torque                  # N*m, at the wheels (from the HST)
+float64 tractive_torque_demand           # N*m, accelerator pedal x max tractive torque at this speed (section 7.3)
 float64 friction_brake_force             # N, from the friction brakes (>= 0)
 float64 road_load_force                  # N, rolling + aero + grade
 # hydraulic motor (eq. 5.3, 5.5, 5.7)

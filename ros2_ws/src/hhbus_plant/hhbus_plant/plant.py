@@ -230,10 +230,10 @@ class Plant:
         if any(flags.values()):
             self._violations += 1
         self._state = self._make_state(point, torque, brake_force, flags, road_grade=grade,
-                                       resisting=resisting)
+                                       resisting=resisting, demand=demand)
         return self._state
 
-    def _make_state(self, point, torque, brake_force, flags, road_grade, resisting=0.0) -> PlantStateSample:
+    def _make_state(self, point, torque, brake_force, flags, road_grade, resisting=0.0, demand=0.0) -> PlantStateSample:
         vehicle = self.params.vehicle
         f = {name: float(getattr(point, name)) for name in (
             "pressure", "motor_speed", "motor_flow", "motor_volumetric_efficiency",
@@ -246,7 +246,7 @@ class Plant:
             step=self._step, time=self._step * self.dt,
             vehicle_speed=self._speed, vehicle_acceleration=self._acceleration,
             distance=self._distance, road_grade=float(road_grade),
-            tractive_force=tractive_force, tractive_torque=float(torque),
+            tractive_force=tractive_force, tractive_torque=float(torque), tractive_torque_demand=float(demand),
             friction_brake_force=float(brake_force), road_load_force=float(resisting),
             motor_speed=f["motor_speed"], motor_torque=float(point.motor_shaft_torque),
             motor_displacement_fraction=self._x_m, motor_flow=f["motor_flow"],

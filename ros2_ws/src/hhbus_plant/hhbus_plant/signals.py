@@ -50,6 +50,7 @@ class PlantStateSample:
     road_grade: float
     tractive_force: float
     tractive_torque: float
+    tractive_torque_demand: float
     friction_brake_force: float
     road_load_force: float
     motor_speed: float
