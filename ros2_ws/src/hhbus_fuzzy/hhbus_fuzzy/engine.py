@@ -1,0 +1,739 @@
+"""Compiled Mamdani fuzzy inference on scikit-fuzzy membership primitives.
+
+Semantics (see docs/fuzzy.md):
+- Inputs outside their range are clipped to it (as skfuzzy's ``clip_to_bounds``).
+- Input fuzzification evaluates each membership function exactly at the crisp point
+  (a vectorised copy of the skfuzzy formula, checked against it in the tests).
+- Rule antecedents use MATLAB indices: 0 = don't care, negative = NOT (1 - mu).
+  Firing = AndMethod / OrMethod over the used terms, times the rule weight.
+  Consequent 0 = rule does not act on that output, negative = NOT output term.
+- Output membership functions are sampled once, with skfuzzy, on ``resolution``
+  evenly spaced points (default 201) of each output range.
+- Aggregation follows skfuzzy's ControlSystem exactly for min/max: the points where
+  each term's sampled MF crosses its clipping level are inserted into the universe
+  and the aggregated MF is treated as piecewise linear between points. centroid and
+  bisector integrate that piecewise-linear function exactly; mom/som/lom use the
+  points where it is maximal.
+- Where no rule fires (aggregated MF identically zero) an output returns its
+  ``default`` or, when that is None, the midpoint of its range.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import skfuzzy
+
+from hhbus_plant.errors import FisError
+
+DEFAULT_RESOLUTION = 201
+"""Points on which each output universe is sampled (MATLAB uses 101)."""
+
+MF_PARAM_COUNTS = {
+    "trimf": 3, "trapmf": 4, "gaussmf": 2, "gauss2mf": 4, "gbellmf": 3,
+    "sigmf": 2, "dsigmf": 4, "psigmf": 4, "pimf": 4, "smf": 2, "zmf": 2,
+}
+AND_METHODS = ("min", "prod")
+OR_METHODS = ("max", "probor")
+IMP_METHODS = ("min", "prod")
+AGG_METHODS = ("max", "sum", "probor")
+DEFUZZ_METHODS = ("centroid", "bisector", "mom", "som", "lom")
+_BATCH_BYTES = 32 * 2**20  # working-set bound per chunk of evaluate_batch
+
+
+@dataclass(frozen=True)
+class Term:
+    """A named membership function; ``params`` in MATLAB order for ``kind``."""
+
+    name: str
+    kind: str
+    params: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Variable:
+    """An input or output: name, range [lo, hi], terms; ``default`` for outputs only."""
+
+    name: str
+    lo: float
+    hi: float
+    terms: tuple[Term, ...]
+    default: float | None = None
+
+    @property
+    def term_names(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.terms)
+
+
+@dataclass(frozen=True)
+class Rule:
+    """MATLAB rule: term index per input and per output (1-based, 0 none, <0 NOT)."""
+
+    antecedent: tuple[int, ...]
+    consequent: tuple[int, ...]
+    weight: float = 1.0
+    connection: str = "and"
+
+
+def check_term(term: Term, where: str) -> None:
+    """Raise FisError (prefixed by ``where``) if the kind or parameters are invalid."""
+    kind, p = term.kind, term.params
+    if kind not in MF_PARAM_COUNTS:
+        raise FisError(f"{where}: unknown membership function type '{kind}' "
+                       f"(known: {', '.join(MF_PARAM_COUNTS)})")
+    if len(p) != MF_PARAM_COUNTS[kind]:
+        raise FisError(f"{where}: {kind} '{term.name}' needs {MF_PARAM_COUNTS[kind]} "
+                       f"parameters, got {len(p)}")
+    if not all(np.isfinite(v) for v in p):
+        raise FisError(f"{where}: {kind} '{term.name}' has a non-finite parameter")
+    bad = None
+    if kind in ("trimf", "trapmf") and any(p[i] > p[i + 1] for i in range(len(p) - 1)):
+        bad = "parameters must be non-decreasing"
+    elif kind == "gaussmf" and p[0] <= 0:
+        bad = "sigma must be > 0"
+    elif kind == "gauss2mf" and (p[0] <= 0 or p[2] <= 0 or p[1] > p[3]):
+        bad = "sigmas must be > 0 and c1 <= c2"
+    elif kind == "gbellmf" and p[0] == 0:
+        bad = "width a must be non-zero"
+    elif kind == "pimf" and not (p[0] < p[1] <= p[2] < p[3]):
+        bad = "needs a < b <= c < d"
+    elif kind in ("smf", "zmf") and not p[0] < p[1]:
+        bad = "needs a < b"
+    if bad:
+        raise FisError(f"{where}: {kind} '{term.name}' {list(p)}: {bad}")
+
+
+def sample_mf(term: Term, x: np.ndarray) -> np.ndarray:
+    """Membership of ``term`` on the array ``x`` via the skfuzzy primitive."""
+    x = np.asarray(x, dtype=float)
+    p, m = term.params, skfuzzy.membership
+    k = term.kind
+    if k == "trimf":
+        return m.trimf(x, list(p))
+    if k == "trapmf":
+        return m.trapmf(x, list(p))
+    if k == "gaussmf":
+        return m.gaussmf(x, p[1], p[0])
+    if k == "gauss2mf":
+        return m.gauss2mf(x, p[1], p[0], p[3], p[2])
+    if k == "gbellmf":
+        return m.gbellmf(x, p[0], p[1], p[2])
+    if k == "sigmf":
+        return m.sigmf(x, p[1], p[0])
+    if k == "dsigmf":
+        return m.dsigmf(x, p[1], p[0], p[3], p[2])
+    if k == "psigmf":
+        return m.psigmf(x, p[1], p[0], p[3], p[2])
+    if k == "pimf":
+        return m.pimf(x, *p)
+    if k == "smf":
+        return m.smf(x, *p)
+    if k == "zmf":
+        return m.zmf(x, *p)
+    raise FisError(f"membership function '{term.name}': unknown type '{k}'")
+
+
+# --- vectorised crisp-point membership (same formulas as skfuzzy) --------------
+
+class _TrapGroup:
+    """trimf/trapmf terms as trapezoids (a, b, c, d); exact copy of skfuzzy's arithmetic."""
+
+    def __init__(self, cols, params):
+        P = np.array([(p[0], p[1], p[1], p[2]) if len(p) == 3 else p for p in params], float)
+        self.cols = np.asarray(cols, np.intp)
+        self.a, self.b, self.c, self.d = P.T.copy()
+        self.vl = self.b == self.a
+        self.vr = self.d == self.c
+        self.den_l = np.where(self.vl, 1.0, self.b - self.a)
+        self.den_r = np.where(self.vr, 1.0, self.d - self.c)
+        self.any_vl, self.any_vr = bool(self.vl.any()), bool(self.vr.any())
+
+    def __call__(self, xv):
+        rise = (xv - self.a) / self.den_l
+        fall = (self.d - xv) / self.den_r
+        if self.any_vl:
+            rise = np.where(self.vl, (xv >= self.a) * 2.0 - 1.0, rise)
+        if self.any_vr:
+            fall = np.where(self.vr, (xv <= self.d) * 2.0 - 1.0, fall)
+        return np.maximum(np.minimum(np.minimum(rise, fall), 1.0), 0.0)
+
+
+def _gauss(x, mean, sigma):
+    return np.exp(-((x - mean) ** 2.) / (2 * sigma ** 2.))
+
+
+def _sig(x, center, slope):
+    return 1. / (1. + np.exp(- slope * (x - center)))
+
+
+def _smf(x, a, b):
+    y = np.where(x <= a, 0.0, 1.0)
+    y = np.where((a <= x) & (x <= (a + b) / 2.), 2. * ((x - a) / (b - a)) ** 2., y)
+    return np.where(((a + b) / 2. <= x) & (x <= b), 1 - 2. * ((x - b) / (b - a)) ** 2., y)
+
+
+def _zmf(x, a, b):
+    y = np.ones(np.broadcast(x, a).shape)
+    y = np.where((a <= x) & (x < (a + b) / 2.), 1 - 2. * ((x - a) / (b - a)) ** 2., y)
+    y = np.where(((a + b) / 2. <= x) & (x <= b), 2. * ((x - b) / (b - a)) ** 2., y)
+    return np.where(x >= b, 0.0, y)
+
+
+def _pimf(x, a, b, c, d):
+    y = np.where(x <= a, 0.0, 1.0)
+    y = np.where((a <= x) & (x <= (a + b) / 2.), 2. * ((x - a) / (b - a)) ** 2., y)
+    y = np.where(((a + b) / 2. < x) & (x <= b), 1 - 2. * ((x - b) / (b - a)) ** 2., y)
+    y = np.where((c <= x) & (x < (c + d) / 2.), 1 - 2. * ((x - c) / (d - c)) ** 2., y)
+    y = np.where(((c + d) / 2. <= x) & (x <= d), 2. * ((x - d) / (d - c)) ** 2., y)
+    return np.where(x >= d, 0.0, y)
+
+
+def _formula(kind, P):
+    """Vectorised membership of one kind; P is (n_terms, n_params) in MATLAB order."""
+    q = [P[:, i].copy() for i in range(P.shape[1])]
+    if kind == "gaussmf":
+        return lambda x: _gauss(x, q[1], q[0])
+    if kind == "gauss2mf":
+        return lambda x: np.where(x <= q[1], _gauss(x, q[1], q[0]),
+                                  np.where(x > q[3], _gauss(x, q[3], q[2]), 1.0))
+    if kind == "gbellmf":
+        return lambda x: 1. / (1. + np.abs((x - q[2]) / q[0]) ** (2 * q[1]))
+    if kind == "sigmf":
+        return lambda x: _sig(x, q[1], q[0])
+    if kind == "dsigmf":
+        return lambda x: _sig(x, q[1], q[0]) - _sig(x, q[3], q[2])
+    if kind == "psigmf":
+        return lambda x: _sig(x, q[1], q[0]) * _sig(x, q[3], q[2])
+    if kind == "pimf":
+        return lambda x: _pimf(x, *q)
+    if kind == "smf":
+        return lambda x: _smf(x, *q)
+    if kind == "zmf":
+        return lambda x: _zmf(x, *q)
+    raise AssertionError(kind)
+
+
+class _FormulaGroup:
+    def __init__(self, kind, cols, params):
+        self.cols = np.asarray(cols, np.intp)
+        self.f = _formula(kind, np.array(params, float))
+
+    def __call__(self, xv):
+        return self.f(xv)
+
+
+# --- defuzzification on piecewise-linear rows ---------------------------------
+
+def _defuzz_flat(X, F, starts, method):
+    """Defuzzify rows stored back to back in sorted (X, F); ``starts`` has n_rows + 1 entries."""
+    rs = starts[:-1]
+    n = len(rs)
+    rows = np.repeat(np.arange(n), np.diff(starts))
+    if method in ("mom", "som", "lom"):
+        fmax = np.maximum.reduceat(F, rs)
+        ismax = F == fmax[rows]
+        if method == "som":
+            return np.minimum.reduceat(np.where(ismax, X, np.inf), rs)
+        if method == "lom":
+            return np.maximum.reduceat(np.where(ismax, X, -np.inf), rs)
+        dup = np.zeros(len(X), bool)
+        dup[1:] = (X[1:] == X[:-1]) & (rows[1:] == rows[:-1])
+        keep = ismax & ~dup
+        return (np.add.reduceat(np.where(keep, X, 0.0), rs)
+                / np.add.reduceat(keep.astype(float), rs))
+    x1, x2, y1, y2 = X[:-1], X[1:], F[:-1], F[1:]
+    valid = rows[1:] == rows[:-1]
+    dx = np.where(valid, x2 - x1, 0.0)
+    area = 0.5 * dx * (y1 + y2)
+    if method == "centroid":
+        moment = dx * dx * (y2 + 0.5 * y1) / 3.0 + x1 * area
+        a = np.add.reduceat(area, rs)
+        return np.add.reduceat(moment, rs) / np.fmax(a, np.finfo(float).eps)
+    # bisector: the point that halves the area of the piecewise-linear function
+    csum = np.cumsum(area)
+    before = np.where(rs > 0, csum[np.maximum(rs - 1, 0)], 0.0)
+    total = np.add.reduceat(area, rs)
+    target = before + 0.5 * total
+    j = np.minimum(np.searchsorted(csum, target, "left"), len(area) - 1)
+    sub = target - np.where(j > 0, csum[np.maximum(j - 1, 0)], 0.0)
+    x1, x2, y1, y2 = X[j], X[j + 1], F[j], F[j + 1]
+    h = x2 - x1
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m = (y2 - y1) / h
+        u = np.where(y1 == y2, sub / y1 + x1,
+                     np.where(y1 == 0.0, x1 + np.sqrt(2. * sub * h / y2),
+                              np.where(y2 == 0.0, x2 - np.sqrt(np.maximum(h * h - 2. * sub * h / y1, 0.0)),
+                                       x1 - (y1 - np.sqrt(np.maximum(y1 * y1 + 2.0 * m * sub, 0.0))) / m)))
+    return u
+
+
+@dataclass
+class _Output:
+    """Compiled data of one output."""
+
+    universe: np.ndarray
+    du: np.ndarray
+    default: float
+    rules: np.ndarray          # rule indices acting on this output
+    order: np.ndarray          # (max aggregation) rules sorted by term
+    starts: np.ndarray         # reduceat starts per present term
+    tk: np.ndarray             # term row (in the extended MF table) per level
+    A: np.ndarray              # (n_levels, M) sampled MFs per level
+    S: np.ndarray              # (n_levels, M - 1) slopes, as np.interp computes them
+    A_T: np.ndarray = field(default=None)
+    S_T: np.ndarray = field(default=None)
+
+
+class FuzzySystem:
+    """A compiled Mamdani fuzzy system (see the module docstring for semantics)."""
+
+    def __init__(self, name: str, inputs: Sequence[Variable], outputs: Sequence[Variable],
+                 rules: Sequence[Rule], and_method="min", or_method="max", imp_method="min",
+                 agg_method="max", defuzz_method="centroid", resolution=DEFAULT_RESOLUTION,
+                 version="2.0", source="<programmatic>"):
+        self.name = str(name)
+        self.inputs = tuple(inputs)
+        self.outputs = tuple(outputs)
+        self.rules = tuple(rules)
+        self.and_method, self.or_method = and_method, or_method
+        self.imp_method, self.agg_method = imp_method, agg_method
+        self.defuzz_method = defuzz_method
+        self.resolution = int(resolution)
+        self.version = str(version)
+        self.source = source
+        self._validate()
+        self._compile()
+
+    # --- construction ------------------------------------------------------
+    def _err(self, what):
+        return FisError(f"{self.source}: system '{self.name}': {what}")
+
+    def _validate(self):
+        for label, val, allowed in (("AndMethod", self.and_method, AND_METHODS),
+                                    ("OrMethod", self.or_method, OR_METHODS),
+                                    ("ImpMethod", self.imp_method, IMP_METHODS),
+                                    ("AggMethod", self.agg_method, AGG_METHODS),
+                                    ("DefuzzMethod", self.defuzz_method, DEFUZZ_METHODS)):
+            if val not in allowed:
+                raise self._err(f"unknown {label} '{val}' (supported: {', '.join(allowed)})")
+        if self.resolution < 3:
+            raise self._err(f"resolution must be >= 3, got {self.resolution}")
+        if not self.inputs or not self.outputs:
+            raise self._err("needs at least one input and one output")
+        names = [v.name for v in self.inputs + self.outputs]
+        if len(set(names)) != len(names):
+            raise self._err(f"variable names must be unique, got {names}")
+        for kind, vs in (("input", self.inputs), ("output", self.outputs)):
+            for v in vs:
+                where = f"{kind} '{v.name}'"
+                if not (np.isfinite(v.lo) and np.isfinite(v.hi) and v.lo < v.hi):
+                    raise self._err(f"{where}: range [{v.lo} {v.hi}] must be finite with lo < hi")
+                if not v.terms:
+                    raise self._err(f"{where}: has no membership functions")
+                if len(set(v.term_names)) != len(v.terms):
+                    raise self._err(f"{where}: term names must be unique, got {list(v.term_names)}")
+                for t in v.terms:
+                    check_term(t, f"{self.source}: {where}")
+                if v.default is not None and not np.isfinite(v.default):
+                    raise self._err(f"{where}: default must be finite")
+        ni, no = len(self.inputs), len(self.outputs)
+        for r_i, r in enumerate(self.rules, 1):
+            where = f"rule {r_i}"
+            if len(r.antecedent) != ni or len(r.consequent) != no:
+                raise self._err(f"{where}: needs {ni} antecedent and {no} consequent indices, "
+                                f"got {len(r.antecedent)} and {len(r.consequent)}")
+            for idx, v in zip(r.antecedent, self.inputs):
+                if abs(idx) > len(v.terms):
+                    raise self._err(f"{where}: index {idx} out of range for input '{v.name}' "
+                                    f"({len(v.terms)} terms)")
+            for idx, v in zip(r.consequent, self.outputs):
+                if abs(idx) > len(v.terms):
+                    raise self._err(f"{where}: index {idx} out of range for output '{v.name}' "
+                                    f"({len(v.terms)} terms)")
+            if all(i == 0 for i in r.antecedent):
+                raise self._err(f"{where}: has no antecedent term")
+            if all(i == 0 for i in r.consequent):
+                raise self._err(f"{where}: has no consequent term")
+            if not (np.isfinite(r.weight) and 0.0 <= r.weight <= 1.0):
+                raise self._err(f"{where}: weight {r.weight} must be in [0, 1]")
+            if r.connection not in ("and", "or"):
+                raise self._err(f"{where}: connection '{r.connection}' must be 'and' or 'or'")
+
+    def _compile(self):
+        ni = len(self.inputs)
+        self._lo = np.array([v.lo for v in self.inputs], float)
+        self._hi = np.array([v.hi for v in self.inputs], float)
+        # input terms grouped by formula; global position = order of the groups
+        groups: dict[str, list] = {}
+        for i, v in enumerate(self.inputs):
+            for j, t in enumerate(v.terms):
+                key = "trap" if t.kind in ("trimf", "trapmf") else t.kind
+                groups.setdefault(key, []).append((i, j, t.params))
+        pos = {}
+        self._groups = []
+        n = 0
+        for key, items in groups.items():
+            for (i, j, _) in items:
+                pos[(i, j)] = n
+                n += 1
+            cols = [it[0] for it in items]
+            params = [it[2] for it in items]
+            self._groups.append(_TrapGroup(cols, params) if key == "trap"
+                                else _FormulaGroup(key, cols, params))
+        self._n_terms = n
+        self._single_group = len(self._groups) == 1
+        self._has_not = any(i < 0 for r in self.rules for i in r.antecedent)
+        one, zero = (2 * n, 2 * n + 1) if self._has_not else (n, n + 1)
+        R = np.empty((len(self.rules), ni), np.intp)
+        for r_i, r in enumerate(self.rules):
+            for i, idx in enumerate(r.antecedent):
+                if idx == 0:
+                    R[r_i, i] = one if r.connection == "and" else zero
+                elif idx > 0:
+                    R[r_i, i] = pos[(i, idx - 1)]
+                else:
+                    R[r_i, i] = n + pos[(i, -idx - 1)]
+        self._R = R
+        self._const = np.array([1.0, 0.0])
+        conn = np.array([r.connection == "or" for r in self.rules])
+        self._is_or = conn
+        self._all_and = not conn.any()
+        self._all_or = bool(conn.all()) and len(self.rules) > 0
+        self._w = np.array([r.weight for r in self.rules], float)
+        self._unit_w = bool(np.all(self._w == 1.0))
+        self._outs = []
+        for o, v in enumerate(self.outputs):
+            u = np.linspace(v.lo, v.hi, self.resolution)
+            A0 = np.array([sample_mf(t, u) for t in v.terms])
+            Aext = np.vstack([A0, 1.0 - A0])
+            K = len(v.terms)
+            rl = np.array([r_i for r_i, r in enumerate(self.rules) if r.consequent[o] != 0], np.intp)
+            trow = np.array([self.rules[r_i].consequent[o] - 1 if self.rules[r_i].consequent[o] > 0
+                             else K - self.rules[r_i].consequent[o] - 1 for r_i in rl], np.intp)
+            if self.agg_method == "max":
+                srt = np.argsort(trow, kind="stable")
+                order = rl[srt]
+                ts = trow[srt]
+                tk, starts = np.unique(ts, return_index=True)
+            else:
+                order, starts, tk = rl, np.zeros(0, np.intp), trow
+            A = Aext[tk] if len(tk) else np.zeros((0, len(u)))
+            S = np.diff(A, axis=1) / np.diff(u)
+            default = v.default if v.default is not None else 0.5 * (v.lo + v.hi)
+            self._outs.append(_Output(universe=u, du=np.diff(u), default=float(default),
+                                      rules=rl, order=order, starts=starts.astype(np.intp),
+                                      tk=tk, A=A, S=S, A_T=np.ascontiguousarray(A.T),
+                                      S_T=np.ascontiguousarray(S.T)))
+
+    # --- introspection -----------------------------------------------------
+    @property
+    def input_names(self) -> tuple[str, ...]:
+        return tuple(v.name for v in self.inputs)
+
+    @property
+    def output_names(self) -> tuple[str, ...]:
+        return tuple(v.name for v in self.outputs)
+
+    def output_universe(self, output: int | str = 0) -> np.ndarray:
+        """The sampled universe of an output (a copy)."""
+        return self._outs[self._index(output, self.outputs)].universe.copy()
+
+    def default_of(self, output: int | str = 0) -> float:
+        """The value an output takes where no rule fires."""
+        return self._outs[self._index(output, self.outputs)].default
+
+    def _index(self, key, variables):
+        if isinstance(key, (int, np.integer)):
+            return int(key)
+        for i, v in enumerate(variables):
+            if v.name == key:
+                return i
+        raise FisError(f"system '{self.name}': no variable named '{key}'")
+
+    def __repr__(self):
+        return (f"FuzzySystem({self.name!r}, inputs={list(self.input_names)}, "
+                f"outputs={list(self.output_names)}, rules={len(self.rules)})")
+
+    # --- evaluation ----------------------------------------------------------
+    def _fuzzify(self, X):
+        """Memberships (..., n_terms) of the clipped inputs X (..., n_inputs)."""
+        if self._single_group:
+            g = self._groups[0]
+            return g(X[..., g.cols])
+        return np.concatenate([g(X[..., g.cols]) for g in self._groups], axis=-1)
+
+    def _firing(self, mu):
+        """Rule activations (..., n_rules) from memberships (..., n_terms)."""
+        parts = [mu, 1.0 - mu] if self._has_not else [mu]
+        ext = np.concatenate(parts + [np.broadcast_to(self._const, mu.shape[:-1] + (2,))], axis=-1)
+        ante = ext[..., self._R]
+        fire_and = fire_or = None
+        if not self._all_or:
+            fire_and = ante.min(axis=-1) if self.and_method == "min" else ante.prod(axis=-1)
+        if not self._all_and:
+            if self.or_method == "max":
+                fire_or = ante.max(axis=-1)
+            else:
+                fire_or = ante[..., 0]
+                for i in range(1, ante.shape[-1]):
+                    b = ante[..., i]
+                    fire_or = fire_or + b - fire_or * b
+        if fire_or is None:
+            fire = fire_and
+        elif fire_and is None:
+            fire = fire_or
+        else:
+            fire = np.where(self._is_or, fire_or, fire_and)
+        return fire if self._unit_w else fire * self._w
+
+    def _imp(self, A, c):
+        return np.minimum(A, c) if self.imp_method == "min" else A * c
+
+    def _agg(self, G, axis):
+        if self.agg_method == "max":
+            return G.max(axis=axis)
+        if self.agg_method == "sum":
+            return G.sum(axis=axis)
+        return 1.0 - np.prod(1.0 - G, axis=axis)
+
+    def _check_row(self, x):
+        x = np.asarray(x, dtype=float)
+        if x.shape != (len(self.inputs),):
+            raise FisError(f"system '{self.name}': expected {len(self.inputs)} inputs "
+                           f"{list(self.input_names)}, got shape {x.shape}")
+        if not np.isfinite(x).all():
+            bad = [n for n, val in zip(self.input_names, x) if not np.isfinite(val)]
+            raise FisError(f"system '{self.name}': non-finite value for input(s) {bad}")
+        return x
+
+    def evaluate(self, x: Sequence[float]) -> np.ndarray:
+        """Crisp outputs (n_outputs,) for one input vector (clipped to the ranges)."""
+        x = self._check_row(x)
+        x = np.minimum(np.maximum(x, self._lo), self._hi)
+        act = self._firing(self._fuzzify(x))
+        out = np.empty(len(self._outs))
+        for o, c in enumerate(self._outs):
+            if not len(c.tk):
+                out[o] = c.default
+                continue
+            lev = np.maximum.reduceat(act[c.order], c.starts) if self.agg_method == "max" else act[c.rules]
+            if not lev.any():
+                out[o] = c.default
+                continue
+            out[o] = self._defuzz_one(c, lev)
+        return out
+
+    def _defuzz_one(self, c, lev):
+        cc = lev[:, None]
+        A, u = c.A, c.universe
+        f = self._agg(self._imp(A, cc), 0)
+        X, F = u, f
+        if self.imp_method == "min":
+            ge = A >= cc
+            kk, ii = (ge[:, 1:] != ge[:, :-1]).nonzero()
+            if kk.size:
+                Ak = A[kk, ii]
+                xs = u[ii] + (lev[kk] - Ak) * c.du[ii] / (A[kk, ii + 1] - Ak)
+                L = c.S[:, ii] * (xs - u[ii]) + A[:, ii]
+                fx = self._agg(np.minimum(L, cc), 0)
+                X = np.concatenate((u, xs))
+                o = X.argsort(kind="stable")
+                X = X[o]
+                F = np.concatenate((f, fx))[o]
+        if self.defuzz_method == "centroid":
+            dx = X[1:] - X[:-1]
+            y1, y2 = F[:-1], F[1:]
+            area = 0.5 * dx * (y1 + y2)
+            a = area.sum()
+            if a == 0.0 and not F.any():
+                return c.default
+            m = (dx * dx * (y2 + 0.5 * y1) / 3.0 + X[:-1] * area).sum()
+            return m / max(a, np.finfo(float).eps)
+        if not F.any():
+            return c.default
+        return float(_defuzz_flat(X, F, np.array([0, len(X)]), self.defuzz_method)[0])
+
+    def evaluate_batch(self, X: np.ndarray, chunk_rows: int | None = None) -> np.ndarray:
+        """Crisp outputs (N, n_outputs) for inputs (N, n_inputs), vectorised in chunks."""
+        X = np.asarray(X, dtype=float)
+        if X.ndim != 2 or X.shape[1] != len(self.inputs):
+            raise FisError(f"system '{self.name}': expected an (N, {len(self.inputs)}) array "
+                           f"of inputs {list(self.input_names)}, got shape {X.shape}")
+        if not np.isfinite(X).all():
+            rows = np.nonzero(~np.isfinite(X).all(axis=1))[0][:5]
+            raise FisError(f"system '{self.name}': non-finite inputs in rows {rows.tolist()}")
+        N = X.shape[0]
+        out = np.empty((N, len(self._outs)))
+        if chunk_rows is None:
+            width = max([len(c.tk) for c in self._outs] + [len(self.rules), 1])
+            per_row = 8 * (4 * width * self.resolution + 3 * len(self.rules) * len(self.inputs))
+            chunk_rows = max(1, min(4096, _BATCH_BYTES // per_row))
+        for s in range(0, N, chunk_rows):
+            out[s:s + chunk_rows] = self._batch(X[s:s + chunk_rows])
+        return out
+
+    def _batch(self, X):
+        n = X.shape[0]
+        X = np.minimum(np.maximum(X, self._lo), self._hi)
+        act = self._firing(self._fuzzify(X))
+        out = np.empty((n, len(self._outs)))
+        for o, c in enumerate(self._outs):
+            if not len(c.tk):
+                out[:, o] = c.default
+                continue
+            if self.agg_method == "max":
+                lev = np.maximum.reduceat(act[:, c.order], c.starts, axis=1)
+            else:
+                lev = act[:, c.rules]
+            out[:, o] = self._defuzz_rows(c, lev)
+        return out
+
+    def _defuzz_rows(self, c, lev):
+        """Defuzzify N rows of levels (N, n_levels) on one output, vectorised."""
+        n, M = lev.shape[0], len(c.universe)
+        u, A = c.universe, c.A
+        cc = lev[:, :, None]
+        f = self._agg(self._imp(A[None], cc), 1)            # (n, M)
+        if self.imp_method == "min":
+            ge = A[None] >= cc
+            nn, kk, ii = (ge[:, :, 1:] != ge[:, :, :-1]).nonzero()
+        else:
+            nn = kk = ii = np.zeros(0, np.intp)
+        if nn.size:
+            Ak = A[kk, ii]
+            xs = u[ii] + (lev[nn, kk] - Ak) * c.du[ii] / (A[kk, ii + 1] - Ak)
+            L = c.S_T[ii] * (xs - u[ii])[:, None] + c.A_T[ii]
+            fx = self._agg(np.minimum(L, lev[nn]), 1)
+            g = nn * (M - 1) + ii
+            srt = np.lexsort((xs, g))
+            g, xs, fx, nn, ii = g[srt], xs[srt], fx[srt], nn[srt], ii[srt]
+            counts = np.bincount(g, minlength=n * (M - 1)).reshape(n, M - 1)
+        else:
+            counts = np.zeros((n, M - 1), np.intp)
+        before = np.zeros((n, M), np.intp)
+        np.cumsum(counts, axis=1, out=before[:, 1:])
+        rowlen = M + before[:, -1]
+        starts = np.zeros(n + 1, np.intp)
+        np.cumsum(rowlen, out=starts[1:])
+        total = int(starts[-1])
+        Xf = np.empty(total)
+        Ff = np.empty(total)
+        gpos = starts[:-1, None] + np.arange(M)[None, :] + before
+        Xf[gpos] = u[None, :]
+        Ff[gpos] = f
+        if nn.size:
+            rank = np.arange(len(g)) - np.searchsorted(g, g, "left")
+            ipos = starts[nn] + ii + 1 + before[nn, ii] + rank
+            Xf[ipos] = xs
+            Ff[ipos] = fx
+        res = _defuzz_flat(Xf, Ff, starts, self.defuzz_method)
+        empty = np.maximum.reduceat(Ff, starts[:-1]) == 0.0
+        return np.where(empty, c.default, res)
+
+    def evaluate_dict(self, inputs: Mapping[str, float]) -> dict[str, float]:
+        """Evaluate with named inputs; returns {output name: crisp value}."""
+        missing = [n for n in self.input_names if n not in inputs]
+        extra = [k for k in inputs if k not in self.input_names]
+        if missing or extra:
+            raise FisError(f"system '{self.name}': inputs missing {missing}, unknown {extra}")
+        y = self.evaluate([inputs[n] for n in self.input_names])
+        return dict(zip(self.output_names, map(float, y)))
+
+    # --- programmatic construction ---------------------------------------------
+    @classmethod
+    def from_spec(cls, spec: Mapping[str, Any], source: str = "<spec>") -> "FuzzySystem":
+        """Build from a plain dict (see docs/fuzzy.md): terms and rules by name."""
+        def err(what):
+            return FisError(f"{source}: {what}")
+
+        def var(d, kind, k):
+            where = f"{kind}s[{k}]"
+            try:
+                name = str(d["name"])
+                lo, hi = (float(v) for v in d["range"])
+                terms_in = d["terms"]
+            except (KeyError, TypeError, ValueError) as e:
+                raise err(f"{where}: needs 'name', 'range' [lo, hi] and 'terms' ({e})") from None
+            items = terms_in.items() if isinstance(terms_in, Mapping) else \
+                [(t[0], t[1:]) for t in terms_in]
+            terms = []
+            for tname, tdef in items:
+                try:
+                    kind_, params = tdef
+                    terms.append(Term(str(tname), str(kind_), tuple(float(p) for p in params)))
+                except (TypeError, ValueError) as e:
+                    raise err(f"{where} '{name}' term '{tname}': expected "
+                              f"[kind, [params...]] ({e})") from None
+            default = d.get("default")
+            return Variable(name, lo, hi, tuple(terms),
+                            None if default is None or kind == "input" else float(default))
+
+        inputs = [var(d, "input", k) for k, d in enumerate(spec.get("inputs", []))]
+        outputs = [var(d, "output", k) for k, d in enumerate(spec.get("outputs", []))]
+        rules = [rule_from_names(inputs, outputs, r, f"{source}: rules[{k}]")
+                 for k, r in enumerate(spec.get("rules", []))]
+        kw = {k: spec[k] for k in ("and_method", "or_method", "imp_method", "agg_method",
+                                   "defuzz_method", "resolution", "version") if k in spec}
+        return cls(spec.get("name", "fis"), inputs, outputs, rules, source=source, **kw)
+
+    def to_spec(self) -> dict[str, Any]:
+        """Plain-dict description (inverse of from_spec, rules as MATLAB index lists)."""
+        def var(v, out):
+            d = {"name": v.name, "range": [v.lo, v.hi],
+                 "terms": {t.name: [t.kind, list(t.params)] for t in v.terms}}
+            if out and v.default is not None:
+                d["default"] = v.default
+            return d
+        return {"name": self.name, "and_method": self.and_method, "or_method": self.or_method,
+                "imp_method": self.imp_method, "agg_method": self.agg_method,
+                "defuzz_method": self.defuzz_method, "resolution": self.resolution,
+                "version": self.version,
+                "inputs": [var(v, False) for v in self.inputs],
+                "outputs": [var(v, True) for v in self.outputs],
+                "rules": [list(r.antecedent) + list(r.consequent)
+                          + [r.weight, 1 if r.connection == "and" else 2] for r in self.rules]}
+
+
+def rule_from_names(inputs: Sequence[Variable], outputs: Sequence[Variable], r: Any,
+                    where: str = "rule") -> Rule:
+    """A Rule from {'if': {var: term | 'not term'}, 'then': {...}, 'weight', 'connection'}
+    or from a MATLAB row [in..., out..., weight, connection(1=and, 2=or)]."""
+    ni, no = len(inputs), len(outputs)
+    if isinstance(r, Rule):
+        return r
+    if isinstance(r, (list, tuple)):
+        if len(r) != ni + no + 2:
+            raise FisError(f"{where}: a numeric rule needs {ni + no + 2} numbers, got {len(r)}")
+        try:
+            vals = [float(v) for v in r]
+        except (TypeError, ValueError):
+            raise FisError(f"{where}: numeric rule {r} has a non-number") from None
+        if any(v != int(v) for v in vals[:ni + no]) or vals[-1] not in (1.0, 2.0):
+            raise FisError(f"{where}: term indices must be integers and connection 1 or 2")
+        return Rule(tuple(int(v) for v in vals[:ni]), tuple(int(v) for v in vals[ni:ni + no]),
+                    vals[-2], "and" if vals[-1] == 1 else "or")
+    if not isinstance(r, Mapping) or "if" not in r or "then" not in r:
+        raise FisError(f"{where}: expected {{'if': {{...}}, 'then': {{...}}}} or a numeric row")
+
+    def idx(vs, mapping, side):
+        out = [0] * len(vs)
+        names = {v.name: i for i, v in enumerate(vs)}
+        for vname, tname in mapping.items():
+            if vname not in names:
+                raise FisError(f"{where}: '{side}' names unknown variable '{vname}' "
+                               f"(known: {list(names)})")
+            v = vs[names[vname]]
+            t = str(tname).strip()
+            neg = t.lower().startswith("not ")
+            if neg:
+                t = t[4:].strip()
+            if t not in v.term_names:
+                raise FisError(f"{where}: '{vname}' has no term '{t}' (terms: {list(v.term_names)})")
+            k = v.term_names.index(t) + 1
+            out[names[vname]] = -k if neg else k
+        return tuple(out)
+
+    conn = str(r.get("connection", "and")).lower()
+    return Rule(idx(inputs, r["if"], "if"), idx(outputs, r["then"], "then"),
+                float(r.get("weight", 1.0)), conn)

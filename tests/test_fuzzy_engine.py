@@ -1,0 +1,433 @@
+"""hhbus_fuzzy.engine against scikit-fuzzy's ControlSystemSimulation (the oracle) and a
+plain per-rule reference for the operators skfuzzy's control API lacks."""
+import itertools
+
+import numpy as np
+import pytest
+import skfuzzy
+from skfuzzy import control as ctrl
+from skfuzzy.fuzzymath.fuzzy_ops import _interp_universe_fast
+
+from hhbus_fuzzy.engine import (FuzzySystem, Rule, Term, Variable, MF_PARAM_COUNTS,
+                                sample_mf, _TrapGroup, _FormulaGroup)
+from hhbus_plant.errors import FisError
+
+# skfuzzy 0.5.0 calls np.maximum with three positional arguments (its own deprecation)
+pytestmark = pytest.mark.filterwarnings("ignore:Passing more than 2 positional:DeprecationWarning")
+
+# --- system generators ----------------------------------------------------------
+
+
+def _terms(rng, lo, hi, n, kinds):
+    """n overlapping terms covering [lo, hi] with kinds drawn from ``kinds``."""
+    centers = np.linspace(lo, hi, n)
+    step = (hi - lo) / (n - 1)
+    out = []
+    for j, c in enumerate(centers):
+        kind = kinds[j % len(kinds)]
+        w = step * rng.uniform(0.8, 1.6)
+        if kind == "trimf":
+            p = (c - w, c + rng.uniform(-0.2, 0.2) * step, c + w)
+            if j == 0:
+                p = (lo, lo, c + w)            # left shoulder (vertical edge)
+        elif kind == "trapmf":
+            h = step * rng.uniform(0.05, 0.3)
+            p = (c - w, c - h, c + h, c + w)
+            if j == n - 1:
+                p = (c - w, c - h, hi, hi)     # right shoulder
+        else:
+            p = (w * rng.uniform(0.4, 0.8), c)
+        p = tuple(sorted(p)) if kind in ("trimf", "trapmf") else p
+        out.append(Term(f"t{j}", kind, tuple(float(v) for v in p)))
+    return tuple(out)
+
+
+def _system(rng, sizes, out_terms=7, kinds=("trimf", "trapmf", "gaussmf"), n_rules=None,
+            connection="and", weights=False, negate=False, **kw):
+    ranges = [(-1.5, 1.5), (0.0, 22.0), (-1.0, 1.0), (0.0, 5.0)]
+    inputs = [Variable(f"in{i}", *ranges[i], _terms(rng, *ranges[i], n, kinds))
+              for i, n in enumerate(sizes)]
+    outputs = [Variable("out", -1.0, 1.0, _terms(rng, -1.0, 1.0, out_terms, kinds))]
+    combos = list(itertools.product(*[range(1, n + 1) for n in sizes]))
+    if n_rules is not None:
+        combos = [combos[i] for i in rng.choice(len(combos), n_rules, replace=False)]
+    rules = []
+    for combo in combos:
+        ante = list(combo)
+        if negate and rng.random() < 0.2:
+            ante[0] = -ante[0]
+        if rng.random() < 0.1 and len(ante) > 1:
+            ante[-1] = 0
+        cons = (int(rng.integers(1, out_terms + 1)),)
+        w = float(rng.uniform(0.3, 1.0)) if weights and rng.random() < 0.5 else 1.0
+        conn = connection if connection != "mixed" else ("or" if rng.random() < 0.5 else "and")
+        rules.append(Rule(tuple(ante), cons, w, conn))
+    return FuzzySystem("rand", inputs, outputs, rules, **kw)
+
+
+def _points(rng, system, n):
+    """Random points across the universes, edges and slightly outside included."""
+    lo = np.array([v.lo for v in system.inputs])
+    hi = np.array([v.hi for v in system.inputs])
+    P = lo + (hi - lo) * rng.uniform(-0.05, 1.05, (n, len(lo)))
+    P[0], P[1] = lo, hi
+    P[2] = lo - 1.0
+    P[3] = hi + 1.0
+    # exact MF breakpoints
+    for k in range(4, min(n, 12)):
+        for i, v in enumerate(system.inputs):
+            t = v.terms[rng.integers(len(v.terms))]
+            P[k, i] = t.params[rng.integers(len(t.params))] if t.kind != "gaussmf" else t.params[1]
+    return P
+
+
+def _sk_sim(system, points):
+    """The same system in skfuzzy.control; antecedent universes contain every test point,
+    so skfuzzy's interpolated fuzzification equals the MF at the point."""
+    ants = []
+    for i, v in enumerate(system.inputs):
+        pts = np.clip(points[:, i], v.lo, v.hi)
+        u = np.union1d(np.linspace(v.lo, v.hi, 101), pts)
+        a = ctrl.Antecedent(u, v.name)
+        for t in v.terms:
+            a[t.name] = sample_mf(t, u)
+        ants.append(a)
+    cons = []
+    for o, v in enumerate(system.outputs):
+        c = ctrl.Consequent(system.output_universe(o), v.name,
+                            defuzzify_method=system.defuzz_method)
+        for t in v.terms:
+            c[t.name] = sample_mf(t, c.universe)
+        cons.append(c)
+    and_f = np.fmin if system.and_method == "min" else np.multiply
+    or_f = np.fmax if system.or_method == "max" else (lambda a, b: a + b - a * b)
+    rules = []
+    for k, r in enumerate(system.rules):
+        parts = []
+        for idx, a, v in zip(r.antecedent, ants, system.inputs):
+            if idx:
+                term = a[v.terms[abs(idx) - 1].name]
+                parts.append(~term if idx < 0 else term)
+        ante = parts[0]
+        for p in parts[1:]:
+            ante = (ante & p) if r.connection == "and" else (ante | p)
+        conseq = [c[v.terms[idx - 1].name] % r.weight
+                  for idx, c, v in zip(r.consequent, cons, system.outputs) if idx > 0]
+        rules.append(ctrl.Rule(ante, conseq, label=f"r{k}", and_func=and_f, or_func=or_f))
+    return ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
+
+
+def _oracle(system, sim, x):
+    for v, val in zip(system.inputs, x):
+        sim.input[v.name] = float(val)
+    sim.compute()
+    return np.array([sim.output.get(v.name, np.nan) for v in system.outputs])
+
+
+def _check_against_skfuzzy(system, rng, n=60):
+    pts = _points(rng, system, n)
+    sim = _sk_sim(system, pts)
+    fired_default = 0
+    for x in pts:
+        ref = _oracle(system, sim, x)
+        ours = system.evaluate(x)
+        for o in range(len(ref)):
+            if np.isnan(ref[o]):          # skfuzzy could not defuzzify: nothing fired
+                fired_default += 1
+                assert ours[o] == system.default_of(o)
+            else:
+                assert abs(ours[o] - ref[o]) <= 1e-9, (x, ours, ref)
+    return fired_default
+
+
+# --- the oracle tests -----------------------------------------------------------------
+
+def test_two_inputs_100_rules_matches_skfuzzy():
+    rng = np.random.default_rng(1)
+    system = _system(rng, (10, 10))
+    assert len(system.rules) == 100
+    _check_against_skfuzzy(system, rng, n=24)
+
+
+def test_three_inputs_100_rules_matches_skfuzzy():
+    rng = np.random.default_rng(3)
+    system = _system(rng, (5, 5, 4), out_terms=9)
+    assert len(system.rules) == 100
+    _check_against_skfuzzy(system, rng, n=24)
+
+
+@pytest.mark.parametrize("method", ["mom", "som", "lom"])
+def test_max_defuzzifiers_match_skfuzzy(method):
+    rng = np.random.default_rng(11)
+    system = _system(rng, (5, 4), out_terms=5, defuzz_method=method)
+    _check_against_skfuzzy(system, rng, n=40)
+
+
+def test_weights_not_or_prod_probor_match_skfuzzy():
+    rng = np.random.default_rng(5)
+    for kw in (dict(connection="mixed", weights=True, negate=True),
+               dict(connection="or", and_method="prod", or_method="probor", weights=True),
+               dict(connection="mixed", and_method="prod", or_method="max", negate=True)):
+        system = _system(rng, (4, 5, 3), n_rules=30, **kw)
+        _check_against_skfuzzy(system, rng, n=16)
+
+
+def test_all_mf_kinds_match_skfuzzy():
+    rng = np.random.default_rng(6)
+    terms = (Term("a", "gauss2mf", (0.2, -0.8, 0.3, -0.5)), Term("b", "gbellmf", (0.3, 2.5, -0.2)),
+             Term("c", "sigmf", (8.0, 0.1)), Term("d", "dsigmf", (9.0, -0.2, 7.0, 0.6)),
+             Term("e", "psigmf", (9.0, -0.6, -7.0, 0.3)), Term("f", "pimf", (-0.2, 0.1, 0.3, 0.9)),
+             Term("g", "smf", (0.4, 1.2)), Term("h", "zmf", (-1.4, -0.6)),
+             Term("i", "trimf", (-1.5, -1.5, 0.0)), Term("j", "trapmf", (0.5, 1.0, 1.5, 1.5)))
+    x1 = Variable("x1", -1.5, 1.5, terms)
+    x2 = Variable("x2", -1.5, 1.5, terms[::-1])
+    out = Variable("y", 0.0, 10.0, (Term("lo", "trimf", (0, 0, 5)), Term("mid", "gaussmf", (1.5, 5)),
+                                    Term("hi", "gbellmf", (2, 3, 10))))
+    rules = [Rule((i + 1, j + 1), (int(rng.integers(1, 4)),)) for i in range(10) for j in range(10)
+             if rng.random() < 0.5]
+    system = FuzzySystem("kinds", [x1, x2], [out], rules)
+    _check_against_skfuzzy(system, rng, n=30)
+
+
+def test_no_rule_fires_returns_default_where_skfuzzy_cannot():
+    ins = [Variable("a", 0.0, 10.0, (Term("low", "trimf", (0, 0, 3)), Term("high", "trimf", (7, 10, 10))))]
+    outs = [Variable("y", -1.0, 1.0, (Term("neg", "trimf", (-1, -1, 0)), Term("pos", "trimf", (0, 1, 1))))]
+    rules = [Rule((1,), (1,)), Rule((2,), (2,))]
+    system = FuzzySystem("gap", ins, outs, rules)
+    sim = _sk_sim(system, np.array([[5.0]]))
+    sim.input["a"] = 5.0
+    sim.compute()
+    with pytest.raises(KeyError):      # skfuzzy leaves no output: nothing fired
+        sim.output["y"]
+    assert system.evaluate([5.0])[0] == 0.0                       # midpoint of [-1, 1]
+    with_default = FuzzySystem("gap", ins, [Variable("y", -1.0, 1.0, outs[0].terms, default=-0.25)], rules)
+    assert with_default.evaluate([5.0])[0] == -0.25
+    assert with_default.evaluate_batch(np.array([[5.0], [1.0]]))[0, 0] == -0.25
+    assert with_default.evaluate([1.0])[0] < -0.3                 # something fired
+    rng = np.random.default_rng(0)
+    assert _check_against_skfuzzy(system, rng, n=30) > 0
+
+
+# --- crisp-point memberships equal skfuzzy's primitives ---------------------------
+
+def test_vectorised_memberships_equal_skfuzzy_primitives():
+    rng = np.random.default_rng(7)
+    cases = {
+        "trimf": [(-1, 0, 1), (-1, -1, 0.5), (0, 1, 1), (0.2, 0.2, 0.2), (-0.5, 0.3, 0.3)],
+        "trapmf": [(-1, -0.5, 0.5, 1), (-1, -1, 0, 1), (0, 0.5, 1, 1), (0.1, 0.1, 0.1, 0.1),
+                   (-0.3, 0.0, 0.0, 0.4)],
+        "gaussmf": [(0.3, 0.1), (1.0, -1.0)],
+        "gauss2mf": [(0.2, -0.3, 0.4, 0.2), (0.3, 0.1, 0.3, 0.1)],
+        "gbellmf": [(0.4, 2, 0.0), (0.2, 1.3, -0.5)],
+        "sigmf": [(5, 0.2), (-3, -0.4)],
+        "dsigmf": [(5, -0.5, 5, 0.5)],
+        "psigmf": [(5, -0.5, -5, 0.5)],
+        "pimf": [(-1, -0.5, 0.2, 0.9)],
+        "smf": [(-0.4, 0.6)],
+        "zmf": [(-0.4, 0.6)],
+    }
+    assert set(cases) == set(MF_PARAM_COUNTS)
+    for kind, plist in cases.items():
+        bps = np.array([v for p in plist for v in p] + [(p[0] + p[1]) / 2 for p in plist])
+        x = np.concatenate([rng.uniform(-1.5, 1.5, 400), bps, np.linspace(-1.5, 1.5, 61)])
+        terms = [Term(f"{kind}{k}", kind, tuple(float(v) for v in p)) for k, p in enumerate(plist)]
+        if kind in ("trimf", "trapmf"):
+            group = _TrapGroup([0] * len(terms), [t.params for t in terms])
+        else:
+            group = _FormulaGroup(kind, [0] * len(terms), [t.params for t in terms])
+        ours = group(x[:, None])                       # (n_points, n_terms)
+        for k, t in enumerate(terms):
+            ref = sample_mf(t, x)
+            if kind in ("trimf", "trapmf"):
+                np.testing.assert_array_equal(ours[:, k], ref, err_msg=str(t))
+            else:
+                np.testing.assert_allclose(ours[:, k], ref, rtol=1e-15, atol=1e-16, err_msg=str(t))
+
+
+# --- a plain reference for MATLAB operators skfuzzy.control lacks -------------------
+
+def _reference(system, x):
+    """Per-rule loop: MATLAB Mamdani, with skfuzzy's crossing-point universe refinement."""
+    x = np.clip(np.asarray(x, float), [v.lo for v in system.inputs], [v.hi for v in system.inputs])
+    mu = [[sample_mf(t, np.array([xi]))[0] for t in v.terms] for xi, v in zip(x, system.inputs)]
+    out = []
+    for o, v in enumerate(system.outputs):
+        u = system.output_universe(o)
+        mfs = [sample_mf(t, u) for t in v.terms]
+        implied = []                                    # (level, sampled MF) per rule
+        for r in system.rules:
+            vals = [mu[i][abs(k) - 1] if k > 0 else 1 - mu[i][abs(k) - 1]
+                    for i, k in enumerate(r.antecedent) if k]
+            fire = vals[0]
+            for b in vals[1:]:
+                if r.connection == "and":
+                    fire = min(fire, b) if system.and_method == "min" else fire * b
+                else:
+                    fire = max(fire, b) if system.or_method == "max" else fire + b - fire * b
+            k = r.consequent[o]
+            if k:
+                mf = mfs[k - 1] if k > 0 else 1 - mfs[-k - 1]
+                implied.append((fire * r.weight, mf))
+        if system.agg_method == "max" and system.imp_method == "min":
+            best = {}
+            for lev, mf in implied:
+                key = mf.tobytes()
+                best[key] = (max(lev, best.get(key, (0, mf))[0]), mf)
+            implied = list(best.values())
+        xs = [u]
+        if system.imp_method == "min":
+            xs += [_interp_universe_fast(u, mf, lev) for lev, mf in implied if lev > 0]
+        U = np.union1d(u, np.concatenate(xs))
+        agg = np.zeros_like(U)
+        for lev, mf in implied:
+            m = np.interp(U, u, mf)
+            g = np.minimum(lev, m) if system.imp_method == "min" else lev * m
+            agg = {"max": np.maximum, "sum": np.add,
+                   "probor": lambda a, b: a + b - a * b}[system.agg_method](agg, g)
+        if not agg.any():
+            out.append(system.default_of(o))
+        elif system.defuzz_method == "bisector":
+            area = np.concatenate([[0], np.cumsum(np.diff(U) * (agg[1:] + agg[:-1]) / 2)])
+            # the point where the cumulative area reaches half (piecewise quadratic, solved finely)
+            fine = np.linspace(U[0], U[-1], 200001)
+            A = np.interp(fine, U, area)
+            out.append(fine[np.searchsorted(A, area[-1] / 2)])
+        else:
+            out.append(skfuzzy.defuzz(U, agg, system.defuzz_method))
+    return np.array(out)
+
+
+@pytest.mark.parametrize("kw", [dict(imp_method="prod"), dict(agg_method="sum"),
+                                dict(agg_method="probor"),
+                                dict(imp_method="prod", agg_method="sum", connection="mixed",
+                                     negate=True, weights=True),
+                                dict(defuzz_method="bisector"),
+                                dict(defuzz_method="mom", imp_method="prod")])
+def test_other_operators_match_reference(kw):
+    rng = np.random.default_rng(8)
+    system = _system(rng, (4, 5, 3), n_rules=45, **kw)
+    tol = 2e-4 if system.defuzz_method == "bisector" else 1e-9
+    for x in _points(rng, system, 40):
+        np.testing.assert_allclose(system.evaluate(x), _reference(system, x), atol=tol, rtol=0)
+
+
+def test_negative_consequent_matches_reference():
+    rng = np.random.default_rng(9)
+    system = _system(rng, (4, 4), n_rules=12)
+    rules = [Rule(r.antecedent, (-r.consequent[0],) if k % 3 == 0 else r.consequent, r.weight)
+             for k, r in enumerate(system.rules)]
+    system = FuzzySystem("negc", system.inputs, system.outputs, rules)
+    for x in _points(rng, system, 30):
+        np.testing.assert_allclose(system.evaluate(x), _reference(system, x), atol=1e-9, rtol=0)
+
+
+def test_bisector_matches_skfuzzy_on_contiguous_output():
+    # skfuzzy's bisector is exact when the aggregated MF has no interior zero gap
+    rng = np.random.default_rng(10)
+    system = _system(rng, (4, 4), out_terms=5, kinds=("gaussmf",), defuzz_method="bisector")
+    _check_against_skfuzzy(system, rng, n=30)
+
+
+# --- batch == single ------------------------------------------------------------------
+
+@pytest.mark.parametrize("kw", [dict(), dict(defuzz_method="bisector"), dict(defuzz_method="mom"),
+                                dict(defuzz_method="som"), dict(defuzz_method="lom"),
+                                dict(imp_method="prod", agg_method="probor"),
+                                dict(agg_method="sum", connection="mixed", negate=True, weights=True)])
+def test_batch_equals_single(kw):
+    rng = np.random.default_rng(12)
+    system = _system(rng, (5, 5, 4), **kw)
+    X = _points(rng, system, 300)
+    single = np.array([system.evaluate(x) for x in X])
+    for chunk in (None, 7, 1):
+        np.testing.assert_allclose(system.evaluate_batch(X, chunk_rows=chunk), single,
+                                   atol=1e-10, rtol=0)
+
+
+def test_batch_default_and_empty():
+    rng = np.random.default_rng(13)
+    system = _system(rng, (3, 3), n_rules=2, kinds=("trimf", "trapmf"))
+    X = _points(rng, system, 200)
+    single = np.array([system.evaluate(x) for x in X])
+    np.testing.assert_allclose(system.evaluate_batch(X), single, atol=1e-10, rtol=0)
+    assert (single == system.default_of(0)).any()
+    assert system.evaluate_batch(np.zeros((0, 2))).shape == (0, 1)
+
+
+# --- API and input errors ---------------------------------------------------------------
+
+def test_named_inputs_and_spec_builder():
+    spec = {
+        "name": "tip", "resolution": 101,
+        "inputs": [{"name": "service", "range": [0, 10],
+                    "terms": {"poor": ["trimf", [0, 0, 5]], "good": ["trimf", [0, 5, 10]],
+                              "great": ["trimf", [5, 10, 10]]}},
+                   {"name": "food", "range": [0, 10],
+                    "terms": [["bad", "trapmf", [0, 0, 2, 6]], ["tasty", "trapmf", [4, 8, 10, 10]]]}],
+        "outputs": [{"name": "tip", "range": [0, 30], "default": 5.0,
+                     "terms": {"low": ["trimf", [0, 0, 15]], "high": ["trimf", [15, 30, 30]]}}],
+        "rules": [{"if": {"service": "poor", "food": "bad"}, "then": {"tip": "low"}, "connection": "or"},
+                  {"if": {"service": "not poor"}, "then": {"tip": "high"}, "weight": 0.5},
+                  [0, 2, 2, 1.0, 1]],
+    }
+    s = FuzzySystem.from_spec(spec)
+    assert s.input_names == ("service", "food") and s.output_names == ("tip",)
+    assert s.rules[1] == Rule((-1, 0), (2,), 0.5, "and")
+    assert s.rules[0].connection == "or"
+    y = s.evaluate_dict({"service": 9.0, "food": 9.0})
+    assert y["tip"] == pytest.approx(s.evaluate([9.0, 9.0])[0], abs=0)
+    assert y["tip"] > 15
+    assert len(s.output_universe("tip")) == 101
+    again = FuzzySystem.from_spec(s.to_spec())
+    assert again.evaluate([3.0, 4.0])[0] == s.evaluate([3.0, 4.0])[0]
+    with pytest.raises(FisError, match="has no term 'meh'"):
+        FuzzySystem.from_spec({**spec, "rules": [{"if": {"service": "meh"}, "then": {"tip": "low"}}]})
+    with pytest.raises(FisError, match="unknown variable 'price'"):
+        FuzzySystem.from_spec({**spec, "rules": [{"if": {"price": "poor"}, "then": {"tip": "low"}}]})
+    with pytest.raises(FisError, match="missing"):
+        s.evaluate_dict({"service": 1.0})
+
+
+def test_inputs_are_clipped_and_bad_inputs_rejected():
+    rng = np.random.default_rng(14)
+    s = _system(rng, (4, 4))
+    assert s.evaluate([-100.0, 1e6])[0] == s.evaluate([-1.5, 22.0])[0]
+    with pytest.raises(FisError, match="non-finite"):
+        s.evaluate([np.nan, 1.0])
+    with pytest.raises(FisError, match="expected 2 inputs"):
+        s.evaluate([1.0])
+    with pytest.raises(FisError, match="non-finite"):
+        s.evaluate_batch(np.array([[0.0, 1.0], [np.inf, 0.0]]))
+    with pytest.raises(FisError, match=r"\(N, 2\)"):
+        s.evaluate_batch(np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("change, match", [
+    (dict(and_method="avg"), "unknown AndMethod 'avg'"),
+    (dict(defuzz_method="wtaver"), "unknown DefuzzMethod"),
+    (dict(rules=[Rule((5, 1), (1,))]), "out of range for input 'in0'"),
+    (dict(rules=[Rule((1, 1), (9,))]), "out of range for output 'out'"),
+    (dict(rules=[Rule((0, 0), (1,))]), "no antecedent"),
+    (dict(rules=[Rule((1,), (1,))]), "needs 2 antecedent"),
+    (dict(rules=[Rule((1, 1), (1,), 1.5)]), "weight"),
+])
+def test_invalid_systems_raise_fis_error(change, match):
+    rng = np.random.default_rng(15)
+    s = _system(rng, (4, 4), n_rules=3)
+    kw = dict(name="bad", inputs=s.inputs, outputs=s.outputs, rules=s.rules)
+    kw.update(change)
+    with pytest.raises(FisError, match=match):
+        FuzzySystem(**kw)
+
+
+@pytest.mark.parametrize("term, match", [
+    (Term("x", "trimf", (0, 2, 1)), "non-decreasing"),
+    (Term("x", "trimf", (0, 1)), "needs 3 parameters"),
+    (Term("x", "gaussmf", (0.0, 1)), "sigma"),
+    (Term("x", "foomf", (0, 1)), "unknown membership function type 'foomf'"),
+])
+def test_invalid_terms_raise_fis_error(term, match):
+    v = Variable("a", 0.0, 10.0, (term,))
+    out = Variable("y", 0.0, 1.0, (Term("t", "trimf", (0, 0.5, 1)),))
+    with pytest.raises(FisError, match=match):
+        FuzzySystem("bad", [v], [out], [Rule((1,), (1,))])
