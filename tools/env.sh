@@ -6,7 +6,8 @@
 #
 # Sets PATH/VIRTUAL_ENV (the venv), AMENT_PREFIX_PATH, CMAKE_PREFIX_PATH, PYTHONPATH
 # and LD_LIBRARY_PATH (venv prefix + ros2_ws/install via its local_setup.sh),
-# RMW_IMPLEMENTATION=rmw_fastrtps_cpp, ROS_DISTRO=jazzy. It also sets
+# RMW_IMPLEMENTATION=rmw_fastrtps_cpp, ROS_DISTRO=jazzy, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# (each only if not already set, except ROS_DISTRO). It also sets
 # LD_LIBRARY_PATH for the wheels itself and _ROS_WHEELS_BOOTSTRAP_COMPLETE=1, so the
 # ros_wheels_bootstrapper .pth does not re-execute every Python process (a node
 # started as a subprocess keeps its pid and its arguments).
@@ -43,6 +44,9 @@ _hhbus_env_main() {
     export ROS_VERSION=2
     export ROS_PYTHON_VERSION=3
     export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
+    # DDS discovery stays on this machine unless the user asks otherwise (a real bench
+    # on the network: export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET before sourcing).
+    export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
     export PYTHONUNBUFFERED=1
     # colcon's local_setup.sh prepends install/<pkg> to AMENT_PREFIX_PATH,
     # install/<pkg>/lib/python3.11/site-packages (and the symlinked build dirs) to
