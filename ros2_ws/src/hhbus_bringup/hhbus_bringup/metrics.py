@@ -1,0 +1,57 @@
+"""Run metrics, one definition for the in-process loop and the recorded graph (summary.json).
+
+Inputs are per-step arrays (as read from a bag or collected in-process); step k's plant state
+is paired with the reference and the commands of the same step.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+J_PER_KWH = 3.6e6
+BAR = 1e5
+DRIVING_SPEED = 0.5  # m/s: the e-motor speed error counts only while driving above this speed
+
+
+def speed_error_pct(vehicle_speed, reference_speed) -> float:
+    """100 x mean|v - v_ref| / mean v_ref over the cycle (issue 6)."""
+    v = np.asarray(vehicle_speed, dtype=float)
+    ref = np.asarray(reference_speed, dtype=float)
+    mean_ref = float(np.mean(ref)) if ref.size else 0.0
+    return 100.0 * float(np.mean(np.abs(v - ref))) / mean_ref if mean_ref > 0 else math.nan
+
+
+def emotor_speed_error_pct(emotor_speed, optimal_emotor_speed, tractive_torque, vehicle_speed) -> float:
+    """100 x mean|w_EM - w_EM_opt| / mean w_EM_opt while driving (tractive torque > 0, moving,
+    and the map has an optimum)."""
+    w = np.asarray(emotor_speed, dtype=float)
+    w_opt = np.asarray(optimal_emotor_speed, dtype=float)
+    driving = (np.asarray(tractive_torque) > 0) & (np.asarray(vehicle_speed) > DRIVING_SPEED) & np.isfinite(w_opt)
+    if not np.any(driving):
+        return math.nan
+    return 100.0 * float(np.mean(np.abs(w[driving] - w_opt[driving]))) / float(np.mean(w_opt[driving]))
+
+
+def summarize(*, cycle: str, strategy: str, mode: str, rate_hz: float, time, vehicle_speed, reference_speed,
+              distance, energy_electric, energy_wheel_positive, emotor_speed, optimal_emotor_speed,
+              tractive_torque, pressure, limit_violations, **extra) -> dict:
+    """The summary.json keys of issue 6 from per-step arrays (SI in, the units in the key names out)."""
+    time = np.asarray(time, dtype=float)
+    distance_m = float(np.asarray(distance)[-1]) if len(distance) else 0.0
+    e_el = float(np.asarray(energy_electric)[-1]) / J_PER_KWH if len(energy_electric) else 0.0
+    e_wh = float(np.asarray(energy_wheel_positive)[-1]) / J_PER_KWH if len(energy_wheel_positive) else 0.0
+    summary = {
+        "cycle": cycle, "strategy": strategy, "mode": mode, "rate_hz": float(rate_hz),
+        "duration_s": float(time[-1] - time[0]) if time.size else 0.0,
+        "distance_km": distance_m / 1e3,
+        "energy_electric_kwh": e_el,
+        "energy_wheel_kwh": e_wh,
+        "kwh_per_km": e_el / (distance_m / 1e3) if distance_m > 0 else math.nan,
+        "speed_error_pct": speed_error_pct(vehicle_speed, reference_speed),
+        "em_speed_error_pct": emotor_speed_error_pct(emotor_speed, optimal_emotor_speed, tractive_torque, vehicle_speed),
+        "max_pressure_bar": float(np.max(pressure)) / BAR if len(pressure) else 0.0,
+        "limit_violations": int(np.asarray(limit_violations)[-1]) if len(limit_violations) else 0,
+    }
+    summary.update(extra)
+    return summary

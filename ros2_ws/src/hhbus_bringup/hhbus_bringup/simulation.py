@@ -1,0 +1,87 @@
+"""The in-process closed loop: cycle -> fuzzy driver -> strategy -> plant, no ROS.
+
+It runs the very same core objects as the node graph, in the step order of
+docs/ARCHITECTURE.md, so the lockstep graph must reproduce its plant states exactly.
+"""
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from hhbus_bringup.metrics import summarize
+from hhbus_plant.plant import Plant
+from hhbus_plant.signals import (CycleReferenceSample, DriverCommandSample, HstCommandSample,
+                                 PlantStateSample)
+
+
+@dataclass
+class ClosedLoopResult:
+    cycle_name: str
+    strategy: str
+    dt: float
+    references: list = field(default_factory=list)       # CycleReferenceSample, steps 0..N-1
+    driver_commands: list = field(default_factory=list)  # DriverCommandSample, steps 0..N-1
+    hst_commands: list = field(default_factory=list)     # HstCommandSample, steps 0..N-1
+    states: list = field(default_factory=list)           # PlantStateSample, steps 0..N
+    wall_time: float = 0.0
+
+    def series(self, name: str, source: str = "states") -> np.ndarray:
+        """One field over the run as an array, e.g. series('vehicle_speed')."""
+        return np.array([getattr(s, name) for s in getattr(self, source)])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {f.name: self.series(f.name) for f in fields(PlantStateSample)}
+
+    @property
+    def real_time_factor(self) -> float:
+        simulated = (len(self.states) - 1) * self.dt
+        return simulated / self.wall_time if self.wall_time > 0 else float("inf")
+
+    def summary(self, mode: str = "inprocess") -> dict:
+        """summary.json keys (issue 6), pairing state k+1 with the commands of step k."""
+        after = self.states[1:]
+        col = lambda name: np.array([getattr(s, name) for s in after])  # noqa: E731
+        return summarize(
+            cycle=self.cycle_name, strategy=self.strategy, mode=mode, rate_hz=1.0 / self.dt,
+            time=col("time"), vehicle_speed=col("vehicle_speed"),
+            reference_speed=np.array([r.reference_speed for r in self.references[1:]] + [self.references[-1].reference_speed]),
+            distance=col("distance"), energy_electric=col("energy_electric"),
+            energy_wheel_positive=col("energy_wheel_positive"), emotor_speed=col("emotor_speed"),
+            optimal_emotor_speed=np.array([c.reference_emotor_speed for c in self.hst_commands]),
+            tractive_torque=col("tractive_torque"), pressure=col("pressure"),
+            limit_violations=col("limit_violations"), real_time_factor=self.real_time_factor)
+
+
+def run_closed_loop(cycle, strategy_name: str, params, dt: float | None = None, optimal_map=None,
+                    progress=None, driver=None, strategy=None) -> ClosedLoopResult:
+    """Run the cycle to its end; `cycle` is resampled to `dt` (default: the cycle's own step)."""
+    dt = float(dt if dt is not None else cycle.dt)
+    if abs(cycle.dt - dt) > 1e-12:
+        cycle = cycle.resample(dt)
+    if driver is None:
+        from hhbus_driver.driver import make_driver
+        driver = make_driver(params, dt)
+    if strategy is None:
+        from hhbus_hst_ctrl.strategies import make_strategy
+        strategy = make_strategy(strategy_name, params, dt, optimal_map=optimal_map)
+    plant = Plant(params, dt)
+    result = ClosedLoopResult(cycle_name=cycle.name, strategy=strategy_name, dt=dt)
+    state = plant.initial_state()
+    result.states.append(state)
+    n = len(cycle)
+    start = _time.perf_counter()
+    for k in range(n):
+        reference: CycleReferenceSample = cycle.reference(k)
+        command: DriverCommandSample = driver.command(reference, state)
+        hst: HstCommandSample = strategy.command(state)
+        state = plant.step(command, hst, reference.road_grade)
+        result.references.append(reference)
+        result.driver_commands.append(command)
+        result.hst_commands.append(hst)
+        result.states.append(state)
+        if progress is not None and (k % 100 == 0 or k == n - 1):
+            progress(k + 1, n)
+    result.wall_time = _time.perf_counter() - start
+    return result

@@ -1,0 +1,182 @@
+"""Displacement strategies behind one interface, chosen by name (thesis section 7.4, future work 4).
+
+- `fixed`: Dm = Dp = 1, the HST "without optimisation" (the thesis' baseline).
+- `ideal`: the optimisation map's optimum at the demanded tractive torque and speed (the oracle).
+- `fuzzy`: the fuzzy displacement controller of section 7.4 (maps/hst_controller.fis): inputs
+  tractive torque, vehicle velocity and the e-motor speed error against the map's optimal
+  e-motor speed; output the motor displacement RATE (incremental).
+- `pi`: a PI tracker of the optimal e-motor speed acting on the motor displacement.
+
+Why incremental: at a given vehicle speed the e-motor speed rises monotonically with Dm
+(eq. 5.12, 5.19: w_EM ~ N w_m Dm D_m / (Dp D_p)), so the sign of the speed error says which way
+to move Dm and an integrating output removes the steady-state error without the rule base having
+to invert the map; torque and velocity schedule the gain. The actuators' rate limit is the
+plant's (hydrostatic_transmission.yaml, `displacement_rate_limit`).
+
+Every strategy reports the map's optimal e-motor speed at the current demand as
+`reference_emotor_speed` (NaN when not driving or when no map is loaded), so the e-motor
+speed error of any run can be measured.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from hhbus_plant.errors import ArgumentError, HhbusError
+from hhbus_plant.params import BusParameters
+from hhbus_plant.signals import VALVE_MODE_DRIVE, HstCommandSample, PlantStateSample
+
+STRATEGIES = ("fixed", "ideal", "fuzzy", "pi")
+EMOTOR_SPEED_FLOOR = 50.0  # rad/s: the relative speed error is normalised by at least this speed
+
+
+def default_controller_fis() -> Path:
+    from hhbus_plant.params import default_parameter_directory
+
+    return default_parameter_directory() / "hst_controller.fis"
+
+
+class _Reference:
+    """The map's optimum at the state's demanded tractive torque and speed."""
+
+    def __init__(self, optimal_map):
+        self.map = optimal_map
+
+    def at(self, state: PlantStateSample):
+        """(optimal e-motor speed, Dm, Dp) or None when not driving / no map."""
+        torque = state.tractive_torque_demand
+        if self.map is None or not (torque > 0.0) or not math.isfinite(torque):
+            return None
+        point = self.map.lookup_nearest_feasible(torque, state.vehicle_speed)
+        return float(point.emotor_speed), float(point.motor_displacement_fraction), float(point.pump_displacement_fraction)
+
+
+class Strategy:
+    """Base: `command(state) -> HstCommandSample`; subclasses set Dm and Dp."""
+
+    name = "base"
+
+    def __init__(self, params: BusParameters, dt: float, optimal_map=None):
+        self.params = params
+        self.dt = float(dt)
+        self.reference = _Reference(optimal_map)
+        self.reset()
+
+    def reset(self) -> None:
+        self.motor_fraction = 1.0
+        self.pump_fraction = 1.0
+
+    def _displacements(self, state: PlantStateSample, optimum):
+        raise NotImplementedError
+
+    def command(self, state: PlantStateSample) -> HstCommandSample:
+        optimum = self.reference.at(state)
+        x_m, x_p = self._displacements(state, optimum)
+        self.motor_fraction, self.pump_fraction = x_m, x_p
+        return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_m),
+                                pump_displacement_fraction=float(x_p),
+                                reference_emotor_speed=optimum[0] if optimum else math.nan,
+                                valve_mode=VALVE_MODE_DRIVE)
+
+
+class FixedStrategy(Strategy):
+    name = "fixed"
+
+    def _displacements(self, state, optimum):
+        return 1.0, 1.0
+
+
+class IdealStrategy(Strategy):
+    """The map's optimal (Dm, Dp); held while not driving."""
+    name = "ideal"
+
+    def _displacements(self, state, optimum):
+        if optimum is None:
+            return self.motor_fraction, self.pump_fraction
+        return optimum[1], optimum[2]
+
+
+class _SpeedTracker(Strategy):
+    """Common part of the feedback strategies: relative e-motor speed error, Dp from the map."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.previous_error = 0.0
+
+    def relative_error(self, state, optimum) -> float:
+        """(w_EM - w_EM_opt) / max(w_EM_opt, floor): positive when the e-motor turns too fast."""
+        if optimum is None:
+            return 0.0
+        return (state.emotor_speed - optimum[0]) / max(optimum[0], EMOTOR_SPEED_FLOOR)
+
+    def _limits(self, x_m):
+        return min(max(x_m, self.params.motor.min_displacement_fraction), 1.0)
+
+    def _pump(self, optimum):
+        return optimum[2] if optimum is not None else self.pump_fraction
+
+
+class PiStrategy(_SpeedTracker):
+    """Velocity-form PI on the relative e-motor speed error: dDm = -(Kp de + Ki e dt)."""
+    name = "pi"
+    proportional_gain = 0.6   # 1 per unit relative error
+    integral_gain = 8.0       # 1/s per unit relative error
+
+    def _displacements(self, state, optimum):
+        if optimum is None:
+            self.previous_error = 0.0
+            return self.motor_fraction, self.pump_fraction
+        error = self.relative_error(state, optimum)
+        delta = -(self.proportional_gain * (error - self.previous_error) + self.integral_gain * error * self.dt)
+        self.previous_error = error
+        return self._limits(self.motor_fraction + delta), self._pump(optimum)
+
+
+class FuzzyStrategy(_SpeedTracker):
+    """Section 7.4: fuzzy system (torque N*m, velocity km/h, relative e-motor speed error) -> Dm rate
+    as a fraction of the actuator's rate limit."""
+    name = "fuzzy"
+
+    def __init__(self, params, dt, optimal_map=None, fis_path=None):
+        from hhbus_fuzzy.fis import read_fis
+
+        self.system = read_fis(fis_path or default_controller_fis())
+        names = tuple(self.system.input_names)
+        if len(names) != 3 or len(self.system.output_names) != 1:
+            raise ArgumentError(f"{self.system.source}: the HST controller needs 3 inputs (tractive torque, "
+                                f"velocity, e-motor speed error) and 1 output, got {names}")
+        super().__init__(params, dt, optimal_map)
+
+    def _displacements(self, state, optimum):
+        if optimum is None:
+            return self.motor_fraction, self.pump_fraction
+        error = self.relative_error(state, optimum)
+        rate = float(self.system.evaluate(np.array([state.tractive_torque_demand,
+                                                    state.vehicle_speed * 3.6, error]))[0])
+        delta = rate * self.params.transmission.displacement_rate_limit * self.dt
+        return self._limits(self.motor_fraction + delta), self._pump(optimum)
+
+
+def make_strategy(name: str, params: BusParameters, dt: float, optimal_map=None, **options) -> Strategy:
+    """The strategy called `name` (one of STRATEGIES). `ideal`, `fuzzy` and `pi` need the map;
+    when `optimal_map` is None the repository's default map is loaded (refusing a stale one)."""
+    classes = {"fixed": FixedStrategy, "ideal": IdealStrategy, "fuzzy": FuzzyStrategy, "pi": PiStrategy}
+    if name not in classes:
+        raise ArgumentError(f"unknown strategy {name!r} (choose one of {', '.join(STRATEGIES)})")
+    if optimal_map is None:
+        try:
+            optimal_map = load_default_map(params)
+        except HhbusError:
+            if name != "fixed":
+                raise
+            optimal_map = None  # the baseline runs without a map; its e-motor speed error is then NaN
+    return classes[name](params, dt, optimal_map=optimal_map, **options)
+
+
+def load_default_map(params: BusParameters):
+    """The committed optimisation map for these parameters (MapError if missing or stale)."""
+    from hhbus_plant.maps import default_map_path, load_map
+
+    return load_map(default_map_path(), params)
