@@ -32,6 +32,7 @@ PROG = "hhbus"
 COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("run", "hhbus_bringup.commands.run", "run a scenario (default: bogota_urban, fuzzy control) and record it"),
     ("size", "hhbus_bringup.commands.size", "component sizing against a driving cycle"),
+    ("efficiency", "hhbus_bringup.commands.efficiency", "efficiency maps of pump, motor and e-motor"),
     ("maps", "hhbus_bringup.commands.maps", "build or inspect the optimisation maps"),
     ("compare", "hhbus_bringup.commands.compare", "compare displacement strategies on a cycle"),
     ("report", "hhbus_bringup.commands.report", "summary and plots of a recorded run"),
