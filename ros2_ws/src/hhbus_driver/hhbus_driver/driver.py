@@ -1,0 +1,106 @@
+"""The fuzzy driver response model (thesis section 7.3, figs 7.7-7.12, eq. 7.1).
+
+One Mamdani system (maps/driver.fis, MATLAB .fis) with inputs
+  acceleration  the reference acceleration of the cycle sample (m/s^2),
+  velocity      the reference velocity of the cycle sample, in km/h (the thesis figures' unit;
+                converted here at the boundary),
+  error         eq. 7.1 made safe at standstill:
+                e = (v - v_target) / max(v_ref, v_floor), v_floor = 2 m/s,
+                with v_target = v_ref + a_ref * t_lookahead (the driver looks at the road ahead:
+                the speed the cycle asks for t_lookahead later, from the sample's own speed and
+                acceleration),
+and output the signed pedal compression u in [-1, 1]. u is smoothed by a first-order lag
+(time constant tau, a human foot; deterministic), then split: accelerator = max(u, 0),
+brake = brake_gain * max(-u, 0), clipped to [0, 1]; never both pressed. Nothing but the fuzzy
+system's output sets the pedals (no hidden controller). docs/driver.md gives the design.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from hhbus_plant.params import BusParameters
+from hhbus_plant.signals import CycleReferenceSample, DriverCommandSample, PlantStateSample
+
+DEFAULT_FIS = Path(__file__).resolve().parents[4] / "maps" / "driver.fis"
+KMH_PER_MPS = 3.6
+V_FLOOR = 2.0  # m/s, denominator floor of the error (eq. 7.1 at standstill)
+LOOKAHEAD = 0.3  # s
+TAU = 0.1  # s, pedal lag
+BRAKE_GAIN = 1.0
+STANDSTILL_REF = 0.05  # m/s: reference at rest and bus at rest -> hold the brake
+
+
+def _find_fis() -> Path:
+    """maps/driver.fis of the source tree (or of an installed share directory)."""
+    if DEFAULT_FIS.exists():
+        return DEFAULT_FIS
+    try:
+        from ament_index_python.packages import get_package_share_directory  # only in a ROS install
+        candidate = Path(get_package_share_directory("hhbus_driver")) / "maps" / "driver.fis"
+        if candidate.exists():
+            return candidate
+    except Exception:  # noqa: BLE001 - not installed: fall through to the error below
+        pass
+    return DEFAULT_FIS
+
+
+def _finite(x, fallback=0.0):
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return fallback
+    return x if math.isfinite(x) else fallback
+
+
+def driver_error(speed: float, reference_speed: float, v_floor: float = V_FLOOR) -> float:
+    """Eq. 7.1 made safe: (v - v_ref) / max(v_ref, v_floor); 0 at standstill, never NaN."""
+    return (speed - reference_speed) / max(reference_speed, v_floor)
+
+
+class FuzzyDriver:
+    """Fuzzy driver; `command(reference_k, state_k)` -> pedals of step k (deterministic)."""
+
+    def __init__(self, params: BusParameters, dt: float, system, v_floor=V_FLOOR, lookahead=LOOKAHEAD,
+                 tau=TAU, brake_gain=BRAKE_GAIN):
+        if not (math.isfinite(dt) and dt > 0.0):
+            raise ValueError(f"driver step dt = {dt!r} s must be positive")
+        names = tuple(system.input_names)
+        if names != ("acceleration", "velocity", "error") or len(system.outputs) != 1:
+            raise ValueError(f"{system.source}: driver system needs inputs (acceleration, velocity, error) "
+                             f"and one output, got inputs {names}")
+        self.params, self.dt, self.system = params, float(dt), system
+        self.v_floor, self.lookahead, self.tau, self.brake_gain = v_floor, lookahead, tau, brake_gain
+        self._alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-self.dt / tau)
+        self.reset()
+
+    def reset(self) -> None:
+        self._u = 0.0
+
+    def fuzzy_pedal(self, acceleration: float, speed_kmh: float, error: float) -> float:
+        """The system's crisp signed pedal for one input vector (inputs clipped to the universes)."""
+        return float(self.system.evaluate((acceleration, speed_kmh, error))[0])
+
+    def command(self, reference: CycleReferenceSample, state: PlantStateSample) -> DriverCommandSample:
+        v_ref = max(_finite(reference.reference_speed), 0.0)
+        a_ref = _finite(reference.reference_acceleration)
+        v = max(_finite(state.vehicle_speed), 0.0)
+        target = max(v_ref + a_ref * self.lookahead, 0.0)
+        error = (v - target) / max(v_ref, self.v_floor)
+        u = self.fuzzy_pedal(a_ref, v_ref * KMH_PER_MPS, error)
+        self._u += self._alpha * (u - self._u)
+        u = min(max(self._u, -1.0), 1.0)
+        accelerator = max(u, 0.0)
+        brake = min(self.brake_gain * max(-u, 0.0), 1.0)
+        return DriverCommandSample(step=reference.step, accelerator_pedal=accelerator, brake_pedal=brake,
+                                   pedal_compression=u)
+
+
+def make_driver(params: BusParameters, dt: float, fis_path=None, **options) -> FuzzyDriver:
+    """The fuzzy driver loading maps/driver.fis (or `fis_path`); options: see FuzzyDriver."""
+    from hhbus_fuzzy.fis import read_fis
+    system = read_fis(Path(fis_path) if fis_path is not None else _find_fis())
+    return FuzzyDriver(params, dt, system, **options)
+
+
+__all__ = ["FuzzyDriver", "make_driver", "driver_error", "DEFAULT_FIS", "V_FLOOR"]

@@ -1,0 +1,161 @@
+#!/usr/bin/env python3
+"""Build maps/driver.fis, the fuzzy driver of thesis section 7.3 (figs 7.7-7.11), from the pedal maps.
+
+    .venv/bin/python tools/make_driver_fis.py [--out maps/driver.fis]
+
+The committed .fis is the data the driver loads; this script is how it was made (docs/driver.md):
+
+- inputs: acceleration (m/s^2, 11 sets), velocity (km/h, 9 sets), error (eq. 7.1 made safe,
+  5 sets); output: signed pedal compression in [-1, 1] (11 sets, BrakeVeryHigh .. AccVeryHigh).
+- rules: the 99 rules of fig 7.11 exactly (error "don't care") + the error rules (ours).
+- output set peaks follow the linear-accelerator pedal map (`pedal_maps.signed_pedal`): each
+  label's peak is the mean of the map over the fig 7.11 cells (acceleration-set centre x
+  velocity-set centre) that carry that label (Zero pinned at 0). Input set centres follow the
+  map's structure (see docs/driver.md).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for _pkg in ("hhbus_plant", "hhbus_fuzzy", "hhbus_driver"):
+    sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / _pkg))
+
+from hhbus_fuzzy.engine import FuzzySystem  # noqa: E402
+
+ACC_TERMS = ("NegVeryHigh", "NegHigh", "NegMed", "NegLow", "NegVeryLow", "Zero",
+             "PosVeryLow", "PosLow", "PosMed", "PosHigh", "PosVeryHigh")
+VEL_TERMS = ("VeryLow", "Low", "LowHigh", "MedLow", "Med", "MedHigh", "HighLow", "High", "VeryHigh")
+ERR_TERMS = ("NegHigh", "NegLow", "Zero", "PosLow", "PosHigh")
+PEDAL_TERMS = ("BrakeVeryHigh", "BrakeHigh", "BrakeMed", "BrakeLow", "BrakeVeryLow", "Zero",
+               "AccVeryLow", "AccLow", "AccMed", "AccHigh", "AccVeryHigh")
+
+_B, _Z = "BrakeVeryLow", "Zero"
+_AVL, _AL, _AM, _AH, _AVH = "AccVeryLow", "AccLow", "AccMed", "AccHigh", "AccVeryHigh"
+# Fig 7.11, rows = acceleration, columns = velocity (VeryLow .. VeryHigh)
+FIG_7_11 = {
+    "NegVeryHigh": [_B] * 9,
+    "NegHigh": [_B] * 9,
+    "NegMed": [_B] * 9,
+    "NegLow": [_Z] * 9,
+    "NegVeryLow": [_Z] * 9,
+    "Zero": [_Z, _Z, _Z, _AVL, _AL, _AL, _AM, _AH, _AVH],
+    "PosVeryLow": [_AVL, _AVL, _AVL, _AVL, _AL, _AM, _AH, _AVH, _AVH],
+    "PosLow": [_AL, _AL, _AL, _AM, _AH, _AVH, _AVH, _AVH, _AVH],
+    "PosMed": [_AM, _AM, _AM, _AH, _AVH, _AVH, _AVH, _AVH, _AVH],
+    "PosHigh": [_AH, _AH, _AH, _AVH, _AVH, _AVH, _AVH, _AVH, _AVH],
+    "PosVeryHigh": [_AVH] * 9,
+}
+
+# Design choices (docs/driver.md). Acceleration set centres (m/s^2): the fig 7.6 zero-brake edge
+# (rolling + drag ~0.1 m/s^2) between NegVeryLow and NegLow; the cycles span -1.4..+1.1 m/s^2.
+ACC_CENTRES = (-1.2, -0.9, -0.6, -0.3, -0.1, 0.0, 0.15, 0.35, 0.6, 0.85, 1.1)
+ACC_RANGE = (-1.5, 1.5)
+# Velocity set centres (km/h): VeryLow..LowHigh cover the constant-torque (HST pressure-capped)
+# region below ~41 km/h where the map depends on the acceleration only (the table's first three
+# columns are equal); MedLow..VeryHigh the power-limited region where the pedal grows with v.
+VEL_CENTRES = (0.0, 14.0, 28.0, 40.0, 46.0, 52.0, 58.0, 64.0, 70.0)
+VEL_RANGE = (0.0, 70.0)
+# Error of eq. 7.1 made safe: (v - v_ref) / max(v_ref, v_floor); set centres (1).
+ERR_CENTRES = (-0.12, -0.04, 0.0, 0.04, 0.12)
+ERR_RANGE = (-0.3, 0.3)
+# Error rules (ours; the thesis gives none): too slow -> more accelerator, too fast -> brake.
+ERROR_RULES = (("NegHigh", "AccVeryHigh"), ("NegLow", "AccHigh"),
+               ("PosLow", "BrakeLow"), ("PosHigh", "BrakeHigh"))
+# Peaks of the output sets used only by the error rules (not by fig 7.11); signed pedal.
+EXTRA_PEAKS = {"BrakeVeryHigh": -0.9, "BrakeHigh": -0.55, "BrakeMed": -0.35, "BrakeLow": -0.22}
+PEDAL_RANGE = (-1.0, 1.0)
+
+
+def _partition(name, centres, lo, hi, names):
+    """Triangles between neighbouring centres; shoulders (trapmf) at both ends of the range."""
+    c = list(centres)
+    terms = {}
+    for i, t in enumerate(names):
+        if i == 0:
+            terms[t] = ["trapmf", [lo - 1.0, lo - 0.5, c[0], c[1]]] if c[0] > lo else ["trapmf", [lo - 1.0, lo, c[0], c[1]]]
+        elif i == len(names) - 1:
+            terms[t] = ["trapmf", [c[-2], c[-1], hi + 0.5, hi + 1.0]]
+        else:
+            terms[t] = ["trimf", [c[i - 1], c[i], c[i + 1]]]
+    return {"name": name, "range": [lo, hi], "terms": terms}
+
+
+def output_peaks(params, acc_centres=ACC_CENTRES, vel_centres=VEL_CENTRES, extra=EXTRA_PEAKS):
+    """Peak of each output set from the pedal map (mean over the fig 7.11 cells with that label)."""
+    from hhbus_driver.pedal_maps import KMH, signed_pedal
+    cells = {}
+    for i, acc_term in enumerate(ACC_TERMS):
+        for j, label in enumerate(FIG_7_11[acc_term]):
+            p = float(signed_pedal(params, vel_centres[j] * KMH, acc_centres[i]))
+            cells.setdefault(label, []).append(p)
+    peaks = dict(extra)
+    for label, values in cells.items():
+        peaks[label] = float(np.mean(values))
+    peaks["Zero"] = 0.0
+    return peaks
+
+
+def _output(peaks):
+    """Symmetric triangles around each peak (half-width = distance to the nearer neighbour, so a
+    single fully firing set defuzzifies to its own peak)."""
+    names = sorted(PEDAL_TERMS, key=lambda t: peaks[t])
+    if list(names) != list(PEDAL_TERMS):
+        raise ValueError(f"output peaks are not ordered as {PEDAL_TERMS}: {peaks}")
+    c = [peaks[t] for t in PEDAL_TERMS]
+    terms = {}
+    for i, t in enumerate(PEDAL_TERMS):
+        left = c[i] - c[i - 1] if i > 0 else c[1] - c[0]
+        right = c[i + 1] - c[i] if i < len(c) - 1 else c[-1] - c[-2]
+        w = min(left, right)
+        terms[t] = ["trimf", [c[i] - w, c[i], c[i] + w]]
+    return {"name": "pedal", "range": list(PEDAL_RANGE), "terms": terms, "default": 0.0}
+
+
+def driver_spec(params, acc_centres=ACC_CENTRES, vel_centres=VEL_CENTRES, err_centres=ERR_CENTRES,
+                error_rules=ERROR_RULES, extra=EXTRA_PEAKS):
+    """The driver system as a FuzzySystem.from_spec dict."""
+    peaks = output_peaks(params, acc_centres, vel_centres, extra)
+    rules = []
+    for acc_term in ACC_TERMS:
+        for vel_term, label in zip(VEL_TERMS, FIG_7_11[acc_term]):
+            rules.append({"if": {"acceleration": acc_term, "velocity": vel_term}, "then": {"pedal": label}})
+    for err_term, label in error_rules:
+        rules.append({"if": {"error": err_term}, "then": {"pedal": label}})
+    return {
+        "name": "driver",
+        "inputs": [_partition("acceleration", acc_centres, *ACC_RANGE, ACC_TERMS),
+                   _partition("velocity", vel_centres, *VEL_RANGE, VEL_TERMS),
+                   _partition("error", err_centres, *ERR_RANGE, ERR_TERMS)],
+        "outputs": [_output(peaks)],
+        "rules": rules,
+    }
+
+
+def build(params, **kw) -> FuzzySystem:
+    return FuzzySystem.from_spec(driver_spec(params, **kw), source="make_driver_fis")
+
+
+def main(argv=None) -> int:
+    from hhbus_fuzzy.fis import read_fis, write_fis
+    from hhbus_plant.params import load_parameters
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default=str(ROOT / "maps" / "driver.fis"))
+    args = ap.parse_args(argv)
+    params = load_parameters()
+    system = build(params)
+    path = write_fis(system, args.out)
+    back = read_fis(path)
+    assert len(back.rules) == len(system.rules)
+    for t in system.outputs[0].terms:
+        print(f"  {t.name:14s} {t.kind} {[round(p, 4) for p in t.params]}")
+    print(f"wrote {path}: {len(system.rules)} rules")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
