@@ -159,3 +159,106 @@ def max_tractive_torque(params: BusParameters, vehicle_speed):
     with np.errstate(divide="ignore"):
         power_limited = params.emotor.max_power / np.maximum(w_w, 1e-9)
     return np.minimum(capacity, power_limited)
+
+
+# --- quasi-static candidate search (section 7.1), the fast path of the optimisation maps -------------
+#
+# The optimisation tries every (Dm, Dp) at every (T_T, V). Evaluating `evaluate_hst` on the full
+# 4-D candidate set costs ~30 array passes per candidate. In the quasi-static case (no inertia)
+# the pump and e-motor side of the SAME equations is, per motor-side point, a fixed linear
+# combination of functions of the pump fraction x alone (exact algebra, no approximation):
+#   w_p = A / x with A = (Q_m + Q_s,p) / D_p                       (eq. 5.6 inverted, 5.12)
+#   M_p = a x + b / x + k, a = D_p dp, b = C_v mu D_p |A|, k = C_f D_p dp + T_c   (eq. 5.4, Wilson)
+#   T_EM = g M_p, g = 1 / (N eta_g); w_EM = N w_p                    (eq. 5.1, 5.19, 5.20)
+#   P_e = T_EM w_EM + k_cu T_EM^2 + k_fe |w_EM|^1.5 + k_w |w_EM|^3 + P_0  (emotor.electric_power)
+# so P_e = C @ B(x) with B = [1, x, x^2, 1/x, 1/x^2, 1/x^1.5, 1/x^3]: one matrix product (BLAS)
+# for all candidates. `candidate_search_terms` gives the coefficient rows; tests/test_maps.py
+# proves P_e and every limit flag equal `evaluate_hst` (and the map build re-checks a random
+# sample of candidates against `evaluate_hst` every time, so a change of the unit or e-motor
+# loss model that this expansion does not follow fails loudly instead of silently).
+
+PUMP_BASIS = ("1", "x", "x^2", "1/x", "1/x^2", "1/x^1.5", "1/x^3")
+
+
+def pump_basis(pump_displacement_fraction) -> np.ndarray:
+    """B(x), shape (7, n): the functions of the pump fraction x in `PUMP_BASIS` order."""
+    x = np.asarray(pump_displacement_fraction, dtype=float).ravel()
+    r = 1.0 / x
+    return np.stack([np.ones_like(x), x, x * x, r, r * r, r * np.sqrt(r), r * r * r])
+
+
+@dataclass(frozen=True)
+class CandidateSearchTerms:
+    """Per motor-side point (arrays of the motor-side shape): everything the pump side needs.
+
+    electric_power_coefficients (..., 7): P_e = coefficients @ pump_basis(x);
+    emotor_torque_coefficients (..., 7): T_EM likewise; mechanical_power_coefficients (..., 7):
+    T_EM w_EM likewise; pump_speed_numerator A: w_p = A / x, w_EM = N A / x. motor_feasible:
+    the motor-side limits (pressure, motor speed) hold and the point is driving.
+    """
+    electric_power_coefficients: np.ndarray
+    emotor_torque_coefficients: np.ndarray
+    mechanical_power_coefficients: np.ndarray
+    pump_speed_numerator: np.ndarray
+    motor_feasible: np.ndarray
+
+
+def candidate_search_terms(params: BusParameters, tractive_torque, vehicle_speed,
+                           motor_displacement_fraction) -> CandidateSearchTerms:
+    """The quasi-static (no inertia) pump/e-motor side of `evaluate_hst` as basis coefficients.
+
+    Motor side (eq. 5.17, 5.5, 5.7) through the same `hydraulic_units` functions as
+    `evaluate_hst`; inputs broadcast to the motor-side shape. Drive mode only: points with a
+    tractive torque <= 0 are marked not feasible (no optimum to search there).
+    """
+    vehicle, motor, pump, emotor = params.vehicle, params.motor, params.pump, params.emotor
+    gear = params.transmission
+    tractive_torque = np.asarray(tractive_torque, dtype=float)
+    vehicle_speed = np.asarray(vehicle_speed, dtype=float)
+    x_m = np.asarray(motor_displacement_fraction, dtype=float)
+    driving = tractive_torque > 0.0
+    w_m = motor_speed_from_vehicle(vehicle, vehicle_speed)
+    shaft_m = np.where(driving, tractive_torque, 0.0) / (vehicle.differential_ratio * vehicle.differential_efficiency)
+    pressure = np.maximum(np.where(driving, hu.solve_motor_pressure(motor, shaft_m, x_m, w_m), 0.0), 0.0)
+    finite_p = np.where(np.isfinite(pressure), pressure, params.max_pressure)
+    q_m = hu.motor_flow(motor, finite_p, x_m, w_m)
+    tol = 1.0 + LIMIT_TOLERANCE
+    motor_ok = driving & (pressure <= params.max_pressure * tol) & (np.abs(w_m) <= motor.max_speed * tol)
+
+    a_num = (q_m + hu.leakage_flow(pump, finite_p)) / pump.displacement           # w_p = A / x
+    abs_a = np.abs(a_num)
+    a = pump.displacement * finite_p
+    b = pump.viscous_coefficient * pump.oil_viscosity * pump.displacement * abs_a
+    k = pump.friction_coefficient * pump.displacement * finite_p + pump.constant_torque_loss
+    g = 1.0 / (gear.gear_ratio * gear.gear_efficiency)
+    n = gear.gear_ratio
+    kcu = emotor.copper_loss_coefficient * g * g
+    gna = g * n * a_num
+    zero = np.zeros_like(a * a_num)
+    a, b, k, gna, abs_a = np.broadcast_arrays(a, b, k, gna, abs_a)
+    # T_EM w_EM = g N A (a + b/x^2 + k/x)
+    mech = np.stack([gna * a, zero, zero, gna * k, gna * b, zero, zero], axis=-1)
+    # k_cu g^2 (a x + b/x + k)^2 + k_fe |N A|^1.5 x^-1.5 + k_w |N A|^3 x^-3 + P_0
+    w_em_num = n * abs_a
+    loss = np.stack([kcu * (k * k + 2.0 * a * b) + emotor.constant_loss, kcu * 2.0 * a * k, kcu * a * a,
+                     kcu * 2.0 * b * k, kcu * b * b, emotor.iron_loss_coefficient * w_em_num ** 1.5,
+                     emotor.windage_loss_coefficient * w_em_num ** 3], axis=-1)
+    torque = np.stack([g * k, g * a, zero, g * b, zero, zero, zero], axis=-1)
+    return CandidateSearchTerms(electric_power_coefficients=mech + loss, emotor_torque_coefficients=torque,
+                                mechanical_power_coefficients=mech, pump_speed_numerator=a_num,
+                                motor_feasible=np.broadcast_to(motor_ok, a_num.shape))
+
+
+def candidate_pump_limits(params: BusParameters, pump_speed_numerator, emotor_torque, mechanical_power,
+                          pump_displacement_fraction):
+    """Feasibility of the pump/e-motor side of candidates (all inputs broadcast, e.g. A of shape
+    (M, 1) against x of shape (nDp,)): pump speed, e-motor speed, torque and power limits, with
+    `evaluate_hst`'s tolerance."""
+    tol = 1.0 + LIMIT_TOLERANCE
+    r = 1.0 / np.asarray(pump_displacement_fraction, dtype=float)
+    speed_cap = min(params.pump.max_speed, params.emotor.max_speed / params.transmission.gear_ratio)
+    # |w_p| = |A| / x <= w_p,max and |w_EM| = N |A| / x <= w_EM,max, both as a bound on |A| / x
+    ok = np.abs(pump_speed_numerator) * r <= speed_cap * tol
+    ok &= np.abs(emotor_torque) <= params.emotor.max_torque * tol
+    ok &= np.abs(mechanical_power) <= params.emotor.max_power * tol
+    return ok
