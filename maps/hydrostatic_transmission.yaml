@@ -43,3 +43,13 @@ transmission:
   gear_ratio: 4.0               # 1, omega_EM / omega_pump (eq. 5.19). Not in the thesis; chosen: < 5.83 = 10500/1800 so both speed limits hold, and 4 x 422 N*m = 1688 N*m ~ the pump's 1670 N*m rating
   gear_efficiency: 0.98         # 1, single-stage spur gear (not in the thesis, which takes 1)
   displacement_rate_limit: 2.5  # 1/s, max |dx/dt| of either displacement (full stroke in 0.4 s, typical electro-proportional servo)
+accumulator:                    # nitrogen bladder accumulator for regenerative braking (section 5.1.2, eq. 5.8)
+  # Sized for the bus's braking energy: 1/2 m v^2 at 50 km/h = 0.54 MJ; between precharge and the
+  # maximum pressure 50 L of gas store 0.45 MJ (W = (p2 V2 - p1 V1)/(n - 1)). Comparable to the
+  # 2 x 57 L high-pressure accumulators of Eaton's HLA system for 24 t refuse trucks scaled by mass
+  # (about 1/4), and to Bosch Rexroth HRB installations (50-100 L) on 7-12 t vehicles.
+  gas_volume_l: 50.0            # L, gas volume at precharge (the accumulator's nominal size)
+  precharge_pressure_bar: 140.0 # bar, nitrogen precharge: ~0.4 x max, the usual 0.25-0.9 range (bladder manufacturers' rule)
+  max_pressure_bar: 345.0       # bar, just below the 350 bar relief setting
+  polytropic_exponent: 1.4      # 1, n of eq. 5.8 for nitrogen (adiabatic, the thesis' value)
+  min_regeneration_speed: 1.0   # m/s, below this the friction brakes stop the bus (unit flow too small)

@@ -108,12 +108,22 @@ class TransmissionParameters:
 
 
 @dataclass(frozen=True)
+class AccumulatorParameters:
+    gas_volume: float  # m^3 at precharge
+    precharge_pressure: float  # Pa
+    max_pressure: float  # Pa
+    polytropic_exponent: float
+    min_regeneration_speed: float  # m/s
+
+
+@dataclass(frozen=True)
 class BusParameters:
     vehicle: VehicleParameters
     pump: HydraulicUnitParameters
     motor: HydraulicUnitParameters
     emotor: EMotorParameters
     transmission: TransmissionParameters
+    accumulator: AccumulatorParameters
     source_directory: str
     source_hash: str  # sha256 over the parameter files' bytes (map provenance)
 
@@ -170,6 +180,13 @@ _TRANSMISSION_KEYS = {
     "gear_ratio": (1.0, 0.2, 20.0),
     "gear_efficiency": (1.0, 0.5, 1.0),
     "displacement_rate_limit": (1.0, 0.05, 100.0),
+}
+_ACCUMULATOR_KEYS = {
+    "gas_volume_l": (1e-3, 1.0, 1000.0),
+    "precharge_pressure_bar": (BAR, 5.0, 400.0),
+    "max_pressure_bar": (BAR, 10.0, 700.0),
+    "polytropic_exponent": (1.0, 1.0, 1.67),
+    "min_regeneration_speed": (1.0, 0.0, 10.0),
 }
 _EMOTOR_KEYS = {
     "max_torque": (1.0, 1.0, 5000.0),
@@ -268,6 +285,18 @@ def load_parameters(directory: str | Path | None = None) -> BusParameters:
     transmission = TransmissionParameters(
         relief_pressure=tvals["relief_pressure_bar"], gear_ratio=tvals["gear_ratio"],
         gear_efficiency=tvals["gear_efficiency"], displacement_rate_limit=tvals["displacement_rate_limit"])
+    avals = _values(_section(hst_data, hst_path, "accumulator"), hst_path, "accumulator", _ACCUMULATOR_KEYS)
+    accumulator = AccumulatorParameters(
+        gas_volume=avals["gas_volume_l"], precharge_pressure=avals["precharge_pressure_bar"],
+        max_pressure=avals["max_pressure_bar"], polytropic_exponent=avals["polytropic_exponent"],
+        min_regeneration_speed=avals["min_regeneration_speed"])
+    if accumulator.precharge_pressure >= accumulator.max_pressure:
+        raise ParameterError(
+            f"{hst_path}: key 'accumulator.precharge_pressure_bar' must be below 'accumulator.max_pressure_bar'")
+    if accumulator.max_pressure > transmission.relief_pressure:
+        raise ParameterError(
+            f"{hst_path}: key 'accumulator.max_pressure_bar' = {accumulator.max_pressure / BAR:g} is above the "
+            f"relief setting 'transmission.relief_pressure_bar' = {transmission.relief_pressure / BAR:g}")
     evals = _values(_section(em_data, em_path, "emotor"), em_path, "emotor", _EMOTOR_KEYS)
     emotor = EMotorParameters(
         max_torque=evals["max_torque"], max_power=evals["max_power_kw"], max_speed=evals["max_speed_rpm"],
@@ -291,5 +320,5 @@ def load_parameters(directory: str | Path | None = None) -> BusParameters:
                 f"below '{unit.name}.min_displacement_fraction' = {unit.min_displacement_fraction:g}, "
                 "or the unit cannot transmit torque at its lowest displacement")
     return BusParameters(vehicle=vehicle, pump=pump, motor=motor, emotor=emotor,
-                         transmission=transmission, source_directory=str(directory),
+                         transmission=transmission, accumulator=accumulator, source_directory=str(directory),
                          source_hash=digest.hexdigest())
