@@ -213,9 +213,11 @@ def test_no_rule_fires_returns_default_where_skfuzzy_cannot():
 def test_vectorised_memberships_equal_skfuzzy_primitives():
     rng = np.random.default_rng(7)
     cases = {
-        "trimf": [(-1, 0, 1), (-1, -1, 0.5), (0, 1, 1), (0.2, 0.2, 0.2), (-0.5, 0.3, 0.3)],
+        "trimf": [(-1, 0, 1), (-1, -1, 0.5), (0, 1, 1), (0.2, 0.2, 0.2), (-0.5, 0.3, 0.3),
+                  (-1.5, -1.5, 0.0), (0.5, 1.5, 1.5), (-2.0, -2.0, 0.0)],
         "trapmf": [(-1, -0.5, 0.5, 1), (-1, -1, 0, 1), (0, 0.5, 1, 1), (0.1, 0.1, 0.1, 0.1),
-                   (-0.3, 0.0, 0.0, 0.4)],
+                   (-0.3, 0.0, 0.0, 0.4), (-1.5, -1.5, -1.0, 0.0), (0.2, 1.0, 1.5, 1.5),
+                   (0.2, 1.0, 2.5, 2.5)],
         "gaussmf": [(0.3, 0.1), (1.0, -1.0)],
         "gauss2mf": [(0.2, -0.3, 0.4, 0.2), (0.3, 0.1, 0.3, 0.1)],
         "gbellmf": [(0.4, 2, 0.0), (0.2, 1.3, -0.5)],
@@ -230,9 +232,10 @@ def test_vectorised_memberships_equal_skfuzzy_primitives():
     for kind, plist in cases.items():
         bps = np.array([v for p in plist for v in p] + [(p[0] + p[1]) / 2 for p in plist])
         x = np.concatenate([rng.uniform(-1.5, 1.5, 400), bps, np.linspace(-1.5, 1.5, 61)])
+        x = np.clip(x, -1.5, 1.5)           # the engine clips inputs before fuzzifying
         terms = [Term(f"{kind}{k}", kind, tuple(float(v) for v in p)) for k, p in enumerate(plist)]
         if kind in ("trimf", "trapmf"):
-            group = _TrapGroup([0] * len(terms), [t.params for t in terms])
+            group = _TrapGroup([0] * len(terms), [t.params for t in terms], [-1.5], [1.5])
         else:
             group = _FormulaGroup(kind, [0] * len(terms), [t.params for t in terms])
         ours = group(x[:, None])                       # (n_points, n_terms)

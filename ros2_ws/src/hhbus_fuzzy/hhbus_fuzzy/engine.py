@@ -40,6 +40,7 @@ IMP_METHODS = ("min", "prod")
 AGG_METHODS = ("max", "sum", "probor")
 DEFUZZ_METHODS = ("centroid", "bisector", "mom", "som", "lom")
 _BATCH_BYTES = 32 * 2**20  # working-set bound per chunk of evaluate_batch
+_EPS = float(np.finfo(float).eps)
 
 
 @dataclass(frozen=True)
@@ -137,25 +138,40 @@ def sample_mf(term: Term, x: np.ndarray) -> np.ndarray:
 # --- vectorised crisp-point membership (same formulas as skfuzzy) --------------
 
 class _TrapGroup:
-    """trimf/trapmf terms as trapezoids (a, b, c, d); exact copy of skfuzzy's arithmetic."""
+    """trimf/trapmf terms as trapezoids (a, b, c, d); exact copy of skfuzzy's arithmetic.
 
-    def __init__(self, cols, params):
+    rise = (x - a) / (b - a) and fall = (d - x) / (d - c), evaluated in one stacked
+    division ((x - d) / -(d - c) is bit-identical to the latter), then clipped to [0, 1].
+    Vertical edges at or beyond the input range (shoulders) get an offset that keeps
+    them at 1 for every clipped input; vertical edges inside the range take a slower path.
+    """
+
+    def __init__(self, cols, params, lo, hi):
         P = np.array([(p[0], p[1], p[1], p[2]) if len(p) == 3 else p for p in params], float)
         self.cols = np.asarray(cols, np.intp)
-        self.a, self.b, self.c, self.d = P.T.copy()
-        self.vl = self.b == self.a
-        self.vr = self.d == self.c
-        self.den_l = np.where(self.vl, 1.0, self.b - self.a)
-        self.den_r = np.where(self.vr, 1.0, self.d - self.c)
-        self.any_vl, self.any_vr = bool(self.vl.any()), bool(self.vr.any())
+        lo = np.asarray(lo, float)[self.cols]
+        hi = np.asarray(hi, float)[self.cols]
+        a, b, c, d = P.T.copy()
+        self.a, self.d = a, d
+        vl, vr = b == a, d == c
+        sl, sr = vl & (a <= lo), vr & (d >= hi)
+        self.il, self.ir = vl & ~sl, vr & ~sr
+        self.interior = bool(self.il.any() or self.ir.any())
+        off = 2.0 * (np.abs(a) + np.abs(d) + (hi - lo) + 1.0)
+        self.n = len(a)
+        self.cols2 = np.concatenate((self.cols, self.cols))
+        self.AD = np.concatenate((np.where(sl, a - off, a), np.where(sr, d + off, d)))
+        self.DEN = np.concatenate((np.where(vl, 1.0, b - a), -np.where(vr, 1.0, d - c)))
 
-    def __call__(self, xv):
-        rise = (xv - self.a) / self.den_l
-        fall = (self.d - xv) / self.den_r
-        if self.any_vl:
-            rise = np.where(self.vl, (xv >= self.a) * 2.0 - 1.0, rise)
-        if self.any_vr:
-            fall = np.where(self.vr, (xv <= self.d) * 2.0 - 1.0, fall)
+    def __call__(self, X):
+        """Memberships (..., n_terms) for inputs X (..., n_inputs) already clipped."""
+        z = (X[..., self.cols2] - self.AD) / self.DEN
+        n = self.n
+        rise, fall = z[..., :n], z[..., n:]
+        if self.interior:
+            xv = X[..., self.cols]
+            rise = np.where(self.il, (xv >= self.a) * 2.0 - 1.0, rise)
+            fall = np.where(self.ir, (xv <= self.d) * 2.0 - 1.0, fall)
         return np.maximum(np.minimum(np.minimum(rise, fall), 1.0), 0.0)
 
 
@@ -215,12 +231,14 @@ def _formula(kind, P):
 
 
 class _FormulaGroup:
+    """Terms of one smooth kind (gaussmf, sigmf, ...)."""
+
     def __init__(self, kind, cols, params):
         self.cols = np.asarray(cols, np.intp)
         self.f = _formula(kind, np.array(params, float))
 
-    def __call__(self, xv):
-        return self.f(xv)
+    def __call__(self, X):
+        return self.f(X[..., self.cols])
 
 
 # --- defuzzification on piecewise-linear rows ---------------------------------
@@ -281,8 +299,12 @@ class _Output:
     tk: np.ndarray             # term row (in the extended MF table) per level
     A: np.ndarray              # (n_levels, M) sampled MFs per level
     S: np.ndarray              # (n_levels, M - 1) slopes, as np.interp computes them
-    A_T: np.ndarray = field(default=None)
-    S_T: np.ndarray = field(default=None)
+    A0: np.ndarray             # A[:, :-1], contiguous
+    A_T: np.ndarray
+    S_T: np.ndarray
+    identity: bool             # order is 0..n_rules-1 (no gather needed)
+    n_levels: int
+    n_int: int                 # M - 1 intervals
 
 
 class FuzzySystem:
@@ -362,6 +384,15 @@ class FuzzySystem:
 
     def _compile(self):
         ni = len(self.inputs)
+        self._in_shape = (ni,)
+        # evaluate rules in the order of output 0's consequent terms (saves a gather)
+        if self.agg_method == "max":
+            key = [(r.consequent[0] == 0, r.consequent[0] if r.consequent[0] > 0
+                    else 10**6 - r.consequent[0]) for r in self.rules]
+            perm = sorted(range(len(self.rules)), key=lambda k: key[k])
+            self._rules_eval = [self.rules[k] for k in perm]
+        else:
+            self._rules_eval = list(self.rules)
         self._lo = np.array([v.lo for v in self.inputs], float)
         self._hi = np.array([v.hi for v in self.inputs], float)
         # input terms grouped by formula; global position = order of the groups
@@ -379,14 +410,14 @@ class FuzzySystem:
                 n += 1
             cols = [it[0] for it in items]
             params = [it[2] for it in items]
-            self._groups.append(_TrapGroup(cols, params) if key == "trap"
+            self._groups.append(_TrapGroup(cols, params, self._lo, self._hi) if key == "trap"
                                 else _FormulaGroup(key, cols, params))
         self._n_terms = n
         self._single_group = len(self._groups) == 1
-        self._has_not = any(i < 0 for r in self.rules for i in r.antecedent)
+        self._has_not = any(i < 0 for r in self._rules_eval for i in r.antecedent)
         one, zero = (2 * n, 2 * n + 1) if self._has_not else (n, n + 1)
-        R = np.empty((len(self.rules), ni), np.intp)
-        for r_i, r in enumerate(self.rules):
+        R = np.empty((len(self._rules_eval), ni), np.intp)
+        for r_i, r in enumerate(self._rules_eval):
             for i, idx in enumerate(r.antecedent):
                 if idx == 0:
                     R[r_i, i] = one if r.connection == "and" else zero
@@ -396,11 +427,11 @@ class FuzzySystem:
                     R[r_i, i] = n + pos[(i, -idx - 1)]
         self._R = R
         self._const = np.array([1.0, 0.0])
-        conn = np.array([r.connection == "or" for r in self.rules])
+        conn = np.array([r.connection == "or" for r in self._rules_eval])
         self._is_or = conn
         self._all_and = not conn.any()
-        self._all_or = bool(conn.all()) and len(self.rules) > 0
-        self._w = np.array([r.weight for r in self.rules], float)
+        self._all_or = bool(conn.all()) and len(self._rules_eval) > 0
+        self._w = np.array([r.weight for r in self._rules_eval], float)
         self._unit_w = bool(np.all(self._w == 1.0))
         self._outs = []
         for o, v in enumerate(self.outputs):
@@ -408,9 +439,9 @@ class FuzzySystem:
             A0 = np.array([sample_mf(t, u) for t in v.terms])
             Aext = np.vstack([A0, 1.0 - A0])
             K = len(v.terms)
-            rl = np.array([r_i for r_i, r in enumerate(self.rules) if r.consequent[o] != 0], np.intp)
-            trow = np.array([self.rules[r_i].consequent[o] - 1 if self.rules[r_i].consequent[o] > 0
-                             else K - self.rules[r_i].consequent[o] - 1 for r_i in rl], np.intp)
+            rl = np.array([r_i for r_i, r in enumerate(self._rules_eval) if r.consequent[o] != 0], np.intp)
+            trow = np.array([self._rules_eval[r_i].consequent[o] - 1 if self._rules_eval[r_i].consequent[o] > 0
+                             else K - self._rules_eval[r_i].consequent[o] - 1 for r_i in rl], np.intp)
             if self.agg_method == "max":
                 srt = np.argsort(trow, kind="stable")
                 order = rl[srt]
@@ -421,10 +452,13 @@ class FuzzySystem:
             A = Aext[tk] if len(tk) else np.zeros((0, len(u)))
             S = np.diff(A, axis=1) / np.diff(u)
             default = v.default if v.default is not None else 0.5 * (v.lo + v.hi)
-            self._outs.append(_Output(universe=u, du=np.diff(u), default=float(default),
-                                      rules=rl, order=order, starts=starts.astype(np.intp),
-                                      tk=tk, A=A, S=S, A_T=np.ascontiguousarray(A.T),
-                                      S_T=np.ascontiguousarray(S.T)))
+            self._outs.append(_Output(
+                universe=u, du=np.diff(u), default=float(default), rules=rl, order=order,
+                starts=starts.astype(np.intp), tk=tk, A=A, S=S,
+                A0=np.ascontiguousarray(A[:, :-1]), A_T=np.ascontiguousarray(A.T),
+                S_T=np.ascontiguousarray(S.T),
+                identity=bool(np.array_equal(order, np.arange(len(self._rules_eval)))),
+                n_levels=len(tk), n_int=len(u) - 1))
 
     # --- introspection -----------------------------------------------------
     @property
@@ -459,21 +493,24 @@ class FuzzySystem:
     def _fuzzify(self, X):
         """Memberships (..., n_terms) of the clipped inputs X (..., n_inputs)."""
         if self._single_group:
-            g = self._groups[0]
-            return g(X[..., g.cols])
-        return np.concatenate([g(X[..., g.cols]) for g in self._groups], axis=-1)
+            return self._groups[0](X)
+        return np.concatenate([g(X) for g in self._groups], axis=-1)
 
     def _firing(self, mu):
         """Rule activations (..., n_rules) from memberships (..., n_terms)."""
         parts = [mu, 1.0 - mu] if self._has_not else [mu]
-        ext = np.concatenate(parts + [np.broadcast_to(self._const, mu.shape[:-1] + (2,))], axis=-1)
-        ante = ext[..., self._R]
+        if mu.ndim == 1:
+            ext = np.concatenate(parts + [self._const])
+        else:
+            ext = np.concatenate(parts + [np.broadcast_to(self._const, mu.shape[:-1] + (2,))], axis=-1)
+        ante = ext.take(self._R) if mu.ndim == 1 else ext[..., self._R]
         fire_and = fire_or = None
         if not self._all_or:
-            fire_and = ante.min(axis=-1) if self.and_method == "min" else ante.prod(axis=-1)
+            fire_and = (np.minimum.reduce(ante, axis=-1) if self.and_method == "min"
+                        else np.multiply.reduce(ante, axis=-1))
         if not self._all_and:
             if self.or_method == "max":
-                fire_or = ante.max(axis=-1)
+                fire_or = np.maximum.reduce(ante, axis=-1)
             else:
                 fire_or = ante[..., 0]
                 for i in range(1, ante.shape[-1]):
@@ -509,47 +546,65 @@ class FuzzySystem:
 
     def evaluate(self, x: Sequence[float]) -> np.ndarray:
         """Crisp outputs (n_outputs,) for one input vector (clipped to the ranges)."""
-        x = self._check_row(x)
+        x = np.asarray(x, dtype=float)
+        t = float(np.add.reduce(x)) if x.shape == self._in_shape else np.nan
+        if t - t != 0.0:                    # wrong shape, NaN or inf somewhere
+            x = self._check_row(x)
         x = np.minimum(np.maximum(x, self._lo), self._hi)
         act = self._firing(self._fuzzify(x))
         out = np.empty(len(self._outs))
         for o, c in enumerate(self._outs):
-            if not len(c.tk):
+            if not c.n_levels:
                 out[o] = c.default
-                continue
-            lev = np.maximum.reduceat(act[c.order], c.starts) if self.agg_method == "max" else act[c.rules]
-            if not lev.any():
-                out[o] = c.default
-                continue
-            out[o] = self._defuzz_one(c, lev)
+            elif self.agg_method == "max":
+                out[o] = self._defuzz_one(c, np.maximum.reduceat(
+                    act if c.identity else act.take(c.order), c.starts))
+            else:
+                out[o] = self._defuzz_one(c, act.take(c.rules))
         return out
 
     def _defuzz_one(self, c, lev):
+        """Defuzzify one output from its levels (clipping level per term or per rule)."""
+        fast = self.agg_method == "max" and self.imp_method == "min"
+        if fast:
+            on = lev.nonzero()[0]
+            if not on.size:
+                return c.default
+            # the contiguous block of terms from the first to the last active one (views);
+            # zero levels inside it contribute nothing and insert no points
+            k0, k1 = int(on[0]), int(on[-1]) + 1
+            lev, A, A0, S = lev[k0:k1], c.A[k0:k1], c.A0[k0:k1], c.S[k0:k1]
+        else:
+            if not lev.any():
+                return c.default
+            A, A0, S = c.A, c.A0, c.S
+        u = c.universe
         cc = lev[:, None]
-        A, u = c.A, c.universe
         f = self._agg(self._imp(A, cc), 0)
         X, F = u, f
         if self.imp_method == "min":
             ge = A >= cc
-            kk, ii = (ge[:, 1:] != ge[:, :-1]).nonzero()
-            if kk.size:
-                Ak = A[kk, ii]
-                xs = u[ii] + (lev[kk] - Ak) * c.du[ii] / (A[kk, ii + 1] - Ak)
-                L = c.S[:, ii] * (xs - u[ii]) + A[:, ii]
+            fi = (ge[:, 1:] != ge[:, :-1]).ravel().nonzero()[0]
+            if fi.size:
+                # crossing points of each term's sampled MF with its level (as skfuzzy inserts)
+                kk, ii = np.divmod(fi, c.n_int)
+                ui = u.take(ii)
+                xs = ui + (lev.take(kk) - A0.ravel().take(fi)) / S.ravel().take(fi)
+                L = S.take(ii, axis=1) * (xs - ui) + A0.take(ii, axis=1)
                 fx = self._agg(np.minimum(L, cc), 0)
                 X = np.concatenate((u, xs))
                 o = X.argsort(kind="stable")
-                X = X[o]
-                F = np.concatenate((f, fx))[o]
+                X = X.take(o)
+                F = np.concatenate((f, fx)).take(o)
         if self.defuzz_method == "centroid":
-            dx = X[1:] - X[:-1]
-            y1, y2 = F[:-1], F[1:]
-            area = 0.5 * dx * (y1 + y2)
-            a = area.sum()
-            if a == 0.0 and not F.any():
+            x1, x2, y1, y2 = X[:-1], X[1:], F[:-1], F[1:]
+            dx = x2 - x1
+            ys = y1 + y2
+            a2 = np.add.reduce(dx * ys)                        # twice the area
+            if a2 == 0.0 and not F.any():
                 return c.default
-            m = (dx * dx * (y2 + 0.5 * y1) / 3.0 + X[:-1] * area).sum()
-            return m / max(a, np.finfo(float).eps)
+            m6 = np.add.reduce(dx * (x1 * (y1 + ys) + x2 * (y2 + ys)))  # six times the moment
+            return (m6 / 6.0) / max(0.5 * a2, _EPS)
         if not F.any():
             return c.default
         return float(_defuzz_flat(X, F, np.array([0, len(X)]), self.defuzz_method)[0])

@@ -1,0 +1,174 @@
+"""Speed of the hhbus fuzzy engine against skfuzzy's ControlSystemSimulation.
+
+Uses maps/driver.fis when it exists, else a driver-like system built here (3 inputs:
+acceleration 11 sets, velocity 9 sets, error 5 sets; output pedal 9 sets; the 11x9 rule
+table of thesis fig. 7.11 plus error rules). Last line of output: a JSON object with
+engine_us, engine_batch_us, skfuzzy_us and speedup (= skfuzzy_us / engine_us).
+
+    .venv/bin/python bench/fuzzy.py [--fis PATH] [--single N] [--batch N] [--skfuzzy N]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for pkg in sorted((ROOT / "ros2_ws" / "src").iterdir()):
+    if pkg.is_dir():
+        sys.path.insert(0, str(pkg))
+
+from hhbus_fuzzy.engine import FuzzySystem, Rule, Term, Variable, sample_mf  # noqa: E402
+from hhbus_fuzzy.fis import read_fis  # noqa: E402
+
+ACC = ["NegVeryHigh", "NegHigh", "NegMed", "NegLow", "NegVeryLow", "Zero",
+       "PosVeryLow", "PosLow", "PosMed", "PosHigh", "PosVeryHigh"]
+VEL = ["VeryLow", "Low", "LowHigh", "MedLow", "Med", "MedHigh", "HighLow", "High", "VeryHigh"]
+ERR = ["NegHigh", "NegLow", "Zero", "PosLow", "PosHigh"]
+PEDAL = ["BrakeHigh", "BrakeLow", "BrakeVeryLow", "Zero", "AccVeryLow", "AccLow", "AccMed",
+         "AccHigh", "AccVeryHigh"]
+# fig. 7.11: rows acceleration, columns velocity (rows given with one entry apply to all)
+TABLE = {
+    "NegVeryHigh": ["BrakeVeryLow"] * 9, "NegHigh": ["BrakeVeryLow"] * 9,
+    "NegMed": ["BrakeVeryLow"] * 9, "NegLow": ["Zero"] * 9, "NegVeryLow": ["Zero"] * 9,
+    "Zero": ["Zero", "Zero", "Zero", "AccVeryLow", "AccLow", "AccLow", "AccMed", "AccHigh", "AccVeryHigh"],
+    "PosVeryLow": ["AccVeryLow"] * 4 + ["AccLow", "AccMed", "AccHigh", "AccVeryHigh", "AccVeryHigh"],
+    "PosLow": ["AccLow"] * 3 + ["AccMed", "AccHigh"] + ["AccVeryHigh"] * 4,
+    "PosMed": ["AccMed"] * 3 + ["AccHigh"] + ["AccVeryHigh"] * 5,
+    "PosHigh": ["AccHigh"] * 3 + ["AccVeryHigh"] * 6,
+    "PosVeryHigh": ["AccVeryHigh"] * 9,
+}
+ERROR_RULES = {"PosHigh": "BrakeHigh", "PosLow": "BrakeLow", "NegLow": "AccMed", "NegHigh": "AccVeryHigh"}
+
+
+def _partition(names, lo, hi):
+    """Triangles on evenly spaced centres, trapezoid shoulders at both ends."""
+    c = np.linspace(lo, hi, len(names))
+    s = c[1] - c[0]
+    terms = []
+    for k, name in enumerate(names):
+        if k == 0:
+            terms.append(Term(name, "trapmf", (lo, lo, lo + 0.25 * s, c[1])))
+        elif k == len(names) - 1:
+            terms.append(Term(name, "trapmf", (c[-2], hi - 0.25 * s, hi, hi)))
+        else:
+            terms.append(Term(name, "trimf", (float(c[k - 1]), float(c[k]), float(c[k + 1]))))
+    return tuple(terms)
+
+
+def driver_like_system() -> FuzzySystem:
+    """The bench's stand-in for the driver system (the real one lives in maps/driver.fis)."""
+    inputs = [Variable("acceleration", -1.5, 1.5, _partition(ACC, -1.5, 1.5)),
+              Variable("velocity", 0.0, 80 / 3.6, _partition(VEL, 0.0, 80 / 3.6)),
+              Variable("error", -1.0, 1.0, _partition(ERR, -1.0, 1.0))]
+    outputs = [Variable("pedal", -1.0, 1.0, _partition(PEDAL, -1.0, 1.0))]
+    rules = []
+    for a, row in TABLE.items():
+        for v, p in zip(VEL, row):
+            rules.append(Rule((ACC.index(a) + 1, VEL.index(v) + 1, 0), (PEDAL.index(p) + 1,)))
+    for e, p in ERROR_RULES.items():
+        rules.append(Rule((0, 0, ERR.index(e) + 1), (PEDAL.index(p) + 1,)))
+    return FuzzySystem("driver_bench", inputs, outputs, rules)
+
+
+def skfuzzy_simulation(system: FuzzySystem, n_points: int = 201):
+    """The same system in skfuzzy.control (antecedent universes of n_points samples)."""
+    from skfuzzy import control as ctrl
+    ants = []
+    for v in system.inputs:
+        a = ctrl.Antecedent(np.linspace(v.lo, v.hi, n_points), v.name)
+        for t in v.terms:
+            a[t.name] = sample_mf(t, a.universe)
+        ants.append(a)
+    cons = []
+    for o, v in enumerate(system.outputs):
+        c = ctrl.Consequent(system.output_universe(o), v.name, defuzzify_method=system.defuzz_method)
+        for t in v.terms:
+            c[t.name] = sample_mf(t, c.universe)
+        cons.append(c)
+    rules = []
+    for k, r in enumerate(system.rules):
+        parts = [(~a[v.terms[-i - 1].name] if i < 0 else a[v.terms[i - 1].name])
+                 for i, a, v in zip(r.antecedent, ants, system.inputs) if i]
+        ante = parts[0]
+        for p in parts[1:]:
+            ante = (ante & p) if r.connection == "and" else (ante | p)
+        rules.append(ctrl.Rule(ante, [c[v.terms[i - 1].name] % r.weight
+                                      for i, c, v in zip(r.consequent, cons, system.outputs) if i > 0],
+                               label=f"r{k}"))
+    return ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--fis", type=Path, default=ROOT / "maps" / "driver.fis")
+    ap.add_argument("--single", type=int, default=5000, help="single-input calls (>= 2000)")
+    ap.add_argument("--batch", type=int, default=10000, help="rows of the batched call")
+    ap.add_argument("--skfuzzy", type=int, default=40, help="skfuzzy calls")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if args.fis.exists():
+        system, origin = read_fis(args.fis), str(args.fis)
+    else:
+        system, origin = driver_like_system(), "bench/fuzzy.py driver_like_system()"
+    print(f"system: {system!r} from {origin}; output resolution {system.resolution}")
+    rng = np.random.default_rng(args.seed)
+    lo = np.array([v.lo for v in system.inputs])
+    hi = np.array([v.hi for v in system.inputs])
+    X = lo + (hi - lo) * rng.random((max(args.single, args.batch, args.skfuzzy), len(lo)))
+
+    for x in X[:200]:                      # warm-up
+        system.evaluate(x)
+    rows = [list(x) for x in X[:args.single]]
+    t0 = time.perf_counter()
+    for x in rows:
+        system.evaluate(x)
+    engine_us = (time.perf_counter() - t0) / len(rows) * 1e6
+
+    system.evaluate_batch(X[:100])
+    t0 = time.perf_counter()
+    Yb = system.evaluate_batch(X[:args.batch])
+    engine_batch_us = (time.perf_counter() - t0) / args.batch * 1e6
+
+    sim = skfuzzy_simulation(system)
+    names = system.input_names
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        for v, n in zip(X[0], names):       # warm-up
+            sim.input[n] = float(v)
+        sim.compute()
+        ref = []
+        t0 = time.perf_counter()
+        for x in X[:args.skfuzzy]:
+            for v, n in zip(x, names):
+                sim.input[n] = float(v)
+            sim.compute()
+            ref.append([sim.output.get(o, np.nan) for o in system.output_names])
+        skfuzzy_us = (time.perf_counter() - t0) / args.skfuzzy * 1e6
+    ref = np.array(ref)
+    ok = ~np.isnan(ref)
+    # skfuzzy interpolates input MFs on its sampled antecedent universe; ours are exact,
+    # so agreement here is only approximate (the tests show 1e-9 on shared points)
+    dev = float(np.max(np.abs(Yb[:args.skfuzzy][ok] - ref[ok]))) if ok.any() else float("nan")
+
+    print(f"engine, single input : {engine_us:10.2f} us/evaluation (mean of {len(rows)} calls)")
+    print(f"engine, batched      : {engine_batch_us:10.2f} us/row (N={args.batch})")
+    print(f"skfuzzy simulation   : {skfuzzy_us:10.2f} us/evaluation (mean of {args.skfuzzy} calls)")
+    print(f"ratios: skfuzzy/engine = {skfuzzy_us / engine_us:.0f}, "
+          f"skfuzzy/batched = {skfuzzy_us / engine_batch_us:.0f}, "
+          f"single/batched = {engine_us / engine_batch_us:.1f}")
+    print(f"max |engine - skfuzzy| over the skfuzzy inputs: {dev:.3g} "
+          f"(skfuzzy fuzzifies by interpolation on a 201-point antecedent universe)")
+    print(json.dumps({"engine_us": round(engine_us, 3), "engine_batch_us": round(engine_batch_us, 3),
+                      "skfuzzy_us": round(skfuzzy_us, 1),
+                      "speedup": round(skfuzzy_us / engine_us, 1)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
