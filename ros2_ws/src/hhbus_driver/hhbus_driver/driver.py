@@ -28,7 +28,6 @@ V_FLOOR = 2.0  # m/s, denominator floor of the error (eq. 7.1 at standstill)
 LOOKAHEAD = 0.3  # s
 TAU = 0.1  # s, pedal lag
 BRAKE_GAIN = 1.0
-STANDSTILL_REF = 0.05  # m/s: reference at rest and bus at rest -> hold the brake
 
 
 def _find_fis() -> Path:

@@ -1,0 +1,239 @@
+"""Fuzzy driver (thesis section 7.3): pedal maps, maps/driver.fis (fig 7.11), closed loop."""
+import math
+import re
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hhbus_driver import pedal_maps as pm
+from hhbus_driver.cycles import load_cycle
+from hhbus_driver.driver import DEFAULT_FIS, FuzzyDriver, driver_error, make_driver
+from hhbus_fuzzy.fis import read_fis
+from hhbus_plant.hst import max_tractive_torque
+from hhbus_plant.params import load_parameters
+from hhbus_plant.plant import Plant
+from hhbus_plant.signals import CycleReferenceSample
+
+ROOT = Path(__file__).resolve().parents[1]
+FIS = ROOT / "maps" / "driver.fis"
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_parameters()
+
+
+@pytest.fixture(scope="module")
+def system():
+    return read_fis(FIS)
+
+
+# Fig 7.11 transcribed from the thesis text (section 7.3): acceleration row -> consequent per
+# velocity column VeryLow, Low, LowHigh, MedLow, Med, MedHigh, HighLow, High, VeryHigh.
+VEL = ["VeryLow", "Low", "LowHigh", "MedLow", "Med", "MedHigh", "HighLow", "High", "VeryHigh"]
+ACC = ["NegVeryHigh", "NegHigh", "NegMed", "NegLow", "NegVeryLow", "Zero",
+       "PosVeryLow", "PosLow", "PosMed", "PosHigh", "PosVeryHigh"]
+TABLE_TEXT = """
+NegVeryHigh BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow
+NegHigh BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow
+NegMed BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow BrakeVeryLow
+NegLow Zero Zero Zero Zero Zero Zero Zero Zero Zero
+NegVeryLow Zero Zero Zero Zero Zero Zero Zero Zero Zero
+Zero Zero Zero Zero AccVeryLow AccLow AccLow AccMed AccHigh AccVeryHigh
+PosVeryLow AccVeryLow AccVeryLow AccVeryLow AccVeryLow AccLow AccMed AccHigh AccVeryHigh AccVeryHigh
+PosLow AccLow AccLow AccLow AccMed AccHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh
+PosMed AccMed AccMed AccMed AccHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh
+PosHigh AccHigh AccHigh AccHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh
+PosVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh AccVeryHigh
+"""
+TABLE = {row.split()[0]: row.split()[1:] for row in TABLE_TEXT.strip().splitlines()}
+
+
+def test_transcribed_table_shape():
+    assert list(TABLE) == ACC and all(len(v) == 9 for v in TABLE.values())
+
+
+def _raw_fis(path):
+    """Term names per variable and rule rows, parsed straight from the .fis text."""
+    text = path.read_text()
+    sections = re.split(r"^\[(\w+)\]\s*$", text, flags=re.M)[1:]
+    variables, rules = [], []
+    for name, body in zip(sections[::2], sections[1::2]):
+        if name.startswith(("Input", "Output")):
+            variables.append(re.findall(r"^MF\d+='([^']+)'", body, flags=re.M))
+        elif name == "Rules":
+            for line in body.strip().splitlines():
+                ante, cons = line.split(",")
+                cons, _, _ = cons.partition("(")
+                rules.append(([int(x) for x in ante.split()], [int(x) for x in cons.split()]))
+    return variables, rules
+
+
+def test_fig_7_11_rules_present_exactly():
+    (acc_terms, vel_terms, err_terms, out_terms), rules = _raw_fis(FIS)
+    assert acc_terms == ACC and vel_terms == VEL
+    table_rules = {}
+    error_rules = []
+    for ante, cons in rules:
+        if ante[0] and ante[1]:
+            assert ante[2] == 0, "fig 7.11 rules do not depend on the error"
+            key = (acc_terms[ante[0] - 1], vel_terms[ante[1] - 1])
+            assert key not in table_rules, f"duplicate rule for {key}"
+            table_rules[key] = out_terms[cons[0] - 1]
+        else:
+            assert ante[0] == ante[1] == 0 and ante[2] > 0
+            error_rules.append((err_terms[ante[2] - 1], out_terms[cons[0] - 1]))
+    assert len(table_rules) == 99
+    for acc, row in TABLE.items():
+        for vel, label in zip(VEL, row):
+            assert table_rules[(acc, vel)] == label, (acc, vel)
+    # error rules: too slow (error < 0) -> accelerator, too fast -> brake
+    assert error_rules
+    for err, label in error_rules:
+        assert (err.startswith("Neg") and label.startswith("Acc")) or (err.startswith("Pos") and label.startswith("Brake"))
+
+
+def test_fis_loads_and_matches_generator(params, system):
+    assert system.input_names == ("acceleration", "velocity", "error")
+    assert system.output_names == ("pedal",)
+    assert (system.outputs[0].lo, system.outputs[0].hi) == (-1.0, 1.0)
+    assert len(system.rules) == 99 + 4
+    sys.path.insert(0, str(ROOT / "tools"))
+    try:
+        import make_driver_fis
+    finally:
+        sys.path.remove(str(ROOT / "tools"))
+    fresh = make_driver_fis.build(params)
+    assert [r.antecedent + r.consequent for r in fresh.rules] == [r.antecedent + r.consequent for r in system.rules]
+    for a, b in zip(fresh.inputs + fresh.outputs, system.inputs + system.outputs):
+        assert a.term_names == b.term_names
+        for ta, tb in zip(a.terms, b.terms):
+            assert ta.kind == tb.kind and np.allclose(ta.params, tb.params, atol=1e-9), (a.name, ta.name)
+    assert DEFAULT_FIS.resolve() == FIS.resolve()
+
+
+def _road_force(params, v):
+    veh = params.vehicle
+    return (veh.rolling_resistance_coefficient * veh.mass * veh.gravity * (v > 1e-3)
+            + 0.5 * veh.air_density * veh.drag_coefficient * veh.frontal_area * v * v)
+
+
+def test_pedal_maps_hand_calculation(params):
+    veh = params.vehicle
+    # 40 km/h, 0.6 m/s^2 (the thesis' example: ~50 % in fig 7.5): ours ~31 %
+    v, a = 40 / 3.6, 0.6
+    f_t = veh.mass * a + _road_force(params, v)
+    p_avail = float(max_tractive_torque(params, v)) * v / veh.wheel_radius
+    assert float(pm.accelerator_power(params, v, a)) == pytest.approx(f_t * v / p_avail, rel=1e-12)
+    assert 0.28 < float(pm.accelerator_power(params, v, a)) < 0.34
+    t_t = f_t * veh.wheel_radius + veh.wheel_inertia * a / veh.wheel_radius
+    assert float(pm.accelerator_linear(params, v, a)) == pytest.approx(t_t / float(max_tractive_torque(params, v)))
+    # 60 km/h: power-limited, available power = the e-motor's 151 kW
+    v = 60 / 3.6
+    assert float(pm.available_power(params, v)) == pytest.approx(151e3, rel=1e-9)
+    assert float(pm.accelerator_power(params, v, 0.5)) == pytest.approx(
+        (veh.mass * 0.5 + _road_force(params, v)) * v / 151e3, rel=1e-12)
+    # brake: 30 km/h at -1 m/s^2
+    v = 30 / 3.6
+    expected = (veh.mass * 1.0 - _road_force(params, v)) / (veh.brake_friction_coefficient * veh.mass * veh.gravity)
+    assert float(pm.brake(params, v, -1.0)) == pytest.approx(expected, rel=1e-12)
+    # zero-brake region: decelerations up to what rolling + drag give alone need no brake (a
+    # little accelerator below it, neither pedal at it, the brake beyond it)
+    d0 = float(pm.zero_brake_deceleration(params, v))
+    assert 0.08 < d0 < 0.2
+    assert float(pm.brake(params, v, -0.9 * d0)) == 0.0 and 0 < float(pm.accelerator_power(params, v, -0.9 * d0)) < 0.01
+    assert float(pm.brake(params, v, -d0)) == pytest.approx(0.0, abs=1e-12)
+    assert float(pm.accelerator_power(params, v, -d0)) == pytest.approx(0.0, abs=1e-12)
+    assert float(pm.brake(params, v, -1.1 * d0)) > 0.0 and float(pm.accelerator_power(params, v, -1.1 * d0)) == 0.0
+    # at rest: no rolling resistance, finite linear-model pedal, zero power map
+    assert float(pm.accelerator_power(params, 0.0, 1.0)) == 0.0
+    assert np.isfinite(pm.accelerator_linear(params, 0.0, 1.0)) and float(pm.accelerator_linear(params, 0.0, 1.0)) > 0.3
+    maps = pm.pedal_maps(params)
+    assert maps.brake.shape == (81, 81) and np.all(np.isfinite(maps.accelerator_linear))
+    assert np.all((maps.brake == 0) | (maps.accelerator_power == 0))
+
+
+def test_output_sets_follow_the_map_in_the_constant_torque_region(params, system):
+    """In the pressure-capped region (< 40 km/h, table columns 1-3 equal) the feedforward (error 0)
+    is within 0.13 pedal of the linear-model map at the acceleration set centres."""
+    acc_centres = [t.params[1] for t in system.inputs[0].terms[1:-1]]
+    for a in acc_centres:
+        for v_kmh in (0.0, 14.0, 28.0):
+            ff = system.evaluate([a, v_kmh, 0.0])[0]
+            assert abs(ff - float(pm.signed_pedal(params, v_kmh / 3.6, a))) < 0.13, (a, v_kmh)
+
+
+def _state(params, speed):
+    return replace(Plant(params, 0.01).initial_state(), vehicle_speed=speed)
+
+
+def test_error_safe_at_standstill(params):
+    assert driver_error(0.0, 0.0) == 0.0
+    assert math.isfinite(driver_error(1.0, 0.0)) and math.isfinite(driver_error(0.0, 1e-12))
+    driver = make_driver(params, 0.01)
+    cmd = driver.command(CycleReferenceSample(0, 0.0, 0.0, 0.0), _state(params, 0.0))
+    assert cmd.step == 0 and cmd.accelerator_pedal == 0.0 and math.isfinite(cmd.brake_pedal)
+    cmd = driver.command(CycleReferenceSample(1, math.nan, math.inf, 0.0), _state(params, math.nan))
+    assert all(math.isfinite(x) for x in (cmd.accelerator_pedal, cmd.brake_pedal, cmd.pedal_compression))
+
+
+def test_error_sign_drives_the_pedal(params):
+    """Too slow -> more accelerator, too fast -> brake (the error rules)."""
+    ref = CycleReferenceSample(3, 8.0, 0.0, 0.0)
+    slow = make_driver(params, 0.01, tau=0.0).command(ref, _state(params, 7.0))
+    ok = make_driver(params, 0.01, tau=0.0).command(ref, _state(params, 8.0))
+    fast = make_driver(params, 0.01, tau=0.0).command(ref, _state(params, 9.0))
+    assert slow.accelerator_pedal > ok.accelerator_pedal
+    assert fast.brake_pedal > 0.0 and fast.accelerator_pedal == 0.0
+    assert slow.step == 3
+
+
+@settings(max_examples=200, deadline=None)
+@given(v_ref=st.floats(-5, 60, allow_nan=False), a_ref=st.floats(-5, 5, allow_nan=False),
+       v=st.floats(0, 60, allow_nan=False), steps=st.integers(1, 5))
+def test_pedals_finite_in_range_never_both(params, system, v_ref, a_ref, v, steps):
+    driver = FuzzyDriver(params, 0.01, system)
+    state = _state(params, v)
+    for k in range(steps):
+        cmd = driver.command(CycleReferenceSample(k, v_ref, a_ref, 0.0), state)
+        assert 0.0 <= cmd.accelerator_pedal <= 1.0 and 0.0 <= cmd.brake_pedal <= 1.0
+        assert cmd.accelerator_pedal == 0.0 or cmd.brake_pedal == 0.0
+        assert -1.0 <= cmd.pedal_compression <= 1.0
+
+
+def test_deterministic(params, system):
+    cycle = load_cycle("sort1", dt=0.01)
+    outs = []
+    for _ in range(2):
+        driver = FuzzyDriver(params, 0.01, system)
+        plant = Plant(params, 0.01)
+        from hhbus_plant.signals import HstCommandSample
+        state, seq = plant.initial_state(), []
+        for k in range(1500):
+            ref = cycle.reference(k)
+            cmd = driver.command(ref, state)
+            state = plant.step(cmd, HstCommandSample(k, 1.0, 1.0, math.nan), ref.road_grade)
+            seq.append((cmd.accelerator_pedal, cmd.brake_pedal, state.vehicle_speed))
+        outs.append(seq)
+    assert outs[0] == outs[1]
+    assert max(s[2] for s in outs[0]) > 3.0  # the bus did move
+
+
+@pytest.mark.parametrize("cycle_name", ["sort2", "square"])
+def test_closed_loop_speed_error(params, cycle_name):
+    """Driver speed error <= 3 % (thesis ~7 %) with the fixed HST (Dm = Dp = 1) at dt = 0.01."""
+    from hhbus_bringup.simulation import run_closed_loop
+    result = run_closed_loop(load_cycle(cycle_name), "fixed", params, dt=0.01)
+    summary = result.summary()
+    assert summary["speed_error_pct"] <= 3.0, summary["speed_error_pct"]
+    v = result.series("vehicle_speed")
+    ref = np.array([r.reference_speed for r in result.references])
+    assert np.max(np.abs(v[1:] - ref)) < 1.5  # m/s: never far off the reference
+    commands = result.driver_commands
+    assert all(c.accelerator_pedal == 0.0 or c.brake_pedal == 0.0 for c in commands)
+    assert result.states[-1].rejected_commands == 0
