@@ -22,12 +22,15 @@ def speed_error_pct(vehicle_speed, reference_speed) -> float:
     return 100.0 * float(np.mean(np.abs(v - ref))) / mean_ref if mean_ref > 0 else math.nan
 
 
-def emotor_speed_error_pct(emotor_speed, optimal_emotor_speed, tractive_torque, vehicle_speed) -> float:
+def emotor_speed_error_pct(emotor_speed, optimal_emotor_speed, tractive_torque, vehicle_speed,
+                           valve_mode=None) -> float:
     """100 x mean|w_EM - w_EM_opt| / mean w_EM_opt while driving (tractive torque > 0, moving,
-    and the map has an optimum)."""
+    the e-motor driving the HST (valve mode DRIVE), and the map has an optimum)."""
     w = np.asarray(emotor_speed, dtype=float)
     w_opt = np.asarray(optimal_emotor_speed, dtype=float)
     driving = (np.asarray(tractive_torque) > 0) & (np.asarray(vehicle_speed) > DRIVING_SPEED) & np.isfinite(w_opt)
+    if valve_mode is not None:
+        driving &= np.asarray(valve_mode) == 0
     if not np.any(driving):
         return math.nan
     return 100.0 * float(np.mean(np.abs(w[driving] - w_opt[driving]))) / float(np.mean(w_opt[driving]))
@@ -35,7 +38,7 @@ def emotor_speed_error_pct(emotor_speed, optimal_emotor_speed, tractive_torque, 
 
 def summarize(*, cycle: str, strategy: str, mode: str, rate_hz: float, time, vehicle_speed, reference_speed,
               distance, energy_electric, energy_wheel_positive, emotor_speed, optimal_emotor_speed,
-              tractive_torque, pressure, limit_violations, **extra) -> dict:
+              tractive_torque, pressure, limit_violations, valve_mode=None, **extra) -> dict:
     """The summary.json keys of issue 6 from per-step arrays (SI in, the units in the key names out)."""
     time = np.asarray(time, dtype=float)
     distance_m = float(np.asarray(distance)[-1]) if len(distance) else 0.0
@@ -49,7 +52,7 @@ def summarize(*, cycle: str, strategy: str, mode: str, rate_hz: float, time, veh
         "energy_wheel_kwh": e_wh,
         "kwh_per_km": e_el / (distance_m / 1e3) if distance_m > 0 else math.nan,
         "speed_error_pct": speed_error_pct(vehicle_speed, reference_speed),
-        "em_speed_error_pct": emotor_speed_error_pct(emotor_speed, optimal_emotor_speed, tractive_torque, vehicle_speed),
+        "em_speed_error_pct": emotor_speed_error_pct(emotor_speed, optimal_emotor_speed, tractive_torque, vehicle_speed, valve_mode),
         "max_pressure_bar": float(np.max(pressure)) / BAR if len(pressure) else 0.0,
         "limit_violations": int(np.asarray(limit_violations)[-1]) if len(limit_violations) else 0,
     }

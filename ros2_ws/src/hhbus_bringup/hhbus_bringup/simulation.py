@@ -51,7 +51,8 @@ class ClosedLoopResult:
             energy_wheel_positive=col("energy_wheel_positive"), emotor_speed=col("emotor_speed"),
             optimal_emotor_speed=np.array([c.reference_emotor_speed for c in self.hst_commands]),
             tractive_torque=col("tractive_torque"), pressure=col("pressure"),
-            limit_violations=col("limit_violations"), real_time_factor=self.real_time_factor)
+            limit_violations=col("limit_violations"), valve_mode=col("valve_mode"),
+            real_time_factor=self.real_time_factor)
 
 
 def run_closed_loop(cycle, strategy_name: str, params, dt: float | None = None, optimal_map=None,

@@ -26,10 +26,28 @@ import numpy as np
 
 from hhbus_plant.errors import ArgumentError, HhbusError
 from hhbus_plant.params import BusParameters
-from hhbus_plant.signals import VALVE_MODE_DRIVE, HstCommandSample, PlantStateSample
+from hhbus_plant.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
+                                 HstCommandSample, PlantStateSample)
 
 STRATEGIES = ("fixed", "ideal", "fuzzy", "pi")
+LAUNCH_ASSIST_SPEED = 50.0 / 3.6  # m/s: the accumulator drives the bus below this speed (launch assist)
+ASSIST_MIN_STATE_OF_CHARGE = 0.02  # 1: below this the accumulator is left alone (the plant also refuses)
+
+
+def select_valve_mode(state: PlantStateSample, params: BusParameters) -> int:
+    """Rule-based mode selection (section 5.1; future work 6), documented in docs/regeneration.md:
+    braking above the minimum regeneration speed with room in the accumulator -> REGENERATION
+    (the plant blends the friction brakes); accelerating below the launch-assist speed with
+    energy in the accumulator -> DISCHARGE (the plant falls back to DRIVE when the accumulator
+    cannot carry the demand); otherwise DRIVE."""
+    soc = state.accumulator_state_of_charge
+    if state.brake_pedal > 0.0 and state.vehicle_speed >= params.accumulator.min_regeneration_speed and soc < 0.999:
+        return VALVE_MODE_REGENERATION
+    if state.accelerator_pedal > 0.0 and state.vehicle_speed < LAUNCH_ASSIST_SPEED and soc > ASSIST_MIN_STATE_OF_CHARGE:
+        return VALVE_MODE_DISCHARGE
+    return VALVE_MODE_DRIVE
 EMOTOR_SPEED_FLOOR = 50.0  # rad/s: the relative speed error is normalised by at least this speed
+PRESSURE_MARGIN = 0.9  # the feedback strategies keep Dm large enough for the demand at 90 % of the pressure limit
 
 
 def default_controller_fis() -> Path:
@@ -58,10 +76,11 @@ class Strategy:
 
     name = "base"
 
-    def __init__(self, params: BusParameters, dt: float, optimal_map=None):
+    def __init__(self, params: BusParameters, dt: float, optimal_map=None, regeneration: bool = False):
         self.params = params
         self.dt = float(dt)
         self.reference = _Reference(optimal_map)
+        self.regeneration = bool(regeneration)
         self.reset()
 
     def reset(self) -> None:
@@ -78,7 +97,7 @@ class Strategy:
         return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_m),
                                 pump_displacement_fraction=float(x_p),
                                 reference_emotor_speed=optimum[0] if optimum else math.nan,
-                                valve_mode=VALVE_MODE_DRIVE)
+                                valve_mode=select_valve_mode(state, self.params) if self.regeneration else VALVE_MODE_DRIVE)
 
 
 class FixedStrategy(Strategy):
@@ -111,8 +130,26 @@ class _SpeedTracker(Strategy):
             return 0.0
         return (state.emotor_speed - optimum[0]) / max(optimum[0], EMOTOR_SPEED_FLOOR)
 
-    def _limits(self, x_m):
-        return min(max(x_m, self.params.motor.min_displacement_fraction), 1.0)
+    def torque_floor(self, state) -> float:
+        """Smallest Dm that carries the demanded torque at PRESSURE_MARGIN x the pressure limit
+        (eq. 5.5 solved for x at that pressure). At standstill the e-motor speed does not depend on
+        Dm, so speed feedback alone cannot open the motor for a launch: this floor does."""
+        from hhbus_plant.hydraulic_units import torque_loss
+
+        p, v = self.params, self.params.vehicle
+        demand = state.tractive_torque_demand
+        if not demand > 0.0:
+            return p.motor.min_displacement_fraction
+        pressure = PRESSURE_MARGIN * p.max_pressure
+        w_m = state.vehicle_speed / v.wheel_radius * v.differential_ratio
+        hydraulic = demand / (v.differential_ratio * v.differential_efficiency)
+        return float((hydraulic + torque_loss(p.motor, pressure, w_m)) / (p.motor.displacement * pressure))
+
+    def _limits(self, x_m, state=None):
+        low = self.params.motor.min_displacement_fraction
+        if state is not None:
+            low = max(low, self.torque_floor(state))
+        return min(max(x_m, low), 1.0)
 
     def _pump(self, optimum):
         return optimum[2] if optimum is not None else self.pump_fraction
@@ -131,7 +168,7 @@ class PiStrategy(_SpeedTracker):
         error = self.relative_error(state, optimum)
         delta = -(self.proportional_gain * (error - self.previous_error) + self.integral_gain * error * self.dt)
         self.previous_error = error
-        return self._limits(self.motor_fraction + delta), self._pump(optimum)
+        return self._limits(self.motor_fraction + delta, state), self._pump(optimum)
 
 
 class FuzzyStrategy(_SpeedTracker):
@@ -139,7 +176,7 @@ class FuzzyStrategy(_SpeedTracker):
     as a fraction of the actuator's rate limit."""
     name = "fuzzy"
 
-    def __init__(self, params, dt, optimal_map=None, fis_path=None):
+    def __init__(self, params, dt, optimal_map=None, fis_path=None, regeneration=False):
         from hhbus_fuzzy.fis import read_fis
 
         self.system = read_fis(fis_path or default_controller_fis())
@@ -147,7 +184,7 @@ class FuzzyStrategy(_SpeedTracker):
         if len(names) != 3 or len(self.system.output_names) != 1:
             raise ArgumentError(f"{self.system.source}: the HST controller needs 3 inputs (tractive torque, "
                                 f"velocity, e-motor speed error) and 1 output, got {names}")
-        super().__init__(params, dt, optimal_map)
+        super().__init__(params, dt, optimal_map, regeneration=regeneration)
 
     def _displacements(self, state, optimum):
         if optimum is None:
@@ -156,7 +193,7 @@ class FuzzyStrategy(_SpeedTracker):
         rate = float(self.system.evaluate(np.array([state.tractive_torque_demand,
                                                     state.vehicle_speed * 3.6, error]))[0])
         delta = rate * self.params.transmission.displacement_rate_limit * self.dt
-        return self._limits(self.motor_fraction + delta), self._pump(optimum)
+        return self._limits(self.motor_fraction + delta, state), self._pump(optimum)
 
 
 def make_strategy(name: str, params: BusParameters, dt: float, optimal_map=None, **options) -> Strategy:

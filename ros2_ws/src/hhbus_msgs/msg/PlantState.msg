@@ -7,6 +7,8 @@ float64 vehicle_speed                    # m/s
 float64 vehicle_acceleration             # m/s^2
 float64 distance                         # m, travelled since start
 float64 road_grade                       # rad
+float64 accelerator_pedal                # 1, accelerator pedal applied in this step (after validation)
+float64 brake_pedal                      # 1, brake pedal applied in this step (after validation)
 float64 tractive_force                   # N, at the tyre contact patch
 float64 tractive_torque                  # N*m, at the wheels (from the HST)
 float64 tractive_torque_demand           # N*m, accelerator pedal x max tractive torque at this speed (section 7.3)

@@ -129,7 +129,8 @@ def evaluate_hst(params: BusParameters, tractive_torque, vehicle_speed,
     shape = np.broadcast(tractive_torque, vehicle_speed, x_m, x_p).shape
 
     def full(a):
-        return np.broadcast_to(a, shape)
+        # a single operating point (the plant's step) needs no broadcast: 0-d arrays as they are
+        return np.broadcast_to(a, shape) if shape else a
 
     return HstOperatingPoint(
         driving=full(driving), tractive_torque=full(tractive_torque), wheel_speed=full(w_w),

@@ -13,6 +13,14 @@ solver and the maps), and every physical limit is enforced and flagged:
   what the motor gives at that pressure;
 - e-motor torque/power envelope: the inverter limits the torque, so less tractive torque.
 
+Valve modes (section 5.1, HstCommand.valve_mode): DRIVE (A closed, B up: the HST above);
+REGENERATION (A open, B down: the wheel-side unit pumps into the accumulator; the brake pedal's
+demand is blended: the unit's torque at the accumulator pressure first, the friction brakes for
+the rest); DISCHARGE (A open, B up: the accumulator drives the motor; its displacement is set
+for the pedal's torque demand). A requested mode that the state does not admit (accumulator
+full or empty, bus too slow to regenerate, a demand the accumulator cannot carry) falls back to
+DRIVE for that step; the pump and e-motor idle outside DRIVE.
+
 Explicit (forward Euler) step: the HST is evaluated at the state at the start of the step; the
 returned state k+1 carries the speed at the end of the step and the powertrain variables (and
 energies) of the step. Commands that are NaN/inf are rejected (the last valid one is held),
@@ -25,15 +33,19 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
+from hhbus_plant import accumulator as ac
 from hhbus_plant import emotor as em
 from hhbus_plant import hydraulic_units as hu
 from hhbus_plant.hst import LIMIT_NAMES, evaluate_hst, max_tractive_torque
 from hhbus_plant.params import BusParameters
-from hhbus_plant.signals import (VALVE_MODE_DRIVE, DriverCommandSample, HstCommandSample,
-                                 PlantStateSample)
+from hhbus_plant.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
+                                 VALVE_MODES, DriverCommandSample, HstCommandSample, PlantStateSample)
 from hhbus_plant.vehicle import road_load
 
 STANDSTILL_SPEED = 1e-3  # m/s
+ENERGY_TERMS = ("electric", "wheel", "brake", "road_load", "emotor_loss", "gear_loss", "pump_loss",
+                "motor_loss", "differential_loss", "rotor_inertia", "accumulator_relief", "accumulator_in",
+                "accumulator_out")
 
 
 def _finite_or(value, fallback):
@@ -73,11 +85,35 @@ class Plant:
         self._pressure = 0.0
         self._last_driver = (0.0, 1.0)  # (accelerator, brake): held while commands are invalid
         self._last_hst = (1.0, 1.0)
-        self._energy = {"electric": 0.0, "wheel": 0.0, "brake": 0.0}
+        self._energy = dict.fromkeys(ENERGY_TERMS, 0.0)
+        self._mode = VALVE_MODE_DRIVE
+        acc = self.params.accumulator
+        self._accumulator_volume = acc.gas_volume  # m^3 of gas: empty (precharge)
+        self._initial_kinetic = self._kinetic_energy(self._speed)
         self._violations = 0
         self._rejected = 0
         self._state = self._make_state(self._evaluate(0.0, self._speed, 1.0, 1.0), 0.0, 0.0, {},
                                        road_grade=0.0)
+
+    def _kinetic_energy(self, speed: float) -> float:
+        return 0.5 * self.params.vehicle.equivalent_mass * speed**2
+
+    @property
+    def accumulator_pressure(self) -> float:
+        return float(ac.pressure_at(self.params.accumulator, self._accumulator_volume))
+
+    def energy_balance(self) -> dict[str, float]:
+        """Every energy since the start (J) and the balance residual: sources (battery, accumulator
+        release) less sinks (road load, friction, kinetic energy, every loss)."""
+        e = dict(self._energy)
+        e["accumulator_stored"] = float(ac.stored_energy(self.params.accumulator, self.accumulator_pressure))
+        e["kinetic_change"] = self._kinetic_energy(self._speed) - self._initial_kinetic
+        sources = e["electric"] - e["accumulator_stored"]
+        sinks = (e["road_load"] + e["brake"] + e["kinetic_change"] + e["emotor_loss"] + e["gear_loss"]
+                 + e["pump_loss"] + e["motor_loss"] + e["differential_loss"] + e["rotor_inertia"]
+                 + e["accumulator_relief"])
+        e["residual"] = sources - sinks
+        return e
 
     @property
     def state(self) -> PlantStateSample:
@@ -97,12 +133,14 @@ class Plant:
         x_p, bad_p = _finite_or(hst.pump_displacement_fraction, self._last_hst[1])
         x_m, clip_m = _clamped(x_m, self._x_min_m, 1.0)
         x_p, clip_p = _clamped(x_p, self._x_min_p, 1.0)
+        mode = hst.valve_mode if hst.valve_mode in VALVE_MODES else VALVE_MODE_DRIVE
+        bad_v = hst.valve_mode not in VALVE_MODES
         grade, bad_g = _finite_or(road_grade, 0.0)
         grade, clip_g = _clamped(grade, -0.3, 0.3)
-        rejected = any((bad_a, bad_b, clip_a, clip_b, bad_m, bad_p, clip_m, clip_p, bad_g, clip_g))
+        rejected = any((bad_a, bad_b, clip_a, clip_b, bad_m, bad_p, clip_m, clip_p, bad_g, clip_g, bad_v))
         self._last_driver = (acc, brk)
         self._last_hst = (x_m, x_p)
-        return acc, brk, x_m, x_p, grade, rejected
+        return acc, brk, x_m, x_p, grade, mode, rejected
 
     def _rate_limited(self, current, target):
         step = self.params.transmission.displacement_rate_limit * self.dt
@@ -164,38 +202,127 @@ class Plant:
             point = self._evaluate(demand, speed, x_m, x_p)
         return demand, point
 
+    def _admissible_mode(self, requested, acc, brk, speed, demand):
+        """The requested valve mode if the state admits it, else DRIVE (mode transitions that
+        respect the accumulator's pressure limits and the speed)."""
+        a, p = self.params.accumulator, self.accumulator_pressure
+        motor, vehicle = self.params.motor, self.params.vehicle
+        if requested == VALVE_MODE_REGENERATION:
+            if brk > 0.0 and speed >= a.min_regeneration_speed and p < a.max_pressure * (1 - 1e-6):
+                return VALVE_MODE_REGENERATION
+        elif requested == VALVE_MODE_DISCHARGE:
+            if acc > 0.0 and p > a.precharge_pressure * 1.02 and speed > STANDSTILL_SPEED:
+                w_m = speed / vehicle.wheel_radius * vehicle.differential_ratio
+                capacity = float(hu.motor_torque(motor, p, 1.0, w_m)) * vehicle.differential_ratio * vehicle.differential_efficiency
+                if 0.0 < demand <= capacity:
+                    return VALVE_MODE_DISCHARGE
+        return VALVE_MODE_DRIVE
+
+    def _accumulator_exchange(self, flow_in: float, pressure: float, dt: float) -> tuple[float, float]:
+        """Move `flow_in` (m^3/s, negative = out) into the accumulator for dt; the relief valve
+        spills what would exceed the maximum pressure. Returns (accepted flow, relieved flow)."""
+        a = self.params.accumulator
+        v_full = float(ac.gas_volume_at(a, a.max_pressure))
+        volume = self._accumulator_volume - flow_in * dt
+        relieved = 0.0
+        if volume < v_full:
+            relieved = (v_full - volume) / dt
+            volume = v_full
+        volume = min(volume, a.gas_volume)
+        accepted = (self._accumulator_volume - volume) / dt
+        self._accumulator_volume = volume
+        return accepted, relieved
+
     def step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0) -> PlantStateSample:
         """Advance one step: state k -> k+1 (see the module docstring)."""
         p, vehicle, dt = self.params, self.params.vehicle, self.dt
-        acc, brk, x_m_cmd, x_p_cmd, grade, rejected = self._sanitize(driver, hst, road_grade)
+        acc, brk, x_m_cmd, x_p_cmd, grade, requested_mode, rejected = self._sanitize(driver, hst, road_grade)
         if rejected:
             self._rejected += 1
         flags: dict[str, bool] = {}
         speed = self._speed
-        motor_speed = speed / vehicle.wheel_radius * vehicle.differential_ratio
-        x_p = self._rate_limited(self._x_p, x_p_cmd)
-        # overspeed protection: the motor displacement target is capped so that the pump and the
-        # e-motor stay within their speed limits; the actuator slews to the target at its rate
-        # limit and, should the slew lag, is held at the cap.
-        target, pump_limited, emotor_limited = self._speed_limited_motor_displacement(x_m_cmd, x_p, motor_speed)
-        x_m = self._rate_limited(self._x_m, target)
-        x_m, slew_pump, slew_emotor = self._speed_limited_motor_displacement(x_m, x_p, motor_speed)
-        pump_limited, emotor_limited = pump_limited or slew_pump, emotor_limited or slew_emotor
-        if pump_limited:
-            flags["limit_pump_speed"] = True
-        if emotor_limited:
-            flags["limit_emotor_speed"] = True
-
+        w_w = speed / vehicle.wheel_radius
+        motor_speed = w_w * vehicle.differential_ratio
+        motor_acc = self._acceleration / vehicle.wheel_radius * vehicle.differential_ratio
         demand = acc * float(max_tractive_torque(p, speed))
         if motor_speed > p.motor.max_speed:
             flags["limit_motor_speed"] = True
             demand = 0.0
-        torque, point = self._deliverable(demand, speed, x_m, x_p, flags)
+        brake_command = brk * vehicle.max_braking_force
+        mode = self._admissible_mode(requested_mode, acc, brk, speed, demand)
+        x_p = self._rate_limited(self._x_p, x_p_cmd)
+        overrides: dict[str, float] = {}
+        energy = dict.fromkeys(ENERGY_TERMS, 0.0)
+
+        if mode == VALVE_MODE_DRIVE:
+            # overspeed protection: the motor displacement target is capped so that the pump and
+            # the e-motor stay within their speed limits; the actuator slews to the target at its
+            # rate limit and, should the slew lag, is held at the cap.
+            target, pump_limited, emotor_limited = self._speed_limited_motor_displacement(x_m_cmd, x_p, motor_speed)
+            x_m = self._rate_limited(self._x_m, target)
+            x_m, slew_pump, slew_emotor = self._speed_limited_motor_displacement(x_m, x_p, motor_speed)
+            if pump_limited or slew_pump:
+                flags["limit_pump_speed"] = True
+            if emotor_limited or slew_emotor:
+                flags["limit_emotor_speed"] = True
+            torque, point = self._deliverable(demand, speed, x_m, x_p, flags)
+            if torque > 0.0:
+                pressure = float(point.pressure)
+                w_p, w_em = float(point.pump_speed), float(point.emotor_speed)
+                pump_acc = self._pump_acceleration
+                t_em, p_e = float(point.emotor_torque), float(point.electric_power)
+                energy["electric"] = p_e
+                energy["emotor_loss"] = p_e - t_em * w_em
+                energy["rotor_inertia"] = (p.emotor.inertia * p.transmission.gear_ratio * pump_acc * w_em
+                                           + p.pump.inertia * pump_acc * w_p + p.motor.inertia * motor_acc * motor_speed)
+                pump_shaft_hydraulic = float(point.pump_hydraulic_torque) * w_p
+                energy["gear_loss"] = pump_shaft_hydraulic * (1.0 / p.transmission.gear_efficiency - 1.0) \
+                    + p.pump.inertia * pump_acc * w_p * (1.0 / p.transmission.gear_efficiency - 1.0)
+                energy["pump_loss"] = float(hu.torque_loss(p.pump, pressure, w_p)) * w_p + pressure * float(hu.leakage_flow(p.pump, pressure))
+                energy["motor_loss"] = float(hu.torque_loss(p.motor, pressure, motor_speed)) * motor_speed + pressure * float(hu.leakage_flow(p.motor, pressure))
+                energy["differential_loss"] = torque * w_w * (1.0 / vehicle.differential_efficiency - 1.0)
+        else:
+            a_pressure = self.accumulator_pressure
+            point = self._evaluate(0.0, speed, self._x_m, x_p)  # pump and e-motor idle
+            unit = p.motor
+            losses = float(hu.torque_loss(unit, a_pressure, motor_speed))
+            if mode == VALVE_MODE_REGENERATION:
+                # brake blending: the unit (as a pump) takes what it can at the accumulator pressure
+                wanted = brake_command * vehicle.wheel_radius * vehicle.differential_efficiency / vehicle.differential_ratio
+                target = (wanted - losses) / (unit.displacement * a_pressure)
+                x_m = self._rate_limited(self._x_m, min(max(target, unit.min_displacement_fraction), 1.0))
+                unit_torque = float(hu.pump_torque(unit, a_pressure, x_m, motor_speed))  # absorbed at the unit shaft
+                flow = float(hu.pump_flow(unit, a_pressure, x_m, motor_speed))
+                accepted, relieved = self._accumulator_exchange(flow, a_pressure, dt)
+                if relieved > 0.0:
+                    flags["limit_pressure_relief"] = True
+                torque = -unit_torque * vehicle.differential_ratio / vehicle.differential_efficiency
+                brake_command = max(brake_command + torque / vehicle.wheel_radius, 0.0)
+                energy["motor_loss"] = losses * motor_speed + a_pressure * float(hu.leakage_flow(unit, a_pressure))
+                energy["differential_loss"] = -torque * w_w * (1.0 - vehicle.differential_efficiency)
+                energy["accumulator_in"] = a_pressure * accepted
+                energy["accumulator_relief"] = a_pressure * relieved
+                overrides.update(motor_torque=-unit_torque, motor_flow=flow)
+            else:  # DISCHARGE: the motor's displacement sets the torque at the accumulator pressure
+                hydraulic = demand / (vehicle.differential_ratio * vehicle.differential_efficiency) + unit.inertia * motor_acc
+                target = (hydraulic + losses) / (unit.displacement * a_pressure)
+                x_m = self._rate_limited(self._x_m, min(max(target, unit.min_displacement_fraction), 1.0))
+                shaft = float(hu.motor_torque(unit, a_pressure, x_m, motor_speed)) - unit.inertia * motor_acc
+                torque = max(shaft, 0.0) * vehicle.differential_ratio * vehicle.differential_efficiency
+                flow = float(hu.motor_flow(unit, a_pressure, x_m, motor_speed))
+                accepted, _ = self._accumulator_exchange(-flow, a_pressure, dt)
+                energy["motor_loss"] = losses * motor_speed + a_pressure * float(hu.leakage_flow(unit, a_pressure))
+                energy["rotor_inertia"] = unit.inertia * motor_acc * motor_speed
+                energy["differential_loss"] = torque * w_w * (1.0 / vehicle.differential_efficiency - 1.0)
+                energy["accumulator_out"] = -a_pressure * accepted
+                overrides.update(motor_torque=max(shaft, 0.0), motor_flow=flow)
+            eff = (hu.pump_efficiency if mode == VALVE_MODE_REGENERATION else hu.motor_efficiency)(unit, a_pressure, x_m, motor_speed)
+            overrides.update(pressure=a_pressure, motor_volumetric_efficiency=float(eff.volumetric),
+                             motor_mechanical_efficiency=float(eff.mechanical))
 
         loads = road_load(vehicle, speed, grade)
         resisting = float(loads.total)
         drive_force = torque / vehicle.wheel_radius - resisting
-        brake_command = brk * vehicle.max_braking_force
         m_eq = vehicle.equivalent_mass
         if speed <= STANDSTILL_SPEED and drive_force <= brake_command:
             # at rest and the drive does not overcome the brakes (or the grade: hill hold)
@@ -210,18 +337,24 @@ class Plant:
         new_speed = max(speed + acceleration * dt, 0.0)
         mean_speed = 0.5 * (speed + new_speed)
 
-        electric_power = float(point.electric_power)
-        wheel_power = float(point.wheel_power)
-        self._energy["electric"] += electric_power * dt
-        self._energy["wheel"] += max(wheel_power, 0.0) * dt
-        self._energy["brake"] += brake_force * mean_speed * dt
+        # energies of the step (J): the powertrain at the operating point; the road side with the
+        # step's mean speed, so that road load + brakes + kinetic energy close exactly
+        energy["wheel"] = max(torque, 0.0) * mean_speed / vehicle.wheel_radius
+        energy["brake"] = brake_force * mean_speed
+        energy["road_load"] = resisting * mean_speed
+        # the wheel power at the start-of-step speed feeds the powertrain side; the difference to
+        # the mean-speed work is the explicit step's own (first-order) error, kept in the balance
+        for name, power in energy.items():
+            self._energy[name] += power * dt
         # eq. 5.18 on the kinematic pump speed (eq. 5.12 without leakage): the leakage part jumps
         # with the pressure in a model without oil compressibility, and its derivative would
         # make the explicit inertia term ring.
         kinematic_pump_speed = motor_speed * x_m * p.motor.displacement / (x_p * p.pump.displacement)
         self._pump_acceleration = (kinematic_pump_speed - self._pump_speed) / dt if self._step > 0 else 0.0
         self._pump_speed = kinematic_pump_speed
-        self._pressure = float(point.pressure) if math.isfinite(float(point.pressure)) else p.max_pressure
+        if mode == VALVE_MODE_DRIVE:
+            self._pressure = float(point.pressure) if math.isfinite(float(point.pressure)) else p.max_pressure
+        self._mode = mode
         self._x_m, self._x_p = x_m, x_p
         self._acceleration = acceleration
         self._distance += mean_speed * dt
@@ -230,29 +363,35 @@ class Plant:
         if any(flags.values()):
             self._violations += 1
         self._state = self._make_state(point, torque, brake_force, flags, road_grade=grade,
-                                       resisting=resisting, demand=demand)
+                                       resisting=resisting, demand=demand, overrides=overrides,
+                                       pedals=(acc, brk))
         return self._state
 
-    def _make_state(self, point, torque, brake_force, flags, road_grade, resisting=0.0, demand=0.0) -> PlantStateSample:
+    def _make_state(self, point, torque, brake_force, flags, road_grade, resisting=0.0, demand=0.0,
+                    overrides=None, pedals=(0.0, 0.0)) -> PlantStateSample:
         vehicle = self.params.vehicle
         f = {name: float(getattr(point, name)) for name in (
             "pressure", "motor_speed", "motor_flow", "motor_volumetric_efficiency",
             "motor_mechanical_efficiency", "pump_speed", "pump_flow", "pump_volumetric_efficiency",
             "pump_mechanical_efficiency", "emotor_speed", "emotor_torque", "emotor_efficiency",
-            "electric_power", "emotor_mechanical_power", "hst_efficiency", "total_efficiency")}
+            "electric_power", "emotor_mechanical_power", "hst_efficiency", "total_efficiency",
+            "motor_shaft_torque", "pump_shaft_torque")}
+        f["motor_torque"] = f.pop("motor_shaft_torque")
+        f.update(overrides or {})
         pressure = f["pressure"] if math.isfinite(f["pressure"]) else self.params.max_pressure
         tractive_force = torque / vehicle.wheel_radius - vehicle.wheel_inertia * self._acceleration / vehicle.wheel_radius**2
         return PlantStateSample(
             step=self._step, time=self._step * self.dt,
             vehicle_speed=self._speed, vehicle_acceleration=self._acceleration,
             distance=self._distance, road_grade=float(road_grade),
+            accelerator_pedal=float(pedals[0]), brake_pedal=float(pedals[1]),
             tractive_force=tractive_force, tractive_torque=float(torque), tractive_torque_demand=float(demand),
             friction_brake_force=float(brake_force), road_load_force=float(resisting),
-            motor_speed=f["motor_speed"], motor_torque=float(point.motor_shaft_torque),
+            motor_speed=f["motor_speed"], motor_torque=f["motor_torque"],
             motor_displacement_fraction=self._x_m, motor_flow=f["motor_flow"],
             motor_volumetric_efficiency=f["motor_volumetric_efficiency"],
             motor_mechanical_efficiency=f["motor_mechanical_efficiency"],
-            pump_speed=f["pump_speed"], pump_torque=float(point.pump_shaft_torque),
+            pump_speed=f["pump_speed"], pump_torque=f["pump_shaft_torque"],
             pump_displacement_fraction=self._x_p, pump_flow=f["pump_flow"],
             pump_volumetric_efficiency=f["pump_volumetric_efficiency"],
             pump_mechanical_efficiency=f["pump_mechanical_efficiency"],
@@ -260,9 +399,11 @@ class Plant:
             emotor_efficiency=f["emotor_efficiency"], emotor_electric_power=f["electric_power"],
             emotor_mechanical_power=f["emotor_mechanical_power"],
             hst_efficiency=f["hst_efficiency"], total_efficiency=f["total_efficiency"],
-            valve_mode=VALVE_MODE_DRIVE, accumulator_pressure=0.0, accumulator_state_of_charge=0.0,
+            valve_mode=self._mode, accumulator_pressure=self.accumulator_pressure,
+            accumulator_state_of_charge=float(ac.state_of_charge(self.params.accumulator, self.accumulator_pressure)),
             energy_electric=self._energy["electric"], energy_wheel_positive=self._energy["wheel"],
-            energy_friction_brake=self._energy["brake"], energy_accumulator=0.0,
+            energy_friction_brake=self._energy["brake"],
+            energy_accumulator=float(ac.stored_energy(self.params.accumulator, self.accumulator_pressure)),
             **{name: bool(flags.get(name, False)) for name in LIMIT_NAMES},
             limit_violations=self._violations, rejected_commands=self._rejected)
 

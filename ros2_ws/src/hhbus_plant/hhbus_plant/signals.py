@@ -48,6 +48,8 @@ class PlantStateSample:
     vehicle_acceleration: float
     distance: float
     road_grade: float
+    accelerator_pedal: float
+    brake_pedal: float
     tractive_force: float
     tractive_torque: float
     tractive_torque_demand: float
