@@ -426,6 +426,7 @@ class FuzzySystem:
                 else:
                     R[r_i, i] = n + pos[(i, -idx - 1)]
         self._R = R
+        self._RT = np.ascontiguousarray(R.T)
         self._const = np.array([1.0, 0.0])
         conn = np.array([r.connection == "or" for r in self._rules_eval])
         self._is_or = conn
@@ -499,22 +500,24 @@ class FuzzySystem:
     def _firing(self, mu):
         """Rule activations (..., n_rules) from memberships (..., n_terms)."""
         parts = [mu, 1.0 - mu] if self._has_not else [mu]
-        if mu.ndim == 1:
-            ext = np.concatenate(parts + [self._const])
+        if mu.ndim == 1:                     # single input: (n_inputs, n_rules), reduce axis 0
+            ante = np.concatenate(parts + [self._const]).take(self._RT)
+            ax = 0
         else:
             ext = np.concatenate(parts + [np.broadcast_to(self._const, mu.shape[:-1] + (2,))], axis=-1)
-        ante = ext.take(self._R) if mu.ndim == 1 else ext[..., self._R]
+            ante = np.moveaxis(ext[..., self._RT], -2, 0)
+            ax = 0
         fire_and = fire_or = None
         if not self._all_or:
-            fire_and = (np.minimum.reduce(ante, axis=-1) if self.and_method == "min"
-                        else np.multiply.reduce(ante, axis=-1))
+            fire_and = (np.minimum.reduce(ante, axis=ax) if self.and_method == "min"
+                        else np.multiply.reduce(ante, axis=ax))
         if not self._all_and:
             if self.or_method == "max":
-                fire_or = np.maximum.reduce(ante, axis=-1)
+                fire_or = np.maximum.reduce(ante, axis=ax)
             else:
-                fire_or = ante[..., 0]
-                for i in range(1, ante.shape[-1]):
-                    b = ante[..., i]
+                fire_or = ante[0]
+                for i in range(1, ante.shape[0]):
+                    b = ante[i]
                     fire_or = fire_or + b - fire_or * b
         if fire_or is None:
             fire = fire_and
