@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for _pkg in ("hhbus_plant", "hhbus_fuzzy", "hhbus_driver"):
+for _pkg in ("hhbus_plant", "hhbus_fuzzy", "hhbus_driver", "hhbus_hst_ctrl", "hhbus_bringup"):
     sys.path.insert(0, str(ROOT / "ros2_ws" / "src" / _pkg))
 
 from hhbus_fuzzy.engine import FuzzySystem  # noqa: E402
@@ -140,13 +140,61 @@ def build(params, **kw) -> FuzzySystem:
     return FuzzySystem.from_spec(driver_spec(params, **kw), source="make_driver_fis")
 
 
+def plot_run(result, path, title):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    t = np.array([s.time for s in result.states[1:]])
+    v = np.array([s.vehicle_speed for s in result.states[1:]])
+    ref = np.array([r.reference_speed for r in result.references[1:]] + [result.references[-1].reference_speed])
+    acc = np.array([c.accelerator_pedal for c in result.driver_commands])
+    brk = np.array([c.brake_pedal for c in result.driver_commands])
+    err = result.summary()["speed_error_pct"]
+    fig, ax = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True, constrained_layout=True)
+    ax[0].plot(t, ref * 3.6, "k--", lw=1.2, label="reference")
+    ax[0].plot(t, v * 3.6, "r", lw=1.0, label=f"actual (speed error {err:.2f} %)")
+    ax[0].set_ylabel("velocity (km/h)")
+    ax[0].set_title(title)
+    ax[0].legend(loc="upper right")
+    ax[1].plot(t, acc * 100, "g", lw=1.0, label="accelerator pedal")
+    ax[1].plot(t, brk * 100, "b", lw=1.0, label="brake pedal")
+    ax[1].set_ylabel("pedal compression (%)")
+    ax[1].set_xlabel("time (s)")
+    ax[1].legend(loc="upper right")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def report(params) -> int:
+    """Closed-loop speed errors of the committed driver (fixed HST, Dm = Dp = 1, dt = 0.01)."""
+    from hhbus_bringup.simulation import run_closed_loop
+    from hhbus_driver.cycles import list_cycles, load_cycle
+    figures = ROOT / "docs" / "figures"
+    for name in list_cycles():
+        result = run_closed_loop(load_cycle(name), "fixed", params, dt=0.01)
+        s = result.summary()
+        v = np.array([st.vehicle_speed for st in result.states[1:]])
+        ref = np.array([r.reference_speed for r in result.references[1:]] + [result.references[-1].reference_speed])
+        print(f"{name:13s} speed error {s['speed_error_pct']:.2f} %  max |v - v_ref| "
+              f"{np.max(np.abs(v - ref)) * 3.6:.2f} km/h  rejected {result.states[-1].rejected_commands}", flush=True)
+        if name in ("square", "bogota_urban"):
+            plot_run(result, figures / f"driver_{name}.png",
+                     f"fuzzy driver, {name} cycle, fixed HST (Dm = Dp = 1), dt = 0.01 s")
+    return 0
+
+
 def main(argv=None) -> int:
     from hhbus_fuzzy.fis import read_fis, write_fis
     from hhbus_plant.params import load_parameters
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "maps" / "driver.fis"))
+    ap.add_argument("--report", action="store_true",
+                    help="run the committed driver in the closed loop (fixed HST, dt = 0.01) on every "
+                         "built-in cycle, print the speed errors, write docs/figures/driver_*.png")
     args = ap.parse_args(argv)
     params = load_parameters()
+    if args.report:
+        return report(params)
     system = build(params)
     path = write_fis(system, args.out)
     back = read_fis(path)
