@@ -10,7 +10,10 @@ Since w_EM ~ Dm at a given speed (eq. 5.12, 5.19), e ~ Dm / Dm_opt - 1: a positi
 (e-motor too fast) asks to reduce Dm. Torque and velocity schedule the action: at high torque
 the pressure is near the relief setting, so an e-motor that turns too slowly (Dm too small)
 is corrected at full rate; at low velocity the same relative error is a small absolute
-speed error, so the action is gentler. Run: .venv/bin/python tools/make_hst_controller_fis.py
+speed error, so the action is gentler. While crawling (launch, below ~5 km/h) the leakage
+flow dominates the pump flow, so the e-motor speed FALLS as Dm rises (lower pressure, less
+leakage, eq. 5.12): the speed error then has the wrong sign for the rule base, and the map's
+optimum there is full displacement anyway, so the crawl rules open the motor at full rate. Run: .venv/bin/python tools/make_hst_controller_fis.py
 """
 from __future__ import annotations
 
@@ -30,7 +33,8 @@ TORQUE = Variable("tractive_torque", 0.0, 5200.0, (
     Term("High", "trapmf", (2200.0, 3600.0, 5200.0, 5200.0)),
 ))
 VELOCITY = Variable("velocity", 0.0, 80.0, (
-    Term("Low", "trapmf", (0.0, 0.0, 8.0, 20.0)),
+    Term("Crawl", "trapmf", (0.0, 0.0, 3.0, 6.0)),
+    Term("Low", "trapmf", (3.0, 6.0, 10.0, 20.0)),
     Term("Med", "trimf", (8.0, 30.0, 55.0)),
     Term("High", "trapmf", (35.0, 55.0, 80.0, 80.0)),
 ))
@@ -60,8 +64,12 @@ LOW_VELOCITY = dict(NOMINAL, PosBig="DecSlow", NegBig="IncSlow")  # small absolu
 
 def rules() -> list[Rule]:
     out = []
+    crawl = VELOCITY.term_names.index("Crawl") + 1
+    out.append(Rule(antecedent=(0, crawl, 0), consequent=(R["IncFast"],)))
     for t, tname in enumerate(TORQUE.term_names, start=1):
         for v, vname in enumerate(VELOCITY.term_names, start=1):
+            if vname == "Crawl":
+                continue
             table = HIGH_TORQUE if tname == "High" else LOW_VELOCITY if (vname == "Low" and tname == "Low") else NOMINAL
             for ename, oname in table.items():
                 out.append(Rule(antecedent=(t, v, E[ename]), consequent=(R[oname],)))

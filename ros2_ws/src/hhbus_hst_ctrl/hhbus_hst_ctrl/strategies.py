@@ -46,7 +46,7 @@ def select_valve_mode(state: PlantStateSample, params: BusParameters) -> int:
     if state.accelerator_pedal > 0.0 and state.vehicle_speed < LAUNCH_ASSIST_SPEED and soc > ASSIST_MIN_STATE_OF_CHARGE:
         return VALVE_MODE_DISCHARGE
     return VALVE_MODE_DRIVE
-EMOTOR_SPEED_FLOOR = 50.0  # rad/s: the relative speed error is normalised by at least this speed
+EMOTOR_SPEED_FLOOR = 10.0  # rad/s: the relative speed error is normalised by at least this speed
 PRESSURE_MARGIN = 0.9  # the feedback strategies keep Dm large enough for the demand at 90 % of the pressure limit
 
 
