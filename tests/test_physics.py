@@ -231,3 +231,38 @@ def test_max_tractive_torque_is_capacity_then_power_limited(params):
     assert low > high
     w_w = 18.0 / params.vehicle.wheel_radius
     assert float(high) == pytest.approx(params.emotor.max_power / w_w)
+
+
+def test_scalar_point_evaluation_equals_the_vectorised_one(params):
+    from hhbus_plant.hst import LIMIT_NAMES, evaluate_hst_point
+    rng = np.random.default_rng(7)
+    n = 400
+    torque = rng.uniform(-500, 6000, n)
+    speed = rng.uniform(0, 1.1 * params.top_speed, n)
+    x_m = rng.uniform(0.05, 1, n)
+    x_p = rng.uniform(0.1, 1, n)
+    acc_m = rng.uniform(-50, 50, n)
+    acc_p = rng.uniform(-300, 300, n)
+    vec = evaluate_hst(params, torque, speed, x_m, x_p, acc_m, acc_p)
+    names = [f for f in vec.__dataclass_fields__]
+    for i in range(n):
+        pt = evaluate_hst_point(params, float(torque[i]), float(speed[i]), float(x_m[i]), float(x_p[i]), float(acc_m[i]), float(acc_p[i]))
+        for name in names:
+            a, b = float(getattr(vec, name)[i]), float(getattr(pt, name))
+            assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-9, abs=1e-9), (name, i, a, b)
+    assert {n for n in LIMIT_NAMES if np.any(getattr(vec, n))} == set(LIMIT_NAMES)
+
+
+def test_scalar_max_tractive_torque_equals_vectorised(params):
+    speeds = np.linspace(0, params.top_speed, 37)
+    vec = max_tractive_torque(params, speeds)
+    for v, expected in zip(speeds, vec):
+        assert max_tractive_torque(params, float(v)) == pytest.approx(float(expected), rel=1e-12)
+
+
+def test_scalar_road_load_equals_vectorised(params):
+    for speed, grade in ((0.0, 0.0), (0.5, 0.03), (12.0, -0.04), (20.0, 0.0)):
+        vec = road_load(params.vehicle, np.array(speed), np.array(grade))
+        sca = road_load(params.vehicle, speed, grade)
+        for name in ("rolling", "aerodynamic", "grade", "total"):
+            assert getattr(sca, name) == pytest.approx(float(getattr(vec, name)), rel=1e-12, abs=1e-12)

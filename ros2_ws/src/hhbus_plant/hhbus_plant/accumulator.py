@@ -8,18 +8,20 @@ from hhbus_plant.params import AccumulatorParameters
 
 def pressure_at(acc: AccumulatorParameters, gas_volume):
     """Gas pressure at a gas volume (eq. 5.8 from the precharge state), Pa."""
-    return acc.precharge_pressure * (acc.gas_volume / np.asarray(gas_volume, dtype=float)) ** acc.polytropic_exponent
+    volume = gas_volume if isinstance(gas_volume, float) else np.asarray(gas_volume, dtype=float)
+    return acc.precharge_pressure * (acc.gas_volume / volume) ** acc.polytropic_exponent
 
 
 def gas_volume_at(acc: AccumulatorParameters, pressure):
     """Gas volume at a pressure (eq. 5.8 inverted), m^3."""
-    return acc.gas_volume * (acc.precharge_pressure / np.asarray(pressure, dtype=float)) ** (1.0 / acc.polytropic_exponent)
+    pressure = pressure if isinstance(pressure, float) else np.asarray(pressure, dtype=float)
+    return acc.gas_volume * (acc.precharge_pressure / pressure) ** (1.0 / acc.polytropic_exponent)
 
 
 def stored_energy(acc: AccumulatorParameters, pressure):
     """Work done on the gas from precharge to `pressure`, (p V - p0 V0) / (n - 1), J."""
     n = acc.polytropic_exponent
-    pressure = np.asarray(pressure, dtype=float)
+    pressure = pressure if isinstance(pressure, float) else np.asarray(pressure, dtype=float)
     if n == 1.0:
         return acc.precharge_pressure * acc.gas_volume * np.log(pressure / acc.precharge_pressure)
     return (pressure * gas_volume_at(acc, pressure) - acc.precharge_pressure * acc.gas_volume) / (n - 1.0)
@@ -32,4 +34,7 @@ def capacity(acc: AccumulatorParameters) -> float:
 
 def state_of_charge(acc: AccumulatorParameters, pressure):
     """Stored energy as a fraction of the capacity: 0 at precharge, 1 at the maximum pressure."""
-    return np.clip(stored_energy(acc, pressure) / capacity(acc), 0.0, 1.0)
+    fraction = stored_energy(acc, pressure) / capacity(acc)
+    if isinstance(fraction, float):
+        return min(max(fraction, 0.0), 1.0)
+    return np.clip(fraction, 0.0, 1.0)

@@ -11,6 +11,7 @@ friction brakes take it); the units then idle at zero pressure with the e-motor 
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -153,6 +154,13 @@ def max_tractive_torque(params: BusParameters, vehicle_speed):
     power through a 100 % efficient transmission (the thesis' Torque_traction.m), capped by the
     HST's torque capacity (full motor displacement at the pressure limit, eq. 5.5, 5.17)."""
     vehicle, motor = params.vehicle, params.motor
+    if isinstance(vehicle_speed, float):  # the plant's scalar path
+        w_w = vehicle_speed / vehicle.wheel_radius
+        w_m = w_w * vehicle.differential_ratio
+        loss = (motor.viscous_coefficient * motor.oil_viscosity * motor.displacement * abs(w_m)
+                + motor.friction_coefficient * motor.displacement * params.max_pressure + motor.constant_torque_loss)
+        capacity = (motor.displacement * params.max_pressure - loss) * vehicle.differential_ratio * vehicle.differential_efficiency
+        return min(capacity, params.emotor.max_power / max(w_w, 1e-9))
     w_w = wheel_speed(vehicle, vehicle_speed)
     w_m = motor_speed_from_vehicle(vehicle, vehicle_speed)
     capacity = (hu.motor_torque(motor, params.max_pressure, 1.0, w_m)
@@ -263,3 +271,78 @@ def candidate_pump_limits(params: BusParameters, pump_speed_numerator, emotor_to
     ok &= np.abs(emotor_torque) <= params.emotor.max_torque * tol
     ok &= np.abs(mechanical_power) <= params.emotor.max_power * tol
     return ok
+
+
+def evaluate_hst_point(params: BusParameters, tractive_torque: float, vehicle_speed: float,
+                       motor_displacement_fraction: float, pump_displacement_fraction: float,
+                       motor_acceleration: float = 0.0, pump_acceleration: float = 0.0) -> HstOperatingPoint:
+    """`evaluate_hst` for ONE operating point in plain floats (the plant's step, ~20x faster than
+    numpy on 0-d arrays). Same equations, same results: tests/test_physics.py checks it against
+    `evaluate_hst` on random points, limits included."""
+    vehicle, motor, pump, emotor, gear = params.vehicle, params.motor, params.pump, params.emotor, params.transmission
+    t_t, x_m, x_p = float(tractive_torque), float(motor_displacement_fraction), float(pump_displacement_fraction)
+    driving = t_t > 0.0
+    w_w = float(vehicle_speed) / vehicle.wheel_radius
+    w_m = w_w * vehicle.differential_ratio
+    aw_m = abs(w_m)
+    shaft_m = (t_t if driving else 0.0) / (vehicle.differential_ratio * vehicle.differential_efficiency)
+    hydraulic_m = shaft_m + motor.inertia * motor_acceleration
+    if driving:
+        effective = motor.displacement * (x_m - motor.friction_coefficient)
+        numerator = hydraulic_m + motor.viscous_coefficient * motor.oil_viscosity * motor.displacement * aw_m + motor.constant_torque_loss
+        pressure = max(numerator / effective, 0.0) if effective > 0.0 else math.inf
+    else:
+        pressure = 0.0
+    p = pressure if math.isfinite(pressure) else params.max_pressure
+    mu = motor.oil_viscosity
+    leak_m = motor.slip_coefficient * motor.displacement * p / mu
+    ideal_q_m = w_m * x_m * motor.displacement
+    q_m = ideal_q_m + leak_m
+    loss_m = motor.viscous_coefficient * mu * motor.displacement * aw_m + motor.friction_coefficient * motor.displacement * p + motor.constant_torque_loss
+    ideal_t_m = x_m * motor.displacement * p
+    vol_m = min(max(ideal_q_m / q_m, 0.0), 1.0) if ideal_q_m > 0 else 0.0
+    mech_m = min(max((ideal_t_m - loss_m) / ideal_t_m, 0.0), 1.0) if ideal_t_m > 0 else 0.0
+
+    leak_p = pump.slip_coefficient * pump.displacement * p / pump.oil_viscosity
+    w_p = (q_m + leak_p) / (x_p * pump.displacement)
+    loss_p = (pump.viscous_coefficient * pump.oil_viscosity * pump.displacement * abs(w_p)
+              + pump.friction_coefficient * pump.displacement * p + pump.constant_torque_loss)
+    ideal_t_p = x_p * pump.displacement * p
+    hydraulic_p = ideal_t_p + loss_p if driving else 0.0
+    shaft_p = hydraulic_p + pump.inertia * pump_acceleration if driving else 0.0
+    ideal_q_p = w_p * x_p * pump.displacement
+    vol_p = min(max((ideal_q_p - leak_p) / ideal_q_p, 0.0), 1.0) if ideal_q_p > 0 else 0.0
+    mech_p = min(max(ideal_t_p / (ideal_t_p + loss_p), 0.0), 1.0) if ideal_t_p > 0 else 0.0
+    w_em = gear.gear_ratio * w_p
+    t_em = (shaft_p / (gear.gear_ratio * gear.gear_efficiency) + emotor.inertia * gear.gear_ratio * pump_acceleration) if driving else 0.0
+    p_mech = t_em * w_em
+    aw_em = abs(w_em)
+    em_loss = (emotor.copper_loss_coefficient * t_em * t_em + emotor.iron_loss_coefficient * aw_em**1.5
+               + emotor.windage_loss_coefficient * aw_em**3 + emotor.constant_loss)
+    electric_all = p_mech + em_loss
+    p_elec = electric_all if driving else 0.0
+    if p_mech > 0:
+        eta_em = p_mech / electric_all if electric_all > 0 else 0.0
+    elif p_mech < 0:
+        eta_em = electric_all / p_mech
+    else:
+        eta_em = 0.0
+    eta_em = min(max(eta_em, 0.0), 1.0)
+    wheel_power = t_t * w_w if driving else 0.0
+    hst_eff = shaft_m * w_m / (shaft_p * w_p) if driving and shaft_p * w_p > 0 else math.nan
+    total_eff = wheel_power / p_elec if driving and p_elec > 0 else math.nan
+    tol = 1.0 + LIMIT_TOLERANCE
+    return HstOperatingPoint(
+        driving=driving, tractive_torque=t_t, wheel_speed=w_w, pressure=pressure, motor_speed=w_m,
+        motor_shaft_torque=shaft_m, motor_hydraulic_torque=hydraulic_m, motor_flow=q_m,
+        motor_volumetric_efficiency=vol_m, motor_mechanical_efficiency=mech_m, pump_speed=w_p,
+        pump_hydraulic_torque=hydraulic_p, pump_shaft_torque=shaft_p, pump_flow=q_m,
+        pump_volumetric_efficiency=vol_p, pump_mechanical_efficiency=mech_p, emotor_speed=w_em,
+        emotor_torque=t_em, emotor_efficiency=eta_em, electric_power=p_elec, emotor_mechanical_power=p_mech,
+        wheel_power=wheel_power, hst_efficiency=hst_eff, total_efficiency=total_eff,
+        limit_pressure_relief=driving and not pressure <= params.max_pressure * tol,
+        limit_motor_speed=aw_m > motor.max_speed * tol,
+        limit_pump_speed=driving and abs(w_p) > pump.max_speed * tol,
+        limit_emotor_torque=driving and abs(t_em) > emotor.max_torque * tol,
+        limit_emotor_power=driving and abs(p_mech) > emotor.max_power * tol,
+        limit_emotor_speed=driving and aw_em > emotor.max_speed * tol)

@@ -36,7 +36,7 @@ from scipy.optimize import brentq
 from hhbus_plant import accumulator as ac
 from hhbus_plant import emotor as em
 from hhbus_plant import hydraulic_units as hu
-from hhbus_plant.hst import LIMIT_NAMES, evaluate_hst, max_tractive_torque
+from hhbus_plant.hst import LIMIT_NAMES, evaluate_hst_point, max_tractive_torque
 from hhbus_plant.params import BusParameters
 from hhbus_plant.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
                                  VALVE_MODES, DriverCommandSample, HstCommandSample, PlantStateSample)
@@ -165,8 +165,8 @@ class Plant:
     def _evaluate(self, torque, speed, x_m, x_p):
         vehicle = self.params.vehicle
         motor_acc = self._acceleration / vehicle.wheel_radius * vehicle.differential_ratio
-        return evaluate_hst(self.params, torque, speed, x_m, x_p, motor_acceleration=motor_acc,
-                            pump_acceleration=self._pump_acceleration)
+        return evaluate_hst_point(self.params, torque, speed, x_m, x_p, motor_acceleration=motor_acc,
+                                  pump_acceleration=self._pump_acceleration)
 
     def _torque_at_pressure_limit(self, speed, x_m):
         p, vehicle = self.params, self.params.vehicle

@@ -1,6 +1,7 @@
 """Road load and wheel dynamics (thesis section 5.2, eq. 5.9-5.11, 5.13-5.17). Vectorised."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,9 +27,14 @@ def road_load(vehicle: VehicleParameters, speed, road_grade=0.0) -> RoadLoad:
     Rolling resistance acts only while moving (zero at standstill, so a stopped bus on the flat
     needs no force); speed in m/s, road_grade in rad.
     """
+    weight = vehicle.mass * vehicle.gravity
+    if isinstance(speed, float) and isinstance(road_grade, float):  # the plant's scalar path
+        rolling = vehicle.rolling_resistance_coefficient * weight * math.cos(road_grade) if speed > 1e-3 else 0.0
+        return RoadLoad(rolling=rolling,
+                        aerodynamic=0.5 * vehicle.air_density * vehicle.drag_coefficient * vehicle.frontal_area * speed * speed,
+                        grade=weight * math.sin(road_grade))
     speed = np.asarray(speed, dtype=float)
     road_grade = np.asarray(road_grade, dtype=float)
-    weight = vehicle.mass * vehicle.gravity
     moving = (speed > 1e-3).astype(float)
     rolling = vehicle.rolling_resistance_coefficient * weight * np.cos(road_grade) * moving
     aerodynamic = 0.5 * vehicle.air_density * vehicle.drag_coefficient * vehicle.frontal_area * speed**2
