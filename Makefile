@@ -2,7 +2,7 @@
 #   make run     setup (if needed) + the default scenario (./hhbus run)
 #   make test    setup (if needed) + the whole pytest suite
 #   make setup   venv + pinned requirements + colcon build (tools/setup.sh; skips what is up to date)
-#   make bench   setup (if needed) + every bench/bench_*.py
+#   make bench   setup (if needed) + every bench/*.py (each prints its figures)
 #   make clean   remove the colcon build/install/log (keeps .venv)
 SHELL := /bin/bash
 .SHELLFLAGS := -euo pipefail -c
@@ -24,8 +24,8 @@ run: setup
 	./hhbus run
 
 bench: setup
-	@shopt -s nullglob; benches=(bench/bench_*.py); \
-	if [ $${#benches[@]} -eq 0 ]; then echo "make bench: no bench/bench_*.py yet"; exit 0; fi; \
+	@shopt -s nullglob; benches=(bench/*.py); \
+	if [ $${#benches[@]} -eq 0 ]; then echo "make bench: no bench/*.py yet"; exit 0; fi; \
 	for b in "$${benches[@]}"; do echo "== $$b"; tools/env.sh python "$$b"; done
 
 clean:
