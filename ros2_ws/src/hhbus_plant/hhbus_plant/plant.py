@@ -233,22 +233,22 @@ class Plant:
         self._accumulator_volume = volume
         return accepted, relieved
 
-    def step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0) -> PlantStateSample:
-        """Advance one step: state k -> k+1 (see the module docstring)."""
+    def max_tractive_torque(self, speed: float) -> float:
+        """Pedal scale of the linear accelerator model (section 7.3), N*m at the wheels."""
+        return float(max_tractive_torque(self.params, speed))
+
+    def _overspeed(self, speed: float) -> bool:
+        return speed / self.params.vehicle.wheel_radius * self.params.vehicle.differential_ratio > self.params.motor.max_speed
+
+    def _powertrain(self, acc, brk, demand, brake_command, x_m_cmd, x_p_cmd, requested_mode, speed, flags):
+        """The HST in the admissible valve mode: (tractive torque at the wheels, friction brake
+        force still to apply, operating point, state overrides, step powers by ENERGY_TERMS)."""
         p, vehicle, dt = self.params, self.params.vehicle, self.dt
-        acc, brk, x_m_cmd, x_p_cmd, grade, requested_mode, rejected = self._sanitize(driver, hst, road_grade)
-        if rejected:
-            self._rejected += 1
-        flags: dict[str, bool] = {}
-        speed = self._speed
         w_w = speed / vehicle.wheel_radius
         motor_speed = w_w * vehicle.differential_ratio
         motor_acc = self._acceleration / vehicle.wheel_radius * vehicle.differential_ratio
-        demand = acc * float(max_tractive_torque(p, speed))
-        if motor_speed > p.motor.max_speed:
+        if self._overspeed(speed):
             flags["limit_motor_speed"] = True
-            demand = 0.0
-        brake_command = brk * vehicle.max_braking_force
         mode = self._admissible_mode(requested_mode, acc, brk, speed, demand)
         x_p = self._rate_limited(self._x_p, x_p_cmd)
         overrides: dict[str, float] = {}
@@ -320,6 +320,32 @@ class Plant:
             overrides.update(pressure=a_pressure, motor_volumetric_efficiency=float(eff.volumetric),
                              motor_mechanical_efficiency=float(eff.mechanical))
 
+        # eq. 5.18 on the kinematic pump speed (eq. 5.12 without leakage): the leakage part jumps
+        # with the pressure in a model without oil compressibility, and its derivative would
+        # make the explicit inertia term ring.
+        kinematic_pump_speed = motor_speed * x_m * p.motor.displacement / (x_p * p.pump.displacement)
+        self._pump_acceleration = (kinematic_pump_speed - self._pump_speed) / dt if self._step > 0 else 0.0
+        self._pump_speed = kinematic_pump_speed
+        if mode == VALVE_MODE_DRIVE:
+            self._pressure = float(point.pressure) if math.isfinite(float(point.pressure)) else p.max_pressure
+        self._mode = mode
+        self._x_m, self._x_p = x_m, x_p
+        return torque, brake_command, point, overrides, energy
+
+    def step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0) -> PlantStateSample:
+        """Advance one step: state k -> k+1 (see the module docstring)."""
+        p, vehicle, dt = self.params, self.params.vehicle, self.dt
+        acc, brk, x_m_cmd, x_p_cmd, grade, requested_mode, rejected = self._sanitize(driver, hst, road_grade)
+        if rejected:
+            self._rejected += 1
+        flags: dict[str, bool] = {}
+        speed = self._speed
+        demand = acc * self.max_tractive_torque(speed)
+        if self._overspeed(speed):
+            demand = 0.0  # governor: no tractive torque above the drive's speed limit
+        brake_command = brk * vehicle.max_braking_force
+        torque, brake_command, point, overrides, energy = self._powertrain(
+            acc, brk, demand, brake_command, x_m_cmd, x_p_cmd, requested_mode, speed, flags)
         loads = road_load(vehicle, speed, grade)
         resisting = float(loads.total)
         drive_force = torque / vehicle.wheel_radius - resisting
@@ -346,16 +372,6 @@ class Plant:
         # the mean-speed work is the explicit step's own (first-order) error, kept in the balance
         for name, power in energy.items():
             self._energy[name] += power * dt
-        # eq. 5.18 on the kinematic pump speed (eq. 5.12 without leakage): the leakage part jumps
-        # with the pressure in a model without oil compressibility, and its derivative would
-        # make the explicit inertia term ring.
-        kinematic_pump_speed = motor_speed * x_m * p.motor.displacement / (x_p * p.pump.displacement)
-        self._pump_acceleration = (kinematic_pump_speed - self._pump_speed) / dt if self._step > 0 else 0.0
-        self._pump_speed = kinematic_pump_speed
-        if mode == VALVE_MODE_DRIVE:
-            self._pressure = float(point.pressure) if math.isfinite(float(point.pressure)) else p.max_pressure
-        self._mode = mode
-        self._x_m, self._x_p = x_m, x_p
         self._acceleration = acceleration
         self._distance += mean_speed * dt
         self._speed = new_speed
