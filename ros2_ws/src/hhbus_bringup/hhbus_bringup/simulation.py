@@ -26,6 +26,7 @@ class ClosedLoopResult:
     hst_commands: list = field(default_factory=list)     # HstCommandSample, steps 0..N-1
     states: list = field(default_factory=list)           # PlantStateSample, steps 0..N
     wall_time: float = 0.0
+    plant: object = None                                 # the plant, for its energy balance
 
     def series(self, name: str, source: str = "states") -> np.ndarray:
         """One field over the run as an array, e.g. series('vehicle_speed')."""
@@ -56,8 +57,9 @@ class ClosedLoopResult:
 
 
 def run_closed_loop(cycle, strategy_name: str, params, dt: float | None = None, optimal_map=None,
-                    progress=None, driver=None, strategy=None) -> ClosedLoopResult:
-    """Run the cycle to its end; `cycle` is resampled to `dt` (default: the cycle's own step)."""
+                    progress=None, driver=None, strategy=None, plant=None) -> ClosedLoopResult:
+    """Run the cycle to its end; `cycle` is resampled to `dt` (default: the cycle's own step).
+    `driver`, `strategy` and `plant` default to the fuzzy driver, `strategy_name` and the HST plant."""
     dt = float(dt if dt is not None else cycle.dt)
     if abs(cycle.dt - dt) > 1e-12:
         cycle = cycle.resample(dt)
@@ -67,8 +69,9 @@ def run_closed_loop(cycle, strategy_name: str, params, dt: float | None = None, 
     if strategy is None:
         from hhbus_hst_ctrl.strategies import make_strategy
         strategy = make_strategy(strategy_name, params, dt, optimal_map=optimal_map)
-    plant = Plant(params, dt)
-    result = ClosedLoopResult(cycle_name=cycle.name, strategy=strategy_name, dt=dt)
+    if plant is None:
+        plant = Plant(params, dt)
+    result = ClosedLoopResult(cycle_name=cycle.name, strategy=strategy_name, dt=dt, plant=plant)
     state = plant.initial_state()
     result.states.append(state)
     n = len(cycle)

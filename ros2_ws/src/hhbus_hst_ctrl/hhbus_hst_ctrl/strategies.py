@@ -158,7 +158,7 @@ class _SpeedTracker(Strategy):
 class PiStrategy(_SpeedTracker):
     """Velocity-form PI on the relative e-motor speed error: dDm = -(Kp de + Ki e dt)."""
     name = "pi"
-    proportional_gain = 0.6   # 1 per unit relative error
+    proportional_gain = 0.15  # 1 per unit relative error
     integral_gain = 8.0       # 1/s per unit relative error
 
     def _displacements(self, state, optimum):

@@ -1,0 +1,92 @@
+"""``hhbus compare``: every strategy on one cycle, side by side with the thesis (section 8).
+
+Runs fixed, ideal, fuzzy and pi (drive mode), fuzzy+regen (regenerative braking and launch
+assist from the accumulator) and electric (the same bus and e-motor on a fixed reduction) in the
+in-process closed loop, or through the ROS graph with --graph. Prints the table and writes
+compare.json, compare.md and the figures into --out.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+
+NAME = "compare"
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    from hhbus_bringup.compare import VARIANTS
+
+    p = subparsers.add_parser(NAME, help="compare displacement strategies on a cycle",
+                              description=__doc__.split("\n\n")[1])
+    p.add_argument("--cycle", default="bogota_urban", help="built-in cycle name or CSV path (default bogota_urban)")
+    p.add_argument("--variants", default=",".join(VARIANTS),
+                   help=f"comma-separated subset of {','.join(VARIANTS)} (default: all)")
+    p.add_argument("--rate", type=float, default=100.0, help="control rate, Hz (10-1000, default 100)")
+    p.add_argument("--graph", action="store_true", help="run each variant through the ROS 2 node graph (lockstep)")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default runs/compare-<cycle>)")
+    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per core)")
+    p.add_argument("--maps", type=Path, default=None, help="parameter directory (default maps/)")
+    return p
+
+
+def _json_safe(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    from hhbus_bringup import compare as cmp
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_plant.errors import ArgumentError
+
+    if not 10.0 <= args.rate <= 1000.0:
+        raise ArgumentError(f"--rate {args.rate:g} Hz is outside 10..1000 Hz")
+    variants = tuple(v.strip() for v in args.variants.split(",") if v.strip())
+    for v in variants:
+        if v not in cmp.VARIANTS:
+            raise ArgumentError(f"--variants: unknown variant {v!r} (choose from {', '.join(cmp.VARIANTS)})")
+    if args.graph and "electric" in variants:
+        print("hhbus compare: 'electric' has no graph plant; it runs in-process", file=sys.stderr)
+    cycle = load_cycle(args.cycle)  # validates a user CSV before any run starts
+    out = args.out or Path("runs") / f"compare-{cycle.name}"
+    dt = 1.0 / args.rate
+
+    def progress(done, total, name):
+        print(f"compare: {done}/{total} done ({name})", file=sys.stderr, flush=True)
+
+    if args.graph:
+        from hhbus_bringup.compare_graph import compare_graph
+        results = compare_graph(args.cycle, variants, args.rate, args.maps, progress=progress)
+    else:
+        results = cmp.compare(args.cycle, variants, dt=dt, maps_dir=args.maps, workers=args.workers, progress=progress)
+    mode = "ROS 2 graph, lockstep" if args.graph else "in-process"
+    print(f"\n{cycle.name} ({cycle.duration:.0f} s, {cycle.distance / 1e3:.2f} km), {mode}, {args.rate:g} Hz\n")
+    print(cmp.table_text(results))
+
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}-"))
+    try:
+        figures = cmp.plot_comparison(results, tmp, cycle.name)
+        data = {"cycle": cycle.name, "mode": mode, "rate_hz": args.rate,
+                "variants": {r.variant: _json_safe(r.summary) for r in results}}
+        (tmp / "compare.json").write_text(json.dumps(data, indent=2))
+        (tmp / "compare.md").write_text(cmp.markdown_report(results, cycle.name, figures, mode))
+        if out.exists():
+            shutil.rmtree(out)
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    print(f"\nwrote {out}/compare.json, compare.md and {len(figures)} figures")
+    return 0

@@ -1,0 +1,245 @@
+"""Compare the displacement strategies on one cycle (thesis section 8; issues 7 and 9).
+
+Every variant runs the same closed loop (fuzzy driver, strategy, plant): in-process by default,
+or through the ROS graph. Variants: the four strategies in drive mode (`fixed`, `ideal`, `fuzzy`,
+`pi`), `fuzzy+regen` (the fuzzy controller with regenerative braking and launch assist from
+the accumulator) and `electric` (the same bus and e-motor with a fixed reduction, regenerating
+directly; future work 5). Savings are against `fixed`, the HST without optimisation.
+"""
+from __future__ import annotations
+
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from hhbus_bringup.metrics import J_PER_KWH
+
+DRIVE_STRATEGIES = ("fixed", "ideal", "fuzzy", "pi")
+VARIANTS = DRIVE_STRATEGIES + ("fuzzy+regen", "electric")
+
+# the thesis' figures (sections 8.1-8.3, abstract), shown beside ours
+THESIS = {
+    "fixed": {"saving_pct": 0.0},
+    "ideal": {"saving_pct": 6.0, "saving_pct_abstract": 9.0},
+    "fuzzy": {"saving_pct": 4.5, "speed_error_pct": 7.0, "em_speed_error_pct": 11.0},
+}
+SERIES = ("time", "vehicle_speed", "emotor_speed", "motor_displacement_fraction", "pump_displacement_fraction",
+          "emotor_electric_power", "pressure", "total_efficiency", "accumulator_pressure",
+          "accumulator_state_of_charge", "valve_mode", "accelerator_pedal", "brake_pedal")
+
+
+@dataclass
+class VariantResult:
+    variant: str
+    summary: dict
+    balance: dict
+    series: dict  # name -> array over steps 1..N (plus reference_speed, reference_emotor_speed)
+
+
+def _variant_parts(variant: str):
+    if variant not in VARIANTS:
+        from hhbus_plant.errors import ArgumentError
+        raise ArgumentError(f"unknown variant {variant!r} (choose from {', '.join(VARIANTS)})")
+    if variant == "electric":
+        return "fixed", False, True
+    strategy, _, extra = variant.partition("+")
+    return strategy, extra == "regen", False
+
+
+def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None) -> VariantResult:
+    """One variant on one cycle, in-process (no ROS)."""
+    from hhbus_bringup.simulation import run_closed_loop
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.params import load_parameters
+
+    params = load_parameters(maps_dir)
+    strategy_name, regeneration, electric = _variant_parts(variant)
+    cycle = load_cycle(cycle_name, dt=dt)
+    strategy = make_strategy(strategy_name, params, dt, regeneration=regeneration)
+    plant = None
+    if electric:
+        from hhbus_plant.electric_drive import ElectricDrivePlant
+        plant = ElectricDrivePlant(params, dt)
+    result = run_closed_loop(cycle, strategy_name, params, dt, strategy=strategy, plant=plant)
+    summary = result.summary()
+    summary["strategy"] = variant
+    if electric:
+        summary["em_speed_error_pct"] = math.nan  # no transmission ratio to control: not defined
+    balance = result.plant.energy_balance()
+    summary["friction_brake_kwh"] = balance["brake"] / J_PER_KWH
+    summary["accumulator_end_kwh"] = balance["accumulator_stored"] / J_PER_KWH
+    summary["balance_residual_pct"] = 100.0 * balance["residual"] / balance["wheel"] if balance["wheel"] > 0 else math.nan
+    series = {name: result.series(name)[1:] for name in SERIES}
+    series["reference_speed"] = np.array([r.reference_speed for r in result.references])
+    series["reference_emotor_speed"] = np.array([c.reference_emotor_speed for c in result.hst_commands])
+    return VariantResult(variant, summary, balance, series)
+
+
+def _run_args(args):
+    return run_variant(*args)
+
+
+def compare(cycle_name: str, variants=VARIANTS, dt: float = 0.01, maps_dir=None, workers: int | None = None,
+            progress=None) -> list[VariantResult]:
+    """Run the variants (in parallel processes, one per core by default) and add the savings."""
+    workers = workers or min(len(variants), os.cpu_count() or 1)
+    jobs = [(v, cycle_name, dt, maps_dir) for v in variants]
+    if workers <= 1:
+        results = []
+        for job in jobs:
+            results.append(run_variant(*job))
+            if progress:
+                progress(len(results), len(jobs), job[0])
+    else:
+        results = []
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            for result in pool.map(_run_args, jobs):
+                results.append(result)
+                if progress:
+                    progress(len(results), len(jobs), result.variant)
+    add_savings(results)
+    return results
+
+
+def add_savings(results: list[VariantResult]) -> None:
+    baseline = next((r for r in results if r.variant == "fixed"), None)
+    for r in results:
+        s = r.summary
+        s["saving_pct"] = (100.0 * (1.0 - s["energy_electric_kwh"] / baseline.summary["energy_electric_kwh"])
+                           if baseline is not None else math.nan)
+        s["thesis"] = THESIS.get(r.variant, {})
+
+
+TABLE_COLUMNS = (("energy_electric_kwh", "energy kWh", "{:.4f}"), ("kwh_per_km", "kWh/km", "{:.3f}"),
+                 ("saving_pct", "saving %", "{:+.2f}"), ("speed_error_pct", "speed err %", "{:.2f}"),
+                 ("em_speed_error_pct", "EM speed err %", "{:.2f}"), ("limit_violations", "limit hits", "{:d}"),
+                 ("friction_brake_kwh", "friction kWh", "{:.4f}"))
+
+
+def _fmt(fmt, value):
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return fmt.format(value)
+
+
+def _thesis_text(variant: str) -> str:
+    t = THESIS.get(variant)
+    if not t:
+        return "-"
+    parts = []
+    if "saving_pct" in t and variant != "fixed":
+        parts.append(f"saving ~{t['saving_pct']:g} %" + (f" (abstract ~{t['saving_pct_abstract']:g} %)" if "saving_pct_abstract" in t else ""))
+    if "speed_error_pct" in t:
+        parts.append(f"speed err ~{t['speed_error_pct']:g} %")
+    if "em_speed_error_pct" in t:
+        parts.append(f"EM err ~{t['em_speed_error_pct']:g} %")
+    return ", ".join(parts) or "baseline"
+
+
+def table_text(results: list[VariantResult], markdown: bool = False) -> str:
+    header = ["variant"] + [label for _, label, _ in TABLE_COLUMNS] + ["thesis"]
+    rows = [[r.variant] + [_fmt(fmt, r.summary.get(key)) for key, _, fmt in TABLE_COLUMNS] + [_thesis_text(r.variant)]
+            for r in results]
+    if markdown:
+        lines = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
+        lines += ["| " + " | ".join(row) + " |" for row in rows]
+        return "\n".join(lines)
+    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows)]
+    fmt_row = lambda row: "  ".join(str(x).ljust(w) if i in (0, len(row) - 1) else str(x).rjust(w)  # noqa: E731
+                                    for i, (x, w) in enumerate(zip(row, widths)))
+    return "\n".join([fmt_row(header)] + [fmt_row(row) for row in rows])
+
+
+def plot_comparison(results: list[VariantResult], directory, cycle_name: str) -> list:
+    """Figures 8.1, 8.5/8.6, 8.9 for every variant, and the accumulator."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from pathlib import Path
+
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    by = {r.variant: r for r in results}
+    paths = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        path = directory / name
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+
+    first = results[0].series
+    fig, ax = plt.subplots(figsize=(10, 4))
+    ax.plot(first["time"], first["reference_speed"] * 3.6, "k--", lw=1.2, label="reference")
+    for r in results:
+        ax.plot(r.series["time"], r.series["vehicle_speed"] * 3.6, lw=0.9, label=r.variant)
+    ax.set(xlabel="time (s)", ylabel="speed (km/h)", title=f"{cycle_name}: desired vs actual velocity (fig 8.1)")
+    ax.legend(fontsize=8, ncol=4)
+    save(fig, "compare_speed.png")
+
+    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for name in ("ideal", "fuzzy", "pi", "fixed"):
+        if name in by:
+            s = by[name].series
+            axes[0].plot(s["time"], s["emotor_speed"] * 60 / (2 * math.pi), lw=0.8, label=name)
+            axes[1].plot(s["time"], s["motor_displacement_fraction"], lw=0.8, label=name)
+    if "fuzzy" in by:
+        s = by["fuzzy"].series
+        axes[0].plot(s["time"], s["reference_emotor_speed"] * 60 / (2 * math.pi), "k:", lw=1.0, label="optimal (map)")
+    axes[0].set(ylabel="e-motor speed (rpm)", title="ideal vs actual e-motor speed (fig 8.5)")
+    axes[1].set(xlabel="time (s)", ylabel="Dm fraction", title="hydraulic motor displacement (fig 8.6)")
+    for ax in axes:
+        ax.legend(fontsize=8, ncol=5)
+    save(fig, "compare_emotor_displacement.png")
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for r in results:
+        ax.plot(r.series["time"], r.series["emotor_electric_power"] / 1e3, lw=0.7, label=r.variant)
+    ax.set(xlabel="time (s)", ylabel="electric power (kW)", title=f"{cycle_name}: power consumption (fig 8.9)")
+    ax.legend(fontsize=8, ncol=3)
+    save(fig, "compare_power.png")
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    names = [r.variant for r in results]
+    ax.bar(names, [r.summary["energy_electric_kwh"] for r in results], color="tab:blue")
+    for i, r in enumerate(results):
+        ax.annotate(f"{r.summary['saving_pct']:+.1f} %", (i, r.summary["energy_electric_kwh"]), ha="center", va="bottom", fontsize=8)
+    ax.set(ylabel="battery energy (kWh)", title=f"{cycle_name}: energy per variant (saving vs fixed)")
+    save(fig, "compare_energy.png")
+
+    if "fuzzy+regen" in by:
+        s = by["fuzzy+regen"].series
+        fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+        axes[0].plot(s["time"], s["accumulator_pressure"] / 1e5, lw=0.9)
+        axes[0].set(ylabel="accumulator pressure (bar)", title="fuzzy+regen: accumulator")
+        axes[1].plot(s["time"], s["accumulator_state_of_charge"], lw=0.9, label="state of charge")
+        axes[1].plot(s["time"], s["valve_mode"] / 2, lw=0.6, alpha=0.6, label="valve mode / 2 (0 drive, .5 regen, 1 discharge)")
+        axes[1].set(xlabel="time (s)", ylabel="1")
+        axes[1].legend(fontsize=8)
+        save(fig, "compare_accumulator.png")
+    return paths
+
+
+def markdown_report(results: list[VariantResult], cycle_name: str, figures, mode: str) -> str:
+    names = [getattr(p, "name", str(p)) for p in figures]
+    by = {r.variant: r.summary for r in results}
+    lines = [f"# Strategy comparison on `{cycle_name}` ({mode})", "",
+             "Battery energy of each variant over the cycle, its saving against `fixed` (Dm = Dp = 1, the HST",
+             "without optimisation), the driver's speed error (100 x mean|v - v_ref| / mean v_ref) and the",
+             "e-motor speed error against the map's optimum (while driving). The thesis column gives its",
+             "figures (sections 8.1-8.3).", "", table_text(results, markdown=True), ""]
+    if "fuzzy" in by and "ideal" in by and by["ideal"]["saving_pct"] > 0:
+        lines += [f"The fuzzy controller keeps {100 * by['fuzzy']['saving_pct'] / by['ideal']['saving_pct']:.0f} % "
+                  f"of the ideal saving (thesis: 4.5 of 6 = 75 %).", ""]
+    if "fuzzy+regen" in by:
+        s = by["fuzzy+regen"]
+        lines += [f"Regeneration: friction braking falls from {by.get('fuzzy', s)['friction_brake_kwh']:.3f} to "
+                  f"{s['friction_brake_kwh']:.3f} kWh; {s['accumulator_end_kwh']:.3f} kWh remain in the accumulator "
+                  f"at the end (not credited); the energy balance closes to {s['balance_residual_pct']:+.3f} % of the wheel energy.", ""]
+    lines += [f"![{n}]({n})" for n in names]
+    return "\n".join(lines) + "\n"
