@@ -15,9 +15,12 @@ DRIVING_SPEED = 0.5  # m/s: the e-motor speed error counts only while driving ab
 
 
 def speed_error_pct(vehicle_speed, reference_speed) -> float:
-    """100 x mean|v - v_ref| / mean v_ref over the cycle (issue 6)."""
+    """100 x mean|v - v_ref| / mean v_ref over the cycle (issue 6); steps without a reference
+    (NaN, e.g. the state after the last step) are left out."""
     v = np.asarray(vehicle_speed, dtype=float)
     ref = np.asarray(reference_speed, dtype=float)
+    paired = np.isfinite(ref) & np.isfinite(v)
+    v, ref = v[paired], ref[paired]
     mean_ref = float(np.mean(ref)) if ref.size else 0.0
     return 100.0 * float(np.mean(np.abs(v - ref))) / mean_ref if mean_ref > 0 else math.nan
 

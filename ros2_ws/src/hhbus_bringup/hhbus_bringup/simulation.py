@@ -47,7 +47,7 @@ class ClosedLoopResult:
         return summarize(
             cycle=self.cycle_name, strategy=self.strategy, mode=mode, rate_hz=1.0 / self.dt,
             time=col("time"), vehicle_speed=col("vehicle_speed"),
-            reference_speed=np.array([r.reference_speed for r in self.references[1:]] + [self.references[-1].reference_speed]),
+            reference_speed=np.array([r.reference_speed for r in self.references[1:]] + [np.nan]),
             distance=col("distance"), energy_electric=col("energy_electric"),
             energy_wheel_positive=col("energy_wheel_positive"), emotor_speed=col("emotor_speed"),
             optimal_emotor_speed=np.array([c.reference_emotor_speed for c in self.hst_commands]),

@@ -34,20 +34,58 @@ LAUNCH_ASSIST_SPEED = 50.0 / 3.6  # m/s: the accumulator drives the bus below th
 ASSIST_MIN_STATE_OF_CHARGE = 0.02  # 1: below this the accumulator is left alone (the plant also refuses)
 
 
-def select_valve_mode(state: PlantStateSample, params: BusParameters) -> int:
-    """Rule-based mode selection (section 5.1; future work 6), documented in docs/regeneration.md:
-    braking above the minimum regeneration speed with room in the accumulator -> REGENERATION
-    (the plant blends the friction brakes); accelerating below the launch-assist speed with
-    energy in the accumulator -> DISCHARGE (the plant falls back to DRIVE when the accumulator
-    cannot carry the demand); otherwise DRIVE."""
-    soc = state.accumulator_state_of_charge
-    if state.brake_pedal > 0.0 and state.vehicle_speed >= params.accumulator.min_regeneration_speed and soc < 0.999:
-        return VALVE_MODE_REGENERATION
-    if state.accelerator_pedal > 0.0 and state.vehicle_speed < LAUNCH_ASSIST_SPEED and soc > ASSIST_MIN_STATE_OF_CHARGE:
-        return VALVE_MODE_DISCHARGE
-    return VALVE_MODE_DRIVE
 EMOTOR_SPEED_FLOOR = 10.0  # rad/s: the relative speed error is normalised by at least this speed
 PRESSURE_MARGIN = 0.9  # the feedback strategies keep Dm large enough for the demand at 90 % of the pressure limit
+ASSIST_TORQUE_MARGIN = (0.8, 0.95)  # discharge begins below 80 % of what the accumulator can give, ends above 95 %
+MODE_DWELL = 0.5  # s: a valve mode is kept at least this long (no valve chatter)
+REFUSED_HOLD = 1.0  # s: a mode the plant refused is not asked for again before this
+
+
+class ValveModeSelector:
+    """Rule-based mode selection (section 5.1; future work 6), documented in docs/regeneration.md:
+    braking above the minimum regeneration speed with room in the accumulator -> REGENERATION
+    (the plant blends the friction brakes); accelerating below the launch-assist speed with energy
+    in the accumulator -> DISCHARGE (the plant falls back to DRIVE when the accumulator cannot
+    carry the demand); otherwise DRIVE. A mode is held MODE_DWELL s, and one the plant refused is
+    not requested again for REFUSED_HOLD s, so the valves do not chatter."""
+
+    def __init__(self, params: BusParameters, dt: float):
+        self.params, self.dt = params, float(dt)
+        self.requested = VALVE_MODE_DRIVE
+        self.since_change = math.inf
+        self.blocked: dict[int, float] = {}
+
+    def wanted(self, state: PlantStateSample) -> int:
+        soc = state.accumulator_state_of_charge
+        if state.brake_pedal > 0.0 and state.vehicle_speed >= self.params.accumulator.min_regeneration_speed and soc < 0.999:
+            return VALVE_MODE_REGENERATION
+        if (state.accelerator_pedal > 0.0 and state.vehicle_speed < LAUNCH_ASSIST_SPEED
+                and soc > ASSIST_MIN_STATE_OF_CHARGE
+                and state.tractive_torque_demand < self.assist_capacity(state) * (
+                    ASSIST_TORQUE_MARGIN[1] if self.requested == VALVE_MODE_DISCHARGE else ASSIST_TORQUE_MARGIN[0])):
+            return VALVE_MODE_DISCHARGE
+        return VALVE_MODE_DRIVE
+
+    def assist_capacity(self, state: PlantStateSample) -> float:
+        """Tractive torque the accumulator can give at its pressure, full motor displacement (eq. 5.5)."""
+        from hhbus_plant.hydraulic_units import motor_torque
+
+        v = self.params.vehicle
+        w_m = state.vehicle_speed / v.wheel_radius * v.differential_ratio
+        return float(motor_torque(self.params.motor, state.accumulator_pressure, 1.0, w_m)) * v.differential_ratio * v.differential_efficiency
+
+    def select(self, state: PlantStateSample) -> int:
+        self.since_change += self.dt
+        self.blocked = {m: t - self.dt for m, t in self.blocked.items() if t - self.dt > 0}
+        if self.requested != VALVE_MODE_DRIVE and state.valve_mode != self.requested and self.since_change > self.dt:
+            self.blocked[self.requested] = REFUSED_HOLD  # the plant refused it
+        wanted = self.wanted(state)
+        if wanted in self.blocked:
+            wanted = VALVE_MODE_DRIVE
+        pedal_changed = (wanted == VALVE_MODE_REGENERATION) != (self.requested == VALVE_MODE_REGENERATION)
+        if wanted != self.requested and (self.since_change >= MODE_DWELL or pedal_changed):
+            self.requested, self.since_change = wanted, 0.0
+        return self.requested
 
 
 def default_controller_fis() -> Path:
@@ -81,6 +119,7 @@ class Strategy:
         self.dt = float(dt)
         self.reference = _Reference(optimal_map)
         self.regeneration = bool(regeneration)
+        self.modes = ValveModeSelector(params, dt) if regeneration else None
         self.reset()
 
     def reset(self) -> None:
@@ -97,7 +136,7 @@ class Strategy:
         return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_m),
                                 pump_displacement_fraction=float(x_p),
                                 reference_emotor_speed=optimum[0] if optimum else math.nan,
-                                valve_mode=select_valve_mode(state, self.params) if self.regeneration else VALVE_MODE_DRIVE)
+                                valve_mode=self.modes.select(state) if self.modes else VALVE_MODE_DRIVE)
 
 
 class FixedStrategy(Strategy):

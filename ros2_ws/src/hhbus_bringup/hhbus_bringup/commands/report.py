@@ -1,0 +1,38 @@
+"""``hhbus report BAG``: every figure of a recorded run from its bag alone (figs 8.1-8.10).
+
+BAG is a rosbag2 directory (or a run directory holding bag/), from `hhbus run` or from a
+recording of `hhbus replay`. Writes the PNG figures, report_series.npz (the plotted arrays)
+and report_summary.json (the run metrics recomputed from the bag) into --out (default BAG/../report).
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+NAME = "report"
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(NAME, help="summary and plots of a recorded run",
+                              description=__doc__.split("\n\n")[1])
+    p.add_argument("bag", type=Path, help="rosbag2 directory or run directory")
+    p.add_argument("--out", type=Path, default=None, help="output directory (default: report/ beside the bag)")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    from hhbus_bringup.bag import bag_dir
+    from hhbus_bringup.report import write_report
+
+    bag = bag_dir(args.bag)
+    out = args.out or bag.parent / "report"
+    result = write_report(bag, out, title=bag.parent.name if bag.name == "bag" else bag.name)
+    s = result["summary"]
+    fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
+    print(f"{bag}: {fmt(s['duration_s'], '.1f')} s, {fmt(s['distance_km'], '.3f')} km, "
+          f"{fmt(s['energy_electric_kwh'], '.4f')} kWh ({fmt(s['kwh_per_km'], '.3f')} kWh/km), "
+          f"speed error {fmt(s['speed_error_pct'], '.2f')} %, e-motor speed error {fmt(s['em_speed_error_pct'], '.2f')} %, "
+          f"max pressure {fmt(s['max_pressure_bar'], '.0f')} bar, {s['limit_violations']} limit steps")
+    for path in result["figures"]:
+        print(f"wrote {path}")
+    return 0

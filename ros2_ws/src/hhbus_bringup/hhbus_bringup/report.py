@@ -1,0 +1,165 @@
+"""Figures and summary of a recorded run, from its bag alone (thesis figs 8.1-8.10; issue 7).
+
+Reads the rosbag2 (MCAP) directory with rosbags, pairs the messages of each topic by their
+`step`, and draws: desired vs actual velocity (8.1/8.3), pedal compression (8.2/8.4), ideal vs
+actual e-motor speed (8.5/8.7), motor displacement (8.6/8.8), electric power (8.9/8.10),
+pressure and efficiencies, and the accumulator when a run used it. The plotted arrays are saved
+beside the figures (report_series.npz) so they can be checked against the bag.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+from hhbus_bringup.metrics import summarize
+from hhbus_plant.signals import (CycleReferenceSample, DriverCommandSample, HstCommandSample,
+                                 PlantStateSample)
+
+TOPICS = {
+    "/hhbus/plant/state": ("state", PlantStateSample),
+    "/hhbus/hst/command": ("hst", HstCommandSample),
+    "/hhbus/driver/command": ("driver", DriverCommandSample),
+    "/hhbus/cycle/reference": ("reference", CycleReferenceSample),
+}
+RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+
+
+def load_bag_series(path) -> dict[str, dict[str, np.ndarray]]:
+    """{'state'|'hst'|'driver'|'reference': {field: array ordered by step}} from a bag.
+    A step recorded twice (e.g. a replayed bag) keeps its last message."""
+    from hhbus_bringup.bag import BagError, read_messages
+
+    by_step: dict[str, dict[int, object]] = {key: {} for key, _ in TOPICS.values()}
+    for topic, _, msg in read_messages(path, topics=list(TOPICS)):
+        key, _ = TOPICS[topic]
+        by_step[key][int(msg.step)] = msg
+    if not by_step["state"]:
+        raise BagError(f"{path}: the bag holds no /hhbus/plant/state message")
+    out = {}
+    for topic, (key, sample_type) in TOPICS.items():
+        messages = [by_step[key][k] for k in sorted(by_step[key])]
+        out[key] = {f.name: np.array([getattr(m, f.name) for m in messages]) for f in fields(sample_type)}
+    return out
+
+
+def _aligned(data, key, name, steps):
+    """Field `name` of topic `key` at the plant steps `steps` (NaN where missing)."""
+    source_steps = data[key]["step"]
+    values = data[key][name].astype(float)
+    index = {int(s): i for i, s in enumerate(source_steps)}
+    return np.array([values[index[s]] if s in index else math.nan for s in steps])
+
+
+def bag_summary(data, cycle: str = "", strategy: str = "", mode: str = "", rate_hz: float = math.nan) -> dict:
+    """summary.json metrics computed from the bag's data: state k+1 with the commands of step k."""
+    state = data["state"]
+    after = state["step"] >= 1
+    steps = state["step"][after]
+    col = {name: state[name][after] for name in state}
+    return summarize(
+        cycle=cycle, strategy=strategy, mode=mode, rate_hz=rate_hz, time=col["time"],
+        vehicle_speed=col["vehicle_speed"], reference_speed=_aligned(data, "reference", "reference_speed", steps),
+        distance=col["distance"], energy_electric=col["energy_electric"],
+        energy_wheel_positive=col["energy_wheel_positive"], emotor_speed=col["emotor_speed"],
+        optimal_emotor_speed=_aligned(data, "hst", "reference_emotor_speed", steps - 1),
+        tractive_torque=col["tractive_torque"], pressure=col["pressure"],
+        limit_violations=col["limit_violations"], valve_mode=col["valve_mode"])
+
+
+def write_report(bag_path, out_dir, title: str | None = None) -> dict:
+    """Draw every figure of the run into `out_dir`; returns {'figures': [...], 'summary': {...}}."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    data = load_bag_series(bag_path)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    title = title or Path(bag_path).resolve().name
+    s = data["state"]
+    t = s["time"]
+    steps = s["step"]
+    series = {"time": t, "vehicle_speed": s["vehicle_speed"], "emotor_speed": s["emotor_speed"],
+              "reference_speed": _aligned(data, "reference", "reference_speed", steps),
+              "reference_emotor_speed": _aligned(data, "hst", "reference_emotor_speed", steps - 1),
+              "accelerator_pedal": _aligned(data, "driver", "accelerator_pedal", steps - 1),
+              "brake_pedal": _aligned(data, "driver", "brake_pedal", steps - 1),
+              "motor_displacement_fraction": s["motor_displacement_fraction"],
+              "commanded_motor_displacement": _aligned(data, "hst", "motor_displacement_fraction", steps - 1),
+              "pump_displacement_fraction": s["pump_displacement_fraction"],
+              "emotor_electric_power": s["emotor_electric_power"], "pressure": s["pressure"],
+              "total_efficiency": s["total_efficiency"], "hst_efficiency": s["hst_efficiency"],
+              "emotor_efficiency": s["emotor_efficiency"], "accumulator_pressure": s["accumulator_pressure"],
+              "accumulator_state_of_charge": s["accumulator_state_of_charge"], "valve_mode": s["valve_mode"]}
+    figures = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        path = out_dir / name
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        figures.append(path)
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    ax.plot(t, series["reference_speed"] * 3.6, "k--", lw=1.0, label="desired")
+    ax.plot(t, series["vehicle_speed"] * 3.6, lw=1.0, label="actual")
+    ax.set(xlabel="time (s)", ylabel="speed (km/h)", title=f"{title}: desired vs actual velocity (figs 8.1/8.3)")
+    ax.legend()
+    save(fig, "report_speed.png")
+
+    fig, ax = plt.subplots(figsize=(10, 3.5))
+    ax.plot(t, 100 * series["accelerator_pedal"], lw=0.9, label="accelerator")
+    ax.plot(t, -100 * series["brake_pedal"], lw=0.9, label="brake (negative)")
+    ax.set(xlabel="time (s)", ylabel="pedal compression (%)", title="pedal compression (figs 8.2/8.4)")
+    ax.legend()
+    save(fig, "report_pedals.png")
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    ax.plot(t, series["reference_emotor_speed"] * RPM_PER_RAD_S, "k--", lw=1.0, label="ideal (map)")
+    ax.plot(t, series["emotor_speed"] * RPM_PER_RAD_S, lw=0.9, label="actual")
+    ax.set(xlabel="time (s)", ylabel="e-motor speed (rpm)", title="ideal vs actual e-motor speed (figs 8.5/8.7)")
+    ax.legend()
+    save(fig, "report_emotor_speed.png")
+
+    fig, ax = plt.subplots(figsize=(10, 3.5))
+    ax.plot(t, series["commanded_motor_displacement"], "k:", lw=1.0, label="commanded Dm")
+    ax.plot(t, series["motor_displacement_fraction"], lw=1.0, label="actual Dm (rate limited)")
+    ax.plot(t, series["pump_displacement_fraction"], lw=0.8, label="Dp")
+    ax.set(xlabel="time (s)", ylabel="displacement fraction", title="hydraulic motor displacement (figs 8.6/8.8)")
+    ax.legend()
+    save(fig, "report_displacement.png")
+
+    fig, ax = plt.subplots(figsize=(10, 3.5))
+    ax.plot(t, series["emotor_electric_power"] / 1e3, lw=0.8)
+    ax.set(xlabel="time (s)", ylabel="electric power (kW)", title="power consumption (figs 8.9/8.10)")
+    save(fig, "report_power.png")
+
+    fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
+    axes[0].plot(t, series["pressure"] / 1e5, lw=0.8)
+    axes[0].set(ylabel="pressure (bar)", title="HST pressure and efficiencies")
+    for name, label in (("total_efficiency", "total"), ("hst_efficiency", "HST (pump x motor)"),
+                        ("emotor_efficiency", "e-motor")):
+        axes[1].plot(t, series[name], lw=0.7, label=label)
+    axes[1].set(xlabel="time (s)", ylabel="efficiency", ylim=(0, 1))
+    axes[1].legend(fontsize=8)
+    save(fig, "report_pressure_efficiency.png")
+
+    if np.any(series["valve_mode"] != 0):
+        fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
+        axes[0].plot(t, series["accumulator_pressure"] / 1e5, lw=0.9)
+        axes[0].set(ylabel="accumulator pressure (bar)", title="accumulator")
+        axes[1].plot(t, series["accumulator_state_of_charge"], lw=0.9, label="state of charge")
+        axes[1].plot(t, series["valve_mode"] / 2, lw=0.6, label="valve mode / 2")
+        axes[1].set(xlabel="time (s)")
+        axes[1].legend(fontsize=8)
+        save(fig, "report_accumulator.png")
+
+    np.savez_compressed(out_dir / "report_series.npz", **series)
+    summary = bag_summary(data)
+    summary = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
+    (out_dir / "report_summary.json").write_text(json.dumps(summary, indent=2))
+    return {"figures": figures, "summary": summary}
