@@ -35,6 +35,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("efficiency", "hhbus_bringup.commands.efficiency", "efficiency maps of pump, motor and e-motor"),
     ("maps", "hhbus_bringup.commands.maps", "build or inspect the optimisation maps"),
     ("compare", "hhbus_bringup.commands.compare", "compare displacement strategies on a cycle"),
+    ("results", "hhbus_bringup.commands.results", "regenerate the README's results table (default cycle and SORT 1-3)"),
     ("report", "hhbus_bringup.commands.report", "summary and plots of a recorded run"),
     ("replay", "hhbus_bringup.commands.replay", "replay a recorded bag onto the graph"),
     ("info", "hhbus_bringup.commands.info", "print the parameter set and the environment"),
