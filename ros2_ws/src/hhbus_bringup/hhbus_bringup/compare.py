@@ -191,8 +191,8 @@ def plot_comparison(results: list[VariantResult], directory, cycle_name: str) ->
     if "fuzzy" in by:
         s = by["fuzzy"].series
         axes[0].plot(s["time"], s["reference_emotor_speed"] * 60 / (2 * math.pi), "k:", lw=1.0, label="optimal (map)")
-    axes[0].set(ylabel="e-motor speed (rpm)", title="ideal vs actual e-motor speed (fig 8.5)")
-    axes[1].set(xlabel="time (s)", ylabel="Dm fraction", title="hydraulic motor displacement (fig 8.6)")
+    axes[0].set(ylabel="e-motor speed (rpm)", title="ideal vs actual e-motor speed (figs 8.5/8.7)")
+    axes[1].set(xlabel="time (s)", ylabel="Dm fraction", title="hydraulic motor displacement (figs 8.6/8.8)")
     for ax in axes:
         ax.legend(fontsize=8, ncol=5)
     save(fig, "compare_emotor_displacement.png")
@@ -200,7 +200,7 @@ def plot_comparison(results: list[VariantResult], directory, cycle_name: str) ->
     fig, ax = plt.subplots(figsize=(10, 4))
     for r in results:
         ax.plot(r.series["time"], r.series["emotor_electric_power"] / 1e3, lw=0.7, label=r.variant)
-    ax.set(xlabel="time (s)", ylabel="electric power (kW)", title=f"{cycle_name}: power consumption (fig 8.9)")
+    ax.set(xlabel="time (s)", ylabel="electric power (kW)", title=f"{cycle_name}: power consumption (figs 8.9/8.10)")
     ax.legend(fontsize=8, ncol=3)
     save(fig, "compare_power.png")
 
