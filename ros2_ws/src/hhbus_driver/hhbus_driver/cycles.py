@@ -593,16 +593,9 @@ def write_cycle_csv(cycle: DrivingCycle, path: str | os.PathLike, comment: str |
             cells.append("0" if float(value) == 0.0 else value)
         lines.append(",".join(cells))
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write("\n".join(lines) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    from hhbus_plant.files import atomic_write
+
+    return atomic_write(path, "\n".join(lines) + "\n")
 
 
 # ----------------------------------------------------------------------------- loading

@@ -8,9 +8,7 @@ no rule fires, default the range midpoint).
 """
 from __future__ import annotations
 
-import os
 import re
-import tempfile
 from pathlib import Path
 
 from hhbus_plant.errors import FisError
@@ -280,19 +278,6 @@ def fis_text(system: FuzzySystem) -> str:
 
 def write_fis(system: FuzzySystem, path) -> Path:
     """Write ``system`` as a .fis file atomically (temp file, then os.replace)."""
-    path = Path(path)
-    text = fis_text(system)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent or ".")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return path
+    from hhbus_plant.files import atomic_write
+
+    return atomic_write(Path(path).absolute(), fis_text(system))

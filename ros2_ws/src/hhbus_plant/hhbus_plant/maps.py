@@ -20,7 +20,6 @@ import json
 import math
 import os
 import subprocess
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
@@ -29,8 +28,9 @@ import numpy as np
 
 from hhbus_plant import hst as _hst
 from hhbus_plant import hydraulic_units as hu
+from hhbus_plant.files import atomic_write
 from hhbus_plant.errors import ArgumentError, MapError
-from hhbus_plant.params import BAR, RPM, BusParameters
+from hhbus_plant.params import BusParameters
 from hhbus_plant.vehicle import tractive_torque as _tractive_torque
 
 FORMAT = "hhbus-optimal-map"
@@ -508,22 +508,7 @@ def default_map_path() -> Path:
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=str(path.parent))
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write(path, data)
 
 
 def save_map(omap: OptimalMap, path) -> tuple[Path, Path]:

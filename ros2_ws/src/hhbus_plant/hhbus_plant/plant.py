@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from scipy.optimize import brentq
 
 from hhbus_plant import accumulator as ac
@@ -334,7 +333,7 @@ class Plant:
 
     def step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0) -> PlantStateSample:
         """Advance one step: state k -> k+1 (see the module docstring)."""
-        p, vehicle, dt = self.params, self.params.vehicle, self.dt
+        vehicle, dt = self.params.vehicle, self.dt
         acc, brk, x_m_cmd, x_p_cmd, grade, requested_mode, rejected = self._sanitize(driver, hst, road_grade)
         if rejected:
             self._rejected += 1

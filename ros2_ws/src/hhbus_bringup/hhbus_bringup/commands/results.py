@@ -7,9 +7,7 @@ the table between the results markers of README.md.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 NAME = "results"
@@ -25,10 +23,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}-")
-    with os.fdopen(fd, "w") as handle:
-        handle.write(text)
-    os.replace(tmp, path)
+    from hhbus_plant.files import atomic_write
+    atomic_write(path, text)
 
 
 def summary_table(all_results: dict) -> str:

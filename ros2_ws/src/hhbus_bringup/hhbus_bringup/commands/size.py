@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import tempfile
 from pathlib import Path
 
 NAME = "size"
@@ -70,10 +68,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {path}")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=args.json.parent, prefix=".size-", suffix=".json")
-        with os.fdopen(fd, "w") as handle:
-            json.dump(report.as_dict(), handle, indent=2)
-        os.replace(tmp, args.json)
+        from hhbus_plant.files import atomic_write
+        atomic_write(args.json, json.dumps(report.as_dict(), indent=2))
         print(f"wrote {args.json}")
     print("all components pass" if report.passed else "some component FAILS")
     return 0 if report.passed else 1
