@@ -3,9 +3,11 @@
 Uses maps/driver.fis when it exists, else a driver-like system built here (3 inputs:
 acceleration 11 sets, velocity 9 sets, error 5 sets; output pedal 9 sets; the 11x9 rule
 table of thesis fig. 7.11 plus error rules). Last line of output: a JSON object with
-engine_us, engine_batch_us, skfuzzy_us and speedup (= skfuzzy_us / engine_us).
+engine_us (single-input ``evaluate``), engine_general_us (the general single-input path
+``_evaluate_general``, which ``evaluate`` equals to 1e-12), engine_batch_us, skfuzzy_us
+and speedup (= skfuzzy_us / engine_us). Engine timings are the best of ``--repeat`` passes.
 
-    .venv/bin/python bench/fuzzy.py [--fis PATH] [--single N] [--batch N] [--skfuzzy N]
+    .venv/bin/python bench/fuzzy.py [--fis PATH] [--single N] [--batch N] [--skfuzzy N] [--repeat R]
 """
 from __future__ import annotations
 
@@ -110,6 +112,7 @@ def main(argv=None) -> int:
     ap.add_argument("--single", type=int, default=5000, help="single-input calls (>= 2000)")
     ap.add_argument("--batch", type=int, default=10000, help="rows of the batched call")
     ap.add_argument("--skfuzzy", type=int, default=40, help="skfuzzy calls")
+    ap.add_argument("--repeat", type=int, default=5, help="timed passes (best one reported)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     if args.fis.exists():
@@ -122,18 +125,30 @@ def main(argv=None) -> int:
     hi = np.array([v.hi for v in system.inputs])
     X = lo + (hi - lo) * rng.random((max(args.single, args.batch, args.skfuzzy), len(lo)))
 
-    for x in X[:200]:                      # warm-up
-        system.evaluate(x)
     rows = [list(x) for x in X[:args.single]]
-    t0 = time.perf_counter()
-    for x in rows:
-        system.evaluate(x)
-    engine_us = (time.perf_counter() - t0) / len(rows) * 1e6
+
+    def per_call(fn):
+        """us per call: the best of ``--repeat`` passes over the rows (the machine is shared;
+        the best pass is the least disturbed one, as timeit reports)."""
+        for x in rows[:200]:                 # warm-up
+            fn(x)
+        best = np.inf
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            for x in rows:
+                fn(x)
+            best = min(best, (time.perf_counter() - t0) / len(rows) * 1e6)
+        return best
+
+    engine_us = per_call(system.evaluate)
+    general_us = per_call(system._evaluate_general)   # the general path (any operators)
 
     system.evaluate_batch(X[:100])
-    t0 = time.perf_counter()
-    Yb = system.evaluate_batch(X[:args.batch])
-    engine_batch_us = (time.perf_counter() - t0) / args.batch * 1e6
+    engine_batch_us = np.inf
+    for _ in range(max(1, args.repeat // 2)):
+        t0 = time.perf_counter()
+        Yb = system.evaluate_batch(X[:args.batch])
+        engine_batch_us = min(engine_batch_us, (time.perf_counter() - t0) / args.batch * 1e6)
 
     sim = skfuzzy_simulation(system)
     names = system.input_names
@@ -156,15 +171,19 @@ def main(argv=None) -> int:
     # so agreement here is only approximate (the tests show 1e-9 on shared points)
     dev = float(np.max(np.abs(Yb[:args.skfuzzy][ok] - ref[ok]))) if ok.any() else float("nan")
 
-    print(f"engine, single input : {engine_us:10.2f} us/evaluation (mean of {len(rows)} calls)")
+    print(f"engine, single input : {engine_us:10.2f} us/evaluation (best of {args.repeat} passes "
+          f"of {len(rows)} calls; fast path: {'yes' if system._fast else 'no'})")
+    print(f"engine, general path : {general_us:10.2f} us/evaluation (_evaluate_general, same rows)")
     print(f"engine, batched      : {engine_batch_us:10.2f} us/row (N={args.batch})")
     print(f"skfuzzy simulation   : {skfuzzy_us:10.2f} us/evaluation (mean of {args.skfuzzy} calls)")
     print(f"ratios: skfuzzy/engine = {skfuzzy_us / engine_us:.0f}, "
           f"skfuzzy/batched = {skfuzzy_us / engine_batch_us:.0f}, "
-          f"single/batched = {engine_us / engine_batch_us:.1f}")
+          f"single/batched = {engine_us / engine_batch_us:.1f}, "
+          f"general/fast = {general_us / engine_us:.1f}")
     print(f"max |engine - skfuzzy| over the skfuzzy inputs: {dev:.3g} "
           f"(skfuzzy fuzzifies by interpolation on a 201-point antecedent universe)")
-    print(json.dumps({"engine_us": round(engine_us, 3), "engine_batch_us": round(engine_batch_us, 3),
+    print(json.dumps({"engine_us": round(engine_us, 3), "engine_general_us": round(general_us, 3),
+                      "engine_batch_us": round(engine_batch_us, 3),
                       "skfuzzy_us": round(skfuzzy_us, 1),
                       "speedup": round(skfuzzy_us / engine_us, 1)}))
     return 0

@@ -1,13 +1,17 @@
 """hhbus_fuzzy.engine against scikit-fuzzy's ControlSystemSimulation (the oracle) and a
 plain per-rule reference for the operators skfuzzy's control API lacks."""
 import itertools
+from pathlib import Path
 
+import networkx as nx
 import numpy as np
 import pytest
 import skfuzzy
 from skfuzzy import control as ctrl
+from skfuzzy.control.controlsystem import RuleOrderGenerator
 from skfuzzy.fuzzymath.fuzzy_ops import _interp_universe_fast
 
+from hhbus_fuzzy.fis import read_fis
 from hhbus_fuzzy.engine import (FuzzySystem, Rule, Term, Variable, MF_PARAM_COUNTS,
                                 sample_mf, _TrapGroup, _FormulaGroup)
 from hhbus_plant.errors import FisError
@@ -81,9 +85,9 @@ def _points(rng, system, n):
     return P
 
 
-def _sk_sim(system, points):
-    """The same system in skfuzzy.control; antecedent universes contain every test point,
-    so skfuzzy's interpolated fuzzification equals the MF at the point."""
+def _sk_rules(system, points):
+    """The system's rules in skfuzzy.control; antecedent universes contain every test
+    point, so skfuzzy's interpolated fuzzification equals the MF at the point."""
     ants = []
     for i, v in enumerate(system.inputs):
         pts = np.clip(points[:, i], v.lo, v.hi)
@@ -114,7 +118,42 @@ def _sk_sim(system, points):
         conseq = [c[v.terms[idx - 1].name] % r.weight
                   for idx, c, v in zip(r.consequent, cons, system.outputs) if idx > 0]
         rules.append(ctrl.Rule(ante, conseq, label=f"r{k}", and_func=and_f, or_func=or_f))
-    return ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
+    return rules
+
+
+class _OracleSystem(ctrl.ControlSystem):
+    """skfuzzy's ControlSystem, with two costs of the stock class removed (the arithmetic
+    of a compute is untouched; ``test_oracle_shortcuts_equal_plain_skfuzzy`` checks the
+    outputs equal the stock class's exactly):
+
+    - ``rules`` returns one persistent ``RuleOrderGenerator``. skfuzzy caches the rule
+      order inside the generator (keyed on the graph object), but the stock property
+      makes a new generator on every access, so every ``compute`` re-derives the order
+      through networkx graph compositions (~0.1 s per compute for 100 rules);
+    - built from the rules by composing their graphs at once. The stock constructor
+      composes them one by one and, before each, checks label uniqueness by iterating
+      ``self.rules``: O(n^2) graph compositions, seconds for 100 rules (labels are
+      unique by construction here; the visualisation graph ``graph_n`` is left out).
+    """
+
+    def __init__(self, rules):
+        super().__init__()
+        self.graph = nx.compose_all([self.graph] + [r.graph for r in rules])
+        self._order = RuleOrderGenerator(self)
+
+    @property
+    def rules(self):
+        return self._order
+
+
+def _sk_system(system, points):
+    """The oracle simulation of ``system`` (see ``_OracleSystem``)."""
+    return ctrl.ControlSystemSimulation(_OracleSystem(_sk_rules(system, points)))
+
+
+def _sk_sim(system, points):
+    """A simulation built with skfuzzy's stock ControlSystem."""
+    return ctrl.ControlSystemSimulation(ctrl.ControlSystem(_sk_rules(system, points)))
 
 
 def _oracle(system, sim, x):
@@ -124,19 +163,26 @@ def _oracle(system, sim, x):
     return np.array([sim.output.get(v.name, np.nan) for v in system.outputs])
 
 
-def _check_against_skfuzzy(system, rng, n=60):
-    pts = _points(rng, system, n)
-    sim = _sk_sim(system, pts)
+def _check_against_skfuzzy(system, rng, n=60, sim=None, pts=None):
+    """Our outputs (fast single-input path, general path, batch) equal skfuzzy's to 1e-9;
+    where skfuzzy has no output (nothing fired) ours is the default. Returns that count."""
+    if pts is None:
+        pts = _points(rng, system, n)
+    if sim is None:
+        sim = _sk_system(system, pts)
+    batch = system.evaluate_batch(pts)
     fired_default = 0
-    for x in pts:
+    for x, b in zip(pts, batch):
         ref = _oracle(system, sim, x)
-        ours = system.evaluate(x)
+        ours, general = system.evaluate(x), system._evaluate_general(x)
         for o in range(len(ref)):
             if np.isnan(ref[o]):          # skfuzzy could not defuzzify: nothing fired
                 fired_default += 1
-                assert ours[o] == system.default_of(o)
+                assert ours[o] == general[o] == b[o] == system.default_of(o)
             else:
                 assert abs(ours[o] - ref[o]) <= 1e-9, (x, ours, ref)
+                assert abs(general[o] - ref[o]) <= 1e-9, (x, general, ref)
+                assert abs(b[o] - ref[o]) <= 1e-9, (x, b, ref)
     return fired_default
 
 
@@ -206,6 +252,200 @@ def test_no_rule_fires_returns_default_where_skfuzzy_cannot():
     assert with_default.evaluate([1.0])[0] < -0.3                 # something fired
     rng = np.random.default_rng(0)
     assert _check_against_skfuzzy(system, rng, n=30) > 0
+
+
+def test_oracle_shortcuts_equal_plain_skfuzzy():
+    # _OracleSystem (persistent rule order, graphs composed at once) against skfuzzy's
+    # stock ControlSystem: the same outputs, bit for bit, where something fires or not
+    rng = np.random.default_rng(4)
+    for kw in (dict(connection="mixed", weights=True, negate=True),
+               dict(connection="or", and_method="prod", or_method="probor", weights=True),
+               dict(defuzz_method="mom")):
+        system = _system(rng, (4, 3), n_rules=10, out_terms=5, **kw)
+        pts = _points(rng, system, 14)
+        pts[-1] = [v.lo - 1.0 for v in system.inputs]
+        stock, ours = _sk_sim(system, pts), _sk_system(system, pts)
+        for x in pts:
+            np.testing.assert_array_equal(_oracle(system, ours, x), _oracle(system, stock, x))
+    ins = [Variable("a", 0.0, 10.0, (Term("low", "trimf", (0, 0, 3)), Term("high", "trimf", (7, 10, 10))))]
+    outs = [Variable("y", -1.0, 1.0, (Term("neg", "trimf", (-1, -1, 0)), Term("pos", "trimf", (0, 1, 1))))]
+    gap = FuzzySystem("gap", ins, outs, [Rule((1,), (1,)), Rule((2,), (2,))])
+    pts = np.array([[5.0], [1.0], [8.5]])
+    stock, ours = _sk_sim(gap, pts), _sk_system(gap, pts)
+    got = [_oracle(gap, ours, x) for x in pts]
+    assert np.isnan(got[0][0]) and not np.isnan(got[1][0])     # nothing fires at 5
+    for x, g in zip(pts, got):
+        np.testing.assert_array_equal(g, _oracle(gap, stock, x))
+
+
+ROOT = Path(__file__).resolve().parents[1]
+MAP_FIS = {name: ROOT / "maps" / f"{name}.fis" for name in ("driver", "hst_controller")}
+
+
+@pytest.fixture(scope="module")
+def map_systems():
+    """The .fis files of maps/ (read once per module)."""
+    return {name: read_fis(path) for name, path in MAP_FIS.items() if path.exists()}
+
+
+@pytest.mark.parametrize("name", sorted(MAP_FIS))
+def test_map_fis_files_match_skfuzzy(map_systems, name):
+    if name not in map_systems:
+        pytest.skip(f"{MAP_FIS[name]} not present")
+    system = map_systems[name]
+    rng = np.random.default_rng(21)
+    _check_against_skfuzzy(system, rng, n=60)
+
+
+# --- the single-input fast path equals the general path ----------------------------
+
+def _fast_cases():
+    """Systems covering every branch of the fast path (name, system)."""
+    rng = np.random.default_rng(30)
+    trap = ("trimf", "trapmf")
+    cases = [
+        ("gauss inputs, 100 rules (numpy firing, inclusion-exclusion, numpy grid)",
+         _system(rng, (10, 10))),
+        ("trap inputs, 3 inputs (sparse firing)", _system(rng, (5, 5, 4), out_terms=9, kinds=trap)),
+        ("trap inputs, prod AND, 301 points", _system(rng, (6, 5), kinds=trap, and_method="prod",
+                                                     resolution=301)),
+        ("weights (sparse)", _system(rng, (5, 4, 3), n_rules=40, kinds=trap, weights=True)),
+        ("OR, NOT, weights (numpy firing)", _system(rng, (4, 5, 3), n_rules=40, kinds=trap,
+                                                    connection="mixed", negate=True, weights=True)),
+        ("gauss outputs only", _system(rng, (5, 5), kinds=("gaussmf",))),
+        ("prod implication (general defuzzification)", _system(rng, (5, 4), kinds=trap,
+                                                               imp_method="prod")),
+        ("bisector (general defuzzification)", _system(rng, (5, 4), kinds=trap,
+                                                       defuzz_method="bisector")),
+    ]
+    s = _system(rng, (4, 4), n_rules=12, kinds=trap)
+    rules = [Rule(r.antecedent, (-r.consequent[0],) if k % 3 == 0 else r.consequent, r.weight)
+             for k, r in enumerate(s.rules)]
+    cases.append(("NOT consequents (non-unimodal rows: general defuzzification)",
+                  FuzzySystem("negc", s.inputs, s.outputs, rules)))
+    # vertical edges inside the range, a point MF, shoulders inside and beyond the range,
+    # a plateau output and an output term narrower than the grid step (sampled all zero)
+    edge_terms = (Term("sl", "trapmf", (-2.0, -2.0, -1.2, -0.6)), Term("vr", "trapmf", (-1.0, -0.7, -0.4, -0.4)),
+                  Term("vl", "trapmf", (-0.4, -0.4, 0.0, 0.3)), Term("pt", "trimf", (0.2, 0.2, 0.2)),
+                  Term("tri", "trimf", (0.0, 0.5, 1.0)), Term("sr", "trapmf", (0.6, 1.1, 1.5, 1.5)))
+    x1 = Variable("x1", -1.5, 1.5, edge_terms)
+    x2 = Variable("x2", 0.0, 1.0, (Term("lo", "trimf", (0.0, 0.0, 0.6)), Term("hi", "trapmf", (0.3, 0.8, 1.0, 1.0))))
+    y = Variable("y", -1.0, 1.0, (Term("left", "trimf", (-1.0, -1.0, -0.2)), Term("flat", "trapmf", (-0.6, -0.3, 0.1, 0.4)),
+                                  Term("tiny", "trimf", (0.501, 0.502, 0.503)), Term("right", "trapmf", (0.0, 0.7, 1.0, 1.0))))
+    rules = [Rule((i + 1, j + 1), (int(rng.integers(1, 5)),)) for i in range(6) for j in range(2)]
+    rules += [Rule((4, 0), (3,)), Rule((0, 2), (2,), 0.7)]
+    cases.append(("vertical edges, point MF, shoulders, tiny output term",
+                  FuzzySystem("edges", [x1, x2], [y], rules)))
+    return cases
+
+
+FAST_CASES = _fast_cases()
+
+
+def _fast_points(rng, system, n):
+    """_points plus every input breakpoint crossed with random values of the others."""
+    P = _points(rng, system, n)
+    extra = []
+    for i, v in enumerate(system.inputs):
+        for t in v.terms:
+            for p in t.params:
+                row = P[rng.integers(len(P))].copy()
+                row[i] = p
+                extra.append(row)
+    return np.vstack([P] + extra) if extra else P
+
+
+@pytest.mark.parametrize("name", sorted(MAP_FIS))
+def test_fast_path_equals_general_path_on_map_fis_files(map_systems, name):
+    if name not in map_systems:
+        pytest.skip(f"{MAP_FIS[name]} not present")
+    system = map_systems[name]
+    assert system._sparse is not None and all(c.fast is not None for c in system._outs)
+    rng = np.random.default_rng(31)
+    for x in _fast_points(rng, system, 3000):
+        np.testing.assert_allclose(system.evaluate(x), system._evaluate_general(x), atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("case", range(len(FAST_CASES)), ids=[c[0] for c in FAST_CASES])
+def test_fast_path_equals_general_path(case):
+    name, system = FAST_CASES[case]
+    rng = np.random.default_rng(32 + case)
+    n_default = 0
+    for x in _fast_points(rng, system, 600):
+        fast, general = system.evaluate(x), system._evaluate_general(x)
+        np.testing.assert_allclose(fast, general, atol=1e-12, rtol=0, err_msg=f"{name} at {x}")
+        n_default += int(fast[0] == system.default_of(0))
+    assert n_default < 600
+
+
+def test_fast_path_branches_are_exercised():
+    by_name = dict(FAST_CASES)
+    gauss = by_name["gauss inputs, 100 rules (numpy firing, inclusion-exclusion, numpy grid)"]
+    assert gauss._sparse is None and gauss._outs[0].fast is not None
+    assert by_name["trap inputs, 3 inputs (sparse firing)"]._sparse is not None
+    assert by_name["OR, NOT, weights (numpy firing)"]._sparse is None
+    for name in ("prod implication (general defuzzification)", "bisector (general defuzzification)",
+                 "NOT consequents (non-unimodal rows: general defuzzification)"):
+        assert by_name[name]._outs[0].fast is None, name
+    edges = by_name["vertical edges, point MF, shoulders, tiny output term"]
+    assert edges._sparse is not None and None in edges._outs[0].fast.clips   # the tiny term
+    # one active row, 2..4 (inclusion-exclusion, with a set of >= 3 overlapping rows) and
+    # more than four (numpy grid window) all occur on the test points
+    rng = np.random.default_rng(33)
+    counts, triple = set(), False
+    for _, system in FAST_CASES:
+        c = system._outs[0]
+        if c.fast is None:
+            continue
+        seen = set()
+        for x in _points(rng, system, 200):
+            x = np.clip(x, system._lo, system._hi)
+            act = system._firing(system._fuzzify(x))
+            lev = np.maximum.reduceat(act if c.identity else act.take(c.order), c.starts)
+            seen.add(int((lev > 0).sum()))
+        counts |= seen
+        triple |= bool(c.fast.subs) and any(len(k) >= 3 for k in c.fast.subs) and max(seen) >= 3
+    assert {1, 2, 3, 4} <= counts and max(counts) > 4 and triple
+
+
+def test_sparse_memberships_equal_trap_group():
+    # the cell-wise pure-Python memberships are bit-identical to _TrapGroup (= skfuzzy)
+    rng = np.random.default_rng(34)
+    for _, system in FAST_CASES:
+        sp = system._sparse
+        if sp is None:
+            continue
+        for i, v in enumerate(system.inputs):
+            P = [(t.params[0], t.params[1], t.params[1], t.params[2]) if t.kind == "trimf" else t.params
+                 for t in v.terms]
+            group = _TrapGroup([0] * len(P), P, [v.lo], [v.hi])
+            bps = [p for q in P for p in q]
+            x = np.clip(np.concatenate([bps, np.nextafter(bps, np.inf), np.nextafter(bps, -np.inf),
+                                        rng.uniform(v.lo, v.hi, 300), [v.lo, v.hi]]), v.lo, v.hi)
+            ref = group(x[:, None])
+            for xk, rk in zip(x, ref):
+                vals = [v_.lo for v_ in system.inputs]
+                vals[i] = float(xk)
+                got = np.zeros(len(P))
+                for (j,), m in sp.memberships(vals)[i]:
+                    got[j] = m
+                np.testing.assert_array_equal(got, rk, err_msg=f"{v.name} at {xk!r}")
+
+
+def test_single_input_forms_and_shapes():
+    system = FAST_CASES[1][1]
+    x = [0.3, 7.0, -0.2]
+    y = system.evaluate(x)
+    assert isinstance(y, np.ndarray) and y.shape == (1,)
+    for form in (tuple(x), np.array(x), [np.float64(v) for v in x]):
+        np.testing.assert_array_equal(system.evaluate(form), y)
+    with pytest.raises(FisError, match="expected 3 inputs"):
+        system.evaluate(np.array(x)[:, None])
+    with pytest.raises(FisError, match="expected 3 inputs"):
+        system.evaluate(x[:2])
+    with pytest.raises(FisError, match="non-finite"):
+        system.evaluate([0.3, np.inf, 0.0])
+    assert system.evaluate([1e308, 1e308, 1e308])[0] == system.evaluate([v.hi for v in system.inputs])[0]
 
 
 # --- crisp-point memberships equal skfuzzy's primitives ---------------------------

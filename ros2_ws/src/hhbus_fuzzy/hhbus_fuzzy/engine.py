@@ -16,9 +16,15 @@ Semantics (see docs/fuzzy.md):
   points where it is maximal.
 - Where no rule fires (aggregated MF identically zero) an output returns its
   ``default`` or, when that is None, the midpoint of its range.
+
+``evaluate(x)`` (one input vector, the closed-loop hot path) takes a plain-Python fast
+path where it applies (``_SparseRules`` for trimf/trapmf inputs and AND rules,
+``_FastCentroid`` for min/max/centroid with unimodal output rows) and otherwise the
+general numpy path ``_evaluate_general``; the two agree to 1e-12 (tested).
 """
 from __future__ import annotations
 
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -305,6 +311,397 @@ class _Output:
     identity: bool             # order is 0..n_rules-1 (no gather needed)
     n_levels: int
     n_int: int                 # M - 1 intervals
+    fast: Any = None           # _FastCentroid (single-input path) or None
+
+
+# --- the single-input fast path -------------------------------------------------------
+
+class _SparseRules:
+    """Pure-Python fuzzification and rule firing for one input vector.
+
+    Used when every input term is trimf/trapmf, every rule is an AND without NOT
+    antecedents and aggregation is max. The sorted breakpoints of an input's terms cut
+    its axis into cells; inside a cell each term is zero, rising, flat at 1 or falling,
+    so a bisection gives the list of non-zero terms with the one expression each needs
+    (the same arithmetic as ``_TrapGroup``: bit-identical memberships). Only the rules
+    whose antecedent terms are all non-zero are looked up (a dict per pattern of used
+    inputs), so the cost follows the handful of rules that fire, not the rule count.
+    """
+
+    def __init__(self, system: "FuzzySystem"):
+        self.prod = system.and_method == "prod"
+        self.bounds, self.cells = [], []
+        inf = float("inf")
+        for v in system.inputs:
+            P = [tuple(map(float, (t.params[0], t.params[1], t.params[1], t.params[2])
+                           if t.kind == "trimf" else t.params)) for t in v.terms]
+            bounds = sorted({p for q in P for p in q})
+            edges = [-inf] + bounds + [inf]
+            cells = []
+            for L, R in zip(edges[:-1], edges[1:]):     # cell: L <= x < R
+                cell = []
+                for j, (a, b, c, d) in enumerate(P):
+                    if a == b and a <= v.lo:            # left shoulder: 1 from -inf
+                        a = b = -inf
+                    if c == d and d >= v.hi:            # right shoulder: 1 up to +inf
+                        c = d = inf
+                    if R <= a:
+                        continue                        # x < a
+                    if L >= d:
+                        if c == d and L == d:           # vertical right edge: 1 at x == d only
+                            cell.append(((j,), 0.0, 1.0, d))
+                        continue
+                    if R <= b:                          # rising: (x - a) / (b - a)
+                        cell.append(((j,), a, b - a, None))
+                    elif L >= c:                        # falling: (x - d) / -(d - c)
+                        cell.append(((j,), d, -(d - c), None))
+                    else:                               # flat top: inf, clipped to 1
+                        cell.append(((j,), -inf, 1.0, None))
+                cells.append(cell)
+            self.bounds.append(bounds)
+            self.cells.append(cells)
+        self.n_levels = [c.n_levels for c in system._outs]
+        rowpos = [{int(t): k for k, t in enumerate(c.tk)} for c in system._outs]
+        patterns: dict[tuple, dict] = {}
+        for r in system.rules:
+            used = tuple(i for i, j in enumerate(r.antecedent) if j)
+            key = tuple(r.antecedent[i] - 1 for i in used)
+            ent = []
+            for o, (idx, v) in enumerate(zip(r.consequent, system.outputs)):
+                if idx:
+                    row = idx - 1 if idx > 0 else len(v.terms) - idx - 1
+                    ent.append((o, rowpos[o][row], float(r.weight)))
+            patterns.setdefault(used, {}).setdefault(key, []).extend(ent)
+        self.patterns = [(used[0], used[1:], table) for used, table in patterns.items()]
+
+    def memberships(self, vals):
+        """Per input, [((term index,), mu)] of its non-zero terms at the clipped ``vals``."""
+        mus = []
+        for v, bounds, cells in zip(vals, self.bounds, self.cells):
+            ms = []
+            for key, ad, den, pt in cells[bisect_right(bounds, v)]:
+                if pt is None:
+                    m = (v - ad) / den
+                    if m > 0.0:
+                        ms.append((key, m if m < 1.0 else 1.0))
+                elif v == pt:
+                    ms.append((key, 1.0))
+            mus.append(ms)
+        return mus
+
+    def levels(self, vals):
+        """Clipping level per output row (lists) for clipped inputs ``vals``."""
+        mus = self.memberships(vals)
+        levs = [[0.0] * n for n in self.n_levels]
+        prod = self.prod
+        for first, rest, table in self.patterns:
+            combos = mus[first]
+            for i in rest:
+                mi = mus[i]
+                if prod:
+                    combos = [(k + j, f * m) for k, f in combos for j, m in mi]
+                else:
+                    combos = [(k + j, f if f < m else m) for k, f in combos for j, m in mi]
+            for key, fire in combos:
+                ent = table.get(key)
+                if ent is not None:
+                    for o, row, w in ent:
+                        val = fire * w
+                        L = levs[o]
+                        if val > L[row]:
+                            L[row] = val
+        return levs
+
+
+class _Clip:
+    """A non-negative unimodal sampled sequence q (zero outside [s, e)) with the prefix
+    sums that give sum_i w_i min(q_i, level), for both point weights, in O(log M)."""
+
+    __slots__ = ("s", "p", "rise", "negfall", "QA", "QM", "WA", "WM", "TA", "TM")
+
+    def __init__(self, q, W):
+        nz = np.flatnonzero(q > 0.0)
+        s, e = int(nz[0]), int(nz[-1]) + 1
+        p = int(np.argmax(q))
+        self.s, self.p = s, p
+        self.rise = q[s:p + 1].tolist()          # non-decreasing
+        self.negfall = (-q[p:e]).tolist()        # non-decreasing (q non-increasing)
+        zero = np.zeros(1)
+        self.QA, self.QM = (np.concatenate((zero, np.cumsum(w[s:e] * q[s:e]))).tolist() for w in W)
+        self.WA, self.WM = (np.concatenate((zero, np.cumsum(w[s:e]))).tolist() for w in W)
+        self.TA, self.TM = self.QA[-1], self.QM[-1]
+
+    def clipped(self, lv):
+        """(sum wa min(q, lv), sum wm min(q, lv), r0, r1): [r0, r1] are the samples >= lv
+        (r0 = r1 = -1 when lv is above the maximum)."""
+        s = self.s
+        a = bisect_left(self.rise, lv)
+        if a + s > self.p:
+            return self.TA, self.TM, -1, -1
+        b = self.p - s + bisect_right(self.negfall, -lv)
+        QA, WA, QM, WM = self.QA, self.WA, self.QM, self.WM
+        return (self.TA - (QA[b] - QA[a]) + lv * (WA[b] - WA[a]),
+                self.TM - (QM[b] - QM[a]) + lv * (WM[b] - WM[a]), s + a, s + b - 1)
+
+
+def _unimodal(q) -> bool:
+    """Non-decreasing up to the first maximum, non-increasing after it."""
+    p = int(np.argmax(q))
+    return bool(np.all(np.diff(q[:p + 1]) >= 0.0) and np.all(np.diff(q[p:]) <= 0.0))
+
+
+class _FastCentroid:
+    """Centroid of one output for min implication + max aggregation, from the levels.
+
+    Same point set and values as ``FuzzySystem._defuzz_one`` (the sampled universe plus
+    the points where each clipped term crosses its level), integrated the same way
+    (trapezoids of the polyline), but in plain Python on the active rows only:
+    - every row's sampled MF is unimodal (checked at build), so clipping it at a level
+      replaces one run of samples by the level: two bisections find the run, prefix
+      sums give the clipped row's point-weighted sums (twice the area, six times the
+      moment of the grid polyline);
+    - the grid values of the aggregate are the max over rows, summed by
+      inclusion-exclusion: max = sum of rows - sum of pairwise mins + triple mins - ...,
+      and the min of clipped unimodal rows is the min of the rows (again unimodal,
+      precomputed for every set of rows with a common support) clipped at the smallest
+      level, so each set costs one more bisection pair;
+    - each crossing replaces its grid segment by sub-segments (the triangle it adds).
+    More than four active rows (or too many overlapping sets) fall back to a numpy
+    window over the active rows for the grid part.
+    """
+
+    MAX_SETS = 4096
+
+    def __init__(self, c: _Output):
+        u = c.universe
+        M = len(u)
+        self.M = M
+        self.u = u.tolist()
+        self.default = c.default
+        du = np.diff(u)
+        wa = np.zeros(M)
+        wa[1:] += du
+        wa[:-1] += du
+        wm = np.zeros(M)
+        wm[1:] += du * (u[:-1] + 2.0 * u[1:])
+        wm[:-1] += du * (2.0 * u[:-1] + u[1:])
+        self.W = np.vstack([wa, wm])          # a2 = W[0] @ f, m6 = W[1] @ f on the grid
+        self.A = c.A
+        self.A_l = c.A.tolist()
+        self.S_l = c.S.tolist()
+        self.clips = [_Clip(row, self.W) if (row > 0.0).any() else None for row in c.A]
+        self.s = [cl.s if cl else -1 for cl in self.clips]
+        self.rowdata = [(cl.s, cl.p, cl.rise, cl.negfall, cl.QA, cl.WA, cl.QM, cl.WM, cl.TA, cl.TM)
+                        if cl else None for cl in self.clips]
+        self.e = [int(np.flatnonzero(row > 0.0)[-1]) + 1 if cl else -1
+                  for row, cl in zip(c.A, self.clips)]
+        # rows that can be non-zero in an interval where row k crosses its level
+        self.nb = [[m for m, cm in enumerate(self.clips) if cm and m != k
+                    and self.s[m] <= self.e[k] and self.e[m] >= self.s[k]] if cl else []
+                   for k, cl in enumerate(self.clips)]
+        # every set of >= 2 rows with a common support: the min of its rows, clippable
+        subs: dict[tuple, _Clip] = {}
+        rows = [k for k, cl in enumerate(self.clips) if cl]
+        stack = [((k,), self.s[k], self.e[k]) for k in rows]
+        while stack and subs is not None:
+            S, lo, hi = stack.pop()
+            for k in rows:
+                if k > S[-1] and max(lo, self.s[k]) < min(hi, self.e[k]):
+                    T = S + (k,)
+                    q = np.minimum.reduce(c.A[list(T)], axis=0)
+                    if len(subs) >= self.MAX_SETS or not _unimodal(q):
+                        subs = None
+                        break
+                    subs[T] = _Clip(q, self.W)
+                    stack.append((T, max(lo, self.s[k]), min(hi, self.e[k])))
+        self.subs = subs
+
+    @staticmethod
+    def applies(c: _Output) -> bool:
+        return all(_unimodal(row) for row in c.A)
+
+    def _grid_numpy(self, lev, act):
+        """(a2, m6) of the grid polyline by a numpy window over the active rows."""
+        s, e = self.s, self.e
+        i0 = min([s[k] for k in act])
+        i1 = max([e[k] for k in act])
+        k0, k1 = act[0], act[-1] + 1
+        f = np.maximum.reduce(np.minimum(self.A[k0:k1, i0:i1],
+                                         np.array(lev[k0:k1])[:, None]), 0)
+        return np.dot(self.W[:, i0:i1], f).tolist()
+
+    def centroid(self, lev, rows):
+        """Crisp value from ``lev`` (level per row) and ``rows`` (ascending, level > 0)."""
+        clips = self.clips
+        act = [k for k in rows if clips[k] is not None]
+        if not act:
+            return self.default
+        a2 = m6 = 0.0
+        runs = []
+        rd = self.rowdata
+        for k in act:                     # _Clip.clipped inlined (the hot loop)
+            lv = lev[k]
+            c0, p, rise, negfall, QA, WA, QM, WM, TA, TM = rd[k]
+            a = bisect_left(rise, lv)
+            if a + c0 > p:
+                a2 += TA
+                m6 += TM
+                continue
+            b = p - c0 + bisect_right(negfall, -lv)
+            a2 += TA - (QA[b] - QA[a]) + lv * (WA[b] - WA[a])
+            m6 += TM - (QM[b] - QM[a]) + lv * (WM[b] - WM[a])
+            runs.append((k, c0 + a, c0 + b - 1))
+        if len(act) > 1:
+            subs = self.subs
+            if subs is None or len(act) > 4:
+                a2, m6 = self._grid_numpy(lev, act)
+            elif len(act) == 2:
+                cl = subs.get((act[0], act[1]))
+                if cl is not None:
+                    la, lb = lev[act[0]], lev[act[1]]
+                    ga, gm, _, _ = cl.clipped(la if la < lb else lb)
+                    a2 -= ga
+                    m6 -= gm
+            else:                                   # inclusion-exclusion over row sets
+                layer = [((k,), lev[k]) for k in act]
+                sign = -1.0
+                while layer:
+                    nxt = []
+                    for S, lam in layer:
+                        last = S[-1]
+                        for k in act:
+                            if k > last:
+                                T = S + (k,)
+                                cl = subs.get(T)
+                                if cl is not None:
+                                    lk = lev[k]
+                                    if lk < lam:
+                                        lam2 = lk
+                                    else:
+                                        lam2 = lam
+                                    ga, gm, _, _ = cl.clipped(lam2)
+                                    a2 += sign * ga
+                                    m6 += sign * gm
+                                    nxt.append((T, lam2))
+                    sign = -sign
+                    layer = nxt
+        s, e = self.s, self.e
+        u, A, S, last = self.u, self.A_l, self.S_l, self.M - 1
+        cr = []             # crossings in intervals where another active row is non-zero
+        single = len(act) == 1
+        nb = self.nb
+        for k, r0, r1 in runs:
+            lv = lev[k]
+            Ak, Sk = A[k], S[k]
+            if r0:                                       # rising through the level in r0 - 1
+                i = r0 - 1
+                x1 = u[i]
+                y1 = Ak[i]
+                xc = x1 + (lv - y1) / Sk[i]
+                alone = True
+                if not single:
+                    for m in nb[k]:
+                        if lev[m] > 0.0 and s[m] <= r0 and e[m] > i:
+                            alone = False
+                            break
+                if alone:
+                    # y1 = A_k[i], y2 = level: the crossing adds the triangle (x1, xc, x2)
+                    yc = Sk[i] * (xc - x1) + y1
+                    if lv < yc:
+                        yc = lv
+                    x2 = u[r0]
+                    da = (xc - x1) * (yc - lv) + (x2 - xc) * (yc - y1)
+                    a2 += da
+                    m6 += da * (x1 + xc + x2)
+                else:
+                    cr.append((i, xc))
+            if r1 < last:                                # falling through it in r1
+                j = r1 + 1
+                x1 = u[r1]
+                y1 = Ak[r1]
+                xc = x1 + (lv - y1) / Sk[r1]
+                alone = True
+                if not single:
+                    for m in nb[k]:
+                        if lev[m] > 0.0 and s[m] <= j and e[m] > r1:
+                            alone = False
+                            break
+                if alone:                                # y1 = level, y2 = A_k[j]
+                    yc = Sk[r1] * (xc - x1) + y1
+                    if lv < yc:
+                        yc = lv
+                    x2 = u[j]
+                    da = (xc - x1) * (yc - Ak[j]) + (x2 - xc) * (yc - lv)
+                    a2 += da
+                    m6 += da * (x1 + xc + x2)
+                else:
+                    cr.append((r1, xc))
+        n = len(cr)
+        if n > 1:
+            cr.sort()
+        m = 0
+        while m < n:
+            i, xc = cr[m]
+            j = i + 1
+            q = m + 1
+            while q < n and cr[q][0] == i:
+                q += 1
+            x1, x2 = u[i], u[j]
+            t = xc - x1
+            y1 = y2 = yc = 0.0
+            for k in act:                                # rows non-zero at i or i + 1
+                if s[k] <= j and e[k] > i:
+                    lv = lev[k]
+                    Ak = A[k]
+                    v = Ak[i]
+                    if lv < v:
+                        v = lv
+                    if v > y1:
+                        y1 = v
+                    v = Ak[j]
+                    if lv < v:
+                        v = lv
+                    if v > y2:
+                        y2 = v
+                    if q == m + 1:
+                        v = S[k][i] * t + Ak[i]
+                        if lv < v:
+                            v = lv
+                        if v > yc:
+                            yc = v
+            if q == m + 1:
+                # one crossing: polyline minus chord is the triangle (x1, xc, x2)
+                da = (xc - x1) * (yc - y2) + (x2 - xc) * (yc - y1)
+                a2 += da
+                m6 += da * (x1 + xc + x2)
+            else:
+                dx = x2 - x1
+                ys = y1 + y2
+                a2 -= dx * ys
+                m6 -= dx * (x1 * (y1 + ys) + x2 * (y2 + ys))
+                xa, ya = x1, y1
+                for _, xc in cr[m:q]:
+                    t = xc - x1
+                    yc = 0.0
+                    for k in act:
+                        if s[k] <= j and e[k] > i:
+                            v = S[k][i] * t + A[k][i]
+                            lv = lev[k]
+                            if lv < v:
+                                v = lv
+                            if v > yc:
+                                yc = v
+                    dx = xc - xa
+                    ys = ya + yc
+                    a2 += dx * ys
+                    m6 += dx * (xa * (ya + ys) + xc * (yc + ys))
+                    xa, ya = xc, yc
+                dx = x2 - xa
+                ys = ya + y2
+                a2 += dx * ys
+                m6 += dx * (xa * (ya + ys) + x2 * (y2 + ys))
+            m = q
+        return (m6 / 6.0) / max(0.5 * a2, _EPS)
 
 
 class FuzzySystem:
@@ -460,6 +857,23 @@ class FuzzySystem:
                 S_T=np.ascontiguousarray(S.T),
                 identity=bool(np.array_equal(order, np.arange(len(self._rules_eval)))),
                 n_levels=len(tk), n_int=len(u) - 1))
+        self._compile_fast()
+
+    def _compile_fast(self):
+        """Data of the single-input fast path (``evaluate``); None where it does not apply."""
+        self._ni = len(self.inputs)
+        self._lo_l = self._lo.tolist()
+        self._hi_l = self._hi.tolist()
+        centroid = (self.imp_method == "min" and self.agg_method == "max"
+                    and self.defuzz_method == "centroid")
+        for c in self._outs:
+            c.fast = _FastCentroid(c) if centroid and c.n_levels and _FastCentroid.applies(c) else None
+        sparse = (self.agg_method == "max"
+                  and all(t.kind in ("trimf", "trapmf") for v in self.inputs for t in v.terms)
+                  and all(r.connection == "and" and min(r.antecedent) >= 0 for r in self.rules))
+        self._sparse = _SparseRules(self) if sparse else None
+        self._fast = self.agg_method == "max" and (
+            self._sparse is not None or any(c.fast is not None for c in self._outs))
 
     # --- introspection -----------------------------------------------------
     @property
@@ -549,6 +963,39 @@ class FuzzySystem:
 
     def evaluate(self, x: Sequence[float]) -> np.ndarray:
         """Crisp outputs (n_outputs,) for one input vector (clipped to the ranges)."""
+        if not self._fast or (type(x) is np.ndarray and x.ndim != 1):
+            return self._evaluate_general(x)
+        try:
+            vals = [float(v) for v in x]
+        except (TypeError, ValueError):
+            return self._evaluate_general(x)       # raises the general path's error
+        if len(vals) != self._ni:
+            return self._evaluate_general(x)
+        t = sum(vals)
+        if t - t != 0.0:                            # NaN or inf somewhere (or an overflow)
+            self._check_row(x)
+        vals = [lo if v < lo else (hi if v > hi else v)
+                for v, lo, hi in zip(vals, self._lo_l, self._hi_l)]
+        if self._sparse is not None:
+            levs = self._sparse.levels(vals)
+        else:
+            act = self._firing(self._fuzzify(np.array(vals)))
+            levs = [np.maximum.reduceat(act if c.identity else act.take(c.order),
+                                        c.starts).tolist() if c.n_levels else None
+                    for c in self._outs]
+        out = []
+        for c, L in zip(self._outs, levs):
+            if not c.n_levels:
+                out.append(c.default)
+            elif c.fast is not None:
+                rows = [k for k, v in enumerate(L) if v > 0.0]
+                out.append(c.fast.centroid(L, rows) if rows else c.default)
+            else:
+                out.append(self._defuzz_one(c, np.array(L)))
+        return np.array(out)
+
+    def _evaluate_general(self, x: Sequence[float]) -> np.ndarray:
+        """The general single-input path (any operators); ``evaluate`` equals it to 1e-12."""
         x = np.asarray(x, dtype=float)
         t = float(np.add.reduce(x)) if x.shape == self._in_shape else np.nan
         if t - t != 0.0:                    # wrong shape, NaN or inf somewhere
