@@ -50,7 +50,6 @@ class RecorderNode(GraphNode):
             self.create_subscription(message_class(TOPIC_TYPES[topic]), topic,
                                      self._writer_for(topic), qos, raw=True)
         self.create_timer(0.1, self.bag.tick, clock=steady_clock())
-        self.create_timer(1.0, self._report, clock=steady_clock())
         self.get_logger().info(f"recording {len(topics)} topics to {output}")
 
     def _writer_for(self, topic: str):
@@ -61,7 +60,7 @@ class RecorderNode(GraphNode):
             self.last_rx = time.monotonic()
         return callback
 
-    def _report(self):
+    def report_diagnostics(self):
         counts = self.bag.counts()
         self.publish_diagnostic("ok", f"recording, {sum(counts.values())} messages",
                                 {**{f"count:{t}": n for t, n in counts.items()},

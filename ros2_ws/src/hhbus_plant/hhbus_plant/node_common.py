@@ -297,6 +297,15 @@ class GraphNode(Node):
             int(declare(self, "expected_subscribers.diagnostics", 0)))
         # a short steady timer so Python signal handlers run promptly even when the graph is idle
         self.create_timer(0.1, lambda: None, clock=steady_clock())
+        # status on /diagnostics at 1 Hz (wall clock in both modes)
+        self.create_timer(1.0, self.report_diagnostics, clock=steady_clock())
+
+    def report_diagnostics(self) -> None:
+        """The 1 Hz status; subclasses add their own values."""
+        self.publish_diagnostic("ok" if self.gate.open else "warn",
+                                "running" if self.gate.open else "waiting for discovery",
+                                {**{f"sent:{t}": n for t, n in self.gate.sent.items()},
+                                 **({} if self.gate.open else {"missing": self.gate.missing()})})
 
     # -- lifecycle
     def finish(self, code: int, reason: str = "") -> None:
@@ -358,7 +367,11 @@ def run_node(factory: Callable[[], GraphNode], argv: list[str] | None = None) ->
         executor = make_executor(node.executor_name)
         executor.add_node(node)
         try:
-            executor.spin_until_future_complete(node.done)
+            if node.executor_name == "events":
+                while not node.done.done():
+                    executor.spin_once(timeout_sec=0.1)
+            else:
+                executor.spin_until_future_complete(node.done)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         code = node.done.result() if node.done.done() else 0

@@ -109,7 +109,6 @@ class PlantNode(GraphNode):
         self.held_displacement = (float(self.state.motor_displacement_fraction),
                                   float(self.state.pump_displacement_fraction))
 
-        self.create_timer(1.0, self._report, clock=steady_clock())
         if self.mode == "lockstep":
             self.create_timer(0.1, self._watch_lockstep, clock=steady_clock())
         self.gate.on_open(self._start)
@@ -284,7 +283,7 @@ class PlantNode(GraphNode):
             self.overruns += 1
         if self.fault is not None and now - self.fault_since >= self.fault_exit_after_s:
             self.finished = True
-            self._report()
+            self.report_diagnostics()
             self.finish(EXIT_STALE, f"safe state held {self.fault_exit_after_s:g} s after stale {self.fault}")
             return
         if self.fault is None and self._sim_done(bool(ref.finished) if ref is not None else False):
@@ -311,7 +310,7 @@ class PlantNode(GraphNode):
             })
         return values
 
-    def _report(self):
+    def report_diagnostics(self):
         if not self.running:
             missing = self.gate.missing()
             self.publish_diagnostic("warn", "waiting for discovery", {"missing": missing})

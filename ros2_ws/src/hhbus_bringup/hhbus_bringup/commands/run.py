@@ -1,0 +1,62 @@
+"""``hhbus run``: run a scenario on the ROS 2 node graph and record it (see hhbus_bringup.launcher).
+
+    ./hhbus run [--cycle NAME|CSV] [--strategy fixed|ideal|fuzzy|pi] [--mode lockstep|realtime]
+                [--rate HZ] [--out DIR] [--without plant] [--duration S]
+
+Leaves in DIR (default runs/<timestamp>/): bag/ (rosbag2, MCAP), summary.json (computed from the
+bag), the report PNGs, params/ (the ROS parameter file of each node) and logs/ (each node's log).
+Exit status: 0 run complete, 1 a node failed (named on stderr), 2 bad argument, 130/143 stopped
+by SIGINT/SIGTERM (nodes stopped, bag finalised).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+NAME = "run"
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    p = subparsers.add_parser(NAME, help="run a scenario on the node graph and record it",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--cycle", default="bogota_urban", help="built-in cycle name or a CSV file (default bogota_urban)")
+    p.add_argument("--strategy", default="fuzzy", help="fixed | ideal | fuzzy | pi (default fuzzy)")
+    p.add_argument("--mode", default="lockstep", help="lockstep (default, deterministic) | realtime")
+    p.add_argument("--rate", default="100", help="step rate in Hz, 10..1000 (default 100)")
+    p.add_argument("--out", default=None, help="output directory (must not exist; default runs/<timestamp>)")
+    p.add_argument("--without", action="append", default=[], metavar="NODE",
+                   help="do not start NODE (plant: drive whatever plant answers on ROS_DOMAIN_ID)")
+    p.add_argument("--duration", type=float, default=0.0, help="run only the first S seconds of the cycle")
+    p.add_argument("--step-timeout", type=float, default=5.0, help="lockstep: seconds a command may take (default 5)")
+    p.add_argument("--executor", default="events", help="events (default) | single")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def run(args) -> int:
+    from hhbus_plant.errors import ArgumentError
+    from hhbus_bringup.launcher import RunConfig, launch
+
+    try:
+        rate = float(args.rate)
+    except ValueError:
+        raise ArgumentError(f"argument --rate: {args.rate!r} is not a number") from None
+    cfg = RunConfig(cycle=args.cycle, strategy=args.strategy, mode=args.mode, rate_hz=rate, out=args.out,
+                    without=tuple(args.without), duration_s=args.duration, step_timeout_s=args.step_timeout,
+                    executor=args.executor, progress=not args.quiet, plots=not args.no_plots)
+    result = launch(cfg)
+    s = result.summary or {}
+    if result.code == 0:
+        print(f"run complete: {result.out}")
+        for key in ("cycle", "strategy", "mode", "duration_s", "distance_km", "energy_electric_kwh",
+                    "kwh_per_km", "speed_error_pct", "em_speed_error_pct", "max_pressure_bar",
+                    "messages_recorded", "real_time_factor"):
+            if key in s:
+                value = s[key]
+                print(f"  {key:22s} {value:.4g}" if isinstance(value, float) else f"  {key:22s} {value}")
+    else:
+        print(f"hhbus run: {result.message}", file=sys.stderr)
+        if result.out is not None:
+            print(f"hhbus run: what was recorded is in {result.out}", file=sys.stderr)
+    return result.code
