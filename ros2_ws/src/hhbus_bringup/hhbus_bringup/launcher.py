@@ -329,6 +329,8 @@ def launch(cfg: RunConfig) -> RunResult:
                 argv = [sys.executable, "-m", MODULES[name], "--ros-args",
                         "--params-file", str(work / "params" / f"{name}.yaml")]
                 procs[name] = Process(name, argv, work / "logs" / f"{name}.log", env)
+        from hhbus_plant.node_common import write_json_atomic
+        write_json_atomic(work / "pids.json", {ROS_NAMES[n]: p.pid for n, p in procs.items()})
         progress = Progress(cycle.duration, cfg.progress)
         plant_done = False
         last_progress_wall = time.monotonic()

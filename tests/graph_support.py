@@ -1,0 +1,95 @@
+"""Helpers of the ROS graph tests (tests/test_graph_*.py): domain ids, running ./hhbus run, bags."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+_counter = [0]
+
+
+def ros_available() -> bool:
+    try:
+        import rclpy  # noqa: F401
+        import hhbus_msgs.msg  # noqa: F401
+    except Exception:  # noqa: BLE001
+        return False
+    return True
+
+
+requires_ros = pytest.mark.skipif(not ros_available(), reason="needs the ROS environment (tools/env.sh)")
+
+
+def unique_domain_id() -> int:
+    """A ROS_DOMAIN_ID from the pid and a per-process counter (1..200), so tests do not cross-talk."""
+    _counter[0] += 1
+    return 1 + (os.getpid() * 7 + _counter[0] * 13) % 200
+
+
+def graph_env(domain_id: int) -> dict:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def hhbus_run(out: Path, *args: str, domain_id: int | None = None, timeout: float = 240.0):
+    """./hhbus run ... --out OUT as a subprocess; returns the CompletedProcess."""
+    domain_id = domain_id or unique_domain_id()
+    argv = [sys.executable, "-m", "hhbus_bringup.cli", "run", "--out", str(out), "--quiet", *args]
+    return subprocess.run(argv, env=graph_env(domain_id), capture_output=True, text=True, timeout=timeout)
+
+
+def start_hhbus_run(out: Path, *args: str, domain_id: int | None = None) -> subprocess.Popen:
+    domain_id = domain_id or unique_domain_id()
+    argv = [sys.executable, "-m", "hhbus_bringup.cli", "run", "--out", str(out), "--quiet", *args]
+    return subprocess.Popen(argv, env=graph_env(domain_id), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+
+
+def work_dir(out: Path, launcher_pid: int) -> Path:
+    return out.with_name(f".{out.name}.tmp-{launcher_pid}")
+
+
+def wait_for(predicate, timeout: float, what: str, interval: float = 0.05):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = predicate()
+        if value:
+            return value
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+def read_json(path: Path):
+    return json.loads(Path(path).read_text())
+
+
+def live_state_step(mcap: Path) -> int:
+    """Highest plant step in the complete chunks of a bag being written (-1 if none)."""
+    from hhbus_bringup.bag import read_mcap_prefix, typestore
+    if not mcap.exists():
+        return -1
+    schemas, channels, messages, _ = read_mcap_prefix(mcap)
+    state_ids = {cid for cid, ch in channels.items() if ch.topic == "/hhbus/plant/state"}
+    store = typestore()
+    best = -1
+    for m in messages:
+        if m.channel_id in state_ids:
+            best = max(best, int(store.deserialize_cdr(m.data, "hhbus_msgs/msg/PlantState").step))
+    return best
+
+
+def sent_counts(run_dir: Path) -> dict[str, int]:
+    """Messages every node counted as sent, summed per topic (from logs/*.stats.json)."""
+    total: dict[str, int] = {}
+    for f in sorted((Path(run_dir) / "logs").glob("*.stats.json")):
+        for topic, n in read_json(f)["sent"].items():
+            total[topic] = total.get(topic, 0) + n
+    return total

@@ -1,0 +1,103 @@
+"""The node graph in lockstep: bag topics and counts, decodable messages, summary vs bag, and the
+recorded plant states equal to the in-process loop's exactly (issue 6)."""
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+import numpy as np
+import pytest
+
+from graph_support import hhbus_run, read_json, requires_ros, sent_counts
+
+pytestmark = requires_ros
+
+CYCLE, DURATION, RATE = "square", 8.0, 100.0
+TOPICS = {"/hhbus/cycle/reference", "/hhbus/plant/state", "/hhbus/driver/command",
+          "/hhbus/hst/command", "/clock", "/diagnostics"}
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("lockstep") / "run"
+    proc = hhbus_run(out, "--cycle", CYCLE, "--duration", str(DURATION), "--strategy", "fuzzy",
+                     "--rate", str(RATE))
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    return out
+
+
+def _bag_states(run_dir):
+    from hhbus_bringup.bag import read_messages
+    return [m for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/plant/state"])]
+
+
+def test_outputs_and_topics(run_dir):
+    from hhbus_bringup.bag import topic_counts
+    for name in ("summary.json", "bag/metadata.yaml", "report_speed.png", "report_emotor_speed.png",
+                 "report_displacement.png", "report_power.png", "report_pressure_efficiency.png",
+                 "logs/plant.log", "params/plant.yaml"):
+        assert (run_dir / name).is_file(), name
+    assert set(topic_counts(run_dir / "bag")) == TOPICS
+    assert not list(run_dir.parent.glob(".run.tmp-*")), "temporary directory left behind"
+
+
+def test_counts_per_topic_match_duration_and_publishers(run_dir):
+    from hhbus_bringup.bag import topic_counts
+    counts = topic_counts(run_dir / "bag")
+    n = int(math.floor(DURATION * RATE + 1e-9)) + 1  # references 0..N-1
+    assert counts["/hhbus/cycle/reference"] == n
+    assert counts["/hhbus/driver/command"] == n
+    assert counts["/hhbus/plant/state"] == n + 1  # states 0..N
+    assert counts["/clock"] == n + 1
+    assert counts["/hhbus/hst/command"] == n + 1  # the controller answers the final state too
+    # every message any node published is in the bag (publishers count what they sent)
+    assert counts == sent_counts(run_dir)
+
+
+def test_messages_decode_in_order(run_dir):
+    from hhbus_bringup.bag import read_messages
+    steps = {t: [] for t in TOPICS}
+    for topic, ts, msg in read_messages(run_dir / "bag"):
+        if topic != "/diagnostics" and topic != "/clock":
+            steps[topic].append(int(msg.step))
+            assert ts == int(msg.step) * 10_000_000  # log time = header stamp = k * dt
+    for topic in ("/hhbus/plant/state", "/hhbus/cycle/reference", "/hhbus/driver/command"):
+        assert steps[topic] == list(range(len(steps[topic])))
+
+
+def test_summary_matches_bag(run_dir):
+    from hhbus_bringup.bag import topic_counts
+    s = read_json(run_dir / "summary.json")
+    for key in ("cycle", "strategy", "mode", "rate_hz", "duration_s", "distance_km", "energy_electric_kwh",
+                "energy_wheel_kwh", "kwh_per_km", "speed_error_pct", "em_speed_error_pct",
+                "max_pressure_bar", "limit_violations", "messages_recorded", "real_time_factor"):
+        assert key in s, key
+    assert (s["cycle"], s["strategy"], s["mode"], s["rate_hz"]) == (CYCLE, "fuzzy", "lockstep", RATE)
+    states = _bag_states(run_dir)
+    last = states[-1]
+    assert s["messages_recorded"] == sum(topic_counts(run_dir / "bag").values())
+    assert s["distance_km"] == pytest.approx(last.distance / 1e3, rel=1e-12)
+    assert s["energy_electric_kwh"] == pytest.approx(last.energy_electric / 3.6e6, rel=1e-12)
+    assert s["max_pressure_bar"] == pytest.approx(max(m.pressure for m in states) / 1e5, rel=1e-12)
+    assert s["duration_s"] == pytest.approx(DURATION, abs=0.02)
+    assert s["distance_km"] > 0 and s["real_time_factor"] > 0
+    assert s["speed_error_pct"] is not None and s["speed_error_pct"] >= 0
+
+
+def test_recorded_states_equal_inprocess_loop(run_dir):
+    from hhbus_bringup.simulation import run_closed_loop
+    from hhbus_driver.cycle_node import truncate_cycle
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_plant.params import load_parameters
+    from hhbus_plant.signals import PlantStateSample
+
+    cycle = truncate_cycle(load_cycle(CYCLE, dt=1.0 / RATE), DURATION)
+    result = run_closed_loop(cycle, "fuzzy", load_parameters(), dt=1.0 / RATE)
+    recorded = _bag_states(run_dir)
+    assert len(recorded) == len(result.states)
+    names = [f.name for f in fields(PlantStateSample)]
+    for msg, sample in zip(recorded, result.states):
+        a = np.array([float(getattr(msg, n)) for n in names])
+        b = np.array([float(getattr(sample, n)) for n in names])
+        same = (a == b) | (np.isnan(a) & np.isnan(b))
+        assert same.all(), (sample.step, [n for n, ok in zip(names, same) if not ok])
