@@ -1,0 +1,41 @@
+"""The node graph in realtime mode for a few seconds: wall-clock stepping, timing statistics on
+/diagnostics, every published message in the bag."""
+from __future__ import annotations
+
+import pytest
+
+from graph_support import hhbus_run, read_json, requires_ros, sent_counts
+
+pytestmark = requires_ros
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("realtime") / "run"
+    proc = hhbus_run(out, "--cycle", "square", "--duration", "3", "--mode", "realtime", "--rate", "100",
+                     "--no-plots")
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    return out
+
+
+def test_realtime_bag_and_counts(run_dir):
+    from hhbus_bringup.bag import read_messages, topic_counts
+    counts = topic_counts(run_dir / "bag")
+    assert counts == sent_counts(run_dir)
+    assert "/clock" not in counts or counts["/clock"] == 0  # no /clock in realtime
+    # the plant steps until the reference flagged `finished`: one state per period
+    n = 301
+    assert n <= counts["/hhbus/plant/state"] <= n + 5
+    steps = [int(m.step) for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/plant/state"])]
+    assert steps == list(range(len(steps)))
+
+
+def test_realtime_timing_statistics_reported(run_dir):
+    from hhbus_bringup.launcher import plant_diagnostics
+    s = read_json(run_dir / "summary.json")
+    assert s["mode"] == "realtime"
+    for key in ("period_error_p50_ms", "period_error_p99_ms", "missed_deadlines", "late_commands"):
+        assert s[key] is not None and s[key] >= 0, key
+    values = plant_diagnostics(run_dir / "bag")["values"]
+    assert float(values["period_error_p99_ms"]) == pytest.approx(s["period_error_p99_ms"])
+    assert int(values["ticks"]) >= 300
