@@ -139,6 +139,7 @@ class PlantNode(GraphNode):
         self.get_logger().info("discovery complete, publishing state 0")
         if self.mode == "lockstep":
             self._publish_state()
+            self._try_step()
         else:
             self.t0 = time.monotonic()
             self.create_timer(self.dt, self._tick, clock=steady_clock())
@@ -176,11 +177,16 @@ class PlantNode(GraphNode):
             self._try_step()
 
     def _try_step(self):
+        # loop: commands of later steps may already be buffered (they arrived early)
+        while self._step_once():
+            pass
+
+    def _step_once(self) -> bool:
         k = self.k
         if self.finished or not self.running:
-            return
+            return False
         if k not in self.refs or k not in self.drvs or k not in self.hsts:
-            return
+            return False
         ref = self.refs.pop(k)
         drv = msg_to_sample(self.drvs.pop(k), DriverCommandSample)
         hst = msg_to_sample(self.hsts.pop(k), HstCommandSample)
@@ -190,6 +196,7 @@ class PlantNode(GraphNode):
         self._publish_state()
         if self._sim_done(bool(ref.finished)):
             self._finish_run()
+        return True
 
     def _watch_lockstep(self):
         if not self.running or self.finished:
