@@ -71,3 +71,11 @@ def test_table_and_json_shape(sort1):
     for r in sort1.values():
         json.dumps({k: v for k, v in r.summary.items() if not (isinstance(v, float) and math.isnan(v))})
         assert {"energy_electric_kwh", "saving_pct", "speed_error_pct", "em_speed_error_pct"} <= set(r.summary)
+
+
+@pytest.mark.parametrize("name", STRATEGIES)
+def test_strategies_send_only_valid_commands(params, name):
+    """The plant counts every clamped or rejected command: a healthy loop sends none."""
+    result = run_closed_loop(load_cycle("square"), name, params, 0.01,
+                             strategy=make_strategy(name, params, 0.01, regeneration=(name == "fuzzy")))
+    assert result.states[-1].rejected_commands == 0

@@ -132,6 +132,9 @@ class Strategy:
     def command(self, state: PlantStateSample) -> HstCommandSample:
         optimum = self.reference.at(state)
         x_m, x_p = self._displacements(state, optimum)
+        # commands within the units' ranges (an interpolated optimum can be 1 + 1 ulp)
+        x_m = min(max(x_m, self.params.motor.min_displacement_fraction), 1.0)
+        x_p = min(max(x_p, self.params.pump.min_displacement_fraction), 1.0)
         self.motor_fraction, self.pump_fraction = x_m, x_p
         return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_m),
                                 pump_displacement_fraction=float(x_p),
