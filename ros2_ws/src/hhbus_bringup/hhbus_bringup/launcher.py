@@ -236,7 +236,7 @@ class Progress:
 class Probe:
     """In-launcher rclpy node: follows the state (step, time) and collects /diagnostics."""
 
-    def __init__(self):
+    def __init__(self, follow_state: bool = True):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from hhbus_msgs.msg import PlantState
@@ -248,7 +248,8 @@ class Probe:
         self._peek = cdr_step_and_time
         rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self.node = rclpy.create_node("hhbus_launcher_probe")
-        self.node.create_subscription(PlantState, TOPIC_STATE, self._on_state, graph_qos(), raw=True)
+        if follow_state:  # without a local plant: the end is state N (costs one callback per step)
+            self.node.create_subscription(PlantState, TOPIC_STATE, self._on_state, graph_qos(), raw=True)
         self.node.create_subscription(DiagnosticArray, TOPIC_DIAGNOSTICS, self._on_diag, graph_qos())
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
@@ -269,6 +270,14 @@ class Probe:
         for st in msg.status:
             if _level(st.level) >= 2:
                 self.errors.append((st.name, st.message))
+            if st.name == "plant_node":
+                values = {kv.key: kv.value for kv in st.values}
+                if "step" in values and "sim_time_s" in values:
+                    if self.first_state_wall is None:
+                        self.first_state_wall = time.monotonic() - float(values.get("wall_time_s", 0.0))
+                    step = int(values["step"])
+                    if step > self.step:
+                        self.step, self.sim_time = step, float(values["sim_time_s"])
             if st.name == "recorder_node":
                 for kv in st.values:
                     if kv.key.startswith("count:"):
@@ -323,7 +332,9 @@ def launch(cfg: RunConfig) -> RunResult:
                 continue
             params = work / "params" / f"{name}.yaml"
             params.write_text(_yaml(node_parameters(cfg, name, work, nodes)))
-        probe = Probe()
+        # with a local plant the progress comes from its 1 Hz /diagnostics (step, simulated time):
+        # following every state would add a callback per step to the lockstep critical path
+        probe = Probe(follow_state="plant" not in nodes)
         for name in NODES:
             if name in nodes:
                 argv = [sys.executable, "-m", MODULES[name], "--ros-args",

@@ -106,6 +106,7 @@ class PlantNode(GraphNode):
         self.overruns = 0
         self.ticks = 0
         self.t0 = None
+        self.armed = False
         self.held_displacement = (float(self.state.motor_displacement_fraction),
                                   float(self.state.pump_displacement_fraction))
 
@@ -230,6 +231,20 @@ class PlantNode(GraphNode):
         if self.finished:
             return
         now = time.monotonic()
+        if not self.armed:
+            # the watchdog arms once every command stream has delivered its first message (the
+            # answers to state 0); until then the plant holds state 0 and steps nothing
+            if all(self.latest[n] is not None for n in ("reference", "driver", "hst")):
+                self.armed = True
+                self.t0 = now
+                self.ticks = 0
+            elif self.step_timeout_s > 0 and now - self.started_wall > self.step_timeout_s:
+                missing = [n for n in ("reference", "driver", "hst") if self.latest[n] is None]
+                text = f"realtime start: no first {', '.join(missing)} command within {self.step_timeout_s:g} s"
+                self.publish_diagnostic("error", text, {"step": self.k, "missing": missing})
+                self.finished = True
+                self.finish(EXIT_TIMEOUT, text)
+            return
         self.ticks += 1
         expected = self.t0 + self.ticks * self.dt
         err = now - expected

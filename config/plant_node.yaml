@@ -1,0 +1,24 @@
+# ROS parameters of plant_node (hhbus_plant.plant_node); `./hhbus run` writes its own copy per run
+# into <run>/params/plant.yaml. Run alone:
+#   tools/env.sh python -m hhbus_plant.plant_node --ros-args --params-file config/plant_node.yaml
+plant_node:
+  ros__parameters:
+    mode: lockstep            # lockstep (time master, publishes /clock) | realtime (wall-clock timer)
+    rate_hz: 100.0            # 10..1000
+    maps_dir: ""              # parameter YAML directory ("" = the repository's maps/)
+    step_timeout_s: 5.0       # lockstep: wall seconds the commands of one step may take, then exit 3
+    stale_periods: 2.0        # realtime: a command older than this many periods -> safe state
+    safe_brake_pedal: 1.0     # realtime safe state: brake pedal (accelerator 0, displacement held)
+    fault_exit_after_s: 1.0   # realtime: hold the safe state this long, then exit 4
+    exit_on_finish: true      # exit 0 after the state that follows the `finished` reference
+    max_steps: 0              # 0 = until the finished reference
+    executor: events          # events (rclpy.experimental EventsExecutor) | single
+    stats_file: ""            # write messages-sent counts here at exit (JSON)
+    expected_subscribers:     # hold the first publication until this many subscriptions matched
+      clock: 1                # recorder
+      state: 4                # driver, hst_ctrl, cycle, recorder
+      diagnostics: 1          # recorder
+    expected_publishers:      # and until each command topic has a publisher
+      reference: 1
+      driver: 1
+      hst: 1

@@ -1,0 +1,12 @@
+# ROS parameters of recorder_node (hhbus_bringup.recorder_node)
+recorder_node:
+  ros__parameters:
+    use_sim_time: true
+    output: runs/manual/bag   # the rosbag2 directory to create (must not exist)
+    topics: [/hhbus/cycle/reference, /hhbus/plant/state, /hhbus/driver/command, /hhbus/hst/command, /clock, /diagnostics]
+    chunk_bytes: 65536        # close (and flush) the MCAP chunk at this size ...
+    chunk_period_s: 0.5       # ... or when its first message is this old: the SIGKILL loss bound
+    drain_idle_s: 0.3         # on SIGINT/SIGTERM keep receiving until idle this long
+    drain_max_s: 10.0
+    executor: events
+    stats_file: ""
