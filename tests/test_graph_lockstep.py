@@ -101,3 +101,60 @@ def test_recorded_states_equal_inprocess_loop(run_dir):
         b = np.array([float(getattr(sample, n)) for n in names])
         same = (a == b) | (np.isnan(a) & np.isnan(b))
         assert same.all(), (sample.step, [n for n, ok in zip(names, same) if not ok])
+
+
+def test_mcap_library_reads_bag_with_embedded_definitions(run_dir):
+    """The bag is plain MCAP (ros2 profile): the mcap library reads its summary, schemas and
+    messages without rosbags; the schemas carry the full .msg definitions (Foxglove decodes with them)."""
+    from mcap.reader import make_reader
+
+    from hhbus_bringup.bag import topic_counts, typestore
+    mcap_file = next((run_dir / "bag").glob("*.mcap"))
+    with open(mcap_file, "rb") as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        assert header.profile == "ros2"
+        schemas = {s.name: s for s in summary.schemas.values()}
+        assert schemas["hhbus_msgs/msg/PlantState"].encoding == "ros2msg"
+        assert b"float64 vehicle_speed" in schemas["hhbus_msgs/msg/PlantState"].data
+        assert b"MSG: std_msgs/Header" in schemas["hhbus_msgs/msg/PlantState"].data
+        per_topic = {}
+        for ch in summary.channels.values():
+            assert ch.message_encoding == "cdr"
+            per_topic[ch.topic] = summary.statistics.channel_message_counts[ch.id]
+        assert per_topic == topic_counts(run_dir / "bag")
+        store = typestore()
+        n = 0
+        for schema, channel, message in reader.iter_messages(topics=["/hhbus/plant/state"]):
+            msg = store.deserialize_cdr(message.data, schema.name)
+            assert msg.step == n
+            n += 1
+        assert n == per_topic["/hhbus/plant/state"]
+
+
+def test_without_plant_drives_the_plant_found_on_the_graph(tmp_path):
+    """--without plant: the controllers run against a plant started elsewhere (same ROS_DOMAIN_ID)."""
+    import subprocess
+    import sys
+
+    from graph_support import graph_env, unique_domain_id
+    from hhbus_bringup.bag import topic_counts
+    domain = unique_domain_id()
+    params = tmp_path / "bench_plant.yaml"
+    params.write_text("plant_node:\n  ros__parameters:\n    mode: lockstep\n    rate_hz: 100.0\n"
+                      "    expected_subscribers:\n      state: 4\n      clock: 1\n")
+    plant = subprocess.Popen([sys.executable, "-m", "hhbus_plant.plant_node", "--ros-args", "--params-file",
+                              str(params)], env=graph_env(domain), stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    try:
+        proc = hhbus_run(tmp_path / "run", "--cycle", "square", "--duration", "3", "--without", "plant",
+                         "--no-plots", domain_id=domain)
+        assert proc.returncode == 0, proc.stderr
+        assert plant.wait(30) == 0
+    finally:
+        if plant.poll() is None:
+            plant.kill()
+    counts = topic_counts(tmp_path / "run" / "bag")
+    assert counts["/hhbus/plant/state"] == 302 and counts["/hhbus/driver/command"] == 301
+    assert not (tmp_path / "run" / "logs" / "plant.log").exists()

@@ -71,6 +71,7 @@ class RunConfig:
     progress: bool = True
     node_params: dict = field(default_factory=dict)  # {node: {param: value}} extra overrides
     plots: bool = True
+    optimize: bool = False           # start the nodes with python -O (measured: no gain)
 
 
 @dataclass
@@ -337,7 +338,9 @@ def launch(cfg: RunConfig) -> RunResult:
         probe = Probe(follow_state="plant" not in nodes)
         for name in NODES:
             if name in nodes:
-                argv = [sys.executable, "-m", MODULES[name], "--ros-args",
+                # -O: the generated rosidl message setters check every field with `assert`;
+                # hhbus code never relies on assert, so optimised mode only removes that cost
+                argv = [sys.executable, *(["-O"] if cfg.optimize else []), "-m", MODULES[name], "--ros-args",
                         "--params-file", str(work / "params" / f"{name}.yaml")]
                 procs[name] = Process(name, argv, work / "logs" / f"{name}.log", env)
         from hhbus_plant.node_common import write_json_atomic
@@ -493,6 +496,9 @@ def write_summary(bag: Path, work: Path, cfg: RunConfig, wall: float, code: int,
         "bag_recovered": recovered,
         "config": {k: (list(x) if isinstance(x, tuple) else x) for k, x in asdict(cfg).items()},
     })
+    if not math.isfinite(summary["real_time_factor"]) and wall > 0:
+        # a foreign plant (--without plant) that reports no real_time_factor: the launcher's view
+        summary["real_time_factor"] = summary["duration_s"] / wall
     if cfg.mode == "realtime":
         for key in ("period_error_p50_ms", "period_error_p99_ms", "period_error_max_ms",
                     "missed_deadlines", "late_commands", "overruns", "work_p99_ms"):

@@ -364,6 +364,11 @@ def run_node(factory: Callable[[], GraphNode], argv: list[str] | None = None) ->
 
         signal.signal(signal.SIGINT, _stop)
         signal.signal(signal.SIGTERM, _stop)
+        # everything built at start-up (maps, fuzzy systems, plant) is long-lived: move it out of
+        # the collector's view so a full collection never pauses a step
+        import gc
+        gc.collect()
+        gc.freeze()
         executor = make_executor(node.executor_name)
         executor.add_node(node)
         try:

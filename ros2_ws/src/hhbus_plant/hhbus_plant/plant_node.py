@@ -255,12 +255,12 @@ class PlantNode(GraphNode):
             err -= skipped * self.dt
         self.period_errors.append(err)
         k = self.k
-        stale = []
-        for name in ("reference", "driver", "hst"):
-            rx = self.rx_time[name]
-            age = now - (rx if rx is not None else self.t0)
-            if age > self.stale_periods * self.dt:
-                stale.append(name)
+        # stale: the newest command is more than `stale_periods` periods old in plant time, i.e.
+        # it answers a state at least that many steps back (the answers to the last states never
+        # came). Counting in steps, not wall age, keeps a late tick of the plant itself (which
+        # published no new state meanwhile) from blaming the commands; that is a missed deadline.
+        stale = [name for name in ("reference", "driver", "hst")
+                 if k - int(self.latest[name].step) >= self.stale_periods]
         late = [n for n in ("driver", "hst") if self.latest[n] is None or self.latest[n].step < k]
         if late:
             self.late_commands += 1
