@@ -57,8 +57,30 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     sv.add_argument("--cycles", default=DEFAULT_CYCLES, help=f"comma-separated cycles (default {DEFAULT_CYCLES})")
     sv.add_argument("--json", action="store_true")
     sv.add_argument("--maps-dir", type=Path, default=None)
+    ac = sub.add_parser("acceleration", help="future work 2: acceleration as a third map axis, its effect on the saving")
+    ac.add_argument("path", nargs="?", type=Path, default=None)
+    ac.add_argument("--cycles", default=DEFAULT_CYCLES, help=f"comma-separated cycles (default {DEFAULT_CYCLES})")
+    ac.add_argument("--maps-dir", type=Path, default=None)
     p.set_defaults(_run=run, _parser=p)
     return p
+
+
+def _acceleration(args) -> int:
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_plant import maps
+    from hhbus_plant.acceleration_axis import acceleration_axis_study
+    from hhbus_plant.params import load_parameters
+
+    params = load_parameters(args.maps_dir)
+    omap = maps.load_map(args.path, params)
+    print("Acceleration axis (future work 2): backward solver with the units' inertia, Dm x Dp grid 101 x 101\n")
+    print("| cycle | E Dm = Dp = 1 (kWh) | E 2-D map (kWh) | E (T, V, a) optimum (kWh) | saving 2-D (%) | saving (T, V, a) (%) | gain (pp) |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for name in (n.strip() for n in args.cycles.split(",") if n.strip()):
+        r = acceleration_axis_study(load_cycle(name, dt=0.1), params, omap)
+        print(f"| {r.cycle} | {r.energy_baseline_kwh:.4f} | {r.energy_map2d_kwh:.4f} | {r.energy_map3d_kwh:.4f} | "
+              f"{r.saving_map2d_pct:.2f} | {r.saving_map3d_pct:.2f} | {r.third_axis_gain_pct:+.3f} |")
+    return 0
 
 
 class ProgressBar:
@@ -203,4 +225,5 @@ def run(args: argparse.Namespace) -> int:
     if action is None:
         args._parser.print_help(sys.stderr)
         return 2
-    return {"build": _build, "show": _show, "plot": _plot, "saving": _saving}[action](args)
+    return {"build": _build, "show": _show, "plot": _plot, "saving": _saving,
+            "acceleration": _acceleration}[action](args)
