@@ -28,6 +28,7 @@ def main() -> int:
     ap.add_argument("--lockstep-s", type=float, default=90.0)
     ap.add_argument("--realtime-s", type=float, default=65.0)
     ap.add_argument("--executors", default="events,single")
+    ap.add_argument("--stale-periods", type=float, default=2.0, help="realtime watchdog (default 2 periods)")
     args = ap.parse_args()
     os.environ.setdefault("ROS_DOMAIN_ID", str(150 + os.getpid() % 50))
 
@@ -65,12 +66,16 @@ def main() -> int:
 
     cfg = RunConfig(cycle=args.cycle, strategy=args.strategy, mode="realtime", rate_hz=100.0,
                     out=str(tmp / "realtime"), duration_s=args.realtime_s, executor=best, progress=False,
-                    plots=False)
+                    plots=False, stale_periods=args.stale_periods)
     r = launch(cfg)
-    if r.code != 0:
-        print(f"realtime failed: {r.message}", file=sys.stderr)
-        return 1
     s = r.summary
+    if r.code != 0:
+        # a tripped watchdog is a result too: report it with the statistics up to the fault
+        print(f"realtime run ended by a fault after {s['duration_s'] if s else 0:.1f} s: "
+              f"{r.message.splitlines()[0]}", file=sys.stderr)
+        if not s or s.get("period_error_p99_ms") is None:
+            return 1
+        results["realtime_fault"] = r.message.splitlines()[0]
     results.update({"realtime_p50_ms": s["period_error_p50_ms"], "realtime_p99_ms": s["period_error_p99_ms"],
                     "realtime_max_ms": s["period_error_max_ms"], "realtime_missed": int(s["missed_deadlines"]),
                     "realtime_late_commands": int(s["late_commands"]), "realtime_duration_s": s["duration_s"]})

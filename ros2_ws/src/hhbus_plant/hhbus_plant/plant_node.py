@@ -201,9 +201,7 @@ class PlantNode(GraphNode):
 
     def _watch_lockstep(self):
         if not self.running or self.finished:
-            if not self.running and self.step_timeout_s > 0 and self.gate.missing():
-                pass  # discovery wait is bounded by the launcher, not here
-            return
+            return  # the discovery wait is bounded by the launcher (--discovery-timeout), not here
         if self.step_timeout_s <= 0 or time.monotonic() - self.last_progress <= self.step_timeout_s:
             return
         k = self.k

@@ -28,6 +28,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="do not start NODE (plant: drive whatever plant answers on ROS_DOMAIN_ID)")
     p.add_argument("--duration", type=float, default=0.0, help="run only the first S seconds of the cycle")
     p.add_argument("--step-timeout", type=float, default=5.0, help="lockstep: seconds a command may take (default 5)")
+    p.add_argument("--stale-periods", type=float, default=2.0,
+                   help="realtime: a command this many periods old puts the plant in its safe state (default 2)")
     p.add_argument("--executor", default="events", help="events (default) | single")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -44,7 +46,7 @@ def run(args) -> int:
         raise ArgumentError(f"argument --rate: {args.rate!r} is not a number") from None
     cfg = RunConfig(cycle=args.cycle, strategy=args.strategy, mode=args.mode, rate_hz=rate, out=args.out,
                     without=tuple(args.without), duration_s=args.duration, step_timeout_s=args.step_timeout,
-                    executor=args.executor, progress=not args.quiet, plots=not args.no_plots)
+                    stale_periods=args.stale_periods, executor=args.executor, progress=not args.quiet, plots=not args.no_plots)
     result = launch(cfg)
     s = result.summary or {}
     if result.code == 0:
