@@ -83,5 +83,5 @@ def test_out_of_range_integer_is_refused_not_wrapped():
 
     from hhbus_plant.node_common import sample_to_msg
     from hhbus_plant.signals import HstCommandSample
-    with pytest.raises(Exception):
+    with pytest.raises(ValueError, match=r"HstCommand.valve_mode = 300 is outside 0..255"):
         sample_to_msg(HstCommandSample(1, 0.5, 0.5, 0.0, 300), HstCommand())

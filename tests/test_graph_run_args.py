@@ -12,7 +12,7 @@ pytestmark = requires_ros
 
 
 @pytest.mark.parametrize("args, text", [
-    (["--rate", "5"], "argument --rate: '5' Hz is outside 10..1000 Hz"),
+    (["--rate", "5"], "argument --rate: 5 Hz is outside 10..1000 Hz"),
     (["--rate", "2000"], "outside 10..1000 Hz"),
     (["--rate", "fast"], "argument --rate: 'fast' is not a number"),
     (["--strategy", "magic"], "unknown strategy 'magic'"),

@@ -89,7 +89,7 @@ def validate(cfg: RunConfig):
     except (TypeError, ValueError):
         raise ArgumentError(f"argument --rate: {cfg.rate_hz!r} is not a number") from None
     if not math.isfinite(rate) or not 10.0 <= rate <= 1000.0:
-        raise ArgumentError(f"argument --rate: {cfg.rate_hz!r} Hz is outside 10..1000 Hz")
+        raise ArgumentError(f"argument --rate: {rate:g} Hz is outside 10..1000 Hz")
     if cfg.strategy not in STRATEGIES:
         raise ArgumentError(f"argument --strategy: unknown strategy {cfg.strategy!r} "
                             f"(choose one of {', '.join(STRATEGIES)})")

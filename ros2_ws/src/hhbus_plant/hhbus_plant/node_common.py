@@ -79,16 +79,39 @@ def _names(sample_type) -> tuple[str, ...]:
 _CASTS: dict[tuple[type, str], Callable] = {}
 
 
+_INT_RANGES = {"uint8": (0, 2**8 - 1), "uint16": (0, 2**16 - 1), "uint32": (0, 2**32 - 1),
+               "uint64": (0, 2**64 - 1), "int8": (-2**7, 2**7 - 1), "int16": (-2**15, 2**15 - 1),
+               "int32": (-2**31, 2**31 - 1), "int64": (-2**63, 2**63 - 1), "byte": (0, 255), "char": (0, 255)}
+
+
+def _int_cast(msg_type, name: str, lo: int, hi: int):
+    def cast(value):
+        v = int(value)
+        if not lo <= v <= hi:  # the rosidl setters do not check ranges: serialisation would wrap
+            raise ValueError(f"{msg_type.__name__}.{name} = {v} is outside {lo}..{hi}")
+        return v
+    return cast
+
+
+def _cast_for(msg, name: str):
+    kind = type(msg).get_fields_and_field_types().get(name, "")
+    if kind == "boolean":
+        return bool
+    if kind in _INT_RANGES:
+        return _int_cast(type(msg), name, *_INT_RANGES[kind])
+    return float
+
+
 def sample_to_msg(sample, msg, stamp: Time | None = None):
-    """Copy every field of a ``hhbus_plant.signals`` sample into the ROS message ``msg``."""
+    """Copy every field of a ``hhbus_plant.signals`` sample into the ROS message ``msg``.
+
+    Integers outside the field's range raise ValueError (rosidl would wrap them silently)."""
     for name in _names(type(sample)):
         value = getattr(sample, name)
         key = (type(msg), name)
         cast = _CASTS.get(key)
         if cast is None:
-            current = getattr(msg, name)
-            cast = bool if isinstance(current, bool) else int if isinstance(current, int) else float
-            _CASTS[key] = cast
+            cast = _CASTS[key] = _cast_for(msg, name)
         setattr(msg, name, cast(value))
     if stamp is not None:
         msg.header.stamp = stamp
