@@ -4,6 +4,7 @@ hst_ctrl_node:
     use_sim_time: true
     rate_hz: 100.0
     strategy: fuzzy           # fixed | ideal | fuzzy | pi
+    regeneration: false       # valve modes: regenerative braking + launch assist (docs/regeneration.md)
     maps_dir: ""
     executor: events
     stats_file: ""

@@ -36,7 +36,7 @@ from pathlib import Path
 
 from hhbus_plant.errors import ArgumentError
 
-STRATEGIES = ("fixed", "ideal", "fuzzy", "pi")
+from hhbus_hst_ctrl.strategies import STRATEGIES
 MODES = ("lockstep", "realtime")
 NODES = ("recorder", "cycle", "driver", "hst_ctrl", "plant")
 OPTIONAL_NODES = ("plant", "cycle", "driver", "hst_ctrl")
@@ -58,6 +58,7 @@ EXIT_INTERRUPTED = {signal.SIGINT: 130, signal.SIGTERM: 143}
 class RunConfig:
     cycle: str = "bogota_urban"
     strategy: str = "fuzzy"
+    regeneration: bool = False       # valve modes: regenerative braking + launch assist (docs/regeneration.md)
     mode: str = "lockstep"
     rate_hz: float = 100.0
     out: str | None = None
@@ -149,6 +150,7 @@ def node_parameters(cfg: RunConfig, node: str, workdir: Path, nodes: set[str]) -
         p.update({"mode": cfg.mode, "cycle": str(cfg.cycle), "duration_s": float(cfg.duration_s)})
     elif node == "hst_ctrl":
         p["strategy"] = cfg.strategy
+        p["regeneration"] = bool(cfg.regeneration)
     elif node == "recorder":
         p["output"] = str(workdir / "bag")
     p.update(cfg.node_params.get(node, {}))
@@ -477,7 +479,7 @@ def write_summary(bag: Path, work: Path, cfg: RunConfig, wall: float, code: int,
     from hhbus_bringup.report import bag_summary, load_bag_series, write_report
 
     data = load_bag_series(bag)
-    summary = bag_summary(data, cycle=str(cfg.cycle), strategy=cfg.strategy, mode=cfg.mode,
+    summary = bag_summary(data, cycle=str(cfg.cycle), strategy=cfg.strategy + ("+regen" if cfg.regeneration else ""), mode=cfg.mode,
                           rate_hz=float(cfg.rate_hz))
     counts = topic_counts(bag)
     diag = plant_diagnostics(bag)

@@ -13,13 +13,11 @@ from hhbus_plant.node_common import (
 )
 from hhbus_plant.signals import PlantStateSample
 
-STRATEGIES = ("fixed", "ideal", "fuzzy", "pi")
-
 
 class HstCtrlNode(GraphNode):
     def __init__(self):
         super().__init__("hst_ctrl_node")
-        from hhbus_hst_ctrl.strategies import make_strategy
+        from hhbus_hst_ctrl.strategies import STRATEGIES, make_strategy
         from hhbus_plant.params import load_parameters
 
         self.rate_hz = float(declare(self, "rate_hz", 100.0))
@@ -28,10 +26,11 @@ class HstCtrlNode(GraphNode):
         self.strategy_name = str(declare(self, "strategy", "fuzzy"))
         if self.strategy_name not in STRATEGIES:
             raise ValueError(f"parameter 'strategy': {self.strategy_name!r} is not one of {', '.join(STRATEGIES)}")
+        regeneration = bool(declare(self, "regeneration", False))
         maps_dir = str(declare(self, "maps_dir", ""))
         subs = expected_counts(self, "expected_subscribers", {"hst": 0})
         self.strategy = make_strategy(self.strategy_name, load_parameters(maps_dir or None),
-                                      1.0 / self.rate_hz)
+                                      1.0 / self.rate_hz, regeneration=regeneration)
         qos = graph_qos()
         self.pub = self.gate.add_publisher(self.create_publisher(HstCommand, TOPIC_HST, qos), subs["hst"])
         self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos)

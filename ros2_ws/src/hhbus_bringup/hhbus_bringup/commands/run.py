@@ -21,6 +21,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cycle", default="bogota_urban", help="built-in cycle name or a CSV file (default bogota_urban)")
     p.add_argument("--strategy", default="fuzzy", help="fixed | ideal | fuzzy | pi (default fuzzy)")
+    p.add_argument("--regeneration", action="store_true",
+                   help="regenerative braking into the accumulator and launch assist (valve modes, docs/regeneration.md)")
     p.add_argument("--mode", default="lockstep", help="lockstep (default, deterministic) | realtime")
     p.add_argument("--rate", default="100", help="step rate in Hz, 10..1000 (default 100)")
     p.add_argument("--out", default=None, help="output directory (must not exist; default runs/<timestamp>)")
@@ -44,7 +46,7 @@ def run(args) -> int:
         rate = float(args.rate)
     except ValueError:
         raise ArgumentError(f"argument --rate: {args.rate!r} is not a number") from None
-    cfg = RunConfig(cycle=args.cycle, strategy=args.strategy, mode=args.mode, rate_hz=rate, out=args.out,
+    cfg = RunConfig(cycle=args.cycle, strategy=args.strategy, regeneration=args.regeneration, mode=args.mode, rate_hz=rate, out=args.out,
                     without=tuple(args.without), duration_s=args.duration, step_timeout_s=args.step_timeout,
                     stale_periods=args.stale_periods, executor=args.executor, progress=not args.quiet, plots=not args.no_plots)
     result = launch(cfg)

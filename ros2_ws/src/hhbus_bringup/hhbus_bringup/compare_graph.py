@@ -1,0 +1,55 @@
+"""`hhbus compare --graph`: the variants through the ROS 2 node graph (lockstep), one run each.
+
+Each variant is a `hhbus run` (launcher.launch) into its own directory under the compare output;
+the summary and the plotted series are read back from each run's bag, so the table is the
+graph's own. `electric` has no graph plant and runs in-process.
+"""
+from __future__ import annotations
+
+import math
+import tempfile
+from pathlib import Path
+
+from hhbus_bringup.compare import SERIES, VariantResult, _variant_parts, add_savings, run_variant
+from hhbus_bringup.metrics import J_PER_KWH
+
+
+def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: Path) -> VariantResult:
+    from hhbus_bringup.launcher import RunConfig, launch
+    from hhbus_bringup.report import _aligned, bag_summary, load_bag_series
+    from hhbus_plant.errors import HhbusError
+
+    strategy, regeneration, _ = _variant_parts(variant)
+    out = workdir / variant.replace("+", "_")
+    result = launch(RunConfig(cycle=cycle, strategy=strategy, regeneration=regeneration, rate_hz=rate_hz,
+                              out=str(out), maps_dir=str(maps_dir or ""), progress=False, plots=False))
+    if result.code != 0:
+        raise HhbusError(f"compare --graph: the run of {variant!r} failed: {result.message} (see {out}/logs)")
+    data = load_bag_series(out / "bag")
+    summary = bag_summary(data, cycle=cycle, strategy=variant, mode="lockstep", rate_hz=rate_hz)
+    summary["real_time_factor"] = (result.summary or {}).get("real_time_factor", math.nan)
+    state = data["state"]
+    summary["friction_brake_kwh"] = float(state["energy_friction_brake"][-1]) / J_PER_KWH
+    summary["accumulator_end_kwh"] = float(state["energy_accumulator"][-1]) / J_PER_KWH
+    summary["balance_residual_pct"] = math.nan  # the plant's full balance is in-process only
+    after = state["step"] >= 1
+    series = {name: state[name][after] for name in SERIES}
+    steps = state["step"][after]
+    series["reference_speed"] = _aligned(data, "reference", "reference_speed", steps - 1)
+    series["reference_emotor_speed"] = _aligned(data, "hst", "reference_emotor_speed", steps - 1)
+    return VariantResult(variant, summary, {}, series)
+
+
+def compare_graph(cycle: str, variants, rate_hz: float = 100.0, maps_dir=None, progress=None,
+                  workdir: Path | None = None) -> list[VariantResult]:
+    workdir = Path(workdir or tempfile.mkdtemp(prefix="hhbus-compare-graph-"))
+    results = []
+    for i, variant in enumerate(variants, start=1):
+        if variant == "electric":
+            results.append(run_variant(variant, cycle, 1.0 / rate_hz, maps_dir))
+        else:
+            results.append(_graph_variant(variant, cycle, rate_hz, maps_dir, workdir))
+        if progress:
+            progress(i, len(variants), variant)
+    add_savings(results)
+    return results
