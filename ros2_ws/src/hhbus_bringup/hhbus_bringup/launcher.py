@@ -162,13 +162,30 @@ def default_out_dir() -> Path:
     return root / "runs" / datetime.now().strftime("%Y%m%d-%H%M%S")
 
 
+# realtime mode: the handshake nodes (plant, cycle, driver, controller) get a larger CPU share
+# than the recorder and the rest of the machine. Measured on the 2-core bench machine, 65 s at
+# 100 Hz: with it the stale-command watchdog no longer tripped (it did after 17-54 s without);
+# SCHED_FIFO was tried and starved the nodes' discovery (their waits poll), so it is not offered.
+REALTIME_NICE = -10
+
+
+def _raise_priority(nice: int):
+    """preexec_fn: renice the child where permitted (root, CAP_SYS_NICE), else keep the default."""
+    def apply():
+        try:
+            os.nice(nice)
+        except (PermissionError, OSError):
+            pass
+    return apply
+
+
 class Process:
-    def __init__(self, name: str, argv: list[str], log: Path, env: dict):
+    def __init__(self, name: str, argv: list[str], log: Path, env: dict, preexec=None):
         self.name = name
         self.log_path = log
         self.log = open(log, "wb")
         self.popen = subprocess.Popen(argv, stdout=self.log, stderr=subprocess.STDOUT, env=env,
-                                      stdin=subprocess.DEVNULL, start_new_session=True)
+                                      stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=preexec)
         self.expected_exit = False
 
     @property
@@ -344,7 +361,10 @@ def launch(cfg: RunConfig) -> RunResult:
                 # hhbus code never relies on assert, so optimised mode only removes that cost
                 argv = [sys.executable, *(["-O"] if cfg.optimize else []), "-m", MODULES[name], "--ros-args",
                         "--params-file", str(work / "params" / f"{name}.yaml")]
-                procs[name] = Process(name, argv, work / "logs" / f"{name}.log", env)
+                preexec = None
+                if cfg.mode == "realtime" and name != "recorder":
+                    preexec = _raise_priority(REALTIME_NICE)
+                procs[name] = Process(name, argv, work / "logs" / f"{name}.log", env, preexec)
         from hhbus_plant.node_common import write_json_atomic
         write_json_atomic(work / "pids.json", {ROS_NAMES[n]: p.pid for n, p in procs.items()})
         progress = Progress(cycle.duration, cfg.progress)
