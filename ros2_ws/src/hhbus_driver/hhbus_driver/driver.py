@@ -99,6 +99,9 @@ def make_driver(params: BusParameters, dt: float, fis_path=None, **options) -> F
     """The fuzzy driver loading maps/driver.fis (or `fis_path`); options: see FuzzyDriver."""
     from hhbus_fuzzy.fis import read_fis
     system = read_fis(Path(fis_path) if fis_path is not None else _find_fis())
+    # warm-up: the engine's first evaluation builds its caches; do it now, not in the first
+    # realtime period
+    system.evaluate([0.5 * (v.lo + v.hi) for v in system.inputs])
     return FuzzyDriver(params, dt, system, **options)
 
 

@@ -99,6 +99,11 @@ class _Reference:
 
     def __init__(self, optimal_map):
         self.map = optimal_map
+        if optimal_map is not None:
+            # warm-up: the first lookups build the scalar table and the nearest-feasible k-d tree
+            # (and import scipy.spatial), tens of ms: at construction, not in a realtime period
+            optimal_map.lookup_nearest_feasible(1.0, 1.0)
+            optimal_map.lookup_nearest_feasible(-1.0, -1.0)
 
     def at(self, state: PlantStateSample):
         """(optimal e-motor speed, Dm, Dp) or None when not driving / no map."""
@@ -222,6 +227,7 @@ class FuzzyStrategy(_SpeedTracker):
         from hhbus_fuzzy.fis import read_fis
 
         self.system = read_fis(fis_path or default_controller_fis())
+        self.system.evaluate([0.5 * (v.lo + v.hi) for v in self.system.inputs])  # warm-up (caches)
         names = tuple(self.system.input_names)
         if len(names) != 3 or len(self.system.output_names) != 1:
             raise ArgumentError(f"{self.system.source}: the HST controller needs 3 inputs (tractive torque, "
