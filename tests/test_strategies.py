@@ -1,9 +1,11 @@
 """Strategies and the in-process closed loop (issue 5 targets, issue 7 compare)."""
 import json
 import math
+from dataclasses import fields as _fields
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from hhbus_bringup.compare import VARIANTS, compare, table_text
 from hhbus_bringup.simulation import run_closed_loop
@@ -12,6 +14,7 @@ from hhbus_hst_ctrl.strategies import STRATEGIES, make_strategy
 from hhbus_plant.errors import ArgumentError
 from hhbus_plant.hst import evaluate_hst
 from hhbus_plant.params import load_parameters
+from hhbus_plant.signals import PlantStateSample
 
 
 @pytest.fixture(scope="module")
@@ -79,3 +82,31 @@ def test_strategies_send_only_valid_commands(params, name):
     result = run_closed_loop(load_cycle("square"), name, params, 0.01,
                              strategy=make_strategy(name, params, 0.01, regeneration=(name == "fuzzy")))
     assert result.states[-1].rejected_commands == 0
+
+
+_STRATEGY_CACHE = {}
+
+
+def _strategy(params, name):
+    if name not in _STRATEGY_CACHE:
+        _STRATEGY_CACHE[name] = make_strategy(name, params, 0.01, regeneration=True)
+    return _STRATEGY_CACHE[name]
+
+
+@settings(max_examples=150, deadline=None)
+@given(name=st.sampled_from(STRATEGIES), speed=st.floats(-5, 40), demand=st.floats(-1e4, 1e5),
+       emotor=st.floats(-100, 2000) | st.just(math.nan), soc=st.floats(0, 1), pedal=st.floats(0, 1),
+       brake=st.floats(0, 1), pressure=st.floats(0, 400e5))
+def test_strategy_commands_stay_valid_for_any_state(params, name, speed, demand, emotor, soc, pedal, brake, pressure):
+    """The controller's message handler at its boundaries: no exception, commands finite and in range."""
+    values = {f.name: 0.0 for f in _fields(PlantStateSample)}
+    values.update(step=3, valve_mode=0, limit_violations=0, rejected_commands=0, vehicle_speed=speed,
+                  tractive_torque_demand=demand, emotor_speed=emotor, accumulator_state_of_charge=soc,
+                  accelerator_pedal=pedal, brake_pedal=brake, accumulator_pressure=pressure)
+    for flag in ("limit_pressure_relief", "limit_motor_speed", "limit_pump_speed", "limit_emotor_torque",
+                 "limit_emotor_power", "limit_emotor_speed"):
+        values[flag] = False
+    command = _strategy(params, name).command(PlantStateSample(**values))
+    assert params.motor.min_displacement_fraction <= command.motor_displacement_fraction <= 1.0
+    assert params.pump.min_displacement_fraction <= command.pump_displacement_fraction <= 1.0
+    assert command.valve_mode in (0, 1, 2)

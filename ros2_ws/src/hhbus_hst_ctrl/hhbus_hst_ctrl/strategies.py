@@ -108,8 +108,9 @@ class _Reference:
     def at(self, state: PlantStateSample):
         """(optimal e-motor speed, Dm, Dp) or None when not driving / no map."""
         torque = state.tractive_torque_demand
-        if self.map is None or not (torque > 0.0) or not math.isfinite(torque):
-            return None
+        if (self.map is None or not (torque > 0.0) or not math.isfinite(torque)
+                or not math.isfinite(state.vehicle_speed)):
+            return None  # not driving, or a state a bench sent with non-finite values: hold
         point = self.map.lookup_nearest_feasible(torque, state.vehicle_speed)
         return float(point.emotor_speed), float(point.motor_displacement_fraction), float(point.pump_displacement_fraction)
 
@@ -173,8 +174,8 @@ class _SpeedTracker(Strategy):
 
     def relative_error(self, state, optimum) -> float:
         """(w_EM - w_EM_opt) / max(w_EM_opt, floor): positive when the e-motor turns too fast."""
-        if optimum is None:
-            return 0.0
+        if optimum is None or not math.isfinite(state.emotor_speed):
+            return 0.0  # no reference, or no valid measurement: no correction
         return (state.emotor_speed - optimum[0]) / max(optimum[0], EMOTOR_SPEED_FLOOR)
 
     def torque_floor(self, state) -> float:
