@@ -55,9 +55,20 @@ class Bench:
         self.pub_drv = self.node.create_publisher(DriverCommand, "/hhbus/driver/command", q)
         self.pub_hst = self.node.create_publisher(HstCommand, "/hhbus/hst/command", q)
         self.states, self.clocks, self.diags = [], [], []
-        self.node.create_subscription(PlantState, "/hhbus/plant/state", self.states.append, q)
-        self.node.create_subscription(Clock, "/clock", lambda m: self.clocks.append(m.clock), q)
+        self.repeats = []  # republished states (the contract's resend while waiting for commands)
+        self.node.create_subscription(PlantState, "/hhbus/plant/state", self._on_state, q)
+        self.node.create_subscription(Clock, "/clock", self._on_clock, q)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self.diags.append, q)
+
+    def _on_state(self, msg):
+        if self.states and msg.step == self.states[-1].step:
+            self.repeats.append((self.states[-1], msg))
+        else:
+            self.states.append(msg)
+
+    def _on_clock(self, msg):
+        if not self.clocks or msg.clock != self.clocks[-1]:
+            self.clocks.append(msg.clock)
 
     def spin_until(self, predicate, timeout: float, what: str):
         deadline = time.monotonic() + timeout
@@ -135,6 +146,17 @@ def test_steps_only_when_all_commands_of_the_step_arrived(bench):
     assert bench.steps() == [0, 1]
     assert bench.states[1].time == pytest.approx(DT)
     assert len(bench.clocks) == 2 and bench.clocks[1].nanosec == 10_000_000
+
+
+def test_a_waiting_plant_republishes_its_current_state_unchanged(bench):
+    """While the commands of step k are missing, state k is published again (every 0.5 s):
+    a state lost to asymmetric discovery at start cannot stall the graph. Same content."""
+    n = len(bench.repeats)
+    bench.spin_until(lambda: len(bench.repeats) > n, 5, "a republished state")
+    first, again = bench.repeats[-1]
+    assert again.step == first.step == bench.states[-1].step
+    for name in ("time", "vehicle_speed", "energy_electric", "pressure", "emotor_speed"):
+        assert getattr(again, name) == getattr(first, name), name
 
 
 def test_steps_in_order_when_commands_arrive_early(bench):

@@ -27,7 +27,11 @@ def test_realtime_bag_and_counts(run_dir):
     n = 301
     assert n <= counts["/hhbus/plant/state"] <= n + 5
     steps = [int(m.step) for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/plant/state"])]
-    assert steps == list(range(len(steps)))
+    # state 0 may be published again while the plant waits for the first commands (the resend
+    # of docs/plant_contract.md); apart from that, one state per step, in order
+    unique = [s for i, s in enumerate(steps) if i == 0 or s != steps[i - 1]]
+    assert unique == list(range(len(unique)))
+    assert all(s == 0 for i, s in enumerate(steps) if i > 0 and s == steps[i - 1])
 
 
 def test_realtime_timing_statistics_reported(run_dir):

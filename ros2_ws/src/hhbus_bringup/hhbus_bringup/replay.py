@@ -16,6 +16,9 @@ import time
 from hhbus_plant.errors import ArgumentError
 
 
+REPLAY_SETTLE_S = 0.5  # s after the subscriptions matched before the first message
+
+
 def replay(bag, topics=None, rate: float = 1.0, wait_subscribers: int = 1, discovery_timeout_s: float = 30.0,
            progress=None) -> dict[str, int]:
     """Republish ``bag``; returns the number of messages published per topic."""
@@ -53,6 +56,11 @@ def replay(bag, topics=None, rate: float = 1.0, wait_subscribers: int = 1, disco
             if time.monotonic() > deadline:
                 missing = [t for t in must_match if pubs[t].get_subscription_count() < wait_subscribers]
                 raise BagError(f"replay: no subscriber matched {', '.join(missing)} within {discovery_timeout_s:g} s")
+            executor.spin_once(timeout_sec=0.02)
+        # the subscribers' side of the match lags ours (asymmetric discovery): settle as the
+        # graph's DiscoveryGate does, else the first samples can be lost
+        settle_end = time.monotonic() + REPLAY_SETTLE_S
+        while time.monotonic() < settle_end:
             executor.spin_once(timeout_sec=0.02)
         t0_wall = None
         t0_bag = None

@@ -11,13 +11,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 from hhbus_msgs.msg import CycleReference, PlantState
 
 from hhbus_plant.node_common import (
     TOPIC_REFERENCE, TOPIC_STATE, GraphNode, cdr_step, declare, expected_counts, graph_qos,
-    run_node, sample_to_msg, stamp_of,
+    run_node, sample_to_msg, stamp_of, steady_clock,
 )
+
+RESEND_AFTER_S = 0.5  # wall s without a new plant state before the pending references go out again
 
 
 def truncate_cycle(cycle, duration_s: float):
@@ -53,21 +56,42 @@ class CycleNode(GraphNode):
         # raw: only the step index is needed, read from the CDR bytes without deserialising
         self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos, raw=True)
         self.next_step = 0
+        self.last_state_step = -1
+        self.last_state_wall = time.monotonic()
+        self.resent = 0
         self._msg = CycleReference()
+        self.create_timer(RESEND_AFTER_S / 2, self._resend_if_stalled, clock=steady_clock())
         self.get_logger().info(f"cycle {self.cycle.name!r}: {self.n} steps of {self.dt:g} s")
+
+    def _publish(self, j: int):
+        stamp = stamp_of(j, self.dt) if self.mode == "lockstep" else self.get_clock().now().to_msg()
+        self.gate.publish(self.pub, sample_to_msg(self.cycle.reference(j), self._msg, stamp))
 
     def _on_state(self, data: bytes):
         k = cdr_step(data)
+        if k > self.last_state_step:
+            self.last_state_step, self.last_state_wall = k, time.monotonic()
         last = min(self.n - 1, k + self.lookahead)
         while self.next_step <= last:
-            j = self.next_step
-            stamp = stamp_of(j, self.dt) if self.mode == "lockstep" else self.get_clock().now().to_msg()
-            self.gate.publish(self.pub, sample_to_msg(self.cycle.reference(j), self._msg, stamp))
+            self._publish(self.next_step)
             self.next_step += 1
+
+    def _resend_if_stalled(self):
+        """Self-healing of the handshake (as the plant's): a reference lost to asymmetric DDS
+        discovery at start would stall the graph; while no new state has come for RESEND_AFTER_S,
+        the references not yet answered are published again (consumers take each step once)."""
+        now = time.monotonic()
+        if self.next_step == 0 or now - self.last_state_wall <= RESEND_AFTER_S:
+            return
+        self.last_state_wall = now
+        for j in range(max(self.last_state_step, 0), self.next_step):
+            self._publish(j)
+            self.resent += 1
 
     def stats(self) -> dict:
         out = super().stats()
-        out.update({"cycle": self.cycle.name, "steps": self.n, "published_up_to": self.next_step - 1})
+        out.update({"cycle": self.cycle.name, "steps": self.n, "published_up_to": self.next_step - 1,
+                    "resent": self.resent})
         return out
 
 

@@ -179,6 +179,9 @@ def cdr_step(data: bytes) -> int:
 
 
 # ----------------------------------------------------------------------------- discovery gate
+GATE_SETTLE_S = 0.25  # s the gate stays closed after every endpoint matched (see DiscoveryGate._poll)
+
+
 class DiscoveryGate:
     """Holds publications until every publisher has matched its expected subscriptions.
 
@@ -199,6 +202,7 @@ class DiscoveryGate:
         self.sent: dict[str, int] = {}
         self.opened_at: float | None = None
         self._on_open: list[Callable[[], None]] = []
+        self._all_matched_at: float | None = None
         self._timer = node.create_timer(0.01, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def add_publisher(self, publisher, expected: int):
@@ -233,6 +237,16 @@ class DiscoveryGate:
             self._timer.cancel()
             return
         if self.missing():
+            self._all_matched_at = None
+            return
+        # DDS discovery is asymmetric: this writer sees a reader matched a little before that
+        # reader has matched this writer, and a sample sent in between is lost. Opening the gate
+        # GATE_SETTLE_S after everything matched covers that (localhost SEDP: ~10 ms); the plant's
+        # and the cycle node's resend covers whatever is left.
+        now = time.monotonic()
+        if self._all_matched_at is None:
+            self._all_matched_at = now
+        if now - self._all_matched_at < GATE_SETTLE_S:
             return
         self.open = True
         self.opened_at = time.monotonic()

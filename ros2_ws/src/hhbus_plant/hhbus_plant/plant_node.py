@@ -34,6 +34,7 @@ from hhbus_plant.signals import (
 
 EXIT_TIMEOUT = 3
 EXIT_STALE = 4
+RESEND_AFTER_S = 0.5  # wall s without a command before the current state is published again
 
 
 def percentile(sorted_values: list[float], q: float) -> float:
@@ -89,6 +90,8 @@ class PlantNode(GraphNode):
         self.running = False
         self.started_wall = None
         self.last_progress = time.monotonic()
+        self.last_resend = 0.0
+        self.resent = 0
         self.rejected_reported = 0
         self._state_msg = PlantState()
         self._clock_msg = ClockMsg()
@@ -199,10 +202,22 @@ class PlantNode(GraphNode):
             self._finish_run()
         return True
 
+    def _resend_if_stalled(self, now: float) -> None:
+        """Self-healing of the handshake: DDS discovery is asymmetric, so a reader may match a
+        writer just after the writer (which already saw it matched) sent the first sample; that
+        sample is then lost. While no command has come for RESEND_AFTER_S, state k (and /clock) is
+        published again; every consumer takes a step once, so a duplicate changes nothing."""
+        if now - max(self.last_progress, self.last_resend) > RESEND_AFTER_S:
+            self.last_resend = now
+            self.resent += 1
+            self._publish_state()
+
     def _watch_lockstep(self):
         if not self.running or self.finished:
             return  # the discovery wait is bounded by the launcher (--discovery-timeout), not here
-        if self.step_timeout_s <= 0 or time.monotonic() - self.last_progress <= self.step_timeout_s:
+        now = time.monotonic()
+        self._resend_if_stalled(now)
+        if self.step_timeout_s <= 0 or now - self.last_progress <= self.step_timeout_s:
             return
         k = self.k
         missing = [name for name, buf in (("CycleReference", self.refs), ("DriverCommand", self.drvs),
@@ -242,6 +257,8 @@ class PlantNode(GraphNode):
                 self.publish_diagnostic("error", text, {"step": self.k, "missing": missing})
                 self.finished = True
                 self.finish(EXIT_TIMEOUT, text)
+            else:
+                self._resend_if_stalled(now)
             return
         self.ticks += 1
         expected = self.t0 + self.ticks * self.dt
@@ -344,7 +361,7 @@ class PlantNode(GraphNode):
 
     def stats(self) -> dict:
         out = super().stats()
-        out.update({"final_step": self.k, "mode": self.mode,
+        out.update({"final_step": self.k, "mode": self.mode, "resent_states": self.resent,
                     "values": self._values(time.monotonic() - (self.started_wall or time.monotonic()),
                                            self.k * self.dt)})
         return out
