@@ -15,7 +15,7 @@ import importlib
 import time
 
 from hhbus_plant.node_common import (
-    TOPIC_DIAGNOSTICS, TOPIC_TYPES, GraphNode, cdr_stamp_ns, declare, graph_qos, run_node,
+    TOPIC_TYPES, GraphNode, cdr_stamp_ns, declare, graph_qos, run_node,
     steady_clock,
 )
 

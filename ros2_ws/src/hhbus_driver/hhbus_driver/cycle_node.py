@@ -39,9 +39,7 @@ class CycleNode(GraphNode):
         super().__init__("cycle_node")
         from hhbus_driver.cycles import load_cycle
 
-        self.rate_hz = float(declare(self, "rate_hz", 100.0))
-        if not 10.0 <= self.rate_hz <= 1000.0:
-            raise ValueError(f"parameter 'rate_hz': {self.rate_hz} is outside 10..1000 Hz")
+        self.rate_hz = self.declare_rate()
         self.dt = 1.0 / self.rate_hz
         self.mode = str(declare(self, "mode", "lockstep"))
         name = str(declare(self, "cycle", "bogota_urban"))

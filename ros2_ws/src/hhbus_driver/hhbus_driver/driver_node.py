@@ -21,9 +21,7 @@ class DriverNode(GraphNode):
         from hhbus_driver.driver import make_driver
         from hhbus_plant.params import load_parameters
 
-        self.rate_hz = float(declare(self, "rate_hz", 100.0))
-        if not 10.0 <= self.rate_hz <= 1000.0:
-            raise ValueError(f"parameter 'rate_hz': {self.rate_hz} is outside 10..1000 Hz")
+        self.rate_hz = self.declare_rate()
         maps_dir = str(declare(self, "maps_dir", ""))
         subs = expected_counts(self, "expected_subscribers", {"driver": 0})
         self.driver = make_driver(load_parameters(maps_dir or None), 1.0 / self.rate_hz)

@@ -25,7 +25,7 @@ general numpy path ``_evaluate_general``; the two agree to 1e-12 (tested).
 from __future__ import annotations
 
 from bisect import bisect_left, bisect_right
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Mapping, Sequence
 
 import numpy as np

@@ -20,9 +20,7 @@ class HstCtrlNode(GraphNode):
         from hhbus_hst_ctrl.strategies import STRATEGIES, make_strategy
         from hhbus_plant.params import load_parameters
 
-        self.rate_hz = float(declare(self, "rate_hz", 100.0))
-        if not 10.0 <= self.rate_hz <= 1000.0:
-            raise ValueError(f"parameter 'rate_hz': {self.rate_hz} is outside 10..1000 Hz")
+        self.rate_hz = self.declare_rate()
         self.strategy_name = str(declare(self, "strategy", "fuzzy"))
         if self.strategy_name not in STRATEGIES:
             raise ValueError(f"parameter 'strategy': {self.strategy_name!r} is not one of {', '.join(STRATEGIES)}")

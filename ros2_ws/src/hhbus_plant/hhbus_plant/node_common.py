@@ -337,6 +337,13 @@ class GraphNode(Node):
         # status on /diagnostics at 1 Hz (wall clock in both modes)
         self.create_timer(1.0, self.report_diagnostics, clock=steady_clock())
 
+    def declare_rate(self) -> float:
+        """The fixed step rate every node shares: parameter `rate_hz`, 10..1000 Hz (default 100)."""
+        rate = float(declare(self, "rate_hz", 100.0))
+        if not 10.0 <= rate <= 1000.0:
+            raise ValueError(f"parameter 'rate_hz': {rate} is outside 10..1000 Hz")
+        return rate
+
     def report_diagnostics(self) -> None:
         """The 1 Hz status; subclasses add their own values."""
         self.publish_diagnostic("ok" if self.gate.open else "warn",

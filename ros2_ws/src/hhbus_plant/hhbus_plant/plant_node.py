@@ -29,7 +29,7 @@ from hhbus_plant.node_common import (
     expected_counts, graph_qos, msg_to_sample, run_node, sample_to_msg, stamp_of, steady_clock,
 )
 from hhbus_plant.signals import (
-    VALVE_MODE_DRIVE, CycleReferenceSample, DriverCommandSample, HstCommandSample,
+    VALVE_MODE_DRIVE, DriverCommandSample, HstCommandSample,
 )
 
 EXIT_TIMEOUT = 3
@@ -50,9 +50,7 @@ class PlantNode(GraphNode):
         from hhbus_plant.params import load_parameters
         from hhbus_plant.plant import Plant
 
-        self.rate_hz = float(declare(self, "rate_hz", 100.0))
-        if not 10.0 <= self.rate_hz <= 1000.0:
-            raise ValueError(f"parameter 'rate_hz': {self.rate_hz} is outside 10..1000 Hz")
+        self.rate_hz = self.declare_rate()
         self.mode = str(declare(self, "mode", "lockstep"))
         if self.mode not in ("lockstep", "realtime"):
             raise ValueError(f"parameter 'mode': {self.mode!r} is not 'lockstep' or 'realtime'")
