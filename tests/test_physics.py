@@ -266,3 +266,10 @@ def test_scalar_road_load_equals_vectorised(params):
         sca = road_load(params.vehicle, speed, grade)
         for name in ("rolling", "aerodynamic", "grade", "total"):
             assert getattr(sca, name) == pytest.approx(float(getattr(vec, name)), rel=1e-12, abs=1e-12)
+
+
+def test_plant_survives_denormal_speeds(params):
+    """Found by hypothesis: a speed of 5e-324 m/s made a flow underflow to zero (division)."""
+    for v0 in (5e-324, 1e-300, 1e-12):
+        s = _drive(Plant(params, 0.01, initial_speed=v0), 3, 0.0, 0.0, 0.0, 0.0)
+        assert math.isfinite(s.vehicle_speed) and s.vehicle_speed >= 0.0

@@ -148,13 +148,14 @@ class Plant:
     def _speed_limited_motor_displacement(self, x_m, x_p, motor_speed):
         """Largest motor displacement keeping the pump and the e-motor within their speed limits."""
         p = self.params
-        if motor_speed <= 0.0:
+        motor_flow_at_full = p.motor.displacement * motor_speed
+        if not motor_flow_at_full > 0.0:  # at rest (or a speed so small its product underflows)
             return x_m, False, False
         pump_limit = min(p.pump.max_speed, p.emotor.max_speed / p.transmission.gear_ratio)
         # leakage at the pressure limit: the cap then holds at any pressure and does not depend
         # on the state (a cap that moved with the pressure would chatter)
         leak = float(hu.leakage_flow(p.motor, p.max_pressure) + hu.leakage_flow(p.pump, p.max_pressure))
-        x_max = (pump_limit * x_p * p.pump.displacement - leak) / (p.motor.displacement * motor_speed)
+        x_max = (pump_limit * x_p * p.pump.displacement - leak) / motor_flow_at_full
         if x_m <= x_max:
             return x_m, False, False
         pump_bound = p.pump.max_speed <= p.emotor.max_speed / p.transmission.gear_ratio
