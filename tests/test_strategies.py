@@ -23,9 +23,9 @@ def params():
 
 
 @pytest.fixture(scope="module")
-def sort1(params):
-    """Every variant on SORT 1 at 100 Hz (in-process, two worker processes)."""
-    return {r.variant: r for r in compare("sort1", VARIANTS, dt=0.01)}
+def sort2(params):
+    """Every variant on SORT 2 at 100 Hz (in-process, two worker processes): issue 7's check."""
+    return {r.variant: r for r in compare("sort2", VARIANTS, dt=0.01)}
 
 
 def test_unknown_strategy_is_rejected(params):
@@ -33,25 +33,25 @@ def test_unknown_strategy_is_rejected(params):
         make_strategy("fastest", params, 0.01)
 
 
-def test_fuzzy_keeps_at_least_90_percent_of_the_ideal_saving(sort1):
-    ideal, fuzzy = sort1["ideal"].summary["saving_pct"], sort1["fuzzy"].summary["saving_pct"]
+def test_fuzzy_keeps_at_least_90_percent_of_the_ideal_saving(sort2):
+    ideal, fuzzy = sort2["ideal"].summary["saving_pct"], sort2["fuzzy"].summary["saving_pct"]
     assert ideal > 1.0
     assert fuzzy >= 0.9 * ideal, (fuzzy, ideal)
 
 
-def test_tracking_targets(sort1):
+def test_tracking_targets(sort2):
     for variant in ("fixed", "ideal", "fuzzy", "pi", "fuzzy+regen"):
-        assert sort1[variant].summary["speed_error_pct"] <= 3.0, variant
-    assert sort1["fuzzy"].summary["em_speed_error_pct"] <= 5.0
-    assert sort1["pi"].summary["em_speed_error_pct"] <= 5.0
-    assert sort1["fixed"].summary["em_speed_error_pct"] > 10.0  # the baseline does not track the optimum
-    assert math.isnan(sort1["electric"].summary["em_speed_error_pct"])
+        assert sort2[variant].summary["speed_error_pct"] <= 3.0, variant
+    assert sort2["fuzzy"].summary["em_speed_error_pct"] <= 5.0
+    assert sort2["pi"].summary["em_speed_error_pct"] <= 5.0
+    assert sort2["fixed"].summary["em_speed_error_pct"] > 10.0  # the baseline does not track the optimum
+    assert math.isnan(sort2["electric"].summary["em_speed_error_pct"])
 
 
-def test_no_limit_is_hit_and_savings_are_ordered(sort1):
-    assert all(r.summary["limit_violations"] == 0 for r in sort1.values())
-    assert sort1["fuzzy+regen"].summary["saving_pct"] > sort1["fuzzy"].summary["saving_pct"]
-    assert sort1["fixed"].summary["saving_pct"] == 0.0
+def test_no_limit_is_hit_and_savings_are_ordered(sort2):
+    assert all(r.summary["limit_violations"] == 0 for r in sort2.values())
+    assert sort2["fuzzy+regen"].summary["saving_pct"] > sort2["fuzzy"].summary["saving_pct"]
+    assert sort2["fixed"].summary["saving_pct"] == 0.0
 
 
 def test_ideal_commands_are_the_map_optimum_and_feasible(params):
@@ -67,11 +67,11 @@ def test_ideal_commands_are_the_map_optimum_and_feasible(params):
     assert np.mean(point.feasible) > 0.99
 
 
-def test_table_and_json_shape(sort1):
-    text = table_text(list(sort1.values()))
+def test_table_and_json_shape(sort2):
+    text = table_text(list(sort2.values()))
     for variant in VARIANTS:
         assert variant in text
-    for r in sort1.values():
+    for r in sort2.values():
         json.dumps({k: v for k, v in r.summary.items() if not (isinstance(v, float) and math.isnan(v))})
         assert {"energy_electric_kwh", "saving_pct", "speed_error_pct", "em_speed_error_pct"} <= set(r.summary)
 
@@ -110,3 +110,23 @@ def test_strategy_commands_stay_valid_for_any_state(params, name, speed, demand,
     assert params.motor.min_displacement_fraction <= command.motor_displacement_fraction <= 1.0
     assert params.pump.min_displacement_fraction <= command.pump_displacement_fraction <= 1.0
     assert command.valve_mode in (0, 1, 2)
+
+
+def test_compare_cli_writes_table_json_and_report(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1]
+    env = {"PYTHONPATH": ":".join(str(p) for p in (root / "ros2_ws" / "src").iterdir()), "PATH": "/usr/bin:/bin"}
+    out = tmp_path / "cmp"
+    res = subprocess.run([sys.executable, "-m", "hhbus_bringup.cli", "compare", "--cycle", "sort2",
+                          "--variants", "fixed,ideal,fuzzy", "--out", str(out)], capture_output=True, text=True, env=env)
+    assert res.returncode == 0, res.stderr
+    assert "saving %" in res.stdout and "fuzzy" in res.stdout
+    data = json.loads((out / "compare.json").read_text())
+    for variant in ("fixed", "ideal", "fuzzy"):
+        assert {"energy_electric_kwh", "saving_pct", "speed_error_pct", "em_speed_error_pct"} <= set(data["variants"][variant])
+    assert (out / "compare.md").is_file() and (out / "compare_power.png").is_file()
+    bad = subprocess.run([sys.executable, "-m", "hhbus_bringup.cli", "compare", "--variants", "fastest"],
+                         capture_output=True, text=True, env=env)
+    assert bad.returncode == 2 and "unknown variant 'fastest'" in bad.stderr
