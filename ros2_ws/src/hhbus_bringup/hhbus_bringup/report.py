@@ -79,7 +79,9 @@ def write_report(bag_path, out_dir, title: str | None = None) -> dict:
     data = load_bag_series(bag_path)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    title = title or Path(bag_path).resolve().name
+    if title is None:
+        bag = Path(bag_path).resolve()
+        title = bag.parent.name if bag.name == "bag" else bag.name  # a run directory's name
     s = data["state"]
     t = s["time"]
     steps = s["step"]
