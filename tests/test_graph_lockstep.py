@@ -156,5 +156,6 @@ def test_without_plant_drives_the_plant_found_on_the_graph(tmp_path):
         if plant.poll() is None:
             plant.kill()
     counts = topic_counts(tmp_path / "run" / "bag")
-    assert counts["/hhbus/plant/state"] == 302 and counts["/hhbus/driver/command"] == 301
+    # 302 states, and perhaps state 0 again if the start took over a second (the contract's resend)
+    assert 302 <= counts["/hhbus/plant/state"] <= 305 and counts["/hhbus/driver/command"] == 301
     assert not (tmp_path / "run" / "logs" / "plant.log").exists()

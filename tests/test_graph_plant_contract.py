@@ -149,7 +149,7 @@ def test_steps_only_when_all_commands_of_the_step_arrived(bench):
 
 
 def test_a_waiting_plant_republishes_its_current_state_unchanged(bench):
-    """While the commands of step k are missing, state k is published again (every 0.5 s):
+    """While the commands of step k are missing, state k is published again (every 1 s):
     a state lost to asymmetric discovery at start cannot stall the graph. Same content."""
     n = len(bench.repeats)
     bench.spin_until(lambda: len(bench.repeats) > n, 5, "a republished state")

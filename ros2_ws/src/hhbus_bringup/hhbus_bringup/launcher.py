@@ -114,16 +114,19 @@ def expected_counts(nodes: set[str], mode: str) -> dict[str, dict]:
     rec = 1 if "recorder" in nodes else 0
     n = lambda *names: sum(1 for x in names if x in nodes)  # noqa: E731
     plant_present = 1  # a plant always answers on the graph (ours, or the bench's with --without plant)
+    # /diagnostics: the recorder and the launcher's own probe; counting only the recorder let a
+    # gate open on the probe's match alone, and the recorder could miss a node's first status
+    diag = rec + 1
     out = {
         "plant": {"expected_subscribers": {"clock": rec if mode == "lockstep" else 0,
                                            "state": n("driver", "hst_ctrl", "cycle") + rec,
-                                           "diagnostics": rec},
+                                           "diagnostics": diag},
                   "expected_publishers": {"reference": 1 if "cycle" in nodes else 0,
                                           "driver": 1 if "driver" in nodes else 0,
                                           "hst": 1 if "hst_ctrl" in nodes else 0}},
-        "cycle": {"expected_subscribers": {"reference": n("driver") + plant_present + rec, "diagnostics": rec}},
-        "driver": {"expected_subscribers": {"driver": plant_present + rec, "diagnostics": rec}},
-        "hst_ctrl": {"expected_subscribers": {"hst": plant_present + rec, "diagnostics": rec}},
+        "cycle": {"expected_subscribers": {"reference": n("driver") + plant_present + rec, "diagnostics": diag}},
+        "driver": {"expected_subscribers": {"driver": plant_present + rec, "diagnostics": diag}},
+        "hst_ctrl": {"expected_subscribers": {"hst": plant_present + rec, "diagnostics": diag}},
         "recorder": {"expected_subscribers": {"diagnostics": 0}},
     }
     return out

@@ -20,7 +20,7 @@ from hhbus_plant.node_common import (
     run_node, sample_to_msg, stamp_of, steady_clock,
 )
 
-RESEND_AFTER_S = 0.5  # wall s without a new plant state before the pending references go out again
+RESEND_AFTER_S = 1.0  # wall s without a new plant state before the pending references go out again
 
 
 def truncate_cycle(cycle, duration_s: float):

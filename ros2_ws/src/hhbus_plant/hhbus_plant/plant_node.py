@@ -34,7 +34,7 @@ from hhbus_plant.signals import (
 
 EXIT_TIMEOUT = 3
 EXIT_STALE = 4
-RESEND_AFTER_S = 0.5  # wall s without a command before the current state is published again
+RESEND_AFTER_S = 1.0  # wall s without a command before the current state is published again
 
 
 def percentile(sorted_values: list[float], q: float) -> float:
