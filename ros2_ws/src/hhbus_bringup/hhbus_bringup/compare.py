@@ -156,22 +156,12 @@ def table_text(results: list[VariantResult], markdown: bool = False) -> str:
 
 def plot_comparison(results: list[VariantResult], directory, cycle_name: str) -> list:
     """Figures 8.1, 8.5/8.6, 8.9 for every variant, and the accumulator."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from pathlib import Path
+    from hhbus_plant.figures import FigureWriter, pyplot
 
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    plt = pyplot()
+    writer = FigureWriter(directory)
+    save = writer.save
     by = {r.variant: r for r in results}
-    paths = []
-
-    def save(fig, name):
-        fig.tight_layout()
-        path = directory / name
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
 
     first = results[0].series
     fig, ax = plt.subplots(figsize=(10, 4))
@@ -222,7 +212,7 @@ def plot_comparison(results: list[VariantResult], directory, cycle_name: str) ->
         axes[1].set(xlabel="time (s)", ylabel="1")
         axes[1].legend(fontsize=8)
         save(fig, "compare_accumulator.png")
-    return paths
+    return writer.paths
 
 
 def markdown_report(results: list[VariantResult], cycle_name: str, figures, mode: str) -> str:

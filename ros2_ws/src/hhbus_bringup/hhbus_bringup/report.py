@@ -72,10 +72,9 @@ def bag_summary(data, cycle: str = "", strategy: str = "", mode: str = "", rate_
 
 def write_report(bag_path, out_dir, title: str | None = None) -> dict:
     """Draw every figure of the run into `out_dir`; returns {'figures': [...], 'summary': {...}}."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from hhbus_plant.figures import FigureWriter, pyplot
 
+    plt = pyplot()
     data = load_bag_series(bag_path)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -97,14 +96,8 @@ def write_report(bag_path, out_dir, title: str | None = None) -> dict:
               "total_efficiency": s["total_efficiency"], "hst_efficiency": s["hst_efficiency"],
               "emotor_efficiency": s["emotor_efficiency"], "accumulator_pressure": s["accumulator_pressure"],
               "accumulator_state_of_charge": s["accumulator_state_of_charge"], "valve_mode": s["valve_mode"]}
-    figures = []
-
-    def save(fig, name):
-        fig.tight_layout()
-        path = out_dir / name
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        figures.append(path)
+    writer = FigureWriter(out_dir)
+    figures, save = writer.paths, writer.save
 
     fig, ax = plt.subplots(figsize=(10, 4))
     ax.plot(t, series["reference_speed"] * 3.6, "k--", lw=1.0, label="desired")

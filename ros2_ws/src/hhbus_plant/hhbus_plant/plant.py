@@ -395,6 +395,7 @@ class Plant:
         f["motor_torque"] = f.pop("motor_shaft_torque")
         f.update(overrides or {})
         pressure = f["pressure"] if math.isfinite(f["pressure"]) else self.params.max_pressure
+        acc, acc_pressure = self.params.accumulator, self.accumulator_pressure  # once per step
         tractive_force = torque / vehicle.wheel_radius - vehicle.wheel_inertia * self._acceleration / vehicle.wheel_radius**2
         return PlantStateSample(
             step=self._step, time=self._step * self.dt,
@@ -415,11 +416,11 @@ class Plant:
             emotor_efficiency=f["emotor_efficiency"], emotor_electric_power=f["electric_power"],
             emotor_mechanical_power=f["emotor_mechanical_power"],
             hst_efficiency=f["hst_efficiency"], total_efficiency=f["total_efficiency"],
-            valve_mode=self._mode, accumulator_pressure=self.accumulator_pressure,
-            accumulator_state_of_charge=float(ac.state_of_charge(self.params.accumulator, self.accumulator_pressure)),
+            valve_mode=self._mode, accumulator_pressure=acc_pressure,
+            accumulator_state_of_charge=float(ac.state_of_charge(acc, acc_pressure)),
             energy_electric=self._energy["electric"], energy_wheel_positive=self._energy["wheel"],
             energy_friction_brake=self._energy["brake"],
-            energy_accumulator=float(ac.stored_energy(self.params.accumulator, self.accumulator_pressure)),
+            energy_accumulator=float(ac.stored_energy(acc, acc_pressure)),
             **{name: bool(flags.get(name, False)) for name in LIMIT_NAMES},
             limit_violations=self._violations, rejected_commands=self._rejected)
 

@@ -38,7 +38,6 @@ class SizingReport:
     solutions: dict[str, BackwardSolution] = field(default_factory=dict)
     energy: dict[str, float] = field(default_factory=dict)
     peaks: dict[str, float] = field(default_factory=dict)
-    peaks_lowest_pump_fraction: float = float("nan")
 
     @property
     def passed(self) -> bool:
@@ -105,36 +104,26 @@ def size_components(cycle, params: BusParameters, pump_fractions=(1.0, 0.9)) -> 
     # (eq. 5.12 with the leakage at the cycle's pressure): the thesis' "minimum displacement" case
     h = first.hst
     needed = (h.motor_flow + leakage_flow(pump, h.pressure)) / (pump.max_speed * pump.displacement)
-    report.peaks_lowest_pump_fraction = float(np.max(np.where(h.driving, needed, 0.0)))
+    lowest_pump_fraction = float(np.max(np.where(h.driving, needed, 0.0)))
     report.peaks = {
         "tractive_force_n": float(np.max(first.tractive_force)),
         "tractive_torque_nm": float(np.max(first.tractive_torque)),
         "tractive_power_kw": float(np.max(wheel_power)) / 1e3,
         "braking_force_n": float(np.max(first.friction_brake_force)),
-        "lowest_pump_fraction_at_full_motor_displacement": report.peaks_lowest_pump_fraction,
+        "lowest_pump_fraction_at_full_motor_displacement": lowest_pump_fraction,
     }
     return report
 
 
 def plot_sizing(report: SizingReport, params: BusParameters, directory) -> list:
     """Figures like 6.3 (motor), 6.4 (pump), 6.5/6.6 (e-motor torque and power) as PNG."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from pathlib import Path
+    from hhbus_plant.figures import FigureWriter, pyplot
 
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    paths = []
+    plt = pyplot()
+    writer = FigureWriter(directory)
+    save, paths = writer.save, writer.paths
     first = next(iter(report.solutions.values())).hst
     motor, pump, emotor = params.motor, params.pump, params.emotor
-
-    def save(fig, name):
-        path = directory / name
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     ax.scatter(first.motor_speed / RPM, first.motor_shaft_torque, s=4, label="cycle requirement")

@@ -12,7 +12,7 @@ import numpy as np
 
 from hhbus_plant.hst import LIMIT_NAMES, HstOperatingPoint, evaluate_hst
 from hhbus_plant.params import BusParameters
-from hhbus_plant.vehicle import RoadLoad, motor_speed_from_vehicle, road_load, tractive_torque, wheel_acceleration
+from hhbus_plant.vehicle import RoadLoad, road_load, tractive_torque, wheel_acceleration
 
 J_PER_KWH = 3.6e6
 
@@ -83,4 +83,4 @@ def solve_backward(cycle, params: BusParameters, motor_displacement_fraction=1.0
                             friction_brake_force=brake, hst=hst, dt=dt)
 
 
-__all__ = ["BackwardSolution", "solve_backward", "J_PER_KWH", "motor_speed_from_vehicle"]
+__all__ = ["BackwardSolution", "solve_backward", "J_PER_KWH"]
