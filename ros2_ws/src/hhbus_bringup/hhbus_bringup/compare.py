@@ -117,7 +117,8 @@ def add_savings(results: list[VariantResult]) -> None:
 TABLE_COLUMNS = (("energy_electric_kwh", "energy kWh", "{:.4f}"), ("kwh_per_km", "kWh/km", "{:.3f}"),
                  ("saving_pct", "saving %", "{:+.2f}"), ("speed_error_pct", "speed err %", "{:.2f}"),
                  ("em_speed_error_pct", "EM speed err %", "{:.2f}"), ("limit_violations", "limit hits", "{:d}"),
-                 ("friction_brake_kwh", "friction kWh", "{:.4f}"))
+                 ("friction_brake_kwh", "friction kWh", "{:.4f}"),
+                 ("balance_residual_pct", "balance %", "{:+.3f}"))
 
 
 def _fmt(fmt, value):

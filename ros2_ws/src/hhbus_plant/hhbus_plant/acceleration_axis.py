@@ -31,9 +31,15 @@ class AccelerationAxisResult:
     energy_baseline_kwh: float   # Dm = Dp = 1, with inertia
     energy_map2d_kwh: float      # the 2-D map's schedule, with inertia
     energy_map3d_kwh: float      # the (T, V, a) optimum, with inertia
+    energy_map2d_no_inertia_kwh: float  # the 2-D map's schedule, inertia left out (what inertia costs)
     saving_map2d_pct: float
     saving_map3d_pct: float
     grid: tuple[int, int]
+
+    @property
+    def inertia_cost_pct(self) -> float:
+        """Share of the 2-D schedule's energy spent on the units' inertia, %."""
+        return 100.0 * (1.0 - self.energy_map2d_no_inertia_kwh / self.energy_map2d_kwh)
 
     @property
     def third_axis_gain_pct(self) -> float:
@@ -75,10 +81,12 @@ def acceleration_axis_study(cycle, params: BusParameters, omap, grid=(101, 101))
     base = solve_backward(cycle, params, 1.0, 1.0, include_inertia=True)
     dm2, dp2, _ = displacement_schedule(cycle, params, omap)
     map2d = solve_backward(cycle, params, dm2, dp2, include_inertia=True)
+    map2d_static = solve_backward(cycle, params, dm2, dp2, include_inertia=False)
     dm3, dp3 = acceleration_optimal_schedule(cycle, params, grid)
     map3d = solve_backward(cycle, params, dm3, dp3, include_inertia=True)
     e_b, e_2, e_3 = base.energy_electric, map2d.energy_electric, map3d.energy_electric
     return AccelerationAxisResult(
         cycle=getattr(cycle, "name", "cycle"), energy_baseline_kwh=e_b / J_PER_KWH,
         energy_map2d_kwh=e_2 / J_PER_KWH, energy_map3d_kwh=e_3 / J_PER_KWH,
+        energy_map2d_no_inertia_kwh=map2d_static.energy_electric / J_PER_KWH,
         saving_map2d_pct=100 * (1 - e_2 / e_b), saving_map3d_pct=100 * (1 - e_3 / e_b), grid=tuple(grid))

@@ -74,12 +74,13 @@ def _acceleration(args) -> int:
     params = load_parameters(args.maps_dir)
     omap = maps.load_map(args.path, params)
     print("Acceleration axis (future work 2): backward solver with the units' inertia, Dm x Dp grid 101 x 101\n")
-    print("| cycle | E Dm = Dp = 1 (kWh) | E 2-D map (kWh) | E (T, V, a) optimum (kWh) | saving 2-D (%) | saving (T, V, a) (%) | gain (pp) |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| cycle | E Dm = Dp = 1 (kWh) | E 2-D map (kWh) | E (T, V, a) optimum (kWh) | saving 2-D (%) | saving (T, V, a) (%) | gain (pp) | inertia cost (%) |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for name in (n.strip() for n in args.cycles.split(",") if n.strip()):
         r = acceleration_axis_study(load_cycle(name, dt=0.1), params, omap)
         print(f"| {r.cycle} | {r.energy_baseline_kwh:.4f} | {r.energy_map2d_kwh:.4f} | {r.energy_map3d_kwh:.4f} | "
-              f"{r.saving_map2d_pct:.2f} | {r.saving_map3d_pct:.2f} | {r.third_axis_gain_pct:+.3f} |")
+              f"{r.saving_map2d_pct:.2f} | {r.saving_map3d_pct:.2f} | {r.third_axis_gain_pct:+.3f} | "
+              f"{r.inertia_cost_pct:.2f} |")
     return 0
 
 
