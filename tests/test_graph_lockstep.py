@@ -27,8 +27,14 @@ def run_dir(tmp_path_factory):
 
 
 def _bag_states(run_dir):
+    """The recorded states, one per step (a state republished while the plant waited for its
+    commands, docs/plant_contract.md, is the same message again and is dropped)."""
     from hhbus_bringup.bag import read_messages
-    return [m for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/plant/state"])]
+    states = []
+    for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/plant/state"]):
+        if not states or m.step != states[-1].step:
+            states.append(m)
+    return states
 
 
 def test_outputs_and_topics(run_dir):
@@ -45,10 +51,13 @@ def test_counts_per_topic_match_duration_and_publishers(run_dir):
     from hhbus_bringup.bag import topic_counts
     counts = topic_counts(run_dir / "bag")
     n = int(math.floor(DURATION * RATE + 1e-9)) + 1  # references 0..N-1
-    assert counts["/hhbus/cycle/reference"] == n
+    # a start slower than 1 s may add a republished state 0 (+ /clock) and references
+    # (docs/plant_contract.md); commands are answered once per step
+    assert n <= counts["/hhbus/cycle/reference"] <= n + 2
     assert counts["/hhbus/driver/command"] == n
-    assert counts["/hhbus/plant/state"] == n + 1  # states 0..N
-    assert counts["/clock"] == n + 1
+    assert n + 1 <= counts["/hhbus/plant/state"] <= n + 3  # states 0..N
+    assert counts["/clock"] == counts["/hhbus/plant/state"]
+    assert len(_bag_states(run_dir)) == n + 1
     assert counts["/hhbus/hst/command"] == n + 1  # the controller answers the final state too
     # every message any node published is in the bag (publishers count what they sent)
     assert counts == sent_counts(run_dir)

@@ -31,7 +31,11 @@ def test_all_valve_modes_recorded_and_equal_to_inprocess(run_dir):
     from hhbus_plant.params import load_parameters
     from hhbus_plant.signals import PlantStateSample
 
-    recorded = [m for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/plant/state"])]
+    recorded = []
+    for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/plant/state"]):
+        if recorded and m.step == recorded[-1].step:
+            continue  # a state republished while the plant waited (docs/plant_contract.md)
+        recorded.append(m)
     assert {int(m.valve_mode) for m in recorded} == {0, 1, 2}
     commands = [m for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/hst/command"])]
     assert {int(m.valve_mode) for m in commands} >= {1, 2}
