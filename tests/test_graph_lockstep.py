@@ -152,7 +152,7 @@ def test_without_plant_drives_the_plant_found_on_the_graph(tmp_path):
     domain = unique_domain_id()
     params = tmp_path / "bench_plant.yaml"
     params.write_text("plant_node:\n  ros__parameters:\n    mode: lockstep\n    rate_hz: 100.0\n"
-                      "    expected_subscribers:\n      state: 4\n      clock: 1\n")
+                      "    expected_subscribers:\n      state: 5\n      clock: 1\n")
     plant = subprocess.Popen([sys.executable, "-m", "hhbus_plant.plant_node", "--ros-args", "--params-file",
                               str(params)], env=graph_env(domain), stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
