@@ -5,6 +5,7 @@ driver_node:
     use_sim_time: true
     rate_hz: 100.0
     maps_dir: ""
+    driver_variant: ours      # ours (driver.fis, look-ahead) | thesis (driver_thesis.fis: fig 7.11 alone, eq. 7.1)
     executor: events
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
     stats_file: ""

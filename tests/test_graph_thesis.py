@@ -1,6 +1,9 @@
-"""Issue 14: the thesis' controller (`fuzzy_thesis`, absolute Dm, sensors only) through the node graph
+"""Issue 14: the thesis' controller (`fuzzy_thesis`, absolute Dm, sensors only), alone and with the
+thesis' driver (`--driver thesis`: fig 7.11 alone, eq. 7.1, no look-ahead), through the node graph
 in lockstep records exactly the plant states of the in-process loop."""
 from __future__ import annotations
+
+import pytest
 
 from graph_support import assert_states_equal, hhbus_run, recorded_states, requires_ros
 
@@ -23,3 +26,52 @@ def test_fuzzy_thesis_graph_equals_inprocess_loop(tmp_path):
                              load_parameters(), dt=1.0 / RATE)
     assert_states_equal(recorded_states(out), result.states)
     assert max(s.motor_displacement_fraction for s in result.states) > 0.5  # it did drive
+
+
+@pytest.mark.parametrize("processes", ["composed", "separate"])
+def test_thesis_driver_graph_equals_inprocess_loop(tmp_path, processes):
+    """The `thesis` variant of compare: fuzzy_thesis with the thesis' driver, on the graph (all
+    nodes in one process, and a process per node: both read driver_variant from their params file)."""
+    import json
+
+    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_driver.cycle_node import truncate_cycle
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_driver.driver import make_driver
+    from hhbus_plant.params import load_parameters
+
+    out = tmp_path / "run"
+    proc = hhbus_run(out, "--cycle", CYCLE, "--duration", str(DURATION), "--strategy", "fuzzy_thesis",
+                     "--driver", "thesis", "--rate", str(RATE), "--no-plots", "--processes", processes)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert (summary["driver_variant"], summary["processes"]) == ("thesis", processes)
+    params, dt = load_parameters(), 1.0 / RATE
+    cycle = truncate_cycle(load_cycle(CYCLE, dt=dt), DURATION)
+    result = run_closed_loop(cycle, "fuzzy_thesis", params, dt=dt, driver=make_driver(params, dt, variant="thesis"))
+    assert_states_equal(recorded_states(out), result.states)
+    ours = run_closed_loop(cycle, "fuzzy_thesis", params, dt=dt)
+    assert [s.vehicle_speed for s in ours.states] != [s.vehicle_speed for s in result.states]  # another driver
+
+
+def test_bad_driver_variant_exits_2_naming_it(tmp_path):
+    out = tmp_path / "run"
+    proc = hhbus_run(out, "--cycle", CYCLE, "--duration", "1", "--driver", "tesis")
+    assert proc.returncode == 2, proc.stderr + proc.stdout
+    assert "--driver" in proc.stderr and "'tesis'" in proc.stderr and "thesis" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_driver_node_refuses_an_unknown_variant():
+    """A hand-started driver_node with a bad driver_variant stops at start, exit 2, naming it."""
+    import subprocess
+    import sys
+
+    from graph_support import graph_env, unique_domain_id
+
+    proc = subprocess.run([sys.executable, "-m", "hhbus_driver.driver_node", "--ros-args",
+                           "-p", "driver_variant:=tesis"], env=graph_env(unique_domain_id()),
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stderr + proc.stdout
+    assert "driver_variant" in proc.stderr and "'tesis'" in proc.stderr

@@ -2,8 +2,9 @@
 
 No rclpy here. A node's defaults live in one place, its own ``declare`` calls; config/<node>.yaml
 is checked against them (tests/test_node_parameters.py) and the launcher writes only what a run
-decides (rate, mode, cycle, strategy, data directory, output) and the discovery-gate counts, which
-it derives from :data:`SUBSCRIBES` (checked against the nodes' ``create_subscription`` calls).
+decides (rate, mode, cycle, strategy, driver variant, data directory, output) and the
+discovery-gate counts, which it derives from :data:`SUBSCRIBES` (checked against the nodes'
+``create_subscription`` calls).
 """
 from __future__ import annotations
 
@@ -11,6 +12,9 @@ from pathlib import Path
 
 NODES = ("recorder", "cycle", "driver", "hst_ctrl", "plant")  # start order: the recorder first, the plant last
 OPTIONAL_NODES = ("plant", "cycle", "driver", "hst_ctrl")
+# s every gate of a run on a joined domain (--domain N) stays shut after its node started, so DDS has
+# discovered the participants already there (localhost discovery: well under 1 s, even loaded)
+DISCOVERY_WINDOW_S = 2.0
 MODULES = {
     "recorder": "hhbus_bringup.recorder_node",
     "cycle": "hhbus_driver.cycle_node",
@@ -106,7 +110,10 @@ def node_parameters(cfg, node: str, workdir: Path, nodes: set[str]) -> dict:
                "stats_file": str(workdir / "logs" / f"{node}.stats.json"),
                # the whole graph is ours: more endpoints than it has is a stranger (issue 19); with
                # --without the other side's node count is unknown, so strangers are watched only
-               "refuse_strangers": not cfg.without}
+               "refuse_strangers": not cfg.without,
+               # a joined domain may hold participants from before the run: the gates wait until
+               # DDS has discovered them (a leased domain was empty when it was leased)
+               "discovery_window_s": DISCOVERY_WINDOW_S if cfg.domain is not None else 0.0}
     p.update(gate_parameters(node, nodes, cfg.mode))
     if node != "recorder":
         p["rate_hz"] = float(cfg.rate_hz)
@@ -117,6 +124,8 @@ def node_parameters(cfg, node: str, workdir: Path, nodes: set[str]) -> dict:
                   "stale_periods": float(cfg.stale_periods), "exit_on_finish": True})
     elif node == "cycle":
         p.update({"mode": cfg.mode, "cycle": str(cfg.cycle), "duration_s": float(cfg.duration_s)})
+    elif node == "driver":
+        p["driver_variant"] = str(cfg.driver_variant)
     elif node == "hst_ctrl":
         p.update({"strategy": cfg.strategy, "regeneration": bool(cfg.regeneration)})
     elif node == "recorder":

@@ -1,8 +1,8 @@
 """The graph launcher behind ``./hhbus run`` (there is no ``ros2 launch`` in the wheels).
 
 ``launch(config)``:
-1. validates everything first (rate 10..1000 Hz, mode, strategy, the data directory, the cycle
-   loads) - nothing is started or written on a bad argument;
+1. validates everything first (rate 10..1000 Hz, mode, strategy, driver, the data directory, the
+   cycle loads) - nothing is started or written on a bad argument;
 2. writes one ROS parameter YAML per node into ``<out>.tmp-<pid>/params/`` and starts every node
    as its own process (``python -m <module> --ros-args --params-file ...``; the environment of
    tools/env.sh is inherited, so ros_wheels_bootstrapper does not re-exec and pids stay put),
@@ -41,6 +41,7 @@ from hhbus_common.errors import ArgumentError, HhbusError
 
 from hhbus_bringup.graph_parameters import (NODES, OPTIONAL_NODES, PLANT_MODULES, ROS_NAMES, node_module,
                                             node_parameters)
+from hhbus_driver.driver import DRIVER_VARIANTS
 from hhbus_hst_ctrl.strategies import STRATEGIES
 
 MODES = ("lockstep", "realtime")
@@ -55,6 +56,7 @@ EXIT_INTERRUPTED = {signal.SIGINT: 130, signal.SIGTERM: 143}
 class RunConfig:
     cycle: str = "bogota_urban"
     strategy: str = "fuzzy"
+    driver_variant: str = "ours"     # ours | thesis (the thesis' driver: fig 7.11 alone, eq. 7.1, no look-ahead)
     regeneration: bool = False       # valve modes: regenerative braking + launch assist (docs/regeneration.md)
     mode: str = "lockstep"
     rate_hz: float = 100.0
@@ -99,6 +101,9 @@ def validate(cfg: RunConfig):
     if cfg.strategy not in STRATEGIES:
         raise ArgumentError(f"argument --strategy: unknown strategy {cfg.strategy!r} "
                             f"(choose one of {', '.join(STRATEGIES)})")
+    if cfg.driver_variant not in DRIVER_VARIANTS:
+        raise ArgumentError(f"argument --driver: unknown driver {cfg.driver_variant!r} "
+                            f"(choose one of {', '.join(DRIVER_VARIANTS)})")
     if cfg.mode not in MODES:
         raise ArgumentError(f"argument --mode: {cfg.mode!r} is not one of {', '.join(MODES)}")
     for name in cfg.without:

@@ -80,6 +80,8 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
         "steps": int(data["state"]["step"][-1]) if len(data["state"]["step"]) else 0,
         "rejected_commands": int(data["state"]["rejected_commands"][-1]) if len(data["state"]["step"]) else 0,
         "plant_model": plant_model_name(data["state"]),
+        # the driver_node's variant (ours | thesis); None when the run started no driver (--without driver)
+        "driver_variant": None if "driver" in cfg.without else str(cfg.driver_variant),
         "launcher_wall_s": wall,
         "status": "ok" if code == 0 else "failed",
         "exit_code": code,

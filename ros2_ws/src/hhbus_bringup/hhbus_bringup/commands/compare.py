@@ -3,9 +3,9 @@
 Runs fixed, ideal, fuzzy and pi (drive mode), fuzzy+regen (regenerative braking and launch
 assist from the accumulator), electric (the same bus and e-motor on a fixed reduction) and
 power_split, power_split+regen (the power-split transmission, docs/power_split.md) in the
-in-process closed loop, or through the ROS graph with --graph; --transmission keeps the variants
-of the named transmissions. Prints the table and writes
-compare.json, compare.md and the figures into --out.
+in-process closed loop, or through the ROS graph with --graph (thesis too: its driver_node runs
+the thesis' driver; electric stays in-process); --transmission keeps the variants of the named
+transmissions. Prints the table and writes compare.json, compare.md and the figures into --out.
 """
 from __future__ import annotations
 
@@ -72,10 +72,9 @@ def run(args: argparse.Namespace) -> int:
         if v not in cmp.VARIANTS:
             raise ArgumentError(f"--variants: unknown variant {v!r} (choose from {', '.join(cmp.VARIANTS)})")
     variants = cmp.select_transmissions(variants, args.transmission)
-    for v in ("electric", "thesis"):
-        if args.graph and v in variants:
-            print(f"hhbus compare: {v!r} has no graph counterpart (no graph plant / no thesis driver_node); "
-                  f"it runs in-process", file=sys.stderr)
+    if args.graph and "electric" in variants:
+        print("hhbus compare: 'electric' has no graph counterpart (no graph plant); it runs in-process",
+              file=sys.stderr)
     cycle = load_cycle(args.cycle)  # validates a user CSV before any run starts
     data = data_directory(args)
     if args.mismatch is not None:
