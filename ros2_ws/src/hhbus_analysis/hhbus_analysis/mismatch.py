@@ -18,8 +18,6 @@ plant, the speed error and the e-motor speed error. The same seed gives the same
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -79,59 +77,48 @@ def perturbed(params, draw: PlantDraw):
     return out
 
 
+def scenarios(cycle_name: str, draws, variants, dt: float, plant_model: str = "dynamic") -> list[dict]:
+    """The batch scenarios of the study (hhbus_analysis.batch): every variant on every drawn plant."""
+    from hhbus_analysis.batch import scenario
+    from hhbus_analysis.compare import variant_parts
+    from hhbus_common.errors import ArgumentError
+
+    for v in variants:
+        if variant_parts(v)[2]:
+            raise ArgumentError("--mismatch: the electric bus has no HST to mismatch; leave it out of --variants")
+    return [scenario(cycle_name, v, plant_model=plant_model, dt=dt, plant=d) for d in draws for v in variants]
+
+
 def run_one(variant: str, cycle_name: str, draw: PlantDraw, dt: float, maps_dir=None,
             plant_model: str = "dynamic") -> dict:
     """One variant on one perturbed plant: its summary (energy, errors)."""
-    from hhbus_analysis.compare import variant_parts, with_plant_model
-    from hhbus_analysis.simulation import run_closed_loop
-    from hhbus_common.data_directory import DataDirectory
-    from hhbus_driver.cycles import load_cycle
-    from hhbus_driver.driver import make_driver
-    from hhbus_hst_ctrl.strategies import make_strategy
-    from hhbus_plant.dynamic_plant import make_plant, plant_model_for
-    from hhbus_plant.params import load_parameters
-
-    data = DataDirectory.resolve(maps_dir)
-    nominal = load_parameters(data)
-    strategy_name, regeneration, electric = variant_parts(variant)
-    if electric:
-        from hhbus_common.errors import ArgumentError
-        raise ArgumentError("--mismatch: the electric bus has no HST to mismatch; leave it out of --variants")
-    model = plant_model_for(with_plant_model(nominal, plant_model), regeneration=regeneration)
-    cycle = load_cycle(cycle_name, dt=dt)
-    strategy = make_strategy(strategy_name, nominal, dt, data=data, regeneration=regeneration)
-    driver = make_driver(nominal, dt, data=data, variant="thesis" if variant == "thesis" else "ours")
-    plant = make_plant(with_plant_model(perturbed(nominal, draw), model), dt)
-    result = run_closed_loop(cycle, strategy_name, nominal, dt, strategy=strategy, driver=driver, plant=plant)
-    s = result.summary()
-    return {"variant": variant, "plant": draw.index, "plant_model": model,
-            **{k: s[k] for k in ("energy_electric_kwh", "speed_error_pct", "em_speed_error_pct", "limit_violations")}}
+    from hhbus_analysis.batch import run_batch
+    return _row(run_batch(scenarios(cycle_name, [draw], [variant], dt, plant_model), workers=1, maps_dir=maps_dir)[0])
 
 
-def _run(args):
-    return run_one(*args)
+def _row(result: dict) -> dict:
+    return {k: result[k] for k in ("variant", "plant", "plant_model", "energy_electric_kwh", "speed_error_pct",
+                                   "em_speed_error_pct", "limit_violations")}
 
 
 def mismatch(cycle_name: str, n: int, seed: int = 0, variants=DEFAULT_VARIANTS, dt: float = 0.01, maps_dir=None,
              workers: int | None = None, plant_model: str = "dynamic", progress=None) -> dict:
-    """Every variant on N perturbed plants; returns {draws, runs, stats} (JSON-ready)."""
+    """Every variant on N perturbed plants, through hhbus_analysis.batch.run_batch (`workers` processes,
+    default one per core); returns {draws, runs, stats} (JSON-ready)."""
+    from hhbus_analysis.batch import run_batch
+
     draws = draw_plants(n, seed)
     if "fixed" not in variants:
         variants = ("fixed",) + tuple(variants)
-    jobs = [(v, cycle_name, d, dt, maps_dir, plant_model) for d in draws for v in variants]
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
-    runs = []
-    if workers <= 1:
-        for job in jobs:
-            runs.append(run_one(*job))
-            if progress:
-                progress(len(runs), len(jobs))
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for r in pool.map(_run, jobs):
-                runs.append(r)
-                if progress:
-                    progress(len(runs), len(jobs))
+    jobs = scenarios(cycle_name, draws, variants, dt, plant_model)
+    done = [0]
+
+    def step(_index, _result):
+        done[0] += 1
+        if progress:
+            progress(done[0], len(jobs))
+
+    runs = [_row(r) for r in run_batch(jobs, workers=workers, maps_dir=maps_dir, on_result=step)]
     baseline = {r["plant"]: r["energy_electric_kwh"] for r in runs if r["variant"] == "fixed"}
     for r in runs:
         r["saving_pct"] = 100.0 * (1.0 - r["energy_electric_kwh"] / baseline[r["plant"]])
@@ -193,4 +180,4 @@ def plot_mismatch(result: dict, directory) -> list:
 
 
 __all__ = ["PlantDraw", "draw_plants", "perturbed", "run_one", "mismatch", "statistics", "table_text",
-           "plot_mismatch", "DEFAULT_VARIANTS", "LOAD_CAPACITY"]
+           "plot_mismatch", "scenarios", "DEFAULT_VARIANTS", "LOAD_CAPACITY"]

@@ -463,7 +463,7 @@ class SweepOutcome:
 def execute(runs: list[dict], params, cycles: dict, catalogue, store: ResultStore, client=None,
             progress: bool = True, flush_every_s: float = 1.0, on_row: Callable | None = None) -> SweepOutcome:
     """Run every run not yet in `store` on the Dask `client` (default: in this process, one after
-    the other); rows go to the store as they arrive, flushed at most every `flush_every_s` and at the
+    the other, through `batch.run_batch`); rows go to the store as they arrive, flushed at most every `flush_every_s` and at the
     end (also when interrupted). A worker lost mid-run: the scheduler runs its tasks again elsewhere
     (run_id is the task key: one row per run, never two)."""
     todo = [r for r in runs if r["run_id"] not in store.rows]
@@ -484,9 +484,11 @@ def execute(runs: list[dict], params, cycles: dict, catalogue, store: ResultStor
             last_flush = time.monotonic()
 
     try:
-        if client is None:
-            for run in todo:
-                take(run_one(run, params, cycles, catalogue))
+        if client is None:  # in this process: the batch entry point, one run after the other
+            from hhbus_analysis.batch import run_batch
+
+            run_batch(todo, workers=1, params=params, cycles=cycles, catalogue=catalogue,
+                      on_result=lambda _index, row: take(row))
         elif todo:
             from distributed import as_completed
 

@@ -23,6 +23,16 @@ from hhbus_bringup.commands import add_maps_argument, data_directory
 NAME = "compare"
 
 
+def _workers(text: str) -> int:
+    """--workers: a positive number of processes (hhbus_analysis.batch.check_workers)."""
+    from hhbus_analysis.batch import check_workers
+    from hhbus_common.errors import ArgumentError
+    try:
+        return check_workers(int(text))
+    except (ValueError, ArgumentError) as exc:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of processes") from exc
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     from hhbus_analysis.compare import VARIANTS
 
@@ -36,7 +46,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=100.0, help="control rate, Hz (10-1000, default 100)")
     p.add_argument("--graph", action="store_true", help="run each variant through the ROS 2 node graph (lockstep)")
     p.add_argument("--out", type=Path, default=None, help="output directory (default runs/compare-<cycle>)")
-    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per core)")
+    p.add_argument("--workers", type=_workers, default=None,
+                   help="parallel processes (default: one per core); --mismatch runs its plants through "
+                        "hhbus_analysis.batch.run_batch with this many")
     p.add_argument("--plant-model", default=None, metavar="MODEL",
                    help="dynamic | quasi_static (default: plant.model in the data directory's dynamics.yaml)")
     p.add_argument("--mismatch", type=int, default=None, metavar="N",
