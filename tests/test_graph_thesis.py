@@ -75,3 +75,24 @@ def test_driver_node_refuses_an_unknown_variant():
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2, proc.stderr + proc.stdout
     assert "driver_variant" in proc.stderr and "'tesis'" in proc.stderr
+
+
+def test_a_run_whose_driver_node_refuses_its_variant_names_the_parameter(tmp_path):
+    """Past the CLI's check (a parameter override), the composed graph's driver_node refuses the
+    variant at start: the run fails with the node's own message, not with the empty bag's."""
+    import subprocess
+    import sys
+
+    from graph_support import graph_env, unique_domain_id
+
+    out = tmp_path / "run"
+    script = ("from hhbus_bringup.launcher import RunConfig, launch\n"
+              f"r = launch(RunConfig(cycle='square', duration_s=1.0, out={str(out)!r}, progress=False, plots=False,\n"
+              "                      node_params={'driver': {'driver_variant': 'tesis'}}))\n"
+              "print(r.code)\nprint(r.message)\n")
+    proc = subprocess.run([sys.executable, "-c", script], env=graph_env(unique_domain_id()), capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    code, message = proc.stdout.split("\n", 1)
+    assert code == "1" and "composed graph (exit status 2)" in message
+    assert "parameter 'driver_variant': 'tesis' is not one of ours, thesis" in message

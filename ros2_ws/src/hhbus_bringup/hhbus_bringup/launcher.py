@@ -339,10 +339,21 @@ def launch(cfg: RunConfig) -> RunResult:
                 code, message = EXIT_NODE_FAILED, f"node plant_node (exit status {prc}) ended the run"
         summary = None
         if (work / "bag" / "metadata.yaml").is_file():
-            summary = write_summary(work / "bag", work, cfg, wall, code, message, recovered, plots=cfg.plots,
-                                    extra={"ros_domain_id": lease.domain_id, "ros_domain_joined": lease.joined,
-                                           "processes": process_form(cfg),
-                                           "strangers": _strangers(work)})
+            try:
+                summary = write_summary(work / "bag", work, cfg, wall, code, message, recovered, plots=cfg.plots,
+                                        extra={"ros_domain_id": lease.domain_id, "ros_domain_joined": lease.joined,
+                                               "processes": process_form(cfg),
+                                               # cold start (issue 15): launch() to the first state, and
+                                               # launch() on the wall clock (a caller adds its own start)
+                                               "first_step_wall_s": (None if probe.first_state_wall is None
+                                                                     else probe.first_state_wall - wall_start),
+                                               "launch_unix_s": time.time() - (time.monotonic() - wall_start),
+                                               "strangers": _strangers(work)})
+            except HhbusError:
+                if code == 0:
+                    raise
+                # a run that failed before its first state (a node refused its parameters): the
+                # failure is the news, not the empty bag
         os.replace(work, out)
         return RunResult(code, out, message or f"run complete: {out}", summary)
     except BaseException:
