@@ -96,3 +96,34 @@ def test_a_run_whose_driver_node_refuses_its_variant_names_the_parameter(tmp_pat
     code, message = proc.stdout.split("\n", 1)
     assert code == "1" and "composed graph (exit status 2)" in message
     assert "parameter 'driver_variant': 'tesis' is not one of ours, thesis" in message
+
+
+def test_compare_graph_runs_the_thesis_variant_on_the_graph(tmp_path):
+    """`compare --graph --variants thesis`: the graph's table row is the in-process one (the issue-13
+    columns too, but the balance, which only the in-process plant has), and no in-process notice."""
+    import json
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from graph_support import graph_env, unique_domain_id
+    from hhbus_analysis.compare import TABLE_COLUMNS, run_variant
+
+    cycle = tmp_path / "short.csv"
+    cycle.write_text("time_s,speed_kmh\n0,0\n1,0\n6,25\n9,25\n12,0\n")
+    out = tmp_path / "compare"
+    proc = subprocess.run([sys.executable, "-m", "hhbus_bringup.cli", "compare", "--graph", "--variants", "thesis",
+                           "--cycle", str(cycle), "--no-bound", "--out", str(out)],
+                          env=graph_env(unique_domain_id()), capture_output=True, text=True, timeout=240)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    assert "no graph counterpart" not in proc.stderr
+    graph = json.loads((out / "compare.json").read_text())
+    assert graph["mode"] == "ROS 2 graph, lockstep"
+    row = graph["variants"]["thesis"]
+    expected = run_variant("thesis", str(cycle), dt=1.0 / RATE).summary
+    keys = [key for key, _, _ in TABLE_COLUMNS if key not in ("balance_residual_pct", "saving_pct", "saving_pct_of_bound")]
+    assert {k: row[k] for k in keys} == {k: expected[k] for k in keys}
+    assert row["coast_policy"] == "hold" and row["energy_electric_kwh"] > 0
+    assert row["balance_residual_pct"] is None and expected["balance_residual_pct"] is not None  # the graph's row
+    assert np.isclose(row["battery_loss_kwh"], expected["battery_loss_kwh"], rtol=1e-9, atol=1e-12)

@@ -25,6 +25,15 @@ def driver_variant(variant: str) -> str:
     return "thesis" if variant == "thesis" else "ours"
 
 
+def _coast_policy(strategy: str, regeneration: bool, rate_hz: float, maps_dir) -> str:
+    """What the hst_ctrl node's strategy does while coasting (hhbus_hst_ctrl.strategies), as in-process."""
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.params import load_parameters
+
+    params = load_parameters(maps_dir or None)
+    return make_strategy(strategy, params, 1.0 / rate_hz, data=maps_dir or None, regeneration=regeneration).coast_policy
+
+
 def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: Path,
                    plant_model: str = "") -> VariantResult:
     from hhbus_bringup.launcher import RunConfig, launch
@@ -48,6 +57,11 @@ def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: 
     summary["friction_brake_kwh"] = float(state["energy_friction_brake"][-1]) / J_PER_KWH
     summary["accumulator_end_kwh"] = float(state["energy_accumulator"][-1]) / J_PER_KWH
     summary["balance_residual_pct"] = math.nan  # the plant's full balance is in-process only
+    # issue 13's columns, from the state's running totals: the spinning units' losses while the HST
+    # carried no drive torque, the battery's own loss (V_oc I - terminal), and the strategy's coast policy
+    summary["idle_coast_loss_kwh"] = float(state["energy_idle_coast_loss"][-1]) / J_PER_KWH
+    summary["battery_loss_kwh"] = float(state["energy_battery_internal"][-1] - state["energy_electric"][-1]) / J_PER_KWH
+    summary["coast_policy"] = _coast_policy(strategy, regeneration, rate_hz, maps_dir)
     after = state["step"] >= 1
     series = {name: state[name][after] for name in SERIES}
     steps = state["step"][after]
