@@ -10,6 +10,7 @@ cycle_node:
     lookahead: 1              # on state k publish references up to k + lookahead
     executor: events
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
+    discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there
     stats_file: ""
     expected_subscribers:
       reference: 3            # driver, plant, recorder

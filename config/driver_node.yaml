@@ -8,6 +8,7 @@ driver_node:
     driver_variant: ours      # ours (driver.fis, look-ahead) | thesis (driver_thesis.fis: fig 7.11 alone, eq. 7.1)
     executor: events
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
+    discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there
     stats_file: ""
     expected_subscribers:
       driver: 2               # plant, recorder

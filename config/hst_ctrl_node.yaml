@@ -9,6 +9,7 @@ hst_ctrl_node:
     maps_dir: ""
     executor: events
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
+    discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there
     stats_file: ""
     expected_subscribers:
       hst: 2                  # plant, recorder

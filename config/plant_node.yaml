@@ -17,6 +17,7 @@ plant_node:
     max_steps: 0              # 0 = until the finished reference
     executor: events          # events (rclpy.experimental EventsExecutor) | single
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
+    discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there
     stats_file: ""            # write messages-sent counts here at exit (JSON)
     expected_subscribers:     # hold the first publication until this many subscriptions matched
       clock: 5                # recorder + the use_sim_time /clock subscriptions of cycle, driver, hst_ctrl, recorder

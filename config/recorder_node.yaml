@@ -12,6 +12,7 @@ recorder_node:
     executor: events
     live_port: -1             # ./hhbus run --live: serve the recorded topics to Foxglove on this port (-1 off, 0 any free)
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
+    discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there
     stats_file: ""
     expected_subscribers:
       diagnostics: 1          # itself (./hhbus run adds its probe: 2)

@@ -109,10 +109,10 @@ def _wait_until_visible(domain: int, topic: str, timeout: float = 30.0) -> None:
         rclpy.shutdown(context=context)
 
 
-@pytest.mark.xfail(strict=False, reason="open (issue 19): the same steps refuse the stray when run from a plain "
-                   "python script (exit 2, stray_pedal named), but under pytest the run does not see the stray "
-                   "publisher at its gates; not yet understood")
-def test_stranger_on_a_joined_domain_is_refused_and_named(tmp_path):
+@pytest.mark.parametrize("processes", ["composed", "separate"])
+def test_stranger_on_a_joined_domain_is_refused_and_named(tmp_path, processes):
+    """The stray is up before the run: a joined domain's gates wait for the DDS discovery of
+    participants already there (graph_parameters.DISCOVERY_WINDOW_S), so the stray is seen at the gate."""
     from hhbus_bringup.domains import lease_domain
     lease = lease_domain().share()  # a domain the test joins, like a bench's
     stray = subprocess.Popen([sys.executable, "-c", STRAY], env=graph_env(lease.domain_id),
@@ -121,7 +121,8 @@ def test_stranger_on_a_joined_domain_is_refused_and_named(tmp_path):
         assert stray.stdout.readline().strip() == "up"
         _wait_until_visible(lease.domain_id, "/hhbus/driver/command")
         out = tmp_path / "run"
-        r = subprocess.run(_run_argv(out, "--domain", str(lease.domain_id)), env=_env(), capture_output=True,
+        r = subprocess.run(_run_argv(out, "--domain", str(lease.domain_id), "--processes", processes), env=_env(),
+                           capture_output=True,
                            text=True, timeout=120)
         assert r.returncode == 2, r.stderr
         assert "/hhbus/driver/command" in r.stderr and "stray_pedal" in r.stderr, r.stderr

@@ -13,8 +13,9 @@ from pathlib import Path
 NODES = ("recorder", "cycle", "driver", "hst_ctrl", "plant")  # start order: the recorder first, the plant last
 OPTIONAL_NODES = ("plant", "cycle", "driver", "hst_ctrl")
 # s every gate of a run on a joined domain (--domain N) stays shut after its node started, so DDS has
-# discovered the participants already there (localhost discovery: well under 1 s, even loaded)
-DISCOVERY_WINDOW_S = 2.0
+# discovered the participants already there: a participant that does not answer our announcements
+# is found at its own next periodic announcement, every 3 s in Fast DDS (measured here: 0.1-3.0 s)
+DISCOVERY_WINDOW_S = 4.0
 MODULES = {
     "recorder": "hhbus_bringup.recorder_node",
     "cycle": "hhbus_driver.cycle_node",
@@ -113,7 +114,7 @@ def node_parameters(cfg, node: str, workdir: Path, nodes: set[str]) -> dict:
                "refuse_strangers": not cfg.without,
                # a joined domain may hold participants from before the run: the gates wait until
                # DDS has discovered them (a leased domain was empty when it was leased)
-               "discovery_window_s": DISCOVERY_WINDOW_S if cfg.domain is not None else 0.0}
+               "discovery_window_s": DISCOVERY_WINDOW_S if cfg.domain is not None and not cfg.without else 0.0}
     p.update(gate_parameters(node, nodes, cfg.mode))
     if node != "recorder":
         p["rate_hz"] = float(cfg.rate_hz)

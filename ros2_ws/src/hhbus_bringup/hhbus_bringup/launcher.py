@@ -231,7 +231,9 @@ def _supervise(cfg: RunConfig, procs: dict, probe, n_steps: int, duration: float
         failed = [p for p in procs.values() if p.poll() is not None and not (p.name in LEADS and p.poll() == 0)]
         if failed:
             p = failed[0]
-            refusal = _refusal(p) if probe.first_state_wall is None else None
+            # a gate refuses only before it opens, so before the graph's first whole step (the
+            # plant may have sent state 0 already): always a refusal, nothing kept
+            refusal = _refusal(p)
             if refusal:
                 raise StrangerError(f"{_process_label(p)} refused to start: {refusal} (the run's ROS domain "
                                     f"{os.environ.get('ROS_DOMAIN_ID', '?')}; nothing was recorded)")

@@ -8,6 +8,8 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
 GATE_SETTLE_S = 0.25  # s the gate stays closed after every endpoint matched (see DiscoveryGate._poll)
+NAME_WAIT_S = 1.0  # s a refusal waits for a stranger's node name (ros_discovery_info lags its endpoints)
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"
 
 
 class DiscoveryGate:
@@ -28,6 +30,12 @@ class DiscoveryGate:
     it on /diagnostics (ERROR). rclpy's EventsExecutor in these wheels cannot deliver message
     info (the publisher's GID) to a callback, so a late stranger is detected by its endpoint,
     not by its messages.
+
+    A domain the run joins (``--domain N``) may hold participants from before the run started; the
+    run's own endpoints can all match (a composed graph matches within its own participant at
+    once) before DDS has discovered those. ``discovery_window_s`` (set by the launcher for a joined
+    domain) keeps the gate shut that long after the node started, so the strangers already on the
+    domain are seen at the gate, not after it.
     """
 
     def __init__(self, node: Node):
@@ -45,6 +53,9 @@ class DiscoveryGate:
         self._on_stranger: list[Callable[[str], None]] = []
         self._known: dict[str, set[str]] = {}  # topic -> endpoint descriptions present at the gate
         self._refused = False
+        self.discovery_window_s = 0.0  # s after start before the gate may open (a joined domain)
+        self._started_at = time.monotonic()
+        self._excess_since: float | None = None
         self._timer = node.create_timer(0.01, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._watch = None
 
@@ -132,9 +143,16 @@ class DiscoveryGate:
             return
         if self._refused:
             return
+        now = time.monotonic()
         if self.refuse_strangers:
             excess = self.excess()
-            if excess:
+            if not excess:
+                self._excess_since = None
+            elif UNKNOWN_NODE in "".join(excess) and now - (self._excess_since or now) < NAME_WAIT_S:
+                # the endpoint is known before its node's name: wait a little to name the stranger
+                self._excess_since = self._excess_since or now
+                return
+            else:
                 self._refused = True
                 self._timer.cancel()
                 message = "unexpected endpoints (another graph or a stray node): " + "; ".join(excess)
@@ -148,10 +166,9 @@ class DiscoveryGate:
         # reader has matched this writer, and a sample sent in between is lost. Opening the gate
         # GATE_SETTLE_S after everything matched covers that (localhost SEDP: ~10 ms); the plant's
         # and the cycle node's resend covers whatever is left.
-        now = time.monotonic()
         if self._all_matched_at is None:
             self._all_matched_at = now
-        if now - self._all_matched_at < GATE_SETTLE_S:
+        if now - self._all_matched_at < GATE_SETTLE_S or now - self._started_at < self.discovery_window_s:
             return
         self.open = True
         self.opened_at = time.monotonic()

@@ -50,6 +50,8 @@ class GraphNode(Node):
         # the launcher knows its graph exactly: more endpoints than expected is a stranger
         self.gate.refuse_strangers = bool(declare(self, "refuse_strangers", False))
         self.gate.on_stranger(lambda message: self.finish(EXIT_STRANGER, message))
+        # on a joined domain, participants from before the run must be discovered at the gate
+        self.gate.discovery_window_s = float(declare(self, "discovery_window_s", 0.0))
         self.stats_file = str(declare(self, "stats_file", ""))
         self.executor_name = str(declare(self, "executor", "events"))
         self._diag_pub = self.gate.add_publisher(
