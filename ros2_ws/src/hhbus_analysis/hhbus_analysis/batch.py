@@ -28,6 +28,8 @@ VARIANT_KERNEL = "variant"
 SCENARIO_KEYS = ("cycle", "kernel", "settings", "changes", "plant", "seed")
 NOT_OVERRIDES = ("strategy", "plant_model")  # keys of `changes` that are not parameter overrides
 POOL_CONTEXT = "forkserver"  # no fork of a process with threads (ROS, Dask); the server imports once
+PRELOAD = ("hhbus_analysis.simulation", "hhbus_analysis.sweep", "hhbus_analysis.compare", "hhbus_driver.driver",
+           "hhbus_hst_ctrl.strategies", "hhbus_plant.dynamic_plant")
 
 
 class BatchError(HhbusError):
@@ -235,7 +237,9 @@ def run_batch(scenarios, workers: int | None = 1, maps_dir=None, params=None, cy
             if on_result is not None:
                 on_result(i, results[i])
         return results
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context(POOL_CONTEXT),
+    mp_context = multiprocessing.get_context(POOL_CONTEXT)
+    mp_context.set_forkserver_preload(list(PRELOAD))  # each worker forks from a server that imported them
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp_context,
                                initializer=_init_worker,
                                initargs=(context.data, params, context.sweep_cycles, catalogue))
     try:
