@@ -3,9 +3,14 @@ thesis' driver (`--driver thesis`: fig 7.11 alone, eq. 7.1, no look-ahead), thro
 in lockstep records exactly the plant states of the in-process loop."""
 from __future__ import annotations
 
+import json
+import subprocess
+import sys
+
+import numpy as np
 import pytest
 
-from graph_support import assert_states_equal, hhbus_run, recorded_states, requires_ros
+from graph_support import assert_states_equal, graph_env, hhbus_run, recorded_states, requires_ros, unique_domain_id
 
 pytestmark = requires_ros
 
@@ -32,8 +37,6 @@ def test_fuzzy_thesis_graph_equals_inprocess_loop(tmp_path):
 def test_thesis_driver_graph_equals_inprocess_loop(tmp_path, processes):
     """The `thesis` variant of compare: fuzzy_thesis with the thesis' driver, on the graph (all
     nodes in one process, and a process per node: both read driver_variant from their params file)."""
-    import json
-
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_driver.cycle_node import truncate_cycle
     from hhbus_driver.cycles import load_cycle
@@ -65,11 +68,6 @@ def test_bad_driver_variant_exits_2_naming_it(tmp_path):
 
 def test_driver_node_refuses_an_unknown_variant():
     """A hand-started driver_node with a bad driver_variant stops at start, exit 2, naming it."""
-    import subprocess
-    import sys
-
-    from graph_support import graph_env, unique_domain_id
-
     proc = subprocess.run([sys.executable, "-m", "hhbus_driver.driver_node", "--ros-args",
                            "-p", "driver_variant:=tesis"], env=graph_env(unique_domain_id()),
                           capture_output=True, text=True, timeout=60)
@@ -80,11 +78,6 @@ def test_driver_node_refuses_an_unknown_variant():
 def test_a_run_whose_driver_node_refuses_its_variant_names_the_parameter(tmp_path):
     """Past the CLI's check (a parameter override), the composed graph's driver_node refuses the
     variant at start: the run fails with the node's own message, not with the empty bag's."""
-    import subprocess
-    import sys
-
-    from graph_support import graph_env, unique_domain_id
-
     out = tmp_path / "run"
     script = ("from hhbus_bringup.launcher import RunConfig, launch\n"
               f"r = launch(RunConfig(cycle='square', duration_s=1.0, out={str(out)!r}, progress=False, plots=False,\n"
@@ -101,13 +94,6 @@ def test_a_run_whose_driver_node_refuses_its_variant_names_the_parameter(tmp_pat
 def test_compare_graph_runs_the_thesis_variant_on_the_graph(tmp_path):
     """`compare --graph --variants thesis`: the graph's table row is the in-process one (the issue-13
     columns too, but the balance, which only the in-process plant has), and no in-process notice."""
-    import json
-    import subprocess
-    import sys
-
-    import numpy as np
-
-    from graph_support import graph_env, unique_domain_id
     from hhbus_analysis.compare import TABLE_COLUMNS, run_variant
 
     cycle = tmp_path / "short.csv"
