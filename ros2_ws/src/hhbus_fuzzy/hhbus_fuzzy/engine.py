@@ -8,7 +8,8 @@ and control apart (docs/fuzzy.md):
 - ``membership``: membership functions (skfuzzy primitives; crisp-point evaluation);
 - ``inference``: rule firing, implication, aggregation into a polyline;
 - ``defuzzify``: centroid, bisector, mom, som, lom of that polyline;
-- ``fast_path``: the compiled single-input path (plain Python, the 100 Hz call).
+- ``fast_path``: the single-input fast path (plain Python over the active terms and rules);
+- ``kernels``: that fast path compiled with numba (the 100 Hz call, issue 15).
 
 Semantics: inputs are clipped to their ranges (as skfuzzy's ``clip_to_bounds``); input
 memberships are evaluated exactly at the crisp point; output terms are sampled on
@@ -16,9 +17,11 @@ memberships are evaluated exactly at the crisp point; output terms are sampled o
 inserted as skfuzzy's ControlSystem does; where no rule fires an output takes its
 ``default``, else the midpoint of its range.
 
-``evaluate(x, path=...)`` chooses the single-input path: "auto" (the fast path where it
-applies, else the reference), "fast" (an error where no part of the fast path applies) or
-"reference" (numpy, any operators). The two agree to 1e-12 (tests/test_fuzzy_engine.py).
+``evaluate(x, path=...)`` chooses the single-input path: "auto" (the compiled kernel where it
+applies, else the fast path where it applies, else the reference), "compiled" (an error where the
+kernel does not apply), "fast" (an error where no part of the fast path applies) or "reference"
+(numpy, any operators). The fast path and the reference agree to 1e-12
+(tests/test_fuzzy_engine.py); the kernel equals the fast path bit for bit (tests/test_kernels.py).
 """
 from __future__ import annotations
 
@@ -30,6 +33,7 @@ from hhbus_common.errors import FisError
 
 from .defuzzify import crisp_output, crisp_rows
 from .fast_path import FastPath
+from .kernels import CompiledSystem
 from .inference import (RuleFiring, clipping_levels, compile_output, evaluation_order)
 from .membership import InputMemberships, sample_mf
 from .model import (AGG_METHODS, AND_METHODS, DEFAULT_RESOLUTION, DEFUZZ_METHODS,
@@ -41,7 +45,7 @@ __all__ = ["FuzzySystem", "Term", "Variable", "Rule", "sample_mf", "check_term",
            "rule_from_names", "DEFAULT_RESOLUTION", "MF_PARAM_COUNTS", "AND_METHODS",
            "OR_METHODS", "IMP_METHODS", "AGG_METHODS", "DEFUZZ_METHODS", "EVALUATION_PATHS"]
 
-EVALUATION_PATHS = ("auto", "fast", "reference")
+EVALUATION_PATHS = ("auto", "compiled", "fast", "reference")
 BATCH_BYTES = 32 * 2**20
 """Working-set bound per chunk of ``evaluate_batch``."""
 
@@ -51,7 +55,8 @@ class FuzzySystem:
 
     Compiled parts (read-only): ``memberships`` (input fuzzification), ``firing`` (rule
     firing), ``output_terms`` (per output, the sampled terms), ``fast_path`` (the
-    single-input fast path, or None where no part of it applies).
+    single-input fast path, or None where no part of it applies), ``compiled`` (the fast path
+    as a numba kernel, compiled or loaded from its cache here, or None where it does not apply).
     """
 
     def __init__(self, name: str, inputs: Sequence[Variable], outputs: Sequence[Variable],
@@ -82,6 +87,7 @@ class FuzzySystem:
         self.output_terms = [compile_output(v, o, rules, self.agg_method, self.resolution)
                              for o, v in enumerate(self.outputs)]
         self.fast_path = FastPath.build(self)
+        self.compiled = CompiledSystem.build(self)
 
     # --- introspection -----------------------------------------------------
     @property
@@ -127,8 +133,23 @@ class FuzzySystem:
     def evaluate(self, x: Sequence[float], path: str = "auto") -> np.ndarray:
         """Crisp outputs (n_outputs,) for one input vector (clipped to the ranges).
 
-        ``path``: "auto" (the fast path where it applies), "fast" (FisError if no part of
-        it applies to this system) or "reference" (the numpy path, any operators)."""
+        ``path``: "auto" (the compiled kernel, else the fast path, where they apply),
+        "compiled" (FisError if the kernel does not apply to this system), "fast" (FisError if
+        no part of the fast path applies) or "reference" (the numpy path, any operators)."""
+        if path == "auto" or path == "compiled":
+            compiled = self.compiled
+            if compiled is not None:
+                answer = compiled.evaluate(x)
+                if answer is not None:
+                    status, crisp = answer
+                    if not status:
+                        return crisp
+                    self.check_input(x)            # NON_FINITE: raises the error naming the inputs
+            elif path == "compiled":
+                raise FisError(f"system '{self.name}': the compiled kernel does not apply (it "
+                               "needs max aggregation, min implication, centroid, unimodal "
+                               "output terms and trimf/trapmf inputs with AND rules)")
+            path = "auto"
         if path == "auto" or path == "fast":
             fast = self.fast_path
             if fast is not None:

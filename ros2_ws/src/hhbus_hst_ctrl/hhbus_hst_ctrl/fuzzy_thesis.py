@@ -72,7 +72,7 @@ class FuzzyThesisStrategy(Strategy):
         omap = self.reference.map
         if omap is None or not (torque > 0.0 and math.isfinite(speed)):
             return math.nan
-        return float(omap.lookup_nearest_feasible(torque, speed).emotor_speed)
+        return float(omap.lookup_values(torque, speed)[0])
 
 
 __all__ = ["FuzzyThesisStrategy", "CONTROLLER_FIS"]

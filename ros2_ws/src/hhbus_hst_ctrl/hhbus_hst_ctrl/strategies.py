@@ -119,10 +119,10 @@ class _Reference:
     def __init__(self, optimal_map):
         self.map = optimal_map
         if optimal_map is not None:
-            # warm-up: the first lookups build the scalar table and the nearest-feasible k-d tree
-            # (and import scipy.spatial), tens of ms: at construction, not in a realtime period
-            optimal_map.lookup_nearest_feasible(1.0, 1.0)
-            optimal_map.lookup_nearest_feasible(-1.0, -1.0)
+            # warm-up: the first lookup packs the map and compiles (or loads from numba's on-disk
+            # cache) the lookup kernel: at construction, not in a realtime period
+            optimal_map.lookup_values(1.0, 1.0)
+            optimal_map.lookup_values(-1.0, -1.0)
 
     def at(self, state: PlantStateSample):
         """(optimal e-motor speed, Dm, Dp) or None when not driving / no map."""
@@ -130,8 +130,8 @@ class _Reference:
         if (self.map is None or not (torque > 0.0) or not math.isfinite(torque)
                 or not math.isfinite(measured(state, "vehicle_speed"))):
             return None  # not driving, or a state a bench sent with non-finite values: hold
-        point = self.map.lookup_nearest_feasible(torque, measured(state, "vehicle_speed"))
-        return float(point.emotor_speed), float(point.motor_displacement_fraction), float(point.pump_displacement_fraction)
+        emotor_speed, motor_fraction, pump_fraction, _, _ = self.map.lookup_values(torque, measured(state, "vehicle_speed"))
+        return float(emotor_speed), float(motor_fraction), float(pump_fraction)
 
 
 class Strategy:

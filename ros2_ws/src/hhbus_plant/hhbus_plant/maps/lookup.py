@@ -1,6 +1,10 @@
 """The optimal map in memory (`OptimalMap`) and its lookup: bilinear interpolation of the optimum
 (thesis section 7.1) and the nearest-feasible fallback the controllers use (section 7.4). Reads the
-map's numbers, computes none of them: not in `provenance.CODE_MODULES`."""
+map's numbers, computes none of them: not in `provenance.CODE_MODULES`.
+
+A scalar query (the controllers' 100 Hz call) runs the compiled kernel of `hhbus_plant.maps.kernels`
+(issue 15); `compiled=False` runs today's Python bilinear path and the scipy k-d tree, the kernel's
+oracle (tests/test_kernels.py). Array queries use scipy's RegularGridInterpolator."""
 from __future__ import annotations
 
 import bisect
@@ -43,6 +47,8 @@ class OptimalMap:
         self._interp = None
         self._scalar = None
         self._tree = None
+        self._packed = None
+        self.use_kernels = True    # False: scalar queries take the Python / k-d tree oracle path
 
     # -- interpolation ------------------------------------------------------------------------
     def _interpolators(self):
@@ -55,11 +61,38 @@ class OptimalMap:
                             for name in LOOKUP_FIELDS}
         return self._interp
 
-    def lookup(self, tractive_torque, vehicle_speed) -> MapLookup:
+    def packed(self):
+        """The map packed for the compiled scalar lookup (built and compiled at the first call)."""
+        if self._packed is None:
+            from hhbus_plant.maps.kernels import PackedMap
+
+            stack = np.stack([self.fields[n] for n in LOOKUP_FIELDS], axis=-1)
+            self._packed = PackedMap(self.torque, self.speed, stack, self.feasible,
+                                     (float(self.torque[-1]), float(self.speed[-1])))
+        return self._packed
+
+    def lookup_values(self, tractive_torque: float, vehicle_speed: float, nearest: bool = True) -> tuple:
+        """The compiled scalar lookup as a tuple (emotor speed, Dm, Dp, total efficiency, feasible):
+        `lookup_nearest_feasible` (`nearest`) or `lookup` for one query, without building a
+        `MapLookup` (the strategies' per-step call)."""
+        if not self.use_kernels:
+            res = (self.lookup_nearest_feasible if nearest else self.lookup)(
+                float(tractive_torque), float(vehicle_speed), compiled=False)
+            return (res.emotor_speed, res.motor_displacement_fraction, res.pump_displacement_fraction,
+                    res.total_efficiency, res.feasible)
+        packed = self._packed or self.packed()
+        if nearest and not packed.any_feasible:
+            self._nearest_tree()                      # raises the MapError
+        return packed.lookup(float(tractive_torque), float(vehicle_speed), nearest)
+
+    def lookup(self, tractive_torque, vehicle_speed, compiled: bool | None = None) -> MapLookup:
         """Bilinear interpolation (scipy RegularGridInterpolator) of the optimal e-motor speed,
-        Dm, Dp and total efficiency. Scalars take a hand-written bilinear path (same numbers,
-        a few microseconds, for the 100 Hz controller). NaN + feasible False outside."""
+        Dm, Dp and total efficiency. Scalars take the compiled bilinear kernel (`compiled=False`:
+        the hand-written Python bilinear path it reproduces; same numbers, for the 100 Hz
+        controller; `compiled` None: `use_kernels`). NaN + feasible False outside."""
         if np.ndim(tractive_torque) == 0 and np.ndim(vehicle_speed) == 0:
+            if compiled or (compiled is None and self.use_kernels):
+                return MapLookup(*self.lookup_values(tractive_torque, vehicle_speed, nearest=False))
             return self._lookup_scalar(float(tractive_torque), float(vehicle_speed))
         t, v = np.broadcast_arrays(np.asarray(tractive_torque, dtype=float), np.asarray(vehicle_speed, dtype=float))
         pts = np.stack([t.ravel(), v.ravel()], axis=-1)
@@ -85,12 +118,16 @@ class OptimalMap:
         ok = vals[1] == vals[1]
         return MapLookup(vals[0], vals[1], vals[2], vals[3], ok)
 
-    def lookup_nearest_feasible(self, tractive_torque, vehicle_speed) -> MapLookup:
+    def lookup_nearest_feasible(self, tractive_torque, vehicle_speed, compiled: bool | None = None) -> MapLookup:
         """`lookup`, and where that is infeasible the values of the nearest feasible mesh node
         (distance in axis-normalised coordinates T / T_max, V / V_max; queries outside the grid
         clamp to it). `feasible` still tells whether the query itself was inside the envelope.
-        For controllers, which need a displacement command everywhere."""
-        res = self.lookup(tractive_torque, vehicle_speed)
+        For controllers, which need a displacement command everywhere. A scalar query runs the
+        compiled kernel; `compiled=False` the Python bilinear path and the scipy k-d tree (None:
+        `use_kernels`)."""
+        if (compiled or (compiled is None and self.use_kernels)) and np.ndim(tractive_torque) == 0 and np.ndim(vehicle_speed) == 0:
+            return MapLookup(*self.lookup_values(tractive_torque, vehicle_speed, nearest=True))
+        res = self.lookup(tractive_torque, vehicle_speed, compiled=False)
         scalar = np.ndim(res.feasible) == 0
         if scalar and res.feasible:
             return res
