@@ -20,9 +20,8 @@ import math
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-import yaml
-
 from hhbus_common.errors import HhbusError
+from hhbus_common.files import read_yaml_mapping
 from hhbus_plant.params import BAR, CC_PER_REV, RPM, BusParameters
 
 DERIVE = "derive"
@@ -138,23 +137,8 @@ def _derive_emotor(key: str, ref: dict, values: dict) -> tuple[float, str]:
     return value, f"derived: stack-length scaling {rule}, k = T/T_ref = {k:.3f}"
 
 
-def read_yaml_mapping(path: Path, error=None, what: str = "catalogue file") -> dict:
-    """A YAML file whose top level is a mapping, or `error` (an HhbusError class) naming the file."""
-    error = error or CatalogueError
-    path = Path(path)
-    if not path.is_file():
-        raise error(f"{path}: {what} not found")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise error(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise error(f"{path}: expected a mapping at top level")
-    return data
-
-
 def _load_file(path: Path, kind: str) -> dict:
-    data = read_yaml_mapping(path)
+    data = read_yaml_mapping(path, CatalogueError, "catalogue file")
     if data.get("kind") != kind or not isinstance(data.get("units"), dict):
         raise CatalogueError(f"{path}: expected 'kind: {kind}', 'reference: ID' and a mapping 'units'")
     ref_id = data.get("reference")

@@ -11,10 +11,9 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import yaml
-
 from hhbus_common.data_directory import DataDirectory, default_root
 from hhbus_common.errors import ParameterError
+from hhbus_common.files import read_yaml_mapping
 
 RPM = 2.0 * math.pi / 60.0  # rad/s per rpm
 CC_PER_REV = 1e-6 / (2.0 * math.pi)  # m^3/rad per cm^3/rev
@@ -367,15 +366,7 @@ _EMOTOR_KEYS = {
 
 
 def _read_yaml(path: Path) -> dict:
-    if not path.is_file():
-        raise ParameterError(f"{path}: parameter file not found")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ParameterError(f"{path}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise ParameterError(f"{path}: expected a mapping of sections at top level")
-    return data
+    return read_yaml_mapping(path, ParameterError, "parameter file", "a mapping of sections")
 
 
 def _section(data: dict, path: Path, name: str) -> dict:
