@@ -88,6 +88,7 @@ COMMAND_SIGNALS = {  # DriverCommand k + HstCommand k + CycleReference k's road 
     "motor_displacement_fraction": FRACTION32, "pump_displacement_fraction": FRACTION32,
     "reference_emotor_speed": SPEED, "valve_mode": (8, 1, 0, 0, 2, ""),
     "road_grade": (32, 1e-9, -1.0, -0.7, 0.7, "rad"),
+    "emotor_enabled": FLAG,  # HstCommand.emotor_enabled (1 = inverter on)
 }
 
 CONTROL_SIGNALS = {  # gateway -> bench: what to do with the step of this frame

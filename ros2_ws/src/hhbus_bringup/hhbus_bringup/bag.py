@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
 
+from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -183,10 +184,15 @@ def read_raw(path, topics: Iterable[str] | None = None) -> Iterator[tuple[str, s
 
 
 def read_messages(path, topics: Iterable[str] | None = None) -> Iterator[tuple[str, int, object]]:
-    """(topic, timestamp_ns, decoded message) of every message, in timestamp order."""
-    store = typestore()
-    for topic, msgtype, ts, data in read_raw(path, topics):
-        yield topic, ts, store.deserialize_cdr(data, msgtype)
+    """(topic, timestamp_ns, decoded message) of every message, in timestamp order, decoded by
+    the definitions the bag carries (ours for a bag without them): a bag recorded before a field
+    was added (HstCommand.emotor_enabled) decodes without it, and `msg_to_sample` gives the
+    field its default."""
+    with AnyReader([bag_dir(path)], default_typestore=typestore()) as reader:
+        wanted = set(topics) if topics is not None else None
+        conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+        for conn, ts, data in reader.messages(connections=conns):
+            yield conn.topic, ts, reader.deserialize(bytes(data), conn.msgtype)
 
 
 def topic_counts(path) -> dict[str, int]:

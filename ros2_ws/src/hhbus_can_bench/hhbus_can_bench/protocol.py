@@ -317,7 +317,8 @@ class BenchProtocol:
                   "pedal_compression": driver.pedal_compression,
                   "motor_displacement_fraction": hst.motor_displacement_fraction,
                   "pump_displacement_fraction": hst.pump_displacement_fraction,
-                  "reference_emotor_speed": hst.reference_emotor_speed, "valve_mode": int(hst.valve_mode)}
+                  "reference_emotor_speed": hst.reference_emotor_speed, "valve_mode": int(hst.valve_mode),
+                  "emotor_enabled": int(bool(hst.emotor_enabled))}
         for name, sig in self.command_signals.items():
             try:
                 sig.to_raw(values[name])
@@ -336,7 +337,8 @@ class BenchProtocol:
         hst = HstCommandSample(step=step, motor_displacement_fraction=values["motor_displacement_fraction"],
                                pump_displacement_fraction=values["pump_displacement_fraction"],
                                reference_emotor_speed=values["reference_emotor_speed"],
-                               valve_mode=int(values["valve_mode"]))
+                               valve_mode=int(values["valve_mode"]),
+                               emotor_enabled=bool(values["emotor_enabled"]))
         return driver, hst, float(values["road_grade"])
 
     def state_from_values(self, values: dict) -> PlantStateSample:

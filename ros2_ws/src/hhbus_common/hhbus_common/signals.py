@@ -41,6 +41,7 @@ class HstCommandSample:
     pump_displacement_fraction: float  # 0..1
     reference_emotor_speed: float  # rad/s, NaN when the map has no optimum
     valve_mode: int = VALVE_MODE_DRIVE
+    emotor_enabled: bool = True  # False: inverter de-energised (coast policy freewheel)
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import MISSING, fields
 from typing import Callable
 
 from builtin_interfaces.msg import Time
@@ -60,9 +60,30 @@ def sample_to_msg(sample, msg, stamp: Time | None = None):
     return msg
 
 
+_REQUIRED_CACHE: dict[type, tuple[str, ...]] = {}
+
+
+def _required(sample_type) -> tuple[str, ...]:
+    names = _REQUIRED_CACHE.get(sample_type)
+    if names is None:
+        names = tuple(f.name for f in fields(sample_type) if f.default is MISSING and f.default_factory is MISSING)
+        _REQUIRED_CACHE[sample_type] = names
+    return names
+
+
 def msg_to_sample(msg, sample_type):
-    """Build a ``hhbus_common.signals`` sample from the same-named fields of a ROS message."""
-    return sample_type(**{name: getattr(msg, name) for name in _names(sample_type)})
+    """Build a ``hhbus_common.signals`` sample from the same-named fields of a ROS message. A
+    field with a default that the message lacks (a bag recorded before the field was added, e.g.
+    HstCommand.emotor_enabled) takes the default; a missing field without one raises."""
+    names = _names(sample_type)
+    try:
+        return sample_type(**{name: getattr(msg, name) for name in names})
+    except AttributeError:
+        pass
+    missing = [n for n in _required(sample_type) if not hasattr(msg, n)]
+    if missing:
+        raise AttributeError(f"{type(msg).__name__} lacks {', '.join(missing)} for {sample_type.__name__}")
+    return sample_type(**{name: getattr(msg, name) for name in names if hasattr(msg, name)})
 
 
 def time_msg(t_seconds: float) -> Time:
