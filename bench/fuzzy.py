@@ -7,7 +7,18 @@ engine_us (single-input ``evaluate``), engine_general_us (the reference single-i
 ``evaluate(x, path="reference")``, which the fast path equals to 1e-12), engine_batch_us, skfuzzy_us
 and speedup (= skfuzzy_us / engine_us). Engine timings are the best of ``--repeat`` passes.
 
+The compiled kernels (issue 15), printed beside the issue's budget of 10 us for a whole 10 ms
+step (plant, driver, controller and map lookup together):
+- ``fuzzy_us_per_evaluation``: per .fis of maps/, us per ``evaluate`` on the fast path (the
+  oracle, ``path="fast"``) and the numba kernel (``path="compiled"``), and their ratio;
+- ``map_lookup_us``: us per scalar ``lookup_nearest_feasible`` of the optimal map, the Python
+  path + scipy k-d tree (oracle) and the kernel (``MapLookup`` result; ``lookup_values``: the
+  tuple the strategies use), and the ratio;
+- ``kernel_compile_s`` / ``kernel_cache_load_s``: a fresh process building the four systems and
+  the map's lookup with an empty numba cache (a temporary NUMBA_CACHE_DIR), then again with it.
+
     .venv/bin/python bench/fuzzy.py [--fis PATH] [--single N] [--batch N] [--skfuzzy N] [--repeat R]
+                                    [--no-compile-times]
 """
 from __future__ import annotations
 
@@ -107,6 +118,95 @@ def skfuzzy_simulation(system: FuzzySystem, n_points: int = 201):
     return ctrl.ControlSystemSimulation(ctrl.ControlSystem(rules))
 
 
+STEP_BUDGET_US = 10.0  # issue 15: the whole in-process step (plant, driver, controller, lookup)
+
+
+def best_us(fn, rows, repeat):
+    """us per call of fn(*row): the best of ``repeat`` passes over the rows (after a warm-up)."""
+    for row in rows[:200]:
+        fn(*row)
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for row in rows:
+            fn(*row)
+        best = min(best, (time.perf_counter() - t0) / len(rows) * 1e6)
+    return best
+
+
+def kernel_figures(n_calls: int, repeat: int, seed: int) -> dict:
+    """fuzzy_us_per_evaluation per maps/*.fis and path, and map_lookup_us."""
+    from hhbus_common.data_directory import DataDirectory
+    from hhbus_plant.maps import load_map
+    from hhbus_plant.params import load_parameters
+
+    rng = np.random.default_rng(seed)
+    fuzzy = {}
+    for path in sorted((ROOT / "maps").glob("*.fis")):
+        system = read_fis(path)
+        lo = np.array([v.lo for v in system.inputs])
+        hi = np.array([v.hi for v in system.inputs])
+        rows = [(list(x),) for x in lo + (hi - lo) * rng.uniform(-0.05, 1.05, (n_calls, len(lo)))]
+        fast = best_us(functools.partial(system.evaluate, path="fast"), rows, repeat)
+        compiled = (best_us(functools.partial(system.evaluate, path="compiled"), rows, repeat)
+                    if system.compiled is not None else float("nan"))
+        fuzzy[path.name] = {"fast_us": round(fast, 3), "compiled_us": round(compiled, 3),
+                            "ratio": round(fast / compiled, 1)}
+    data = DataDirectory.resolve(ROOT / "maps")
+    omap = load_map(data.optimal_map, load_parameters(data))
+    t = rng.uniform(0.0, 1.05 * omap.torque[-1], n_calls)
+    v = rng.uniform(0.0, 1.05 * omap.speed[-1], n_calls)
+    rows = list(zip(t.tolist(), v.tolist()))
+    oracle = best_us(functools.partial(omap.lookup_nearest_feasible, compiled=False), rows, repeat)
+    compiled = best_us(omap.lookup_nearest_feasible, rows, repeat)
+    values = best_us(omap.lookup_values, rows, repeat)
+    infeasible = float(np.mean([not omap.lookup_values(a, b)[4] for a, b in rows]))
+    lookup = {"oracle_us": round(oracle, 3), "compiled_us": round(compiled, 3),
+              "lookup_values_us": round(values, 3), "ratio": round(oracle / compiled, 1),
+              "infeasible_fraction": round(infeasible, 3)}
+    return {"fuzzy_us_per_evaluation": fuzzy, "map_lookup_us": lookup}
+
+
+COMPILE_PROBE = """
+import sys, time
+t0 = time.perf_counter()
+from hhbus_common.data_directory import DataDirectory
+from hhbus_fuzzy.fis import read_fis
+from hhbus_plant.maps import load_map
+from hhbus_plant.params import load_parameters
+t1 = time.perf_counter()
+maps = sys.argv[1]
+for name in ("driver", "driver_thesis", "hst_controller", "hst_controller_thesis"):
+    read_fis(f"{maps}/{name}.fis")
+t2 = time.perf_counter()
+data = DataDirectory.resolve(maps)
+omap = load_map(data.optimal_map, load_parameters(data))
+t3 = time.perf_counter()
+omap.packed()
+t4 = time.perf_counter()
+print((t2 - t1) + (t4 - t3), t1 - t0)
+"""
+
+
+def compile_times() -> dict:
+    """Kernel compile time (empty numba cache) and cache load time of a fresh process (s): the
+    four systems' construction and the map's packing, imports excluded."""
+    import os
+    import subprocess
+    import tempfile
+
+    src = os.pathsep.join(str(p) for p in sorted((ROOT / "ros2_ws" / "src").iterdir()) if p.is_dir())
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache,
+                   PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        runs = [subprocess.run([sys.executable, "-c", COMPILE_PROBE, str(ROOT / "maps")], env=env,
+                               capture_output=True, text=True, check=True).stdout.split()
+                for _ in range(2)]
+    return {"kernel_compile_s": round(float(runs[0][0]), 2),
+            "kernel_cache_load_s": round(float(runs[1][0]), 3),
+            "import_s": round(float(runs[1][1]), 2)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--fis", type=Path, default=ROOT / "maps" / "driver.fis")
@@ -115,6 +215,8 @@ def main(argv=None) -> int:
     ap.add_argument("--skfuzzy", type=int, default=40, help="skfuzzy calls")
     ap.add_argument("--repeat", type=int, default=5, help="timed passes (best one reported)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-compile-times", action="store_true",
+                    help="skip the two fresh processes that time the kernels' compilation")
     args = ap.parse_args(argv)
     if args.fis.exists():
         system, origin = read_fis(args.fis), str(args.fis)
@@ -183,10 +285,26 @@ def main(argv=None) -> int:
           f"general/fast = {general_us / engine_us:.1f}")
     print(f"max |engine - skfuzzy| over the skfuzzy inputs: {dev:.3g} "
           f"(skfuzzy fuzzifies by interpolation on a 201-point antecedent universe)")
+    kernels = kernel_figures(max(2000, args.single // 2), args.repeat, args.seed)
+    print(f"compiled kernels (issue 15; budget {STEP_BUDGET_US:g} us for a whole 10 ms step):")
+    for name, f in kernels["fuzzy_us_per_evaluation"].items():
+        print(f"  {name:26s} fast path {f['fast_us']:8.2f} us, compiled {f['compiled_us']:6.2f} us "
+              f"(x{f['ratio']:.1f}) = {f['compiled_us'] / STEP_BUDGET_US:4.0%} of the step budget")
+    m = kernels["map_lookup_us"]
+    print(f"  {'map lookup (nearest)':26s} oracle    {m['oracle_us']:8.2f} us, compiled {m['compiled_us']:6.2f} us "
+          f"(x{m['ratio']:.1f}; as a tuple {m['lookup_values_us']:.2f} us = "
+          f"{m['lookup_values_us'] / STEP_BUDGET_US:.0%} of the budget; "
+          f"{m['infeasible_fraction']:.0%} of the queries infeasible)")
+    if not args.no_compile_times:
+        kernels.update(compile_times())
+        print(f"  kernels: compile {kernels['kernel_compile_s']:.2f} s with an empty cache, "
+              f"load {kernels['kernel_cache_load_s']:.3f} s from numba's cache "
+              f"(imports {kernels['import_s']:.2f} s)")
     print(json.dumps({"engine_us": round(engine_us, 3), "engine_general_us": round(general_us, 3),
                       "engine_batch_us": round(engine_batch_us, 3),
                       "skfuzzy_us": round(skfuzzy_us, 1),
-                      "speedup": round(skfuzzy_us / engine_us, 1)}))
+                      "speedup": round(skfuzzy_us / engine_us, 1),
+                      "step_budget_us": STEP_BUDGET_US, **kernels}))
     return 0
 
 
