@@ -4,7 +4,9 @@
 #   - the pip step is keyed on a hash of requirements.txt (stamp inside .venv),
 #   - the build step is keyed on a hash of the packaging files (package.xml, setup.py,
 #     setup.cfg, CMakeLists.txt, resource/), the .msg files and this script
-#     (stamp inside ros2_ws/install).
+#     (stamp inside ros2_ws/install),
+#   - the numba step is keyed on a hash of the compiled kernels' modules (stamp inside
+#     ros2_ws/install): it compiles them into numba's cache, __pycache__ beside each module.
 # Python sources are symlink-installed: editing or adding a .py under ros2_ws/src is
 # seen without a rebuild; adding an entry point or a message needs one (and gets it).
 #
@@ -143,4 +145,24 @@ else
     grep -E '^(Finished|Summary)' "$log" | sed 's/^/[setup]   /' || true
     echo "$b_key" > "$BUILD_STAMP"
     say "colcon build done in $((SECONDS - t0)) s"
+fi
+
+# ---------------------------------------------------------------- 4. numba kernels
+# The compiled kernels (issue 15) keep their machine code in numba's on-disk cache, __pycache__
+# beside each module (ignored by git). Compile them here, once per change of a kernel module, so
+# that no run, node or test spends the ~10-20 s of a first compilation (numba also recompiles by
+# itself, at the first use, whenever a module's source is newer than its cache).
+KERNELS=("$WS/src/hhbus_fuzzy/hhbus_fuzzy/kernels.py" "$WS/src/hhbus_plant/hhbus_plant/maps/kernels.py")
+KERNEL_STAMP="$WS/install/.hhbus-kernels.sha256"
+k_key="$( { sha_of_files "${KERNELS[@]}"; cat "$REQ_STAMP"; } | sha256sum | cut -d' ' -f1)"
+if stamp_ok "$KERNEL_STAMP" "$k_key"; then
+    [[ $quiet -eq 1 ]] || say "kernels unchanged: skipping numba compilation"
+else
+    say "compiling the numba kernels into their on-disk cache"
+    t0=$SECONDS
+    PYTHONPATH="$WS/src/hhbus_common:$WS/src/hhbus_fuzzy:$WS/src/hhbus_plant" "$VENV/bin/python" -c \
+        'import hhbus_fuzzy.kernels as f, hhbus_plant.maps.kernels as m; f.warm_up(); m.warm_up()' \
+        || die "compiling the numba kernels failed"
+    echo "$k_key" > "$KERNEL_STAMP"
+    say "kernels compiled in $((SECONDS - t0)) s"
 fi

@@ -600,4 +600,25 @@ def evaluate_kernel(x, I, F, sums):
     return OK, crisp
 
 
-__all__ = ["CompiledSystem", "evaluate_kernel", "OK", "NEEDS_GRID_SUMS", "NON_FINITE"]
+def warm_up() -> None:
+    """Compile the kernel into numba's on-disk cache (tools/setup.sh calls this once per change
+    of this file, so that no run compiles): a small system whose inputs reach every branch type
+    the kernel has (one argument type set: the cache entry every system uses)."""
+    from .engine import FuzzySystem
+
+    spec = {"name": "warm_up",
+            "inputs": [{"name": "a", "range": [0.0, 1.0],
+                        "terms": {"low": ["trapmf", [0.0, 0.0, 0.2, 0.6]], "mid": ["trimf", [0.2, 0.5, 0.8]],
+                                  "high": ["trapmf", [0.4, 0.8, 1.0, 1.0]]}},
+                       {"name": "b", "range": [0.0, 1.0],
+                        "terms": {"low": ["trimf", [0.0, 0.0, 1.0]], "high": ["trimf", [0.0, 1.0, 1.0]]}}],
+            "outputs": [{"name": "y", "range": [0.0, 1.0],
+                         "terms": {f"t{k}": ["trimf", [k / 6 - 0.2, k / 6, k / 6 + 0.2]] for k in range(7)}}],
+            "rules": [{"if": {"a": a, "b": b}, "then": {"y": f"t{k}"}}
+                      for k, (a, b) in enumerate([(a, b) for a in ("low", "mid", "high") for b in ("low", "high")])]}
+    system = FuzzySystem.from_spec(spec)
+    for x in np.linspace(0.0, 1.0, 11):
+        system.evaluate([x, 1.0 - x], path="compiled")
+
+
+__all__ = ["CompiledSystem", "evaluate_kernel", "warm_up", "OK", "NEEDS_GRID_SUMS", "NON_FINITE"]

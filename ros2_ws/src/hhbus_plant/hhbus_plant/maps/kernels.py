@@ -141,4 +141,16 @@ def lookup_kernel(t, v, I, F):
     return F[a], F[a + 1], F[a + 2], F[a + 3], False
 
 
-__all__ = ["PackedMap", "lookup_kernel", "bilinear_kernel"]
+def warm_up() -> None:
+    """Compile the kernels into numba's on-disk cache (tools/setup.sh, once per change of this
+    file): a 3 x 3 map with an infeasible corner."""
+    feasible = np.ones((3, 3), bool)
+    feasible[2, 2] = False
+    fields = np.where(feasible[..., None], np.arange(36, dtype=float).reshape(3, 3, 4), np.nan)
+    packed = PackedMap([1.0, 2.0, 3.0], [1.0, 2.0, 3.0], fields, feasible, (3.0, 3.0))
+    for t, v in ((1.5, 1.5), (2.9, 2.9), (0.0, 9.0)):
+        packed.lookup(t, v, True)
+        packed.lookup(t, v, False)
+
+
+__all__ = ["PackedMap", "lookup_kernel", "bilinear_kernel", "warm_up"]
