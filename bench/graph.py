@@ -4,11 +4,15 @@
                                        [--skeleton-steps 3000] [--out bench/results/graph.json]
 
 1. `skeleton_rtf`: bench/graph_skeleton.py, the graph's topology with callbacks that only answer,
-   per process form (separate with /clock, separate without, composed);
+   per process form (separate and composed, each with and without /clock subscriptions), with the
+   CPU per step of its processes (`skeleton_cpu_us_per_step`: on a loaded machine the figure that
+   does not depend on the load);
 2. lockstep at 100 Hz, the full graph on the default (dynamic) plant over the first --lockstep-s
    seconds of --cycle: `lockstep_rtf_by_processes` {composed, separate}, the default form also with
    the SingleThreadedExecutor (`lockstep_rtf_by_executor`); `lockstep_rtf` is the default form's
-   (composed, EventsExecutor); each within `rtf_of_skeleton` of its skeleton (target >= 80 %);
+   (composed, EventsExecutor); each against the skeleton of its topology (/clock subscriptions or
+   not, as hhbus_bringup.graph_parameters.uses_sim_time says): `lockstep_rtf_of_skeleton` (target
+   >= 80 %) and `lockstep_skeleton_cpu_share` (the skeleton's CPU per step / the graph's);
    `deliveries_per_step` (summary.json's messages_per_topic x the graph's subscriptions per topic,
    hhbus_bringup.graph_parameters.subscriber_count, the launcher's probe included) with the /clock share;
    `cpu_us_per_step` per process (utime + stime from /proc/<pid>/stat of the pids in the run's
@@ -20,7 +24,8 @@
 5. `batch_scenario_steps_per_s`: hhbus_analysis.batch.run_batch over the same scenarios with one
    and with two workers (target: scales with the workers);
 6. `cold_start_s`: `./hhbus run` as a command, from its start to the first step (summary.json's
-   launch_unix_s + first_step_wall_s; target <= 5 s);
+   launch_unix_s + first_step_wall_s; target <= 5 s), the second of two commands (the first may run
+   the setup: `cold_start_first_command_s`);
 7. realtime at 100 Hz on the dynamic plant over --realtime-s seconds: missed deadlines (target 0),
    p50/p99 period error (the plant's /diagnostics as recorded), with the load average beside it.
 `--quick`: short runs of everything (about two minutes here); the suite does not run it (too long).
@@ -160,12 +165,13 @@ def batch_rate(cycle_csv: str, scenarios_n: int) -> dict:
 
     variants = ["fixed", "ideal", "fuzzy", "pi"]
     scenarios = [batch.scenario(cycle_csv, variants[i % 4], seed=i) for i in range(scenarios_n)]
-    out = {}
+    out, cpu = {}, {}
     for workers in (1, 2):
         t0 = time.perf_counter()
         results = batch.run_batch(scenarios, workers=workers)
         out[workers] = batch.steps_per_second(results, time.perf_counter() - t0)
-    return out
+        cpu[workers] = 1e6 * sum(r["cpu_s"] for r in results) / sum(r["steps"] for r in results)  # inside the runs
+    return out, cpu
 
 
 def _cycle_csv(name: str, duration_s: float, tmp: Path) -> tuple[object, str]:
@@ -205,13 +211,15 @@ def main(argv=None) -> int:
 
     # 1. the skeleton, per process form
     skeleton = {}
-    for form in ("separate_clock", "separate_no_clock", "composed"):
+    for form in graph_skeleton.FORMS:
         r = graph_skeleton.run_skeleton(form, skeleton_steps)
         skeleton[form] = r
         print(f"skeleton {form:18s}: RTF {r['rtf']:5.1f}x ({r['steps_per_s']:5.0f} steps/s), "
-              f"{r['deliveries_per_step']:.1f} deliveries/step, {100 * r['clock_deliveries_share']:.0f} % /clock")
+              f"{r['deliveries_per_step']:.1f} deliveries/step, {100 * r['clock_deliveries_share']:.0f} % /clock, "
+              f"CPU {r['cpu_us_per_step']:.0f} us/step")
     results["skeleton_rtf"] = {f: r["rtf"] for f, r in skeleton.items()}
     results["skeleton_deliveries_per_step"] = {f: r["deliveries_per_step"] for f, r in skeleton.items()}
+    results["skeleton_cpu_us_per_step"] = {f: r["cpu_us_per_step"] for f, r in skeleton.items()}
 
     # 2. the real graph, per process form (and the default form per executor)
     base = dict(cycle=args.cycle, strategy=args.strategy, duration_s=lockstep_s, plant_model="dynamic")
@@ -221,15 +229,22 @@ def main(argv=None) -> int:
     if not q:
         by_executor["single"] = lockstep({**base, "processes": "composed", "executor": "single"}, tmp,
                                          "composed-single")["rtf"]
-    skeleton_of = {"composed": "composed", "separate": "separate_clock"}
+    # each form against the skeleton of its topology: with /clock subscriptions if the graph's nodes use sim time
+    from hhbus_bringup.graph_parameters import uses_sim_time
+
+    clock = "_clock" if uses_sim_time("driver", "lockstep") else "_no_clock"
+    skeleton_of = {"composed": "composed" + ("" if clock == "_clock" else clock), "separate": "separate" + clock}
     for form, r in runs.items():
-        share = r["rtf"] / skeleton[skeleton_of[form]]["rtf"]
-        r["rtf_of_skeleton"] = share
+        sk = skeleton[skeleton_of[form]]
+        share = r["rtf"] / sk["rtf"]
+        cpu_total = sum(r["cpu_us_per_step"].values())
+        r.update(rtf_of_skeleton=share, skeleton=skeleton_of[form], cpu_of_skeleton=sk["cpu_us_per_step"] / cpu_total)
         cpu = ", ".join(f"{k} {v:.0f}" for k, v in r["cpu_us_per_step"].items())
         print(f"lockstep {form:9s} 100 Hz, {lockstep_s:g} s of {args.cycle}, dynamic plant: RTF {r['rtf']:5.1f}x "
-              f"(target >= 20x; {100 * share:.0f} % of its skeleton, target >= 80 %); "
+              f"(target >= 20x; {100 * share:.0f} % of skeleton {skeleton_of[form]}'s rate, target >= 80 %); "
               f"{r['deliveries_per_step']:.1f} deliveries/step ({100 * r['clock_deliveries_share']:.0f} % /clock); "
-              f"CPU us/step: {cpu}")
+              f"CPU us/step: {cpu} (total {cpu_total:.0f}; the skeleton's {sk['cpu_us_per_step']:.0f} is "
+              f"{100 * r['cpu_of_skeleton']:.0f} % of it)")
     if "single" in by_executor:
         print(f"lockstep composed, SingleThreadedExecutor: RTF {by_executor['single']:.1f}x (EventsExecutor "
               f"{by_executor['events']:.1f}x)")
@@ -237,6 +252,8 @@ def main(argv=None) -> int:
         "lockstep_executor": "events", "lockstep_rtf": runs["composed"]["rtf"], "lockstep_rtf_by_executor": by_executor,
         "lockstep_rtf_by_processes": {f: r["rtf"] for f, r in runs.items()},
         "lockstep_rtf_of_skeleton": {f: r["rtf_of_skeleton"] for f, r in runs.items()},
+        "lockstep_skeleton_form": {f: r["skeleton"] for f, r in runs.items()},
+        "lockstep_skeleton_cpu_share": {f: r["cpu_of_skeleton"] for f, r in runs.items()},
         "deliveries_per_step": {f: {"total": r["deliveries_per_step"], "clock_share": r["clock_deliveries_share"]}
                                 for f, r in runs.items()},
         "cpu_us_per_step": {f: r["cpu_us_per_step"] for f, r in runs.items()},
@@ -271,16 +288,21 @@ def main(argv=None) -> int:
     # 5. the batch entry point
     batch_s = 20.0 if q else 30.0
     _c, batch_csv = _cycle_csv(args.cycle, batch_s, tmp)
-    rate = batch_rate(batch_csv, batch_n)
+    rate, cpu = batch_rate(batch_csv, batch_n)
     results["batch_scenario_steps_per_s"] = {str(w): v for w, v in rate.items()}
+    results["batch_cpu_us_per_step"] = {str(w): v for w, v in cpu.items()}
     results["batch_speedup_2_workers"] = rate[2] / rate[1]
     print(f"batch, {batch_n} scenarios of {batch_s:g} s: {rate[1]:.0f} steps/s with 1 worker, {rate[2]:.0f} with 2 "
-          f"(x{rate[2] / rate[1]:.2f}, the pool's start included; target: scales with the workers, 2 cores); {_load()}")
+          f"(x{rate[2] / rate[1]:.2f}, the pool's start included; target: scales with the workers, 2 cores); "
+          f"CPU inside the runs {cpu[1]:.0f} / {cpu[2]:.0f} us per step (1 / 2 workers); {_load()}")
 
     # 6. cold start
+    # the first command may run the setup (./hhbus does when a source changed); the second is a warm checkout's
+    results["cold_start_first_command_s"], _ = cold_start(tmp / "first", args.cycle)
     results["cold_start_s"], results["cold_start_launch_to_first_step_s"] = cold_start(tmp, args.cycle)
     print(f"cold start: ./hhbus run to the first step {results['cold_start_s']:.2f} s (target <= 5 s), of which "
-          f"launch() to the first step {results['cold_start_launch_to_first_step_s']:.2f} s; {_load()}")
+          f"launch() to the first step {results['cold_start_launch_to_first_step_s']:.2f} s; the command before it "
+          f"{results['cold_start_first_command_s']:.2f} s (the setup check included); {_load()}")
 
     # 7. realtime
     from hhbus_bringup.launcher import RunConfig, launch

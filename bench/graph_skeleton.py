@@ -17,8 +17,9 @@ Every run leases its ROS domain from hhbus_bringup.domains, as `./hhbus run` doe
 
     tools/env.sh python bench/graph_skeleton.py [--forms separate_clock,composed] [--steps 3000]
 
-Prints, per form, steps/s, the real-time factor at 100 Hz and the deliveries per step (counted by
-every subscription); last line a JSON object.
+Prints, per form, steps/s, the real-time factor at 100 Hz, the deliveries per step (counted by
+every subscription) and the CPU time per step of all its processes (from each process's first
+callback to its end: on a loaded machine the load-independent figure); last line a JSON object.
 """
 from __future__ import annotations
 
@@ -87,6 +88,8 @@ def make_node(name: str, steps: int, sim_time: bool):
 
     def count(key):
         node.received[key] += 1
+        if _CPU[0] is None:
+            _CPU[0] = time.process_time()
 
     if name == "recorder":
         def on_raw(key):
@@ -169,6 +172,9 @@ def make_node(name: str, steps: int, sim_time: bool):
     return node
 
 
+_CPU = [None]  # this process's CPU time (s) at its first callback (the plant's: at state 0)
+
+
 def _step_of_raw(data: bytes) -> int:
     """The step of a serialized PlantState (hhbus_node_shell.cdr)."""
     from hhbus_node_shell.cdr import cdr_step
@@ -209,15 +215,17 @@ def run_process(names: list[str], steps: int, sim_time: bool, result_path: str, 
             while time.monotonic() < others_ready:
                 executor.spin_once(timeout_sec=0.05)
             plant.t_first = time.perf_counter()
+            _CPU[0] = time.process_time()
             plant.publish_state(0)
         while not all(n.finished for n in nodes) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.1)
+        cpu_s = time.process_time() - (_CPU[0] if _CPU[0] is not None else time.process_time())
         # drain: the recorder's last messages
         end = time.monotonic() + 0.3
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         out = {"received": {n.get_name(): n.received for n in nodes},
-               "finished": all(n.finished for n in nodes)}
+               "finished": all(n.finished for n in nodes), "cpu_s": cpu_s}
         if plant is not None and plant.t_last is not None:
             out["wall_s"] = plant.t_last - plant.t_first
             out["steps"] = plant.k
@@ -261,6 +269,7 @@ def run_skeleton(form: str, steps: int = 3000, timeout_s: float = 120.0) -> dict
     sps = plant["steps"] / plant["wall_s"]
     return {"form": form, "steps": plant["steps"], "wall_s": plant["wall_s"], "steps_per_s": sps,
             "rtf": sps / RATE_HZ, "deliveries_per_step": total / plant["steps"],
+            "cpu_us_per_step": 1e6 * sum(r["cpu_s"] for r in results) / plant["steps"],
             "clock_deliveries_share": clock / total if total else 0.0}
 
 
@@ -280,7 +289,8 @@ def main(argv=None) -> int:
         r = run_skeleton(form, args.steps)
         out[form] = r
         print(f"skeleton {form:18s}: {r['steps_per_s']:7.0f} steps/s, RTF {r['rtf']:5.1f}x at 100 Hz, "
-              f"{r['deliveries_per_step']:.1f} deliveries/step ({100 * r['clock_deliveries_share']:.0f} % /clock)")
+              f"{r['deliveries_per_step']:.1f} deliveries/step ({100 * r['clock_deliveries_share']:.0f} % /clock), "
+              f"CPU {r['cpu_us_per_step']:.0f} us/step (all processes)")
     print(json.dumps(out, sort_keys=True))
     return 0
 

@@ -33,7 +33,7 @@ def _scenarios(cycle):
 
 def _same(a, b):
     """Bit for bit (json keeps every float's shortest round-trip repr, NaN included), wall time aside."""
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]  # noqa: E731
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in batch.TIMING_KEYS} for r in rows]  # noqa: E731
     return json.dumps(strip(a), sort_keys=True) == json.dumps(strip(b), sort_keys=True)
 
 

@@ -12,7 +12,8 @@ dict {"run_id", "cycle", "kernel", "settings", "changes", "stamp"}, with one mor
 `run_batch(scenarios, workers=N)` validates every scenario before any work (`BatchError` naming the
 scenario and the key), then runs them on a `concurrent.futures` pool with the 'forkserver' context
 (workers=1: in this process) and returns their results in the scenarios' order, bit for bit what
-`run_scenario` gives one by one (each run is deterministic and shares no state with another).
+`run_scenario` gives one by one (each run is deterministic and shares no state with another), but
+for the timings `TIMING_KEYS`.
 """
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from typing import Callable
 from hhbus_common.errors import HhbusError
 
 VARIANT_KERNEL = "variant"
+TIMING_KEYS = ("wall_s", "cpu_s")  # a result's keys that are measured, not computed
 SCENARIO_KEYS = ("cycle", "kernel", "settings", "changes", "plant", "seed")
 NOT_OVERRIDES = ("strategy", "plant_model")  # keys of `changes` that are not parameter overrides
 POOL_CONTEXT = "forkserver"  # no fork of a process with threads (ROS, Dask); the server imports once
@@ -155,7 +157,7 @@ def check_scenarios(scenarios, context: _Context | None = None) -> list[dict]:
 
 def _run_variant(s: dict, context: _Context) -> dict:
     """One `variant` scenario: the closed loop's summary (without the wall-clock real-time factor),
-    its steps and wall time."""
+    its steps, wall time and CPU time (`wall_s`, `cpu_s`: the only keys that differ run to run)."""
     from dataclasses import replace
 
     from hhbus_analysis.compare import variant_parts, with_plant_model
@@ -166,7 +168,7 @@ def _run_variant(s: dict, context: _Context) -> dict:
     from hhbus_hst_ctrl.strategies import make_strategy
     from hhbus_plant.dynamic_plant import make_plant, plant_model_for
 
-    started = time.perf_counter()
+    started, cpu_started = time.perf_counter(), time.process_time()
     changes, dt = s["changes"], float(s["settings"]["dt"])
     variant = changes["strategy"]
     overrides = {k: v for k, v in changes.items() if k not in NOT_OVERRIDES}
@@ -185,7 +187,8 @@ def _run_variant(s: dict, context: _Context) -> dict:
     summary = {k: v for k, v in result.summary().items() if k != "real_time_factor"}
     return {"run_id": s.get("run_id"), **summary, "variant": variant, "plant_model": model,
             "plant": s["plant"]["index"] if s.get("plant") is not None else None,
-            "steps": len(result.states) - 1, "wall_s": time.perf_counter() - started}
+            "steps": len(result.states) - 1, "wall_s": time.perf_counter() - started,
+            "cpu_s": time.process_time() - cpu_started}
 
 
 def run_scenario(s: dict, context: _Context | None = None) -> dict:
