@@ -2,7 +2,7 @@
 # node's declared default (tests/test_node_parameters.py checks it) but use_sim_time and the gate counts
 cycle_node:
   ros__parameters:
-    use_sim_time: true        # lockstep: follow the plant's /clock (false in realtime)
+    use_sim_time: false       # no node follows /clock: lockstep time comes from the stamps it answers (issue 15)
     mode: lockstep            # stamps: k*dt in lockstep, wall time in realtime
     rate_hz: 100.0
     cycle: bogota_urban       # built-in name (bogota_urban, square, sort1..3) or a CSV path

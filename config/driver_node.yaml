@@ -2,7 +2,7 @@
 # node's declared default (tests/test_node_parameters.py checks it) but use_sim_time and the gate counts
 driver_node:
   ros__parameters:
-    use_sim_time: true
+    use_sim_time: false       # lockstep time comes from the stamps it answers (issue 15)
     rate_hz: 100.0
     maps_dir: ""
     driver_variant: ours      # ours (driver.fis, look-ahead) | thesis (driver_thesis.fis: fig 7.11 alone, eq. 7.1)

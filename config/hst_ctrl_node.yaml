@@ -2,7 +2,7 @@
 # node's declared default (tests/test_node_parameters.py checks it) but use_sim_time and the gate counts
 hst_ctrl_node:
   ros__parameters:
-    use_sim_time: true
+    use_sim_time: false       # lockstep time comes from the stamps it answers (issue 15)
     rate_hz: 100.0
     strategy: fuzzy           # fixed | ideal | fuzzy | pi
     regeneration: false       # valve modes: regenerative braking + launch assist (docs/regeneration.md)

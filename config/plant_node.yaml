@@ -20,7 +20,7 @@ plant_node:
     discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there
     stats_file: ""            # write messages-sent counts here at exit (JSON)
     expected_subscribers:     # hold the first publication until this many subscriptions matched
-      clock: 5                # recorder + the use_sim_time /clock subscriptions of cycle, driver, hst_ctrl, recorder
+      clock: 1                # the recorder (no node follows /clock: lockstep time comes from message stamps)
       state: 4                # driver, hst_ctrl, cycle, recorder
       diagnostics: 1          # recorder (./hhbus run adds its probe: 2)
     expected_publishers:      # and until each command topic has a publisher

@@ -2,7 +2,7 @@
 # node's declared default (tests/test_node_parameters.py checks it) but use_sim_time and the gate counts
 recorder_node:
   ros__parameters:
-    use_sim_time: true
+    use_sim_time: false       # lockstep time comes from the stamps it answers (issue 15)
     output: runs/manual/bag   # the rosbag2 directory to create (must not exist)
     topics: [/hhbus/cycle/reference, /hhbus/plant/state, /hhbus/driver/command, /hhbus/hst/command, /clock, /diagnostics]
     chunk_bytes: 65536        # close (and flush) the MCAP chunk at this size ...

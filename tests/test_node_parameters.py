@@ -1,7 +1,7 @@
 """Node defaults in one place (issue 12): each node's declare() calls.
 
-config/<node>.yaml must say what the node declares (values too, but for use_sim_time, true there
-for a hand-started lockstep graph, and the discovery-gate counts, which are the full graph's);
+config/<node>.yaml must say what the node declares (values too, but for use_sim_time, false for every
+node: lockstep time comes from the message stamps, and the discovery-gate counts, which are the full graph's);
 those counts must be what hhbus_bringup.graph_parameters derives from its wiring table; the
 wiring table must be what the node modules subscribe; the launcher's run options default to the
 nodes' own defaults.
@@ -100,7 +100,7 @@ def test_config_file_says_what_the_node_declares(declared, node):
         if node == "recorder" and key == "output":
             continue  # overridden to a temporary directory here
         assert ours[key] == value, f"{gp.ROS_NAMES[node]}: {key} = {value!r} in config, declared {ours[key]!r}"
-    assert config["use_sim_time"] is (node != "plant")  # a hand-started lockstep graph
+    assert config["use_sim_time"] is False  # no node follows /clock: lockstep time comes from the stamps (issue 15)
 
 
 @pytest.mark.parametrize("node", gp.NODES)
@@ -128,7 +128,8 @@ def test_launcher_counts_add_the_probe():
     assert gp.subscriber_count("state", bench, "lockstep", probe=True) == 5
     # realtime: no use_sim_time; the plant's (unused) /clock publisher still has the recorder's subscription
     assert gp.gate_parameters("plant", full, "realtime")["expected_subscribers"]["clock"] == 1
-    assert gp.gate_parameters("plant", full, "lockstep")["expected_subscribers"]["clock"] == 5
+    # lockstep: the recorder's alone too (the other nodes take time from the stamps they answer)
+    assert gp.gate_parameters("plant", full, "lockstep")["expected_subscribers"]["clock"] == 1
 
 
 @pytest.mark.parametrize("node", gp.NODES)

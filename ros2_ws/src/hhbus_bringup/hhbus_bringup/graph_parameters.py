@@ -52,8 +52,12 @@ def node_module(cfg, node: str) -> str:
 
 
 def uses_sim_time(node: str, mode: str) -> bool:
-    """Lockstep: every node but the plant (the time master) follows /clock (use_sim_time)."""
-    return mode == "lockstep" and node != "plant"
+    """No node of a run follows /clock (issue 15): in lockstep the plant is the time master and every
+    other node takes time from the stamps of the messages it answers (the state's, the cycle's step
+    index), so none needs a clock of its own; the plant still publishes /clock and the recorder
+    records it (replay republishes it for nodes under test with use_sim_time). A /clock subscription
+    per node cost a third of the lockstep skeleton's rate (issue 15's table, bench/graph.py)."""
+    return False
 
 
 def subscriber_count(topic: str, nodes: set[str], mode: str, probe: bool) -> int:

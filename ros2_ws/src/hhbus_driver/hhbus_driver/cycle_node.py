@@ -65,6 +65,7 @@ class CycleNode(GraphNode):
     def _publish(self, j: int):
         stamp = stamp_of(j, self.dt) if self.mode == "lockstep" else self.get_clock().now().to_msg()
         self.gate.publish(self.pub, sample_to_msg(self.cycle.reference(j), self._msg, stamp))
+        self.last_input_stamp = stamp
 
     def _on_state(self, data: bytes):
         k = cdr_step(data)

@@ -62,6 +62,7 @@ class DriverNode(GraphNode):
                                   msg_to_sample(state, PlantStateSample))
         self.gate.publish(self.pub, sample_to_msg(cmd, self._msg, state.header.stamp))
         self.last_answered = k
+        self.last_input_stamp = state.header.stamp
         for buf in (self.refs, self.states):
             for old in [s for s in buf if s <= k]:
                 del buf[old]

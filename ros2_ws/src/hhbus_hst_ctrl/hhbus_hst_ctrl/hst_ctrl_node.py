@@ -42,6 +42,7 @@ class HstCtrlNode(GraphNode):
         cmd = self.strategy.command(msg_to_sample(msg, PlantStateSample))
         self.gate.publish(self.pub, sample_to_msg(cmd, self._msg, msg.header.stamp))
         self.last_answered = int(msg.step)
+        self.last_input_stamp = msg.header.stamp
 
 
 def main(args=None) -> int:

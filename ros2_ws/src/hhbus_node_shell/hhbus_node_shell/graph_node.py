@@ -46,6 +46,9 @@ class GraphNode(Node):
     def __init__(self, name: str, **kwargs):
         super().__init__(name, **kwargs)
         self.done: Future = Future()
+        # the stamp of the last message this node answered (a lockstep node has no clock of its own:
+        # it takes time from the stamps it answers, issue 15); its diagnostics carry it
+        self.last_input_stamp = None
         self.gate = DiscoveryGate(self)
         # the launcher knows its graph exactly: more endpoints than expected is a stranger
         self.gate.refuse_strangers = bool(declare(self, "refuse_strangers", False))
@@ -96,7 +99,8 @@ class GraphNode(Node):
         self.gate.wait_for_acks(1.0)
 
     def diagnostics_stamp(self) -> Time:
-        return self.get_clock().now().to_msg()
+        """The step this node is at (the stamp it last answered), else its clock's now."""
+        return self.last_input_stamp if self.last_input_stamp is not None else self.get_clock().now().to_msg()
 
     def publish_diagnostic(self, level: str, message: str, values: dict, stamp: Time | None = None):
         self.gate.publish(self._diag_pub, diagnostic_array(
