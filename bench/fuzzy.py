@@ -9,11 +9,13 @@ and speedup (= skfuzzy_us / engine_us). Engine timings are the best of ``--repea
 
 The compiled kernels (issue 15), printed beside the issue's budget of 10 us for a whole 10 ms
 step (plant, driver, controller and map lookup together):
-- ``fuzzy_us_per_evaluation``: per .fis of maps/, us per ``evaluate`` on the fast path (the
+- ``fuzzy_us_per_evaluation``: per .fis of maps/, CPU us per ``evaluate`` on the fast path (the
   oracle, ``path="fast"``) and the numba kernel (``path="compiled"``), and their ratio;
-- ``map_lookup_us``: us per scalar ``lookup_nearest_feasible`` of the optimal map, the Python
+- ``map_lookup_us``: CPU us per scalar ``lookup_nearest_feasible`` of the optimal map, the Python
   path + scipy k-d tree (oracle) and the kernel (``MapLookup`` result; ``lookup_values``: the
   tuple the strategies use), and the ratio;
+- ``inprocess_loop`` (``--loop``): CPU us per step of the in-process loop and its parts, with the
+  kernels and with their oracles, and whether the two loops' energies are equal bit for bit;
 - ``kernel_compile_s`` / ``kernel_cache_load_s``: a fresh process building the four systems and
   the map's lookup with an empty numba cache (a temporary NUMBA_CACHE_DIR), then again with it.
 
@@ -122,15 +124,16 @@ STEP_BUDGET_US = 10.0  # issue 15: the whole in-process step (plant, driver, con
 
 
 def best_us(fn, rows, repeat):
-    """us per call of fn(*row): the best of ``repeat`` passes over the rows (after a warm-up)."""
+    """CPU us per call of fn(*row): the best of ``repeat`` passes over the rows (after a
+    warm-up). CPU time (time.process_time), not wall time: the machine is shared."""
     for row in rows[:200]:
         fn(*row)
     best = np.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for row in rows:
             fn(*row)
-        best = min(best, (time.perf_counter() - t0) / len(rows) * 1e6)
+        best = min(best, (time.process_time() - t0) / len(rows) * 1e6)
     return best
 
 
@@ -165,6 +168,66 @@ def kernel_figures(n_calls: int, repeat: int, seed: int) -> dict:
               "lookup_values_us": round(values, 3), "ratio": round(oracle / compiled, 1),
               "infeasible_fraction": round(infeasible, 3)}
     return {"fuzzy_us_per_evaluation": fuzzy, "map_lookup_us": lookup}
+
+
+def loop_figures(cycle_name: str, strategy_name: str, repeat: int) -> dict:
+    """CPU us per step of the in-process closed loop (hhbus_analysis.simulation.run_closed_loop, the
+    default plant) and of its parts, with the kernels and with their oracles (the fast path, the
+    Python lookup): the whole loop's wall time, then driver.command and strategy.command over the
+    recorded references and states, and plant.step over the recorded commands (best of
+    ``repeat`` passes each; the parts do not add up to the loop exactly: the loop also records)."""
+    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_common.data_directory import DataDirectory
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_driver.driver import make_driver
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.dynamic_plant import make_plant, plant_model_for
+    from hhbus_plant.params import load_parameters
+
+    params = load_parameters(DataDirectory.resolve(ROOT / "maps"))
+    dt = 0.01
+    cycle = load_cycle(cycle_name, dt=dt)
+    figures = {"cycle": cycle_name, "strategy": strategy_name, "steps": len(cycle)}
+    energies = {}
+    for kernels in (False, True):
+        driver, strategy = make_driver(params, dt), make_strategy(strategy_name, params, dt)
+        if not kernels:
+            driver.system.compiled = None
+            if getattr(strategy, "system", None) is not None:
+                strategy.system.compiled = None
+            if strategy.reference.map is not None:
+                strategy.reference.map.use_kernels = False
+        loop = np.inf
+        for _ in range(repeat):
+            driver.reset()
+            strategy.reset()
+            t0 = time.process_time()
+            result = run_closed_loop(cycle, strategy_name, params, dt, driver=driver, strategy=strategy)
+            loop = min(loop, (time.process_time() - t0) / len(cycle) * 1e6)
+        energies[kernels] = result.states[-1].energy_electric
+        pairs = list(zip(result.references, result.states[:-1]))
+        commands = list(zip(result.driver_commands, result.hst_commands, result.references))
+
+        def per_step(fn, items, reset):
+            best = np.inf
+            for _ in range(repeat):
+                reset()
+                t0 = time.process_time()
+                for item in items:
+                    fn(*item)
+                best = min(best, (time.process_time() - t0) / len(items) * 1e6)
+            return best
+
+        plant = make_plant(params, dt, plant_model_for(params, regeneration=strategy.regeneration))
+        parts = {"driver": per_step(lambda r, st: driver.command(r, st), pairs, driver.reset),
+                 "strategy": per_step(lambda r, st: strategy.command(st), pairs, strategy.reset),
+                 "plant": per_step(lambda d, h, r: plant.step(d, h, r.road_grade), commands,
+                                   plant.reset)}
+        figures["kernels" if kernels else "oracle"] = {
+            "loop_us_per_step": round(loop, 2), **{f"{k}_us_per_step": round(v, 2) for k, v in parts.items()},
+            "real_time_factor": round(dt * 1e6 / loop, 1)}
+    figures["energy_equal"] = bool(energies[True] == energies[False])
+    return figures
 
 
 COMPILE_PROBE = """
@@ -217,6 +280,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--no-compile-times", action="store_true",
                     help="skip the two fresh processes that time the kernels' compilation")
+    ap.add_argument("--loop", metavar="CYCLE", nargs="?", const="sort1",
+                    help="also time the in-process closed loop on CYCLE (default sort1) and its parts, "
+                         "kernels vs oracles (fuzzy strategy; --loop-strategy)")
+    ap.add_argument("--loop-strategy", default="fuzzy")
     args = ap.parse_args(argv)
     if args.fis.exists():
         system, origin = read_fis(args.fis), str(args.fis)
@@ -286,7 +353,7 @@ def main(argv=None) -> int:
     print(f"max |engine - skfuzzy| over the skfuzzy inputs: {dev:.3g} "
           f"(skfuzzy fuzzifies by interpolation on a 201-point antecedent universe)")
     kernels = kernel_figures(max(2000, args.single // 2), args.repeat, args.seed)
-    print(f"compiled kernels (issue 15; budget {STEP_BUDGET_US:g} us for a whole 10 ms step):")
+    print(f"compiled kernels (issue 15; CPU us; budget {STEP_BUDGET_US:g} us for a whole 10 ms step):")
     for name, f in kernels["fuzzy_us_per_evaluation"].items():
         print(f"  {name:26s} fast path {f['fast_us']:8.2f} us, compiled {f['compiled_us']:6.2f} us "
               f"(x{f['ratio']:.1f}) = {f['compiled_us'] / STEP_BUDGET_US:4.0%} of the step budget")
@@ -300,6 +367,16 @@ def main(argv=None) -> int:
         print(f"  kernels: compile {kernels['kernel_compile_s']:.2f} s with an empty cache, "
               f"load {kernels['kernel_cache_load_s']:.3f} s from numba's cache "
               f"(imports {kernels['import_s']:.2f} s)")
+    if args.loop:
+        kernels["inprocess_loop"] = loop_figures(args.loop, args.loop_strategy, max(1, args.repeat // 2))
+        f = kernels["inprocess_loop"]
+        for path in ("oracle", "kernels"):
+            g = f[path]
+            print(f"  in-process loop, {f['cycle']} ({f['steps']} steps, {f['strategy']}), {path:7s}: "
+                  f"{g['loop_us_per_step']:7.1f} us/step ({g['real_time_factor']:.0f}x real time; budget "
+                  f"{STEP_BUDGET_US:g} us): driver {g['driver_us_per_step']:.1f}, strategy "
+                  f"{g['strategy_us_per_step']:.1f}, plant {g['plant_us_per_step']:.1f} us/step")
+        print(f"  final electric energy of the two loops equal bit for bit: {f['energy_equal']}")
     print(json.dumps({"engine_us": round(engine_us, 3), "engine_general_us": round(general_us, 3),
                       "engine_batch_us": round(engine_batch_us, 3),
                       "skfuzzy_us": round(skfuzzy_us, 1),
