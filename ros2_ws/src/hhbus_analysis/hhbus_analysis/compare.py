@@ -43,6 +43,8 @@ class VariantResult:
     summary: dict
     balance: dict
     series: dict  # name -> array over steps 1..N (plus reference_speed, reference_emotor_speed)
+    # issue 13: the same variant on the quasi-static plant, run beside it (compare(quasi_static=...)); not in compare.json
+    quasi_static: "VariantResult | None" = None
 
 
 def variant_parts(variant: str):
@@ -55,6 +57,13 @@ def variant_parts(variant: str):
         return "fuzzy_thesis", False, False
     strategy, _, extra = variant.partition("+")
     return strategy, extra == "regen", False
+
+
+def variant_driver(variant: str) -> str:
+    """The driver a variant drives with (make_driver's and driver_node's ``variant``): ``thesis``, the
+    thesis' driver (fig 7.11 alone, eq. 7.1, no look-ahead), for `thesis`; ``ours`` for every other."""
+    variant_parts(variant)  # an unknown variant is an ArgumentError
+    return "thesis" if variant == "thesis" else "ours"
 
 
 def variant_transmission(variant: str) -> str:
@@ -105,7 +114,7 @@ def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
         from hhbus_plant.transmissions import make_transmission_plant
         plant = make_transmission_plant(params, dt, variant_transmission(variant))
     from hhbus_driver.driver import make_driver
-    driver = make_driver(params, dt, data=data, variant="thesis" if variant == "thesis" else "ours")
+    driver = make_driver(params, dt, data=data, variant=variant_driver(variant))
     result = run_closed_loop(cycle, strategy_name, params, dt, strategy=strategy, plant=plant, driver=driver)
     summary = result.summary()
     summary["strategy"] = variant
@@ -146,10 +155,17 @@ def _run_args(args):
 
 
 def compare(cycle_name: str, variants=VARIANTS, dt: float = 0.01, maps_dir=None, workers: int | None = None,
-            progress=None, plant_model: str | None = None) -> list[VariantResult]:
-    """Run the variants (in parallel processes, one per core by default) and add the savings."""
-    workers = workers or min(len(variants), os.cpu_count() or 1)
+            progress=None, plant_model: str | None = None, quasi_static=()) -> list[VariantResult]:
+    """Run the variants (in parallel processes, one per core by default) and add the savings.
+
+    `quasi_static`: variants (of `variants`) also run on the quasi-static plant, in the same pool, each
+    attached to its row as `.quasi_static` with its saving against the quasi-static `fixed` (issue 13);
+    none for another transmission (its own plant) or where the row ran quasi-static (the same run twice)."""
+    also = ([v for v in variants if v in quasi_static and variant_transmission(v) == "hst"]
+            if plant_model != "quasi_static" else [])
     jobs = [(v, cycle_name, dt, maps_dir, plant_model) for v in variants]
+    jobs += [(v, cycle_name, dt, maps_dir, "quasi_static") for v in also]
+    workers = workers or min(len(jobs), os.cpu_count() or 1)
     if workers <= 1:
         results = []
         for job in jobs:
@@ -163,6 +179,10 @@ def compare(cycle_name: str, variants=VARIANTS, dt: float = 0.01, maps_dir=None,
                 results.append(result)
                 if progress:
                     progress(len(results), len(jobs), result.variant)
+    results, extra = results[:len(variants)], dict(zip(also, results[len(variants):]))
+    for r in results:
+        if r.variant in extra and r.summary.get("plant_model") != extra[r.variant].summary.get("plant_model"):
+            r.quasi_static = extra[r.variant]
     add_savings(results)
     return results
 
@@ -174,6 +194,9 @@ def add_savings(results: list[VariantResult]) -> None:
         s["saving_pct"] = (100.0 * (1.0 - s["energy_electric_kwh"] / baseline.summary["energy_electric_kwh"])
                            if baseline is not None else math.nan)
         s["thesis"] = THESIS.get(r.variant, {})
+    beside = [r.quasi_static for r in results if r.quasi_static is not None]
+    if beside:
+        add_savings(beside)  # against the quasi-static `fixed`
 
 
 BOUNDS = ("dp_bound", "dp_bound_regen")  # issue 14: hhbus_analysis.dp_bound, not closed-loop runs
@@ -250,9 +273,22 @@ def thesis_text(variant: str) -> str:
     return ", ".join(parts) or "baseline"
 
 
+QUASI_STATIC_COLUMNS = (("energy_electric_kwh", "QS energy kWh", "{:.4f}"), ("saving_pct", "QS saving %", "{:+.2f}"))
+
+
+def quasi_static_values(result: VariantResult, columns=QUASI_STATIC_COLUMNS) -> list[str]:
+    """`columns` of the run beside `result` on the quasi-static plant; "-" where there is none."""
+    qs = result.quasi_static.summary if result.quasi_static is not None else {}
+    return [format_value(fmt, qs.get(key)) for key, _, fmt in columns]
+
+
 def table_text(results: list[VariantResult], markdown: bool = False) -> str:
-    header = ["variant"] + [label for _, label, _ in TABLE_COLUMNS] + ["thesis"]
-    rows = [[r.variant] + [format_value(fmt, r.summary.get(key)) for key, _, fmt in TABLE_COLUMNS] + [thesis_text(r.variant)]
+    """The per-variant table; with the quasi-static columns where any row has a run beside it."""
+    beside = any(r.quasi_static is not None for r in results)
+    extra = [label for _, label, _ in QUASI_STATIC_COLUMNS] if beside else []
+    header = ["variant"] + [label for _, label, _ in TABLE_COLUMNS] + extra + ["thesis"]
+    rows = [[r.variant] + [format_value(fmt, r.summary.get(key)) for key, _, fmt in TABLE_COLUMNS]
+            + (quasi_static_values(r) if beside else []) + [thesis_text(r.variant)]
             for r in results]
     if markdown:
         lines = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]

@@ -2,8 +2,8 @@
 
 Each variant is a `hhbus run` (launcher.launch) into its own directory under the compare output;
 the summary and the plotted series are read back from each run's bag, so the table is the
-graph's own. `thesis` runs driver_node with ``driver_variant: thesis`` (the thesis' driver);
-`electric` has no graph plant and runs in-process.
+graph's own. driver_node's ``driver_variant`` is hhbus_analysis.compare.variant_driver's (``thesis``
+for `thesis`: the thesis' driver); `electric` has no graph plant and runs in-process.
 """
 from __future__ import annotations
 
@@ -11,18 +11,13 @@ import math
 import tempfile
 from pathlib import Path
 
-from hhbus_analysis.compare import SERIES, VariantResult, add_savings, run_variant, variant_parts, variant_transmission
+from hhbus_analysis.compare import (SERIES, VariantResult, add_savings, run_variant, variant_driver, variant_parts,
+                                    variant_transmission)
 from hhbus_analysis.metrics import J_PER_KWH
 
 
 # no graph counterpart: the electric bus has no graph plant
 IN_PROCESS_ONLY = ("electric",)
-
-
-def driver_variant(variant: str) -> str:
-    """The driver_node's ``driver_variant`` of a compare variant: ``thesis`` drives with the thesis'
-    driver (fig 7.11 alone, eq. 7.1, no look-ahead), every other variant with ours (as run_variant)."""
-    return "thesis" if variant == "thesis" else "ours"
 
 
 def _coast_policy(strategy: str, regeneration: bool, rate_hz: float, maps_dir) -> str:
@@ -42,7 +37,7 @@ def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: 
 
     strategy, regeneration, _ = variant_parts(variant)
     out = workdir / variant.replace("+", "_")
-    result = launch(RunConfig(cycle=cycle, strategy=strategy, driver_variant=driver_variant(variant),
+    result = launch(RunConfig(cycle=cycle, strategy=strategy, driver_variant=variant_driver(variant),
                               regeneration=regeneration, rate_hz=rate_hz,
                               out=str(out), maps_dir=str(maps_dir or ""), plant_model=plant_model or "",
                               progress=False, plots=False,
