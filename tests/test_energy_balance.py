@@ -3,8 +3,9 @@
 Sources (the battery's cells, the accumulator's release) less sinks (road load, friction brakes,
 kinetic energy and every loss term of `Plant.energy_balance`, each from its own model: charge
 pump, idle/coast losses, axle spin, valve A, accumulator heat, battery) within 0.5 % of the wheel
-energy. In-process, the first BALANCE_SECONDS of each cycle, for both plant models (the dynamic one
-runs the drive-mode variants; the accumulator variant and the electric bus have one model each).
+energy. In-process, the first BALANCE_SECONDS of each cycle, for both plant models and every HST
+variant, the accumulator's (fuzzy+regen) included: each model has the valve modes (the electric bus
+has one model).
 """
 import pytest
 
@@ -13,7 +14,7 @@ from hhbus_analysis.simulation import run_closed_loop
 from hhbus_driver.cycles import DrivingCycle, list_cycles, load_cycle
 from hhbus_hst_ctrl.strategies import make_strategy
 from hhbus_plant.electric_drive import ElectricDrivePlant
-from hhbus_plant.dynamic_plant import make_plant, plant_model_for
+from hhbus_plant.dynamic_plant import make_plant
 from hhbus_plant.params import PLANT_MODELS, load_parameters
 
 BALANCE_SECONDS = 60.0  # every cycle's first launch, cruise and stop; whole cycles: test_dynamic_plant, test_regeneration
@@ -47,10 +48,7 @@ def test_balance_closes_within_half_a_percent_of_wheel_energy(params, cycle_name
                 continue  # one model of the electric bus
             plant = ElectricDrivePlant(params, DT)
         else:
-            chosen = plant_model_for(params, regeneration=regeneration)
-            if chosen != model:
-                continue  # this variant runs on the other model
-            plant = make_plant(params, DT, chosen)
+            plant = make_plant(params, DT, model)
         strategy = make_strategy(name, params, DT, regeneration=regeneration)
         result = run_closed_loop(cycle, name, params, DT, strategy=strategy, plant=plant)
         e = result.plant.energy_balance()
@@ -63,6 +61,8 @@ def test_balance_closes_within_half_a_percent_of_wheel_energy(params, cycle_name
         assert e["battery_internal"] == pytest.approx(e["electric"] + e["battery_loss"], rel=1e-9, abs=1e-3)
         if variant != "electric":
             assert e["charge_pump"] > 0.0, variant
+        if regeneration:  # every window holds a regenerative stop: the accumulator's terms are booked
+            assert e["accumulator_in"] > 0.0 and e["valve_loss"] > 0.0 and e["accumulator_stored"] > 0.0, variant
         final = result.states[-1]
         assert final.energy_idle_coast_loss == pytest.approx(e["idle_coast"])
         assert 0.0 <= final.battery_state_of_charge <= 1.0

@@ -1,4 +1,5 @@
-"""The three valve modes run in the node graph, are recorded, and equal the in-process loop (issue 9)."""
+"""The three valve modes run in the node graph, are recorded, and equal the in-process loop (issue 9),
+on the dynamic plant (the default; issue 13, brief H1)."""
 from __future__ import annotations
 
 from dataclasses import fields
@@ -10,14 +11,14 @@ from graph_support import hhbus_run, requires_ros
 
 pytestmark = requires_ros
 
-CYCLE, DURATION, RATE = "square", 60.0, 100.0  # launch, cruise, regenerative stop, assisted launch
+CYCLE, DURATION, RATE = "square", 45.0, 100.0  # launch, cruise, regenerative stop (14 s), assisted launch (42 s)
 
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("regen") / "run"
     proc = hhbus_run(out, "--cycle", CYCLE, "--duration", str(DURATION), "--strategy", "fuzzy",
-                     "--regeneration", "--rate", str(RATE))
+                     "--regeneration", "--rate", str(RATE), "--plant-model", "dynamic")
     assert proc.returncode == 0, proc.stderr + proc.stdout
     return out
 
@@ -29,7 +30,7 @@ def test_all_valve_modes_recorded_and_equal_to_inprocess(run_dir):
     from hhbus_driver.cycles import load_cycle
     from hhbus_hst_ctrl.strategies import make_strategy
     from hhbus_plant.params import load_parameters
-    from hhbus_common.signals import PlantStateSample
+    from hhbus_common.signals import PLANT_MODEL_DYNAMIC, PlantStateSample
 
     recorded = []
     for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/plant/state"]):
@@ -39,7 +40,8 @@ def test_all_valve_modes_recorded_and_equal_to_inprocess(run_dir):
     assert {int(m.valve_mode) for m in recorded} == {0, 1, 2}
     commands = [m for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/hst/command"])]
     assert {int(m.valve_mode) for m in commands} >= {1, 2}
-    params = load_parameters()
+    params = load_parameters().with_plant("dynamic")
+    assert {int(m.plant_model) for m in recorded} == {PLANT_MODEL_DYNAMIC}
     cycle = truncate_cycle(load_cycle(CYCLE, dt=1.0 / RATE), DURATION)
     strategy = make_strategy("fuzzy", params, 1.0 / RATE, regeneration=True)
     result = run_closed_loop(cycle, "fuzzy", params, dt=1.0 / RATE, strategy=strategy)
@@ -51,6 +53,7 @@ def test_all_valve_modes_recorded_and_equal_to_inprocess(run_dir):
         assert ((a == b) | (np.isnan(a) & np.isnan(b))).all(), sample.step
     s = recorded[-1]
     assert s.energy_accumulator >= 0 and s.accumulator_pressure <= params.accumulator.max_pressure
+    assert max(m.accumulator_pressure for m in recorded) > 1.1 * params.accumulator.precharge_pressure
 
 
 def test_summary_names_the_regenerative_variant(run_dir):

@@ -99,11 +99,8 @@ def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
     from hhbus_plant.params import load_parameters
 
     data = DataDirectory.resolve(maps_dir)
-    from hhbus_plant.dynamic_plant import plant_model_for
-
-    params = with_plant_model(load_parameters(data), plant_model)
+    params = with_plant_model(load_parameters(data), plant_model)  # regeneration too (both models have it)
     strategy_name, regeneration, electric = variant_parts(variant)
-    params = with_plant_model(params, plant_model_for(params, regeneration=regeneration))
     cycle = load_cycle(cycle_name, dt=dt)
     strategy = make_strategy(strategy_name, params, dt, data=data, regeneration=regeneration)
     plant = None

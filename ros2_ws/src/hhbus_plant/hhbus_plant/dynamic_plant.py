@@ -19,18 +19,37 @@ same inputs give the same bits in the graph and the in-process loop.
 Pedal -> torque: the accelerator asks for a tractive torque (pedal x maximum tractive torque,
 section 7.3, as in the quasi-static plant); the inverter's feed-forward is the e-motor torque
 holding the line at the pressure that torque needs (eq. 5.5 inverted, capped at the pressure
-limit). Valve modes other than DRIVE (the accumulator) are not modelled here: the dynamic plant
-runs them as DRIVE and reports DRIVE.
+limit).
+
+Valve modes (section 5.1, HstCommand.valve_mode), admitted by the quasi-static plant's rules
+(`Plant._admissible_mode`: accumulator full or empty, bus too slow, a demand the accumulator cannot
+carry -> DRIVE for the step) and reported in PlantState.valve_mode: DRIVE (valve A closed: the
+line between pump and motor as above); REGENERATION (A open, B down: the wheels drive the motor,
+which pumps into the accumulator; its displacement is set for the driver's brake torque at the gas
+pressure, the friction brakes give the rest); DISCHARGE (A open, B up: the accumulator drives the
+motor, its displacement set for the pedal's torque, launch assist). Outside DRIVE the pump idles
+at the charge pressure behind valve B and the e-motor keeps it at its flow-matched speed. With
+valve A open the line and the accumulator are one node, solved implicitly per substep
+(components.accumulator_branch: the node pressure in closed form from the unit's flow, valve A's
+drop dp = k Q|Q| and the gas pressure; the gas advanced exactly, adiabatically, by the unit's flow
+less the line's C dp; the gas's heat exchange once per step, `accumulator.relax`): stable at the
+1 ms substep for the gas's compliance ~800 x the line's. The gas is `hhbus_plant.accumulator`'s.
 
 Energy: every term is what its component reports over each substep (the line's exactly from
 its solution, the rest at the substep's mean torque and mid speed); `energy_balance()` sums
-them and gives the residual.
+them and gives the residual. With valve A open: `valve_loss` is what the line node does not pass
+on (the unit's hydraulic work less the line's stored change and the work pushed into the gas:
+valve A's k Q^2 throttling and the equalisation when a mode switch meets the line at another
+pressure), `accumulator_stored` the gas's energy above precharge, `accumulator_heat` its heat to
+the shell, `accumulator_relief` what the full accumulator's relief spills.
 """
 from __future__ import annotations
 
 import math
 
+from hhbus_plant import accumulator as ac
 from hhbus_plant.battery import Battery
+from hhbus_plant.components.accumulator_branch import AccumulatorBranch
 from hhbus_plant.components.line import HydraulicLine
 from hhbus_plant.components.rotor import EMotorRotor
 from hhbus_plant.components.sensors import CHANNELS, SensorSet
@@ -40,21 +59,23 @@ from hhbus_plant.hst import LIMIT_NAMES, max_tractive_torque
 from hhbus_plant.params import BusParameters, PLANT_MODELS
 from hhbus_plant.plant import STANDSTILL_SPEED, Plant, _clamped, _finite_or
 from hhbus_common.errors import ParameterError
-from hhbus_common.signals import (PLANT_MODEL_DYNAMIC, VALVE_MODE_DRIVE, VALVE_MODES, DriverCommandSample,
-                                  HstCommandSample, PlantStateSample)
+from hhbus_common.signals import (PLANT_MODEL_DYNAMIC, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION, VALVE_MODES,
+                                  DriverCommandSample, HstCommandSample, PlantStateSample)
 from hhbus_plant.vehicle import road_load
 
 ENERGY_TERMS = ("electric", "wheel", "brake", "road_load", "emotor_loss", "gear_loss", "pump_loss",
                 "motor_loss", "differential_loss", "differential_spin", "charge_pump", "relief", "leakage",
-                "battery_loss", "battery_internal", "idle_coast")
+                "battery_loss", "battery_internal", "idle_coast",
+                # the accumulator behind valve A (components.accumulator_branch): valve A's throttling,
+                # the gas's heat to the shell, the accumulator relief's spill; the gas's work in and out
+                "valve_loss", "accumulator_heat", "accumulator_relief", "accumulator_in", "accumulator_out")
 
 
 def plant_model_for(params: BusParameters, model: str | None = None, regeneration: bool = False) -> str:
-    """The plant model a run uses: `model` (default `params.plant.model`), except that a run with
-    regeneration uses the quasi-static plant: the dynamic one does not model the accumulator's
-    valve modes (summary.json and compare.json name the model that ran)."""
-    model = model or params.plant.model
-    return "quasi_static" if regeneration and model == "dynamic" else model
+    """The plant model a run uses: `model` (default `params.plant.model`), with or without
+    regeneration: both models have the accumulator's valve modes (summary.json and compare.json
+    name the model that ran). `regeneration` is kept for the callers; it no longer changes it."""
+    return model or params.plant.model
 
 
 def make_plant(params: BusParameters, dt: float, model: str | None = None, **kwargs):
@@ -87,6 +108,7 @@ class DynamicPlant:
         self.pump_servo = DisplacementServo(dyn.pump_servo, rate, params.pump.min_displacement_fraction, 1.0, self.h)
         self.motor_servo = DisplacementServo(dyn.motor_servo, rate, params.motor.min_displacement_fraction, 1.0, self.h)
         self.rotor = EMotorRotor(params, self.h)
+        self.accumulator = AccumulatorBranch(params.accumulator)
         self.sensors = SensorSet(params, self.dt, seed)
         v = params.vehicle
         self._motor_ratio = v.differential_ratio / v.wheel_radius  # w_m per m/s
@@ -106,6 +128,9 @@ class DynamicPlant:
         self._pressure = 0.0
         self._x_m = self._x_p = 1.0
         self._v_m = self._v_p = 0.0
+        self._mode = VALVE_MODE_DRIVE
+        self._pump_pressure = 0.0  # Pa: the line's in DRIVE, the charge pressure (0) behind valve B else
+        self.accumulator.reset()
         self._emotor_speed = self._kinematic_emotor_speed(self._speed, 1.0, 1.0, 0.0)
         self._emotor_torque = 0.0
         self._emotor_efficiency = 0.0
@@ -146,6 +171,11 @@ class DynamicPlant:
         w_m = self._speed * self._motor_ratio
         return 0.5 * self.rotor.inertia * self._emotor_speed**2 + 0.5 * self.params.motor.inertia * w_m * w_m
 
+    @property
+    def accumulator_pressure(self) -> float:
+        """The gas pressure (Pa): what `Plant._admissible_mode` reads."""
+        return self.accumulator.pressure()
+
     def energy_balance(self) -> dict[str, float]:
         """Every energy since the start (J), each from its component, and the balance residual:
         the cells' energy less road load, brakes, kinetic and stored energies and every loss.
@@ -155,12 +185,12 @@ class DynamicPlant:
         e["kinetic_change"] = self._vehicle_kinetic() - self._initial_kinetic
         e["rotor_inertia"] = self._rotor_kinetic() - self._initial_rotor
         e["line_stored"] = self.line.stored_energy(self._pressure)
-        e["accumulator_stored"] = 0.0  # the accumulator is not connected in this model
-        e["valve_loss"] = e["accumulator_heat"] = 0.0
+        e["accumulator_stored"] = self.accumulator.stored_energy(self.accumulator.pressure())
         sinks = (e["road_load"] + e["brake"] + e["kinetic_change"] + e["rotor_inertia"] + e["line_stored"]
                  + e["emotor_loss"] + e["gear_loss"] + e["pump_loss"] + e["motor_loss"]
                  + e["differential_loss"] + e["differential_spin"] + e["charge_pump"] + e["relief"]
-                 + e["battery_loss"])
+                 + e["battery_loss"] + e["accumulator_stored"] + e["valve_loss"] + e["accumulator_heat"]
+                 + e["accumulator_relief"])
         # sources: the cells (V_oc I = electric at the terminals + the battery's own loss)
         e["residual"] = e["electric"] + e["battery_loss"] - sinks
         return e
@@ -175,12 +205,13 @@ class DynamicPlant:
         x_p, bad_p = _finite_or(hst.pump_displacement_fraction, self._last_hst[1])
         x_m, clip_m = _clamped(x_m, self.params.motor.min_displacement_fraction, 1.0)
         x_p, clip_p = _clamped(x_p, self.params.pump.min_displacement_fraction, 1.0)
+        mode = hst.valve_mode if hst.valve_mode in VALVE_MODES else VALVE_MODE_DRIVE
         bad_v = hst.valve_mode not in VALVE_MODES
         grade, bad_g = _finite_or(road_grade, 0.0)
         grade, clip_g = _clamped(grade, -0.3, 0.3)
         self._last_driver, self._last_hst = (acc, brk), (x_m, x_p)
         rejected = any((bad_a, bad_b, clip_a, clip_b, bad_m, bad_p, clip_m, clip_p, bad_g, clip_g, bad_v))
-        return acc, brk, x_m, x_p, grade, rejected
+        return acc, brk, x_m, x_p, grade, mode, rejected
 
     def _motor_displacement_cap(self, x_p: float, motor_speed: float) -> float:
         """Largest motor displacement keeping pump and e-motor within their speed limits at the
@@ -194,7 +225,7 @@ class DynamicPlant:
     def step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0) -> PlantStateSample:
         """Advance one plant step dt (state k -> k+1) in `substeps` fixed substeps."""
         p, vehicle = self.params, self.params.vehicle
-        acc, brk, x_m_cmd, x_p_cmd, grade, rejected = self._sanitize(driver, hst, road_grade)
+        acc, brk, x_m_cmd, x_p_cmd, grade, requested_mode, rejected = self._sanitize(driver, hst, road_grade)
         if rejected:
             self._rejected += 1
         flags = dict.fromkeys(LIMIT_NAMES, False)
@@ -204,14 +235,39 @@ class DynamicPlant:
         if motor_speed > p.motor.max_speed:
             flags["limit_motor_speed"] = True
             demand = 0.0  # governor
-        cap = self._motor_displacement_cap(x_p_cmd, motor_speed)
-        if x_m_cmd > cap:
-            x_m_cmd = max(cap, p.motor.min_displacement_fraction)
-            flags["limit_pump_speed" if p.pump.max_speed <= p.emotor.max_speed / p.transmission.gear_ratio
-                  else "limit_emotor_speed"] = True
+        # the valve mode: the quasi-static plant's admission rules (accumulator full or empty, bus
+        # too slow, a demand the accumulator cannot carry -> DRIVE for this step)
+        mode = Plant._admissible_mode(self, requested_mode, acc, brk, speed, demand)
+        open_valve = mode != VALVE_MODE_DRIVE  # valve A open: the motor works on the accumulator
+        regenerating = mode == VALVE_MODE_REGENERATION
         brake_command = brk * vehicle.max_braking_force
         envelope = self.rotor.envelope(self._emotor_speed)
         hyd_demand = demand / (vehicle.differential_ratio * vehicle.differential_efficiency)
+        motor_torque_limit = p.motor_torque_limit  # N*m, the motor's rating when enforced, else inf
+        motor_torque_limited = False
+        if not open_valve:
+            cap = self._motor_displacement_cap(x_p_cmd, motor_speed)
+            if x_m_cmd > cap:
+                x_m_cmd = max(cap, p.motor.min_displacement_fraction)
+                flags["limit_pump_speed" if p.pump.max_speed <= p.emotor.max_speed / p.transmission.gear_ratio
+                      else "limit_emotor_speed"] = True
+        else:
+            # the motor's displacement as the quasi-static plant sets it (Plant._powertrain): for the
+            # brake torque the driver asks (REGENERATION: the unit takes what it can at the gas
+            # pressure, the friction brakes the rest) or for the pedal's torque (DISCHARGE), at the
+            # gas pressure; the unit's shaft torque held to its rating. The pump side idles behind
+            # valve B: the inverter holds no pressure (hyd_demand 0), the e-motor keeps its speed.
+            p_gas = self.accumulator.pressure()
+            unit_loss = self.motor_unit.torque_loss(p_gas, motor_speed)
+            if regenerating:
+                wanted = brake_command * vehicle.wheel_radius * vehicle.differential_efficiency / vehicle.differential_ratio
+            else:
+                wanted = hyd_demand + p.motor.inertia * self._motor_ratio * self._acceleration
+            if wanted > motor_torque_limit:
+                wanted, motor_torque_limited = motor_torque_limit, True
+            target = (wanted - unit_loss if regenerating else wanted + unit_loss) / (self.motor_unit.displacement * p_gas)
+            x_m_cmd = min(max(target, p.motor.min_displacement_fraction), 1.0)
+            hyd_demand = 0.0
 
         pu, mu, line, rotor = self.pump_unit, self.motor_unit, self.line, self.rotor
         h, n = self.h, self.substeps
@@ -243,8 +299,13 @@ class DynamicPlant:
         coasting = [False] * n
         pump_shaft_energy = relief_volume = distance = 0.0
         p_ref = brake_force = resisting = tractive_force = t_hm = 0.0
-        relief_reached = emotor_limited = motor_torque_limited = False
-        motor_torque_limit = p.motor_torque_limit  # N*m, the motor's rating when enforced, else inf
+        relief_reached = emotor_limited = False
+        # valve A and the accumulator (components.accumulator_branch)
+        branch = self.accumulator
+        gas_pressure, unit_flow, exchange = branch.pressure, branch.unit_flow, branch.exchange
+        k_valve, g_m, c_line = branch.valve_coefficient, mu.leakage_conductance, line.capacitance
+        valve = acc_relief = acc_in = acc_out = 0.0
+        p_pump = 0.0
         peak_emotor_speed = w_em
         w_ref = self._speed_reference
         pump_servo, motor_servo = self.pump_servo.advance, self.motor_servo.advance
@@ -254,10 +315,58 @@ class DynamicPlant:
             x_m, v_m, _, _ = motor_servo(x_m, v_m, x_m_cmd)
             w_p = w_em / gear
             w_m = speed * ratio
-            p_new, p_mean, q_relief, sub_leakage, sub_relief = line.advance(
-                pressure, x_p * d_p * w_p - x_m * d_m * w_m, h)
-            if q_relief > 0.0:
-                relief_reached = True
+            if open_valve:
+                # the line and the accumulator together (components.accumulator_branch): the node
+                # pressure from the unit's flow against valve A and the gas, the gas advanced by
+                # what the unit gives less what the line's compliance takes
+                p_a = gas_pressure()
+                q_ideal = x_m * d_m * w_m
+                if regenerating:  # the unit pumps into the accumulator: p_u = p_a + k Q|Q|
+                    q = unit_flow(q_ideal - g_m * p_a, g_m)
+                    p_new = p_a + k_valve * q * abs(q)
+                    if p_new < 0.0:
+                        p_new = 0.0
+                    q_valve = q
+                    node_work = p_new * q * h  # the unit's hydraulic work into the node, J
+                else:  # the accumulator drives the unit: p_u = p_a - k Q|Q|
+                    q = unit_flow(q_ideal + g_m * p_a, g_m)
+                    p_new = p_a - k_valve * q * abs(q)
+                    q_valve = q
+                    if p_new < 0.0:  # valve A passes at most sqrt(p_a / k); the makeup valves the rest at 0
+                        p_new, q, q_valve = 0.0, q_ideal, math.sqrt(p_a / k_valve)
+                    q_valve = -q_valve
+                    node_work = -p_new * q * h
+                asked = q_valve * h - c_line * (p_new - pressure)
+                accepted, relieved = exchange(asked)
+                p_mean = p_new
+                if accepted > asked:
+                    # an empty accumulator (gas at its precharge volume) cannot give the oil the
+                    # line's compliance asks: the line moves by what the unit and the gas give
+                    p_new = pressure + ((q if regenerating else -q) * h - accepted) / c_line
+                    if p_new < 0.0:
+                        p_new = 0.0  # the makeup valves (no energy at the charge pressure)
+                    p_mean = 0.5 * (pressure + p_new)
+                    node_work = (p_mean if regenerating else -p_mean) * q * h
+                if relieved > 0.0:
+                    relief_reached = True
+                gas_work = p_a * (accepted + relieved)  # J, pushed into the gas's port (relief included)
+                valve += node_work - 0.5 * c_line * (p_new * p_new - pressure * pressure) - gas_work
+                acc_relief += p_a * relieved
+                if accepted > 0.0:
+                    acc_in += p_a * accepted
+                else:
+                    acc_out -= p_a * accepted
+                q_relief = sub_relief = 0.0
+                sub_leakage = g_m * p_mean * p_mean * h
+                pump_leak_share = 0.0  # the pump idles at the charge pressure behind valve B
+                p_pump = 0.0
+            else:
+                p_new, p_mean, q_relief, sub_leakage, sub_relief = line.advance(
+                    pressure, x_p * d_p * w_p - x_m * d_m * w_m, h)
+                if q_relief > 0.0:
+                    relief_reached = True
+                pump_leak_share = share
+                p_pump = p_mean
             # the inverter: feed-forward for the demanded pressure + speed loop on the flow-matched speed
             if hyd_demand > 0.0:
                 p_ref = mu.motor_pressure_for_torque(hyd_demand + j_m_ratio * acceleration, x_m, w_m)
@@ -275,7 +384,7 @@ class DynamicPlant:
             loss_pump_ref = cw_p * w_p + cp_p * p_ref + tc_p
             t_ff = (x_p * d_p * p_ref + loss_pump_ref + t_charge) / (gear * eta_g)
             w_ref_prev = w_ref
-            w_ref = gear * (x_m * d_m * w_m + leak_g * pressure) / (x_p * d_p)
+            w_ref = gear * (x_m * d_m * w_m + (0.0 if open_valve else leak_g * pressure)) / (x_p * d_p)
             # inertia feed-forward: the torque that accelerates the rotor along its reference
             # (backward difference), so the line pressure, not the rotor, carries the demand
             t_ff += j_rotor * (w_ref - w_ref_prev) / h
@@ -283,25 +392,32 @@ class DynamicPlant:
             if limited and t_cmd > 0.0:
                 emotor_limited = True
             t_em, t_mean = rotor.advance_torque(t_em, t_cmd)
-            loss_pump = cw_p * w_p + cp_p * p_mean + tc_p
-            pump_torque = x_p * d_p * p_mean + loss_pump + t_charge
+            loss_pump = cw_p * w_p + cp_p * p_pump + tc_p
+            pump_torque = x_p * d_p * p_pump + loss_pump + t_charge
             load = rotor.load_torque(pump_torque)
             w_em_new = rotor.advance_speed(w_em, t_mean, load)
             # the vehicle: motor torque through the differential against road load and brakes
             loss_motor = cw_m * w_m + cp_m * p_mean + tc_m
-            t_hm = x_m * d_m * p_mean - loss_motor
-            if t_hm > motor_torque_limit:
+            if regenerating:  # the unit pumping: it absorbs x D p + T_l (eq. 5.4)
+                t_hm = -(x_m * d_m * p_mean + loss_motor)
+            else:
+                t_hm = x_m * d_m * p_mean - loss_motor
+            if abs(t_hm) > motor_torque_limit * (1.0 + 1e-9):
                 motor_torque_limited = True
             wheel_force = t_hm * ratio * (eta_d if t_hm >= 0.0 else 1.0 / eta_d)
+            # brake blending: the regenerating unit's torque first, the friction brakes the rest
+            friction_command = brake_command + wheel_force if regenerating else brake_command
+            if friction_command < 0.0:
+                friction_command = 0.0
             moving = speed > STANDSTILL_SPEED
             road_force = (rolling if moving else 0.0) + drag * speed * speed + grade_force
             resisting = road_force + (spin if moving else 0.0)
             drive_force = wheel_force - resisting
-            if not moving and drive_force <= brake_command:
+            if not moving and drive_force <= friction_command:
                 acceleration, brake_force = 0.0, (drive_force if drive_force > 0.0 else 0.0)
             else:
-                acceleration = (drive_force - brake_command) / m_eff
-                brake_force = brake_command
+                acceleration = (drive_force - friction_command) / m_eff
+                brake_force = friction_command
                 if speed + acceleration * h < 0.0:
                     acceleration = -speed / h
                     brake_force = max(drive_force - m_eff * acceleration, 0.0)
@@ -323,9 +439,12 @@ class DynamicPlant:
             substep_spin = (resisting - road_force) * v_mid * h
             substep_gear = (load * w_em_mid - pump_torque * w_p_mid) * h
             substep_charge = t_charge * w_p_mid * h
-            substep_pump = loss_pump * w_p_mid * h + share * sub_leakage
-            substep_motor = loss_motor * w_m_mid * h + (1.0 - share) * sub_leakage
-            if t_hm <= 0.0:  # the HST carries no drive torque: what is lost now is idle/coast loss
+            substep_pump = loss_pump * w_p_mid * h + pump_leak_share * sub_leakage
+            substep_motor = loss_motor * w_m_mid * h + (1.0 - pump_leak_share) * sub_leakage
+            if open_valve:  # the pump side idles behind valve B: its losses are idle loss
+                coasting[i] = True
+                idle += substep_gear + substep_charge + substep_pump
+            elif t_hm <= 0.0:  # the HST carries no drive torque: what is lost now is idle/coast loss
                 coasting[i] = True
                 idle += (substep_diff + substep_spin + substep_gear + substep_charge + substep_pump
                          + substep_motor + sub_relief)
@@ -358,8 +477,10 @@ class DynamicPlant:
         for name, value in (("wheel", wheel), ("brake", brake), ("road_load", road), ("differential_loss", diff),
                             ("differential_spin", spin_loss), ("gear_loss", gear_loss), ("charge_pump", charge),
                             ("pump_loss", pump_loss), ("motor_loss", motor_loss), ("leakage", leakage),
-                            ("relief", relief)):
+                            ("relief", relief), ("valve_loss", valve), ("accumulator_relief", acc_relief),
+                            ("accumulator_in", acc_in), ("accumulator_out", acc_out)):
             e[name] += value
+        e["accumulator_heat"] += branch.relax(self.dt)  # the gas's heat to the shell over the step
         wheel_energy = wheel
         electric, emotor_losses, self._emotor_efficiency = rotor.electric_energy(torques, speeds, h, t_em, w_em)
         emotor_loss = math.fsum(emotor_losses) * h
@@ -371,6 +492,7 @@ class DynamicPlant:
         e["battery_internal"] += cells.internal_power * self.dt
         self._x_m, self._x_p, self._v_m, self._v_p = x_m, x_p, v_m, v_p
         self._pressure, self._emotor_speed, self._emotor_torque = pressure, w_em, t_em
+        self._mode, self._pump_pressure = mode, (0.0 if open_valve else pressure)
         self._speed, self._acceleration = speed, acceleration
         self._distance += distance
         self._relief_flow = relief_volume / self.dt
@@ -391,16 +513,19 @@ class DynamicPlant:
                     pedals, demand=0.0) -> PlantStateSample:
         p, vehicle = self.params, self.params.vehicle
         pressure, x_m, x_p = self._pressure, self._x_m, self._x_p
+        pump_pressure, mode = self._pump_pressure, self._mode
+        regenerating = mode == VALVE_MODE_REGENERATION
         w_m = self._speed * self._motor_ratio
         w_em = self._emotor_speed
         w_p = w_em / p.transmission.gear_ratio
-        pump_volumetric, pump_mechanical = self.pump_unit.efficiencies(pressure, x_p, w_p, pumping=True)
-        motor_volumetric, motor_mechanical = self.motor_unit.efficiencies(pressure, x_m, w_m, pumping=False)
+        pump_volumetric, pump_mechanical = self.pump_unit.efficiencies(pump_pressure, x_p, w_p, pumping=True)
+        motor_volumetric, motor_mechanical = self.motor_unit.efficiencies(pressure, x_m, w_m, pumping=regenerating)
         electric, wheel, pump_shaft = self._powers
-        driving = wheel > 0.0
+        driving = wheel > 0.0 and mode == VALVE_MODE_DRIVE  # the HST's efficiencies: pump to wheels
         tractive_torque = tractive_force * vehicle.wheel_radius
         acc = p.accumulator
-        acc_pressure = acc.precharge_pressure  # not connected in this model: at its precharge
+        acc_pressure = self.accumulator.pressure()
+        motor_leak = self.motor_unit.leakage_flow(pressure)
         return PlantStateSample(
             step=self._step, time=self._step * self.dt,
             vehicle_speed=self._speed, vehicle_acceleration=self._acceleration,
@@ -411,28 +536,29 @@ class DynamicPlant:
             friction_brake_force=float(brake_force), road_load_force=float(resisting),
             motor_speed=w_m, motor_torque=motor_hydraulic_torque - p.motor.inertia * self._acceleration * self._motor_ratio,
             motor_displacement_fraction=x_m,
-            motor_flow=x_m * self.motor_unit.displacement * w_m + self.motor_unit.leakage_flow(pressure),
+            motor_flow=x_m * self.motor_unit.displacement * w_m + (-motor_leak if regenerating else motor_leak),
             motor_volumetric_efficiency=motor_volumetric, motor_mechanical_efficiency=motor_mechanical,
             pump_speed=w_p,
-            pump_torque=x_p * self.pump_unit.displacement * pressure + self.pump_unit.torque_loss(pressure, w_p)
-            + self._charge_torque,
+            pump_torque=x_p * self.pump_unit.displacement * pump_pressure
+            + self.pump_unit.torque_loss(pump_pressure, w_p) + self._charge_torque,
             pump_displacement_fraction=x_p,
-            pump_flow=x_p * self.pump_unit.displacement * w_p - self.pump_unit.leakage_flow(pressure),
+            pump_flow=x_p * self.pump_unit.displacement * w_p - self.pump_unit.leakage_flow(pump_pressure),
             pump_volumetric_efficiency=pump_volumetric, pump_mechanical_efficiency=pump_mechanical,
             pressure=pressure, emotor_speed=w_em, emotor_torque=self._emotor_torque,
             emotor_efficiency=self._emotor_efficiency,
             emotor_electric_power=electric, emotor_mechanical_power=self._emotor_torque * w_em,
             hst_efficiency=wheel / pump_shaft if driving and pump_shaft > 0.0 else math.nan,
             total_efficiency=wheel / electric if driving and electric > 0.0 else math.nan,
-            valve_mode=VALVE_MODE_DRIVE, accumulator_pressure=acc_pressure,
-            accumulator_state_of_charge=0.0,
+            valve_mode=mode, accumulator_pressure=acc_pressure,
+            accumulator_state_of_charge=float(ac.state_of_charge(acc, acc_pressure)),
             energy_electric=self._energy["electric"], energy_wheel_positive=self._energy["wheel"],
-            energy_friction_brake=self._energy["brake"], energy_accumulator=0.0,
+            energy_friction_brake=self._energy["brake"],
+            energy_accumulator=self.accumulator.stored_energy(acc_pressure),
             **{name: bool(flags.get(name, False)) for name in LIMIT_NAMES},
             limit_violations=self._violations, rejected_commands=self._rejected,
             battery_state_of_charge=self._battery.state_of_charge, battery_voltage=self._battery.last.terminal_voltage,
             battery_current=self._battery.last.current,
-            accumulator_gas_temperature=p.accumulator.ambient_temperature,  # not connected: at ambient
+            accumulator_gas_temperature=self.accumulator.temperature,
             energy_battery_internal=self._energy["battery_internal"], energy_idle_coast_loss=self._energy["idle_coast"],
             plant_model=PLANT_MODEL_DYNAMIC, pressure_reference=self._pressure_reference,
             relief_flow=self._relief_flow, line_stored_energy=self.line.stored_energy(pressure),

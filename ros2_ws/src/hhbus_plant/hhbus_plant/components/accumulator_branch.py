@@ -1,0 +1,91 @@
+"""Valve A and the nitrogen accumulator behind it, for the dynamic plant (section 5.1; issue 13).
+
+The gas is the one accumulator model, `hhbus_plant.accumulator`, with the state the quasi-static
+plant keeps (gas volume V and temperature T): eq. 5.8 (adiabatic, p V^n const) or, with a finite
+thermal time constant, the Pourmovahed-Otis model split exactly into the adiabatic volume change
+(`accumulator.adiabatic_temperature`) and the heat exchange at constant volume
+(`accumulator.relax`, once per plant step as in the quasi-static plant). Valve A (and its lines)
+drops dp = k Q |Q| (the orifice law, `AccumulatorParameters.valve_loss_coefficient`), the same
+valve model as the quasi-static plant. Above the maximum pressure the accumulator's relief
+valve spills (as `Plant._accumulator_exchange`).
+
+Stiffness and the update (the dynamic plant's valve-open modes): the gas's compliance V / (n p)
+(2.5e-9 m^3/Pa at precharge) is ~800 times the line's (3e-12 m^3/Pa), and valve A's conductance
+near dp = 0 is unbounded, so the line behind an open valve A would have a time constant of
+microseconds. With valve A open the line and the accumulator are solved together, implicitly:
+the line pressure is the node pressure that the unit's flow, valve A's drop and the gas pressure
+satisfy together (the singular limit of the line's ODE, `unit_flow`: a closed-form root), and
+the gas volume is advanced exactly (`exchange`, adiabatic) by what the unit delivers less what
+the line's own compliance takes (C dp). Unconditionally stable at the 1 ms substep; no iteration.
+"""
+from __future__ import annotations
+
+import math
+
+from hhbus_plant import accumulator as ac
+from hhbus_plant.params import AccumulatorParameters
+
+
+class AccumulatorBranch:
+    """States: gas volume (m^3) and gas temperature (K); starts empty (precharge, ambient)."""
+
+    def __init__(self, acc: AccumulatorParameters):
+        self.params = acc
+        self.heat_transfer = ac.has_heat_transfer(acc)
+        self.valve_coefficient = float(acc.valve_loss_coefficient)  # Pa/(m^3/s)^2
+        self._full_volume = float(ac.gas_volume_at(acc, acc.max_pressure))  # adiabatic model's
+        self.reset()
+
+    def reset(self) -> None:
+        self.volume = self.params.gas_volume
+        self.temperature = self.params.ambient_temperature
+
+    def pressure(self) -> float:
+        """Gas pressure, Pa (as `Plant.accumulator_pressure`)."""
+        if self.heat_transfer:
+            return ac.gas_pressure(self.params, self.volume, self.temperature)
+        return float(ac.pressure_at(self.params, self.volume))
+
+    def stored_energy(self, pressure: float) -> float:
+        """Energy the gas stores above precharge at `pressure` and the present volume, J (as
+        `Plant.accumulator_energy`)."""
+        if self.heat_transfer:
+            return ac.internal_energy(self.params, pressure, self.volume)
+        return float(ac.stored_energy(self.params, pressure))
+
+    def unit_flow(self, c: float, conductance: float) -> float:
+        """The flow Q (m^3/s) through valve A that solves Q = c - G k Q |Q|: the unit's flow with its
+        leakage G at the valve's pressure p_a +- k Q |Q| (c = ideal flow -+ G p_a; REGENERATION
+        pumps, Q = x D w - G p_u, p_u = p_a + k Q|Q|; DISCHARGE motors, Q = x D w + G p_u, p_u = p_a
+        - k Q|Q|). The root of the monotone quadratic, in its cancellation-free form."""
+        gk = conductance * self.valve_coefficient
+        return 2.0 * c / (1.0 + math.sqrt(1.0 + 4.0 * gk * abs(c)))
+
+    def exchange(self, volume_in: float) -> tuple[float, float]:
+        """Move `volume_in` (m^3, negative = out) into the gas, adiabatically; the relief valve
+        spills what would exceed the maximum pressure, and an empty accumulator (gas at its
+        precharge volume) gives no more. Returns (accepted, relieved) volumes, m^3."""
+        a = self.params
+        volume = self.volume
+        if self.heat_transfer:  # adiabatic from the present state to the maximum pressure
+            v_full = min(volume * (self.pressure() / a.max_pressure) ** (1.0 / a.polytropic_exponent), volume)
+        else:
+            v_full = self._full_volume
+        new = volume - volume_in
+        relieved = 0.0
+        if new < v_full:
+            relieved = v_full - new
+            new = v_full
+        if new > a.gas_volume:
+            new = a.gas_volume
+        if self.heat_transfer:
+            self.temperature = ac.adiabatic_temperature(a, self.temperature, volume, new)
+        self.volume = new
+        return volume - new, relieved
+
+    def relax(self, dt: float) -> float:
+        """The gas's heat exchange with the shell over dt at constant volume: heat lost, J."""
+        if not self.heat_transfer:
+            return 0.0
+        self.temperature, heat = ac.relax(self.params, self.temperature, dt)
+        return heat
