@@ -33,7 +33,6 @@ from hhbus_common.errors import FisError
 
 from .defuzzify import crisp_output, crisp_rows
 from .fast_path import FastPath
-from .kernels import CompiledSystem
 from .inference import (RuleFiring, clipping_levels, compile_output, evaluation_order)
 from .membership import InputMemberships, sample_mf
 from .model import (AGG_METHODS, AND_METHODS, DEFAULT_RESOLUTION, DEFUZZ_METHODS,
@@ -87,6 +86,7 @@ class FuzzySystem:
         self.output_terms = [compile_output(v, o, rules, self.agg_method, self.resolution)
                              for o, v in enumerate(self.outputs)]
         self.fast_path = FastPath.build(self)
+        from .kernels import CompiledSystem   # imports numba (~1 s): only once a system is built
         self.compiled = CompiledSystem.build(self)
 
     # --- introspection -----------------------------------------------------
