@@ -232,30 +232,6 @@ class CompiledSystem:
 # --- the kernel ------------------------------------------------------------------------------
 
 @njit(cache=True)
-def _bisect_left(a, offset, length, x):
-    lo, hi = 0, length
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if a[offset + mid] < x:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
-@njit(cache=True)
-def _bisect_right(a, offset, length, x):
-    lo, hi = 0, length
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if x < a[offset + mid]:
-            hi = mid
-        else:
-            lo = mid + 1
-    return lo
-
-
-@njit(cache=True)
 def _clipped(I, F, clip, level):
     """fast_path.ClippedRow.clipped of pooled row ``clip``: (twice the area, six times the
     moment, first, last)."""
@@ -263,10 +239,10 @@ def _clipped(I, F, clip, level):
     start, peak = I[t], I[t + 1]
     totals = I[CLIP_TOTALS] + 2 * clip
     twice_area, six_moment = F[totals], F[totals + 1]
-    first = _bisect_left(F, I[t + 2], I[t + 3], level)
+    first = np.searchsorted(F[I[t + 2]:I[t + 2] + I[t + 3]], level, side="left")      # bisect_left
     if first + start > peak:
         return twice_area, six_moment, -1, -1
-    end = peak - start + _bisect_right(F, I[t + 4], I[t + 5], -level)
+    end = peak - start + np.searchsorted(F[I[t + 4]:I[t + 4] + I[t + 5]], -level, side="right")
     s, n = I[t + 6], I[t + 7]
     area_sums, area_weight_sums, moment_sums, moment_weight_sums = s, s + n, s + 2 * n, s + 3 * n
     return (twice_area - (F[area_sums + end] - F[area_sums + first])
@@ -550,7 +526,8 @@ def evaluate_kernel(x, I, F, sums):
         v = values[i]
         bp0 = I[I[BP_START] + i]
         n_bp = I[I[BP_START] + i + 1] - bp0
-        cell = I[I[CELL_START] + i] + _bisect_right(F, I[BP_VALUES] + bp0, n_bp, v)
+        breakpoints = F[I[BP_VALUES] + bp0:I[BP_VALUES] + bp0 + n_bp]
+        cell = I[I[CELL_START] + i] + np.searchsorted(breakpoints, v, side="right")
         for e in range(I[I[ENTRY_START] + cell], I[I[ENTRY_START] + cell + 1]):
             term = I[I[ENTRY_TERM] + e]
             if I[I[ENTRY_HAS_POINT] + e] == 0:

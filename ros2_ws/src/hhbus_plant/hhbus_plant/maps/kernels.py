@@ -48,18 +48,6 @@ class PackedMap:
 
 
 @njit(cache=True)
-def _bisect_right(a, offset, length, x):
-    lo, hi = 0, length
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if x < a[offset + mid]:
-            hi = mid
-        else:
-            lo = mid + 1
-    return lo
-
-
-@njit(cache=True)
 def bilinear_kernel(t, v, I, F):
     """`OptimalMap._lookup_scalar`: bilinear interpolation, NaN and infeasible outside the grid."""
     n_t, n_v = I[0], I[1]
@@ -67,8 +55,8 @@ def bilinear_kernel(t, v, I, F):
     nan = math.nan
     if not (F[ts] <= t <= F[ts + n_t - 1] and F[vs] <= v <= F[vs + n_v - 1]):   # False for NaN
         return nan, nan, nan, nan, False
-    i = min(_bisect_right(F, ts, n_t, t) - 1, n_t - 2)
-    j = min(_bisect_right(F, vs, n_v, v) - 1, n_v - 2)
+    i = min(np.searchsorted(F[ts:ts + n_t], t, side="right") - 1, n_t - 2)    # bisect_right
+    j = min(np.searchsorted(F[vs:vs + n_v], v, side="right") - 1, n_v - 2)
     ft = (t - F[ts + i]) / (F[ts + i + 1] - F[ts + i])
     fv = (v - F[vs + j]) / (F[vs + j + 1] - F[vs + j])
     a = table + (i * n_v + j) * 4
@@ -104,7 +92,7 @@ def lookup_kernel(t, v, I, F):
     row_start, columns = 2, 3 + n_t
     best, best_i, best_j = math.inf, -1, -1
     # rows outward from the query's torque: below (down) and above (up) it
-    up = _bisect_right(F, nts, n_t, qt)
+    up = np.searchsorted(F[nts:nts + n_t], qt, side="right")
     down = up - 1
     while down >= 0 or up < n_t:
         d_down = qt - F[nts + down] if down >= 0 else math.inf
