@@ -33,7 +33,17 @@ states what it does then, `coast_policy`, shown by `compare`:
   from their torque floor, `fixed` to 1), again at the rate limit. Below DESTROKE_MIN_SPEED the
   motor is stroked back to 1 while the bus slows to a stop (at rest nothing turns, so that costs
   nothing), so a launch never starts destroked against the relief valve.
-`fixed` (the thesis' baseline) holds; `ideal`, `fuzzy` and `pi` destroke.
+- `freewheel`: the displacements of `destroke`, and the e-motor's inverter de-energised
+  (HstCommand.emotor_enabled false: zero torque, no switching losses) while there is no drive
+  demand; the e-motor spins down on its own iron/windage and the pump's losses and the bus rolls.
+  At the next demand the inverter is energised again and the plant first spins the e-motor up to
+  the flow-matched speed (the transition it admits: no HST torque until then, the rotor's kinetic
+  energy from the battery; docs/dynamic_plant.md, docs/physics.md). The pump is not destroked:
+  its idle loss at the charge pressure does not depend on its displacement in the plant's models,
+  and a smaller x_p would raise the speed the e-motor must be spun back up to (w ~ x_m / x_p).
+`fixed` (the thesis' baseline) holds; `ideal`, `fuzzy` and `pi` destroke; any strategy takes
+another policy by `coast_policy=` (`./hhbus compare --coast-policy`). Every policy but
+`freewheel` keeps the inverter energised (emotor_enabled true).
 
 Every strategy reports the map's optimal e-motor speed at the current demand as
 `reference_emotor_speed` (NaN when not driving or when no map is loaded), so the e-motor
@@ -53,7 +63,7 @@ from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_
                                  HstCommandSample, PlantStateSample, measured)
 
 STRATEGIES = ("fixed", "ideal", "fuzzy", "pi", "fuzzy_thesis", "power_split")  # power_split: issue 17
-COAST_POLICIES = ("hold", "destroke")
+COAST_POLICIES = ("hold", "destroke", "freewheel")
 DESTROKE_MIN_SPEED = 2.0  # m/s: below this `destroke` strokes the motor back to 1 (ready to launch)
 LAUNCH_ASSIST_SPEED = 50.0 / 3.6  # m/s: the accumulator drives the bus below this speed (launch assist)
 ASSIST_MIN_STATE_OF_CHARGE = 0.02  # 1: below this the accumulator is left alone (the plant also refuses)
@@ -163,7 +173,8 @@ class Strategy:
     def command(self, state: PlantStateSample) -> HstCommandSample:
         optimum = self.reference.at(state)
         x_m, x_p = self._displacements(state, optimum)
-        if self.coast_policy == "destroke" and not state.tractive_torque_demand > 0.0:
+        coasting = not state.tractive_torque_demand > 0.0
+        if self.coast_policy != "hold" and coasting:
             # coasting: the motor destroked; slowing to a stop: stroked back for the launch
             x_m = self.params.motor.min_displacement_fraction if measured(state, "vehicle_speed") > DESTROKE_MIN_SPEED else 1.0
         # commands within the units' ranges (an interpolated optimum can be 1 + 1 ulp)
@@ -173,7 +184,8 @@ class Strategy:
         return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_m),
                                 pump_displacement_fraction=float(x_p),
                                 reference_emotor_speed=optimum[0] if optimum else math.nan,
-                                valve_mode=self.modes.select(state) if self.modes else VALVE_MODE_DRIVE)
+                                valve_mode=self.modes.select(state) if self.modes else VALVE_MODE_DRIVE,
+                                emotor_enabled=not (coasting and self.coast_policy == "freewheel"))
 
 
 class FixedStrategy(Strategy):

@@ -97,5 +97,69 @@ def emotor_spinning(params: BusParameters, emotor_speed: float) -> float:
     return float(em.power_loss(params.emotor, 0.0, w))
 
 
-__all__ = ["MOTOR_SIDE_OFF", "PUMP_SIDE_OFF", "MotorSideIdle", "PumpSideIdle", "emotor_spinning", "motor_side",
-           "pump_side"]
+def freewheel_spin_loss(params: BusParameters, emotor_speed: float) -> float:
+    """Power (W) a de-energised e-motor loses while it turns (coast policy `freewheel`): the PM
+    machine's iron and windage terms of its loss model, k_fe |w|^1.5 + k_w |w|^3, taken from the
+    rotor's kinetic energy. No copper loss (no current) and no constant inverter part P_0 (the
+    inverter does not switch; the model has no standby term, so its standby is 0)."""
+    w = abs(float(emotor_speed))
+    if not w > 0.0:
+        return 0.0
+    e = params.emotor
+    return e.iron_loss_coefficient * w**1.5 + e.windage_loss_coefficient * w**3
+
+
+@dataclass(frozen=True)
+class SpinUp:
+    """What re-energising a stopped or slowed e-motor takes within one step (`spin_up`)."""
+    speed: float  # rad/s at the end
+    duration: float  # s of the step the spin-up took (<= the step)
+    done: bool  # the target speed is reached
+    electric: float  # J from the battery: kinetic + loss
+    kinetic: float  # J, 0.5 J_eq (w_end^2 - w_start^2)
+    loss: float  # J, the e-motor's loss model at the envelope torque
+
+
+SPIN_UP_INTERVALS = 32  # speed intervals of the midpoint rule in `spin_up`
+
+
+def rotor_inertia(params: BusParameters) -> float:
+    """E-motor + gear + pump inertia at the e-motor, J_em + J_p / N^2 (kg*m^2)."""
+    return params.emotor.inertia + params.pump.inertia / params.transmission.gear_ratio**2
+
+
+def spin_up(params: BusParameters, speed: float, target: float, duration: float) -> SpinUp:
+    """The inverter spins the rotor (J_eq = `rotor_inertia`) from `speed` toward `target` at its
+    envelope torque (eq. 5.1 limits: T_max below base speed, P_max / w above) for at most
+    `duration` s: dt = J_eq dw / T(w), per speed interval by the midpoint rule, so the shaft work is
+    exactly the kinetic energy 0.5 J_eq (w1^2 - w0^2); the e-motor's loss model at that torque comes
+    on top (hhbus_plant.emotor.power_loss). The pump's idle drag is left out (a spin-up lasts well
+    under 0.1 s)."""
+    j = rotor_inertia(params)
+    w0, w_target = max(float(speed), 0.0), min(float(target), params.emotor.max_speed)
+    if not w_target > w0:
+        return SpinUp(w0, 0.0, True, 0.0, 0.0, 0.0)
+    dw = (w_target - w0) / SPIN_UP_INTERVALS
+    used = loss = 0.0
+    w, done = w0, True
+    for i in range(SPIN_UP_INTERVALS):
+        w_mid = w + 0.5 * dw
+        torque = float(em.max_torque(params.emotor, w_mid))
+        if not torque > 0.0:
+            done = False
+            break
+        t = j * dw / torque
+        if used + t > duration:  # the step ends in this interval: its part of it, at the same torque
+            part = (duration - used) * torque / j
+            loss += float(em.power_loss(params.emotor, torque, w + 0.5 * part)) * (duration - used)
+            used, w, done = duration, w + part, False
+            break
+        loss += float(em.power_loss(params.emotor, torque, w_mid)) * t
+        used += t
+        w = w_target if i == SPIN_UP_INTERVALS - 1 else w0 + (i + 1) * dw
+    kinetic = 0.5 * j * (w * w - w0 * w0)
+    return SpinUp(w, used, done, kinetic + loss, kinetic, loss)
+
+
+__all__ = ["MOTOR_SIDE_OFF", "PUMP_SIDE_OFF", "SPIN_UP_INTERVALS", "MotorSideIdle", "PumpSideIdle", "SpinUp",
+           "emotor_spinning", "freewheel_spin_loss", "motor_side", "pump_side", "rotor_inertia", "spin_up"]

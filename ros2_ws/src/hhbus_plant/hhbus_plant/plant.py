@@ -31,6 +31,16 @@ battery (`hhbus_plant.battery`: the electric power is at its terminals; the cell
 R I^2 loss, on charge and discharge). Braking drag (idle motor, axle spin) is blended with the
 friction brakes like regeneration: the brakes give what the driver's request leaves.
 
+Inverter off (HstCommand.emotor_enabled false, the coast policy `freewheel`): the e-motor is
+taken as stopped at once (algebraic e-motor speed: its spin-down on its own iron/windage and the
+pump's losses is not resolved; like the rotor's deceleration in any coast it is not booked), so no
+e-motor or pump-side idle loss and no electric power; the wheels still turn the motor (its coast
+loss as above); the HST carries no torque, whatever the demand. When the inverter is on again the
+rotor is first spun up to the flow-matched speed (eq. 5.12, 5.19) at the e-motor's envelope torque
+(`idle.spin_up`: the kinetic energy 0.5 J_eq w^2 plus the e-motor's losses, from the battery,
+booked as `rotor_inertia` and `emotor_loss` and in the idle/coast subtotal, the envelope flagged);
+drive torque comes from the step after the spin-up ends (its time quantised to dt).
+
 Explicit (forward Euler) step: the HST is evaluated at the state at the start of the step; the
 returned state k+1 carries the speed at the end of the step and the powertrain variables (and
 energies) of the step. Commands that are NaN/inf are rejected (the last valid one is held),
@@ -111,6 +121,8 @@ class Plant:
         self._battery = Battery(self.params.battery)
         self._idle_coast = 0.0  # J
         self._idle_power = 0.0  # W, of the step being made
+        self._free_rotor_speed = None  # rad/s of an e-motor off or spinning up; None: it follows the HST
+        self._emotor_enabled = True  # the step's HstCommand.emotor_enabled
         self._initial_kinetic = self._kinetic_energy(self._speed)
         self._violations = 0
         self._rejected = 0
@@ -286,8 +298,39 @@ class Plant:
     def _overspeed(self, speed: float) -> bool:
         return motor_speed_from_vehicle(self.params.vehicle, speed) > self.params.motor.max_speed
 
-    def _pump_side_idle(self, point, energy, overrides) -> None:
-        """The idle pump turned by the energised e-motor (hhbus_plant.idle): its losses booked."""
+    def _free_rotor(self, enabled, target_speed, flags, energy, overrides) -> None:
+        """An e-motor off (taken as stopped) or, inverter on again, spun up toward `target_speed`
+        (rad/s, flow-matched) at its envelope (idle.spin_up): energies booked, the state's e-motor
+        and pump fields overridden. The rotor follows the HST again once the target is reached."""
+        p = self.params
+        gear = p.transmission.gear_ratio
+        if not enabled:
+            self._free_rotor_speed = 0.0
+            overrides.update(emotor_speed=0.0, emotor_torque=0.0, electric_power=0.0, emotor_mechanical_power=0.0,
+                             emotor_efficiency=0.0, pump_speed=0.0, pump_flow=0.0, pump_shaft_torque=0.0)
+            return
+        spin = idle.spin_up(p, self._free_rotor_speed, target_speed, self.dt)
+        if spin.duration > 0.0:
+            mean_speed = 0.5 * (self._free_rotor_speed + spin.speed)
+            torque = spin.kinetic / (mean_speed * spin.duration) if mean_speed > 0.0 else 0.0
+            power_bound = spin.speed > p.emotor.base_speed
+            flags["limit_emotor_power" if power_bound else "limit_emotor_torque"] = True  # at the envelope
+            energy["electric"] += spin.electric / self.dt
+            energy["rotor_inertia"] += spin.kinetic / self.dt
+            energy["emotor_loss"] += spin.loss / self.dt
+            self._idle_power += spin.electric / self.dt
+            overrides.update(emotor_speed=spin.speed, emotor_torque=torque, electric_power=spin.electric / self.dt,
+                             emotor_mechanical_power=spin.kinetic / self.dt,
+                             emotor_efficiency=spin.kinetic / spin.electric, pump_speed=spin.speed / gear,
+                             pump_shaft_torque=0.0)
+        self._free_rotor_speed = None if spin.done else spin.speed
+
+    def _pump_side_idle(self, point, energy, overrides, free=None) -> None:
+        """The idle pump turned by the energised e-motor (hhbus_plant.idle): its losses booked; or,
+        with `free` = (enabled, target speed, flags), the e-motor off or spinning up (`_free_rotor`)."""
+        if free is not None and self._free_rotor_speed is not None:
+            self._free_rotor(*free, energy, overrides)
+            return
         pump = idle.pump_side(self.params, float(point.pump_speed))
         if pump is idle.PUMP_SIDE_OFF:
             return
@@ -301,6 +344,14 @@ class Plant:
         overrides.update(emotor_torque=t_em, electric_power=pump.electric,
                          emotor_mechanical_power=t_em * float(point.emotor_speed),
                          pump_shaft_torque=pump.pump_shaft_torque)
+
+    def _free(self, speed, x_m, x_p, flags):
+        """`_pump_side_idle`'s `free` argument: the inverter state, the flow-matched e-motor speed at
+        the step's displacements (eq. 5.12, 5.19, kinematic) and the step's flags."""
+        p = self.params
+        w_m = motor_speed_from_vehicle(p.vehicle, speed)
+        target = p.transmission.gear_ratio * w_m * x_m * p.motor.displacement / (x_p * p.pump.displacement)
+        return self._emotor_enabled, target, flags
 
     def _powertrain(self, accelerator, brk, demand, brake_command, x_m_cmd, x_p_cmd, requested_mode, speed, flags):
         """The HST in the admissible valve mode: (tractive torque at the wheels, friction brake
@@ -327,7 +378,8 @@ class Plant:
                 flags["limit_pump_speed"] = True
             if emotor_limited or slew_emotor:
                 flags["limit_emotor_speed"] = True
-            torque, point = self._deliverable(demand, speed, x_m, x_p, flags)
+            free = self._free_rotor_speed is not None  # no HST torque before the e-motor is spun up
+            torque, point = self._deliverable(0.0 if free else demand, speed, x_m, x_p, flags)
             if torque > 0.0:
                 pressure = float(point.pressure)
                 w_p, w_em = float(point.pump_speed), float(point.emotor_speed)
@@ -347,7 +399,7 @@ class Plant:
                 energy["motor_loss"] = float(hu.torque_loss(p.motor, pressure, motor_speed)) * motor_speed + pressure * float(hu.leakage_flow(p.motor, pressure))
                 energy["differential_loss"] = torque * w_w * (1.0 / vehicle.differential_efficiency - 1.0)
             else:  # coasting, braking or standing: the units idle at the charge pressure (idle.py)
-                self._pump_side_idle(point, energy, overrides)
+                self._pump_side_idle(point, energy, overrides, self._free(speed, x_m, x_p, flags))
                 motor = idle.motor_side(p, motor_speed)
                 if motor is not idle.MOTOR_SIDE_OFF and speed > STANDSTILL_SPEED:
                     torque = -motor.wheel_drag_torque
@@ -402,7 +454,8 @@ class Plant:
                 energy["differential_loss"] = torque * w_w * (1.0 / vehicle.differential_efficiency - 1.0)
                 energy["accumulator_out"] = -a_pressure * accepted
                 overrides.update(motor_torque=max(shaft, 0.0), motor_flow=flow)
-            self._pump_side_idle(point, energy, overrides)  # the pump side idles behind valve B
+            # the pump side idles behind valve B (or is off / spinning up)
+            self._pump_side_idle(point, energy, overrides, self._free(speed, x_m, x_p, flags))
             eff = (hu.pump_efficiency if mode == VALVE_MODE_REGENERATION else hu.motor_efficiency)(unit, unit_pressure, x_m, motor_speed)
             overrides.update(pressure=a_pressure, motor_volumetric_efficiency=float(eff.volumetric),
                              motor_mechanical_efficiency=float(eff.mechanical))
@@ -411,8 +464,13 @@ class Plant:
         # with the pressure in a model without oil compressibility, and its derivative would
         # make the explicit inertia term ring.
         kinematic_pump_speed = motor_speed * x_m * p.motor.displacement / (x_p * p.pump.displacement)
-        self._pump_acceleration = (kinematic_pump_speed - self._pump_speed) / dt if self._step > 0 else 0.0
-        self._pump_speed = kinematic_pump_speed
+        if "emotor_speed" in overrides and "pump_speed" in overrides:  # off or spinning up: its own speed
+            self._pump_acceleration, self._pump_speed = 0.0, overrides["pump_speed"]
+            if self._free_rotor_speed is None:  # spun up: at the flow-matched speed from here on
+                self._pump_speed = kinematic_pump_speed
+        else:
+            self._pump_acceleration = (kinematic_pump_speed - self._pump_speed) / dt if self._step > 0 else 0.0
+            self._pump_speed = kinematic_pump_speed
         if mode == VALVE_MODE_DRIVE:
             self._pressure = float(point.pressure) if math.isfinite(float(point.pressure)) else p.max_pressure
         self._mode = mode
@@ -432,6 +490,9 @@ class Plant:
         if self._overspeed(speed):
             demand = 0.0  # governor: no tractive torque above the drive's speed limit
         brake_command = brk * vehicle.max_braking_force
+        self._emotor_enabled = bool(hst.emotor_enabled)
+        if not self._emotor_enabled and self._free_rotor_speed is None:
+            self._free_rotor_speed = 0.0  # inverter off: the e-motor taken as stopped (module docstring)
         torque, brake_command, point, overrides, energy = self._powertrain(
             accelerator, brk, demand, brake_command, x_m_cmd, x_p_cmd, requested_mode, speed, flags)
         loads = road_load(vehicle, speed, grade)
