@@ -86,6 +86,13 @@ def make_node(name: str, steps: int, sim_time: bool):
         target = msg.clock if hasattr(msg, "clock") else msg.header.stamp
         target.sec, target.nanosec = t // 1_000_000_000, t % 1_000_000_000
 
+    def publish(key, answered):
+        """The reused message of `key`, with the step and stamp of the message it answers."""
+        m = msgs[key]
+        m.step = answered.step
+        m.header.stamp = answered.header.stamp
+        pubs[key].publish(m)
+
     def count(key):
         node.received[key] += 1
         if _CPU[0] is None:
@@ -100,18 +107,17 @@ def make_node(name: str, steps: int, sim_time: bool):
             return cb
         for key in SUBSCRIBES[name]:
             node.create_subscription(types[key], topics[key], on_raw(key), qos, raw=True)
-    elif name == "cycle":
+    elif name in ("cycle", "hst_ctrl"):  # each answers the state with its one message
+        out = out_keys[0]
+
         def on_state(msg):
             count("state")
             if msg.step >= steps:
                 node.finished = True
                 return
-            m = msgs["reference"]
-            m.step = msg.step
-            m.header.stamp = msg.header.stamp
-            pubs["reference"].publish(m)
+            publish(out, msg)
         node.create_subscription(types["state"], topics["state"], on_state, qos)
-    elif name == "driver":
+    elif name == "driver":  # answers reference k and state k
         pending = {"reference": -1, "state": -1}
 
         def answer(key):
@@ -122,24 +128,10 @@ def make_node(name: str, steps: int, sim_time: bool):
                     return
                 pending[key] = msg.step
                 if pending["reference"] == pending["state"]:
-                    m = msgs["driver"]
-                    m.step = msg.step
-                    m.header.stamp = msg.header.stamp
-                    pubs["driver"].publish(m)
+                    publish("driver", msg)
             return cb
         for key in ("reference", "state"):
             node.create_subscription(types[key], topics[key], answer(key), qos)
-    elif name == "hst_ctrl":
-        def on_state(msg):
-            count("state")
-            if msg.step >= steps:
-                node.finished = True
-                return
-            m = msgs["hst"]
-            m.step = msg.step
-            m.header.stamp = msg.header.stamp
-            pubs["hst"].publish(m)
-        node.create_subscription(types["state"], topics["state"], on_state, qos)
     else:  # plant: the time master
         held = {"reference": -1, "driver": -1, "hst": -1}
         node.k = 0
