@@ -6,6 +6,7 @@ hst_ctrl_node:
     rate_hz: 100.0
     strategy: fuzzy           # fixed | ideal | fuzzy | pi
     regeneration: false       # valve modes: regenerative braking + launch assist (docs/regeneration.md)
+    coast_policy: ""          # hold | destroke | freewheel; "" = the strategy's own (hhbus_hst_ctrl/strategies.py)
     maps_dir: ""
     executor: events
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node

@@ -88,10 +88,18 @@ def select_transmissions(variants, transmissions: str | None):
     return kept
 
 
+def variant_coast_policy(variant: str, coast_policy: str | None) -> str | None:
+    """The coast policy a variant's strategy is given: `coast_policy` (one of
+    hhbus_hst_ctrl.strategies.COAST_POLICIES, None: the strategy's own) for a variant on the HST;
+    None (its own) for `electric` (its machine is the drive) and another transmission (its own plant)."""
+    return coast_policy if variant != "electric" and variant_transmission(variant) == "hst" else None
+
+
 def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
-                plant_model: str | None = None) -> VariantResult:
+                plant_model: str | None = None, coast_policy: str | None = None) -> VariantResult:
     """One variant on one cycle, in-process (no ROS); `maps_dir`: a DataDirectory or path (default maps/);
-    `plant_model`: dynamic | quasi_static (default: the parameters' plant.model)."""
+    `plant_model`: dynamic | quasi_static (default: the parameters' plant.model); `coast_policy`: see
+    `variant_coast_policy`."""
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_common.data_directory import DataDirectory
     from hhbus_driver.cycles import load_cycle
@@ -102,7 +110,8 @@ def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
     params = with_plant_model(load_parameters(data), plant_model)  # regeneration too (both models have it)
     strategy_name, regeneration, electric = variant_parts(variant)
     cycle = load_cycle(cycle_name, dt=dt)
-    strategy = make_strategy(strategy_name, params, dt, data=data, regeneration=regeneration)
+    strategy = make_strategy(strategy_name, params, dt, data=data, regeneration=regeneration,
+                             coast_policy=variant_coast_policy(variant, coast_policy))
     plant = None
     if electric:
         from hhbus_plant.electric_drive import ElectricDrivePlant
@@ -152,16 +161,18 @@ def _run_args(args):
 
 
 def compare(cycle_name: str, variants=VARIANTS, dt: float = 0.01, maps_dir=None, workers: int | None = None,
-            progress=None, plant_model: str | None = None, quasi_static=()) -> list[VariantResult]:
+            progress=None, plant_model: str | None = None, quasi_static=(),
+            coast_policy: str | None = None) -> list[VariantResult]:
     """Run the variants (in parallel processes, one per core by default) and add the savings.
 
     `quasi_static`: variants (of `variants`) also run on the quasi-static plant, in the same pool, each
     attached to its row as `.quasi_static` with its saving against the quasi-static `fixed` (issue 13);
-    none for another transmission (its own plant) or where the row ran quasi-static (the same run twice)."""
+    none for another transmission (its own plant) or where the row ran quasi-static (the same run twice).
+    `coast_policy`: every HST variant's (`variant_coast_policy`; None: each strategy's own)."""
     also = ([v for v in variants if v in quasi_static and variant_transmission(v) == "hst"]
             if plant_model != "quasi_static" else [])
-    jobs = [(v, cycle_name, dt, maps_dir, plant_model) for v in variants]
-    jobs += [(v, cycle_name, dt, maps_dir, "quasi_static") for v in also]
+    jobs = [(v, cycle_name, dt, maps_dir, plant_model, coast_policy) for v in variants]
+    jobs += [(v, cycle_name, dt, maps_dir, "quasi_static", coast_policy) for v in also]
     workers = workers or min(len(jobs), os.cpu_count() or 1)
     if workers <= 1:
         results = []

@@ -11,8 +11,8 @@ import math
 import tempfile
 from pathlib import Path
 
-from hhbus_analysis.compare import (SERIES, VariantResult, add_savings, run_variant, variant_driver, variant_parts,
-                                    variant_transmission)
+from hhbus_analysis.compare import (SERIES, VariantResult, add_savings, run_variant, variant_coast_policy,
+                                    variant_driver, variant_parts, variant_transmission)
 from hhbus_analysis.metrics import J_PER_KWH
 
 
@@ -20,28 +20,33 @@ from hhbus_analysis.metrics import J_PER_KWH
 IN_PROCESS_ONLY = ("electric",)
 
 
-def _coast_policy(strategy: str, regeneration: bool, rate_hz: float, maps_dir) -> str:
+def _coast_policy(strategy: str, regeneration: bool, rate_hz: float, maps_dir, coast_policy=None) -> str:
     """What the hst_ctrl node's strategy does while coasting (hhbus_hst_ctrl.strategies), as in-process."""
     from hhbus_hst_ctrl.strategies import make_strategy
     from hhbus_plant.params import load_parameters
 
     params = load_parameters(maps_dir or None)
-    return make_strategy(strategy, params, 1.0 / rate_hz, data=maps_dir or None, regeneration=regeneration).coast_policy
+    return make_strategy(strategy, params, 1.0 / rate_hz, data=maps_dir or None, regeneration=regeneration,
+                         coast_policy=coast_policy).coast_policy
 
 
 def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: Path,
-                   plant_model: str = "") -> VariantResult:
+                   plant_model: str = "", coast_policy: str | None = None) -> VariantResult:
     from hhbus_bringup.launcher import RunConfig, launch
     from hhbus_bringup.report import aligned, bag_summary, load_bag_series
     from hhbus_common.errors import HhbusError
 
     strategy, regeneration, _ = variant_parts(variant)
+    coast_policy = variant_coast_policy(variant, coast_policy)
+    node_params = {"plant": {"transmission": variant_transmission(variant)}}
+    if coast_policy is not None:
+        node_params["hst_ctrl"] = {"coast_policy": coast_policy}
     out = workdir / variant.replace("+", "_")
     result = launch(RunConfig(cycle=cycle, strategy=strategy, driver_variant=variant_driver(variant),
                               regeneration=regeneration, rate_hz=rate_hz,
                               out=str(out), maps_dir=str(maps_dir or ""), plant_model=plant_model or "",
                               progress=False, plots=False,
-                              node_params={"plant": {"transmission": variant_transmission(variant)}}))
+                              node_params=node_params))
     if result.code != 0:
         raise HhbusError(f"compare --graph: the run of {variant!r} failed: {result.message} (see {out}/logs)")
     data = load_bag_series(out / "bag")
@@ -56,7 +61,7 @@ def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: 
     # carried no drive torque, the battery's own loss (V_oc I - terminal), and the strategy's coast policy
     summary["idle_coast_loss_kwh"] = float(state["energy_idle_coast_loss"][-1]) / J_PER_KWH
     summary["battery_loss_kwh"] = float(state["energy_battery_internal"][-1] - state["energy_electric"][-1]) / J_PER_KWH
-    summary["coast_policy"] = _coast_policy(strategy, regeneration, rate_hz, maps_dir)
+    summary["coast_policy"] = _coast_policy(strategy, regeneration, rate_hz, maps_dir, coast_policy)
     after = state["step"] >= 1
     series = {name: state[name][after] for name in SERIES}
     steps = state["step"][after]
@@ -66,14 +71,15 @@ def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: 
 
 
 def compare_graph(cycle: str, variants, rate_hz: float = 100.0, maps_dir=None, progress=None,
-                  workdir: Path | None = None, plant_model: str | None = None) -> list[VariantResult]:
+                  workdir: Path | None = None, plant_model: str | None = None,
+                  coast_policy: str | None = None) -> list[VariantResult]:
     workdir = Path(workdir or tempfile.mkdtemp(prefix="hhbus-compare-graph-"))
     results = []
     for i, variant in enumerate(variants, start=1):
         if variant in IN_PROCESS_ONLY:
             results.append(run_variant(variant, cycle, 1.0 / rate_hz, maps_dir))
         else:
-            results.append(_graph_variant(variant, cycle, rate_hz, maps_dir, workdir, plant_model or ""))
+            results.append(_graph_variant(variant, cycle, rate_hz, maps_dir, workdir, plant_model or "", coast_policy))
         if progress:
             progress(i, len(variants), variant)
     add_savings(results)

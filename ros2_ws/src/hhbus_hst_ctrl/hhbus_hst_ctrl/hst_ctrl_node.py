@@ -26,10 +26,11 @@ class HstCtrlNode(GraphNode):
         if self.strategy_name not in STRATEGIES:
             raise ValueError(f"parameter 'strategy': {self.strategy_name!r} is not one of {', '.join(STRATEGIES)}")
         regeneration = bool(declare(self, "regeneration", False))
+        coast_policy = str(declare(self, "coast_policy", ""))  # "" = the strategy's own (hhbus_hst_ctrl.strategies)
         data = DataDirectory.resolve(str(declare(self, "maps_dir", "")))  # "" = the repository's maps/
         subs = expected_counts(self, "expected_subscribers", {"hst": 0})
         self.strategy = make_strategy(self.strategy_name, load_parameters(data), 1.0 / self.rate_hz,
-                                      data=data, regeneration=regeneration)
+                                      data=data, regeneration=regeneration, coast_policy=coast_policy or None)
         qos = graph_qos()
         self.pub = self.gate.add_publisher(self.create_publisher(HstCommand, TOPIC_HST, qos), subs["hst"])
         self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos)

@@ -35,6 +35,14 @@ drop dp = k Q|Q| and the gas pressure; the gas advanced exactly, adiabatically, 
 less the line's C dp; the gas's heat exchange once per step, `accumulator.relax`): stable at the
 1 ms substep for the gas's compliance ~800 x the line's. The gas is `hhbus_plant.accumulator`'s.
 
+Inverter off (HstCommand.emotor_enabled false, coast policy `freewheel`; components.rotor): the
+torque is 0 and nothing is drawn from the battery; the rotor slows under its own iron/windage drag
+and the pump's load (the line falls to the charge pressure, the makeup valves feed the motor's
+flow) while the wheels keep turning the motor; the drive demand asks the inverter for nothing. On
+re-enable the speed loop spins the rotor up to the flow-matched speed (at its envelope, flagged as
+the envelope always is) and the line takes pressure once the pump's flow meets the motor's: the
+spin-up's time and the rotor's kinetic energy come out of the integration.
+
 Energy: every term is what its component reports over each substep (the line's exactly from
 its solution, the rest at the substep's mean torque and mid speed); `energy_balance()` sums
 them and gives the residual. With valve A open: `valve_loss` is what the line node does not pass
@@ -216,10 +224,11 @@ class DynamicPlant:
     def _motor_displacement_cap(self, x_p: float, motor_speed: float) -> float:
         """Largest motor displacement keeping pump and e-motor within their speed limits at the
         pressure limit's leakage (the quasi-static plant's speed-limiting control)."""
-        if not motor_speed > 0.0:
+        motor_flow_at_full = self.motor_unit.displacement * motor_speed
+        if not motor_flow_at_full > 0.0:  # at rest (or a speed so small its product underflows)
             return 1.0
         leak = self.line.leakage_conductance * self.params.max_pressure
-        return (self._pump_limit * x_p * self.pump_unit.displacement - leak) / (self.motor_unit.displacement * motor_speed)
+        return (self._pump_limit * x_p * self.pump_unit.displacement - leak) / motor_flow_at_full
 
     # -- the step ---------------------------------------------------------------------------
     def step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0) -> PlantStateSample:
@@ -268,6 +277,9 @@ class DynamicPlant:
             target = (wanted - unit_loss if regenerating else wanted + unit_loss) / (self.motor_unit.displacement * p_gas)
             x_m_cmd = min(max(target, p.motor.min_displacement_fraction), 1.0)
             hyd_demand = 0.0
+        enabled = bool(hst.emotor_enabled)
+        if not enabled:
+            hyd_demand = 0.0  # the inverter off: no torque for any demand
 
         pu, mu, line, rotor = self.pump_unit, self.motor_unit, self.line, self.rotor
         h, n = self.h, self.substeps
@@ -306,6 +318,8 @@ class DynamicPlant:
         k_valve, g_m, c_line = branch.valve_coefficient, mu.leakage_conductance, line.capacitance
         valve = acc_relief = acc_in = acc_out = 0.0
         p_pump = 0.0
+        spin_losses = None if enabled else [0.0] * n  # W, the de-energised machine's drag per substep
+        t_spin = 0.0
         peak_emotor_speed = w_em
         w_ref = self._speed_reference
         pump_servo, motor_servo = self.pump_servo.advance, self.motor_servo.advance
@@ -388,14 +402,18 @@ class DynamicPlant:
             # inertia feed-forward: the torque that accelerates the rotor along its reference
             # (backward difference), so the line pressure, not the rotor, carries the demand
             t_ff += j_rotor * (w_ref - w_ref_prev) / h
-            t_cmd, limited = rotor.torque_command(t_ff, w_ref, w_em, envelope)
-            if limited and t_cmd > 0.0:
-                emotor_limited = True
-            t_em, t_mean = rotor.advance_torque(t_em, t_cmd)
+            if enabled:
+                t_cmd, limited = rotor.torque_command(t_ff, w_ref, w_em, envelope)
+                if limited and t_cmd > 0.0:
+                    emotor_limited = True
+                t_em, t_mean = rotor.advance_torque(t_em, t_cmd)
+            else:  # the inverter off: no current; the machine's iron and windage brake the rotor
+                t_em = t_mean = 0.0
+                t_spin = rotor.freewheel_loss_torque(w_em)
             loss_pump = cw_p * w_p + cp_p * p_pump + tc_p
             pump_torque = x_p * d_p * p_pump + loss_pump + t_charge
             load = rotor.load_torque(pump_torque)
-            w_em_new = rotor.advance_speed(w_em, t_mean, load)
+            w_em_new = rotor.advance_speed(w_em, t_mean, load + t_spin)
             # the vehicle: motor torque through the differential against road load and brakes
             loss_motor = cw_m * w_m + cp_m * p_mean + tc_m
             if regenerating:  # the unit pumping: it absorbs x D p + T_l (eq. 5.4)
@@ -430,6 +448,8 @@ class DynamicPlant:
             w_em_mid = 0.5 * (w_em + w_em_new)
             w_p_mid = w_em_mid / gear
             torques[i], speeds[i] = t_mean, w_em_mid
+            if spin_losses is not None:
+                spin_losses[i] = t_spin * w_em_mid
             tractive_force = wheel_force - motor_mass * acceleration  # after the motor's inertia
             if tractive_force > 0.0:
                 wheel += tractive_force * v_mid * h
@@ -482,7 +502,10 @@ class DynamicPlant:
             e[name] += value
         e["accumulator_heat"] += branch.relax(self.dt)  # the gas's heat to the shell over the step
         wheel_energy = wheel
-        electric, emotor_losses, self._emotor_efficiency = rotor.electric_energy(torques, speeds, h, t_em, w_em)
+        if spin_losses is None:
+            electric, emotor_losses, self._emotor_efficiency = rotor.electric_energy(torques, speeds, h, t_em, w_em)
+        else:  # the inverter off: nothing from the battery, the machine's drag taken from the rotor
+            electric, emotor_losses, self._emotor_efficiency = 0.0, spin_losses, 0.0
         emotor_loss = math.fsum(emotor_losses) * h
         e["electric"] += electric
         e["emotor_loss"] += emotor_loss

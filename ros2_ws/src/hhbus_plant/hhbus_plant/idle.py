@@ -97,18 +97,6 @@ def emotor_spinning(params: BusParameters, emotor_speed: float) -> float:
     return float(em.power_loss(params.emotor, 0.0, w))
 
 
-def freewheel_spin_loss(params: BusParameters, emotor_speed: float) -> float:
-    """Power (W) a de-energised e-motor loses while it turns (coast policy `freewheel`): the PM
-    machine's iron and windage terms of its loss model, k_fe |w|^1.5 + k_w |w|^3, taken from the
-    rotor's kinetic energy. No copper loss (no current) and no constant inverter part P_0 (the
-    inverter does not switch; the model has no standby term, so its standby is 0)."""
-    w = abs(float(emotor_speed))
-    if not w > 0.0:
-        return 0.0
-    e = params.emotor
-    return e.iron_loss_coefficient * w**1.5 + e.windage_loss_coefficient * w**3
-
-
 @dataclass(frozen=True)
 class SpinUp:
     """What re-energising a stopped or slowed e-motor takes within one step (`spin_up`)."""
@@ -162,4 +150,4 @@ def spin_up(params: BusParameters, speed: float, target: float, duration: float)
 
 
 __all__ = ["MOTOR_SIDE_OFF", "PUMP_SIDE_OFF", "SPIN_UP_INTERVALS", "MotorSideIdle", "PumpSideIdle", "SpinUp",
-           "emotor_spinning", "freewheel_spin_loss", "motor_side", "pump_side", "rotor_inertia", "spin_up"]
+           "emotor_spinning", "motor_side", "pump_side", "rotor_inertia", "spin_up"]

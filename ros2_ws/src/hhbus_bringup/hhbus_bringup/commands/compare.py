@@ -51,6 +51,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "hhbus_analysis.batch.run_batch with this many")
     p.add_argument("--plant-model", default=None, metavar="MODEL",
                    help="dynamic | quasi_static (default: plant.model in the data directory's dynamics.yaml)")
+    p.add_argument("--coast-policy", default=None, metavar="POLICY",
+                   help="the coast policy of every HST variant, fixed too (hold | destroke | freewheel; "
+                        "default: each strategy's own, shown in the table's coast column)")
     p.add_argument("--mismatch", type=int, default=None, metavar="N",
                    help="run the variants (default fixed,ideal,fuzzy,pi,fuzzy_thesis) on N plants whose parameters "
                         "differ from the controllers' (viscosity, leakage, iron loss +-30 %%, load 0..3,672 kg, sensor "
@@ -84,6 +87,9 @@ def run(args: argparse.Namespace) -> int:
         if v not in cmp.VARIANTS:
             raise ArgumentError(f"--variants: unknown variant {v!r} (choose from {', '.join(cmp.VARIANTS)})")
     variants = cmp.select_transmissions(variants, args.transmission)
+    from hhbus_hst_ctrl.strategies import COAST_POLICIES
+    if args.coast_policy is not None and args.coast_policy not in COAST_POLICIES:
+        raise ArgumentError(f"--coast-policy: unknown policy {args.coast_policy!r} (choose from {', '.join(COAST_POLICIES)})")
     if args.graph and "electric" in variants:
         print("hhbus compare: 'electric' has no graph counterpart (no graph plant); it runs in-process",
               file=sys.stderr)
@@ -101,10 +107,11 @@ def run(args: argparse.Namespace) -> int:
 
     if args.graph:
         from hhbus_bringup.compare_graph import compare_graph
-        results = compare_graph(args.cycle, variants, args.rate, data, progress=progress, plant_model=plant_model)
+        results = compare_graph(args.cycle, variants, args.rate, data, progress=progress, plant_model=plant_model,
+                                coast_policy=args.coast_policy)
     else:
         results = cmp.compare(args.cycle, variants, dt=dt, maps_dir=data, workers=args.workers, progress=progress,
-                              plant_model=plant_model)
+                              plant_model=plant_model, coast_policy=args.coast_policy)
     if not args.no_bound:  # the DP bounds on the quasi-static plant (hhbus_analysis.dp_bound)
         print("compare: the DP bounds (drive only, with the accumulator) ...", file=sys.stderr, flush=True)
         results += cmp.bound_results(args.cycle, maps_dir=data)

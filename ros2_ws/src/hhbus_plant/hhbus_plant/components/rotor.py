@@ -14,6 +14,12 @@ current loop's response is first order (time constant tau, exact over a substep)
 Rotor: J_eq dw/dt = T_em - (T_pump + T_charge) / (N eta_g),  J_eq = J_em + J_pump / N^2,
 with T_pump = x_p D_p p + T_loss(p, w_p) (eq. 5.4) and w_p = w / N (eq. 5.19).
 Electric power: T_em w + P_loss(T_em, w) (hhbus_plant.emotor).
+
+Inverter off (HstCommand.emotor_enabled false, coast policy `freewheel`): no current, T_em = 0,
+no electric power (the loss model has no standby term, so the inverter's standby is 0; its
+constant part P_0 stops with the switching); the PM machine's iron and windage losses continue
+while it turns and brake the rotor, `freewheel_loss_torque`. On re-enable the torque loop starts
+from 0 and the speed loop spins the rotor up to the flow-matched speed (at the envelope, flagged).
 """
 from __future__ import annotations
 
@@ -44,6 +50,13 @@ class EMotorRotor:
     def envelope(self, speed: float) -> float:
         """The largest torque magnitude at `speed` (N*m, eq. 5.1 limits; hhbus_plant.emotor)."""
         return float(em.max_torque(self.emotor, speed))
+
+    def freewheel_loss_torque(self, speed: float) -> float:
+        """Drag (N*m) of the de-energised machine turning at `speed`: its iron and windage loss
+        k_fe w^1.5 + k_w w^3 over w (hhbus_plant.emotor.power_loss without copper and P_0)."""
+        if not speed > 0.0:
+            return 0.0
+        return self.emotor.iron_loss_coefficient * math.sqrt(speed) + self.emotor.windage_loss_coefficient * speed * speed
 
     def load_torque(self, pump_torque: float) -> float:
         """The pump shaft torque referred to the e-motor through the gear (N*m)."""
