@@ -29,7 +29,7 @@
 7. realtime at 100 Hz on the dynamic plant over --realtime-s seconds: missed deadlines (target 0),
    p50/p99 period error (the plant's /diagnostics as recorded), with the load average beside it.
 `--quick`: short runs of everything (about two minutes here); the suite does not run it (too long).
-Writes the JSON (default bench/results/graph.json); its last line on stdout too.
+Writes the JSON (default bench/results/graph.json, graph_quick.json with --quick); on stdout too.
 """
 from __future__ import annotations
 
@@ -148,13 +148,11 @@ def cold_start(tmp: Path, cycle: str) -> tuple[float, float]:
 
 
 def inprocess(cycle, plant_model: str) -> dict:
-    from dataclasses import replace
-
+    from hhbus_analysis.compare import with_plant_model
     from hhbus_analysis.simulation import run_closed_loop
-    from hhbus_plant.params import PlantModelParameters, load_parameters
+    from hhbus_plant.params import load_parameters
 
-    params = load_parameters()
-    params = replace(params, plant=PlantModelParameters(plant_model))
+    params = with_plant_model(load_parameters(), plant_model)
     res = run_closed_loop(cycle, "fuzzy", params, dt=0.01)
     steps = len(res.states) - 1
     return {"us_per_step": 1e6 * res.wall_time / steps, "rtf": res.real_time_factor, "steps": steps}
@@ -194,9 +192,11 @@ def main(argv=None) -> int:
     ap.add_argument("--skeleton-steps", type=int, default=None, help="skeleton steps per form (3000; quick 600)")
     ap.add_argument("--batch-scenarios", type=int, default=None, help="scenarios of the batch (8; quick 4)")
     ap.add_argument("--stale-periods", type=float, default=2.0, help="realtime watchdog (default 2 periods)")
-    ap.add_argument("--out", type=Path, default=ROOT / "bench" / "results" / "graph.json")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="the JSON (default bench/results/graph.json; with --quick graph_quick.json)")
     args = ap.parse_args(argv)
     q = args.quick
+    args.out = args.out or ROOT / "bench" / "results" / ("graph_quick.json" if q else "graph.json")
     lockstep_s = args.lockstep_s or (15.0 if q else 60.0)
     realtime_s = args.realtime_s or (10.0 if q else 65.0)
     skeleton_steps = args.skeleton_steps or (600 if q else 3000)
