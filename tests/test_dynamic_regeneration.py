@@ -20,6 +20,7 @@ from hhbus_plant import accumulator as ac
 from hhbus_plant.components.accumulator_branch import AccumulatorBranch
 from hhbus_plant.dynamic_plant import DynamicPlant, make_plant, plant_model_for
 from hhbus_plant.params import load_parameters
+from test_dynamic_plant import _stiff  # stiff oil, fast servos and inverter, ideal sensors
 
 DT = 0.01
 
@@ -96,16 +97,6 @@ def _light(params, factor=0.05):
     slows) vanishes with it."""
     return replace(params, emotor=replace(params.emotor, inertia=params.emotor.inertia * factor),
                    pump=replace(params.pump, inertia=params.pump.inertia * factor))
-
-
-def _stiff(params):
-    """Stiff oil, fast servos and inverter, ideal sensors (as test_dynamic_plant's limit)."""
-    d = params.dynamics
-    return replace(params, sensors=replace(params.sensors, ideal=True), dynamics=replace(
-        d, line=replace(d.line, oil_bulk_modulus=1e11, hose_bulk_modulus=1e11, entrained_air_fraction=0.0),
-        pump_servo=replace(d.pump_servo, natural_frequency=2 * math.pi * 40),
-        motor_servo=replace(d.motor_servo, natural_frequency=2 * math.pi * 40),
-        speed_loop_bandwidth=2 * math.pi * 50, torque_time_constant=0.0))
 
 
 def _run(params, model, regeneration, cycle_name="sort1"):

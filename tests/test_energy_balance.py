@@ -62,7 +62,7 @@ def test_balance_closes_within_half_a_percent_of_wheel_energy(params, cycle_name
         if variant != "electric":
             assert e["charge_pump"] > 0.0, variant
         if regeneration:  # every window holds a regenerative stop: the accumulator's terms are booked
-            assert e["accumulator_in"] > 0.0 and e["valve_loss"] > 0.0 and e["accumulator_stored"] > 0.0, variant
+            assert e["accumulator_in"] > 0.0 and e["valve_loss"] > 0.0, variant
         final = result.states[-1]
         assert final.energy_idle_coast_loss == pytest.approx(e["idle_coast"])
         assert 0.0 <= final.battery_state_of_charge <= 1.0

@@ -9,6 +9,7 @@ its neighbours, the way Modelica/Simscape/Hopsan libraries do:
 | high-pressure line + relief + makeup check valves | line | pressure | pressure and flow |
 | displacement servos | servo | position, velocity | displacement fraction |
 | e-motor + inverter + gear + pump inertia | rotor | speed, torque | torque and speed, electric power |
+| valve A + nitrogen accumulator | accumulator_branch | gas volume, gas temperature | pressure and flow |
 | sensors | sensors | filter states | measured channels |
 
 The vehicle (road load, brakes, differential, wheels) is `hhbus_plant.vehicle`; the composition
