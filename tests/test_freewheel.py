@@ -1,6 +1,11 @@
 """The `freewheel` coast policy (issue 13): HstCommand.emotor_enabled end to end.
 
 (a) the message, the bags and the CAN codec carry the bit; old bags read it as true.
+(b) freewheel against destroke on sort1 (in-process, fuzzy, first 120 s), both plant models: less
+    idle/coast loss and battery energy, the e-motor slows while coasting and is back at the
+    flow-matched speed within the spin-up time once drive resumes, the balance closes.
+(c) every strategy with its own policy (and hold, destroke) keeps the inverter on.
+(d) a lockstep graph run with freewheel equals the in-process loop.
 """
 from __future__ import annotations
 
@@ -96,3 +101,172 @@ def test_can_command_frame_carries_emotor_enabled(enabled):
     other = sender.pack(COMMAND, protocol.command_values(driver, HstCommandSample(5, 0.1, 0.1, math.nan, 0,
                                                                                   emotor_enabled=not enabled), 0.01))
     assert receiver.unpack(other)[1]["emotor_enabled"] == int(not enabled)
+
+
+# ---- (b) freewheel against destroke on sort1
+
+SORT1_S, DT = 120.0, 0.01
+
+
+@pytest.fixture(scope="module", params=["dynamic", "quasi_static"])
+def sort1_runs(request):
+    from hhbus_analysis.compare import with_plant_model
+    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_driver.cycle_node import truncate_cycle
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.params import load_parameters
+
+    params = with_plant_model(load_parameters(), request.param)
+    cycle = truncate_cycle(load_cycle("sort1", dt=DT), SORT1_S)
+    runs = {policy: run_closed_loop(cycle, "fuzzy", params, DT,
+                                    strategy=make_strategy("fuzzy", params, DT, coast_policy=policy))
+            for policy in ("destroke", "freewheel")}
+    return request.param, params, runs
+
+
+def _intervals(commands, enabled: bool, min_steps: int):
+    """(first, last) state indices of the runs of steps whose command had emotor_enabled == enabled;
+    state k + 1 is the result of command k."""
+    out, start = [], None
+    for k, c in enumerate(commands + [None]):
+        hit = c is not None and c.emotor_enabled == enabled
+        if hit and start is None:
+            start = k
+        elif not hit and start is not None:
+            if k - start >= min_steps:
+                out.append((start + 1, k))
+            start = None
+    return out
+
+
+def test_freewheel_loses_less_while_coasting_and_closes_the_balance(sort1_runs):
+    model, _params, runs = sort1_runs
+    balances = {policy: r.plant.energy_balance() for policy, r in runs.items()}
+    for policy, b in balances.items():
+        assert abs(b["residual"]) < 0.005 * b["wheel"], (model, policy, b["residual"], b["wheel"])
+    assert balances["freewheel"]["idle_coast"] < 0.6 * balances["destroke"]["idle_coast"], model
+    assert balances["freewheel"]["electric"] < balances["destroke"]["electric"], model
+    # the same trip: the bus rolls and drives the cycle either way
+    d_free, d_destroke = runs["freewheel"].states[-1].distance, runs["destroke"].states[-1].distance
+    assert abs(d_free - d_destroke) < 0.01 * d_destroke
+    assert not any(c.emotor_enabled for c in runs["freewheel"].hst_commands
+                   if not c.step or not runs["freewheel"].states[c.step].tractive_torque_demand > 0.0)
+    assert all(c.emotor_enabled for c in runs["destroke"].hst_commands)
+
+
+def test_freewheel_emotor_slows_while_coasting(sort1_runs):
+    model, _params, runs = sort1_runs
+    states, commands = runs["freewheel"].states, runs["freewheel"].hst_commands
+    coasts = [(a, b) for a, b in _intervals(commands, False, 100) if states[a].vehicle_speed > 3.0]
+    assert coasts, "sort1's first 120 s coast at speed"
+    for a, b in coasts:
+        start, end = states[a - 1].emotor_speed, states[b].emotor_speed
+        assert start > 20.0 and end < 0.2 * start, (model, a, start, end)
+        assert all(s.emotor_electric_power == 0.0 and s.emotor_torque == 0.0 for s in states[a:b + 1])
+        if model == "quasi_static":  # taken as stopped
+            assert all(s.emotor_speed == 0.0 for s in states[a:b + 1])
+        else:  # slows monotonically on its own losses and the pump's
+            speeds = [s.emotor_speed for s in states[a:b + 1]]
+            assert all(w1 <= w0 + 1e-9 for w0, w1 in zip(speeds, speeds[1:]))
+
+
+def test_freewheel_emotor_back_at_flow_matched_speed_within_the_spin_up_time(sort1_runs):
+    """After each re-enable at speed (drive held >= 0.5 s), the e-motor is at 90 % of the
+    flow-matched speed within the spin-up time: J_eq w / T_max at the envelope (the quasi-static
+    plant's own model, quantised to dt), plus three time constants of the speed loop (dynamic)."""
+    from hhbus_plant import emotor as em
+    from hhbus_plant.idle import rotor_inertia
+
+    model, params, runs = sort1_runs
+    states, commands = runs["freewheel"].states, runs["freewheel"].hst_commands
+    j, gear = rotor_inertia(params), params.transmission.gear_ratio
+    loop = 3.0 / (2.0 * math.pi * params.dynamics.speed_loop_bandwidth) if model == "dynamic" else 0.0
+    resumes = [a for a, _b in _intervals(commands, True, 50) if a > 1 and states[a - 1].vehicle_speed > 2.0]
+    assert resumes
+    for a in resumes:
+        def flow_matched(s):
+            if model == "dynamic":
+                return s.emotor_speed_reference
+            return gear * s.motor_speed * s.motor_displacement_fraction * params.motor.displacement / (
+                s.pump_displacement_fraction * params.pump.displacement)
+        target = max(flow_matched(s) for s in states[a:a + 50])
+        allowed = j * target / float(em.max_torque(params.emotor, 0.0)) + loop + 2 * DT
+        reached = next(k for k in range(a, a + 50) if states[k].emotor_speed >= 0.9 * flow_matched(states[k]))
+        assert (reached - a + 1) * DT <= allowed + 1e-9, (model, a, reached, allowed)
+        if model == "quasi_static":  # no HST torque before the spin-up is done, drive right after
+            assert states[a].tractive_torque <= 0.0
+            assert any(s.tractive_torque > 0.0 for s in states[a:a + 3])
+
+
+# ---- (c) the inverter stays on for every other policy
+
+
+def test_every_strategy_keeps_the_inverter_on_unless_freewheel():
+    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_hst_ctrl.strategies import STRATEGIES, make_strategy
+    from hhbus_plant.params import load_parameters
+
+    params = load_parameters()
+    cycle = load_cycle(str(_short_cycle_csv()), dt=DT)
+    for name in STRATEGIES:
+        for policy in (None, "hold", "destroke"):
+            strategy = make_strategy(name, params, DT, coast_policy=policy)
+            if policy is None:
+                assert strategy.coast_policy != "freewheel"
+            result = run_closed_loop(cycle, name, params, DT, strategy=strategy,
+                                     plant=None if name != "power_split" else _power_split_plant(params))
+            assert all(c.emotor_enabled is True for c in result.hst_commands), (name, policy)
+
+
+def _power_split_plant(params):
+    from hhbus_plant.transmissions import make_transmission_plant
+    return make_transmission_plant(params, DT, "power_split")
+
+
+def _short_cycle_csv() -> Path:
+    """8 s: launch, coast down, drive again, coast (the freewheel transitions in a short run)."""
+    import tempfile
+    path = Path(tempfile.gettempdir()) / "hhbus_test_freewheel_cycle.csv"
+    path.write_text("time_s,speed_kmh\n0,0\n0.5,0\n3.5,20\n5,16\n6.5,22\n8,22\n")
+    return path
+
+
+def test_unknown_coast_policy_is_refused_naming_it():
+    from hhbus_common.errors import ArgumentError
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.params import load_parameters
+    with pytest.raises(ArgumentError, match="'freewheal'.*freewheel"):
+        make_strategy("fixed", load_parameters(), DT, coast_policy="freewheal")
+
+
+# ---- (d) the graph with freewheel
+
+
+def test_freewheel_graph_equals_inprocess_loop(tmp_path):
+    import subprocess
+    import sys
+
+    from graph_support import assert_states_equal, graph_env, recorded_states, ros_available, unique_domain_id
+    if not ros_available():
+        pytest.skip("needs the ROS environment (tools/env.sh)")
+    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.params import load_parameters
+
+    cycle_csv, out = _short_cycle_csv(), tmp_path / "run"
+    script = ("from hhbus_bringup.launcher import RunConfig, launch\n"
+              f"r = launch(RunConfig(cycle={str(cycle_csv)!r}, strategy='fuzzy', out={str(out)!r}, progress=False,\n"
+              "                      plots=False, node_params={'hst_ctrl': {'coast_policy': 'freewheel'}}))\n"
+              "print(r.code, r.message)\n")
+    proc = subprocess.run([sys.executable, "-c", script], env=graph_env(unique_domain_id()), capture_output=True,
+                          text=True, timeout=240)
+    assert proc.returncode == 0 and proc.stdout.startswith("0"), proc.stderr + proc.stdout
+    params = load_parameters()
+    result = run_closed_loop(load_cycle(str(cycle_csv), dt=DT), "fuzzy", params, DT,
+                             strategy=make_strategy("fuzzy", params, DT, coast_policy="freewheel"))
+    assert_states_equal(recorded_states(out), result.states)
+    enabled = [c.emotor_enabled for c in result.hst_commands]
+    assert enabled.count(False) > 50 and any(a and not b for a, b in zip(enabled, enabled[1:]))  # it freewheeled
