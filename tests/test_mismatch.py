@@ -4,9 +4,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
+from cycle_support import launch_and_stop_csv
 from hhbus_analysis import mismatch as mm
 from hhbus_common.errors import ArgumentError
 from hhbus_plant.params import load_parameters
@@ -39,12 +39,7 @@ def test_perturbed_plant_parameters():
 
 
 def _short_cycle(tmp_path):
-    from hhbus_driver.cycles import DrivingCycle, write_cycle_csv
-    t = np.arange(0.0, 40.0, 0.5)
-    speed = np.clip(np.minimum(0.8 * t, 8.0) - np.clip(0.9 * (t - 28.0), 0.0, None), 0.0, None)
-    path = tmp_path / "short.csv"
-    write_cycle_csv(DrivingCycle.from_speed("short", "mismatch test", speed, 0.5), path)
-    return str(path)
+    return launch_and_stop_csv(tmp_path / "short.csv")
 
 
 def test_mismatch_is_reproducible_and_spreads(tmp_path):

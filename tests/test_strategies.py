@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
+from cycle_support import launch_and_stop_csv
 from hhbus_analysis.compare import VARIANTS, compare, table_text
 from hhbus_analysis.simulation import run_closed_loop
 from hhbus_driver.cycles import load_cycle
@@ -54,9 +55,24 @@ def test_no_limit_is_hit_and_savings_are_ordered(sort2):
     assert sort2["fixed"].summary["saving_pct"] == 0.0
 
 
-def test_ideal_commands_are_the_map_optimum_and_feasible(params):
-    strategy = make_strategy("ideal", params, 0.01)
-    result = run_closed_loop(load_cycle("square"), "ideal", params, 0.01, strategy=strategy)
+@pytest.fixture(scope="module")
+def square():
+    """Each strategy's closed loop on the square cycle at 100 Hz, run once for this module's tests."""
+    return {}
+
+
+def _square_run(square, params, name):
+    """`name` on the square cycle (fuzzy regenerating; power_split on its own transmission, issue 17)."""
+    if name not in square:
+        from hhbus_plant.transmissions import make_transmission_plant
+        plant = make_transmission_plant(params, 0.01, "power_split" if name == "power_split" else "hst")
+        square[name] = run_closed_loop(load_cycle("square"), name, params, 0.01, plant=plant,
+                                       strategy=make_strategy(name, params, 0.01, regeneration=(name == "fuzzy")))
+    return square[name]
+
+
+def test_ideal_commands_are_the_map_optimum_and_feasible(params, square):
+    result = _square_run(square, params, "ideal")
     states = result.states[1:]
     demand = np.array([s.tractive_torque_demand for s in states])
     driving = demand > 100.0
@@ -77,13 +93,9 @@ def test_table_and_json_shape(sort2):
 
 
 @pytest.mark.parametrize("name", STRATEGIES)
-def test_strategies_send_only_valid_commands(params, name):
+def test_strategies_send_only_valid_commands(params, square, name):
     """The plant counts every clamped or rejected command: a healthy loop sends none."""
-    from hhbus_plant.transmissions import make_transmission_plant
-    plant = make_transmission_plant(params, 0.01, "power_split" if name == "power_split" else "hst")  # issue 17
-    result = run_closed_loop(load_cycle("square"), name, params, 0.01, plant=plant,
-                             strategy=make_strategy(name, params, 0.01, regeneration=(name == "fuzzy")))
-    assert result.states[-1].rejected_commands == 0
+    assert _square_run(square, params, name).states[-1].rejected_commands == 0
 
 
 _STRATEGY_CACHE = {}
@@ -122,7 +134,8 @@ def test_compare_cli_writes_table_json_and_report(tmp_path):
     root = Path(__file__).resolve().parents[1]
     env = {"PYTHONPATH": ":".join(str(p) for p in (root / "ros2_ws" / "src").iterdir()), "PATH": "/usr/bin:/bin"}
     out = tmp_path / "cmp"
-    res = subprocess.run([sys.executable, "-m", "hhbus_bringup.cli", "compare", "--cycle", "sort2",
+    cycle = launch_and_stop_csv(tmp_path / "short.csv")  # what the command writes does not depend on the cycle's length
+    res = subprocess.run([sys.executable, "-m", "hhbus_bringup.cli", "compare", "--cycle", cycle,
                           "--variants", "fixed,ideal,fuzzy", "--out", str(out)], capture_output=True, text=True, env=env)
     assert res.returncode == 0, res.stderr
     assert "saving %" in res.stdout and "fuzzy" in res.stdout
