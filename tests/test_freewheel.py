@@ -270,3 +270,33 @@ def test_freewheel_graph_equals_inprocess_loop(tmp_path):
     assert_states_equal(recorded_states(out), result.states)
     enabled = [c.emotor_enabled for c in result.hst_commands]
     assert enabled.count(False) > 50 and any(a and not b for a, b in zip(enabled, enabled[1:]))  # it freewheeled
+
+
+# ---- compare --coast-policy
+
+
+def _compare(*args):
+    import subprocess
+    import sys
+    return subprocess.run([sys.executable, "-m", "hhbus_bringup.cli", "compare", *map(str, args)],
+                          capture_output=True, text=True, timeout=600, cwd=ROOT)
+
+
+def test_compare_coast_policy_reaches_the_table_and_compare_json(tmp_path):
+    import json
+    out = tmp_path / "c"
+    proc = _compare("--cycle", _short_cycle_csv(), "--variants", "fixed,fuzzy,electric", "--coast-policy", "freewheel",
+                    "--no-bound", "--workers", "1", "--out", out)
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    variants = json.loads((out / "compare.json").read_text())["variants"]
+    assert variants["fixed"]["coast_policy"] == variants["fuzzy"]["coast_policy"] == "freewheel"
+    assert variants["electric"]["coast_policy"] == "hold"  # its machine is the drive
+    assert "freewheel" in proc.stdout
+
+
+def test_compare_refuses_an_unknown_coast_policy_in_one_line(tmp_path):
+    proc = _compare("--cycle", _short_cycle_csv(), "--variants", "fuzzy", "--coast-policy", "freewhel",
+                    "--out", tmp_path / "c")
+    assert proc.returncode == 2
+    assert "--coast-policy" in proc.stderr and "'freewhel'" in proc.stderr and "freewheel" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "c").exists()
