@@ -134,20 +134,3 @@ def assert_states_equal(recorded, samples) -> None:
         b = np.array([float(getattr(sample, n)) for n in names])
         same = (a == b) | (np.isnan(a) & np.isnan(b))
         assert same.all(), (sample.step, [n for n, ok in zip(names, same) if not ok])
-
-
-def assert_same_states(recorded, states) -> None:
-    """Every PlantState field of the recorded messages equals the in-process samples' (NaN = NaN)."""
-    from dataclasses import fields
-
-    import numpy as np
-
-    from hhbus_common.signals import PlantStateSample
-
-    assert len(recorded) == len(states)
-    names = [f.name for f in fields(PlantStateSample)]
-    for msg, sample in zip(recorded, states):
-        a = np.array([float(getattr(msg, n)) for n in names])
-        b = np.array([float(getattr(sample, n)) for n in names])
-        same = (a == b) | (np.isnan(a) & np.isnan(b))
-        assert same.all(), (sample.step, [n for n, ok in zip(names, same) if not ok])

@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from graph_support import (graph_env, live_state_step, read_json, requires_ros, start_hhbus_run,
+from graph_support import (graph_env, live_state_step, read_json, recorded_states, requires_ros, start_hhbus_run,
                            unique_domain_id, wait_for, work_dir, hhbus_run)
 
 pytestmark = requires_ros
@@ -87,7 +87,7 @@ def test_sigint_to_launcher_finalises_bag(tmp_path):
     counts = topic_counts(out / "bag")
     steps = [int(m.step) for _t, _ts, m in read_messages(out / "bag", ["/hhbus/plant/state"])]
     assert counts["/hhbus/plant/state"] == len(steps) >= 100
-    distinct = [k for i, k in enumerate(steps) if i == 0 or k != steps[i - 1]]  # the contract's start-up resend
+    distinct = [int(m.step) for m in recorded_states(out)]  # without the contract's start-up resend
     assert distinct == list(range(len(distinct)))
     assert read_json(out / "summary.json")["status"] == "failed"
 

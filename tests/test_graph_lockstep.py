@@ -8,7 +8,7 @@ from dataclasses import fields
 import numpy as np
 import pytest
 
-from graph_support import hhbus_run, read_json, requires_ros, sent_counts
+from graph_support import assert_states_equal, hhbus_run, read_json, recorded_states, requires_ros, sent_counts
 
 pytestmark = requires_ros
 
@@ -24,17 +24,6 @@ def run_dir(tmp_path_factory):
                      "--rate", str(RATE))
     assert proc.returncode == 0, proc.stderr + proc.stdout
     return out
-
-
-def _bag_states(run_dir):
-    """The recorded states, one per step (a state republished while the plant waited for its
-    commands, docs/plant_contract.md, is the same message again and is dropped)."""
-    from hhbus_bringup.bag import read_messages
-    states = []
-    for _t, _ts, m in read_messages(run_dir / "bag", ["/hhbus/plant/state"]):
-        if not states or m.step != states[-1].step:
-            states.append(m)
-    return states
 
 
 def test_outputs_and_topics(run_dir):
@@ -58,7 +47,7 @@ def test_counts_per_topic_match_duration_and_publishers(run_dir):
     assert counts["/hhbus/driver/command"] == n
     assert n + 1 <= counts["/hhbus/plant/state"] <= n + 3  # states 0..N
     assert counts["/clock"] == counts["/hhbus/plant/state"]
-    assert len(_bag_states(run_dir)) == n + 1
+    assert len(recorded_states(run_dir)) == n + 1
     assert counts["/hhbus/hst/command"] == n + 1  # the controller answers the final state too
     # every message any node published is in the bag (publishers count what they sent)
     assert counts == sent_counts(run_dir)
@@ -85,7 +74,7 @@ def test_summary_matches_bag(run_dir):
                 "max_pressure_bar", "limit_violations", "messages_recorded", "real_time_factor"):
         assert key in s, key
     assert (s["cycle"], s["strategy"], s["mode"], s["rate_hz"]) == (CYCLE, "fuzzy", "lockstep", RATE)
-    states = _bag_states(run_dir)
+    states = recorded_states(run_dir)
     last = states[-1]
     assert s["messages_recorded"] == sum(topic_counts(run_dir / "bag").values())
     assert s["distance_km"] == pytest.approx(last.distance / 1e3, rel=1e-12)
@@ -101,18 +90,10 @@ def test_recorded_states_equal_inprocess_loop(run_dir):
     from hhbus_driver.cycle_node import truncate_cycle
     from hhbus_driver.cycles import load_cycle
     from hhbus_plant.params import load_parameters
-    from hhbus_common.signals import PlantStateSample
 
     cycle = truncate_cycle(load_cycle(CYCLE, dt=1.0 / RATE), DURATION)
     result = run_closed_loop(cycle, "fuzzy", load_parameters(), dt=1.0 / RATE)
-    recorded = _bag_states(run_dir)
-    assert len(recorded) == len(result.states)
-    names = [f.name for f in fields(PlantStateSample)]
-    for msg, sample in zip(recorded, result.states):
-        a = np.array([float(getattr(msg, n)) for n in names])
-        b = np.array([float(getattr(sample, n)) for n in names])
-        same = (a == b) | (np.isnan(a) & np.isnan(b))
-        assert same.all(), (sample.step, [n for n, ok in zip(names, same) if not ok])
+    assert_states_equal(recorded_states(run_dir), result.states)
 
 
 def test_mcap_library_reads_bag_with_embedded_definitions(run_dir):
@@ -187,8 +168,8 @@ def test_separate_processes_equal_composed(run_dir, tmp_path):
     assert proc.returncode == 0, proc.stderr + proc.stdout
     assert read_json(out / "summary.json")["processes"] == "separate"
     assert (out / "logs" / "plant.log").is_file()
-    separate = _bag_states(out)
-    composed = _bag_states(run_dir)[:len(separate)]
+    separate = recorded_states(out)
+    composed = recorded_states(run_dir)[:len(separate)]
     assert len(separate) == int(3 * RATE) + 2
     names = [f.name for f in fields(type(separate[0]))]
     for a, b in zip(separate, composed):

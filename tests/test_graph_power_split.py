@@ -2,7 +2,7 @@
 exactly the plant states of the in-process loop (every PlantState field, regenerating)."""
 from __future__ import annotations
 
-from graph_support import assert_same_states, hhbus_run, requires_ros
+from graph_support import assert_states_equal, hhbus_run, recorded_states, requires_ros
 
 pytestmark = requires_ros
 
@@ -11,7 +11,6 @@ CYCLE, DURATION, RATE = "square", 8.0, 100.0
 
 def test_power_split_graph_equals_inprocess_loop(tmp_path):
     from hhbus_analysis.simulation import run_closed_loop
-    from hhbus_bringup.bag import read_messages
     from hhbus_driver.cycle_node import truncate_cycle
     from hhbus_driver.cycles import load_cycle
     from hhbus_hst_ctrl.strategies import make_strategy
@@ -22,13 +21,9 @@ def test_power_split_graph_equals_inprocess_loop(tmp_path):
     proc = hhbus_run(out, "--cycle", CYCLE, "--duration", str(DURATION), "--transmission", "power_split",
                      "--regeneration", "--rate", str(RATE))
     assert proc.returncode == 0, proc.stderr + proc.stdout
-    recorded = []
-    for _t, _ts, m in read_messages(out / "bag", ["/hhbus/plant/state"]):
-        if not recorded or m.step != recorded[-1].step:  # a republished state is the same message again
-            recorded.append(m)
     params, dt = load_parameters(), 1.0 / RATE
     result = run_closed_loop(truncate_cycle(load_cycle(CYCLE, dt=dt), DURATION), "power_split", params, dt=dt,
                              strategy=make_strategy("power_split", params, dt, regeneration=True),
                              plant=make_transmission_plant(params, dt, "power_split"))
-    assert_same_states(recorded, result.states)
+    assert_states_equal(recorded_states(out), result.states)
     assert max(s.tractive_torque for s in result.states) > 0.0  # it did drive
