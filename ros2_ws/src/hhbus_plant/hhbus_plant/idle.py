@@ -18,7 +18,8 @@ counted as lost. A unit that does not turn loses nothing (at standstill the inve
 switching losses that matter here). With `losses.whole_cycle` false both give zero (the model before
 issue 13). The coast policy of the strategy (hhbus_hst_ctrl.strategies) decides the speeds: `hold`
 keeps the displacements, `destroke` takes the motor to its minimum displacement, so the pump and
-e-motor turn slowly (w_p ~ Dm, eq. 5.12).
+e-motor turn slowly (w_p ~ Dm, eq. 5.12); `freewheel` also switches the inverter off, and
+`spin_up` is what turning it on again costs the quasi-static plant (docs/physics.md).
 """
 from __future__ import annotations
 
