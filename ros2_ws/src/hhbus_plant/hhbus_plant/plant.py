@@ -38,7 +38,8 @@ e-motor or pump-side idle loss and no electric power; the wheels still turn the 
 loss as above); the HST carries no torque, whatever the demand. When the inverter is on again the
 rotor is first spun up to the flow-matched speed (eq. 5.12, 5.19) at the e-motor's envelope torque
 (`idle.spin_up`: the kinetic energy 0.5 J_eq w^2 plus the e-motor's losses, from the battery,
-booked as `rotor_inertia` and `emotor_loss` and in the idle/coast subtotal, the envelope flagged);
+booked as `rotor_inertia` and `emotor_loss` and in the idle/coast subtotal; a transition within the
+envelope, not flagged);
 drive torque comes from the step after the spin-up ends (its time quantised to dt).
 
 Explicit (forward Euler) step: the HST is evaluated at the state at the start of the step; the
@@ -298,7 +299,7 @@ class Plant:
     def _overspeed(self, speed: float) -> bool:
         return motor_speed_from_vehicle(self.params.vehicle, speed) > self.params.motor.max_speed
 
-    def _free_rotor(self, enabled, target_speed, flags, energy, overrides) -> None:
+    def _free_rotor(self, enabled, target_speed, energy, overrides) -> None:
         """An e-motor off (taken as stopped) or, inverter on again, spun up toward `target_speed`
         (rad/s, flow-matched) at its envelope (idle.spin_up): energies booked, the state's e-motor
         and pump fields overridden. The rotor follows the HST again once the target is reached."""
@@ -313,8 +314,6 @@ class Plant:
         if spin.duration > 0.0:
             mean_speed = 0.5 * (self._free_rotor_speed + spin.speed)
             torque = spin.kinetic / (mean_speed * spin.duration) if mean_speed > 0.0 else 0.0
-            power_bound = spin.speed > p.emotor.base_speed
-            flags["limit_emotor_power" if power_bound else "limit_emotor_torque"] = True  # at the envelope
             energy["electric"] += spin.electric / self.dt
             energy["rotor_inertia"] += spin.kinetic / self.dt
             energy["emotor_loss"] += spin.loss / self.dt
@@ -327,7 +326,7 @@ class Plant:
 
     def _pump_side_idle(self, point, energy, overrides, free=None) -> None:
         """The idle pump turned by the energised e-motor (hhbus_plant.idle): its losses booked; or,
-        with `free` = (enabled, target speed, flags), the e-motor off or spinning up (`_free_rotor`)."""
+        with `free` = (enabled, target speed), the e-motor off or spinning up (`_free_rotor`)."""
         if free is not None and self._free_rotor_speed is not None:
             self._free_rotor(*free, energy, overrides)
             return
@@ -345,13 +344,13 @@ class Plant:
                          emotor_mechanical_power=t_em * float(point.emotor_speed),
                          pump_shaft_torque=pump.pump_shaft_torque)
 
-    def _free(self, speed, x_m, x_p, flags):
+    def _free(self, speed, x_m, x_p):
         """`_pump_side_idle`'s `free` argument: the inverter state, the flow-matched e-motor speed at
-        the step's displacements (eq. 5.12, 5.19, kinematic) and the step's flags."""
+        the step's displacements (eq. 5.12, 5.19, kinematic)."""
         p = self.params
         w_m = motor_speed_from_vehicle(p.vehicle, speed)
         target = p.transmission.gear_ratio * w_m * x_m * p.motor.displacement / (x_p * p.pump.displacement)
-        return self._emotor_enabled, target, flags
+        return self._emotor_enabled, target
 
     def _powertrain(self, accelerator, brk, demand, brake_command, x_m_cmd, x_p_cmd, requested_mode, speed, flags):
         """The HST in the admissible valve mode: (tractive torque at the wheels, friction brake
@@ -399,7 +398,7 @@ class Plant:
                 energy["motor_loss"] = float(hu.torque_loss(p.motor, pressure, motor_speed)) * motor_speed + pressure * float(hu.leakage_flow(p.motor, pressure))
                 energy["differential_loss"] = torque * w_w * (1.0 / vehicle.differential_efficiency - 1.0)
             else:  # coasting, braking or standing: the units idle at the charge pressure (idle.py)
-                self._pump_side_idle(point, energy, overrides, self._free(speed, x_m, x_p, flags))
+                self._pump_side_idle(point, energy, overrides, self._free(speed, x_m, x_p))
                 motor = idle.motor_side(p, motor_speed)
                 if motor is not idle.MOTOR_SIDE_OFF and speed > STANDSTILL_SPEED:
                     torque = -motor.wheel_drag_torque
@@ -455,7 +454,7 @@ class Plant:
                 energy["accumulator_out"] = -a_pressure * accepted
                 overrides.update(motor_torque=max(shaft, 0.0), motor_flow=flow)
             # the pump side idles behind valve B (or is off / spinning up)
-            self._pump_side_idle(point, energy, overrides, self._free(speed, x_m, x_p, flags))
+            self._pump_side_idle(point, energy, overrides, self._free(speed, x_m, x_p))
             eff = (hu.pump_efficiency if mode == VALVE_MODE_REGENERATION else hu.motor_efficiency)(unit, unit_pressure, x_m, motor_speed)
             overrides.update(pressure=a_pressure, motor_volumetric_efficiency=float(eff.volumetric),
                              motor_mechanical_efficiency=float(eff.mechanical))
