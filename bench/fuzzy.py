@@ -16,11 +16,12 @@ step (plant, driver, controller and map lookup together):
   tuple the strategies use), and the ratio;
 - ``inprocess_loop`` (``--loop``): CPU us per step of the in-process loop and its parts, with the
   kernels and with their oracles, and whether the two loops' energies are equal bit for bit;
-- ``kernel_compile_s`` / ``kernel_cache_load_s``: a fresh process building the four systems and
-  the map's lookup with an empty numba cache (a temporary NUMBA_CACHE_DIR), then again with it.
+- ``kernel_compile_s`` / ``kernel_cache_load_s``: CPU s of a fresh process building the four
+  systems and the map's lookup with an empty numba cache (a temporary NUMBA_CACHE_DIR), then
+  again with it.
 
     .venv/bin/python bench/fuzzy.py [--fis PATH] [--single N] [--batch N] [--skfuzzy N] [--repeat R]
-                                    [--no-compile-times]
+                                    [--no-compile-times] [--loop [CYCLE]] [--loop-strategy NAME]
 """
 from __future__ import annotations
 
@@ -232,28 +233,29 @@ def loop_figures(cycle_name: str, strategy_name: str, repeat: int) -> dict:
 
 COMPILE_PROBE = """
 import sys, time
-t0 = time.perf_counter()
+t0 = time.process_time()
 from hhbus_common.data_directory import DataDirectory
 from hhbus_fuzzy.fis import read_fis
 from hhbus_plant.maps import load_map
 from hhbus_plant.params import load_parameters
-t1 = time.perf_counter()
+t1 = time.process_time()
 maps = sys.argv[1]
 for name in ("driver", "driver_thesis", "hst_controller", "hst_controller_thesis"):
     read_fis(f"{maps}/{name}.fis")
-t2 = time.perf_counter()
+t2 = time.process_time()
 data = DataDirectory.resolve(maps)
 omap = load_map(data.optimal_map, load_parameters(data))
-t3 = time.perf_counter()
+t3 = time.process_time()
 omap.packed()
-t4 = time.perf_counter()
+t4 = time.process_time()
 print((t2 - t1) + (t4 - t3), t1 - t0)
 """
 
 
 def compile_times() -> dict:
-    """Kernel compile time (empty numba cache) and cache load time of a fresh process (s): the
-    four systems' construction and the map's packing, imports excluded."""
+    """Kernel compile time (empty numba cache) and cache load time of a fresh process (CPU s:
+    the machine is shared): the four systems' construction and the map's packing, imports
+    excluded."""
     import os
     import subprocess
     import tempfile
@@ -364,9 +366,9 @@ def main(argv=None) -> int:
           f"{m['infeasible_fraction']:.0%} of the queries infeasible)")
     if not args.no_compile_times:
         kernels.update(compile_times())
-        print(f"  kernels: compile {kernels['kernel_compile_s']:.2f} s with an empty cache, "
-              f"load {kernels['kernel_cache_load_s']:.3f} s from numba's cache "
-              f"(imports {kernels['import_s']:.2f} s)")
+        print(f"  kernels: compile {kernels['kernel_compile_s']:.2f} CPU s with an empty cache, "
+              f"load {kernels['kernel_cache_load_s']:.3f} CPU s from numba's cache "
+              f"(imports {kernels['import_s']:.2f} CPU s)")
     if args.loop:
         kernels["inprocess_loop"] = loop_figures(args.loop, args.loop_strategy, max(1, args.repeat // 2))
         f = kernels["inprocess_loop"]
