@@ -27,7 +27,6 @@ from hhbus_common.errors import HhbusError
 
 VARIANT_KERNEL = "variant"
 TIMING_KEYS = ("wall_s", "cpu_s")  # a result's keys that are measured, not computed
-SCENARIO_KEYS = ("cycle", "kernel", "settings", "changes", "plant", "seed")
 NOT_OVERRIDES = ("strategy", "plant_model")  # keys of `changes` that are not parameter overrides
 POOL_CONTEXT = "forkserver"  # no fork of a process with threads (ROS, Dask); the server imports once
 PRELOAD = ("hhbus_analysis.simulation", "hhbus_analysis.sweep", "hhbus_analysis.compare", "hhbus_driver.driver",
