@@ -29,11 +29,12 @@ which pumps into the accumulator; its displacement is set for the driver's brake
 pressure, the friction brakes give the rest); DISCHARGE (A open, B up: the accumulator drives the
 motor, its displacement set for the pedal's torque, launch assist). Outside DRIVE the pump idles
 at the charge pressure behind valve B and the e-motor keeps it at its flow-matched speed. With
-valve A open the line and the accumulator are one node, solved implicitly per substep
-(components.accumulator_branch: the node pressure in closed form from the unit's flow, valve A's
-drop dp = k Q|Q| and the gas pressure; the gas advanced exactly, adiabatically, by the unit's flow
-less the line's C dp; the gas's heat exchange once per step, `accumulator.relax`): stable at the
-1 ms substep for the gas's compliance ~800 x the line's. The gas is `hhbus_plant.accumulator`'s.
+valve A open the line and the accumulator are solved together, implicitly, per substep
+(components.accumulator_branch: the line pressure at the substep's end from the unit's flow, the
+line's C dp/h (backward Euler) and valve A's dp = k Q|Q| against the gas pressure, one closed-form
+root; the gas advanced exactly, adiabatically, by the valve's flow; its heat exchange once per step,
+`accumulator.relax`): stable at the 1 ms substep for the gas's compliance ~800 x the line's and
+valve A's unbounded conductance near dp = 0. The gas is `hhbus_plant.accumulator`'s.
 
 Inverter off (HstCommand.emotor_enabled false, coast policy `freewheel`; components.rotor): the
 torque is 0 and nothing is drawn from the battery; the rotor slows under its own iron/windage drag
@@ -47,8 +48,8 @@ Energy: every term is what its component reports over each substep (the line's e
 its solution, the rest at the substep's mean torque and mid speed); `energy_balance()` sums
 them and gives the residual. With valve A open: `valve_loss` is what the line node does not pass
 on (the unit's hydraulic work less the line's stored change and the work pushed into the gas:
-valve A's k Q^2 throttling and the equalisation when a mode switch meets the line at another
-pressure), `accumulator_stored` the gas's energy above precharge, `accumulator_heat` its heat to
+valve A's k |Q|^3 and the line's equalisation C dp^2/2 through it when a mode switch meets the
+line at another pressure), `accumulator_stored` the gas's energy above precharge, `accumulator_heat` its heat to
 the shell, `accumulator_relief` what the full accumulator's relief spills.
 """
 from __future__ import annotations
@@ -316,6 +317,8 @@ class DynamicPlant:
         branch = self.accumulator
         gas_pressure, unit_flow, exchange = branch.pressure, branch.unit_flow, branch.exchange
         k_valve, g_m, c_line = branch.valve_coefficient, mu.leakage_conductance, line.capacitance
+        fill = c_line / h  # m^3/(s*Pa): the line's compliance over a substep
+        v_empty = p.accumulator.gas_volume  # m^3, the gas at its precharge volume
         valve = acc_relief = acc_in = acc_out = 0.0
         p_pump = 0.0
         spin_losses = None if enabled else [0.0] * n  # W, the de-energised machine's drag per substep
@@ -330,30 +333,32 @@ class DynamicPlant:
             w_p = w_em / gear
             w_m = speed * ratio
             if open_valve:
-                # the line and the accumulator together (components.accumulator_branch): the node
-                # pressure from the unit's flow against valve A and the gas, the gas advanced by
-                # what the unit gives less what the line's compliance takes
+                # the line and the accumulator together, implicitly (components.accumulator_branch):
+                # the node pressure p_u at the end of the substep satisfies the unit's flow, the
+                # line's C (p_u - p) / h and valve A's k Q|Q| against the gas pressure at once
+                # (backward Euler on the line, closed form); the gas takes the valve's flow exactly
                 p_a = gas_pressure()
                 q_ideal = x_m * d_m * w_m
-                if regenerating:  # the unit pumps into the accumulator: p_u = p_a + k Q|Q|
-                    q = unit_flow(q_ideal - g_m * p_a, g_m)
-                    p_new = p_a + k_valve * q * abs(q)
-                    if p_new < 0.0:
-                        p_new = 0.0
-                    q_valve = q
+                g_node = g_m + fill
+                if regenerating:  # Q_v = q_ideal - G p_u - C (p_u - p) / h, p_u = p_a + k Q_v|Q_v|
+                    q_valve = unit_flow(q_ideal + fill * pressure - g_node * p_a, g_node)
+                    p_new = p_a + k_valve * q_valve * abs(q_valve)
+                    if p_new < 0.0:  # valve A passes at most sqrt(p_a / k) back; the makeup valves the rest
+                        p_new, q_valve = 0.0, -math.sqrt(p_a / k_valve)
+                    q = q_ideal - g_m * p_new  # the unit's flow
                     node_work = p_new * q * h  # the unit's hydraulic work into the node, J
-                else:  # the accumulator drives the unit: p_u = p_a - k Q|Q|
-                    q = unit_flow(q_ideal + g_m * p_a, g_m)
-                    p_new = p_a - k_valve * q * abs(q)
-                    q_valve = q
+                    asked = q_valve * h
+                else:  # DISCHARGE: Q_v = q_ideal + G p_u + C (p_u - p) / h, p_u = p_a - k Q_v|Q_v|
+                    q_valve = unit_flow(q_ideal - fill * pressure + g_node * p_a, g_node)
+                    p_new = p_a - k_valve * q_valve * abs(q_valve)
                     if p_new < 0.0:  # valve A passes at most sqrt(p_a / k); the makeup valves the rest at 0
-                        p_new, q, q_valve = 0.0, q_ideal, math.sqrt(p_a / k_valve)
-                    q_valve = -q_valve
+                        p_new, q_valve = 0.0, math.sqrt(p_a / k_valve)
+                    q = q_ideal + g_m * p_new
                     node_work = -p_new * q * h
-                asked = q_valve * h - c_line * (p_new - pressure)
+                    asked = -q_valve * h
                 accepted, relieved = exchange(asked)
                 p_mean = p_new
-                if accepted > asked:
+                if accepted > asked and branch.volume == v_empty:
                     # an empty accumulator (gas at its precharge volume) cannot give the oil the
                     # line's compliance asks: the line moves by what the unit and the gas give
                     p_new = pressure + ((q if regenerating else -q) * h - accepted) / c_line

@@ -11,12 +11,15 @@ valve spills (as `Plant._accumulator_exchange`).
 
 Stiffness and the update (the dynamic plant's valve-open modes): the gas's compliance V / (n p)
 (2.5e-9 m^3/Pa at precharge) is ~800 times the line's (3e-12 m^3/Pa), and valve A's conductance
-near dp = 0 is unbounded, so the line behind an open valve A would have a time constant of
-microseconds. With valve A open the line and the accumulator are solved together, implicitly:
-the line pressure is the node pressure that the unit's flow, valve A's drop and the gas pressure
-satisfy together (the singular limit of the line's ODE, `unit_flow`: a closed-form root), and
-the gas volume is advanced exactly (`exchange`, adiabatic) by what the unit delivers less what
-the line's own compliance takes (C dp). Unconditionally stable at the 1 ms substep; no iteration.
+near dp = 0 is unbounded, so the line behind an open valve A has a time constant of microseconds.
+With valve A open the line and the accumulator are solved together, implicitly: the line's
+pressure at the end of the substep p_u satisfies at once the unit's flow (with its leakage), the
+line's own C (p_u - p) / h (backward Euler) and valve A's k Q|Q| against the gas pressure; that is
+one monotone quadratic in the valve's flow (`unit_flow`, closed form, no iteration); the gas then
+takes the valve's flow exactly (`exchange`, adiabatic). Unconditionally stable at the 1 ms substep,
+and the oil volume is conserved exactly. Energy: the valve's k |Q|^3 and backward Euler's C dp^2/2
+(the line's equalisation through the valve when a mode switch meets it at another pressure) are
+both throttling, booked as `valve_loss`; both are >= 0.
 """
 from __future__ import annotations
 
@@ -54,10 +57,10 @@ class AccumulatorBranch:
         return float(ac.stored_energy(self.params, pressure))
 
     def unit_flow(self, c: float, conductance: float) -> float:
-        """The flow Q (m^3/s) through valve A that solves Q = c - G k Q |Q|: the unit's flow with its
-        leakage G at the valve's pressure p_a +- k Q |Q| (c = ideal flow -+ G p_a; REGENERATION
-        pumps, Q = x D w - G p_u, p_u = p_a + k Q|Q|; DISCHARGE motors, Q = x D w + G p_u, p_u = p_a
-        - k Q|Q|). The root of the monotone quadratic, in its cancellation-free form."""
+        """The flow Q (m^3/s) through valve A that solves Q = c - G k Q |Q|: the flow the node gives
+        the valve when it falls by G per Pa of node pressure p_u = p_a +- k Q|Q| (G: the unit's
+        leakage plus the line's C / h; c: what it gives at p_u = p_a, dynamic_plant). The root of
+        the monotone quadratic, in its cancellation-free form."""
         gk = conductance * self.valve_coefficient
         return 2.0 * c / (1.0 + math.sqrt(1.0 + 4.0 * gk * abs(c)))
 
