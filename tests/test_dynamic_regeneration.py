@@ -80,10 +80,10 @@ def test_the_branch_solves_the_valve_and_keeps_the_gas_model(params):
     for c in (3e-3, -1e-4, 0.0):  # Q = c - G k Q |Q| exactly
         q = branch.unit_flow(c, g)
         assert q == pytest.approx(c - g * k * q * abs(q), rel=1e-12, abs=1e-18)
-    accepted, relieved = branch.exchange(0.01)  # adiabatic compression by 10 L
+    accepted, relieved = branch.exchange(0.01, branch.pressure())  # adiabatic compression by 10 L
     assert accepted == pytest.approx(0.01) and relieved == 0.0
     assert branch.pressure() == pytest.approx(float(ac.pressure_at(acc, acc.gas_volume - 0.01)), rel=1e-12)
-    accepted, relieved = branch.exchange(1.0)  # far beyond full: the relief spills the rest
+    accepted, relieved = branch.exchange(1.0, branch.pressure())  # far beyond full: the relief spills the rest
     assert branch.pressure() == pytest.approx(acc.max_pressure, rel=1e-9) and relieved > 0.0
     hot = branch.temperature
     heat = branch.relax(10.0)

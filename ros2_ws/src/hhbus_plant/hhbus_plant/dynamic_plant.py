@@ -356,7 +356,7 @@ class DynamicPlant:
                     q = q_ideal + g_m * p_new
                     node_work = -p_new * q * h
                     asked = -q_valve * h
-                accepted, relieved = exchange(asked)
+                accepted, relieved = exchange(asked, p_a)
                 p_mean = p_new
                 if accepted > asked and branch.volume == v_empty:
                     # an empty accumulator (gas at its precharge volume) cannot give the oil the

@@ -64,14 +64,15 @@ class AccumulatorBranch:
         gk = conductance * self.valve_coefficient
         return 2.0 * c / (1.0 + math.sqrt(1.0 + 4.0 * gk * abs(c)))
 
-    def exchange(self, volume_in: float) -> tuple[float, float]:
-        """Move `volume_in` (m^3, negative = out) into the gas, adiabatically; the relief valve
-        spills what would exceed the maximum pressure, and an empty accumulator (gas at its
-        precharge volume) gives no more. Returns (accepted, relieved) volumes, m^3."""
+    def exchange(self, volume_in: float, pressure: float) -> tuple[float, float]:
+        """Move `volume_in` (m^3, negative = out) into the gas at its present `pressure` (Pa,
+        `pressure()`), adiabatically; the relief valve spills what would exceed the maximum
+        pressure, and an empty accumulator (gas at its precharge volume) gives no more. Returns
+        (accepted, relieved) volumes, m^3."""
         a = self.params
         volume = self.volume
         if self.heat_transfer:  # adiabatic from the present state to the maximum pressure
-            v_full = min(volume * (self.pressure() / a.max_pressure) ** (1.0 / a.polytropic_exponent), volume)
+            v_full = min(volume * (pressure / a.max_pressure) ** (1.0 / a.polytropic_exponent), volume)
         else:
             v_full = self._full_volume
         new = volume - volume_in
