@@ -7,7 +7,9 @@
 SHELL := /bin/bash
 .SHELLFLAGS := -euo pipefail -c
 .DEFAULT_GOAL := help
-PYTEST_ARGS ?= -q
+# two workers (pytest-xdist): every test file is one unit, the ROS graph files one unit together
+# (tests/conftest.py); PYTEST_ARGS=-q runs the suite in one process
+PYTEST_ARGS ?= -q -n 2 --dist loadfile
 
 .PHONY: help setup test run bench clean
 

@@ -118,7 +118,8 @@ def test_a_copied_maps_directory_is_used_by_build_compare_run_and_size(tmp_path)
     energies = {}
     for name, maps_args in (("default", []), ("copy", ["--maps", copy])):
         out = tmp_path / f"compare-{name}"
-        r = _cli("compare", *maps_args, "--cycle", cycle, "--variants", "fixed,fuzzy", "--workers", "1", "--out", out)
+        r = _cli("compare", *maps_args, "--cycle", cycle, "--variants", "fixed,fuzzy", "--rate", "20", "--workers", "1",
+                 "--out", out)  # 20 Hz: the copy's heavier bus shows at any rate
         assert r.returncode == 0, r.stderr
         variants = json.loads((out / "compare.json").read_text())["variants"]
         energies[name] = {v: s["energy_electric_kwh"] for v, s in variants.items()}
