@@ -72,7 +72,7 @@ def run_closed_loop(cycle, strategy_name: str, params, dt: float | None = None, 
         from hhbus_hst_ctrl.strategies import make_strategy
         strategy = make_strategy(strategy_name, params, dt, optimal_map=optimal_map, data=data)
     if plant is None:
-        # params.plant.model (dynamic | quasi_static); a regenerating strategy gets the quasi-static plant
+        # params.plant.model (dynamic | quasi_static); both have the accumulator's valve modes
         plant = make_plant(params, dt, plant_model_for(params, regeneration=getattr(strategy, "regeneration", False)))
     result = ClosedLoopResult(cycle_name=cycle.name, strategy=strategy_name, dt=dt, plant=plant)
     state = plant.initial_state()

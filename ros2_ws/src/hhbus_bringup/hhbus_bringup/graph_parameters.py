@@ -98,14 +98,9 @@ def gate_parameters(node: str, nodes: set[str], mode: str, probe: bool = True) -
 
 
 def _plant_model(cfg) -> str:
-    """The plant node's plant_model: the run's (cfg.plant_model, "" = the YAML's), quasi_static for a
-    run with regeneration (hhbus_plant.dynamic_plant.plant_model_for)."""
-    if not cfg.regeneration:
-        return str(cfg.plant_model)
-    from hhbus_plant.dynamic_plant import plant_model_for
-    from hhbus_plant.params import load_parameters
-
-    return plant_model_for(load_parameters(cfg.maps_dir or None), cfg.plant_model or None, regeneration=True)
+    """The plant node's plant_model: the run's (cfg.plant_model, "" = the YAML's), with or without
+    regeneration (both models have the accumulator's valve modes)."""
+    return str(cfg.plant_model)
 
 
 def node_parameters(cfg, node: str, workdir: Path, nodes: set[str]) -> dict:

@@ -333,13 +333,7 @@ def evaluate_hst_point(params: BusParameters, tractive_torque: float, vehicle_sp
                + emotor.windage_loss_coefficient * aw_em**3 + emotor.constant_loss)
     electric_all = p_mech + em_loss
     p_elec = electric_all if driving else 0.0
-    if p_mech > 0:
-        eta_em = p_mech / electric_all if electric_all > 0 else 0.0
-    elif p_mech < 0:
-        eta_em = electric_all / p_mech
-    else:
-        eta_em = 0.0
-    eta_em = min(max(eta_em, 0.0), 1.0)
+    eta_em = em.scalar_efficiency(p_mech, electric_all)
     wheel_power = t_t * w_w if driving else 0.0
     hst_eff = shaft_m * w_m / (shaft_p * w_p) if driving and shaft_p * w_p > 0 else math.nan
     total_eff = wheel_power / p_elec if driving and p_elec > 0 else math.nan

@@ -98,10 +98,4 @@ class EMotorRotor:
         shaft = math.fsum(t * w for t, w in zip(torques, speeds)) * h
         mechanical = end_torque * end_speed
         electric_end = mechanical + end_loss
-        if mechanical > 0.0:
-            eta = mechanical / electric_end if electric_end > 0.0 else 0.0
-        elif mechanical < 0.0:
-            eta = electric_end / mechanical
-        else:
-            eta = 0.0
-        return shaft + loss, losses, min(max(eta, 0.0), 1.0)
+        return shaft + loss, losses, em.scalar_efficiency(mechanical, electric_end)
