@@ -40,7 +40,7 @@ def test_hst_command_message_round_trip_carries_emotor_enabled(enabled):
 def test_hst_command_default_is_enabled():
     from hhbus_msgs.msg import HstCommand
     assert HstCommandSample(0, 1.0, 1.0, 0.0).emotor_enabled is True
-    assert HstCommand().emotor_enabled is False  # rosidl's default: every writer sets the field
+    assert HstCommand().emotor_enabled is True  # the .msg's default: a client that does not set it drives
 
 
 def test_bag_recorded_before_the_field_reads_enabled(tmp_path):

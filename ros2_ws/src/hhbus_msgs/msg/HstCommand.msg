@@ -8,4 +8,4 @@ uint8 VALVE_MODE_DRIVE=0                 # HST: valve A closed, valve B up
 uint8 VALVE_MODE_REGENERATION=1          # valve A open, valve B down: motor pumps into the accumulator
 uint8 VALVE_MODE_DISCHARGE=2             # valve A open, valve B up: accumulator drives the motor
 uint8 valve_mode                         # one of VALVE_MODE_*
-bool emotor_enabled                       # true: the e-motor inverter is energised; false: freewheel (zero torque, no switching)
+bool emotor_enabled true                  # true (the default: a client that does not set it drives): the e-motor inverter is energised; false: freewheel (zero torque, no switching)
