@@ -125,9 +125,10 @@ design: grid
 settings: {dt: 0.2, mesh: [20, 20], grid: [17, 17]}
 cycles: [sort3]
 parameters:
-  gear_ratio: [3.0, 3.5, 4.0, 4.5, 5.0]
-  oil_viscosity_scale: [0.6, 1.0, 2.0, 3.0]
-""")  # 20 runs: Ctrl-C after the fourth row leaves most of them to the resume
+  gear_ratio: [3.0, 3.25, 3.5, 3.75, 4.0, 4.25, 4.5, 4.75, 5.0, 5.25]
+  oil_viscosity_scale: [0.6, 1.0, 1.5, 2.0, 2.5, 3.0]
+""")  # 60 runs: Ctrl-C after the fourth row leaves most of them to the resume (with 20, a fresh
+# clone's run finished them all before the signal)
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "hhbus_bringup.cli", "sweep", str(spec), "--out", str(out),
                              "--workers", "1", "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE,
@@ -145,13 +146,13 @@ parameters:
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, (stdout, stderr)
     first = {r["run_id"]: r for r in pq.read_table(results).to_pylist()}
-    assert 4 <= len(first) < 20
+    assert 4 <= len(first) < 60
     r = _cli("sweep", str(spec), "--out", str(out), "--serial", "--no-progress")  # resumed in-process: same rows
     assert r.returncode == 0, r.stderr
-    assert f"{len(first)} already in" in r.stdout and f"ran {20 - len(first)} runs" in r.stdout
+    assert f"{len(first)} already in" in r.stdout and f"ran {60 - len(first)} runs" in r.stdout
     final = pq.read_table(results).to_pylist()
     ids = [row["run_id"] for row in final]
-    assert len(ids) == len(set(ids)) == 20
+    assert len(ids) == len(set(ids)) == 60
     for row in final:  # the rows of the first run are kept as they were
         if row["run_id"] in first:
             assert row["energy_kwh"] == first[row["run_id"]]["energy_kwh"]
