@@ -162,7 +162,7 @@ def test_a_lockstep_run_with_live_is_unchanged_and_streams(tmp_path):
     result = {}
 
     def client():
-        result["got"] = asyncio.run(subscribe_and_collect(port, {"/hhbus/plant/state"}, 20, 90.0))
+        result["got"] = asyncio.run(subscribe_and_collect(port, {"/hhbus/plant/state"}, 25, 90.0))
 
     thread = threading.Thread(target=client, daemon=True)
     thread.start()
@@ -174,7 +174,8 @@ def test_a_lockstep_run_with_live_is_unchanged_and_streams(tmp_path):
     from hhbus_bringup.bag import typestore
     store = typestore()
     streamed = [store.deserialize_cdr(data, "hhbus_msgs/msg/PlantState") for _t, data, _c in got]
-    assert all(b.step > a.step for a, b in zip(streamed, streamed[1:])) or len({m.step for m in streamed}) >= 20
+    # in step order; the contract's start-up resend may repeat state 0
+    assert all(b.step >= a.step for a, b in zip(streamed, streamed[1:])) and len({m.step for m in streamed}) >= 20
     # the bag against the in-process loop (the lockstep contract), with --live on
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_driver.cycle_node import truncate_cycle

@@ -183,6 +183,11 @@ def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None =
             pass
         codes = [_result(n) or 0 for n in nodes]
         code = next((c for c in codes if c), 0)
+        # the run is over: no timer publishes any more (a 1 Hz /diagnostics firing in the drain's last
+        # spin would be sent but never taken by the recorder, and the bag would miss one message)
+        for node in nodes:
+            for timer in list(node.timers):
+                timer.cancel()
         # drain every node first (the recorder spins the shared executor until idle, so the
         # other nodes' last callbacks and publications still happen and are recorded), then flush
         for stage in ("drain", "before_exit"):
