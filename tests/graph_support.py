@@ -67,6 +67,16 @@ def start_hhbus_run(out: Path, *args: str, domain_id: int | None = None) -> subp
                             text=True)
 
 
+def launch_run_config(config: str, timeout: float = 240.0) -> subprocess.CompletedProcess:
+    """`hhbus_bringup.launcher.launch(RunConfig(<config>))` in a fresh Python on a domain of its own
+    (what the CLI cannot reach, e.g. node_params); stdout: the run's code, then its message."""
+    script = ("from hhbus_bringup.launcher import RunConfig, launch\n"
+              f"r = launch(RunConfig({config}))\n"
+              "print(r.code)\nprint(r.message)\n")
+    return subprocess.run([sys.executable, "-c", script], env=graph_env(unique_domain_id()), capture_output=True,
+                          text=True, timeout=timeout)
+
+
 def work_dir(out: Path, launcher_pid: int) -> Path:
     return out.with_name(f".{out.name}.tmp-{launcher_pid}")
 

@@ -18,7 +18,7 @@ from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_
                                   DriverCommandSample, HstCommandSample, PlantStateSample)
 from hhbus_plant import accumulator as ac
 from hhbus_plant.components.accumulator_branch import AccumulatorBranch
-from hhbus_plant.dynamic_plant import DynamicPlant, make_plant, plant_model_for
+from hhbus_plant.dynamic_plant import DynamicPlant, make_plant
 from hhbus_plant.params import load_parameters
 from test_dynamic_plant import _stiff  # stiff oil, fast servos and inverter, ideal sensors
 
@@ -35,8 +35,23 @@ def _step(plant, k, acc, brk, mode, x_m=1.0, x_p=1.0, grade=0.0):
 
 
 def test_regeneration_runs_on_the_dynamic_plant(params):
-    assert plant_model_for(params, regeneration=True) == params.plant.model
-    assert plant_model_for(params, "quasi_static", regeneration=True) == "quasi_static"
+    """The in-process loop with a regenerating strategy runs the parameters' plant model, dynamic by
+    default, quasi-static when asked (no fallback)."""
+    from hhbus_analysis.compare import with_plant_model
+    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_driver.cycle_node import truncate_cycle
+    from hhbus_driver.cycles import load_cycle
+
+    cycle = truncate_cycle(load_cycle("sort1", dt=DT), 1.0)
+    assert params.plant.model == "dynamic"
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.plant import Plant
+
+    def plant_of(bus):
+        strategy = make_strategy("fuzzy", bus, DT, regeneration=True)
+        return run_closed_loop(cycle, "fuzzy", bus, DT, strategy=strategy).plant
+    assert isinstance(plant_of(params), DynamicPlant)
+    assert isinstance(plant_of(with_plant_model(params, "quasi_static")), Plant)
 
 
 def test_valve_modes_are_admitted_as_the_quasi_static_plant_admits_them(params):

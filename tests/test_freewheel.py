@@ -245,10 +245,7 @@ def test_unknown_coast_policy_is_refused_naming_it():
 
 
 def test_freewheel_graph_equals_inprocess_loop(tmp_path):
-    import subprocess
-    import sys
-
-    from graph_support import assert_states_equal, graph_env, recorded_states, ros_available, unique_domain_id
+    from graph_support import assert_states_equal, launch_run_config, recorded_states, ros_available
     if not ros_available():
         pytest.skip("needs the ROS environment (tools/env.sh)")
     from hhbus_analysis.simulation import run_closed_loop
@@ -257,12 +254,8 @@ def test_freewheel_graph_equals_inprocess_loop(tmp_path):
     from hhbus_plant.params import load_parameters
 
     cycle_csv, out = _short_cycle_csv(), tmp_path / "run"
-    script = ("from hhbus_bringup.launcher import RunConfig, launch\n"
-              f"r = launch(RunConfig(cycle={str(cycle_csv)!r}, strategy='fuzzy', out={str(out)!r}, progress=False,\n"
-              "                      plots=False, node_params={'hst_ctrl': {'coast_policy': 'freewheel'}}))\n"
-              "print(r.code, r.message)\n")
-    proc = subprocess.run([sys.executable, "-c", script], env=graph_env(unique_domain_id()), capture_output=True,
-                          text=True, timeout=240)
+    proc = launch_run_config(f"cycle={str(cycle_csv)!r}, strategy='fuzzy', out={str(out)!r}, progress=False, "
+                             "plots=False, node_params={'hst_ctrl': {'coast_policy': 'freewheel'}}")
     assert proc.returncode == 0 and proc.stdout.startswith("0"), proc.stderr + proc.stdout
     params = load_parameters()
     result = run_closed_loop(load_cycle(str(cycle_csv), dt=DT), "fuzzy", params, DT,

@@ -10,7 +10,8 @@ import sys
 import numpy as np
 import pytest
 
-from graph_support import assert_states_equal, graph_env, hhbus_run, recorded_states, requires_ros, unique_domain_id
+from graph_support import (assert_states_equal, graph_env, hhbus_run, launch_run_config, recorded_states, requires_ros,
+                           unique_domain_id)
 
 pytestmark = requires_ros
 
@@ -79,12 +80,8 @@ def test_a_run_whose_driver_node_refuses_its_variant_names_the_parameter(tmp_pat
     """Past the CLI's check (a parameter override), the composed graph's driver_node refuses the
     variant at start: the run fails with the node's own message, not with the empty bag's."""
     out = tmp_path / "run"
-    script = ("from hhbus_bringup.launcher import RunConfig, launch\n"
-              f"r = launch(RunConfig(cycle='square', duration_s=1.0, out={str(out)!r}, progress=False, plots=False,\n"
-              "                      node_params={'driver': {'driver_variant': 'tesis'}}))\n"
-              "print(r.code)\nprint(r.message)\n")
-    proc = subprocess.run([sys.executable, "-c", script], env=graph_env(unique_domain_id()), capture_output=True,
-                          text=True, timeout=120)
+    proc = launch_run_config(f"cycle='square', duration_s=1.0, out={str(out)!r}, progress=False, plots=False, "
+                             "node_params={'driver': {'driver_variant': 'tesis'}}", timeout=120)
     assert proc.returncode == 0, proc.stderr
     code, message = proc.stdout.split("\n", 1)
     assert code == "1" and "composed graph (exit status 2)" in message

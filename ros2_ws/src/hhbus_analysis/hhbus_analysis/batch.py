@@ -165,7 +165,7 @@ def _run_variant(s: dict, context: _Context) -> dict:
     from hhbus_analysis.sweep import apply_changes
     from hhbus_driver.driver import make_driver
     from hhbus_hst_ctrl.strategies import make_strategy
-    from hhbus_plant.dynamic_plant import make_plant, plant_model_for
+    from hhbus_plant.dynamic_plant import make_plant
 
     started, cpu_started = time.perf_counter(), time.process_time()
     changes, dt = s["changes"], float(s["settings"]["dt"])
@@ -173,7 +173,7 @@ def _run_variant(s: dict, context: _Context) -> dict:
     overrides = {k: v for k, v in changes.items() if k not in NOT_OVERRIDES}
     bus = apply_changes(context.params, context.catalogue, overrides) if overrides else context.params
     strategy_name, regeneration, _electric = variant_parts(variant)
-    model = plant_model_for(with_plant_model(bus, changes["plant_model"]), regeneration=regeneration)
+    model = with_plant_model(bus, changes["plant_model"]).plant.model
     cycle = context.cycle(s["cycle"], dt)
     data = context.data
     strategy = make_strategy(strategy_name, bus, dt, data=data, regeneration=regeneration)

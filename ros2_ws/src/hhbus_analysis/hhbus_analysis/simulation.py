@@ -11,7 +11,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from hhbus_analysis.metrics import summarize
-from hhbus_plant.dynamic_plant import make_plant, plant_model_for
+from hhbus_plant.dynamic_plant import make_plant
 from hhbus_common.signals import (CycleReferenceSample, DriverCommandSample, HstCommandSample,
                                  PlantStateSample)
 
@@ -73,7 +73,7 @@ def run_closed_loop(cycle, strategy_name: str, params, dt: float | None = None, 
         strategy = make_strategy(strategy_name, params, dt, optimal_map=optimal_map, data=data)
     if plant is None:
         # params.plant.model (dynamic | quasi_static); both have the accumulator's valve modes
-        plant = make_plant(params, dt, plant_model_for(params, regeneration=getattr(strategy, "regeneration", False)))
+        plant = make_plant(params, dt)
     result = ClosedLoopResult(cycle_name=cycle.name, strategy=strategy_name, dt=dt, plant=plant)
     state = plant.initial_state()
     result.states.append(state)

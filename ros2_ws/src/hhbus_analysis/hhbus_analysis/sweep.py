@@ -340,8 +340,6 @@ def run_one(run: dict, params, cycles: dict, catalogue) -> dict:
             from hhbus_analysis.simulation import run_closed_loop
 
             from hhbus_hst_ctrl.strategies import make_strategy
-            from hhbus_plant.dynamic_plant import plant_model_for
-            from hhbus_plant.params import PlantModelParameters
 
             strategy, _, extra = changes.get("strategy", "fuzzy").partition("+")
             regeneration = extra == "regen"
@@ -349,10 +347,9 @@ def run_one(run: dict, params, cycles: dict, catalogue) -> dict:
             if strategy == "fixed" and not regeneration:
                 res = base
             else:
-                q = replace(p, plant=PlantModelParameters(plant_model_for(p, regeneration=regeneration)))
-                controller = make_strategy(strategy, q, settings["dt"], optimal_map=omap, regeneration=regeneration)
-                res = run_closed_loop(cycle, strategy, q, settings["dt"], optimal_map=omap, strategy=controller).summary()
-            row["plant_model"] = plant_model_for(p, regeneration=regeneration)  # the model the strategy ran on
+                controller = make_strategy(strategy, p, settings["dt"], optimal_map=omap, regeneration=regeneration)
+                res = run_closed_loop(cycle, strategy, p, settings["dt"], optimal_map=omap, strategy=controller).summary()
+            row["plant_model"] = p.plant.model  # the model the strategy ran on
             e_b, e_s = base["energy_electric_kwh"], res["energy_electric_kwh"]
             metrics.update(energy_fixed_kwh=e_b, energy_kwh=e_s, saving_pct=100.0 * (e_b - e_s) / e_b if e_b else math.nan,
                            speed_error_pct=res["speed_error_pct"], em_speed_error_pct=res.get("em_speed_error_pct", math.nan),

@@ -97,12 +97,6 @@ def gate_parameters(node: str, nodes: set[str], mode: str, probe: bool = True) -
     return out
 
 
-def _plant_model(cfg) -> str:
-    """The plant node's plant_model: the run's (cfg.plant_model, "" = the YAML's), with or without
-    regeneration (both models have the accumulator's valve modes)."""
-    return str(cfg.plant_model)
-
-
 def node_parameters(cfg, node: str, workdir: Path, nodes: set[str]) -> dict:
     """The ROS parameter file of `node` for run `cfg` (a launcher.RunConfig): what the run decides;
     everything else keeps the node's declared default."""
@@ -120,7 +114,7 @@ def node_parameters(cfg, node: str, workdir: Path, nodes: set[str]) -> dict:
     if node in ("plant", "driver", "hst_ctrl"):
         p["maps_dir"] = str(cfg.maps_dir)
     if node == "plant":
-        p.update({"mode": cfg.mode, "step_timeout_s": float(cfg.step_timeout_s), "plant_model": _plant_model(cfg),
+        p.update({"mode": cfg.mode, "step_timeout_s": float(cfg.step_timeout_s), "plant_model": str(cfg.plant_model),
                   "stale_periods": float(cfg.stale_periods), "exit_on_finish": True})
     elif node == "cycle":
         p.update({"mode": cfg.mode, "cycle": str(cfg.cycle), "duration_s": float(cfg.duration_s)})

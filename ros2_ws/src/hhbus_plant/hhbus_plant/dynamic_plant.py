@@ -80,13 +80,6 @@ ENERGY_TERMS = ("electric", "wheel", "brake", "road_load", "emotor_loss", "gear_
                 "valve_loss", "accumulator_heat", "accumulator_relief", "accumulator_in", "accumulator_out")
 
 
-def plant_model_for(params: BusParameters, model: str | None = None, regeneration: bool = False) -> str:
-    """The plant model a run uses: `model` (default `params.plant.model`), with or without
-    regeneration: both models have the accumulator's valve modes (summary.json and compare.json
-    name the model that ran). `regeneration` is kept for the callers; it no longer changes it."""
-    return model or params.plant.model
-
-
 def make_plant(params: BusParameters, dt: float, model: str | None = None, **kwargs):
     """The plant `model` names (default `params.plant.model`): `dynamic` or `quasi_static`."""
     model = model or params.plant.model
@@ -595,4 +588,4 @@ class DynamicPlant:
             **{name: self.sensors_output[name] for name in CHANNELS})
 
 
-__all__ = ["DynamicPlant", "make_plant", "plant_model_for", "ENERGY_TERMS"]
+__all__ = ["DynamicPlant", "make_plant", "ENERGY_TERMS"]
