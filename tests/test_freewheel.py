@@ -211,7 +211,7 @@ def test_every_strategy_keeps_the_inverter_on_unless_freewheel():
     params = load_parameters()
     cycle = load_cycle(str(_short_cycle_csv()), dt=DT)
     for name in STRATEGIES:
-        for policy in (None, "hold", "destroke"):
+        for policy in (None, "hold") + (("destroke",) if name != "power_split" else ()):  # power split: its own
             strategy = make_strategy(name, params, DT, coast_policy=policy)
             if policy is None:
                 assert strategy.coast_policy != "freewheel"
@@ -255,7 +255,7 @@ def test_freewheel_graph_equals_inprocess_loop(tmp_path):
 
     cycle_csv, out = _short_cycle_csv(), tmp_path / "run"
     proc = launch_run_config(f"cycle={str(cycle_csv)!r}, strategy='fuzzy', out={str(out)!r}, progress=False, "
-                             "plots=False, node_params={'hst_ctrl': {'coast_policy': 'freewheel'}}")
+                             "plots=False, coast_policy='freewheel'")
     assert proc.returncode == 0 and proc.stdout.startswith("0"), proc.stderr + proc.stdout
     params = load_parameters()
     result = run_closed_loop(load_cycle(str(cycle_csv), dt=DT), "fuzzy", params, DT,
@@ -293,3 +293,40 @@ def test_compare_refuses_an_unknown_coast_policy_in_one_line(tmp_path):
     assert proc.returncode == 2
     assert "--coast-policy" in proc.stderr and "'freewhel'" in proc.stderr and "freewheel" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "c").exists()
+
+
+# ---- hhbus run --coast-policy
+
+
+def test_run_refuses_an_unknown_coast_policy_before_anything_starts(tmp_path):
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, "-m", "hhbus_bringup.cli", "run", "--coast-policy", "freewhel",
+                           "--out", str(tmp_path / "r"), "--quiet"], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert proc.returncode == 2
+    assert "--coast-policy" in proc.stderr and "'freewhel'" in proc.stderr and "freewheel" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not (tmp_path / "r").exists()
+
+
+def test_run_coast_policy_reaches_the_controller_node_parameters(tmp_path):
+    from hhbus_bringup.graph_parameters import NODES, node_parameters
+    from hhbus_bringup.launcher import RunConfig, validate
+    cfg = RunConfig(coast_policy="freewheel", duration_s=1.0)
+    validate(cfg)
+    params = node_parameters(cfg, "hst_ctrl", tmp_path, set(NODES))
+    assert next(iter(params.values()))["ros__parameters"]["coast_policy"] == "freewheel"
+    assert next(iter(node_parameters(RunConfig(), "hst_ctrl", tmp_path, set(NODES)).values()))[
+        "ros__parameters"]["coast_policy"] == ""  # the strategy's own
+
+
+@pytest.mark.parametrize("policy", ["destroke", "freewheel"])
+def test_power_split_refuses_a_coast_policy_it_cannot_follow(policy):
+    from hhbus_bringup.launcher import RunConfig, validate
+    from hhbus_common.errors import ArgumentError
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.params import load_parameters
+    with pytest.raises(ArgumentError, match=f"'{policy}'.*power split"):
+        make_strategy("power_split", load_parameters(), DT, coast_policy=policy)
+    with pytest.raises(ArgumentError, match=f"--coast-policy.*'{policy}'"):
+        validate(RunConfig(strategy="power_split", coast_policy=policy))
+    assert make_strategy("power_split", load_parameters(), DT, coast_policy="hold").coast_policy == "hold"

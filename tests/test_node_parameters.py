@@ -144,7 +144,8 @@ def test_run_options_default_to_the_nodes_defaults(declared):
     cfg = RunConfig()
     owners = {"rate_hz": "plant", "mode": "plant", "step_timeout_s": "plant", "stale_periods": "plant",
               "executor": "plant", "maps_dir": "plant", "plant_model": "plant", "cycle": "cycle", "duration_s": "cycle",
-              "strategy": "hst_ctrl", "regeneration": "hst_ctrl", "driver_variant": "driver"}
+              "strategy": "hst_ctrl", "regeneration": "hst_ctrl", "coast_policy": "hst_ctrl",
+              "driver_variant": "driver"}
     for name, node in owners.items():
         assert getattr(cfg, name) == declared[node][name], name
     for node in ("cycle", "driver", "hst_ctrl"):

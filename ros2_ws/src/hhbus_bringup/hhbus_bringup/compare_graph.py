@@ -39,11 +39,9 @@ def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: 
     strategy, regeneration, _ = variant_parts(variant)
     coast_policy = variant_coast_policy(variant, coast_policy)
     node_params = {"plant": {"transmission": variant_transmission(variant)}}
-    if coast_policy is not None:
-        node_params["hst_ctrl"] = {"coast_policy": coast_policy}
     out = workdir / variant.replace("+", "_")
     result = launch(RunConfig(cycle=cycle, strategy=strategy, driver_variant=variant_driver(variant),
-                              regeneration=regeneration, rate_hz=rate_hz,
+                              regeneration=regeneration, coast_policy=coast_policy or "", rate_hz=rate_hz,
                               out=str(out), maps_dir=str(maps_dir or ""), plant_model=plant_model or "",
                               progress=False, plots=False,
                               node_params=node_params))

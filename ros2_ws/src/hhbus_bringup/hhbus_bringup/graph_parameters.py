@@ -121,7 +121,7 @@ def node_parameters(cfg, node: str, workdir: Path, nodes: set[str]) -> dict:
     elif node == "driver":
         p["driver_variant"] = str(cfg.driver_variant)
     elif node == "hst_ctrl":
-        p.update({"strategy": cfg.strategy, "regeneration": bool(cfg.regeneration)})
+        p.update({"strategy": cfg.strategy, "regeneration": bool(cfg.regeneration), "coast_policy": str(cfg.coast_policy)})
     elif node == "recorder":
         p["output"] = str(workdir / "bag")
     p.update(cfg.node_params.get(node, {}))

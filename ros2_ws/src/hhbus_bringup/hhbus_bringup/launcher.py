@@ -42,7 +42,7 @@ from hhbus_common.errors import ArgumentError, HhbusError
 from hhbus_bringup.graph_parameters import (NODES, OPTIONAL_NODES, PLANT_MODULES, ROS_NAMES, node_module,
                                             node_parameters)
 from hhbus_driver.driver import DRIVER_VARIANTS
-from hhbus_hst_ctrl.strategies import STRATEGIES
+from hhbus_hst_ctrl.strategies import COAST_POLICIES, STRATEGIES
 
 MODES = ("lockstep", "realtime")
 PROCESS_FORMS = ("composed", "separate")
@@ -58,6 +58,7 @@ class RunConfig:
     strategy: str = "fuzzy"
     driver_variant: str = "ours"     # ours | thesis (the thesis' driver: fig 7.11 alone, eq. 7.1, no look-ahead)
     regeneration: bool = False       # valve modes: regenerative braking + launch assist (docs/regeneration.md)
+    coast_policy: str = ""           # hold | destroke | freewheel; "" = the strategy's own (hhbus_hst_ctrl.strategies)
     mode: str = "lockstep"
     rate_hz: float = 100.0
     out: str | None = None
@@ -104,6 +105,15 @@ def validate(cfg: RunConfig):
     if cfg.driver_variant not in DRIVER_VARIANTS:
         raise ArgumentError(f"argument --driver: unknown driver {cfg.driver_variant!r} "
                             f"(choose one of {', '.join(DRIVER_VARIANTS)})")
+    if cfg.coast_policy and cfg.coast_policy not in COAST_POLICIES:
+        raise ArgumentError(f"argument --coast-policy: unknown policy {cfg.coast_policy!r} "
+                            f"(choose one of {', '.join(COAST_POLICIES)})")
+    if cfg.strategy == "power_split":
+        from hhbus_hst_ctrl.power_split_strategy import PowerSplitStrategy
+        try:
+            PowerSplitStrategy.check_coast_policy(cfg.coast_policy)
+        except ArgumentError as exc:
+            raise ArgumentError(f"argument --coast-policy: {exc}") from None
     if cfg.mode not in MODES:
         raise ArgumentError(f"argument --mode: {cfg.mode!r} is not one of {', '.join(MODES)}")
     for name in cfg.without:

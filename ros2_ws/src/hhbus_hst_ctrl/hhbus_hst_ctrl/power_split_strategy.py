@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 
+from hhbus_common.errors import ArgumentError
 from hhbus_common.signals import VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION, HstCommandSample, PlantStateSample
 from hhbus_hst_ctrl.strategies import MODE_DWELL, Strategy
 
@@ -33,11 +34,20 @@ class PowerSplitStrategy(Strategy):
         from hhbus_plant.maps.power_split import load_power_split_map
         from hhbus_plant.power_split import load_power_split
 
+        self.check_coast_policy(coast_policy)
         self.split = split or load_power_split(params.source_directory)
         if optimal_map is None or optimal_map.metadata.get("transmission") != "power_split":
             optimal_map = load_power_split_map(params, self.split)
         super().__init__(params, dt, optimal_map, regeneration=False, coast_policy=coast_policy)
         self.regenerate = bool(regeneration)
+
+    @classmethod
+    def check_coast_policy(cls, coast_policy) -> None:
+        """The power split has one coast behaviour, its own lock-up (`hold`): another policy is refused,
+        not ignored (the coast policies act on the HST's displacements and inverter)."""
+        if coast_policy not in (None, "", cls.default_coast_policy):
+            raise ArgumentError(f"coast policy {coast_policy!r}: the power split locks its train up while "
+                                f"coasting (its own policy, {cls.default_coast_policy}); the other policies are the HST's")
 
     def reset(self) -> None:
         self.motor_fraction, self.pump_fraction = 1.0, 0.0

@@ -1,6 +1,7 @@
 """``hhbus run``: run a scenario on the ROS 2 node graph and record it (see hhbus_bringup.launcher).
 
     ./hhbus run [--cycle NAME|CSV] [--strategy fixed|ideal|fuzzy|pi] [--driver ours|thesis]
+                [--coast-policy hold|destroke|freewheel]
                 [--mode lockstep|realtime]
                 [--rate HZ] [--out DIR] [--without plant] [--duration S]
                 [--plant can --can-interface virtual|socketcan|tcp --can-channel NAME]
@@ -34,6 +35,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "alone, the error of eq. 7.1, no look-ahead)")
     p.add_argument("--regeneration", action="store_true",
                    help="regenerative braking into the accumulator and launch assist (valve modes, docs/regeneration.md)")
+    p.add_argument("--coast-policy", default=d.coast_policy, metavar="POLICY",
+                   help="what the controller does while the bus coasts: hold | destroke | freewheel "
+                        "(the inverter off; docs/dynamic_plant.md); default: the strategy's own")
     p.add_argument("--mode", default=d.mode, help="lockstep (default, deterministic) | realtime")
     p.add_argument("--rate", default=f"{d.rate_hz:g}", help="step rate in Hz, 10..1000 (default %(default)s)")
     p.add_argument("--out", default=None, help="output directory (must not exist; default runs/<timestamp>)")
@@ -110,7 +114,8 @@ def run(args) -> int:
         if not 0 <= args.live_port <= 65535:
             raise ArgumentError(f"argument --live-port: {args.live_port} is outside 0..65535")
         node_params["recorder"] = {"live_port": int(args.live_port), "live_host": str(args.live_host)}
-    cfg = RunConfig(cycle=args.cycle, strategy=strategy, driver_variant=args.driver, regeneration=args.regeneration, mode=args.mode, rate_hz=rate, out=args.out,
+    cfg = RunConfig(cycle=args.cycle, strategy=strategy, driver_variant=args.driver, regeneration=args.regeneration,
+                    coast_policy=args.coast_policy, mode=args.mode, rate_hz=rate, out=args.out,
                     without=tuple(args.without), duration_s=args.duration, step_timeout_s=args.step_timeout,
                     stale_periods=args.stale_periods, executor=args.executor, plant_model=args.plant_model, maps_dir=str(data_directory(args)), progress=not args.quiet, plots=not args.no_plots,
                     domain=args.domain, processes=args.processes, plant=args.plant, node_params=node_params)
@@ -118,7 +123,7 @@ def run(args) -> int:
     s = result.summary or {}
     if result.code == 0:
         print(f"run complete: {result.out}")
-        for key in ("cycle", "strategy", "driver_variant", "plant_model", "mode", "processes", "ros_domain_id", "duration_s", "distance_km", "energy_electric_kwh",
+        for key in ("cycle", "strategy", "driver_variant", "coast_policy", "plant_model", "mode", "processes", "ros_domain_id", "duration_s", "distance_km", "energy_electric_kwh",
                     "kwh_per_km", "speed_error_pct", "em_speed_error_pct", "max_pressure_bar",
                     "messages_recorded", "real_time_factor"):
             if key in s:
