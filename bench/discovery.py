@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -25,21 +24,6 @@ ROOT = Path(__file__).resolve().parents[1]
 for pkg in (ROOT / "ros2_ws" / "src").iterdir():
     if pkg.is_dir() and str(pkg) not in sys.path:
         sys.path.insert(0, str(pkg))
-
-TOPIC = "/hhbus/driver/command"
-STRAY = f"""
-import time, rclpy
-from hhbus_msgs.msg import DriverCommand
-from hhbus_node_shell.qos import graph_qos
-rclpy.init()
-node = rclpy.create_node("stray_pedal")
-pub = node.create_publisher(DriverCommand, "{TOPIC}", graph_qos())
-print("up", flush=True)
-deadline = time.monotonic() + 600
-while time.monotonic() < deadline:
-    rclpy.spin_once(node, timeout_sec=0.1)
-"""
-
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -52,14 +36,13 @@ def main(argv=None) -> int:
 
     from hhbus_bringup.domains import lease_domain
     from hhbus_bringup.graph_parameters import DISCOVERY_WINDOW_S
+    from hhbus_node_shell.stray import TOPIC, start as start_stray
 
     lease = lease_domain()
     env = dict(os.environ, ROS_DOMAIN_ID=str(lease.domain_id), PYTHONUNBUFFERED="1")
-    stray = subprocess.Popen([sys.executable, "-c", STRAY], env=env, stdout=subprocess.PIPE, text=True)
+    stray = start_stray(env, lifetime_s=600.0)
     latencies = []
     try:
-        if stray.stdout.readline().strip() != "up":
-            raise SystemExit("bench/discovery.py: the stray publisher did not start")
         time.sleep(args.settle)
         for i in range(args.trials):
             context = Context()

@@ -81,20 +81,6 @@ def test_two_runs_together_each_equal_their_solo_run(tmp_path):
     assert len(domains) == 2  # run together, they held two different domains
 
 
-STRAY = """
-import sys, time, rclpy
-from hhbus_msgs.msg import DriverCommand
-from hhbus_node_shell.qos import graph_qos
-rclpy.init()
-node = rclpy.create_node("stray_pedal")
-pub = node.create_publisher(DriverCommand, "/hhbus/driver/command", graph_qos())
-print("up", flush=True)
-deadline = time.monotonic() + 60
-while time.monotonic() < deadline:
-    rclpy.spin_once(node, timeout_sec=0.1)
-"""
-
-
 def _wait_until_visible(domain: int, topic: str, timeout: float = 30.0) -> None:
     """Until a fresh participant on `domain` sees a publisher of `topic` (the stray is discoverable)."""
     import rclpy
@@ -114,11 +100,10 @@ def test_stranger_on_a_joined_domain_is_refused_and_named(tmp_path, processes):
     """The stray is up before the run: a joined domain's gates wait for the DDS discovery of
     participants already there (graph_parameters.DISCOVERY_WINDOW_S), so the stray is seen at the gate."""
     from hhbus_bringup.domains import lease_domain
+    from hhbus_node_shell.stray import start as start_stray
     lease = lease_domain().share()  # a domain the test joins, like a bench's
-    stray = subprocess.Popen([sys.executable, "-c", STRAY], env=graph_env(lease.domain_id),
-                             stdout=subprocess.PIPE, text=True)
+    stray = start_stray(graph_env(lease.domain_id))  # returns once it is up
     try:
-        assert stray.stdout.readline().strip() == "up"
         _wait_until_visible(lease.domain_id, "/hhbus/driver/command")
         out = tmp_path / "run"
         r = subprocess.run(_run_argv(out, "--domain", str(lease.domain_id), "--processes", processes), env=_env(),
