@@ -3,11 +3,17 @@
 The core (plant, driver, strategies, in-process loop) speaks only these; node modules copy
 them field by field to and from the ROS messages (`dataclasses.fields`), so the in-process
 loop and the graph exchange exactly the same numbers. Units as in the .msg files (SI).
+
+The samples are frozen dataclasses (equality, hashing, `replace`, `fields`, pickling, no
+assignment after construction) whose `__init__` is `fast_init`'s: the same signature and
+defaults as the dataclass's own, storing the fields straight into the instance (issue 15: the
+dataclass's frozen `__init__` makes one `object.__setattr__` call per field, 15 us for the 69
+fields of PlantStateSample, built once per step by the plant and once per message by the nodes).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields, replace
+from dataclasses import MISSING, dataclass, fields, replace
 
 VALVE_MODE_DRIVE = 0
 VALVE_MODE_REGENERATION = 1
@@ -17,6 +23,35 @@ PLANT_MODEL_QUASI_STATIC = 0  # PlantStateSample.plant_model
 PLANT_MODEL_DYNAMIC = 1
 
 
+def fast_init(cls):
+    """Give the frozen dataclass `cls` an `__init__` with the signature and defaults of the one
+    `dataclass` generated (fields in order, keyword or positional) that puts each argument into
+    the instance's `__dict__` directly instead of through `object.__setattr__` (what the frozen
+    dataclass's does), about 3x faster; everything else stays the dataclass's. For plain fields
+    only: no `default_factory`, no `InitVar`, no `__post_init__`, no `__slots__`."""
+    if getattr(cls, "__post_init__", None) is not None or "__slots__" in cls.__dict__:
+        raise TypeError(f"fast_init: {cls.__name__} has __post_init__ or __slots__")
+    params, body, defaults = [], [], {}
+    for f in fields(cls):
+        if f.default_factory is not MISSING or not f.init:
+            raise TypeError(f"fast_init: field {cls.__name__}.{f.name} has a factory or is not an init field")
+        if f.default is MISSING:
+            params.append(f.name)
+        else:
+            defaults[f"_default_{f.name}"] = f.default
+            params.append(f"{f.name}=_default_{f.name}")
+        body.append(f"    _d[{f.name!r}] = {f.name}")
+    source = f"def __init__(self, {', '.join(params)}):\n    _d = self.__dict__\n" + "\n".join(body) + "\n"
+    namespace: dict = {}
+    exec(source, defaults, namespace)  # noqa: S102 (generated from the field names, as dataclasses does)
+    init = namespace["__init__"]
+    init.__qualname__ = f"{cls.__qualname__}.__init__"
+    init.__annotations__ = dict(cls.__init__.__annotations__)
+    cls.__init__ = init
+    return cls
+
+
+@fast_init
 @dataclass(frozen=True)
 class CycleReferenceSample:
     step: int
@@ -26,6 +61,7 @@ class CycleReferenceSample:
     finished: bool = False
 
 
+@fast_init
 @dataclass(frozen=True)
 class DriverCommandSample:
     step: int
@@ -34,6 +70,7 @@ class DriverCommandSample:
     pedal_compression: float  # -1 (full brake) .. +1 (full accelerator)
 
 
+@fast_init
 @dataclass(frozen=True)
 class HstCommandSample:
     step: int
@@ -44,6 +81,7 @@ class HstCommandSample:
     emotor_enabled: bool = True  # False: inverter de-energised (coast policy freewheel)
 
 
+@fast_init
 @dataclass(frozen=True)
 class PlantStateSample:
     step: int
@@ -143,5 +181,5 @@ __all__ = [
     "CycleReferenceSample", "DriverCommandSample", "HstCommandSample", "PlantStateSample",
     "VALVE_MODE_DRIVE", "VALVE_MODE_REGENERATION", "VALVE_MODE_DISCHARGE", "VALVE_MODES",
     "PLANT_MODEL_QUASI_STATIC", "PLANT_MODEL_DYNAMIC",
-    "field_names", "replace", "SENSED", "measured",
+    "field_names", "replace", "SENSED", "measured", "fast_init",
 ]
