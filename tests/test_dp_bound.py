@@ -81,6 +81,18 @@ def test_bound_is_at_or_below_every_variant(tmp_path, name):
     for v in ("fixed", "ideal", "fuzzy", "fuzzy_thesis"):
         assert by["dp_bound"]["energy_electric_kwh"] <= by[v]["energy_electric_kwh"], (name, v)
     assert by["dp_bound_regen"]["energy_electric_kwh"] <= by["fuzzy+regen"]["energy_electric_kwh"], name
-    assert by["dp_bound_regen"]["energy_electric_kwh"] <= by["dp_bound"]["energy_electric_kwh"] * (1 + 1e-9)
+    # never using the accumulator is one of the regeneration bound's paths, on the same displacement grid
+    assert by["dp_bound_regen"]["energy_electric_kwh"] <= by["dp_bound"]["energy_electric_kwh"]
     assert by["fixed"]["saving_pct_of_bound"] == 0.0
     assert by["dp_bound"]["saving_pct_of_bound"] == pytest.approx(100.0)
+
+
+def test_regeneration_bound_never_above_the_drive_bound_without_regeneration(params, tmp_path):
+    """The first 60 s of bogota_urban give the accumulator nothing to gain: the regeneration bound
+    must then equal the drive bound, not exceed it (it did by 1.3e-6 kWh while its DRIVE option
+    searched a coarser displacement grid than dp_bound's)."""
+    cycle = load_cycle(str(_head("bogota_urban", 60.0, tmp_path)))
+    drive = dp.converged(dp.drive_bound, params, cycle)
+    regen = dp.converged(dp.regeneration_bound, params, cycle)
+    assert regen.energy_electric_kwh <= drive.energy_electric_kwh
+    assert regen.energy_electric_kwh == pytest.approx(drive.energy_electric_kwh, rel=1e-3)

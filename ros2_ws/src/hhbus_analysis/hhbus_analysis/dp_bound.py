@@ -29,7 +29,9 @@ cost-to-go linearly interpolated between grid volumes. Starts at the precharge, 
 (the stored energy is not credited, as in `compare`).
 
 Resolution: `converged` runs each bound on the grid and on the grid halved (2 n - 1 points) and
-reports both and the relative change; the issue asks for < 0.5 %.
+reports both and the relative change; the issue asks for < 0.5 %. The regeneration bound halves its
+volume grid; its DRIVE option searches the drive bound's fine displacement grid on both, so never
+using the accumulator is always among its paths and `dp_bound_regen` <= `dp_bound` exactly.
 """
 from __future__ import annotations
 
@@ -151,8 +153,10 @@ def _best_drive(params, demand, k, xm, xp, idle_table) -> tuple[float, bool]:
 
 
 def regeneration_bound(params: BusParameters, cycle, dt: float | None = None, volume_grid: int = DEFAULT_VOLUME_GRID,
-                       displacement_points: int = DEFAULT_GRID) -> BoundResult:
-    """Least electric energy with the accumulator, its gas volume the DP state (module docstring)."""
+                       displacement_points: int = 2 * DEFAULT_GRID - 1) -> BoundResult:
+    """Least electric energy with the accumulator, its gas volume the DP state (module docstring).
+    DRIVE's (Dm, Dp) are searched on `displacement_points` per axis, by default the drive bound's
+    fine grid (`converged`): a coarser one could leave an all-DRIVE path above `dp_bound`."""
     demand = demand_for(params, cycle, dt)
     a, motor, vehicle = params.accumulator, params.motor, params.vehicle
     xm, xp = displacement_grid(params, displacement_points)
