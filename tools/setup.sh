@@ -152,7 +152,8 @@ fi
 # beside each module (ignored by git). Compile them here, once per change of a kernel module, so
 # that no run, node or test spends the ~10-20 s of a first compilation (numba also recompiles by
 # itself, at the first use, whenever a module's source is newer than its cache).
-KERNELS=("$WS/src/hhbus_fuzzy/hhbus_fuzzy/kernels.py" "$WS/src/hhbus_plant/hhbus_plant/maps/kernels.py")
+KERNELS=("$WS/src/hhbus_fuzzy/hhbus_fuzzy/kernels.py" "$WS/src/hhbus_plant/hhbus_plant/maps/kernels.py"
+         "$WS/src/hhbus_plant/hhbus_plant/components/step_kernel.py")
 KERNEL_STAMP="$WS/install/.hhbus-kernels.sha256"
 k_key="$( { sha_of_files "${KERNELS[@]}"; cat "$REQ_STAMP"; } | sha256sum | cut -d' ' -f1)"
 if stamp_ok "$KERNEL_STAMP" "$k_key"; then
@@ -161,7 +162,8 @@ else
     say "compiling the numba kernels into their on-disk cache"
     t0=$SECONDS
     PYTHONPATH="$WS/src/hhbus_common:$WS/src/hhbus_fuzzy:$WS/src/hhbus_plant" "$VENV/bin/python" -c \
-        'import hhbus_fuzzy.kernels as f, hhbus_plant.maps.kernels as m; f.warm_up(); m.warm_up()' \
+        'import hhbus_fuzzy.kernels as f, hhbus_plant.maps.kernels as m, hhbus_plant.components.step_kernel as s
+f.warm_up(); m.warm_up(); s.warm_up()' \
         || die "compiling the numba kernels failed"
     echo "$k_key" > "$KERNEL_STAMP"
     say "kernels compiled in $((SECONDS - t0)) s"

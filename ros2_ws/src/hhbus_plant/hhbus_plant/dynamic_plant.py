@@ -56,6 +56,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from hhbus_plant import accumulator as ac
 from hhbus_plant.battery import Battery
 from hhbus_plant.components.accumulator_branch import AccumulatorBranch
@@ -63,6 +65,7 @@ from hhbus_plant.components.line import HydraulicLine
 from hhbus_plant.components.rotor import EMotorRotor
 from hhbus_plant.components.sensors import CHANNELS, SensorSet
 from hhbus_plant.components.servo import DisplacementServo
+from hhbus_plant.components.step_kernel import N_OUT, pack_constants, substeps_kernel
 from hhbus_plant.components.units import AffineUnit
 from hhbus_plant.hst import LIMIT_NAMES, max_tractive_torque
 from hhbus_plant.params import BusParameters, PLANT_MODELS
@@ -93,7 +96,8 @@ class DynamicPlant:
 
     model = "dynamic"
 
-    def __init__(self, params: BusParameters, dt: float, initial_speed: float = 0.0, seed: int | None = None):
+    def __init__(self, params: BusParameters, dt: float, initial_speed: float = 0.0, seed: int | None = None,
+                 compiled: bool = True):
         if not (math.isfinite(dt) and 0.0 < dt <= 0.1):
             raise ValueError(f"plant step dt = {dt!r} s must be in (0, 0.1]")
         if params.dynamics is None or params.sensors is None:
@@ -119,7 +123,61 @@ class DynamicPlant:
         self._spin_force = getattr(params, "differential_spin_torque", 0.0) / v.wheel_radius  # N, axle spin
         self._pump_limit = min(params.pump.max_speed, params.emotor.max_speed / params.transmission.gear_ratio)
         self._pump_share = self.pump_unit.leakage_conductance / self.line.leakage_conductance
+        self._m_eff = v.equivalent_mass + self._motor_mass  # kg, the vehicle and the motor's inertia
+        self._grade_forces = (math.nan, (0.0, 0.0, 0.0))  # (grade, its road forces): the last grade's
+        # the substep loop: compiled (components.step_kernel) unless `compiled` is False (the
+        # plain-Python loop, its oracle); numba compiles or loads it here, before any realtime period
+        self.compiled = bool(compiled)
+        self._constants = self._kernel_constants()
+        self._out = np.empty(N_OUT)
         self.reset(initial_speed)
+        if self.compiled:
+            substeps_kernel(self._constants, self.substeps, 1.0, 1.0, False, False, True, 0.0, math.inf, 0.0,
+                            0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                            self.accumulator.volume, self.accumulator.temperature, np.empty(N_OUT))
+
+    def _kernel_constants(self) -> np.ndarray:
+        """The constants of `components.step_kernel.substeps_kernel` (CONSTANT_NAMES), each read off
+        the component that owns it (so the kernel and the Python loop use the same numbers)."""
+        p, pu, mu, rotor, acc = self.params, self.pump_unit, self.motor_unit, self.rotor, self.params.accumulator
+        values = {"h": self.h, "line_capacitance": self.line.capacitance,
+                  "line_leakage_conductance": self.line.leakage_conductance,
+                  "relief_conductance": self.line.relief_conductance, "cracking_pressure": self.line.cracking_pressure,
+                  "motor_leakage_conductance": mu.leakage_conductance,
+                  "gear_ratio": p.transmission.gear_ratio, "gear_efficiency": p.transmission.gear_efficiency,
+                  "differential_efficiency": p.vehicle.differential_efficiency, "motor_ratio": self._motor_ratio,
+                  "motor_mass": self._motor_mass, "effective_mass": self._m_eff, "max_pressure": p.max_pressure,
+                  "motor_inertia_ratio": p.motor.inertia * self._motor_ratio, "charge_torque": self._charge_torque,
+                  "spin_force": self._spin_force, "pump_leakage_share": self._pump_share,
+                  "standstill_speed": STANDSTILL_SPEED, "rotor_inertia": rotor.inertia,
+                  "speed_gain": rotor.speed_gain, "emotor_max_speed": rotor.emotor.max_speed,
+                  "torque_decay": rotor._torque_decay, "torque_mean_weight": rotor._torque_mean_weight,
+                  "copper_loss": p.emotor.copper_loss_coefficient, "iron_loss": p.emotor.iron_loss_coefficient,
+                  "windage_loss": p.emotor.windage_loss_coefficient, "constant_loss": p.emotor.constant_loss,
+                  "heat_transfer": float(self.accumulator.heat_transfer),
+                  "valve_coefficient": self.accumulator.valve_coefficient,
+                  "precharge_pressure": acc.precharge_pressure, "precharge_volume": acc.gas_volume,
+                  "ambient_temperature": acc.ambient_temperature, "polytropic_exponent": acc.polytropic_exponent,
+                  "accumulator_max_pressure": acc.max_pressure, "full_volume": self.accumulator._full_volume}
+        for name, unit in (("pump", pu), ("motor", mu)):
+            values.update({f"{name}_displacement": unit.displacement, f"{name}_viscous": unit.viscous_torque_per_speed,
+                           f"{name}_friction": unit.friction_torque_per_pressure,
+                           f"{name}_constant": unit.constant_torque})
+        for name, servo in (("pump", self.pump_servo), ("motor", self.motor_servo)):
+            values.update(zip((f"{name}_phi00", f"{name}_phi01", f"{name}_phi10", f"{name}_phi11"), servo._phi))
+            values.update({f"{name}_rate_limit": servo.rate_limit, f"{name}_position_min": servo.position_min,
+                           f"{name}_position_max": servo.position_max})
+        return pack_constants(values)
+
+    def _road_forces(self, grade: float) -> tuple[float, float, float]:
+        """(rolling, drag coefficient x 1 m/s^2, grade force) of `hhbus_plant.vehicle.road_load` at the
+        grade (N): constant over a step, kept for the next step at the same grade."""
+        last, forces = self._grade_forces
+        if grade != last or math.copysign(1.0, grade) != math.copysign(1.0, last):
+            loads = road_load(self.params.vehicle, 1.0, grade)
+            forces = (float(loads.rolling), float(loads.aerodynamic), float(loads.grade))
+            self._grade_forces = (grade, forces)
+        return forces
 
     # -- state ------------------------------------------------------------------------------
     def reset(self, initial_speed: float = 0.0) -> None:
@@ -275,6 +333,75 @@ class DynamicPlant:
         if not enabled:
             hyd_demand = 0.0  # the inverter off: no torque for any demand
 
+        # road load of this step's grade (hhbus_plant.vehicle, eq. 5.9): rolling and grade forces
+        # are constant over the step, the drag is c_d v^2 (its coefficient read off at 1 m/s)
+        rolling, drag, grade_force = self._road_forces(grade)
+        branch = self.accumulator
+        args = (x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand, motor_torque_limit, envelope,
+                brake_command, rolling, drag, grade_force, self._x_m, self._x_p, self._v_m, self._v_p,
+                self._pressure, self._emotor_speed, self._emotor_torque, self._acceleration, speed,
+                self._speed_reference, branch.volume, branch.temperature)
+        if self.compiled:  # components.step_kernel: the loop below compiled
+            substeps_kernel(self._constants, self.substeps, *args, self._out)
+            values = self._out.tolist()
+        else:
+            values = self._substeps(*args)
+        (x_m, x_p, v_m, v_p, pressure, w_em, t_em, acceleration, speed, w_ref, p_ref, brake_force, resisting,
+         tractive_force, t_hm, relief_reached, emotor_limited, torque_limited, peak_emotor_speed, wheel, brake, road,
+         diff, spin_loss, gear_loss, charge, pump_loss, motor_loss, leakage, relief, valve, acc_relief, acc_in,
+         acc_out, idle_coast, pump_shaft_energy, relief_volume, distance, branch.volume, branch.temperature,
+         electric, emotor_loss, self._emotor_efficiency) = values
+        motor_torque_limited = motor_torque_limited or torque_limited
+        gear = p.transmission.gear_ratio
+        if relief_reached:
+            flags["limit_pressure_relief"] = True
+        if motor_torque_limited:
+            flags["limit_motor_torque"] = True
+        # a speed beyond a limit (the speed limiter acts, inertia may carry it over): flagged
+        if peak_emotor_speed > p.emotor.max_speed:
+            flags["limit_emotor_speed"] = True
+        if peak_emotor_speed / gear > p.pump.max_speed:
+            flags["limit_pump_speed"] = True
+        if emotor_limited:
+            flags["limit_emotor_power" if w_em > p.emotor.base_speed else "limit_emotor_torque"] = True
+        e = self._energy
+        for name, value in (("wheel", wheel), ("brake", brake), ("road_load", road), ("differential_loss", diff),
+                            ("differential_spin", spin_loss), ("gear_loss", gear_loss), ("charge_pump", charge),
+                            ("pump_loss", pump_loss), ("motor_loss", motor_loss), ("leakage", leakage),
+                            ("relief", relief), ("valve_loss", valve), ("accumulator_relief", acc_relief),
+                            ("accumulator_in", acc_in), ("accumulator_out", acc_out)):
+            e[name] += value
+        e["accumulator_heat"] += branch.relax(self.dt)  # the gas's heat to the shell over the step
+        wheel_energy = wheel
+        e["electric"] += electric
+        e["emotor_loss"] += emotor_loss
+        e["idle_coast"] += idle_coast
+        cells = self._battery.step(electric / self.dt, self.dt)  # the battery at its terminals
+        e["battery_loss"] += cells.loss_power * self.dt
+        e["battery_internal"] += cells.internal_power * self.dt
+        self._x_m, self._x_p, self._v_m, self._v_p = x_m, x_p, v_m, v_p
+        self._pressure, self._emotor_speed, self._emotor_torque = pressure, w_em, t_em
+        self._mode, self._pump_pressure = mode, (0.0 if open_valve else pressure)
+        self._speed, self._acceleration = speed, acceleration
+        self._distance += distance
+        self._relief_flow = relief_volume / self.dt
+        self._pressure_reference, self._speed_reference = p_ref, w_ref
+        self._powers = (electric / self.dt, wheel_energy / self.dt, pump_shaft_energy / self.dt)
+        self._step += 1
+        if any(flags.values()):
+            self._violations += 1
+        self.sensors_output = self.sensors.sample(self._true_channels())
+        self._state = self._make_state(t_hm, tractive_force, brake_force, resisting, flags, grade, (acc, brk),
+                                       demand=demand)
+        return self._state
+
+    def _substeps(self, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand, motor_torque_limit,
+                  envelope, brake_command, rolling, drag, grade_force, x_m, x_p, v_m, v_p, pressure, w_em, t_em,
+                  acceleration, speed, w_ref, gas_volume, gas_temperature) -> tuple:
+        """The substep loop in plain Python, the components' own methods: the oracle of
+        `components.step_kernel.substeps_kernel` (same arguments but the gas's state, which
+        `self.accumulator` holds and its methods advance; the same results, OUT_NAMES order)."""
+        p, vehicle = self.params, self.params.vehicle
         pu, mu, line, rotor = self.pump_unit, self.motor_unit, self.line, self.rotor
         h, n = self.h, self.substeps
         d_p, d_m = pu.displacement, mu.displacement
@@ -291,21 +418,14 @@ class DynamicPlant:
         j_m_ratio = p.motor.inertia * ratio
         t_charge = self._charge_torque
         j_rotor = rotor.inertia
-        # road load of this step's grade (hhbus_plant.vehicle, eq. 5.9): rolling and grade forces
-        # are constant over the step, the drag is c_d v^2 (its coefficient read off at 1 m/s)
-        loads = road_load(vehicle, 1.0, grade)
-        rolling, drag, grade_force = float(loads.rolling), float(loads.aerodynamic), float(loads.grade)
         spin = self._spin_force
-        x_m, x_p, v_m, v_p = self._x_m, self._x_p, self._v_m, self._v_p
-        pressure, w_em, t_em = self._pressure, self._emotor_speed, self._emotor_torque
-        acceleration = self._acceleration
         torques, speeds = [0.0] * n, [0.0] * n
         wheel = brake = road = diff = spin_loss = gear_loss = charge = pump_loss = motor_loss = leakage = relief = 0.0
         idle = 0.0
         coasting = [False] * n
         pump_shaft_energy = relief_volume = distance = 0.0
         p_ref = brake_force = resisting = tractive_force = t_hm = 0.0
-        relief_reached = emotor_limited = False
+        relief_reached = emotor_limited = motor_torque_limited = False
         # valve A and the accumulator (components.accumulator_branch)
         branch = self.accumulator
         gas_pressure, unit_flow, exchange = branch.pressure, branch.unit_flow, branch.exchange
@@ -317,7 +437,6 @@ class DynamicPlant:
         spin_losses = None if enabled else [0.0] * n  # W, the de-energised machine's drag per substep
         t_spin = 0.0
         peak_emotor_speed = w_em
-        w_ref = self._speed_reference
         pump_servo, motor_servo = self.pump_servo.advance, self.motor_servo.advance
         share = self._pump_share  # the leakage loss split by the units' conductances
         for i in range(n):
@@ -480,52 +599,19 @@ class DynamicPlant:
             pressure, w_em, speed = p_new, w_em_new, new_speed
             if w_em > peak_emotor_speed:
                 peak_emotor_speed = w_em
-        if relief_reached:
-            flags["limit_pressure_relief"] = True
-        if motor_torque_limited:
-            flags["limit_motor_torque"] = True
-        # a speed beyond a limit (the speed limiter acts, inertia may carry it over): flagged
-        if peak_emotor_speed > p.emotor.max_speed:
-            flags["limit_emotor_speed"] = True
-        if peak_emotor_speed / gear > p.pump.max_speed:
-            flags["limit_pump_speed"] = True
-        if emotor_limited:
-            flags["limit_emotor_power" if w_em > p.emotor.base_speed else "limit_emotor_torque"] = True
-        e = self._energy
-        for name, value in (("wheel", wheel), ("brake", brake), ("road_load", road), ("differential_loss", diff),
-                            ("differential_spin", spin_loss), ("gear_loss", gear_loss), ("charge_pump", charge),
-                            ("pump_loss", pump_loss), ("motor_loss", motor_loss), ("leakage", leakage),
-                            ("relief", relief), ("valve_loss", valve), ("accumulator_relief", acc_relief),
-                            ("accumulator_in", acc_in), ("accumulator_out", acc_out)):
-            e[name] += value
-        e["accumulator_heat"] += branch.relax(self.dt)  # the gas's heat to the shell over the step
-        wheel_energy = wheel
         if spin_losses is None:
-            electric, emotor_losses, self._emotor_efficiency = rotor.electric_energy(torques, speeds, h, t_em, w_em)
+            electric, emotor_losses, efficiency = rotor.electric_energy(torques, speeds, h, t_em, w_em)
         else:  # the inverter off: nothing from the battery, the machine's drag taken from the rotor
-            electric, emotor_losses, self._emotor_efficiency = 0.0, spin_losses, 0.0
+            electric, emotor_losses, efficiency = 0.0, spin_losses, 0.0
         emotor_loss = math.fsum(emotor_losses) * h
-        e["electric"] += electric
-        e["emotor_loss"] += emotor_loss
-        e["idle_coast"] += idle + math.fsum(loss for loss, idle_substep in zip(emotor_losses, coasting) if idle_substep) * h
-        cells = self._battery.step(electric / self.dt, self.dt)  # the battery at its terminals
-        e["battery_loss"] += cells.loss_power * self.dt
-        e["battery_internal"] += cells.internal_power * self.dt
-        self._x_m, self._x_p, self._v_m, self._v_p = x_m, x_p, v_m, v_p
-        self._pressure, self._emotor_speed, self._emotor_torque = pressure, w_em, t_em
-        self._mode, self._pump_pressure = mode, (0.0 if open_valve else pressure)
-        self._speed, self._acceleration = speed, acceleration
-        self._distance += distance
-        self._relief_flow = relief_volume / self.dt
-        self._pressure_reference, self._speed_reference = p_ref, w_ref
-        self._powers = (electric / self.dt, wheel_energy / self.dt, pump_shaft_energy / self.dt)
-        self._step += 1
-        if any(flags.values()):
-            self._violations += 1
-        self.sensors_output = self.sensors.sample(self._true_channels())
-        self._state = self._make_state(t_hm, tractive_force, brake_force, resisting, flags, grade, (acc, brk),
-                                       demand=demand)
-        return self._state
+        idle_coast = idle + math.fsum(loss for loss, idle_substep in zip(emotor_losses, coasting) if idle_substep) * h
+        return (x_m, x_p, v_m, v_p, pressure, w_em, t_em, acceleration, speed, w_ref,
+                p_ref, brake_force, resisting, tractive_force, t_hm,
+                relief_reached, emotor_limited, motor_torque_limited, peak_emotor_speed,
+                wheel, brake, road, diff, spin_loss, gear_loss, charge, pump_loss, motor_loss,
+                leakage, relief, valve, acc_relief, acc_in, acc_out, idle_coast,
+                pump_shaft_energy, relief_volume, distance, branch.volume, branch.temperature,
+                electric, emotor_loss, efficiency)
 
     def _true_channels(self):
         return (self._speed, self._speed * self._motor_ratio, self._emotor_speed, self._pressure, self._x_m, self._x_p)

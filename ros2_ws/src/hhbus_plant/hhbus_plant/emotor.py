@@ -7,11 +7,23 @@ from hhbus_plant.params import EMotorParameters
 
 
 def max_torque(emotor: EMotorParameters, speed):
-    """Envelope: max torque up to base speed, constant power above, zero beyond max speed (N*m)."""
+    """Envelope: max torque up to base speed, constant power above, zero beyond max speed (N*m).
+    A float speed takes `scalar_max_torque` (the same formula on floats, the same bits)."""
+    if isinstance(speed, float):
+        return scalar_max_torque(emotor, speed)
     speed = np.abs(np.asarray(speed, dtype=float))
     with np.errstate(divide="ignore"):
         torque = np.minimum(emotor.max_torque, emotor.max_power / np.maximum(speed, 1e-9))
     return np.where(speed <= emotor.max_speed * (1 + 1e-9), torque, 0.0)
+
+
+def scalar_max_torque(emotor: EMotorParameters, speed: float) -> float:
+    """`max_torque` at one speed in plain floats (the plants' scalar paths; 0 at NaN as there)."""
+    speed = abs(speed)
+    torque = emotor.max_power / (speed if speed > 1e-9 else 1e-9)
+    if not torque < emotor.max_torque:
+        torque = emotor.max_torque
+    return torque if speed <= emotor.max_speed * (1 + 1e-9) else 0.0
 
 
 def power_loss(emotor: EMotorParameters, torque, speed):
