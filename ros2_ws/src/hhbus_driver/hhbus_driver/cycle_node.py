@@ -15,11 +15,12 @@ import time
 
 from hhbus_msgs.msg import CycleReference, PlantState
 
-from hhbus_node_shell.cdr import cdr_step
-from hhbus_node_shell.conversions import sample_to_msg, stamp_of
+from hhbus_node_shell.cdr import SampleCodec, cdr_step
+from hhbus_node_shell.conversions import step_stamp_ns
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_REFERENCE, TOPIC_STATE
+from hhbus_common.signals import CycleReferenceSample
 
 RESEND_AFTER_S = 1.0  # wall s without a new plant state before the pending references go out again
 
@@ -58,14 +59,14 @@ class CycleNode(GraphNode):
         self.last_state_step = -1
         self.last_state_wall = time.monotonic()
         self.resent = 0
-        self._msg = CycleReference()
+        self._codec = SampleCodec(CycleReference, CycleReferenceSample)
         self.create_timer(RESEND_AFTER_S / 2, self._resend_if_stalled, clock=steady_clock())
         self.get_logger().info(f"cycle {self.cycle.name!r}: {self.n} steps of {self.dt:g} s")
 
     def _publish(self, j: int):
-        stamp = stamp_of(j, self.dt) if self.mode == "lockstep" else self.get_clock().now().to_msg()
-        self.gate.publish(self.pub, sample_to_msg(self.cycle.reference(j), self._msg, stamp))
-        self.last_input_stamp = stamp
+        stamp_ns = step_stamp_ns(j, self.dt) if self.mode == "lockstep" else self.get_clock().now().nanoseconds
+        self.gate.publish(self.pub, self._codec.encode(self.cycle.reference(j), stamp_ns))
+        self.last_input_stamp_ns = stamp_ns
 
     def _on_state(self, data: bytes):
         k = cdr_step(data)

@@ -2,7 +2,8 @@
 
 Thin shell over ``hhbus_driver.driver.make_driver``: when CycleReference k and PlantState k have
 both arrived (matched by ``step``, in either order) it publishes
-``DriverCommand k = driver.command(reference_k, state_k)``, stamped with the state's stamp.
+``DriverCommand k = driver.command(reference_k, state_k)``, stamped with the state's stamp. Messages
+go in and out as CDR bytes through ``hhbus_node_shell.cdr.SampleCodec`` (raw subscriptions).
 Parameter ``driver_variant`` (``ours`` | ``thesis``, default ``ours``) is make_driver's ``variant``:
 ``thesis`` is the thesis' driver (fig 7.11 rules alone, the error of eq. 7.1, no look-ahead); any
 other value stops the node at start with exit status 2.
@@ -11,11 +12,11 @@ from __future__ import annotations
 
 from hhbus_msgs.msg import CycleReference, DriverCommand, PlantState
 
-from hhbus_node_shell.conversions import msg_to_sample, sample_to_msg
+from hhbus_node_shell.cdr import SampleCodec, cdr_stamp_ns, cdr_step
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_DRIVER, TOPIC_REFERENCE, TOPIC_STATE
-from hhbus_common.signals import CycleReferenceSample, PlantStateSample
+from hhbus_common.signals import CycleReferenceSample, DriverCommandSample, PlantStateSample
 
 
 class DriverNode(GraphNode):
@@ -36,33 +37,37 @@ class DriverNode(GraphNode):
         qos = graph_qos()
         self.pub = self.gate.add_publisher(self.create_publisher(DriverCommand, TOPIC_DRIVER, qos),
                                            subs["driver"])
-        self.create_subscription(CycleReference, TOPIC_REFERENCE, self._on_reference, qos)
-        self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos)
-        self.refs: dict[int, CycleReference] = {}
-        self.states: dict[int, PlantState] = {}
+        self.create_subscription(CycleReference, TOPIC_REFERENCE, self._on_reference, qos, raw=True)
+        self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos, raw=True)
+        self._reference = SampleCodec(CycleReference, CycleReferenceSample)
+        self._state = SampleCodec(PlantState, PlantStateSample)
+        self._command = SampleCodec(DriverCommand, DriverCommandSample)
+        self.refs: dict[int, CycleReferenceSample] = {}
+        self.states: dict[int, bytes] = {}  # PlantState k as received (decoded when answered)
         self.last_answered = -1
-        self._msg = DriverCommand()
 
-    def _on_reference(self, msg: CycleReference):
-        if msg.step > self.last_answered:
-            self.refs[msg.step] = msg
-            self._answer(msg.step)
+    def _on_reference(self, data: bytes):
+        ref = self._reference.decode(data)
+        if ref.step > self.last_answered:
+            self.refs[ref.step] = ref
+            self._answer(ref.step)
 
-    def _on_state(self, msg: PlantState):
-        if msg.step > self.last_answered:
-            self.states[msg.step] = msg
-            self._answer(msg.step)
+    def _on_state(self, data: bytes):
+        k = cdr_step(data)
+        if k > self.last_answered:
+            self.states[k] = data
+            self._answer(k)
 
     def _answer(self, k: int):
         if k not in self.refs or k not in self.states:
             return
         ref = self.refs.pop(k)
         state = self.states.pop(k)
-        cmd = self.driver.command(msg_to_sample(ref, CycleReferenceSample),
-                                  msg_to_sample(state, PlantStateSample))
-        self.gate.publish(self.pub, sample_to_msg(cmd, self._msg, state.header.stamp))
+        stamp_ns = cdr_stamp_ns(state)
+        cmd = self.driver.command(ref, self._state.decode(state))
+        self.gate.publish(self.pub, self._command.encode(cmd, stamp_ns))
         self.last_answered = k
-        self.last_input_stamp = state.header.stamp
+        self.last_input_stamp_ns = stamp_ns
         for buf in (self.refs, self.states):
             for old in [s for s in buf if s <= k]:
                 del buf[old]

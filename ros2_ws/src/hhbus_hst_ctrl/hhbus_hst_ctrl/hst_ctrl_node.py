@@ -1,17 +1,18 @@
 """hst_ctrl_node: the displacement controller (strategy fixed | ideal | fuzzy | pi) on the graph.
 
 Thin shell over ``hhbus_hst_ctrl.strategies.make_strategy``: on PlantState k it publishes
-``HstCommand k = strategy.command(state_k)``, stamped with the state's stamp.
+``HstCommand k = strategy.command(state_k)``, stamped with the state's stamp. Messages go in and
+out as CDR bytes through ``hhbus_node_shell.cdr.SampleCodec`` (a raw subscription).
 """
 from __future__ import annotations
 
 from hhbus_msgs.msg import HstCommand, PlantState
 
-from hhbus_node_shell.conversions import msg_to_sample, sample_to_msg
+from hhbus_node_shell.cdr import SampleCodec, cdr_stamp_ns, cdr_step
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_HST, TOPIC_STATE
-from hhbus_common.signals import PlantStateSample
+from hhbus_common.signals import HstCommandSample, PlantStateSample
 
 
 class HstCtrlNode(GraphNode):
@@ -33,17 +34,20 @@ class HstCtrlNode(GraphNode):
                                       data=data, regeneration=regeneration, coast_policy=coast_policy or None)
         qos = graph_qos()
         self.pub = self.gate.add_publisher(self.create_publisher(HstCommand, TOPIC_HST, qos), subs["hst"])
-        self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos)
+        self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos, raw=True)
+        self._state = SampleCodec(PlantState, PlantStateSample)
+        self._command = SampleCodec(HstCommand, HstCommandSample)
         self.last_answered = -1
-        self._msg = HstCommand()
 
-    def _on_state(self, msg: PlantState):
-        if msg.step <= self.last_answered:
+    def _on_state(self, data: bytes):
+        k = cdr_step(data)
+        if k <= self.last_answered:
             return  # a duplicate (e.g. a replayed bag looping): answer each step once
-        cmd = self.strategy.command(msg_to_sample(msg, PlantStateSample))
-        self.gate.publish(self.pub, sample_to_msg(cmd, self._msg, msg.header.stamp))
-        self.last_answered = int(msg.step)
-        self.last_input_stamp = msg.header.stamp
+        stamp_ns = cdr_stamp_ns(data)
+        cmd = self.strategy.command(self._state.decode(data))
+        self.gate.publish(self.pub, self._command.encode(cmd, stamp_ns))
+        self.last_answered = k
+        self.last_input_stamp_ns = stamp_ns
 
 
 def main(args=None) -> int:

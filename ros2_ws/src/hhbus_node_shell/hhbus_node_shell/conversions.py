@@ -1,4 +1,7 @@
-"""Sample <-> message copies (generic, by ``dataclasses.fields``) and stamps of lockstep steps."""
+"""Sample <-> message copies (generic, by ``dataclasses.fields``) and stamps of lockstep steps.
+
+The copies are the reference path (replay, tests, any client with rclpy messages); the nodes' hot
+path is ``hhbus_node_shell.cdr.SampleCodec`` (sample <-> CDR bytes), which equals them (issue 15)."""
 from __future__ import annotations
 
 import math
@@ -35,12 +38,13 @@ def _int_cast(msg_type, name: str, lo: int, hi: int):
     return cast
 
 
-def _cast_for(msg, name: str):
-    kind = type(msg).get_fields_and_field_types().get(name, "")
+def cast_for(msg_type, name: str):
+    """The cast of field ``name`` of ``msg_type`` (bool, a range-checked int, else float)."""
+    kind = msg_type.get_fields_and_field_types().get(name, "")
     if kind == "boolean":
         return bool
     if kind in _INT_RANGES:
-        return _int_cast(type(msg), name, *_INT_RANGES[kind])
+        return _int_cast(msg_type, name, *_INT_RANGES[kind])
     return float
 
 
@@ -53,7 +57,7 @@ def sample_to_msg(sample, msg, stamp: Time | None = None):
         key = (type(msg), name)
         cast = _CASTS.get(key)
         if cast is None:
-            cast = _CASTS[key] = _cast_for(msg, name)
+            cast = _CASTS[key] = cast_for(type(msg), name)
         setattr(msg, name, cast(value))
     if stamp is not None:
         msg.header.stamp = stamp
@@ -92,11 +96,19 @@ def time_msg(t_seconds: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
-def stamp_of(step: int, dt: float) -> Time:
-    """The stamp of lockstep step k: t_k = k * dt, computed from integers so it never drifts."""
-    dt_ns = int(round(dt * 1e9))
-    ns = step * dt_ns
+def step_stamp_ns(step: int, dt: float) -> int:
+    """The stamp of lockstep step k in nanoseconds: t_k = k * dt, from integers so it never drifts."""
+    return step * int(round(dt * 1e9))
+
+
+def time_of_ns(ns: int) -> Time:
+    """builtin_interfaces/Time of a stamp in nanoseconds."""
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def stamp_of(step: int, dt: float) -> Time:
+    """The stamp of lockstep step k (``step_stamp_ns``) as a builtin_interfaces/Time."""
+    return time_of_ns(step_stamp_ns(step, dt))
 
 
 def all_finite(sample) -> bool:

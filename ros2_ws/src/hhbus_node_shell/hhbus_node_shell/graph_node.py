@@ -16,6 +16,7 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 
 from hhbus_common.files import write_json_atomic
+from hhbus_node_shell.conversions import time_of_ns
 from hhbus_node_shell.diagnostics import diagnostic_array
 from hhbus_node_shell.gate import DiscoveryGate
 from hhbus_node_shell.qos import graph_qos
@@ -46,9 +47,9 @@ class GraphNode(Node):
     def __init__(self, name: str, **kwargs):
         super().__init__(name, **kwargs)
         self.done: Future = Future()
-        # the stamp of the last message this node answered (a lockstep node has no clock of its own:
-        # it takes time from the stamps it answers, issue 15); its diagnostics carry it
-        self.last_input_stamp = None
+        # the stamp (ns) of the last message this node answered (a lockstep node has no clock of its
+        # own: it takes time from the stamps it answers, issue 15); its diagnostics carry it
+        self.last_input_stamp_ns: int | None = None
         self.gate = DiscoveryGate(self)
         # the launcher knows its graph exactly: more endpoints than expected is a stranger
         self.gate.refuse_strangers = bool(declare(self, "refuse_strangers", False))
@@ -100,7 +101,9 @@ class GraphNode(Node):
 
     def diagnostics_stamp(self) -> Time:
         """The step this node is at (the stamp it last answered), else its clock's now."""
-        return self.last_input_stamp if self.last_input_stamp is not None else self.get_clock().now().to_msg()
+        if self.last_input_stamp_ns is not None:
+            return time_of_ns(self.last_input_stamp_ns)
+        return self.get_clock().now().to_msg()
 
     def publish_diagnostic(self, level: str, message: str, values: dict, stamp: Time | None = None):
         self.gate.publish(self._diag_pub, diagnostic_array(

@@ -23,7 +23,9 @@ The two clocks are two policies (``Lockstep``, ``Realtime``) behind one node: th
 plant, the topics, the state publication, the safe state (``fault``, the held displacement) and the
 diagnostics; the policy decides when to step and with which commands. The policies step through
 ``PlantNode._step_once`` (lockstep) and ``PlantNode._tick`` (realtime), so a subclass (the CAN
-gateway) can wrap one step. ``safe_commands`` builds the safe state's commands.
+gateway) can wrap one step. ``safe_commands`` builds the safe state's commands. Messages go in
+and out as CDR bytes through ``hhbus_node_shell.cdr`` (``SampleCodec``, raw subscriptions): the
+policies see samples.
 """
 from __future__ import annotations
 
@@ -33,12 +35,13 @@ import time
 from hhbus_msgs.msg import CycleReference, DriverCommand, HstCommand, PlantState
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from hhbus_node_shell.conversions import msg_to_sample, sample_to_msg, stamp_of
+from hhbus_node_shell.cdr import SampleCodec, clock_cdr
+from hhbus_node_shell.conversions import stamp_of, step_stamp_ns, time_of_ns
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_CLOCK, TOPIC_DRIVER, TOPIC_HST, TOPIC_REFERENCE, TOPIC_STATE
 from hhbus_common.signals import (
-    VALVE_MODE_DRIVE, DriverCommandSample, HstCommandSample,
+    VALVE_MODE_DRIVE, CycleReferenceSample, DriverCommandSample, HstCommandSample, PlantStateSample,
 )
 
 EXIT_TIMEOUT = 3
@@ -99,10 +102,13 @@ class PlantNode(GraphNode):
         self.pub_clock = self.gate.add_publisher(
             self.create_publisher(ClockMsg, TOPIC_CLOCK, qos), subs["clock"])
         self.pub_state = self.gate.add_publisher(self.create_publisher(PlantState, TOPIC_STATE, qos), subs["state"])
-        for kind, msg_type, topic in (("reference", CycleReference, TOPIC_REFERENCE),
-                                      ("driver", DriverCommand, TOPIC_DRIVER), ("hst", HstCommand, TOPIC_HST)):
+        self._state_codec = SampleCodec(PlantState, PlantStateSample)
+        for kind, msg_type, sample_type, topic in (
+                ("reference", CycleReference, CycleReferenceSample, TOPIC_REFERENCE),
+                ("driver", DriverCommand, DriverCommandSample, TOPIC_DRIVER),
+                ("hst", HstCommand, HstCommandSample, TOPIC_HST)):
             self.gate.add_subscription(self.create_subscription(
-                msg_type, topic, self._receiver(kind), qos), pubs[kind])
+                msg_type, topic, self._receiver(kind, SampleCodec(msg_type, sample_type)), qos, raw=True), pubs[kind])
 
         self.finished = False
         self.running = False
@@ -111,8 +117,6 @@ class PlantNode(GraphNode):
         self.last_resend = 0.0
         self.resent = 0
         self.rejected_reported = 0
-        self._state_msg = PlantState()
-        self._clock_msg = ClockMsg()
         # the safe state (realtime): latched fault, since when, the displacement it holds
         self.fault: str | None = None
         self.fault_since = None
@@ -123,21 +127,22 @@ class PlantNode(GraphNode):
         self.gate.on_open(self._start)
         self.get_logger().info(f"plant_node: mode {self.mode}, {self.rate_hz:g} Hz, waiting for discovery")
 
-    def _receiver(self, kind: str):
-        def on_message(msg):
-            self.policy.on_command(kind, msg)
+    def _receiver(self, kind: str, codec: SampleCodec):
+        decode = codec.decode
+
+        def on_message(data: bytes):
+            self.policy.on_command(kind, decode(data))
         return on_message
 
     # ---------------------------------------------------------------- common
     def diagnostics_stamp(self):
-        return self.policy.stamp()
+        return time_of_ns(self.policy.stamp_ns())
 
     def _publish_state(self):
-        stamp = self.policy.stamp()
+        stamp_ns = self.policy.stamp_ns()
         if self.policy.publishes_clock:
-            self._clock_msg.clock = stamp
-            self.gate.publish(self.pub_clock, self._clock_msg)
-        self.gate.publish(self.pub_state, sample_to_msg(self.state, self._state_msg, stamp))
+            self.gate.publish(self.pub_clock, clock_cdr(stamp_ns))
+        self.gate.publish(self.pub_state, self._state_codec.encode(self.state, stamp_ns))
         if self.state.rejected_commands > self.rejected_reported:
             self.rejected_reported = int(self.state.rejected_commands)
             self.publish_diagnostic("warn", f"rejected or clamped commands: {self.rejected_reported} "
@@ -187,7 +192,7 @@ class PlantNode(GraphNode):
         self.finished = True
         wall = time.monotonic() - (self.started_wall or time.monotonic())
         sim = self.k * self.dt
-        self.publish_diagnostic("ok", f"finished at step {self.k}", self._values(wall, sim), stamp=self.policy.stamp())
+        self.publish_diagnostic("ok", f"finished at step {self.k}", self._values(wall, sim))
         if self.exit_on_finish:
             self.finish(0, f"cycle finished at step {self.k} (t = {sim:.3f} s)")
 
@@ -210,7 +215,7 @@ class PlantNode(GraphNode):
         fault = self.fault
         level = "error" if fault else "ok"
         message = f"stale command: safe state ({fault})" if fault else f"running, step {self.k}"
-        self.publish_diagnostic(level, message, self._values(wall, sim), stamp=self.policy.stamp())
+        self.publish_diagnostic(level, message, self._values(wall, sim))
 
     def stats(self) -> dict:
         out = super().stats()
@@ -232,8 +237,8 @@ class Lockstep:
         self.buffers: dict[str, dict[int, object]] = {"reference": {}, "driver": {}, "hst": {}}
         node.create_timer(0.1, self._watch, clock=steady_clock())
 
-    def stamp(self):
-        return stamp_of(self.node.k, self.node.dt)
+    def stamp_ns(self) -> int:
+        return step_stamp_ns(self.node.k, self.node.dt)
 
     def values(self) -> dict:
         return {}
@@ -242,9 +247,9 @@ class Lockstep:
         self.node._publish_state()
         self._try_step()
 
-    def on_command(self, kind: str, msg) -> None:
-        if msg.step >= self.node.k:
-            self.buffers[kind][msg.step] = msg
+    def on_command(self, kind: str, sample) -> None:
+        if sample.step >= self.node.k:
+            self.buffers[kind][sample.step] = sample
             self._try_step()
 
     def _try_step(self) -> None:
@@ -257,9 +262,7 @@ class Lockstep:
         if node.finished or not node.running or any(k not in buf for buf in self.buffers.values()):
             return False
         ref = self.buffers["reference"].pop(k)
-        drv = msg_to_sample(self.buffers["driver"].pop(k), DriverCommandSample)
-        hst = msg_to_sample(self.buffers["hst"].pop(k), HstCommandSample)
-        node.step_plant(drv, hst, float(ref.road_grade))
+        node.step_plant(self.buffers["driver"].pop(k), self.buffers["hst"].pop(k), float(ref.road_grade))
         node.last_progress = time.monotonic()
         if node.sim_done(bool(ref.finished)):
             node.finish_run()
@@ -302,16 +305,16 @@ class Realtime:
         self.t0 = None
         self.armed = False
 
-    def stamp(self):
-        return self.node.get_clock().now().to_msg()
+    def stamp_ns(self) -> int:
+        return self.node.get_clock().now().nanoseconds
 
     def start(self) -> None:
         self.t0 = time.monotonic()
         self.node.create_timer(self.node.dt, self.node._tick, clock=steady_clock())
         self.node._publish_state()  # tick 0: state 0 at t0
 
-    def on_command(self, kind: str, msg) -> None:
-        self.latest[kind] = msg
+    def on_command(self, kind: str, sample) -> None:
+        self.latest[kind] = sample
         self.rx_time[kind] = time.monotonic()
 
     def _arm(self, now: float) -> None:
@@ -357,8 +360,7 @@ class Realtime:
         if node.fault is not None:
             drv, hst = safe_commands(k, node.held_displacement, node.safe_brake)
         else:
-            drv = msg_to_sample(self.latest["driver"], DriverCommandSample)
-            hst = msg_to_sample(self.latest["hst"], HstCommandSample)
+            drv, hst = self.latest["driver"], self.latest["hst"]
             node.held_displacement = (float(hst.motor_displacement_fraction), float(hst.pump_displacement_fraction))
         ref = self.latest["reference"]
         node.step_plant(drv, hst, float(ref.road_grade))
