@@ -34,9 +34,10 @@ def capacity(acc: AccumulatorParameters) -> float:
     return float(stored_energy(acc, acc.max_pressure))
 
 
-def state_of_charge(acc: AccumulatorParameters, pressure):
-    """Stored energy as a fraction of the capacity: 0 at precharge, 1 at the maximum pressure."""
-    fraction = stored_energy(acc, pressure) / capacity(acc)
+def state_of_charge(acc: AccumulatorParameters, pressure, capacity_j: float | None = None):
+    """Stored energy as a fraction of the capacity: 0 at precharge, 1 at the maximum pressure
+    (`capacity_j`: `capacity(acc)` when the caller keeps it)."""
+    fraction = stored_energy(acc, pressure) / (capacity(acc) if capacity_j is None else capacity_j)
     if isinstance(fraction, float):
         return min(max(fraction, 0.0), 1.0)
     return np.clip(fraction, 0.0, 1.0)

@@ -14,6 +14,7 @@ that maximum and flagged. The state of charge integrates the current, dSoC/dt = 
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,13 +32,40 @@ class BatteryStep:
     limited: bool  # the request exceeded V_oc^2 / (4 R)
 
 
+def interpolate(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
+    """`np.interp(x, xp, fp)` at one point for increasing `xp`, in plain floats: the same
+    operations as numpy's (compiled_base.c arr_interp: clamped to the ends, the node's value at a
+    node, else slope * (x - xp[j]) + fp[j]), so the same bits at a fraction of the call's cost."""
+    if x != x:  # NaN
+        return x
+    last = len(xp) - 1
+    if x < xp[0]:
+        return float(fp[0])
+    if x > xp[last]:
+        return float(fp[last])
+    j = bisect_right(xp, x) - 1
+    if j == last or xp[j] == x:
+        return float(fp[j])
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    value = slope * (x - xp[j]) + fp[j]
+    if value != value:  # numpy's fallback: from the other end of the segment
+        value = slope * (x - xp[j + 1]) + fp[j + 1]
+        if value != value and fp[j] == fp[j + 1]:
+            value = fp[j]
+    return float(value)
+
+
 def open_circuit_voltage(battery: BatteryParameters, state_of_charge: float) -> float:
     """V_oc at the state of charge (V), the table interpolated, clamped to its ends."""
+    if isinstance(state_of_charge, float):
+        return interpolate(state_of_charge, battery.state_of_charge_points, battery.open_circuit_voltage)
     return float(np.interp(state_of_charge, battery.state_of_charge_points, battery.open_circuit_voltage))
 
 
 def internal_resistance(battery: BatteryParameters, state_of_charge: float) -> float:
     """R at the state of charge (ohm)."""
+    if isinstance(state_of_charge, float):
+        return interpolate(state_of_charge, battery.state_of_charge_points, battery.internal_resistance)
     return float(np.interp(state_of_charge, battery.state_of_charge_points, battery.internal_resistance))
 
 
@@ -74,4 +102,4 @@ class Battery:
         return self.last
 
 
-__all__ = ["Battery", "BatteryStep", "internal_resistance", "open_circuit_voltage", "solve"]
+__all__ = ["Battery", "BatteryStep", "internal_resistance", "interpolate", "open_circuit_voltage", "solve"]

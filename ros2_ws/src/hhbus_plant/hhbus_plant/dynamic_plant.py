@@ -58,12 +58,11 @@ import math
 
 import numpy as np
 
-from hhbus_plant import accumulator as ac
 from hhbus_plant.battery import Battery
 from hhbus_plant.components.accumulator_branch import AccumulatorBranch
 from hhbus_plant.components.line import HydraulicLine
 from hhbus_plant.components.rotor import EMotorRotor
-from hhbus_plant.components.sensors import CHANNELS, SensorSet
+from hhbus_plant.components.sensors import SensorSet
 from hhbus_plant.components.servo import DisplacementServo
 from hhbus_plant.components.step_kernel import N_OUT, pack_constants, substeps_kernel
 from hhbus_plant.components.units import AffineUnit
@@ -124,6 +123,8 @@ class DynamicPlant:
         self._pump_limit = min(params.pump.max_speed, params.emotor.max_speed / params.transmission.gear_ratio)
         self._pump_share = self.pump_unit.leakage_conductance / self.line.leakage_conductance
         self._m_eff = v.equivalent_mass + self._motor_mass  # kg, the vehicle and the motor's inertia
+        self._x_m_min, self._x_p_min = params.motor.min_displacement_fraction, params.pump.min_displacement_fraction
+        self._no_flags = dict.fromkeys(LIMIT_NAMES, False)
         self._grade_forces = (math.nan, (0.0, 0.0, 0.0))  # (grade, its road forces): the last grade's
         # the substep loop: compiled (components.step_kernel) unless `compiled` is False (the
         # plain-Python loop, its oracle); numba compiles or loads it here, before any realtime period
@@ -207,7 +208,7 @@ class DynamicPlant:
         self._speed_reference = self._emotor_speed
         self._powers = (0.0, 0.0, 0.0)  # (electric, wheel, pump shaft) mean powers of the last step, W
         self.sensors_output = self.sensors.reset(self._true_channels())
-        self._state = self._make_state(0.0, 0.0, 0.0, 0.0, {}, 0.0, (0.0, 0.0))
+        self._state = self._make_state(0.0, 0.0, 0.0, 0.0, self._no_flags, 0.0, (0.0, 0.0))
 
     @property
     def state(self) -> PlantStateSample:
@@ -257,6 +258,14 @@ class DynamicPlant:
 
     # -- commands (as the quasi-static plant: NaN/inf held, out of range clamped, counted) ---------
     def _sanitize(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade):
+        acc, brk = driver.accelerator_pedal, driver.brake_pedal
+        x_m, x_p, grade = hst.motor_displacement_fraction, hst.pump_displacement_fraction, road_grade
+        if (type(acc) is float and type(brk) is float and type(x_m) is float and type(x_p) is float
+                and type(grade) is float and 0.0 <= acc <= 1.0 and 0.0 <= brk <= 1.0
+                and self._x_m_min <= x_m <= 1.0 and self._x_p_min <= x_p <= 1.0 and -0.3 <= grade <= 0.3
+                and hst.valve_mode in VALVE_MODES):  # every command finite and in range (NaN fails)
+            self._last_driver, self._last_hst = (acc, brk), (x_m, x_p)
+            return acc, brk, x_m, x_p, grade, hst.valve_mode, False
         acc, bad_a = _finite_or(driver.accelerator_pedal, self._last_driver[0])
         brk, bad_b = _finite_or(driver.brake_pedal, self._last_driver[1])
         acc, clip_a = _clamped(acc, 0.0, 1.0)
@@ -289,7 +298,7 @@ class DynamicPlant:
         acc, brk, x_m_cmd, x_p_cmd, grade, requested_mode, rejected = self._sanitize(driver, hst, road_grade)
         if rejected:
             self._rejected += 1
-        flags = dict.fromkeys(LIMIT_NAMES, False)
+        flags = self._no_flags.copy()
         speed = self._speed
         motor_speed = speed * self._motor_ratio
         demand = acc * float(max_tractive_torque(p, speed))
@@ -622,34 +631,37 @@ class DynamicPlant:
         pressure, x_m, x_p = self._pressure, self._x_m, self._x_p
         pump_pressure, mode = self._pump_pressure, self._mode
         regenerating = mode == VALVE_MODE_REGENERATION
-        w_m = self._speed * self._motor_ratio
+        speed, acceleration = self._speed, self._acceleration
+        w_m = speed * self._motor_ratio
         w_em = self._emotor_speed
         w_p = w_em / p.transmission.gear_ratio
-        pump_volumetric, pump_mechanical = self.pump_unit.efficiencies(pump_pressure, x_p, w_p, pumping=True)
-        motor_volumetric, motor_mechanical = self.motor_unit.efficiencies(pressure, x_m, w_m, pumping=regenerating)
+        pump, motor = self.pump_unit, self.motor_unit
+        pump_volumetric, pump_mechanical = pump.efficiencies(pump_pressure, x_p, w_p, pumping=True)
+        motor_volumetric, motor_mechanical = motor.efficiencies(pressure, x_m, w_m, pumping=regenerating)
         electric, wheel, pump_shaft = self._powers
         driving = wheel > 0.0 and mode == VALVE_MODE_DRIVE  # the HST's efficiencies: pump to wheels
         tractive_torque = tractive_force * vehicle.wheel_radius
-        acc = p.accumulator
-        acc_pressure = self.accumulator.pressure()
-        motor_leak = self.motor_unit.leakage_flow(pressure)
+        branch = self.accumulator
+        acc_pressure = branch.pressure()
+        motor_leak = motor.leakage_flow(pressure)
+        energy, battery = self._energy, self._battery
+        line_stored = self.line.stored_energy(pressure)
         return PlantStateSample(
             step=self._step, time=self._step * self.dt,
-            vehicle_speed=self._speed, vehicle_acceleration=self._acceleration,
+            vehicle_speed=speed, vehicle_acceleration=acceleration,
             distance=self._distance, road_grade=float(road_grade),
             accelerator_pedal=float(pedals[0]), brake_pedal=float(pedals[1]),
-            tractive_force=tractive_force - vehicle.wheel_inertia * self._acceleration / vehicle.wheel_radius**2,
+            tractive_force=tractive_force - vehicle.wheel_inertia * acceleration / vehicle.wheel_radius**2,
             tractive_torque=tractive_torque, tractive_torque_demand=float(demand),
             friction_brake_force=float(brake_force), road_load_force=float(resisting),
-            motor_speed=w_m, motor_torque=motor_hydraulic_torque - p.motor.inertia * self._acceleration * self._motor_ratio,
+            motor_speed=w_m, motor_torque=motor_hydraulic_torque - p.motor.inertia * acceleration * self._motor_ratio,
             motor_displacement_fraction=x_m,
-            motor_flow=x_m * self.motor_unit.displacement * w_m + (-motor_leak if regenerating else motor_leak),
+            motor_flow=x_m * motor.displacement * w_m + (-motor_leak if regenerating else motor_leak),
             motor_volumetric_efficiency=motor_volumetric, motor_mechanical_efficiency=motor_mechanical,
             pump_speed=w_p,
-            pump_torque=x_p * self.pump_unit.displacement * pump_pressure
-            + self.pump_unit.torque_loss(pump_pressure, w_p) + self._charge_torque,
+            pump_torque=x_p * pump.displacement * pump_pressure + pump.torque_loss(pump_pressure, w_p) + self._charge_torque,
             pump_displacement_fraction=x_p,
-            pump_flow=x_p * self.pump_unit.displacement * w_p - self.pump_unit.leakage_flow(pump_pressure),
+            pump_flow=x_p * pump.displacement * w_p - pump.leakage_flow(pump_pressure),
             pump_volumetric_efficiency=pump_volumetric, pump_mechanical_efficiency=pump_mechanical,
             pressure=pressure, emotor_speed=w_em, emotor_torque=self._emotor_torque,
             emotor_efficiency=self._emotor_efficiency,
@@ -657,21 +669,21 @@ class DynamicPlant:
             hst_efficiency=wheel / pump_shaft if driving and pump_shaft > 0.0 else math.nan,
             total_efficiency=wheel / electric if driving and electric > 0.0 else math.nan,
             valve_mode=mode, accumulator_pressure=acc_pressure,
-            accumulator_state_of_charge=float(ac.state_of_charge(acc, acc_pressure)),
-            energy_electric=self._energy["electric"], energy_wheel_positive=self._energy["wheel"],
-            energy_friction_brake=self._energy["brake"],
-            energy_accumulator=self.accumulator.stored_energy(acc_pressure),
-            **{name: bool(flags.get(name, False)) for name in LIMIT_NAMES},
+            accumulator_state_of_charge=branch.state_of_charge(acc_pressure),
+            energy_electric=energy["electric"], energy_wheel_positive=energy["wheel"],
+            energy_friction_brake=energy["brake"],
+            energy_accumulator=branch.stored_energy(acc_pressure),
+            **flags,
             limit_violations=self._violations, rejected_commands=self._rejected,
-            battery_state_of_charge=self._battery.state_of_charge, battery_voltage=self._battery.last.terminal_voltage,
-            battery_current=self._battery.last.current,
-            accumulator_gas_temperature=self.accumulator.temperature,
-            energy_battery_internal=self._energy["battery_internal"], energy_idle_coast_loss=self._energy["idle_coast"],
+            battery_state_of_charge=battery.state_of_charge, battery_voltage=battery.last.terminal_voltage,
+            battery_current=battery.last.current,
+            accumulator_gas_temperature=branch.temperature,
+            energy_battery_internal=energy["battery_internal"], energy_idle_coast_loss=energy["idle_coast"],
             plant_model=PLANT_MODEL_DYNAMIC, pressure_reference=self._pressure_reference,
-            relief_flow=self._relief_flow, line_stored_energy=self.line.stored_energy(pressure),
-            energy_relief=self._energy["relief"], motor_displacement_rate=self._v_m,
+            relief_flow=self._relief_flow, line_stored_energy=line_stored,
+            energy_relief=energy["relief"], motor_displacement_rate=self._v_m,
             pump_displacement_rate=self._v_p, emotor_speed_reference=self._speed_reference,
-            **{name: self.sensors_output[name] for name in CHANNELS})
+            **self.sensors_output)
 
 
 __all__ = ["DynamicPlant", "make_plant", "ENERGY_TERMS"]

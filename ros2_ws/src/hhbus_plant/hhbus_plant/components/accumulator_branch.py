@@ -37,6 +37,7 @@ class AccumulatorBranch:
         self.heat_transfer = ac.has_heat_transfer(acc)
         self.valve_coefficient = float(acc.valve_loss_coefficient)  # Pa/(m^3/s)^2
         self._full_volume = float(ac.gas_volume_at(acc, acc.max_pressure))  # adiabatic model's
+        self.capacity = ac.capacity(acc)  # J, stored between precharge and the maximum pressure
         self.reset()
 
     def reset(self) -> None:
@@ -55,6 +56,10 @@ class AccumulatorBranch:
         if self.heat_transfer:
             return ac.internal_energy(self.params, pressure, self.volume)
         return float(ac.stored_energy(self.params, pressure))
+
+    def state_of_charge(self, pressure: float) -> float:
+        """`accumulator.state_of_charge` at `pressure` (0..1)."""
+        return float(ac.state_of_charge(self.params, pressure, self.capacity))
 
     def unit_flow(self, c: float, conductance: float) -> float:
         """The flow Q (m^3/s) through valve A that solves Q = c - G k Q |Q|: the flow the node gives
