@@ -125,6 +125,11 @@ class DynamicPlant:
         self._m_eff = v.equivalent_mass + self._motor_mass  # kg, the vehicle and the motor's inertia
         self._x_m_min, self._x_p_min = params.motor.min_displacement_fraction, params.pump.min_displacement_fraction
         self._no_flags = dict.fromkeys(LIMIT_NAMES, False)
+        # per-step constants (the parameters' properties, read once)
+        self._leak_at_max_pressure = self.line.leakage_conductance * params.max_pressure  # m^3/s
+        self._max_braking_force = v.max_braking_force  # N
+        self._hydraulic_ratio = v.differential_ratio * v.differential_efficiency  # wheel torque per motor torque
+        self._motor_torque_limit = params.motor_torque_limit  # N*m, the motor's rating when enforced, else inf
         self._grade_forces = (math.nan, (0.0, 0.0, 0.0))  # (grade, its road forces): the last grade's
         # the substep loop: compiled (components.step_kernel) unless `compiled` is False (the
         # plain-Python loop, its oracle); numba compiles or loads it here, before any realtime period
@@ -288,8 +293,7 @@ class DynamicPlant:
         motor_flow_at_full = self.motor_unit.displacement * motor_speed
         if not motor_flow_at_full > 0.0:  # at rest (or a speed so small its product underflows)
             return 1.0
-        leak = self.line.leakage_conductance * self.params.max_pressure
-        return (self._pump_limit * x_p * self.pump_unit.displacement - leak) / motor_flow_at_full
+        return (self._pump_limit * x_p * self.pump_unit.displacement - self._leak_at_max_pressure) / motor_flow_at_full
 
     # -- the step ---------------------------------------------------------------------------
     def step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0) -> PlantStateSample:
@@ -310,10 +314,10 @@ class DynamicPlant:
         mode = Plant._admissible_mode(self, requested_mode, acc, brk, speed, demand)
         open_valve = mode != VALVE_MODE_DRIVE  # valve A open: the motor works on the accumulator
         regenerating = mode == VALVE_MODE_REGENERATION
-        brake_command = brk * vehicle.max_braking_force
+        brake_command = brk * self._max_braking_force
         envelope = self.rotor.envelope(self._emotor_speed)
-        hyd_demand = demand / (vehicle.differential_ratio * vehicle.differential_efficiency)
-        motor_torque_limit = p.motor_torque_limit  # N*m, the motor's rating when enforced, else inf
+        hyd_demand = demand / self._hydraulic_ratio
+        motor_torque_limit = self._motor_torque_limit  # N*m, the motor's rating when enforced, else inf
         motor_torque_limited = False
         if not open_valve:
             cap = self._motor_displacement_cap(x_p_cmd, motor_speed)
@@ -374,12 +378,21 @@ class DynamicPlant:
         if emotor_limited:
             flags["limit_emotor_power" if w_em > p.emotor.base_speed else "limit_emotor_torque"] = True
         e = self._energy
-        for name, value in (("wheel", wheel), ("brake", brake), ("road_load", road), ("differential_loss", diff),
-                            ("differential_spin", spin_loss), ("gear_loss", gear_loss), ("charge_pump", charge),
-                            ("pump_loss", pump_loss), ("motor_loss", motor_loss), ("leakage", leakage),
-                            ("relief", relief), ("valve_loss", valve), ("accumulator_relief", acc_relief),
-                            ("accumulator_in", acc_in), ("accumulator_out", acc_out)):
-            e[name] += value
+        e["wheel"] += wheel
+        e["brake"] += brake
+        e["road_load"] += road
+        e["differential_loss"] += diff
+        e["differential_spin"] += spin_loss
+        e["gear_loss"] += gear_loss
+        e["charge_pump"] += charge
+        e["pump_loss"] += pump_loss
+        e["motor_loss"] += motor_loss
+        e["leakage"] += leakage
+        e["relief"] += relief
+        e["valve_loss"] += valve
+        e["accumulator_relief"] += acc_relief
+        e["accumulator_in"] += acc_in
+        e["accumulator_out"] += acc_out
         e["accumulator_heat"] += branch.relax(self.dt)  # the gas's heat to the shell over the step
         wheel_energy = wheel
         e["electric"] += electric

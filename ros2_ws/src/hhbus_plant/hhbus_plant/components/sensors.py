@@ -60,6 +60,9 @@ class SensorSet:
         self._range = ((0.0, math.inf), (0.0, math.inf), (0.0, math.inf), (0.0, s.pressure_full_scale),
                        (0.0, 1.0), (0.0, 1.0))
         self._filtered: list[float] | None = None
+        # per channel, in CHANNELS order: (name, noise sigma, encoder or None, quantum, low, high)
+        self._channels = tuple((name, self._noise[i], self._encoders[i] if i < 2 else None, self._step[i])
+                               + self._range[i] for i, name in enumerate(CHANNELS))
 
     def reset(self, true_values) -> dict[str, float]:
         """Start every filter at the true values (a bus at rest, sensors settled)."""
@@ -73,10 +76,8 @@ class SensorSet:
             return dict(zip(CHANNELS, (float(v) for v in true_values)))
         if self._filtered is None:
             return self.reset(true_values)
-        filtered = self._filtered
-        for i, value in enumerate(true_values):
-            keep = self._keep[i]
-            filtered[i] = value + (filtered[i] - value) * keep
+        filtered = self._filtered = [value + (last - value) * keep
+                                     for value, last, keep in zip(true_values, self._filtered, self._keep)]
         noise = self._rng.standard_normal(len(CHANNELS)).tolist()
         return self._output(filtered, noise)
 
@@ -84,18 +85,16 @@ class SensorSet:
         if self.ideal:
             return dict(zip(CHANNELS, filtered))
         out = {}
-        for i, name in enumerate(CHANNELS):
-            value = filtered[i] + self._noise[i] * noise[i]
-            if i < 2 and self._encoders[i] is not None:
-                pulse, tick, slowest = self._encoders[i]
+        for (name, sigma, encoder, step, low, high), value, z in zip(self._channels, filtered, noise):
+            value = value + sigma * z
+            if encoder is not None:
+                pulse, tick, slowest = encoder
                 if value < slowest:
                     out[name] = 0.0
                     continue
                 period = max(round(pulse / value / tick), 1) * tick
                 value = pulse / period
-            step = self._step[i]
             if step > 0.0:
                 value = round(value / step) * step
-            low, high = self._range[i]
             out[name] = min(max(value, low), high)
         return out

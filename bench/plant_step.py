@@ -1,0 +1,177 @@
+"""The dynamic plant's step, compiled against its oracle (issue 15; components.step_kernel).
+
+    tools/env.sh python bench/plant_step.py [--cycle sort1] [--seconds 60] [--repeat 5]
+                                            [--no-loop] [--no-compile-times] [--out FILE.json]
+
+1. `plant_step_us`: us per DynamicPlant.step by what the step did (the admitted valve mode: DRIVE,
+   REGENERATION, DISCHARGE; `freewheel`: the inverter off, any mode), for the compiled kernel
+   (the default) and the plain-Python loop (`compiled=False`, the oracle), with their ratio. The
+   commands are a closed loop's (fuzzy driver, fuzzy strategy with regeneration and the freewheel
+   coast policy) over the first --seconds of --cycle, replayed open loop into a fresh plant
+   --repeat times; each figure is the mean over that category's steps, min and median over the
+   repeats (wall clock; the load average beside it: the machine is shared).
+2. `inprocess_us_per_step`: hhbus_analysis.simulation's closed loop (fuzzy driver and strategy,
+   as bench/graph.py's) per plant model: dynamic (compiled), dynamic_oracle, quasi_static.
+3. `kernel_compile_s` / `kernel_cache_load_s`: CPU s of a fresh process constructing a
+   DynamicPlant (which compiles or loads the kernel) with an empty numba cache (a temporary
+   NUMBA_CACHE_DIR), then again with the cache that run wrote.
+No test asserts a time.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+DT = 0.01
+CATEGORIES = ("DRIVE", "REGENERATION", "DISCHARGE", "freewheel")
+
+
+def loop_commands(cycle_name: str, seconds: float):
+    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_driver.cycle_node import truncate_cycle
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.params import load_parameters
+
+    params = load_parameters()
+    cycle = truncate_cycle(load_cycle(cycle_name, dt=DT), seconds)
+    strategy = make_strategy("fuzzy", params, DT, regeneration=True, coast_policy="freewheel")
+    r = run_closed_loop(cycle, "fuzzy", params, DT, strategy=strategy)
+    return params, [(d, h, ref.road_grade) for d, h, ref in zip(r.driver_commands, r.hst_commands, r.references)]
+
+
+def _category(state, hst) -> str:
+    if not hst.emotor_enabled:
+        return "freewheel"
+    return CATEGORIES[state.valve_mode]
+
+
+def step_times(params, commands, compiled: bool, repeat: int) -> dict:
+    """{category: {"min": us, "median": us, "steps": n}} of the replayed steps."""
+    from hhbus_plant.dynamic_plant import DynamicPlant
+
+    plant = DynamicPlant(params, DT, compiled=compiled)
+    clock = time.perf_counter
+    per_repeat = {c: [] for c in CATEGORIES}
+    counts = {}
+    for _ in range(repeat):
+        plant.reset()
+        sums = dict.fromkeys(CATEGORIES, 0.0)
+        counts = dict.fromkeys(CATEGORIES, 0)
+        for driver, hst, grade in commands:
+            t0 = clock()
+            state = plant.step(driver, hst, grade)
+            t1 = clock()
+            c = _category(state, hst)
+            sums[c] += t1 - t0
+            counts[c] += 1
+        for c in CATEGORIES:
+            if counts[c]:
+                per_repeat[c].append(1e6 * sums[c] / counts[c])
+    return {c: {"min": round(min(v), 2), "median": round(statistics.median(v), 2), "steps": counts[c]}
+            for c, v in per_repeat.items() if v}
+
+
+def inprocess_times(cycle_name: str, seconds: float, repeat: int) -> dict:
+    from hhbus_analysis.compare import with_plant_model
+    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_driver.cycle_node import truncate_cycle
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_plant.dynamic_plant import DynamicPlant
+    from hhbus_plant.params import load_parameters
+
+    cycle = truncate_cycle(load_cycle(cycle_name, dt=DT), seconds)
+    out = {}
+    for name, model, compiled in (("dynamic", "dynamic", True), ("dynamic_oracle", "dynamic", False),
+                                  ("quasi_static", "quasi_static", None)):
+        params = with_plant_model(load_parameters(), model)
+        runs = []
+        for _ in range(repeat):
+            plant = DynamicPlant(params, DT, compiled=compiled) if compiled is not None else None
+            res = run_closed_loop(cycle, "fuzzy", params, dt=DT, plant=plant)
+            runs.append(1e6 * res.wall_time / (len(res.states) - 1))
+        out[name] = {"min": round(min(runs), 1), "median": round(statistics.median(runs), 1)}
+    return out
+
+
+COMPILE_PROBE = r"""
+import sys, time
+t0 = time.process_time()
+from hhbus_plant.dynamic_plant import DynamicPlant
+from hhbus_plant.params import load_parameters
+params = load_parameters()
+t1 = time.process_time()
+DynamicPlant(params, 0.01, compiled=False)
+t2 = time.process_time()
+DynamicPlant(params, 0.01)
+t3 = time.process_time()
+print((t3 - t2) - (t2 - t1), t1 - t0)
+"""
+
+
+def compile_times() -> dict:
+    """CPU s of the kernel's compilation (an empty numba cache) and of its load from the cache:
+    a compiled DynamicPlant's construction less an oracle one's, imports excluded."""
+    src = os.pathsep.join(str(p) for p in sorted((ROOT / "ros2_ws" / "src").iterdir()) if p.is_dir())
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONPATH=src + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        runs = [subprocess.run([sys.executable, "-c", COMPILE_PROBE], env=env, capture_output=True, text=True,
+                               check=True).stdout.split() for _ in range(2)]
+    return {"kernel_compile_s": round(float(runs[0][0]), 2), "kernel_cache_load_s": round(float(runs[1][0]), 3),
+            "import_s": round(float(runs[1][1]), 2)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cycle", default="sort1")
+    ap.add_argument("--seconds", type=float, default=60.0, help="of the cycle (default 60)")
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--no-loop", action="store_true", help="skip the in-process loop figures")
+    ap.add_argument("--no-compile-times", action="store_true")
+    ap.add_argument("--out", type=Path, help="write the figures as JSON here too")
+    args = ap.parse_args(argv)
+
+    params, commands = loop_commands(args.cycle, args.seconds)
+    results: dict = {"cycle": args.cycle, "seconds": args.seconds, "repeat": args.repeat}
+    load_before = os.getloadavg()[0]
+    compiled = step_times(params, commands, True, args.repeat)
+    oracle = step_times(params, commands, False, args.repeat)
+    results["plant_step_us"] = {"compiled": compiled, "oracle": oracle}
+    results["plant_step_load"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+    print(f"dynamic plant step, us (min / median of {args.repeat} replays of {args.cycle} {args.seconds:g} s; "
+          f"load {load_before:.2f} -> {os.getloadavg()[0]:.2f}):")
+    for c in CATEGORIES:
+        if c in compiled:
+            k, o = compiled[c], oracle[c]
+            print(f"  {c:13s} {k['steps']:5d} steps: compiled {k['min']:7.1f} / {k['median']:7.1f}, "
+                  f"oracle {o['min']:7.1f} / {o['median']:7.1f}  (x{o['min'] / k['min']:.1f} / "
+                  f"x{o['median'] / k['median']:.1f})")
+    if not args.no_loop:
+        load_before = os.getloadavg()[0]
+        loop = inprocess_times(args.cycle, args.seconds, args.repeat)
+        results["inprocess_us_per_step"] = loop
+        results["inprocess_load"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
+        print(f"in-process closed loop (fuzzy), us per step, min / median (target 10; load {load_before:.2f} -> "
+              f"{os.getloadavg()[0]:.2f}):")
+        for name, figure in loop.items():
+            print(f"  {name:15s} {figure['min']:7.1f} / {figure['median']:7.1f}")
+    if not args.no_compile_times:
+        results.update(compile_times())
+        print(f"kernel: compile {results['kernel_compile_s']:.2f} CPU s with an empty cache, load "
+              f"{results['kernel_cache_load_s']:.3f} CPU s from numba's cache (imports {results['import_s']:.2f} s)")
+    if args.out:
+        from hhbus_common.files import write_json_atomic
+
+        write_json_atomic(args.out, results)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,301 @@
+"""The dynamic plant's compiled substep loop (hhbus_plant.components.step_kernel, issue 15) against
+its oracle, the plain-Python loop of the components' own methods (`DynamicPlant(..., compiled=False)`).
+
+Every PlantState field and every energy term of `energy_balance()`, and the plant's internal
+states, step by step, over whole short runs: a closed loop of sort1 with regeneration and the
+freewheel coast policy (DRIVE, REGENERATION, DISCHARGE, the inverter off), with the accumulator's
+heat transfer on and off, with the default (noisy) sensors; scripted runs at the relief valve and
+at the speed limits; bad commands; random command sequences (hypothesis). Tolerance 1e-12 relative
+plus 1e-12 of the quantity's scale over the run: the kernel's e-motor loss |w|^1.5, |w|^3 is libm's
+pow, numpy's (the oracle's) a SIMD pow that may differ in the last bit; everything else is the
+same operations in the same order. Then the kernel run by CPython (NUMBA_DISABLE_JIT=1, in a
+subprocess) against the compiled kernel, bit for bit, and the scalar helpers the step uses
+against the vectorised functions they replace (bit for bit). No ROS.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import pickle
+import subprocess
+import sys
+from dataclasses import fields, replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
+                                  DriverCommandSample, HstCommandSample, PlantStateSample)
+from hhbus_plant.dynamic_plant import DynamicPlant
+from hhbus_plant.params import load_parameters
+
+ROOT = Path(__file__).resolve().parents[1]
+DT = 0.01
+RTOL = 1e-12
+INTERNAL = ("_x_m", "_x_p", "_v_m", "_v_p", "_pressure", "_emotor_speed", "_emotor_torque", "_speed",
+            "_acceleration", "_distance", "_speed_reference", "_pressure_reference", "_relief_flow")
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_parameters()
+
+
+@pytest.fixture(scope="module")
+def loop_commands(params):
+    """The commands of a closed loop (fuzzy driver, fuzzy strategy with regeneration and the
+    freewheel coast policy) over sort1's first 45 s: (driver, hst, road grade) per step."""
+    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_driver.cycle_node import truncate_cycle
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_hst_ctrl.strategies import make_strategy
+
+    cycle = truncate_cycle(load_cycle("sort1", dt=DT), 45.0)
+    strategy = make_strategy("fuzzy", params, DT, regeneration=True, coast_policy="freewheel")
+    r = run_closed_loop(cycle, "fuzzy", params, DT, strategy=strategy)
+    return [(d, h, ref.road_grade) for d, h, ref in zip(r.driver_commands, r.hst_commands, r.references)]
+
+
+def _run(params, commands, compiled, initial_speed=0.0):
+    """Step a plant through `commands`: per step (PlantStateSample, energy_balance(), internal states)."""
+    plant = DynamicPlant(params, DT, initial_speed=initial_speed, compiled=compiled)
+    assert plant.compiled is compiled
+    rows = [(plant.initial_state(), plant.energy_balance(), _internal(plant))]
+    for driver, hst, grade in commands:
+        state = plant.step(driver, hst, grade)
+        rows.append((state, plant.energy_balance(), _internal(plant)))
+    return rows
+
+
+def _internal(plant):
+    branch = plant.accumulator
+    return {**{name: getattr(plant, name) for name in INTERNAL},
+            "gas_volume": branch.volume, "gas_temperature": branch.temperature,
+            "battery_state_of_charge": plant._battery.state_of_charge,
+            "emotor_efficiency": plant._emotor_efficiency}
+
+
+def _columns(rows):
+    """{quantity: values over the run} of the states' float fields, the energy terms and the
+    internal states; and {field: values} of the exact (int and bool) fields."""
+    floats, exact = {}, {}
+    for state, balance, internal in rows:
+        for f in fields(PlantStateSample):
+            value = getattr(state, f.name)
+            (floats if isinstance(value, float) else exact).setdefault(f.name, []).append(value)
+        for name, value in balance.items():
+            floats.setdefault(f"energy.{name}", []).append(value)
+        for name, value in internal.items():
+            floats.setdefault(f"internal.{name}", []).append(value)
+    return ({k: np.array(v, dtype=float) for k, v in floats.items()}, exact)
+
+
+def assert_kernel_equals_oracle(compiled_rows, oracle_rows) -> float:
+    """Every quantity within RTOL relative + RTOL of its scale (its largest magnitude over the
+    run), NaN where the oracle has NaN, the exact fields equal; returns the largest relative
+    difference found."""
+    assert len(compiled_rows) == len(oracle_rows)
+    compiled, compiled_exact = _columns(compiled_rows)
+    oracle, oracle_exact = _columns(oracle_rows)
+    assert compiled_exact == oracle_exact
+    assert compiled.keys() == oracle.keys()
+    worst = 0.0
+    for name, want in oracle.items():
+        got = compiled[name]
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want), err_msg=name)
+        finite = ~np.isnan(want)
+        scale = float(np.max(np.abs(want[finite]), initial=0.0))
+        np.testing.assert_allclose(got[finite], want[finite], rtol=RTOL, atol=RTOL * scale, err_msg=name)
+        diff = np.abs(got[finite] - want[finite])
+        if diff.any():
+            worst = max(worst, float(np.max(diff / np.maximum(np.abs(want[finite]), scale))))
+    return worst
+
+
+def _modes(rows):
+    states = [state for state, _, _ in rows[1:]]
+    return {mode: sum(s.valve_mode == mode for s in states)
+            for mode in (VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION, VALVE_MODE_DISCHARGE)}
+
+
+# -- whole runs --------------------------------------------------------------------------------------
+
+def test_closed_loop_commands_every_valve_mode_and_freewheel(params, loop_commands):
+    compiled, oracle = _run(params, loop_commands, True), _run(params, loop_commands, False)
+    worst = assert_kernel_equals_oracle(compiled, oracle)
+    modes = _modes(oracle)
+    assert all(count > 20 for count in modes.values()), modes       # every valve mode, for a while
+    assert sum(not hst.emotor_enabled for _, hst, _ in loop_commands) > 100   # the inverter off
+    states = [s for s, _, _ in oracle]
+    assert any(s.sensed_pressure != s.pressure for s in states)     # noisy, quantised sensors
+    assert max(s.accumulator_state_of_charge for s in states) > 0.05
+    assert worst < RTOL
+
+
+def test_without_heat_transfer(params, loop_commands):
+    adiabatic = replace(params, accumulator=replace(params.accumulator, thermal_time_constant=math.inf))
+    compiled, oracle = _run(adiabatic, loop_commands, True), _run(adiabatic, loop_commands, False)
+    assert DynamicPlant(adiabatic, DT).accumulator.heat_transfer is False
+    assert DynamicPlant(params, DT).accumulator.heat_transfer is True
+    assert_kernel_equals_oracle(compiled, oracle)
+    assert _modes(oracle)[VALVE_MODE_REGENERATION] > 20
+    assert oracle[-1][1]["accumulator_heat"] == 0.0
+
+
+def _commands(sequence, hold=5):
+    """[(accelerator, brake, x_m, x_p, grade, valve mode, e-motor on)] each held `hold` steps."""
+    out = []
+    for acc, brk, x_m, x_p, grade, mode, enabled in sequence:
+        for _ in range(hold):
+            k = len(out)
+            out.append((DriverCommandSample(k, acc, brk, acc - brk),
+                        HstCommandSample(k, x_m, x_p, math.nan, mode, enabled), grade))
+    return out
+
+
+def test_relief_valve_and_the_accumulator_full(params):
+    # full pedal at a small motor displacement from rest: the pressure target above the limit and
+    # the relief open; then a long regeneration braking that fills the accumulator to its relief
+    drive = [(1.0, 0.0, 0.3, 1.0, 0.0, VALVE_MODE_DRIVE, True)] * 60
+    brake = [(0.0, 1.0, 1.0, 0.2, -0.05, VALVE_MODE_REGENERATION, True)] * 40
+    commands = _commands(drive + brake)
+    compiled, oracle = _run(params, commands, True, initial_speed=0.0), _run(params, commands, False)
+    assert_kernel_equals_oracle(compiled, oracle)
+    states = [s for s, _, _ in oracle[1:]]
+    assert any(s.limit_pressure_relief for s in states[:300])
+    assert max(s.relief_flow for s in states) > 0.0 and oracle[-1][1]["relief"] > 0.0
+    fast = _run(params, commands[300:], False, initial_speed=22.0)
+    assert_kernel_equals_oracle(_run(params, commands[300:], True, initial_speed=22.0), fast)
+    assert _modes(fast)[VALVE_MODE_REGENERATION] > 50
+
+
+def test_speed_limits(params):
+    # above the motor's top speed (governor), and a small pump displacement at speed (the
+    # e-motor's and the pump's limits; the displacement cap acts), then the inverter off
+    top = params.top_speed
+    commands = _commands([(1.0, 0.0, 1.0, 0.15, 0.0, VALVE_MODE_DRIVE, True)] * 20
+                         + [(1.0, 0.0, 1.0, 1.0, 0.1, VALVE_MODE_DRIVE, True)] * 10
+                         + [(0.0, 0.0, 0.2, 0.2, 0.0, VALVE_MODE_DRIVE, False)] * 10)
+    for initial_speed in (0.6 * top, 1.02 * top):
+        oracle = _run(params, commands, False, initial_speed=initial_speed)
+        assert_kernel_equals_oracle(_run(params, commands, True, initial_speed=initial_speed), oracle)
+        states = [s for s, _, _ in oracle[1:]]
+        assert any(s.limit_emotor_speed or s.limit_pump_speed for s in states)
+        if initial_speed > top:
+            assert any(s.limit_motor_speed for s in states)
+
+
+def test_bad_commands(params):
+    commands = _commands([(math.nan, 0.0, 1.0, 1.0, 0.0, VALVE_MODE_DRIVE, True),
+                          (0.7, -0.2, math.inf, 1.5, 0.5, 7, True),
+                          (1.3, 0.0, 0.5, 0.5, math.nan, VALVE_MODE_DISCHARGE, True),
+                          (0.0, 0.6, 0.5, 0.5, 0.0, VALVE_MODE_REGENERATION, True)], hold=3)
+    oracle = _run(params, commands, False, initial_speed=8.0)
+    assert_kernel_equals_oracle(_run(params, commands, True, initial_speed=8.0), oracle)
+    assert oracle[-1][0].rejected_commands == 9
+
+
+_random_commands = st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0.0, 1.0),
+                             st.floats(-0.1, 0.1), st.sampled_from((VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
+                                                                    VALVE_MODE_DISCHARGE)), st.booleans())
+
+
+@given(sequence=st.lists(_random_commands, min_size=1, max_size=12), initial_speed=st.floats(0.0, 25.0),
+       heat=st.booleans())
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+def test_random_commands(params, sequence, initial_speed, heat):
+    if not heat:
+        params = replace(params, accumulator=replace(params.accumulator, thermal_time_constant=math.inf))
+    commands = _commands(sequence, hold=8)
+    assert_kernel_equals_oracle(_run(params, commands, True, initial_speed),
+                                _run(params, commands, False, initial_speed))
+
+
+# -- the kernel run uncompiled ---------------------------------------------------------------------
+
+UNCOMPILED = r"""
+import json, pickle, sys
+sys.path[:0] = json.loads(sys.argv[1])
+import numba
+assert numba.config.DISABLE_JIT
+from dataclasses import asdict
+from hhbus_plant.dynamic_plant import DynamicPlant
+from hhbus_plant.params import load_parameters
+commands = pickle.loads(sys.stdin.buffer.read())
+plant = DynamicPlant(load_parameters(), 0.01)
+states = [asdict(plant.step(d, h, g)) for d, h, g in commands]
+print(json.dumps({"states": states, "energy": plant.energy_balance()}))
+"""
+
+
+def test_kernel_equals_the_same_code_uncompiled(params, loop_commands):
+    commands = loop_commands[:1200]   # DRIVE, freewheel and the first regeneration (12 s)
+    src = [str(p) for p in sorted((ROOT / "ros2_ws" / "src").iterdir()) if p.is_dir()]
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    done = subprocess.run([sys.executable, "-c", UNCOMPILED, json.dumps(src)], input=pickle.dumps(commands),
+                          capture_output=True, env=env, timeout=600)
+    assert done.returncode == 0, done.stderr.decode()[-3000:]
+    uncompiled = json.loads(done.stdout)
+    plant = DynamicPlant(params, DT)
+    states = [plant.step(d, h, g) for d, h, g in commands]
+    assert _modes([None] + [(s, None, None) for s in states])[VALVE_MODE_REGENERATION] > 0
+    for state, other in zip(states, uncompiled["states"]):
+        for f in fields(PlantStateSample):
+            a, b = getattr(state, f.name), other[f.name]
+            assert a == b or (a != a and b != b), (state.step, f.name, a, b)
+    assert plant.energy_balance() == uncompiled["energy"]
+
+
+# -- the kernel's parts and the scalar helpers --------------------------------------------------------
+
+def test_fsum_is_math_fsum_bit_for_bit():
+    from hhbus_plant.components.step_kernel import _fsum
+
+    rng = np.random.default_rng(15)
+    cases = [rng.normal(0.0, 1.0, 11) * 10.0 ** rng.integers(-20, 20, 11) for _ in range(3000)]
+    cases += [np.array([1e16, 1.0, -1e16, 1e-16]), np.array([1e-16, 1.0, 1e16]), np.zeros(5), np.array([]),
+              np.array([0.1] * 10), np.array([1.0, 1e100, 1.0, -1e100]), np.array([-0.0, -0.0])]
+    for values in cases:
+        assert _fsum(values, len(values)) == math.fsum(values.tolist()), values
+        assert _fsum(values, len(values) // 2) == math.fsum(values[:len(values) // 2].tolist())
+    assert math.isnan(_fsum(np.array([1.0, math.nan]), 2)) and _fsum(np.array([1.0, math.inf]), 2) == math.inf
+
+
+def test_scalar_envelope_and_interpolation_equal_numpy(params):
+    from hhbus_plant import emotor as em
+    from hhbus_plant.battery import interpolate, internal_resistance, open_circuit_voltage
+
+    e = params.emotor
+    rng = np.random.default_rng(16)
+    w = np.concatenate([rng.uniform(-1.2 * e.max_speed, 1.2 * e.max_speed, 20000),
+                        [0.0, -0.0, 1e-12, 1e-9, e.base_speed, np.nextafter(e.base_speed, 0.0), e.max_speed,
+                         e.max_speed * (1 + 1e-9), np.nextafter(e.max_speed * (1 + 1e-9), np.inf), np.inf, -np.inf,
+                         np.nan]])
+    scalar = np.array([em.max_torque(e, float(x)) for x in w])
+    assert isinstance(em.max_torque(e, 10.0), float)
+    np.testing.assert_array_equal(scalar, em.max_torque(e, w))
+    b = params.battery
+    xp = b.state_of_charge_points
+    x = np.concatenate([rng.uniform(-0.2, 1.2, 5000), xp, np.nextafter(xp, 2.0), np.nextafter(xp, -2.0),
+                        [np.nan, np.inf, -np.inf, -0.0]])
+    for fp in (b.open_circuit_voltage, b.internal_resistance, tuple(rng.uniform(0.0, 1.0, len(xp)))):
+        np.testing.assert_array_equal(np.array([interpolate(float(q), xp, fp) for q in x]), np.interp(x, xp, fp))
+    assert open_circuit_voltage(b, 0.5) == float(np.interp(0.5, xp, b.open_circuit_voltage))
+    assert internal_resistance(b, np.float32(0.25)) == float(np.interp(0.25, xp, b.internal_resistance))
+
+
+def test_constants_are_the_components_numbers(params):
+    from hhbus_plant.components.step_kernel import CONSTANT_NAMES, N_OUT, OUT_NAMES, pack_constants
+
+    plant = DynamicPlant(params, DT)
+    c = dict(zip(CONSTANT_NAMES, plant._constants.tolist()))
+    assert len(CONSTANT_NAMES) == len(set(CONSTANT_NAMES)) and N_OUT == len(OUT_NAMES) == len(set(OUT_NAMES))
+    assert c["h"] == plant.h and c["line_capacitance"] == plant.line.capacitance
+    assert c["pump_phi01"] == plant.pump_servo._phi[1] and c["motor_rate_limit"] == plant.motor_servo.rate_limit
+    assert c["rotor_inertia"] == plant.rotor.inertia and c["valve_coefficient"] == plant.accumulator.valve_coefficient
+    with pytest.raises(KeyError, match="missing"):
+        pack_constants({name: 0.0 for name in CONSTANT_NAMES[1:]})
