@@ -290,6 +290,32 @@ def test_scalar_road_load_equals_vectorised(params):
             assert getattr(sca, name) == pytest.approx(float(getattr(vec, name)), rel=1e-12, abs=1e-12)
 
 
+def test_scalar_unit_losses_equal_vectorised_bit_for_bit(params):
+    """hydraulic_units' float path (the plant's per-step calls) is numpy's result exactly, signed zeros,
+    negative pressures, NaN and infinities included."""
+    from hhbus_plant import hydraulic_units as hu
+
+    values = [0.0, -0.0, 1e-300, -3.5, 2.5e7, 4.2e7, 123.456, math.inf, -math.inf, math.nan]
+    with np.errstate(all="ignore"):  # numpy's inf - inf warnings; Python floats give the same NaN silently
+        _check_unit_losses(params, hu, values)
+
+
+def _check_unit_losses(params, hu, values):
+    for unit in (params.motor, params.pump):
+        for pressure in values:
+            for speed in values:
+                pairs = [(hu.leakage_flow(unit, pressure), hu.leakage_flow(unit, np.array(pressure))),
+                         (hu.torque_loss(unit, pressure, speed), hu.torque_loss(unit, np.array(pressure), np.array(speed))),
+                         (hu.motor_torque(unit, pressure, 0.7, speed), hu.motor_torque(unit, np.array(pressure), 0.7, np.array(speed))),
+                         (hu.pump_flow(unit, pressure, 0.7, speed), hu.pump_flow(unit, np.array(pressure), 0.7, np.array(speed)))]
+                for scalar, vector in pairs:
+                    assert type(scalar) is float, (pressure, speed)
+                    expected = float(vector)
+                    assert (math.isnan(scalar) and math.isnan(expected)) or (
+                        scalar == expected and math.copysign(1.0, scalar) == math.copysign(1.0, expected)), \
+                        (unit, pressure, speed, scalar, expected)
+
+
 def test_plant_survives_denormal_speeds(params):
     """Found by hypothesis: a speed of 5e-324 m/s made a flow underflow to zero (division)."""
     for v0 in (5e-324, 1e-300, 1e-12):

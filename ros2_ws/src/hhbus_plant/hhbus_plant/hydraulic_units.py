@@ -23,12 +23,20 @@ class UnitEfficiency:
 
 
 def leakage_flow(unit: HydraulicUnitParameters, pressure):
-    """Laminar slip flow C_s D dp / mu (m^3/s)."""
+    """Laminar slip flow C_s D dp / mu (m^3/s); a float for a float (the plant's scalar path: the
+    same operations, ~5x faster than numpy on a scalar)."""
+    if type(pressure) is float:  # 0.0 if p <= 0.0 else p: np.maximum(p, 0.0), signed zero and NaN included
+        return unit.slip_coefficient * unit.displacement * (0.0 if pressure <= 0.0 else pressure) / unit.oil_viscosity
     return unit.slip_coefficient * unit.displacement * np.maximum(pressure, 0.0) / unit.oil_viscosity
 
 
 def torque_loss(unit: HydraulicUnitParameters, pressure, speed):
-    """Viscous + Coulomb (pressure) + constant torque loss (N*m), for a turning unit."""
+    """Viscous + Coulomb (pressure) + constant torque loss (N*m), for a turning unit; a float for
+    floats (the plant's scalar path, the same operations)."""
+    if type(pressure) is float and type(speed) is float:
+        return (unit.viscous_coefficient * unit.oil_viscosity * unit.displacement * abs(speed)
+                + unit.friction_coefficient * unit.displacement * (0.0 if pressure <= 0.0 else pressure)
+                + unit.constant_torque_loss)
     speed = np.abs(np.asarray(speed, dtype=float))
     return (unit.viscous_coefficient * unit.oil_viscosity * unit.displacement * speed
             + unit.friction_coefficient * unit.displacement * np.maximum(pressure, 0.0)

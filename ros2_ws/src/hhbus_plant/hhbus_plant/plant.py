@@ -77,6 +77,15 @@ LOSS_TERMS = ("emotor_loss", "gear_loss", "pump_loss", "motor_loss", "differenti
               "battery_loss")
 
 
+# the state's fields read from the operating point: (state field or override key, point attribute)
+_POINT_FIELDS = tuple((name, name) for name in (
+    "pressure", "motor_speed", "motor_flow", "motor_volumetric_efficiency", "motor_mechanical_efficiency",
+    "pump_speed", "pump_flow", "pump_volumetric_efficiency", "pump_mechanical_efficiency", "emotor_speed",
+    "emotor_torque", "emotor_efficiency", "electric_power", "emotor_mechanical_power", "hst_efficiency",
+    "total_efficiency", "pump_shaft_torque")) + (("motor_torque", "motor_shaft_torque"),)
+_NO_LIMITS = dict.fromkeys(LIMIT_NAMES, False)  # the state's limit flags of a step that reached none
+
+
 def _finite_or(value, fallback):
     try:
         value = float(value)
@@ -101,6 +110,13 @@ class Plant:
         self._x_min_m = params.motor.min_displacement_fraction
         self._x_min_p = params.pump.min_displacement_fraction
         self._heat_transfer = ac.has_heat_transfer(params.accumulator)
+        self._max_pressure = params.max_pressure  # a property of the parameters: read once
+        # the speed-limiting cap's constants (_speed_limited_motor_displacement): the pump's speed
+        # limit and the leakage at the pressure limit do not depend on the state
+        self._pump_speed_limit = min(params.pump.max_speed, params.emotor.max_speed / params.transmission.gear_ratio)
+        self._pump_speed_bound = params.pump.max_speed <= params.emotor.max_speed / params.transmission.gear_ratio
+        self._cap_leakage = float(hu.leakage_flow(params.motor, self._max_pressure)
+                                  + hu.leakage_flow(params.pump, self._max_pressure))
         self.reset(initial_speed)
 
     def reset(self, initial_speed: float = 0.0) -> None:
@@ -127,6 +143,7 @@ class Plant:
         self._initial_kinetic = self._kinetic_energy(self._speed)
         self._violations = 0
         self._rejected = 0
+        self._soc_pressure = math.nan  # the state of charge's cache (_make_state): nothing yet
         self._state = self._make_state(self._evaluate(0.0, self._speed, 1.0, 1.0), 0.0, 0.0, {},
                                        road_grade=0.0)
 
@@ -172,7 +189,16 @@ class Plant:
 
     # -- commands ---------------------------------------------------------------------------
     def _sanitize(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade):
-        rejected = False
+        accelerator, brk = driver.accelerator_pedal, driver.brake_pedal
+        x_m, x_p = hst.motor_displacement_fraction, hst.pump_displacement_fraction
+        if (type(accelerator) is float and type(brk) is float and type(x_m) is float and type(x_p) is float
+                and type(road_grade) is float and 0.0 <= accelerator <= 1.0 and 0.0 <= brk <= 1.0
+                and self._x_min_m <= x_m <= 1.0 and self._x_min_p <= x_p <= 1.0 and -0.3 <= road_grade <= 0.3
+                and hst.valve_mode in VALVE_MODES):
+            # every command finite and in range: what the checks below return for it, unchanged
+            self._last_driver = (accelerator, brk)
+            self._last_hst = (x_m, x_p)
+            return accelerator, brk, x_m, x_p, road_grade, hst.valve_mode, False
         accelerator, bad_a = _finite_or(driver.accelerator_pedal, self._last_driver[0])
         brk, bad_b = _finite_or(driver.brake_pedal, self._last_driver[1])
         accelerator, clip_a = _clamped(accelerator, 0.0, 1.0)
@@ -200,14 +226,12 @@ class Plant:
         motor_flow_at_full = p.motor.displacement * motor_speed
         if not motor_flow_at_full > 0.0:  # at rest (or a speed so small its product underflows)
             return x_m, False, False
-        pump_limit = min(p.pump.max_speed, p.emotor.max_speed / p.transmission.gear_ratio)
-        # leakage at the pressure limit: the cap then holds at any pressure and does not depend
-        # on the state (a cap that moved with the pressure would chatter)
-        leak = float(hu.leakage_flow(p.motor, p.max_pressure) + hu.leakage_flow(p.pump, p.max_pressure))
-        x_max = (pump_limit * x_p * p.pump.displacement - leak) / motor_flow_at_full
+        # leakage at the pressure limit (self._cap_leakage): the cap then holds at any pressure and
+        # does not depend on the state (a cap that moved with the pressure would chatter)
+        x_max = (self._pump_speed_limit * x_p * p.pump.displacement - self._cap_leakage) / motor_flow_at_full
         if x_m <= x_max:
             return x_m, False, False
-        pump_bound = p.pump.max_speed <= p.emotor.max_speed / p.transmission.gear_ratio
+        pump_bound = self._pump_speed_bound
         return max(self._x_min_m, x_max), pump_bound, not pump_bound
 
     # -- physics ----------------------------------------------------------------------------
@@ -549,16 +573,14 @@ class Plant:
     def _make_state(self, point, torque, brake_force, flags, road_grade, resisting=0.0, demand=0.0,
                     overrides=None, pedals=(0.0, 0.0)) -> PlantStateSample:
         vehicle = self.params.vehicle
-        f = {name: float(getattr(point, name)) for name in (
-            "pressure", "motor_speed", "motor_flow", "motor_volumetric_efficiency",
-            "motor_mechanical_efficiency", "pump_speed", "pump_flow", "pump_volumetric_efficiency",
-            "pump_mechanical_efficiency", "emotor_speed", "emotor_torque", "emotor_efficiency",
-            "electric_power", "emotor_mechanical_power", "hst_efficiency", "total_efficiency",
-            "motor_shaft_torque", "pump_shaft_torque")}
-        f["motor_torque"] = f.pop("motor_shaft_torque")
-        f.update(overrides or {})
-        pressure = f["pressure"] if math.isfinite(f["pressure"]) else self.params.max_pressure
-        accumulator, acc_pressure = self.params.accumulator, self.accumulator_pressure  # once per step
+        f = {name: float(getattr(point, attribute)) for name, attribute in _POINT_FIELDS}
+        if overrides:
+            f.update(overrides)
+        pressure = f["pressure"] if math.isfinite(f["pressure"]) else self._max_pressure
+        acc_pressure = self.accumulator_pressure  # once per step
+        if acc_pressure != self._soc_pressure:  # the state of charge of the last pressure seen, kept
+            self._soc_pressure = acc_pressure
+            self._soc = float(ac.state_of_charge(self.params.accumulator, acc_pressure))
         battery = self._battery.last
         tractive_force = torque / vehicle.wheel_radius - vehicle.wheel_inertia * self._acceleration / vehicle.wheel_radius**2
         return PlantStateSample(
@@ -581,11 +603,11 @@ class Plant:
             emotor_mechanical_power=f["emotor_mechanical_power"],
             hst_efficiency=f["hst_efficiency"], total_efficiency=f["total_efficiency"],
             valve_mode=self._mode, accumulator_pressure=acc_pressure,
-            accumulator_state_of_charge=float(ac.state_of_charge(accumulator, acc_pressure)),
+            accumulator_state_of_charge=self._soc,
             energy_electric=self._energy["electric"], energy_wheel_positive=self._energy["wheel"],
             energy_friction_brake=self._energy["brake"],
             energy_accumulator=self.accumulator_energy(acc_pressure),
-            **{name: bool(flags.get(name, False)) for name in LIMIT_NAMES},
+            **({name: bool(flags.get(name, False)) for name in LIMIT_NAMES} if flags else _NO_LIMITS),
             limit_violations=self._violations, rejected_commands=self._rejected,
             battery_state_of_charge=self._battery.state_of_charge, battery_voltage=battery.terminal_voltage,
             battery_current=battery.current, accumulator_gas_temperature=self._gas_temperature,
