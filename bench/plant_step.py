@@ -10,6 +10,10 @@
    coast policy) over the first --seconds of --cycle, replayed open loop into a fresh plant
    --repeat times; each figure is the mean over that category's steps, min and median over the
    repeats (wall clock; the load average beside it: the machine is shared).
+   `plant_step_parts_us`: each part of one compiled DRIVE step timed alone (timeit, min of the
+   repeats): the command checks, the tractive limit, the mode admission, the envelope, the road
+   forces, the kernel (with its output's tolist), the gas's heat exchange, the battery, the
+   sensors, the state sample; their sum against the whole step is the step's own bookkeeping.
 2. `inprocess_us_per_step`: hhbus_analysis.simulation's closed loop (fuzzy driver and strategy,
    as bench/graph.py's) per plant model: dynamic (compiled), dynamic_oracle, quasi_static.
 3. `kernel_compile_s` / `kernel_cache_load_s`: CPU s of a fresh process constructing a
@@ -54,10 +58,11 @@ def _category(state, hst) -> str:
 
 
 def step_times(params, commands, compiled: bool, repeat: int) -> dict:
-    """{category: {"min": us, "median": us, "steps": n}} of the replayed steps."""
+    """{category: {"min": us, "median": us, "steps": n}} of the replayed steps (`compiled` None:
+    the plant's default, e.g. an older tree's plant without the argument)."""
     from hhbus_plant.dynamic_plant import DynamicPlant
 
-    plant = DynamicPlant(params, DT, compiled=compiled)
+    plant = DynamicPlant(params, DT) if compiled is None else DynamicPlant(params, DT, compiled=compiled)
     clock = time.perf_counter
     per_repeat = {c: [] for c in CATEGORIES}
     counts = {}
@@ -77,6 +82,61 @@ def step_times(params, commands, compiled: bool, repeat: int) -> dict:
                 per_repeat[c].append(1e6 * sums[c] / counts[c])
     return {c: {"min": round(min(v), 2), "median": round(statistics.median(v), 2), "steps": counts[c]}
             for c, v in per_repeat.items() if v}
+
+
+def step_parts(params, commands, repeat: int, number: int = 2000) -> dict:
+    """us per call of each part of one compiled step (DynamicPlant.step's calls, in its order), at
+    the state of the replay's busiest DRIVE step (the largest tractive demand), with that step's
+    arguments: where the step's time goes. `step` is the whole step from that state."""
+    import timeit
+
+    from hhbus_plant import dynamic_plant as dp
+    from hhbus_plant.hst import max_tractive_torque
+    from hhbus_plant.plant import Plant
+
+    plant = dp.DynamicPlant(params, DT)
+    k = max(range(len(commands)), key=lambda i: commands[i][0].accelerator_pedal
+            if commands[i][1].valve_mode == 0 and commands[i][1].emotor_enabled else -1.0)
+    for driver, hst, grade in commands[:k]:
+        plant.step(driver, hst, grade)
+    driver, hst, grade = commands[k]
+    captured = {}
+    kernel = dp.substeps_kernel
+
+    def recording(*args):
+        captured["args"] = args
+        return kernel(*args)
+    dp.substeps_kernel = recording
+    try:
+        snapshot = (plant._sanitize(driver, hst, grade), plant._speed, plant._emotor_speed)  # as step() will
+        state = plant.step(driver, hst, grade)
+    finally:
+        dp.substeps_kernel = kernel
+    (acc, brk, _, _, _, mode, _), speed, w_em = snapshot
+    args, out = captured["args"], plant._out
+    flags = {name: getattr(state, name) for name in plant._no_flags}
+    demand = state.tractive_torque_demand
+    parts = {
+        "sanitize": lambda: plant._sanitize(driver, hst, grade),
+        "tractive_limit": lambda: max_tractive_torque(params, speed),
+        "mode_admission": lambda: Plant._admissible_mode(plant, mode, acc, brk, speed, demand),
+        "envelope": lambda: plant.rotor.envelope(w_em),
+        "road_forces": lambda: plant._road_forces(grade),
+        "kernel": lambda: (kernel(*args), out.tolist()),
+        "gas_relax": lambda: plant.accumulator.relax(DT),
+        "battery": lambda: plant._battery.step(state.emotor_electric_power, DT),
+        "sensors": lambda: plant.sensors.sample(plant._true_channels()),
+        "make_state": lambda: plant._make_state(state.motor_torque, 1000.0, 0.0, 500.0, flags, grade, (acc, brk),
+                                                demand=demand),
+    }
+    out_us = {name: round(1e6 * min(timeit.repeat(fn, number=number, repeat=repeat)) / number, 2)
+              for name, fn in parts.items()}
+    out_us["sum_of_parts"] = round(sum(out_us.values()), 2)
+
+    def whole():
+        plant.step(driver, hst, grade)
+    out_us["step"] = round(1e6 * min(timeit.repeat(whole, number=number // 10, repeat=repeat)) / (number // 10), 2)
+    return out_us
 
 
 def inprocess_times(cycle_name: str, seconds: float, repeat: int) -> dict:
@@ -153,6 +213,10 @@ def main(argv=None) -> int:
             print(f"  {c:13s} {k['steps']:5d} steps: compiled {k['min']:7.1f} / {k['median']:7.1f}, "
                   f"oracle {o['min']:7.1f} / {o['median']:7.1f}  (x{o['min'] / k['min']:.1f} / "
                   f"x{o['median'] / k['median']:.1f})")
+    parts = step_parts(params, commands, args.repeat)
+    results["plant_step_parts_us"] = parts
+    print(f"  where a compiled DRIVE step's time goes, us per call (min of {args.repeat}; load "
+          f"{os.getloadavg()[0]:.2f}): " + ", ".join(f"{k} {v:.2f}" for k, v in parts.items()))
     if not args.no_loop:
         load_before = os.getloadavg()[0]
         loop = inprocess_times(args.cycle, args.seconds, args.repeat)

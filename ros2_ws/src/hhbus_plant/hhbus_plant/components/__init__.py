@@ -14,5 +14,6 @@ its neighbours, the way Modelica/Simscape/Hopsan libraries do:
 
 The vehicle (road load, brakes, differential, wheels) is `hhbus_plant.vehicle`; the composition
 and the integration are `hhbus_plant.dynamic_plant.DynamicPlant`. The substep loop is plain float
-arithmetic on scalars (no numpy per substep).
+arithmetic on scalars (no numpy per substep), compiled by numba in `step_kernel` (issue 15), which
+mirrors the components' methods; `DynamicPlant(..., compiled=False)` runs them, the oracle.
 """

@@ -20,6 +20,9 @@ takes the valve's flow exactly (`exchange`, adiabatic). Unconditionally stable a
 and the oil volume is conserved exactly. Energy: the valve's k |Q|^3 and backward Euler's C dp^2/2
 (the line's equalisation through the valve when a mode switch meets it at another pressure) are
 both throttling, booked as `valve_loss`; both are >= 0.
+
+`pressure`, `unit_flow` and `exchange` are mirrored by `components.step_kernel` (the compiled
+substep loop; `relax` runs in Python once per step); tests/test_plant_kernel.py holds them together.
 """
 from __future__ import annotations
 

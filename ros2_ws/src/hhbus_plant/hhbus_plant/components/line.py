@@ -15,6 +15,9 @@ and displacements at its start) the ODE is linear in p on each regime, so each s
 solved exactly (exponential update, regime switches at the crossing times): stable for any
 stiffness and substep, deterministic. The energies of the substep follow exactly from the same
 solution: int p q dt = d(C p^2 / 2) + G int p^2 dt + int p Q_relief dt.
+
+`HydraulicLine.advance` is mirrored, operation for operation, by `components.step_kernel`
+(`_line_advance`, the compiled substep loop); tests/test_plant_kernel.py holds them together.
 """
 from __future__ import annotations
 

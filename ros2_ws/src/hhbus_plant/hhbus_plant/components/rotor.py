@@ -20,6 +20,10 @@ no electric power (the loss model has no standby term, so the inverter's standby
 constant part P_0 stops with the switching); the PM machine's iron and windage losses continue
 while it turns and brake the rotor, `freewheel_loss_torque`. On re-enable the torque loop starts
 from 0 and the speed loop spins the rotor up to the flow-matched speed (at the envelope, flagged).
+
+`torque_command`, `advance_torque`, `advance_speed`, `load_torque`, `freewheel_loss_torque` and
+`electric_energy` are mirrored by `components.step_kernel` (the compiled substep loop), which
+tests/test_plant_kernel.py holds to them.
 """
 from __future__ import annotations
 

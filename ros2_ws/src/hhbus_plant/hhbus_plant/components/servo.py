@@ -6,7 +6,8 @@
 approximation). The linear part is advanced with its exact discretisation over the substep h
 (the 2x2 transition matrix, computed once), then the limits are applied: the velocity clipped to
 the rate limit, the position held at its stops with the velocity zeroed there. Limits reached are
-reported, never exceeded.
+reported, never exceeded. `advance` is mirrored by `components.step_kernel` (`_servo`, the
+compiled substep loop; tests/test_plant_kernel.py).
 """
 from __future__ import annotations
 
