@@ -299,3 +299,19 @@ def test_constants_are_the_components_numbers(params):
     assert c["rotor_inertia"] == plant.rotor.inertia and c["valve_coefficient"] == plant.accumulator.valve_coefficient
     with pytest.raises(KeyError, match="missing"):
         pack_constants({name: 0.0 for name in CONSTANT_NAMES[1:]})
+
+
+def test_sensor_noise_drawn_in_blocks_is_the_per_step_stream(params):
+    from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK, SensorSet
+
+    sensors = SensorSet(params, DT)
+    assert not sensors.ideal
+    truth = (10.0, 50.0, 200.0, 1.5e7, 0.6, 0.8)   # held: the lagged values stay the true ones
+    sensors.reset(truth)
+    rng = np.random.Generator(np.random.PCG64(sensors.seed))
+    outputs = set()
+    for _ in range(2 * NOISE_BLOCK + 7):
+        out = sensors.sample(truth)
+        assert out == sensors._output(list(truth), rng.standard_normal(len(CHANNELS)).tolist())
+        outputs.add(out["sensed_pressure"])
+    assert len(outputs) > 10     # the noise reaches the channel

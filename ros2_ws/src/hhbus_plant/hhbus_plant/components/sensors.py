@@ -25,6 +25,7 @@ import numpy as np
 
 from hhbus_plant.params import BusParameters
 
+NOISE_BLOCK = 1000  # steps of noise drawn at once (one generator call instead of one per step)
 CHANNELS = ("sensed_vehicle_speed", "sensed_motor_speed", "sensed_emotor_speed", "sensed_pressure",
             "sensed_motor_displacement_fraction", "sensed_pump_displacement_fraction")
 
@@ -41,6 +42,7 @@ class SensorSet:
         self.ideal = s.ideal
         self.seed = s.seed if seed is None else int(seed)
         self._rng = np.random.Generator(np.random.PCG64(self.seed))
+        self._noise_rows: list[list[float]] = []  # drawn ahead, NOISE_BLOCK steps at a time, last first
         r = params.vehicle.wheel_radius
         two_pi = 2.0 * math.pi
         lags = (s.speed_lag, s.speed_lag, s.speed_lag, s.pressure_lag, s.displacement_lag, s.displacement_lag)
@@ -67,6 +69,7 @@ class SensorSet:
     def reset(self, true_values) -> dict[str, float]:
         """Start every filter at the true values (a bus at rest, sensors settled)."""
         self._rng = np.random.Generator(np.random.PCG64(self.seed))
+        self._noise_rows = []
         self._filtered = [float(v) for v in true_values]
         return self._output(self._filtered, (0.0,) * len(CHANNELS))
 
@@ -78,8 +81,9 @@ class SensorSet:
             return self.reset(true_values)
         filtered = self._filtered = [value + (last - value) * keep
                                      for value, last, keep in zip(true_values, self._filtered, self._keep)]
-        noise = self._rng.standard_normal(len(CHANNELS)).tolist()
-        return self._output(filtered, noise)
+        if not self._noise_rows:  # the generator's stream in blocks: the same numbers as one call per step
+            self._noise_rows = self._rng.standard_normal((NOISE_BLOCK, len(CHANNELS))).tolist()[::-1]
+        return self._output(filtered, self._noise_rows.pop())
 
     def _output(self, filtered, noise) -> dict[str, float]:
         if self.ideal:
