@@ -173,12 +173,22 @@ def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None =
         for node in nodes:
             executor.add_node(node)
 
-        def running() -> bool:
-            return not lead.done.done() and not any(_result(n) for n in nodes)
+        # the run is over once the lead is done or any node ends with a fault: the nodes' done
+        # futures say so once (a list to test, not every future after each of the ~12 events of a
+        # lockstep step, issue 15)
+        over: list[bool] = []
 
+        def _ends_run(node: GraphNode):
+            def on_done(done: Future) -> None:
+                if node is lead or done.result():
+                    over.append(True)
+            return on_done
+
+        for node in nodes:
+            node.done.add_done_callback(_ends_run(node))
         try:
             if lead.executor_name == "events" or len(nodes) > 1:
-                while running():
+                while not over:
                     executor.spin_once(timeout_sec=0.1)
             else:
                 executor.spin_until_future_complete(lead.done)
