@@ -78,16 +78,20 @@ def run_closed_loop(cycle, strategy_name: str, params, dt: float | None = None, 
     state = plant.initial_state()
     result.states.append(state)
     n = len(cycle)
+    # the bound methods and the result lists, looked up once (the loop's own cost per step)
+    reference_at, drive, control, advance = cycle.reference, driver.command, strategy.command, plant.step
+    references, driver_commands, hst_commands, states = (result.references, result.driver_commands,
+                                                         result.hst_commands, result.states)
     start = _time.perf_counter()
     for k in range(n):
-        reference: CycleReferenceSample = cycle.reference(k)
-        command: DriverCommandSample = driver.command(reference, state)
-        hst: HstCommandSample = strategy.command(state)
-        state = plant.step(command, hst, reference.road_grade)
-        result.references.append(reference)
-        result.driver_commands.append(command)
-        result.hst_commands.append(hst)
-        result.states.append(state)
+        reference: CycleReferenceSample = reference_at(k)
+        command: DriverCommandSample = drive(reference, state)
+        hst: HstCommandSample = control(state)
+        state = advance(command, hst, reference.road_grade)
+        references.append(reference)
+        driver_commands.append(command)
+        hst_commands.append(hst)
+        states.append(state)
         if progress is not None and (k % 100 == 0 or k == n - 1):
             progress(k + 1, n)
     result.wall_time = _time.perf_counter() - start

@@ -57,6 +57,7 @@ import numpy as np
 
 from hhbus_common.data_directory import DataDirectory
 from hhbus_common.errors import ArgumentError, HhbusError
+from hhbus_plant.hydraulic_units import motor_torque, torque_loss
 from hhbus_plant.params import BusParameters
 from hhbus_plant.vehicle import motor_speed_from_vehicle
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
@@ -92,9 +93,10 @@ class ValveModeSelector:
 
     def wanted(self, state: PlantStateSample) -> int:
         soc = state.accumulator_state_of_charge
-        if state.brake_pedal > 0.0 and measured(state, "vehicle_speed") >= self.params.accumulator.min_regeneration_speed and soc < 0.999:
+        speed = measured(state, "vehicle_speed")
+        if state.brake_pedal > 0.0 and speed >= self.params.accumulator.min_regeneration_speed and soc < 0.999:
             return VALVE_MODE_REGENERATION
-        if (state.accelerator_pedal > 0.0 and measured(state, "vehicle_speed") < LAUNCH_ASSIST_SPEED
+        if (state.accelerator_pedal > 0.0 and speed < LAUNCH_ASSIST_SPEED
                 and soc > ASSIST_MIN_STATE_OF_CHARGE
                 and state.tractive_torque_demand < self.assist_capacity(state) * (
                     ASSIST_TORQUE_MARGIN[1] if self.requested == VALVE_MODE_DISCHARGE else ASSIST_TORQUE_MARGIN[0])):
@@ -103,15 +105,14 @@ class ValveModeSelector:
 
     def assist_capacity(self, state: PlantStateSample) -> float:
         """Tractive torque the accumulator can give at its pressure, full motor displacement (eq. 5.5)."""
-        from hhbus_plant.hydraulic_units import motor_torque
-
         v = self.params.vehicle
         w_m = motor_speed_from_vehicle(v, measured(state, "vehicle_speed"))
         return float(motor_torque(self.params.motor, state.accumulator_pressure, 1.0, w_m)) * v.differential_ratio * v.differential_efficiency
 
     def select(self, state: PlantStateSample) -> int:
         self.since_change += self.dt
-        self.blocked = {m: t - self.dt for m, t in self.blocked.items() if t - self.dt > 0}
+        if self.blocked:
+            self.blocked = {m: t - self.dt for m, t in self.blocked.items() if t - self.dt > 0}
         if self.requested != VALVE_MODE_DRIVE and state.valve_mode != self.requested and self.since_change > self.dt:
             self.blocked[self.requested] = REFUSED_HOLD  # the plant refused it
         wanted = self.wanted(state)
@@ -137,10 +138,12 @@ class _Reference:
     def at(self, state: PlantStateSample):
         """(optimal e-motor speed, Dm, Dp) or None when not driving / no map."""
         torque = state.tractive_torque_demand
-        if (self.map is None or not (torque > 0.0) or not math.isfinite(torque)
-                or not math.isfinite(measured(state, "vehicle_speed"))):
+        if self.map is None or not (torque > 0.0) or not math.isfinite(torque):
             return None  # not driving, or a state a bench sent with non-finite values: hold
-        emotor_speed, motor_fraction, pump_fraction, _, _ = self.map.lookup_values(torque, measured(state, "vehicle_speed"))
+        speed = measured(state, "vehicle_speed")
+        if not math.isfinite(speed):
+            return None
+        emotor_speed, motor_fraction, pump_fraction, _, _ = self.map.lookup_values(torque, speed)
         return float(emotor_speed), float(motor_fraction), float(pump_fraction)
 
 
@@ -158,6 +161,8 @@ class Strategy:
         self.coast_policy = coast_policy
         self.params = params
         self.dt = float(dt)
+        self._x_m_min = params.motor.min_displacement_fraction
+        self._x_p_min = params.pump.min_displacement_fraction
         self.reference = _Reference(optimal_map)
         self.regeneration = bool(regeneration)
         self.modes = ValveModeSelector(params, dt) if regeneration else None
@@ -174,12 +179,13 @@ class Strategy:
         optimum = self.reference.at(state)
         x_m, x_p = self._displacements(state, optimum)
         coasting = not state.tractive_torque_demand > 0.0
+        x_m_min = self._x_m_min
         if self.coast_policy != "hold" and coasting:
             # coasting: the motor destroked; slowing to a stop: stroked back for the launch
-            x_m = self.params.motor.min_displacement_fraction if measured(state, "vehicle_speed") > DESTROKE_MIN_SPEED else 1.0
+            x_m = x_m_min if measured(state, "vehicle_speed") > DESTROKE_MIN_SPEED else 1.0
         # commands within the units' ranges (an interpolated optimum can be 1 + 1 ulp)
-        x_m = min(max(x_m, self.params.motor.min_displacement_fraction), 1.0)
-        x_p = min(max(x_p, self.params.pump.min_displacement_fraction), 1.0)
+        x_m = min(max(x_m, x_m_min), 1.0)
+        x_p = min(max(x_p, self._x_p_min), 1.0)
         self.motor_fraction, self.pump_fraction = x_m, x_p
         return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_m),
                                 pump_displacement_fraction=float(x_p),
@@ -225,8 +231,6 @@ class _SpeedTracker(Strategy):
         """Smallest Dm that carries the demanded torque at PRESSURE_MARGIN x the pressure limit
         (eq. 5.5 solved for x at that pressure). At standstill the e-motor speed does not depend on
         Dm, so speed feedback alone cannot open the motor for a launch: this floor does."""
-        from hhbus_plant.hydraulic_units import torque_loss
-
         p, v = self.params, self.params.vehicle
         demand = state.tractive_torque_demand
         if not demand > 0.0:

@@ -93,6 +93,9 @@ class DrivingCycle:
     grade: np.ndarray  # rad, positive uphill
     dt: float  # s
     _stats: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+    # (speed, acceleration, grade) as lists of floats, made at the first `reference` (issue 15: no
+    # numpy scalar per step)
+    _samples: list = field(default_factory=list, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         where = f"DrivingCycle {self.name!r}"
@@ -146,9 +149,11 @@ class DrivingCycle:
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 0 <= k < n:
             raise IndexError(f"step {k!r} is outside cycle {self.name!r} (0..{n - 1})")
         k = int(k)
-        return CycleReferenceSample(step=k, reference_speed=float(self.speed[k]),
-                                    reference_acceleration=float(self.acceleration[k]),
-                                    road_grade=float(self.grade[k]), finished=k == n - 1)
+        if not self._samples:
+            self._samples.extend((self.speed.tolist(), self.acceleration.tolist(), self.grade.tolist()))
+        speed, acceleration, grade = self._samples
+        return CycleReferenceSample(step=k, reference_speed=speed[k], reference_acceleration=acceleration[k],
+                                    road_grade=grade[k], finished=k == n - 1)
 
     @property
     def duration(self) -> float:
