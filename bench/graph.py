@@ -4,15 +4,18 @@
                                        [--skeleton-steps 3000] [--out bench/results/graph.json]
 
 1. `skeleton_rtf`: bench/graph_skeleton.py, the graph's topology with callbacks that only answer,
-   per process form (separate and composed, each with and without /clock subscriptions), with the
+   per process form (separate and composed, each with and without /clock subscriptions, and raw:
+   callbacks on the CDR bytes, as the nodes handle their messages), with the
    CPU per step of its processes (`skeleton_cpu_us_per_step`: on a loaded machine the figure that
    does not depend on the load);
 2. lockstep at 100 Hz, the full graph on the default (dynamic) plant over the first --lockstep-s
    seconds of --cycle: `lockstep_rtf_by_processes` {composed, separate}, the default form also with
    the SingleThreadedExecutor (`lockstep_rtf_by_executor`); `lockstep_rtf` is the default form's
-   (composed, EventsExecutor); each against the skeleton of its topology (/clock subscriptions or
-   not, as hhbus_bringup.graph_parameters.uses_sim_time says): `lockstep_rtf_of_skeleton` (target
-   >= 80 %) and `lockstep_skeleton_cpu_share` (the skeleton's CPU per step / the graph's);
+   (composed, EventsExecutor); each against the skeleton of its topology (/clock subscriptions, as
+   hhbus_bringup.graph_parameters.uses_sim_time says, else the raw skeleton):
+   `lockstep_rtf_of_skeleton` (target >= 80 %), `lockstep_rtf_of_objects_skeleton` (against the
+   skeleton whose callbacks take rclpy message objects, the yardstick before the nodes went raw) and
+   `lockstep_skeleton_cpu_share` (the skeleton's CPU per step / the graph's);
    `deliveries_per_step` (summary.json's messages_per_topic x the graph's subscriptions per topic,
    hhbus_bringup.graph_parameters.subscriber_count, the launcher's probe included) with the /clock share;
    `cpu_us_per_step` per process (utime + stime from /proc/<pid>/stat of the pids in the run's
@@ -232,16 +235,22 @@ def main(argv=None) -> int:
     # each form against the skeleton of its topology: with /clock subscriptions if the graph's nodes use sim time
     from hhbus_bringup.graph_parameters import uses_sim_time
 
-    clock = "_clock" if uses_sim_time("driver", "lockstep") else "_no_clock"
+    # the nodes handle their messages as CDR bytes (hhbus_node_shell.cdr.SampleCodec): the raw skeleton
+    # is their topology's floor; the skeleton with rclpy message objects is printed beside it
+    clock = "_clock" if uses_sim_time("driver", "lockstep") else "_raw"
     skeleton_of = {"composed": "composed" + ("" if clock == "_clock" else clock), "separate": "separate" + clock}
+    objects_of = {"composed": "composed" + ("" if clock == "_clock" else "_no_clock"),
+                  "separate": "separate" + ("_clock" if clock == "_clock" else "_no_clock")}
     for form, r in runs.items():
         sk = skeleton[skeleton_of[form]]
         share = r["rtf"] / sk["rtf"]
+        r["rtf_of_objects_skeleton"] = r["rtf"] / skeleton[objects_of[form]]["rtf"]
         cpu_total = sum(r["cpu_us_per_step"].values())
         r.update(rtf_of_skeleton=share, skeleton=skeleton_of[form], cpu_of_skeleton=sk["cpu_us_per_step"] / cpu_total)
         cpu = ", ".join(f"{k} {v:.0f}" for k, v in r["cpu_us_per_step"].items())
         print(f"lockstep {form:9s} 100 Hz, {lockstep_s:g} s of {args.cycle}, dynamic plant: RTF {r['rtf']:5.1f}x "
-              f"(target >= 20x; {100 * share:.0f} % of skeleton {skeleton_of[form]}'s rate, target >= 80 %); "
+              f"(target >= 20x; {100 * share:.0f} % of skeleton {skeleton_of[form]}'s rate, target >= 80 %; "
+              f"{100 * r['rtf_of_objects_skeleton']:.0f} % of {objects_of[form]}'s); "
               f"{r['deliveries_per_step']:.1f} deliveries/step ({100 * r['clock_deliveries_share']:.0f} % /clock); "
               f"CPU us/step: {cpu} (total {cpu_total:.0f}; the skeleton's {sk['cpu_us_per_step']:.0f} is "
               f"{100 * r['cpu_of_skeleton']:.0f} % of it)")
@@ -252,6 +261,7 @@ def main(argv=None) -> int:
         "lockstep_executor": "events", "lockstep_rtf": runs["composed"]["rtf"], "lockstep_rtf_by_executor": by_executor,
         "lockstep_rtf_by_processes": {f: r["rtf"] for f, r in runs.items()},
         "lockstep_rtf_of_skeleton": {f: r["rtf_of_skeleton"] for f, r in runs.items()},
+        "lockstep_rtf_of_objects_skeleton": {f: r["rtf_of_objects_skeleton"] for f, r in runs.items()},
         "lockstep_skeleton_form": {f: r["skeleton"] for f, r in runs.items()},
         "lockstep_skeleton_cpu_share": {f: r["cpu_of_skeleton"] for f, r in runs.items()},
         "deliveries_per_step": {f: {"total": r["deliveries_per_step"], "clock_share": r["clock_deliveries_share"]}

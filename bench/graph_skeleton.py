@@ -12,7 +12,11 @@ system, messages reused. Forms (`--form`):
   /clock subscription), as the real lockstep graph;
 - `separate_no_clock`: every node its own process, no use_sim_time (the recorder still records /clock);
 - `composed`: all five in one process on one EventsExecutor, use_sim_time as the real graph;
-- `composed_no_clock`: the same without use_sim_time.
+- `composed_no_clock`: the same without use_sim_time;
+- `separate_raw`, `composed_raw`: no use_sim_time, and every callback on the serialized bytes (raw
+  subscriptions, the step read from the CDR, the answer a pre-serialized message with its step and
+  stamp written in), as the real nodes handle their messages since hhbus_node_shell.cdr.SampleCodec
+  (issue 15): the topology's floor, with no rclpy message object at all.
 Every run leases its ROS domain from hhbus_bringup.domains, as `./hhbus run` does.
 
     tools/env.sh python bench/graph_skeleton.py [--forms separate_clock,composed] [--steps 3000]
@@ -32,7 +36,7 @@ import tempfile
 import time
 from pathlib import Path
 
-FORMS = ("separate_clock", "separate_no_clock", "composed", "composed_no_clock")
+FORMS = ("separate_clock", "separate_no_clock", "composed", "composed_no_clock", "separate_raw", "composed_raw")
 NODES = ("recorder", "cycle", "driver", "hst_ctrl", "plant")
 RATE_HZ = 100.0
 #: subscriptions per topic key, the real graph's (hhbus_bringup.graph_parameters.SUBSCRIBES) without the probe
@@ -59,11 +63,32 @@ def expected_subscribers(key: str, sim_time: bool) -> int:
     return n + (4 if key == "clock" and sim_time else 0)  # rclpy's /clock subscription in 4 nodes
 
 
-def make_node(name: str, steps: int, sim_time: bool):
-    """One skeleton node (rclpy is initialised by the caller)."""
+class RawMessage:
+    """A pre-serialized message of `msg_type` whose stamp and step are written in place (the raw
+    forms' answer: what the real nodes publish, bytes, without building them field by field)."""
+
+    def __init__(self, msg_type):
+        from rclpy.serialization import serialize_message
+
+        from hhbus_node_shell.cdr import cdr_header_end
+        self.buf = bytearray(serialize_message(msg_type()))
+        self.has_step = hasattr(msg_type(), "step")
+        self.step_at = 4 + ((cdr_header_end(self.buf) + 7) & ~7) if self.has_step else None
+
+    def bytes_at(self, k: int, stamp_ns: int) -> bytes:
+        import struct
+        struct.pack_into("<iI", self.buf, 4, stamp_ns // 1_000_000_000, stamp_ns % 1_000_000_000)
+        if self.has_step:
+            struct.pack_into("<Q", self.buf, self.step_at, k)
+        return bytes(self.buf)
+
+
+def make_node(name: str, steps: int, sim_time: bool, raw: bool = False):
+    """One skeleton node (rclpy is initialised by the caller); `raw`: callbacks on CDR bytes."""
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
+    from hhbus_node_shell.cdr import cdr_stamp_ns, cdr_step
     from hhbus_node_shell.qos import graph_qos
 
     topics, types = _topics(), _types()
@@ -78,8 +103,9 @@ def make_node(name: str, steps: int, sim_time: bool):
                 "recorder": ()}[name]
     for key in out_keys:
         pubs[key] = node.create_publisher(types[key], topics[key], qos)
-    msgs = {key: types[key]() for key in out_keys}
+    msgs = {key: RawMessage(types[key]) if raw else types[key]() for key in out_keys}
     dt_ns = int(round(1e9 / RATE_HZ))
+    step_of = cdr_step if raw else (lambda msg: msg.step)
 
     def stamp(msg, k):
         t = k * dt_ns
@@ -89,6 +115,9 @@ def make_node(name: str, steps: int, sim_time: bool):
     def publish(key, answered):
         """The reused message of `key`, with the step and stamp of the message it answers."""
         m = msgs[key]
+        if raw:
+            pubs[key].publish(m.bytes_at(cdr_step(answered), cdr_stamp_ns(answered)))
+            return
         m.step = answered.step
         m.header.stamp = answered.header.stamp
         pubs[key].publish(m)
@@ -112,32 +141,37 @@ def make_node(name: str, steps: int, sim_time: bool):
 
         def on_state(msg):
             count("state")
-            if msg.step >= steps:
+            if step_of(msg) >= steps:
                 node.finished = True
                 return
             publish(out, msg)
-        node.create_subscription(types["state"], topics["state"], on_state, qos)
+        node.create_subscription(types["state"], topics["state"], on_state, qos, raw=raw)
     elif name == "driver":  # answers reference k and state k
         pending = {"reference": -1, "state": -1}
 
         def answer(key):
             def cb(msg):
                 count(key)
-                if key == "state" and msg.step >= steps:
+                k = step_of(msg)
+                if key == "state" and k >= steps:
                     node.finished = True
                     return
-                pending[key] = msg.step
+                pending[key] = k
                 if pending["reference"] == pending["state"]:
                     publish("driver", msg)
             return cb
         for key in ("reference", "state"):
-            node.create_subscription(types[key], topics[key], answer(key), qos)
+            node.create_subscription(types[key], topics[key], answer(key), qos, raw=raw)
     else:  # plant: the time master
         held = {"reference": -1, "driver": -1, "hst": -1}
         node.k = 0
         node.t_first = node.t_last = None
 
         def publish_state(k):
+            if raw:
+                pubs["clock"].publish(msgs["clock"].bytes_at(k, k * dt_ns))
+                pubs["state"].publish(msgs["state"].bytes_at(k, k * dt_ns))
+                return
             stamp(msgs["clock"], k)
             pubs["clock"].publish(msgs["clock"])
             m = msgs["state"]
@@ -149,7 +183,7 @@ def make_node(name: str, steps: int, sim_time: bool):
         def command(key):
             def cb(msg):
                 count(key)
-                held[key] = msg.step
+                held[key] = step_of(msg)
                 if all(v == node.k for v in held.values()):
                     node.k += 1
                     publish_state(node.k)
@@ -158,7 +192,7 @@ def make_node(name: str, steps: int, sim_time: bool):
                         node.finished = True
             return cb
         for key in ("reference", "driver", "hst"):
-            node.create_subscription(types[key], topics[key], command(key), qos)
+            node.create_subscription(types[key], topics[key], command(key), qos, raw=raw)
         node.publish_state = publish_state
     node.publishers_ = pubs
     return node
@@ -187,14 +221,15 @@ def _matched(nodes, sim_time: bool) -> bool:
     return True
 
 
-def run_process(names: list[str], steps: int, sim_time: bool, result_path: str, timeout_s: float) -> int:
+def run_process(names: list[str], steps: int, sim_time: bool, result_path: str, timeout_s: float,
+                raw: bool = False) -> int:
     """The main of one skeleton process (one node, or all five composed)."""
     import rclpy
     from rclpy.experimental.events_executor import EventsExecutor
 
     rclpy.init()
     try:
-        nodes = [make_node(n, steps, sim_time) for n in names]
+        nodes = [make_node(n, steps, sim_time, raw) for n in names]
         executor = EventsExecutor()
         for node in nodes:
             executor.add_node(node)
@@ -234,7 +269,8 @@ def run_skeleton(form: str, steps: int = 3000, timeout_s: float = 120.0) -> dict
 
     if form not in FORMS:
         raise ValueError(f"--form {form!r} is not one of {', '.join(FORMS)}")
-    sim_time = not form.endswith("no_clock")
+    sim_time = not (form.endswith("no_clock") or form.endswith("raw"))
+    raw = form.endswith("raw")
     groups = [list(NODES)] if form.startswith("composed") else [[n] for n in NODES]
     tmp = Path(tempfile.mkdtemp(prefix="hhbus-skeleton-"))
     with lease_domain() as lease:
@@ -242,7 +278,8 @@ def run_skeleton(form: str, steps: int = 3000, timeout_s: float = 120.0) -> dict
         procs = []
         for i, group in enumerate(groups):
             argv = [sys.executable, __file__, "--node", ",".join(group), "--steps", str(steps),
-                    "--sim-time", str(int(sim_time)), "--result", str(tmp / f"{i}.json"), "--timeout", str(timeout_s)]
+                    "--sim-time", str(int(sim_time)), "--raw", str(int(raw)), "--result", str(tmp / f"{i}.json"),
+                    "--timeout", str(timeout_s)]
             procs.append(subprocess.Popen(argv, env=env, pass_fds=(lease.fd,)))
         codes = [p.wait(timeout=timeout_s + 30) for p in procs]
     results = [json.loads((tmp / f"{i}.json").read_text()) for i in range(len(groups)) if (tmp / f"{i}.json").is_file()]
@@ -271,11 +308,13 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--node", default=None, help=argparse.SUPPRESS)  # a skeleton process (internal)
     ap.add_argument("--sim-time", type=int, default=1, help=argparse.SUPPRESS)
+    ap.add_argument("--raw", type=int, default=0, help=argparse.SUPPRESS)
     ap.add_argument("--result", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--timeout", type=float, default=120.0, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.node:
-        return run_process(args.node.split(","), args.steps, bool(args.sim_time), args.result, args.timeout)
+        return run_process(args.node.split(","), args.steps, bool(args.sim_time), args.result, args.timeout,
+                           bool(args.raw))
     out = {}
     for form in [f for f in args.forms.split(",") if f]:
         r = run_skeleton(form, args.steps)
