@@ -4,7 +4,7 @@
                                             [--no-loop] [--no-compile-times] [--out FILE.json]
 
 1. `plant_step_us`: us per DynamicPlant.step by what the step did (the admitted valve mode: DRIVE,
-   REGENERATION, DISCHARGE; `freewheel`: the inverter off, any mode), for the compiled kernel
+   REGENERATION, DISCHARGE; `freewheel`: DRIVE with the inverter off), for the compiled kernel
    (the default) and the plain-Python loop (`compiled=False`, the oracle), with their ratio. The
    commands are a closed loop's (fuzzy driver, fuzzy strategy with regeneration and the freewheel
    coast policy) over the first --seconds of --cycle, replayed open loop into a fresh plant
@@ -52,7 +52,8 @@ def loop_commands(cycle_name: str, seconds: float):
 
 
 def _category(state, hst) -> str:
-    if not hst.emotor_enabled:
+    """The admitted valve mode; a DRIVE step with the inverter off is `freewheel`."""
+    if state.valve_mode == 0 and not hst.emotor_enabled:
         return "freewheel"
     return CATEGORIES[state.valve_mode]
 

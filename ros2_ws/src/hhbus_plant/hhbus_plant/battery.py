@@ -19,9 +19,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hhbus_common.signals import fast_init
 from hhbus_plant.params import BatteryParameters
 
 
+@fast_init
 @dataclass(frozen=True)
 class BatteryStep:
     current: float  # A, positive discharging

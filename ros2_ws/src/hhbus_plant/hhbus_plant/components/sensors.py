@@ -96,9 +96,11 @@ class SensorSet:
                 if value < slowest:
                     out[name] = 0.0
                     continue
-                period = max(round(pulse / value / tick), 1) * tick
-                value = pulse / period
+                pulses = round(pulse / value / tick)
+                value = pulse / ((pulses if pulses > 1 else 1) * tick)
             if step > 0.0:
                 value = round(value / step) * step
-            out[name] = min(max(value, low), high)
+            # min(max(value, low), high), as the built-ins keep ties (the first argument)
+            value = low if low > value else value
+            out[name] = high if high < value else value
         return out

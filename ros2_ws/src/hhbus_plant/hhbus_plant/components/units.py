@@ -78,4 +78,7 @@ class AffineUnit:
         else:
             volumetric = ideal_flow / (ideal_flow + leak) if ideal_flow > 0.0 else 0.0
             mechanical = (ideal_torque - loss) / ideal_torque if ideal_torque > 0.0 else 0.0
-        return min(max(volumetric, 0.0), 1.0), min(max(mechanical, 0.0), 1.0)
+        # min(max(eta, 0.0), 1.0) each, as the built-ins keep ties (the first argument)
+        volumetric = 0.0 if 0.0 > volumetric else volumetric
+        mechanical = 0.0 if 0.0 > mechanical else mechanical
+        return (1.0 if 1.0 < volumetric else volumetric), (1.0 if 1.0 < mechanical else mechanical)
