@@ -50,6 +50,7 @@ out-of-range ones clamped; both are counted in `rejected_commands`.
 from __future__ import annotations
 
 import math
+from operator import attrgetter
 
 from scipy.optimize import brentq
 
@@ -83,6 +84,8 @@ _POINT_FIELDS = tuple((name, name) for name in (
     "pump_speed", "pump_flow", "pump_volumetric_efficiency", "pump_mechanical_efficiency", "emotor_speed",
     "emotor_torque", "emotor_efficiency", "electric_power", "emotor_mechanical_power", "hst_efficiency",
     "total_efficiency", "pump_shaft_torque")) + (("motor_torque", "motor_shaft_torque"),)
+_POINT_NAMES = tuple(name for name, _ in _POINT_FIELDS)
+_point_values = attrgetter(*(attribute for _, attribute in _POINT_FIELDS))  # one call: the tuple of them
 _NO_LIMITS = dict.fromkeys(LIMIT_NAMES, False)  # the state's limit flags of a step that reached none
 
 
@@ -557,8 +560,9 @@ class Plant:
         self._idle_coast += self._idle_power * dt
         # the wheel power at the start-of-step speed feeds the powertrain side; the difference to
         # the mean-speed work is the explicit step's own (first-order) error, kept in the balance
+        totals = self._energy
         for name, power in energy.items():
-            self._energy[name] += power * dt
+            totals[name] += power * dt
         self._acceleration = acceleration
         self._distance += mean_speed * dt
         self._speed = new_speed
@@ -573,7 +577,7 @@ class Plant:
     def _make_state(self, point, torque, brake_force, flags, road_grade, resisting=0.0, demand=0.0,
                     overrides=None, pedals=(0.0, 0.0)) -> PlantStateSample:
         vehicle = self.params.vehicle
-        f = {name: float(getattr(point, attribute)) for name, attribute in _POINT_FIELDS}
+        f = dict(zip(_POINT_NAMES, map(float, _point_values(point))))
         if overrides:
             f.update(overrides)
         pressure = f["pressure"] if math.isfinite(f["pressure"]) else self._max_pressure
