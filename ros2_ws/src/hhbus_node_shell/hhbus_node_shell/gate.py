@@ -45,6 +45,7 @@ class DiscoveryGate:
         self.open = False
         self._queue: list[tuple] = []
         self.sent: dict[str, int] = {}
+        self._topic: dict = {}  # publisher -> its topic name (Publisher.topic_name asks rcl each time)
         self.opened_at: float | None = None
         self._on_open: list[Callable[[], None]] = []
         self._all_matched_at: float | None = None
@@ -61,6 +62,7 @@ class DiscoveryGate:
 
     def add_publisher(self, publisher, expected: int):
         self._pubs.append((publisher, int(expected), publisher.topic_name))
+        self._topic[publisher] = publisher.topic_name
         self.sent.setdefault(publisher.topic_name, 0)
         return publisher
 
@@ -186,12 +188,12 @@ class DiscoveryGate:
 
     def _publish(self, pub, msg):
         pub.publish(msg)
-        self.sent[pub.topic_name] += 1
+        self.sent[self._topic[pub]] += 1
 
     def publish(self, pub, msg) -> None:
         if self.open:
             pub.publish(msg)
-            self.sent[pub.topic_name] += 1
+            self.sent[self._topic[pub]] += 1
         else:
             self._queue.append((pub, msg))
 
