@@ -39,6 +39,8 @@ def expected_counts(node: Node, prefix: str, topics: dict[str, int]) -> dict[str
 
 #: exit status of a node that refused to start because of unexpected endpoints (a usage error)
 EXIT_STRANGER = 2
+#: how long a node that ends with a fault waits for its /diagnostics to be acknowledged (before_exit)
+FAULT_DIAGNOSTIC_ACK_S = 10.0
 
 
 class GraphNode(Node):
@@ -96,7 +98,20 @@ class GraphNode(Node):
         """Called after spinning ends, context alive, with the executor (the recorder drains here)."""
 
     def before_exit(self) -> None:
-        """Called with the context still alive after spinning ends (subclasses drain/flush here)."""
+        """Called with the context still alive after spinning ends (subclasses drain/flush here).
+
+        A node that ends with a fault first waits until its /diagnostics (the fatal diagnostic)
+        are acknowledged by every reader (the recorder, the launcher's probe), up to
+        FAULT_DIAGNOSTIC_ACK_S: a reliable reader acknowledges at the writer's next heartbeat
+        (Fast DDS: every 3 s; measured 1.9-2.9 s after the fault), so the 1 s below always ended
+        first, and a sample that is still unacknowledged when its writer leaves the graph can be
+        lost (the bag then missed the lockstep timeout's ERROR under load)."""
+        if self.done.done() and self.done.result():
+            from rclpy.duration import Duration
+            try:
+                self._diag_pub.wait_for_all_acked(Duration(seconds=FAULT_DIAGNOSTIC_ACK_S))
+            except Exception:  # noqa: BLE001 - best effort at shutdown, as gate.wait_for_acks
+                pass
         self.gate.wait_for_acks(1.0)
 
     def diagnostics_stamp(self) -> Time:
