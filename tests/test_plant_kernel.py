@@ -315,3 +315,15 @@ def test_sensor_noise_drawn_in_blocks_is_the_per_step_stream(params):
         assert out == sensors._output(list(truth), rng.standard_normal(len(CHANNELS)).tolist())
         outputs.add(out["sensed_pressure"])
     assert len(outputs) > 10     # the noise reaches the channel
+
+
+def test_state_sample_is_the_dataclass_built_by_its_constructor(params, loop_commands):
+    plant = DynamicPlant(params, DT)
+    for driver, hst, grade in loop_commands[:300]:
+        state = plant.step(driver, hst, grade)
+    built = PlantStateSample(**{f.name: getattr(state, f.name) for f in fields(PlantStateSample)})
+    assert built == state and hash(built) == hash(state) and repr(built) == repr(state)
+    assert list(vars(state)) == list(vars(built))            # the fields' order, as fast_init stores them
+    assert replace(state, step=-1).step == -1 and pickle.loads(pickle.dumps(state)).step == state.step
+    with pytest.raises(AttributeError):
+        state.step = 0                                       # frozen

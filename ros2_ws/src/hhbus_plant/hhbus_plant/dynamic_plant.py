@@ -55,6 +55,7 @@ the shell, `accumulator_relief` what the full accumulator's relief spills.
 from __future__ import annotations
 
 import math
+from dataclasses import fields
 
 import numpy as np
 
@@ -88,6 +89,20 @@ def make_plant(params: BusParameters, dt: float, model: str | None = None, **kwa
     if model not in PLANT_MODELS:
         raise ParameterError(f"plant model {model!r} is not one of {', '.join(PLANT_MODELS)}")
     return DynamicPlant(params, dt, **kwargs) if model == "dynamic" else Plant(params, dt, **kwargs)
+
+
+_new_sample = object.__new__
+_SAMPLE_FIELDS = [f.name for f in fields(PlantStateSample)]
+
+
+def _state_sample(values: dict) -> PlantStateSample:
+    """The PlantStateSample of `values` (every field, in field order), stored into the instance's
+    `__dict__` as `hhbus_common.signals.fast_init`'s `__init__` stores them, without its keyword
+    matching of 69 arguments (about 10 us of a step, issue 15). `DynamicPlant.reset` checks the
+    keys against the dataclass's fields."""
+    state = _new_sample(PlantStateSample)
+    state.__dict__.update(values)
+    return state
 
 
 class DynamicPlant:
@@ -214,6 +229,8 @@ class DynamicPlant:
         self._powers = (0.0, 0.0, 0.0)  # (electric, wheel, pump shaft) mean powers of the last step, W
         self.sensors_output = self.sensors.reset(self._true_channels())
         self._state = self._make_state(0.0, 0.0, 0.0, 0.0, self._no_flags, 0.0, (0.0, 0.0))
+        if list(vars(self._state)) != _SAMPLE_FIELDS:
+            raise TypeError("DynamicPlant._make_state does not give PlantStateSample's fields in their order")
 
     @property
     def state(self) -> PlantStateSample:
@@ -659,7 +676,7 @@ class DynamicPlant:
         motor_leak = motor.leakage_flow(pressure)
         energy, battery = self._energy, self._battery
         line_stored = self.line.stored_energy(pressure)
-        return PlantStateSample(
+        return _state_sample(dict(
             step=self._step, time=self._step * self.dt,
             vehicle_speed=speed, vehicle_acceleration=acceleration,
             distance=self._distance, road_grade=float(road_grade),
@@ -686,8 +703,11 @@ class DynamicPlant:
             energy_electric=energy["electric"], energy_wheel_positive=energy["wheel"],
             energy_friction_brake=energy["brake"],
             energy_accumulator=branch.stored_energy(acc_pressure),
-            **flags,
+            limit_pressure_relief=flags["limit_pressure_relief"], limit_motor_speed=flags["limit_motor_speed"],
+            limit_pump_speed=flags["limit_pump_speed"], limit_emotor_torque=flags["limit_emotor_torque"],
+            limit_emotor_power=flags["limit_emotor_power"], limit_emotor_speed=flags["limit_emotor_speed"],
             limit_violations=self._violations, rejected_commands=self._rejected,
+            limit_motor_torque=flags["limit_motor_torque"],
             battery_state_of_charge=battery.state_of_charge, battery_voltage=battery.last.terminal_voltage,
             battery_current=battery.last.current,
             accumulator_gas_temperature=branch.temperature,
@@ -696,7 +716,7 @@ class DynamicPlant:
             relief_flow=self._relief_flow, line_stored_energy=line_stored,
             energy_relief=energy["relief"], motor_displacement_rate=self._v_m,
             pump_displacement_rate=self._v_p, emotor_speed_reference=self._speed_reference,
-            **self.sensors_output)
+            **self.sensors_output))
 
 
 __all__ = ["DynamicPlant", "make_plant", "ENERGY_TERMS"]
