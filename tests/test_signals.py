@@ -11,7 +11,7 @@ import random
 import pytest
 
 from hhbus_common.signals import (CycleReferenceSample, DriverCommandSample, HstCommandSample, PlantStateSample,
-                                  fast_init)
+                                  check_fields, fast_init, from_fields)
 
 SAMPLES = (CycleReferenceSample, DriverCommandSample, HstCommandSample, PlantStateSample)
 
@@ -86,6 +86,31 @@ def test_samples_stay_frozen_hashable_replaceable_and_picklable(cls):
     for protocol in range(2, pickle.HIGHEST_PROTOCOL + 1):
         assert pickle.loads(pickle.dumps(a, protocol)) == a
     assert dataclasses.asdict(a) == values
+
+
+@pytest.mark.parametrize("cls", SAMPLES, ids=lambda c: c.__name__)
+def test_from_fields_builds_what_the_constructor_builds(cls):
+    rng = random.Random(3)
+    for with_defaults in (False, True):
+        values = _values(cls, rng, with_defaults)
+        sample, built = from_fields(cls, dict(values)), cls(**values)
+        assert type(sample) is cls and _same(_fields(sample), _fields(built))
+        assert sample == built and hash(sample) == hash(built) and repr(sample) == repr(built)
+        assert set(vars(sample)) == {f.name for f in dataclasses.fields(cls)}
+        assert _same(_fields(pickle.loads(pickle.dumps(sample))), _fields(built))  # NaN defaults: not ==
+        assert dataclasses.replace(sample, step=7) == dataclasses.replace(built, step=7)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            sample.step = 1
+        check_fields(cls, sample)
+        check_fields(cls, vars(built))
+    required = [f.name for f in dataclasses.fields(cls) if f.default is dataclasses.MISSING]
+    values = _values(cls, rng, False)
+    with pytest.raises(TypeError, match=f"missing fields \\['{required[0]}'\\]"):
+        from_fields(cls, {k: v for k, v in values.items() if k != required[0]})
+    with pytest.raises(TypeError, match="unknown fields \\['not_a_field'\\]"):
+        from_fields(cls, {**values, "not_a_field": 1.0})
+    with pytest.raises(TypeError, match="unknown fields \\['not_a_field'\\], missing fields"):
+        check_fields(cls, {**{k: v for k, v in values.items() if k != required[0]}, "not_a_field": 1.0})
 
 
 def test_fast_init_refuses_what_it_cannot_reproduce():

@@ -48,7 +48,39 @@ def fast_init(cls):
     init.__qualname__ = f"{cls.__qualname__}.__init__"
     init.__annotations__ = dict(cls.__init__.__annotations__)
     cls.__init__ = init
+    _DEFAULTS[cls] = {f.name: f.default for f in fields(cls) if f.default is not MISSING}
+    _FIELD_NAMES[cls] = frozenset(f.name for f in fields(cls))
     return cls
+
+
+_DEFAULTS: dict = {}  # fast_init class -> {field: default} of its fields that have one
+_FIELD_NAMES: dict = {}  # fast_init class -> its field names
+_new, _setattr = object.__new__, object.__setattr__
+
+
+def from_fields(cls, values: dict):
+    """The sample of the `fast_init` class `cls` that `cls(**values)` builds, without matching the
+    keyword arguments one by one (CPython compares each keyword with the parameter names, quadratic
+    in their number: ~7 us for PlantStateSample's 69 fields, this ~2 us): the defaults updated by
+    `values` become the instance's `__dict__`. Per call only the number of fields is checked (a
+    TypeError when it is wrong); a caller that builds the same keys at every call checks them once
+    with `check_fields` (the plants: at reset). For the plants' state of every step."""
+    state = _DEFAULTS[cls].copy()
+    state.update(values)
+    if len(state) != len(_FIELD_NAMES[cls]):
+        check_fields(cls, state)
+    sample = _new(cls)
+    _setattr(sample, "__dict__", state)  # the frozen class's own __setattr__ refuses every name
+    return sample
+
+
+def check_fields(cls, values) -> None:
+    """TypeError unless `values` (a mapping or a sample) has exactly the fields of `cls`, naming the
+    unknown and the missing ones."""
+    names = set(vars(values) if hasattr(values, "__dataclass_fields__") else values)
+    if names != _FIELD_NAMES[cls]:
+        raise TypeError(f"{cls.__name__}: unknown fields {sorted(names - _FIELD_NAMES[cls])}, "
+                        f"missing fields {sorted(_FIELD_NAMES[cls] - names)}")
 
 
 @fast_init
@@ -181,5 +213,5 @@ __all__ = [
     "CycleReferenceSample", "DriverCommandSample", "HstCommandSample", "PlantStateSample",
     "VALVE_MODE_DRIVE", "VALVE_MODE_REGENERATION", "VALVE_MODE_DISCHARGE", "VALVE_MODES",
     "PLANT_MODEL_QUASI_STATIC", "PLANT_MODEL_DYNAMIC",
-    "field_names", "replace", "SENSED", "measured", "fast_init",
+    "field_names", "replace", "SENSED", "measured", "fast_init", "from_fields", "check_fields",
 ]

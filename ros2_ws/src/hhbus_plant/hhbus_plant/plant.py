@@ -62,7 +62,8 @@ from hhbus_plant.battery import Battery
 from hhbus_plant.hst import LIMIT_NAMES, evaluate_hst_point, max_tractive_torque
 from hhbus_plant.params import BusParameters
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
-                                 VALVE_MODES, DriverCommandSample, HstCommandSample, PlantStateSample)
+                                 VALVE_MODES, DriverCommandSample, HstCommandSample, PlantStateSample,
+                                 check_fields, from_fields)
 from hhbus_plant.vehicle import motor_acceleration_from_vehicle, motor_speed_from_vehicle, road_load, wheel_speed
 
 STANDSTILL_SPEED = 1e-3  # m/s
@@ -149,6 +150,7 @@ class Plant:
         self._soc_pressure = math.nan  # the state of charge's cache (_make_state): nothing yet
         self._state = self._make_state(self._evaluate(0.0, self._speed, 1.0, 1.0), 0.0, 0.0, {},
                                        road_grade=0.0)
+        check_fields(PlantStateSample, self._state)  # _make_state's keys, once (from_fields counts them)
 
     def _kinetic_energy(self, speed: float) -> float:
         return 0.5 * self.params.vehicle.equivalent_mass * speed**2
@@ -587,35 +589,35 @@ class Plant:
             self._soc = float(ac.state_of_charge(self.params.accumulator, acc_pressure))
         battery = self._battery.last
         tractive_force = torque / vehicle.wheel_radius - vehicle.wheel_inertia * self._acceleration / vehicle.wheel_radius**2
-        return PlantStateSample(
-            step=self._step, time=self._step * self.dt,
-            vehicle_speed=self._speed, vehicle_acceleration=self._acceleration,
-            distance=self._distance, road_grade=float(road_grade),
-            accelerator_pedal=float(pedals[0]), brake_pedal=float(pedals[1]),
-            tractive_force=tractive_force, tractive_torque=float(torque), tractive_torque_demand=float(demand),
-            friction_brake_force=float(brake_force), road_load_force=float(resisting),
-            motor_speed=f["motor_speed"], motor_torque=f["motor_torque"],
-            motor_displacement_fraction=self._x_m, motor_flow=f["motor_flow"],
-            motor_volumetric_efficiency=f["motor_volumetric_efficiency"],
-            motor_mechanical_efficiency=f["motor_mechanical_efficiency"],
-            pump_speed=f["pump_speed"], pump_torque=f["pump_shaft_torque"],
-            pump_displacement_fraction=self._x_p, pump_flow=f["pump_flow"],
-            pump_volumetric_efficiency=f["pump_volumetric_efficiency"],
-            pump_mechanical_efficiency=f["pump_mechanical_efficiency"],
-            pressure=pressure, emotor_speed=f["emotor_speed"], emotor_torque=f["emotor_torque"],
-            emotor_efficiency=f["emotor_efficiency"], emotor_electric_power=f["electric_power"],
-            emotor_mechanical_power=f["emotor_mechanical_power"],
-            hst_efficiency=f["hst_efficiency"], total_efficiency=f["total_efficiency"],
-            valve_mode=self._mode, accumulator_pressure=acc_pressure,
-            accumulator_state_of_charge=self._soc,
-            energy_electric=self._energy["electric"], energy_wheel_positive=self._energy["wheel"],
-            energy_friction_brake=self._energy["brake"],
-            energy_accumulator=self.accumulator_energy(acc_pressure),
+        return from_fields(PlantStateSample, {
+            "step": self._step, "time": self._step * self.dt,
+            "vehicle_speed": self._speed, "vehicle_acceleration": self._acceleration,
+            "distance": self._distance, "road_grade": float(road_grade),
+            "accelerator_pedal": float(pedals[0]), "brake_pedal": float(pedals[1]),
+            "tractive_force": tractive_force, "tractive_torque": float(torque), "tractive_torque_demand": float(demand),
+            "friction_brake_force": float(brake_force), "road_load_force": float(resisting),
+            "motor_speed": f["motor_speed"], "motor_torque": f["motor_torque"],
+            "motor_displacement_fraction": self._x_m, "motor_flow": f["motor_flow"],
+            "motor_volumetric_efficiency": f["motor_volumetric_efficiency"],
+            "motor_mechanical_efficiency": f["motor_mechanical_efficiency"],
+            "pump_speed": f["pump_speed"], "pump_torque": f["pump_shaft_torque"],
+            "pump_displacement_fraction": self._x_p, "pump_flow": f["pump_flow"],
+            "pump_volumetric_efficiency": f["pump_volumetric_efficiency"],
+            "pump_mechanical_efficiency": f["pump_mechanical_efficiency"],
+            "pressure": pressure, "emotor_speed": f["emotor_speed"], "emotor_torque": f["emotor_torque"],
+            "emotor_efficiency": f["emotor_efficiency"], "emotor_electric_power": f["electric_power"],
+            "emotor_mechanical_power": f["emotor_mechanical_power"],
+            "hst_efficiency": f["hst_efficiency"], "total_efficiency": f["total_efficiency"],
+            "valve_mode": self._mode, "accumulator_pressure": acc_pressure,
+            "accumulator_state_of_charge": self._soc,
+            "energy_electric": self._energy["electric"], "energy_wheel_positive": self._energy["wheel"],
+            "energy_friction_brake": self._energy["brake"],
+            "energy_accumulator": self.accumulator_energy(acc_pressure),
             **({name: bool(flags.get(name, False)) for name in LIMIT_NAMES} if flags else _NO_LIMITS),
-            limit_violations=self._violations, rejected_commands=self._rejected,
-            battery_state_of_charge=self._battery.state_of_charge, battery_voltage=battery.terminal_voltage,
-            battery_current=battery.current, accumulator_gas_temperature=self._gas_temperature,
-            energy_battery_internal=self._energy["battery_internal"], energy_idle_coast_loss=self._idle_coast)
+            "limit_violations": self._violations, "rejected_commands": self._rejected,
+            "battery_state_of_charge": self._battery.state_of_charge, "battery_voltage": battery.terminal_voltage,
+            "battery_current": battery.current, "accumulator_gas_temperature": self._gas_temperature,
+            "energy_battery_internal": self._energy["battery_internal"], "energy_idle_coast_loss": self._idle_coast})
 
 
 __all__ = ["Plant", "STANDSTILL_SPEED"]
