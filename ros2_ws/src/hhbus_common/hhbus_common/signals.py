@@ -8,7 +8,9 @@ The samples are frozen dataclasses (equality, hashing, `replace`, `fields`, pick
 assignment after construction) whose `__init__` is `fast_init`'s: the same signature and
 defaults as the dataclass's own, storing the fields straight into the instance (issue 15: the
 dataclass's frozen `__init__` makes one `object.__setattr__` call per field, 15 us for the 69
-fields of PlantStateSample, built once per step by the plant and once per message by the nodes).
+fields of PlantStateSample, built once per step by the plant and once per message by the nodes);
+`from_fields(cls, values)` builds one from a dict without matching keyword arguments (the plants'
+state of every step).
 """
 from __future__ import annotations
 
