@@ -15,7 +15,8 @@
    forces, the kernel (with its output's tolist), the gas's heat exchange, the battery, the
    sensors, the state sample; their sum against the whole step is the step's own bookkeeping.
 2. `inprocess_us_per_step`: hhbus_analysis.simulation's closed loop (fuzzy driver and strategy,
-   as bench/graph.py's) per plant model: dynamic (compiled), dynamic_oracle, quasi_static.
+   as bench/graph.py's) per plant model: dynamic (compiled), dynamic_oracle, quasi_static; wall
+   (the loop's own wall_time) and CPU (process time of the loop, the parts built before it).
 3. `kernel_compile_s` / `kernel_cache_load_s`: CPU s of a fresh process constructing a
    DynamicPlant (which compiles or loads the kernel) with an empty numba cache (a temporary
    NUMBA_CACHE_DIR), then again with the cache that run wrote.
@@ -141,11 +142,15 @@ def step_parts(params, commands, repeat: int, number: int = 2000) -> dict:
 
 
 def inprocess_times(cycle_name: str, seconds: float, repeat: int) -> dict:
+    """{plant: {"min", "median": wall us per step, "cpu_min", "cpu_median": CPU us per step}} of the
+    closed loop (driver, strategy and plant built before it, so the CPU time is the loop's)."""
     from hhbus_analysis.compare import with_plant_model
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_driver.cycle_node import truncate_cycle
     from hhbus_driver.cycles import load_cycle
-    from hhbus_plant.dynamic_plant import DynamicPlant
+    from hhbus_driver.driver import make_driver
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.dynamic_plant import DynamicPlant, make_plant
     from hhbus_plant.params import load_parameters
 
     cycle = truncate_cycle(load_cycle(cycle_name, dt=DT), seconds)
@@ -153,12 +158,16 @@ def inprocess_times(cycle_name: str, seconds: float, repeat: int) -> dict:
     for name, model, compiled in (("dynamic", "dynamic", True), ("dynamic_oracle", "dynamic", False),
                                   ("quasi_static", "quasi_static", None)):
         params = with_plant_model(load_parameters(), model)
-        runs = []
+        wall, cpu = [], []
         for _ in range(repeat):
-            plant = DynamicPlant(params, DT, compiled=compiled) if compiled is not None else None
-            res = run_closed_loop(cycle, "fuzzy", params, dt=DT, plant=plant)
-            runs.append(1e6 * res.wall_time / (len(res.states) - 1))
-        out[name] = {"min": round(min(runs), 1), "median": round(statistics.median(runs), 1)}
+            plant = make_plant(params, DT) if compiled is None else DynamicPlant(params, DT, compiled=compiled)
+            driver, strategy = make_driver(params, DT), make_strategy("fuzzy", params, DT)
+            c0 = time.process_time()
+            res = run_closed_loop(cycle, "fuzzy", params, dt=DT, plant=plant, driver=driver, strategy=strategy)
+            cpu.append(1e6 * (time.process_time() - c0) / (len(res.states) - 1))
+            wall.append(1e6 * res.wall_time / (len(res.states) - 1))
+        out[name] = {"min": round(min(wall), 1), "median": round(statistics.median(wall), 1),
+                     "cpu_min": round(min(cpu), 1), "cpu_median": round(statistics.median(cpu), 1)}
     return out
 
 
@@ -223,10 +232,11 @@ def main(argv=None) -> int:
         loop = inprocess_times(args.cycle, args.seconds, args.repeat)
         results["inprocess_us_per_step"] = loop
         results["inprocess_load"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
-        print(f"in-process closed loop (fuzzy), us per step, min / median (target 10; load {load_before:.2f} -> "
-              f"{os.getloadavg()[0]:.2f}):")
+        print(f"in-process closed loop (fuzzy), us per step, min / median, wall and CPU (target 10; load "
+              f"{load_before:.2f} -> {os.getloadavg()[0]:.2f}):")
         for name, figure in loop.items():
-            print(f"  {name:15s} {figure['min']:7.1f} / {figure['median']:7.1f}")
+            print(f"  {name:15s} wall {figure['min']:7.1f} / {figure['median']:7.1f}, "
+                  f"CPU {figure['cpu_min']:7.1f} / {figure['cpu_median']:7.1f}")
     if not args.no_compile_times:
         results.update(compile_times())
         print(f"kernel: compile {results['kernel_compile_s']:.2f} CPU s with an empty cache, load "
