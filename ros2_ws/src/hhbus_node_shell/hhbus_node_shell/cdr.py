@@ -54,6 +54,7 @@ def cdr_step(data: bytes) -> int:
 
 _NS_PER_S = 1_000_000_000
 _STAMP = struct.Struct("<iI")
+_EMPTY_FRAME_ID = b"\x01\x00\x00\x00"  # little-endian string length 1: frame_id "" (its NUL)
 
 
 def clock_cdr(stamp_ns: int) -> bytes:
@@ -146,6 +147,19 @@ class SampleCodec:
 
     # -- decode
     def decode(self, data: bytes):
+        if data[1] == 1 and data[12:16] == _EMPTY_FRAME_ID:  # what the graph's nodes send: one struct call
+            try:
+                values = self._encode.unpack_from(data, 4)[3:]
+            except struct.error as exc:
+                raise ValueError(f"{self.msg_type.__name__}: {len(data)} CDR bytes do not decode ({exc})") from None
+        else:
+            values = self._decode_any(data)
+        if self._positional:
+            return self.sample_type(*values)
+        return self.sample_type(*[values[i] for i in self._sample_index])
+
+    def _decode_any(self, data: bytes) -> tuple:
+        """The body's values whatever the byte order and the frame_id."""
         little = data[1] == 1
         start = cdr_header_end(data)
         skip = start & 7  # the body is read from the 8-aligned offset at or before the header's end
@@ -155,9 +169,6 @@ class SampleCodec:
             unpack = self._decoders[key] = struct.Struct(
                 ("<" if little else ">") + (f"{skip}x" if skip else "") + _layout(self._codes, skip))
         try:
-            values = unpack.unpack_from(data, 4 + start - skip)
+            return unpack.unpack_from(data, 4 + start - skip)
         except struct.error as exc:
             raise ValueError(f"{self.msg_type.__name__}: {len(data)} CDR bytes do not decode ({exc})") from None
-        if self._positional:
-            return self.sample_type(*values)
-        return self.sample_type(*[values[i] for i in self._sample_index])
