@@ -316,6 +316,34 @@ def _check_unit_losses(params, hu, values):
                         (unit, pressure, speed, scalar, expected)
 
 
+def test_plant_evaluation_memo_returns_the_point_of_the_same_bits(params):
+    """Plant._evaluate gives the last point again only for the same input bits: a run with the memo
+    equals one without it state for state (a bus at rest, driving and braking), and a signed zero is
+    another input."""
+    from dataclasses import astuple
+
+    from hhbus_plant.hst import evaluate_hst_point
+
+    class Unmemoised(Plant):
+        def _evaluate(self, torque, speed, x_m, x_p):
+            self._last_evaluation = (None, None)
+            return Plant._evaluate(self, torque, speed, x_m, x_p)
+
+    runs = []
+    for cls in (Plant, Unmemoised):
+        plant, states = cls(params, 0.01), []
+        for accelerator, brake, n in ((0.0, 1.0, 30), (0.6, 0.0, 200), (0.0, 0.0, 50), (0.0, 0.8, 300), (0.0, 1.0, 30)):
+            for _ in range(n):
+                states.append(_drive(plant, 1, accelerator, brake))
+        runs.append([repr(astuple(s)) for s in states])  # repr: NaN and signed zeros compared too
+    assert runs[0] == runs[1]
+    plant = Plant(params, 0.01)
+    first = plant._evaluate(0.0, 0.0, 1.0, 1.0)
+    assert plant._evaluate(0.0, 0.0, 1.0, 1.0) is first
+    other = plant._evaluate(-0.0, 0.0, 1.0, 1.0)
+    assert other is not first and repr(astuple(other)) == repr(astuple(evaluate_hst_point(params, -0.0, 0.0, 1.0, 1.0)))
+
+
 def test_plant_survives_denormal_speeds(params):
     """Found by hypothesis: a speed of 5e-324 m/s made a flow underflow to zero (division)."""
     for v0 in (5e-324, 1e-300, 1e-12):

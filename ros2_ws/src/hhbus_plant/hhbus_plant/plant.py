@@ -51,6 +51,7 @@ from __future__ import annotations
 
 import math
 from operator import attrgetter
+from struct import Struct
 
 from scipy.optimize import brentq
 
@@ -88,6 +89,7 @@ _POINT_FIELDS = tuple((name, name) for name in (
 _POINT_NAMES = tuple(name for name, _ in _POINT_FIELDS)
 _point_values = attrgetter(*(attribute for _, attribute in _POINT_FIELDS))  # one call: the tuple of them
 _NO_LIMITS = dict.fromkeys(LIMIT_NAMES, False)  # the state's limit flags of a step that reached none
+_EVALUATION_KEY = Struct("6d")  # _evaluate's inputs as their IEEE bytes (signed zeros apart, NaN its bits)
 
 
 def _finite_or(value, fallback):
@@ -148,6 +150,7 @@ class Plant:
         self._violations = 0
         self._rejected = 0
         self._soc_pressure = math.nan  # the state of charge's cache (_make_state): nothing yet
+        self._last_evaluation = (None, None)  # _evaluate's last (inputs, point)
         self._state = self._make_state(self._evaluate(0.0, self._speed, 1.0, 1.0), 0.0, 0.0, {},
                                        road_grade=0.0)
         check_fields(PlantStateSample, self._state)  # _make_state's keys, once (from_fields counts them)
@@ -241,9 +244,17 @@ class Plant:
 
     # -- physics ----------------------------------------------------------------------------
     def _evaluate(self, torque, speed, x_m, x_p):
+        """`evaluate_hst_point` at the state's accelerations; the last point again when its inputs are
+        the same bits (a bus at rest asks the same point step after step: a third of the calls of an
+        urban cycle)."""
         motor_acc = motor_acceleration_from_vehicle(self.params.vehicle, self._acceleration)
-        return evaluate_hst_point(self.params, torque, speed, x_m, x_p, motor_acceleration=motor_acc,
-                                  pump_acceleration=self._pump_acceleration)
+        key = _EVALUATION_KEY.pack(torque, speed, x_m, x_p, motor_acc, self._pump_acceleration)
+        if key == self._last_evaluation[0]:
+            return self._last_evaluation[1]
+        point = evaluate_hst_point(self.params, torque, speed, x_m, x_p, motor_acceleration=motor_acc,
+                                   pump_acceleration=self._pump_acceleration)
+        self._last_evaluation = (key, point)
+        return point
 
     def _torque_at_pressure_limit(self, speed, x_m):
         p, vehicle = self.params, self.params.vehicle
