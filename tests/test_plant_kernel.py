@@ -134,6 +134,10 @@ def test_closed_loop_commands_every_valve_mode_and_freewheel(params, loop_comman
     assert any(s.sensed_pressure != s.pressure for s in states)     # noisy, quantised sensors
     assert max(s.accumulator_state_of_charge for s in states) > 0.05
     assert worst < RTOL
+    # one argument type set in every mode (one machine code, the one setup compiles): no run compiles
+    from hhbus_plant.components.step_kernel import substeps_kernel
+    _run(params, loop_commands[:50], True, initial_speed=3)              # an int speed, made a float
+    assert len(substeps_kernel.signatures) == 1, substeps_kernel.signatures
 
 
 def test_without_heat_transfer(params, loop_commands):
