@@ -163,7 +163,7 @@ def _commands(sequence, hold=5):
 
 def test_relief_valve_and_the_accumulator_full(params):
     # full pedal at a small motor displacement from rest: the pressure target above the limit and
-    # the relief open; then a long regeneration braking that fills the accumulator to its relief
+    # the relief open; then regeneration braking
     drive = [(1.0, 0.0, 0.3, 1.0, 0.0, VALVE_MODE_DRIVE, True)] * 60
     brake = [(0.0, 1.0, 1.0, 0.2, -0.05, VALVE_MODE_REGENERATION, True)] * 40
     commands = _commands(drive + brake)
@@ -172,9 +172,15 @@ def test_relief_valve_and_the_accumulator_full(params):
     states = [s for s, _, _ in oracle[1:]]
     assert any(s.limit_pressure_relief for s in states[:300])
     assert max(s.relief_flow for s in states) > 0.0 and oracle[-1][1]["relief"] > 0.0
-    fast = _run(params, commands[300:], False, initial_speed=22.0)
-    assert_kernel_equals_oracle(_run(params, commands[300:], True, initial_speed=22.0), fast)
-    assert _modes(fast)[VALVE_MODE_REGENERATION] > 50
+    assert _modes(oracle)[VALVE_MODE_REGENERATION] > 0
+    # a long steep downhill, regenerating: the accumulator fills and its relief spills (with the
+    # gas's heat transfer and without: the two full-volume rules of AccumulatorBranch.exchange)
+    downhill = _commands([(0.0, 0.5, 1.0, 0.2, -0.3, VALVE_MODE_REGENERATION, True)] * 100)
+    for bus in (params, replace(params, accumulator=replace(params.accumulator, thermal_time_constant=math.inf))):
+        oracle = _run(bus, downhill, False, initial_speed=15.0)
+        assert_kernel_equals_oracle(_run(bus, downhill, True, initial_speed=15.0), oracle)
+        assert oracle[-1][1]["accumulator_relief"] > 0.0
+        assert max(s.accumulator_state_of_charge for s, _, _ in oracle) > 0.999
 
 
 def test_speed_limits(params):
