@@ -327,13 +327,13 @@ def test_sensor_noise_drawn_in_blocks_is_the_per_step_stream(params):
     assert len(outputs) > 10     # the noise reaches the channel
 
 
-def test_state_sample_is_the_dataclass_built_by_its_constructor(params, loop_commands):
+def test_state_sample_equals_the_constructors(params, loop_commands):
     plant = DynamicPlant(params, DT)
     for driver, hst, grade in loop_commands[:300]:
         state = plant.step(driver, hst, grade)
     built = PlantStateSample(**{f.name: getattr(state, f.name) for f in fields(PlantStateSample)})
     assert built == state and hash(built) == hash(state) and repr(built) == repr(state)
-    assert list(vars(state)) == list(vars(built))            # the fields' order, as fast_init stores them
+    assert set(vars(state)) == set(vars(built))               # signals.from_fields: every field, no other
     assert replace(state, step=-1).step == -1 and pickle.loads(pickle.dumps(state)).step == state.step
     with pytest.raises(AttributeError):
         state.step = 0                                       # frozen

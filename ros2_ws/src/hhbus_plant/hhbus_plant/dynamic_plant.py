@@ -55,7 +55,6 @@ the shell, `accumulator_relief` what the full accumulator's relief spills.
 from __future__ import annotations
 
 import math
-from dataclasses import fields
 
 import numpy as np
 
@@ -72,7 +71,8 @@ from hhbus_plant.params import BusParameters, PLANT_MODELS
 from hhbus_plant.plant import STANDSTILL_SPEED, Plant, _clamped, _finite_or
 from hhbus_common.errors import ParameterError
 from hhbus_common.signals import (PLANT_MODEL_DYNAMIC, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION, VALVE_MODES,
-                                  DriverCommandSample, HstCommandSample, PlantStateSample)
+                                  DriverCommandSample, HstCommandSample, PlantStateSample, check_fields,
+                                  from_fields)
 from hhbus_plant.vehicle import road_load
 
 ENERGY_TERMS = ("electric", "wheel", "brake", "road_load", "emotor_loss", "gear_loss", "pump_loss",
@@ -89,20 +89,6 @@ def make_plant(params: BusParameters, dt: float, model: str | None = None, **kwa
     if model not in PLANT_MODELS:
         raise ParameterError(f"plant model {model!r} is not one of {', '.join(PLANT_MODELS)}")
     return DynamicPlant(params, dt, **kwargs) if model == "dynamic" else Plant(params, dt, **kwargs)
-
-
-_new_sample = object.__new__
-_SAMPLE_FIELDS = [f.name for f in fields(PlantStateSample)]
-
-
-def _state_sample(values: dict) -> PlantStateSample:
-    """The PlantStateSample of `values` (every field, in field order), stored into the instance's
-    `__dict__` as `hhbus_common.signals.fast_init`'s `__init__` stores them, without its keyword
-    matching of 69 arguments (about 10 us of a step, issue 15). `DynamicPlant.reset` checks the
-    keys against the dataclass's fields."""
-    state = _new_sample(PlantStateSample)
-    state.__dict__.update(values)
-    return state
 
 
 class DynamicPlant:
@@ -229,8 +215,7 @@ class DynamicPlant:
         self._powers = (0.0, 0.0, 0.0)  # (electric, wheel, pump shaft) mean powers of the last step, W
         self.sensors_output = self.sensors.reset(self._true_channels())
         self._state = self._make_state(0.0, 0.0, 0.0, 0.0, self._no_flags, 0.0, (0.0, 0.0))
-        if list(vars(self._state)) != _SAMPLE_FIELDS:
-            raise TypeError("DynamicPlant._make_state does not give PlantStateSample's fields in their order")
+        check_fields(PlantStateSample, self._state)  # _make_state's keys, once (from_fields counts them)
 
     @property
     def state(self) -> PlantStateSample:
@@ -676,7 +661,7 @@ class DynamicPlant:
         motor_leak = motor.leakage_flow(pressure)
         energy, battery = self._energy, self._battery
         line_stored = self.line.stored_energy(pressure)
-        return _state_sample({
+        return from_fields(PlantStateSample, {
             "step": self._step, "time": self._step * self.dt,
             "vehicle_speed": speed, "vehicle_acceleration": acceleration,
             "distance": self._distance, "road_grade": float(road_grade),
