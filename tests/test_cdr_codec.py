@@ -136,6 +136,8 @@ def test_values_struct_refuses_take_the_reference_casts():
         codec.encode(HstCommandSample(1, 0.5, 0.5, 0.0, 300), 0)
     with pytest.raises(ValueError, match=r"HstCommand.step = -1 is outside"):
         codec.encode(HstCommandSample(-1, 0.5, 0.5, 0.0), 0)
+    with pytest.raises(ValueError, match=r"HstCommand: stamp 2147483648000000000 ns is outside builtin_interfaces/Time"):
+        codec.encode(HstCommandSample(1, 0.5, 0.5, 0.0), 2**31 * 10**9)
 
 
 def test_a_sample_without_some_message_fields_sends_the_message_defaults():

@@ -9,8 +9,10 @@ the encapsulation header; byte 1 gives the endianness.
 and back, with one ``struct`` call each way (issue 15: the rclpy message setters and the C
 conversions cost ~200 us per lockstep step for PlantState alone). Its layout is read from the
 message class (``get_fields_and_field_types``), so the .msg files stay the one definition; the bytes
-equal ``serialize_message(sample_to_msg(...))`` and a decode equals ``msg_to_sample`` of the
-deserialised message (tests/test_cdr_codec.py), so the bags and the lockstep numbers are unchanged.
+equal ``serialize_message(sample_to_msg(...))`` with its alignment padding zero (as the graph's
+publishers wrote it; rclpy's serialize_message leaves it uninitialised) and a decode equals
+``msg_to_sample`` of the deserialised message (tests/test_cdr_codec.py): the bags and the lockstep
+numbers are unchanged.
 """
 from __future__ import annotations
 
@@ -85,8 +87,8 @@ class SampleCodec:
     """CDR bytes <-> sample of one graph message type (a std_msgs/Header, then primitive fields).
 
     ``encode(sample, stamp_ns)`` gives the bytes rclpy would serialise from
-    ``sample_to_msg(sample, msg_type(), stamp)`` (frame_id empty; message fields the sample lacks
-    keep the message's defaults); ``decode(data)`` gives ``msg_to_sample`` of the deserialised
+    ``sample_to_msg(sample, msg_type(), stamp)`` (frame_id empty, padding zero; message fields the
+    sample lacks keep the message's defaults); ``decode(data)`` gives ``msg_to_sample`` of the deserialised
     message, whatever its frame_id and byte order. A value ``struct`` refuses (an out-of-range
     integer, a float for an integer field) goes through the reference casts of
     ``hhbus_node_shell.conversions``, which convert it as ``sample_to_msg`` does or raise its
@@ -133,7 +135,11 @@ class SampleCodec:
                 return ENCAPSULATION_LE + self._encode.pack(sec, nsec, 1, *values)
             return ENCAPSULATION_LE + self._encode.pack(sec, nsec, 1, *self._with_defaults(values))
         except struct.error:
-            return ENCAPSULATION_LE + self._encode.pack(sec, nsec, 1, *self._cast(self._with_defaults(values)))
+            values = self._cast(self._with_defaults(values))  # raises naming a field out of range
+        try:
+            return ENCAPSULATION_LE + self._encode.pack(sec, nsec, 1, *values)
+        except struct.error:
+            raise ValueError(f"{self.msg_type.__name__}: stamp {stamp_ns} ns is outside builtin_interfaces/Time") from None
 
     def _with_defaults(self, values) -> list:
         given = dict(zip(self._sample_fields, values))
