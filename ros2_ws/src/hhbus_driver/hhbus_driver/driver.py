@@ -67,7 +67,6 @@ class FuzzyDriver:
         self.dt, self.system, self.error_form = float(dt), system, error_form
         self.v_floor, self.lookahead, self.tau, self.brake_gain = v_floor, lookahead, tau, brake_gain
         self._alpha = 1.0 if tau <= 0.0 else 1.0 - math.exp(-self.dt / tau)
-        self._by_reference = error_form == "reference"
         self._inputs = np.empty(3)  # the fuzzy system's input vector, filled per step (no allocation)
         self.reset()
 
@@ -85,7 +84,7 @@ class FuzzyDriver:
         a_ref = _finite(reference.reference_acceleration)
         v = max(_finite(measured(state, "vehicle_speed")), 0.0)
         target = max(v_ref + a_ref * self.lookahead, 0.0)
-        error = (v - target) / max(v_ref if self._by_reference else v, self.v_floor)
+        error = (v - target) / max(v_ref if self.error_form == "reference" else v, self.v_floor)
         u = self.fuzzy_pedal(a_ref, v_ref * KMH_PER_MPS, error)
         self._u += self._alpha * (u - self._u)
         u = min(max(self._u, -1.0), 1.0)
