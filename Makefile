@@ -7,9 +7,10 @@
 SHELL := /bin/bash
 .SHELLFLAGS := -euo pipefail -c
 .DEFAULT_GOAL := help
-# two workers (pytest-xdist): every test file is one unit, the ROS graph files one unit together
-# (tests/conftest.py); PYTEST_ARGS=-q runs the suite in one process
-PYTEST_ARGS ?= -q -n 2 --dist loadfile
+# three workers on the two cores (pytest-xdist): every test file is one unit, heaviest first
+# (tests/conftest.py); a third worker runs while the ROS graph tests wait on their node processes
+# (about half of their time). PYTEST_ARGS=-q runs the suite in one process
+PYTEST_ARGS ?= -q -n 3 --dist loadfile
 
 .PHONY: help setup test run bench clean
 
