@@ -176,3 +176,28 @@ def test_separate_processes_equal_composed(run_dir, tmp_path):
         va = np.array([float(getattr(a, n)) for n in names if isinstance(getattr(a, n), (int, float))])
         vb = np.array([float(getattr(b, n)) for n in names if isinstance(getattr(b, n), (int, float))])
         assert ((va == vb) | (np.isnan(va) & np.isnan(vb))).all(), a.step
+
+
+def test_quasi_static_plant_graph_equals_inprocess_loop(tmp_path):
+    """The thesis' algebraic plant (--plant-model quasi_static) with regeneration: the lockstep graph
+    records the in-process loop's states bit for bit, as on the dynamic plant."""
+    from hhbus_analysis.compare import with_plant_model
+    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_common.signals import VALVE_MODE_REGENERATION
+    from hhbus_driver.cycle_node import truncate_cycle
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.params import load_parameters
+
+    out, duration = tmp_path / "qs", 24.0  # sort1: launch, cruise, brake to rest
+    proc = hhbus_run(out, "--cycle", "sort1", "--duration", str(duration), "--strategy", "fuzzy", "--regeneration",
+                     "--plant-model", "quasi_static", "--rate", str(RATE), "--no-plots")
+    assert proc.returncode == 0, proc.stderr + proc.stdout
+    assert read_json(out / "summary.json")["plant_model"] == "quasi_static"
+    params = with_plant_model(load_parameters(), "quasi_static")
+    dt = 1.0 / RATE
+    cycle = truncate_cycle(load_cycle("sort1", dt=dt), duration)
+    result = run_closed_loop(cycle, "fuzzy", params, dt=dt,
+                             strategy=make_strategy("fuzzy", params, dt, regeneration=True))
+    assert_states_equal(recorded_states(out), result.states)
+    assert any(s.valve_mode == VALVE_MODE_REGENERATION for s in result.states)  # the braking regenerated
