@@ -1,8 +1,9 @@
-"""The dynamic plant's compiled substep loop (hhbus_plant.components.step_kernel, issue 15) against
-its oracle, the plain-Python loop of the components' own methods (`DynamicPlant(..., compiled=False)`).
+"""The dynamic plant's compiled whole step (hhbus_plant.components.step_kernel.plant_step_kernel, with
+the substep loop `substeps_kernel` in it; issue 15) against its oracle, the plain-Python step of the
+components' own methods (`DynamicPlant(..., compiled=False)`).
 
-Every PlantState field and every energy term of `energy_balance()`, and the plant's internal
-states, step by step, over whole short runs: a closed loop of sort1 with regeneration and the
+Every PlantState field and every energy term of `energy_balance()`, and the plant's whole state
+(`state_vector()`, STATE_NAMES), step by step, over whole short runs: a closed loop of sort1 with regeneration and the
 freewheel coast policy (DRIVE, REGENERATION, DISCHARGE, the inverter off), with the accumulator's
 heat transfer on and off, with the default (noisy) sensors; scripted runs at the relief valve and
 at the speed limits; bad commands; random command sequences (hypothesis). Tolerance 1e-12 relative
@@ -30,14 +31,13 @@ from hypothesis import strategies as st
 
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
                                   DriverCommandSample, HstCommandSample, PlantStateSample)
-from hhbus_plant.dynamic_plant import DynamicPlant
+from hhbus_plant.components.step_kernel import ROW_NAMES, STATE_NAMES
+from hhbus_plant.dynamic_plant import DynamicPlant, sample_from_row
 from hhbus_plant.params import load_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
 DT = 0.01
 RTOL = 1e-12
-INTERNAL = ("_x_m", "_x_p", "_v_m", "_v_p", "_pressure", "_emotor_speed", "_emotor_torque", "_speed",
-            "_acceleration", "_distance", "_speed_reference", "_pressure_reference", "_relief_flow")
 
 
 @pytest.fixture(scope="module")
@@ -72,11 +72,8 @@ def _run(params, commands, compiled, initial_speed=0.0):
 
 
 def _internal(plant):
-    branch = plant.accumulator
-    return {**{name: getattr(plant, name) for name in INTERNAL},
-            "gas_volume": branch.volume, "gas_temperature": branch.temperature,
-            "battery_state_of_charge": plant._battery.state_of_charge,
-            "emotor_efficiency": plant._emotor_efficiency}
+    """The plant's whole state by name (the compiled step's array; the Python step's attributes)."""
+    return dict(zip(STATE_NAMES, plant.state_vector().tolist()))
 
 
 def _columns(rows):
@@ -135,9 +132,13 @@ def test_closed_loop_commands_every_valve_mode_and_freewheel(params, loop_comman
     assert max(s.accumulator_state_of_charge for s in states) > 0.05
     assert worst < RTOL
     # one argument type set in every mode (one machine code, the one setup compiles): no run compiles
-    from hhbus_plant.components.step_kernel import substeps_kernel
+    from hhbus_plant.components.step_kernel import plant_step_kernel, substeps_kernel
     _run(params, loop_commands[:50], True, initial_speed=3)              # an int speed, made a float
     assert len(substeps_kernel.signatures) == 1, substeps_kernel.signatures
+    assert len(plant_step_kernel.signatures) == 1, plant_step_kernel.signatures
+    # the noise's block drawn again every NOISE_BLOCK steps (the run is longer than one)
+    from hhbus_plant.components.sensors import NOISE_BLOCK
+    assert len(loop_commands) > 2 * NOISE_BLOCK
 
 
 def test_without_heat_transfer(params, loop_commands):
@@ -207,6 +208,14 @@ def test_bad_commands(params):
     oracle = _run(params, commands, False, initial_speed=8.0)
     assert_kernel_equals_oracle(_run(params, commands, True, initial_speed=8.0), oracle)
     assert oracle[-1][0].rejected_commands == 9
+    # commands that are not floats: an int pedal (taken), None and a word (held, counted), a float
+    # or bool valve mode (the mode it equals), an int grade
+    odd = [(DriverCommandSample(0, 1, None, 0.0), HstCommandSample(0, 0.5, "x", math.nan, 1.0, 1), 0),
+           (DriverCommandSample(1, 0.2, 0, 0.0), HstCommandSample(1, 1, 0.8, math.nan, True, True), 0.01),
+           (DriverCommandSample(2, "0.3", 0.0, 0.0), HstCommandSample(2, 0.7, 0.8, math.nan, None, False), -1)]
+    oracle = _run(params, odd * 4, False, initial_speed=8.0)
+    assert_kernel_equals_oracle(_run(params, odd * 4, True, initial_speed=8.0), oracle)
+    assert 0 < oracle[-1][0].rejected_commands < 12
 
 
 _random_commands = st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0.0, 1.0), st.floats(0.0, 1.0),
@@ -337,3 +346,149 @@ def test_state_sample_equals_the_constructors(params, loop_commands):
     assert replace(state, step=-1).step == -1 and pickle.loads(pickle.dumps(state)).step == state.step
     with pytest.raises(AttributeError):
         state.step = 0                                       # frozen
+
+
+# -- the whole step's parts, its row and its layouts --------------------------------------------------
+
+def test_ideal_sensors(params, loop_commands):
+    ideal = replace(params, sensors=replace(params.sensors, ideal=True))
+    commands = loop_commands[:600]
+    oracle = _run(ideal, commands, False)
+    assert_kernel_equals_oracle(_run(ideal, commands, True), oracle)
+    assert all(s.sensed_pressure == s.pressure for s, _, _ in oracle)
+
+
+def test_step_row_equals_step(params, loop_commands):
+    """`step_row` (no sample) gives the row of the sample `step` gives, bit for bit, compiled and
+    not; the state is the same after either; `sample_from_row` makes the sample of the row."""
+    for compiled in (True, False):
+        by_step, by_row = DynamicPlant(params, DT, compiled=compiled), DynamicPlant(params, DT, compiled=compiled)
+        for driver, hst, grade in loop_commands[:1500]:
+            state = by_step.step(driver, hst, grade)
+            row = by_row.step_row(*_numbers(driver, hst, grade))
+            values = row.tolist()
+            want = [float(getattr(state, name)) for name in ROW_NAMES]
+            assert all(a == b or (a != a and b != b) for a, b in zip(values, want)), (compiled, state.step)
+            rebuilt = sample_from_row(values)
+            assert [type(getattr(rebuilt, n)) for n in ROW_NAMES] == [type(getattr(state, n)) for n in ROW_NAMES]
+        np.testing.assert_array_equal(by_step.state_vector(), by_row.state_vector())
+        assert by_step.energy_balance() == by_row.energy_balance()
+    # a compiled plant reset mid-run starts again as a fresh one
+    plant, fresh = DynamicPlant(params, DT), DynamicPlant(params, DT)
+    for driver, hst, grade in loop_commands[:200]:
+        plant.step(driver, hst, grade)
+    plant.reset()
+    for driver, hst, grade in loop_commands[:1200]:
+        a, b = plant.step_row(*_numbers(driver, hst, grade)).copy(), fresh.step(driver, hst, grade)
+        np.testing.assert_array_equal(a, [float(getattr(b, name)) for name in ROW_NAMES])
+    np.testing.assert_array_equal(plant.state_vector(), fresh.state_vector())
+
+
+def _numbers(driver, hst, grade):
+    return (driver.accelerator_pedal, driver.brake_pedal, hst.motor_displacement_fraction,
+            hst.pump_displacement_fraction, hst.valve_mode, hst.emotor_enabled, grade)
+
+
+def test_mode_admission_is_the_quasi_static_plants(params):
+    """step_kernel.admissible_mode against Plant._admissible_mode over its whole input space: every
+    requested mode, pedals at and around 0, speeds at the standstill and regeneration thresholds,
+    gas pressures at precharge x 1.02 and the maximum x (1 - 1e-6), demands at the accumulator's
+    torque capacity (each at the boundary and one ulp either side), and a random sample."""
+    from types import SimpleNamespace
+
+    from hhbus_plant import hydraulic_units as hu
+    from hhbus_plant.components.step_kernel import admissible_mode
+    from hhbus_plant.plant import STANDSTILL_SPEED, Plant
+    from hhbus_plant.vehicle import motor_speed_from_vehicle
+
+    plant = DynamicPlant(params, DT)
+    c, a, v = plant._constants, params.accumulator, params.vehicle
+
+    def around(x):
+        return (np.nextafter(x, -np.inf), x, np.nextafter(x, np.inf))
+
+    def capacity(p, speed):
+        w_m = motor_speed_from_vehicle(v, speed)
+        return float(hu.motor_torque(params.motor, p, 1.0, w_m)) * v.differential_ratio * v.differential_efficiency
+
+    pedals = (0.0, 5e-324, 0.3, 1.0)
+    speeds = (0.0, *around(STANDSTILL_SPEED), *around(a.min_regeneration_speed), 12.0, 30.0)
+    pressures = (*around(a.precharge_pressure * 1.02), 0.5 * (a.precharge_pressure + a.max_pressure),
+                 *around(a.max_pressure * (1 - 1e-6)), a.max_pressure)
+    rng = np.random.default_rng(6)
+    cases = []
+    for p in pressures:
+        for speed in speeds:
+            demands = (-1.0, 0.0, 5e-324, *around(capacity(p, speed)), 1e6)
+            for requested in (VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION, VALVE_MODE_DISCHARGE):
+                cases += [(requested, acc, brk, speed, demand, p) for acc in pedals for brk in pedals
+                          for demand in demands]
+    for _ in range(20000):
+        p = rng.uniform(0.9 * a.precharge_pressure, 1.05 * a.max_pressure)
+        speed = rng.uniform(0.0, 25.0)
+        cases.append((int(rng.integers(0, 3)), rng.uniform(0.0, 1.0), rng.uniform(0.0, 1.0), speed,
+                      capacity(p, speed) * rng.uniform(-0.1, 1.2), p))
+    counts = {}
+    for requested, acc, brk, speed, demand, p in cases:
+        acc, brk, speed, demand, p = float(acc), float(brk), float(speed), float(demand), float(p)
+        want = Plant._admissible_mode(SimpleNamespace(params=params, accumulator_pressure=p), requested, acc, brk,
+                                      speed, demand)
+        got = admissible_mode(c, requested, acc, brk, speed, demand, p)
+        assert got == want, (requested, acc, brk, speed, demand, p)
+        counts[(requested, want)] = counts.get((requested, want), 0) + 1
+    for requested in (VALVE_MODE_REGENERATION, VALVE_MODE_DISCHARGE):   # admitted and refused, both
+        assert counts[(requested, requested)] > 100 and counts[(requested, VALVE_MODE_DRIVE)] > 100
+
+
+def test_kernel_scalar_parts_equal_the_python_ones(params):
+    """The whole step's own helpers against the functions they mirror, bit for bit: the tractive
+    limit (hst.max_tractive_torque), the e-motor's envelope, the battery's tables, the gas's stored
+    energy; the sensors' kernel table against SensorSet's channels."""
+    from hhbus_plant import accumulator as ac
+    from hhbus_plant import emotor as em
+    from hhbus_plant.battery import interpolate
+    from hhbus_plant.components import step_kernel as k
+    from hhbus_plant.components.sensors import CHANNELS, SensorSet
+    from hhbus_plant.hst import max_tractive_torque
+
+    plant = DynamicPlant(params, DT)
+    c = plant._constants
+    rng = np.random.default_rng(61)
+    speeds = np.concatenate([rng.uniform(0.0, 1.3 * params.top_speed, 5000), [0.0, 1e-12, 1e-9, params.top_speed]])
+    for speed in speeds.tolist():
+        assert k._max_tractive_torque(c, speed) == max_tractive_torque(params, speed), speed
+    e = params.emotor
+    for w in np.concatenate([rng.uniform(-1.2 * e.max_speed, 1.2 * e.max_speed, 5000),
+                             [0.0, e.base_speed, e.max_speed, e.max_speed * (1 + 1e-9)]]).tolist():
+        assert k._envelope(c, w) == em.scalar_max_torque(e, w), w
+    b = params.battery
+    xp, fp = np.array(b.state_of_charge_points), np.array(b.open_circuit_voltage)
+    for x in np.concatenate([rng.uniform(-0.2, 1.2, 3000), xp, np.nextafter(xp, 2.0), [np.nan]]).tolist():
+        got, want = k._interpolate(x, xp, fp, len(xp)), interpolate(x, b.state_of_charge_points, b.open_circuit_voltage)
+        assert got == want or (got != got and want != want), x
+    a = params.accumulator
+    for p in rng.uniform(a.precharge_pressure, a.max_pressure, 2000).tolist():
+        assert k._adiabatic_stored_energy(c, p) == ac.stored_energy(a, p)
+    table = SensorSet(params, DT).kernel_table()
+    assert table.shape == (len(CHANNELS), len(k.SENSOR_COLUMNS)) == (k.SENSOR_CHANNELS, 9)
+    assert table[:2, k.T_ENCODER].all() and not table[2:, k.T_ENCODER].any()
+
+
+def test_layouts(params):
+    from hhbus_common.signals import PLANT_MODEL_DYNAMIC, VALVE_MODES
+    from hhbus_plant.components import step_kernel as k
+    from hhbus_plant.components.sensors import CHANNELS
+    from hhbus_plant.dynamic_plant import ENERGY_TERMS
+
+    assert ROW_NAMES == tuple(f.name for f in fields(PlantStateSample))       # generated, one place
+    assert k.row_layout_key() == k.ROW_LAYOUT_KEY                              # the compiled code's layout
+    assert len(set(STATE_NAMES)) == len(STATE_NAMES) == k.N_STATE
+    assert all(getattr(k, "R_" + name.upper()) == i for i, name in enumerate(ROW_NAMES))
+    assert all(getattr(k, "S_" + name.upper()) == i for i, name in enumerate(STATE_NAMES))
+    assert ENERGY_TERMS is k.ENERGY_TERMS and len(CHANNELS) == k.SENSOR_CHANNELS
+    assert ROW_NAMES[k.R_SENSED:k.R_SENSED + len(CHANNELS)] == CHANNELS
+    assert VALVE_MODES == (0, 1, 2) and PLANT_MODEL_DYNAMIC == 1                # the kernel's literals
+    state = DynamicPlant(params, DT).step(DriverCommandSample(0, 0.4, 0.0, 0.4),
+                                          HstCommandSample(0, 1.0, 1.0, math.nan, VALVE_MODE_DRIVE))
+    assert state.plant_model == PLANT_MODEL_DYNAMIC and type(state.valve_mode) is int
+    assert type(state.limit_pressure_relief) is bool and type(state.step) is int and state.step == 1

@@ -55,17 +55,23 @@ the shell, `accumulator_relief` what the full accumulator's relief spills.
 from __future__ import annotations
 
 import math
+from dataclasses import fields
+from operator import itemgetter
 
 import numpy as np
 
-from hhbus_plant.battery import Battery
+from hhbus_plant.battery import Battery, BatteryStep
 from hhbus_plant.components.accumulator_branch import AccumulatorBranch
 from hhbus_plant.components.line import HydraulicLine
 from hhbus_plant.components.rotor import EMotorRotor
-from hhbus_plant.components.sensors import SensorSet
+from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK, SensorSet
 from hhbus_plant.components.servo import DisplacementServo
-from hhbus_plant.components.step_kernel import N_OUT, pack_constants, substeps_kernel
+from hhbus_plant.components import step_kernel as kernels
+from hhbus_plant.components.step_kernel import (ENERGY_TERMS, N_OUT, N_ROW, ROW_LAYOUT_KEY, ROW_NAMES, S_NOISE_INDEX,
+                                                STATE_NAMES, pack_constants, plant_step_kernel, row_layout_key,
+                                                substeps_kernel)
 from hhbus_plant.components.units import AffineUnit
+from hhbus_plant import accumulator as ac
 from hhbus_plant.hst import LIMIT_NAMES, max_tractive_torque
 from hhbus_plant.params import BusParameters, PLANT_MODELS
 from hhbus_plant.plant import STANDSTILL_SPEED, Plant, _clamped, _finite_or
@@ -75,12 +81,38 @@ from hhbus_common.signals import (PLANT_MODEL_DYNAMIC, VALVE_MODE_DRIVE, VALVE_M
                                   from_fields)
 from hhbus_plant.vehicle import road_load
 
-ENERGY_TERMS = ("electric", "wheel", "brake", "road_load", "emotor_loss", "gear_loss", "pump_loss",
-                "motor_loss", "differential_loss", "differential_spin", "charge_pump", "relief", "leakage",
-                "battery_loss", "battery_internal", "idle_coast",
-                # the accumulator behind valve A (components.accumulator_branch): valve A's throttling,
-                # the gas's heat to the shell, the accumulator relief's spill; the gas's work in and out
-                "valve_loss", "accumulator_heat", "accumulator_relief", "accumulator_in", "accumulator_out")
+
+def _field_kinds(kind: str) -> tuple[tuple[str, ...], itemgetter]:
+    """PlantStateSample's fields of type `kind` (int, bool) and the getter of their row values."""
+    names = [(k, f.name) for k, f in enumerate(fields(PlantStateSample))
+             if (f.type if isinstance(f.type, str) else f.type.__name__) == kind]
+    return tuple(name for _, name in names), itemgetter(*(k for k, _ in names))
+
+
+_INT_FIELDS, _int_values = _field_kinds("int")
+_BOOL_FIELDS, _bool_values = _field_kinds("bool")
+_nonzero = (0.0).__ne__
+
+
+def sample_from_row(values) -> PlantStateSample:
+    """The PlantStateSample of a row's values (ROW_NAMES order, the list of a `plant_step_kernel`
+    row; ints and bools made so again) through `signals.from_fields`."""
+    state = dict(zip(ROW_NAMES, values))
+    state.update(zip(_INT_FIELDS, map(int, _int_values(values))))
+    state.update(zip(_BOOL_FIELDS, map(_nonzero, _bool_values(values))))
+    return from_fields(PlantStateSample, state)
+
+
+_INT_STATES = frozenset(("step", "mode", "violations", "rejected"))
+
+
+def _as_float(value) -> float:
+    """A command as the kernel takes it: float(value), NaN where it is none (held and counted, as
+    `plant._finite_or` does with it)."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def make_plant(params: BusParameters, dt: float, model: str | None = None, **kwargs):
@@ -134,14 +166,37 @@ class DynamicPlant:
         self._grade_forces = (math.nan, (0.0, 0.0, 0.0))  # (grade, its road forces): the last grade's
         # the substep loop: compiled (components.step_kernel) unless `compiled` is False (the
         # plain-Python loop, its oracle); numba compiles or loads it here, before any realtime period
+        # and the whole step (components.step_kernel.plant_step_kernel): the state one float64 array
+        # (STATE_NAMES), the step's sample one float64 row (ROW_NAMES)
         self.compiled = bool(compiled)
         self._constants = self._kernel_constants()
         self._out = np.empty(N_OUT)
+        self._row = np.zeros(N_ROW)
+        self._sensor_table = self.sensors.kernel_table()
+        b = params.battery
+        self._battery_table = np.array([b.state_of_charge_points, b.open_circuit_voltage, b.internal_resistance],
+                                       dtype=np.float64)
+        self._noisy = not self.sensors.ideal
+        self._noise = np.zeros((NOISE_BLOCK, len(CHANNELS)))  # the sensors' noise block (the generator's)
         self.reset(initial_speed)
         if self.compiled:
             substeps_kernel(self._constants, self.substeps, 1.0, 1.0, False, False, True, 0.0, math.inf, 0.0,
                             0.0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
                             self.accumulator.volume, self.accumulator.temperature, np.empty(N_OUT))
+            self._warm_up_step()
+
+    def _warm_up_step(self) -> None:
+        """Compile or load the whole-step kernel (one DRIVE step on copies of the state); recompile it
+        when its cached machine code has another PlantStateSample layout than signals.py's now."""
+        def probe():
+            vector = self._vector.copy()
+            vector[S_NOISE_INDEX] = 0.0
+            plant_step_kernel(self._constants, self.substeps, self._sensor_table, self._battery_table, self._noise,
+                              vector, self._row.copy(), np.empty(N_OUT), 0.1, 0.0, 1.0, 1.0, 0, True, 0.0)
+        probe()
+        if hasattr(row_layout_key, "recompile") and row_layout_key() != ROW_LAYOUT_KEY:
+            row_layout_key.recompile()
+            plant_step_kernel.recompile()
 
     def _kernel_constants(self) -> np.ndarray:
         """The constants of `components.step_kernel.substeps_kernel` (CONSTANT_NAMES), each read off
@@ -166,6 +221,34 @@ class DynamicPlant:
                   "precharge_pressure": acc.precharge_pressure, "precharge_volume": acc.gas_volume,
                   "ambient_temperature": acc.ambient_temperature, "polytropic_exponent": acc.polytropic_exponent,
                   "accumulator_max_pressure": acc.max_pressure, "full_volume": self.accumulator._full_volume}
+        # the whole step's (step_kernel.plant_step_kernel), each as the Python step computes it
+        v, motor, emotor, s = p.vehicle, p.motor, p.emotor, p.sensors
+        hu_viscous = motor.viscous_coefficient * motor.oil_viscosity * motor.displacement  # hst.max_tractive_torque's
+        hu_friction = motor.friction_coefficient * motor.displacement
+        values.update({
+            "dt": self.dt, "motor_min_fraction": motor.min_displacement_fraction,
+            "pump_min_fraction": p.pump.min_displacement_fraction, "motor_max_speed": motor.max_speed,
+            "pump_max_speed": p.pump.max_speed,
+            "pump_speed_bound": float(p.pump.max_speed <= emotor.max_speed / p.transmission.gear_ratio),
+            "pump_speed_limit": self._pump_limit, "leakage_at_max_pressure": self._leak_at_max_pressure,
+            "max_braking_force": self._max_braking_force, "hydraulic_ratio": self._hydraulic_ratio,
+            "wheel_radius": v.wheel_radius, "differential_ratio": v.differential_ratio, "motor_inertia": motor.inertia,
+            "pump_leakage_conductance": pu.leakage_conductance, "motor_torque_limit": self._motor_torque_limit,
+            "emotor_base_speed": emotor.base_speed, "emotor_max_torque": emotor.max_torque,
+            "emotor_max_power": emotor.max_power, "emotor_envelope_speed": emotor.max_speed * (1 + 1e-9),
+            "motor_viscous_loss": hu_viscous, "motor_friction_loss_at_max_pressure": hu_friction * p.max_pressure,
+            "motor_friction_loss": hu_friction, "motor_constant_loss": motor.constant_torque_loss,
+            "motor_torque_at_max_pressure": motor.displacement * p.max_pressure,
+            "min_regeneration_speed": acc.min_regeneration_speed,
+            "regeneration_pressure_limit": acc.max_pressure * (1 - 1e-6),
+            "discharge_pressure_threshold": acc.precharge_pressure * 1.02,
+            "rolling_weight": v.rolling_resistance_coefficient * (v.mass * v.gravity), "weight": v.mass * v.gravity,
+            "drag_at_unit_speed": float(road_load(v, 1.0, 0.0).aerodynamic), "wheel_inertia": v.wheel_inertia,
+            "wheel_radius_squared": v.wheel_radius**2,
+            "relax_decay": math.exp(-self.dt / acc.thermal_time_constant) if self.accumulator.heat_transfer else 1.0,
+            "gas_heat_capacity": ac.heat_capacity(acc) if self.accumulator.heat_transfer else 0.0,
+            "accumulator_capacity": self.accumulator.capacity, "battery_capacity": p.battery.capacity,
+            "sensors_ideal": float(s.ideal)})
         for name, unit in (("pump", pu), ("motor", mu)):
             values.update({f"{name}_displacement": unit.displacement, f"{name}_viscous": unit.viscous_torque_per_speed,
                            f"{name}_friction": unit.friction_torque_per_pressure,
@@ -216,6 +299,61 @@ class DynamicPlant:
         self.sensors_output = self.sensors.reset(self._true_channels())
         self._state = self._make_state(0.0, 0.0, 0.0, 0.0, self._no_flags, 0.0, (0.0, 0.0))
         check_fields(PlantStateSample, self._state)  # _make_state's keys, once (from_fields counts them)
+        self._vector = self._pack_vector()  # the compiled step's state (STATE_NAMES)
+        self._row[:] = [float(getattr(self._state, name)) for name in ROW_NAMES]
+        self._stale = False  # the attributes behind the vector (the compiled step updates the vector only)
+
+    # -- the state as one float64 array (components.step_kernel.STATE_NAMES) ----------------------
+    def _pack_vector(self) -> np.ndarray:
+        """The state array from the Python step's attributes (their order: STATE_NAMES)."""
+        battery, last, sensors = self._battery, self._battery.last, self.sensors
+        rows = len(sensors._noise_rows)
+        values = [self._step, self._speed, self._acceleration, self._distance, self._pressure, self._x_m, self._x_p,
+                  self._v_m, self._v_p, self._mode, self._pump_pressure, self.accumulator.volume,
+                  self.accumulator.temperature, self._emotor_speed, self._emotor_torque, self._emotor_efficiency,
+                  *self._last_driver, *self._last_hst, self._violations, self._rejected, self._relief_flow,
+                  self._pressure_reference, self._speed_reference, *self._powers, battery.state_of_charge,
+                  last.current, last.terminal_voltage, last.terminal_power, last.internal_power, last.loss_power,
+                  last.limited, *sensors._filtered, NOISE_BLOCK - rows, *(self._energy[t] for t in ENERGY_TERMS)]
+        assert len(values) == len(STATE_NAMES)
+        return np.array(values, dtype=np.float64)
+
+    def _sync(self) -> None:
+        """The Python attributes from the compiled step's state array (after compiled steps: what
+        `energy_balance`, `accumulator_pressure` and `state_vector` read)."""
+        if not self._stale:
+            return
+        self._stale = False
+        v = dict(zip(STATE_NAMES, self._vector.tolist()))
+        for name in _INT_STATES:
+            v[name] = int(v[name])
+        (self._step, self._speed, self._acceleration, self._distance, self._pressure, self._x_m, self._x_p,
+         self._v_m, self._v_p, self._mode, self._pump_pressure, self._emotor_speed, self._emotor_torque,
+         self._emotor_efficiency, self._violations, self._rejected, self._relief_flow, self._pressure_reference,
+         self._speed_reference) = (v[k] for k in (
+            "step", "speed", "acceleration", "distance", "pressure", "x_m", "x_p", "v_m", "v_p", "mode",
+            "pump_pressure", "emotor_speed", "emotor_torque", "emotor_efficiency", "violations", "rejected",
+            "relief_flow", "pressure_reference", "speed_reference"))
+        self.accumulator.volume, self.accumulator.temperature = v["gas_volume"], v["gas_temperature"]
+        self._last_driver = (v["last_accelerator"], v["last_brake"])
+        self._last_hst = (v["last_x_m"], v["last_x_p"])
+        self._powers = (v["electric_power"], v["wheel_power"], v["pump_shaft_power"])
+        self._battery.state_of_charge = v["battery_state_of_charge"]
+        self._battery.last = BatteryStep(current=v["battery_current"], terminal_voltage=v["battery_voltage"],
+                                         terminal_power=v["battery_terminal_power"],
+                                         internal_power=v["battery_internal_power"],
+                                         loss_power=v["battery_loss_power"], limited=v["battery_limited"] != 0.0)
+        self._energy = {t: v[f"energy_{t}"] for t in ENERGY_TERMS}
+        sensors = self.sensors
+        sensors._filtered = [v[f"filtered_{k}"] for k in range(len(CHANNELS))]
+        index = int(v["noise_index"])
+        sensors._noise_rows = self._noise[index:].tolist()[::-1] if index < NOISE_BLOCK else []
+        self.sensors_output = {name: getattr(self._state, name) for name in CHANNELS}
+
+    def state_vector(self) -> np.ndarray:
+        """The plant's whole state (STATE_NAMES) as a float64 array, a copy: the compiled step's own,
+        or the Python step's attributes packed the same way."""
+        return self._vector.copy() if self.compiled else self._pack_vector()
 
     @property
     def state(self) -> PlantStateSample:
@@ -242,6 +380,7 @@ class DynamicPlant:
     @property
     def accumulator_pressure(self) -> float:
         """The gas pressure (Pa): what `Plant._admissible_mode` reads."""
+        self._sync()
         return self.accumulator.pressure()
 
     def energy_balance(self) -> dict[str, float]:
@@ -249,6 +388,7 @@ class DynamicPlant:
         the cells' energy less road load, brakes, kinetic and stored energies and every loss.
         `idle_coast` is the part of the losses booked while the HST carried no drive torque (not a
         sink of its own: those losses are in their components' terms)."""
+        self._sync()
         e = dict(self._energy)
         e["kinetic_change"] = self._vehicle_kinetic() - self._initial_kinetic
         e["rotor_inertia"] = self._rotor_kinetic() - self._initial_rotor
@@ -299,7 +439,44 @@ class DynamicPlant:
 
     # -- the step ---------------------------------------------------------------------------
     def step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0) -> PlantStateSample:
-        """Advance one plant step dt (state k -> k+1) in `substeps` fixed substeps."""
+        """Advance one plant step dt (state k -> k+1) in `substeps` fixed substeps: compiled, the whole
+        step (`step_row`, then the sample of its row), or the Python step (`compiled=False`)."""
+        if not self.compiled:
+            return self._python_step(driver, hst, road_grade)
+        self.step_row(driver.accelerator_pedal, driver.brake_pedal, hst.motor_displacement_fraction,
+                      hst.pump_displacement_fraction, hst.valve_mode, hst.emotor_enabled, road_grade)
+        self._state = state = sample_from_row(self._row.tolist())
+        return state
+
+    def step_row(self, accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, enabled, grade=0.0) -> np.ndarray:
+        """`step` without the sample: the commands as numbers (the DriverCommand's pedals, the
+        HstCommand's displacements, valve mode and e-motor enable, the road grade), the step's
+        PlantStateSample as its float64 row (ROW_NAMES; ints and bools as floats). The plant's own
+        row, overwritten by the next step: copy it to keep it. Compiled: `plant_step_kernel` alone
+        (`state` is then built only when asked for, by `step`)."""
+        if not self.compiled:
+            self._python_step(DriverCommandSample(self._step, accelerator, brake, 0.0),
+                              HstCommandSample(self._step, x_m_cmd, x_p_cmd, math.nan, valve_mode, enabled), grade)
+            self._row[:] = [float(getattr(self._state, name)) for name in ROW_NAMES]
+            return self._row
+        vector = self._vector
+        if self._noisy and vector[S_NOISE_INDEX] >= NOISE_BLOCK:  # the next NOISE_BLOCK steps' noise
+            self._noise = self.sensors._rng.standard_normal((NOISE_BLOCK, len(CHANNELS)))
+            vector[S_NOISE_INDEX] = 0.0
+        plant_step_kernel(self._constants, self.substeps, self._sensor_table, self._battery_table, self._noise,
+                          vector, self._row, self._out,
+                          accelerator if type(accelerator) is float else _as_float(accelerator),
+                          brake if type(brake) is float else _as_float(brake),
+                          x_m_cmd if type(x_m_cmd) is float else _as_float(x_m_cmd),
+                          x_p_cmd if type(x_p_cmd) is float else _as_float(x_p_cmd),
+                          valve_mode if type(valve_mode) is int and valve_mode in VALVE_MODES
+                          else (int(valve_mode) if valve_mode in VALVE_MODES else -1),
+                          enabled is True or bool(enabled), grade if type(grade) is float else _as_float(grade))
+        self._stale = True
+        return self._row
+
+    def _python_step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0):
+        """The whole step in Python, the components' own methods: the oracle of `plant_step_kernel`."""
         p, vehicle = self.params, self.params.vehicle
         acc, brk, x_m_cmd, x_p_cmd, grade, requested_mode, rejected = self._sanitize(driver, hst, road_grade)
         if rejected:

@@ -66,6 +66,16 @@ class SensorSet:
         self._channels = tuple((name, self._noise[i], self._encoders[i] if i < 2 else None, self._step[i])
                                + self._range[i] for i, name in enumerate(CHANNELS))
 
+    def kernel_table(self) -> np.ndarray:
+        """The channels as `components.step_kernel.plant_step_kernel` reads them: one float64 row per
+        channel (CHANNELS order), the columns step_kernel.SENSOR_COLUMNS (lag factor, noise sigma,
+        encoder or not, its pulse angle, timer tick and slowest speed, quantum, low, high)."""
+        rows = []
+        for keep, (_, sigma, encoder, step, low, high) in zip(self._keep, self._channels):
+            pulse, tick, slowest = encoder if encoder is not None else (0.0, 0.0, 0.0)
+            rows.append((keep, sigma, 0.0 if encoder is None else 1.0, pulse, tick, slowest, step, low, high))
+        return np.array(rows, dtype=np.float64)
+
     def reset(self, true_values) -> dict[str, float]:
         """Start every filter at the true values (a bus at rest, sensors settled)."""
         self._rng = np.random.Generator(np.random.PCG64(self.seed))

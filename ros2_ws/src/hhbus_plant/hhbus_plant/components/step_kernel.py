@@ -30,9 +30,13 @@ file; tools/setup.sh compiles it at setup (`warm_up`).
 from __future__ import annotations
 
 import math
+import zlib
+from dataclasses import fields
 
 import numpy as np
 from numba import njit
+
+from hhbus_common.signals import PlantStateSample
 
 # -- the constants array: index names ---------------------------------------------------------------
 CONSTANT_NAMES = (
@@ -52,6 +56,16 @@ CONSTANT_NAMES = (
     "copper_loss", "iron_loss", "windage_loss", "constant_loss",              # hhbus_plant.emotor
     "heat_transfer", "valve_coefficient", "precharge_pressure", "precharge_volume",
     "ambient_temperature", "polytropic_exponent", "accumulator_max_pressure", "full_volume",
+    # the whole step's (plant_step_kernel): DynamicPlant.step around the loop
+    "dt", "motor_min_fraction", "pump_min_fraction", "motor_max_speed", "pump_max_speed", "pump_speed_bound",
+    "pump_speed_limit", "leakage_at_max_pressure", "max_braking_force", "hydraulic_ratio", "wheel_radius",
+    "differential_ratio", "motor_inertia", "pump_leakage_conductance", "motor_torque_limit",
+    "emotor_base_speed", "emotor_max_torque", "emotor_max_power", "emotor_envelope_speed",
+    "motor_viscous_loss", "motor_friction_loss_at_max_pressure", "motor_friction_loss", "motor_constant_loss",
+    "motor_torque_at_max_pressure", "min_regeneration_speed", "regeneration_pressure_limit",
+    "discharge_pressure_threshold", "rolling_weight", "weight", "drag_at_unit_speed", "wheel_inertia",
+    "wheel_radius_squared", "relax_decay", "gas_heat_capacity", "accumulator_capacity", "battery_capacity",
+    "sensors_ideal",
 )
 (C_H, C_PUMP_PHI00, C_PUMP_PHI01, C_PUMP_PHI10, C_PUMP_PHI11, C_PUMP_RATE, C_PUMP_MIN, C_PUMP_MAX,
  C_MOTOR_PHI00, C_MOTOR_PHI01, C_MOTOR_PHI10, C_MOTOR_PHI11, C_MOTOR_RATE, C_MOTOR_MIN, C_MOTOR_MAX,
@@ -61,7 +75,16 @@ CONSTANT_NAMES = (
  C_SHARE, C_STANDSTILL,
  C_J_ROTOR, C_SPEED_GAIN, C_EM_MAX_SPEED, C_TORQUE_DECAY, C_TORQUE_MEAN,
  C_K_CU, C_K_FE, C_K_W, C_P_0,
- C_HEAT, C_K_VALVE, C_P_0_GAS, C_V_0, C_T_0, C_N_GAS, C_P_MAX_GAS, C_V_FULL) = range(len(CONSTANT_NAMES))
+ C_HEAT, C_K_VALVE, C_P_0_GAS, C_V_0, C_T_0, C_N_GAS, C_P_MAX_GAS, C_V_FULL,
+ C_DT, C_MOTOR_MIN_FRACTION, C_PUMP_MIN_FRACTION, C_MOTOR_MAX_SPEED, C_PUMP_MAX_SPEED, C_PUMP_SPEED_BOUND,
+ C_PUMP_SPEED_LIMIT, C_LEAK_AT_P_MAX, C_MAX_BRAKING_FORCE, C_HYDRAULIC_RATIO, C_WHEEL_RADIUS,
+ C_DIFFERENTIAL_RATIO, C_MOTOR_INERTIA, C_G_P, C_MOTOR_TORQUE_LIMIT,
+ C_EM_BASE_SPEED, C_EM_MAX_TORQUE, C_EM_MAX_POWER, C_EM_ENVELOPE_SPEED,
+ C_HU_VISCOUS_M, C_HU_FRICTION_P_MAX_M, C_HU_FRICTION_M, C_HU_CONSTANT_M,
+ C_MOTOR_TORQUE_P_MAX, C_MIN_REGENERATION_SPEED, C_REGENERATION_PRESSURE_LIMIT,
+ C_DISCHARGE_PRESSURE_THRESHOLD, C_ROLLING_WEIGHT, C_WEIGHT, C_DRAG, C_WHEEL_INERTIA,
+ C_WHEEL_RADIUS_SQUARED, C_RELAX_DECAY, C_GAS_HEAT_CAPACITY, C_ACC_CAPACITY, C_BATTERY_CAPACITY,
+ C_SENSORS_IDEAL) = range(len(CONSTANT_NAMES))
 
 # -- the output array ----------------------------------------------------------------------------
 OUT_NAMES = (
@@ -551,6 +574,435 @@ def substeps_kernel(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, h
         out[len(states) + k] = energies[k]
 
 
+# -- the whole step (DynamicPlant.step compiled) -------------------------------------------------------
+#
+# The plant's state is one float64 array (STATE_NAMES: every state DynamicPlant.step reads and
+# writes, the energy totals included) and the step's PlantStateSample one float64 row (ROW_NAMES:
+# dataclasses.fields(PlantStateSample) in order; ints and bools as floats). Their column indices,
+# S_<NAME> and R_<FIELD>, are generated below from those names: the one place of each layout.
+
+ENERGY_TERMS = ("electric", "wheel", "brake", "road_load", "emotor_loss", "gear_loss", "pump_loss",
+                "motor_loss", "differential_loss", "differential_spin", "charge_pump", "relief", "leakage",
+                "battery_loss", "battery_internal", "idle_coast",
+                # the accumulator behind valve A (components.accumulator_branch): valve A's throttling,
+                # the gas's heat to the shell, the accumulator relief's spill; the gas's work in and out
+                "valve_loss", "accumulator_heat", "accumulator_relief", "accumulator_in", "accumulator_out")
+SENSOR_CHANNELS = 6   # components.sensors.CHANNELS
+STATE_NAMES = (
+    "step", "speed", "acceleration", "distance", "pressure", "x_m", "x_p", "v_m", "v_p", "mode",
+    "pump_pressure", "gas_volume", "gas_temperature", "emotor_speed", "emotor_torque", "emotor_efficiency",
+    "last_accelerator", "last_brake", "last_x_m", "last_x_p", "violations", "rejected", "relief_flow",
+    "pressure_reference", "speed_reference", "electric_power", "wheel_power", "pump_shaft_power",
+    "battery_state_of_charge", "battery_current", "battery_voltage", "battery_terminal_power",
+    "battery_internal_power", "battery_loss_power", "battery_limited",
+) + tuple(f"filtered_{k}" for k in range(SENSOR_CHANNELS)) + ("noise_index",) + tuple(
+    f"energy_{term}" for term in ENERGY_TERMS)
+N_STATE = len(STATE_NAMES)
+ROW_NAMES = tuple(f.name for f in fields(PlantStateSample))
+N_ROW = len(ROW_NAMES)
+for _prefix, _names in (("S_", STATE_NAMES), ("R_", ROW_NAMES), ("O_", OUT_NAMES)):
+    globals().update({_prefix + _name.upper(): _k for _k, _name in enumerate(_names)})
+S_FILTERED, S_ENERGY = STATE_NAMES.index("filtered_0"), STATE_NAMES.index(f"energy_{ENERGY_TERMS[0]}")
+R_SENSED = ROW_NAMES.index("sensed_vehicle_speed")
+if ROW_NAMES[R_SENSED:R_SENSED + SENSOR_CHANNELS] != tuple(f"sensed_{n}" for n in (
+        "vehicle_speed", "motor_speed", "emotor_speed", "pressure", "motor_displacement_fraction",
+        "pump_displacement_fraction")):
+    raise ImportError("PlantStateSample's sensed_* fields are not together in components.sensors.CHANNELS order")
+# the layout the machine code was compiled with: numba's cache tracks this file, not signals.py
+ROW_LAYOUT_KEY = zlib.crc32(",".join(ROW_NAMES).encode())
+# the sensor table's columns (components.sensors.SensorSet.kernel_table), one row per channel
+SENSOR_COLUMNS = ("keep", "sigma", "encoder", "pulse", "tick", "slowest", "quantum", "low", "high")
+(T_KEEP, T_SIGMA, T_ENCODER, T_PULSE, T_TICK, T_SLOWEST, T_QUANTUM, T_LOW, T_HIGH) = range(len(SENSOR_COLUMNS))
+
+
+@njit(cache=True)
+def row_layout_key():
+    """ROW_LAYOUT_KEY as compiled (a stale cache after a change of PlantStateSample's fields differs)."""
+    return ROW_LAYOUT_KEY
+
+
+@njit(cache=True)
+def _interpolate(x, xp, fp, count):
+    """hhbus_plant.battery.interpolate (np.interp at one point) over xp[:count], fp[:count]."""
+    if x != x:
+        return x
+    last = count - 1
+    if x < xp[0]:
+        return fp[0]
+    if x > xp[last]:
+        return fp[last]
+    j = 0
+    while j < last and xp[j + 1] <= x:   # bisect_right(xp, x) - 1
+        j += 1
+    if j == last or xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    value = slope * (x - xp[j]) + fp[j]
+    if value != value:
+        value = slope * (x - xp[j + 1]) + fp[j + 1]
+        if value != value and fp[j] == fp[j + 1]:
+            value = fp[j]
+    return value
+
+
+@njit(cache=True)
+def _clamped(value, low, high):
+    """hhbus_plant.plant._clamped: (min(max(value, low), high), whether it moved)."""
+    clamped = _min(_max(value, low), high)
+    return clamped, clamped != value
+
+
+@njit(cache=True)
+def _held(value, last):
+    """hhbus_plant.plant._finite_or for a float: (value, False) if finite, else (last, True)."""
+    if math.isfinite(value):
+        return value, False
+    return last, True
+
+
+@njit(cache=True)
+def _torque_loss(viscous, friction, constant, pressure, speed):
+    """AffineUnit.torque_loss, N*m."""
+    return viscous * abs(speed) + friction * _max(pressure, 0.0) + constant
+
+
+@njit(cache=True)
+def _efficiencies(displacement, conductance, viscous, friction, constant, pressure, fraction, speed, pumping):
+    """AffineUnit.efficiencies: (volumetric, mechanical)."""
+    ideal_flow = speed * fraction * displacement
+    ideal_torque = fraction * displacement * pressure
+    leak = conductance * pressure if pressure > 0.0 else 0.0
+    loss = _torque_loss(viscous, friction, constant, pressure, speed)
+    if pumping:
+        volumetric = (ideal_flow - leak) / ideal_flow if ideal_flow > 0.0 else 0.0
+        mechanical = ideal_torque / (ideal_torque + loss) if ideal_torque > 0.0 else 0.0
+    else:
+        volumetric = ideal_flow / (ideal_flow + leak) if ideal_flow > 0.0 else 0.0
+        mechanical = (ideal_torque - loss) / ideal_torque if ideal_torque > 0.0 else 0.0
+    volumetric = 0.0 if 0.0 > volumetric else volumetric
+    mechanical = 0.0 if 0.0 > mechanical else mechanical
+    return (1.0 if 1.0 < volumetric else volumetric), (1.0 if 1.0 < mechanical else mechanical)
+
+
+@njit(cache=True)
+def _max_tractive_torque(c, speed):
+    """hhbus_plant.hst.max_tractive_torque's scalar path, N*m."""
+    w_w = speed / c[C_WHEEL_RADIUS]
+    w_m = w_w * c[C_DIFFERENTIAL_RATIO]
+    loss = c[C_HU_VISCOUS_M] * abs(w_m) + c[C_HU_FRICTION_P_MAX_M] + c[C_HU_CONSTANT_M]
+    capacity = _min(c[C_MOTOR_TORQUE_P_MAX] - loss, c[C_MOTOR_TORQUE_LIMIT]) * c[C_DIFFERENTIAL_RATIO] * c[C_ETA_D]
+    return _min(capacity, c[C_EM_MAX_POWER] / _max(w_w, 1e-9))
+
+
+@njit(cache=True)
+def admissible_mode(c, requested, accelerator, brake, speed, demand, pressure):
+    """hhbus_plant.plant.Plant._admissible_mode at the gas pressure `pressure` (Pa): the requested
+    valve mode if the state admits it, else DRIVE (tests/test_plant_kernel.py pins the two)."""
+    if requested == 1:   # VALVE_MODE_REGENERATION
+        if brake > 0.0 and speed >= c[C_MIN_REGENERATION_SPEED] and pressure < c[C_REGENERATION_PRESSURE_LIMIT]:
+            return 1
+    elif requested == 2:   # VALVE_MODE_DISCHARGE
+        if accelerator > 0.0 and pressure > c[C_DISCHARGE_PRESSURE_THRESHOLD] and speed > c[C_STANDSTILL]:
+            w_m = speed / c[C_WHEEL_RADIUS] * c[C_DIFFERENTIAL_RATIO]
+            loss = c[C_HU_VISCOUS_M] * abs(w_m) + c[C_HU_FRICTION_M] * (0.0 if pressure <= 0.0 else pressure) \
+                + c[C_HU_CONSTANT_M]
+            capacity = (c[C_D_M] * pressure - loss) * c[C_DIFFERENTIAL_RATIO] * c[C_ETA_D]
+            if 0.0 < demand <= capacity:
+                return 2
+    return 0
+
+
+@njit(cache=True)
+def _envelope(c, speed):
+    """hhbus_plant.emotor.scalar_max_torque, N*m."""
+    speed = abs(speed)
+    torque = c[C_EM_MAX_POWER] / (speed if speed > 1e-9 else 1e-9)
+    if not torque < c[C_EM_MAX_TORQUE]:
+        torque = c[C_EM_MAX_TORQUE]
+    return torque if speed <= c[C_EM_ENVELOPE_SPEED] else 0.0
+
+
+@njit(cache=True)
+def _adiabatic_stored_energy(c, pressure):
+    """hhbus_plant.accumulator.stored_energy at `pressure`, J."""
+    n = c[C_N_GAS]
+    if n == 1.0:
+        return c[C_P_0_GAS] * c[C_V_0] * math.log(pressure / c[C_P_0_GAS])
+    volume = c[C_V_0] * (c[C_P_0_GAS] / pressure) ** (1.0 / n)
+    return (pressure * volume - c[C_P_0_GAS] * c[C_V_0]) / (n - 1.0)
+
+
+@njit(cache=True)
+def _flag(value):
+    """A flag as a float: 1.0 or 0.0."""
+    return 1.0 if value else 0.0
+
+
+@njit(cache=True)
+def _rint(x):
+    """Python's round(x) (half to even) as a float, +0.0 for a zero (round gives the int 0)."""
+    return np.rint(x) + 0.0
+
+
+@njit(cache=True)
+def plant_step_kernel(c, n, sensor_table, battery_table, noise, state, row, scratch,
+                      accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, enabled, road_grade):
+    """One whole DynamicPlant.step (its Python path, `compiled=False`, is the oracle): the
+    commands' checks, the governor and the tractive limit, the valve mode's admission, the
+    displacement cap or the valve-open displacement, the n substeps (`substeps_kernel`, into
+    `scratch`), the flags, the energies, the gas's heat exchange, the battery, the sensors (the
+    noise's row state[S_NOISE_INDEX] of `noise`; the caller draws the next block when it is
+    used up) and the step's PlantStateSample into `row`. `state` (STATE_NAMES) is advanced in
+    place. `valve_mode` is -1 for a mode outside VALVE_MODES."""
+    # -- the commands (DynamicPlant._sanitize: NaN/inf held, out of range clamped, counted)
+    x_m_min, x_p_min = c[C_MOTOR_MIN_FRACTION], c[C_PUMP_MIN_FRACTION]
+    if (0.0 <= accelerator <= 1.0 and 0.0 <= brake <= 1.0 and x_m_min <= x_m_cmd <= 1.0
+            and x_p_min <= x_p_cmd <= 1.0 and -0.3 <= road_grade <= 0.3 and valve_mode >= 0):
+        acc, brk, grade, requested, rejected = accelerator, brake, road_grade, valve_mode, False
+    else:
+        acc, bad_a = _held(accelerator, state[S_LAST_ACCELERATOR])
+        brk, bad_b = _held(brake, state[S_LAST_BRAKE])
+        acc, clip_a = _clamped(acc, 0.0, 1.0)
+        brk, clip_b = _clamped(brk, 0.0, 1.0)
+        x_m_cmd, bad_m = _held(x_m_cmd, state[S_LAST_X_M])
+        x_p_cmd, bad_p = _held(x_p_cmd, state[S_LAST_X_P])
+        x_m_cmd, clip_m = _clamped(x_m_cmd, x_m_min, 1.0)
+        x_p_cmd, clip_p = _clamped(x_p_cmd, x_p_min, 1.0)
+        bad_v = valve_mode < 0
+        requested = 0 if bad_v else valve_mode
+        grade, bad_g = _held(road_grade, 0.0)
+        grade, clip_g = _clamped(grade, -0.3, 0.3)
+        rejected = (bad_a or bad_b or clip_a or clip_b or bad_m or bad_p or clip_m or clip_p or bad_g or clip_g
+                    or bad_v)
+    state[S_LAST_ACCELERATOR], state[S_LAST_BRAKE] = acc, brk
+    state[S_LAST_X_M], state[S_LAST_X_P] = x_m_cmd, x_p_cmd
+    if rejected:
+        state[S_REJECTED] += 1.0
+    f_relief = f_motor_speed = f_pump_speed = f_em_torque = f_em_power = f_em_speed = f_motor_torque = False
+    speed = state[S_SPEED]
+    motor_speed = speed * c[C_RATIO]
+    demand = acc * _max_tractive_torque(c, speed)
+    if motor_speed > c[C_MOTOR_MAX_SPEED]:
+        f_motor_speed = True
+        demand = 0.0   # governor
+    gas_volume, gas_temperature = state[S_GAS_VOLUME], state[S_GAS_TEMPERATURE]
+    mode = admissible_mode(c, requested, acc, brk, speed, demand, _gas_pressure(c, gas_volume, gas_temperature))
+    open_valve = mode != 0
+    regenerating = mode == 1
+    brake_command = brk * c[C_MAX_BRAKING_FORCE]
+    w_em0 = state[S_EMOTOR_SPEED]
+    envelope = _envelope(c, w_em0)
+    hyd_demand = demand / c[C_HYDRAULIC_RATIO]
+    motor_torque_limit = c[C_MOTOR_TORQUE_LIMIT]
+    motor_torque_limited = False
+    if not open_valve:   # DynamicPlant._motor_displacement_cap
+        motor_flow_at_full = c[C_D_M] * motor_speed
+        if not motor_flow_at_full > 0.0:
+            cap = 1.0
+        else:
+            cap = (c[C_PUMP_SPEED_LIMIT] * x_p_cmd * c[C_D_P] - c[C_LEAK_AT_P_MAX]) / motor_flow_at_full
+        if x_m_cmd > cap:
+            x_m_cmd = _max(cap, x_m_min)
+            if c[C_PUMP_SPEED_BOUND] != 0.0:
+                f_pump_speed = True
+            else:
+                f_em_speed = True
+    else:
+        p_gas = _gas_pressure(c, gas_volume, gas_temperature)
+        unit_loss = _torque_loss(c[C_CW_M], c[C_CP_M], c[C_TC_M], p_gas, motor_speed)
+        if regenerating:
+            wanted = brake_command * c[C_WHEEL_RADIUS] * c[C_ETA_D] / c[C_DIFFERENTIAL_RATIO]
+        else:
+            wanted = hyd_demand + c[C_MOTOR_INERTIA] * c[C_RATIO] * state[S_ACCELERATION]
+        if wanted > motor_torque_limit:
+            wanted, motor_torque_limited = motor_torque_limit, True
+        target = (wanted - unit_loss if regenerating else wanted + unit_loss) / (c[C_D_M] * p_gas)
+        x_m_cmd = _min(_max(target, x_m_min), 1.0)
+        hyd_demand = 0.0
+    if not enabled:
+        hyd_demand = 0.0
+    # road load of the grade (hhbus_plant.vehicle.road_load at 1 m/s: rolling, drag coefficient, grade)
+    rolling = c[C_ROLLING_WEIGHT] * math.cos(grade)
+    grade_force = c[C_WEIGHT] * math.sin(grade)
+    substeps_kernel(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand, motor_torque_limit,
+                    envelope, brake_command, rolling, c[C_DRAG], grade_force, state[S_X_M], state[S_X_P],
+                    state[S_V_M], state[S_V_P], state[S_PRESSURE], w_em0, state[S_EMOTOR_TORQUE],
+                    state[S_ACCELERATION], speed, state[S_SPEED_REFERENCE], gas_volume, gas_temperature, scratch)
+    o = scratch
+    w_em = o[O_W_EM]
+    if o[O_RELIEF_REACHED] != 0.0:
+        f_relief = True
+    if motor_torque_limited or o[O_MOTOR_TORQUE_LIMITED] != 0.0:
+        f_motor_torque = True
+    peak = o[O_PEAK_EMOTOR_SPEED]
+    if peak > c[C_EM_MAX_SPEED]:
+        f_em_speed = True
+    if peak / c[C_GEAR] > c[C_PUMP_MAX_SPEED]:
+        f_pump_speed = True
+    if o[O_EMOTOR_LIMITED] != 0.0:
+        if w_em > c[C_EM_BASE_SPEED]:
+            f_em_power = True
+        else:
+            f_em_torque = True
+    dt = c[C_DT]
+    state[S_ENERGY_WHEEL] += o[O_WHEEL]
+    state[S_ENERGY_BRAKE] += o[O_BRAKE]
+    state[S_ENERGY_ROAD_LOAD] += o[O_ROAD]
+    state[S_ENERGY_DIFFERENTIAL_LOSS] += o[O_DIFF]
+    state[S_ENERGY_DIFFERENTIAL_SPIN] += o[O_SPIN_LOSS]
+    state[S_ENERGY_GEAR_LOSS] += o[O_GEAR_LOSS]
+    state[S_ENERGY_CHARGE_PUMP] += o[O_CHARGE]
+    state[S_ENERGY_PUMP_LOSS] += o[O_PUMP_LOSS]
+    state[S_ENERGY_MOTOR_LOSS] += o[O_MOTOR_LOSS]
+    state[S_ENERGY_LEAKAGE] += o[O_LEAKAGE]
+    state[S_ENERGY_RELIEF] += o[O_RELIEF]
+    state[S_ENERGY_VALVE_LOSS] += o[O_VALVE]
+    state[S_ENERGY_ACCUMULATOR_RELIEF] += o[O_ACC_RELIEF]
+    state[S_ENERGY_ACCUMULATOR_IN] += o[O_ACC_IN]
+    state[S_ENERGY_ACCUMULATOR_OUT] += o[O_ACC_OUT]
+    gas_volume, gas_temperature = o[O_GAS_VOLUME], o[O_GAS_TEMPERATURE]
+    heat = 0.0
+    if c[C_HEAT] != 0.0:   # AccumulatorBranch.relax: the gas's heat to the shell over the step
+        t_new = c[C_T_0] + (gas_temperature - c[C_T_0]) * c[C_RELAX_DECAY]
+        heat = c[C_GAS_HEAT_CAPACITY] * (gas_temperature - t_new)
+        gas_temperature = t_new
+    state[S_ENERGY_ACCUMULATOR_HEAT] += heat
+    electric = o[O_ELECTRIC]
+    state[S_ENERGY_ELECTRIC] += electric
+    state[S_ENERGY_EMOTOR_LOSS] += o[O_EMOTOR_LOSS]
+    state[S_ENERGY_IDLE_COAST] += o[O_IDLE_COAST]
+    # the battery at its terminals (hhbus_plant.battery.Battery.step: the Rint circuit, then SoC)
+    count = battery_table.shape[1]
+    soc = state[S_BATTERY_STATE_OF_CHARGE]
+    v_oc = _interpolate(soc, battery_table[0], battery_table[1], count)
+    r = _interpolate(soc, battery_table[0], battery_table[2], count)
+    power, limited = electric / dt, False
+    if r == 0.0:
+        current = power / v_oc
+    else:
+        p_max = v_oc * v_oc / (4.0 * r)
+        if power > p_max:
+            power, limited = p_max, True
+        current = 2.0 * power / (v_oc + math.sqrt(_max(v_oc * v_oc - 4.0 * r * power, 0.0)))
+    loss = r * current * current
+    state[S_BATTERY_CURRENT], state[S_BATTERY_VOLTAGE] = current, v_oc - r * current
+    state[S_BATTERY_TERMINAL_POWER], state[S_BATTERY_INTERNAL_POWER] = power, v_oc * current
+    state[S_BATTERY_LOSS_POWER], state[S_BATTERY_LIMITED] = loss, 1.0 if limited else 0.0
+    state[S_BATTERY_STATE_OF_CHARGE] = _min(_max(soc - current * dt / c[C_BATTERY_CAPACITY], 0.0), 1.0)
+    state[S_ENERGY_BATTERY_LOSS] += loss * dt
+    state[S_ENERGY_BATTERY_INTERNAL] += v_oc * current * dt
+    # the states at the end of the step
+    x_m, x_p, pressure = o[O_X_M], o[O_X_P], o[O_PRESSURE]
+    speed, acceleration = o[O_SPEED], o[O_ACCELERATION]
+    state[S_X_M], state[S_X_P], state[S_V_M], state[S_V_P] = x_m, x_p, o[O_V_M], o[O_V_P]
+    state[S_PRESSURE], state[S_EMOTOR_SPEED], state[S_EMOTOR_TORQUE] = pressure, w_em, o[O_T_EM]
+    state[S_EMOTOR_EFFICIENCY] = o[O_EMOTOR_EFFICIENCY]
+    pump_pressure = 0.0 if open_valve else pressure
+    state[S_MODE], state[S_PUMP_PRESSURE] = mode, pump_pressure
+    state[S_SPEED], state[S_ACCELERATION] = speed, acceleration
+    state[S_DISTANCE] += o[O_DISTANCE]
+    state[S_RELIEF_FLOW] = o[O_RELIEF_VOLUME] / dt
+    state[S_PRESSURE_REFERENCE], state[S_SPEED_REFERENCE] = o[O_P_REF], o[O_W_REF]
+    wheel_power, pump_shaft_power = o[O_WHEEL] / dt, o[O_PUMP_SHAFT_ENERGY] / dt
+    electric_power = electric / dt
+    state[S_ELECTRIC_POWER], state[S_WHEEL_POWER], state[S_PUMP_SHAFT_POWER] = electric_power, wheel_power, \
+        pump_shaft_power
+    state[S_GAS_VOLUME], state[S_GAS_TEMPERATURE] = gas_volume, gas_temperature
+    state[S_STEP] += 1.0
+    if f_relief or f_motor_speed or f_pump_speed or f_em_torque or f_em_power or f_em_speed or f_motor_torque:
+        state[S_VIOLATIONS] += 1.0
+    # the sensors (components.sensors.SensorSet.sample), the true channels at the end of the step
+    w_m = speed * c[C_RATIO]
+    truth = (speed, w_m, w_em, pressure, x_m, x_p)
+    if c[C_SENSORS_IDEAL] != 0.0:
+        for k in range(SENSOR_CHANNELS):
+            row[R_SENSED + k] = truth[k]
+    else:
+        z = int(state[S_NOISE_INDEX])
+        state[S_NOISE_INDEX] = z + 1
+        for k in range(SENSOR_CHANNELS):
+            t = sensor_table[k]
+            last = state[S_FILTERED + k]
+            filtered = truth[k] + (last - truth[k]) * t[T_KEEP]
+            state[S_FILTERED + k] = filtered
+            value = filtered + t[T_SIGMA] * noise[z, k]
+            if t[T_ENCODER] != 0.0:
+                if value < t[T_SLOWEST]:
+                    row[R_SENSED + k] = 0.0
+                    continue
+                pulses = _rint(t[T_PULSE] / value / t[T_TICK])
+                value = t[T_PULSE] / ((pulses if pulses > 1.0 else 1.0) * t[T_TICK])
+            if t[T_QUANTUM] > 0.0:
+                value = _rint(value / t[T_QUANTUM]) * t[T_QUANTUM]
+            value = t[T_LOW] if t[T_LOW] > value else value
+            row[R_SENSED + k] = t[T_HIGH] if t[T_HIGH] < value else value
+    # the step's PlantStateSample (DynamicPlant._make_state)
+    tractive_force, t_hm = o[O_TRACTIVE_FORCE], o[O_T_HM]
+    w_p = w_em / c[C_GEAR]
+    d_m, d_p, g_m = c[C_D_M], c[C_D_P], c[C_G_M]
+    pump_volumetric, pump_mechanical = _efficiencies(d_p, c[C_G_P], c[C_CW_P], c[C_CP_P], c[C_TC_P],
+                                                     pump_pressure, x_p, w_p, True)
+    motor_volumetric, motor_mechanical = _efficiencies(d_m, g_m, c[C_CW_M], c[C_CP_M], c[C_TC_M],
+                                                       pressure, x_m, w_m, regenerating)
+    driving = wheel_power > 0.0 and mode == 0
+    heat_transfer = c[C_HEAT] != 0.0
+    if heat_transfer:
+        acc_pressure = c[C_P_0_GAS] * (gas_temperature / c[C_T_0]) * (c[C_V_0] / gas_volume)
+    else:
+        acc_pressure = c[C_P_0_GAS] * (c[C_V_0] / gas_volume) ** c[C_N_GAS]
+    soc_fraction = _adiabatic_stored_energy(c, acc_pressure) / c[C_ACC_CAPACITY]
+    if heat_transfer:
+        stored = (acc_pressure * gas_volume - c[C_P_0_GAS] * c[C_V_0]) / (c[C_N_GAS] - 1.0)
+    else:
+        stored = _adiabatic_stored_energy(c, acc_pressure)
+    motor_leak = g_m * pressure if pressure > 0.0 else 0.0
+    pump_leak = c[C_G_P] * pump_pressure if pump_pressure > 0.0 else 0.0
+    step = state[S_STEP]
+    row[R_STEP], row[R_TIME] = step, step * dt
+    row[R_VEHICLE_SPEED], row[R_VEHICLE_ACCELERATION] = speed, acceleration
+    row[R_DISTANCE], row[R_ROAD_GRADE] = state[S_DISTANCE], grade
+    row[R_ACCELERATOR_PEDAL], row[R_BRAKE_PEDAL] = acc, brk
+    row[R_TRACTIVE_FORCE] = tractive_force - c[C_WHEEL_INERTIA] * acceleration / c[C_WHEEL_RADIUS_SQUARED]
+    row[R_TRACTIVE_TORQUE] = tractive_force * c[C_WHEEL_RADIUS]
+    row[R_TRACTIVE_TORQUE_DEMAND] = demand
+    row[R_FRICTION_BRAKE_FORCE], row[R_ROAD_LOAD_FORCE] = o[O_BRAKE_FORCE], o[O_RESISTING]
+    row[R_MOTOR_SPEED] = w_m
+    row[R_MOTOR_TORQUE] = t_hm - c[C_MOTOR_INERTIA] * acceleration * c[C_RATIO]
+    row[R_MOTOR_DISPLACEMENT_FRACTION] = x_m
+    row[R_MOTOR_FLOW] = x_m * d_m * w_m + (-motor_leak if regenerating else motor_leak)
+    row[R_MOTOR_VOLUMETRIC_EFFICIENCY], row[R_MOTOR_MECHANICAL_EFFICIENCY] = motor_volumetric, motor_mechanical
+    row[R_PUMP_SPEED] = w_p
+    row[R_PUMP_TORQUE] = (x_p * d_p * pump_pressure + _torque_loss(c[C_CW_P], c[C_CP_P], c[C_TC_P], pump_pressure, w_p)
+                          + c[C_T_CHARGE])
+    row[R_PUMP_DISPLACEMENT_FRACTION] = x_p
+    row[R_PUMP_FLOW] = x_p * d_p * w_p - pump_leak
+    row[R_PUMP_VOLUMETRIC_EFFICIENCY], row[R_PUMP_MECHANICAL_EFFICIENCY] = pump_volumetric, pump_mechanical
+    row[R_PRESSURE], row[R_EMOTOR_SPEED], row[R_EMOTOR_TORQUE] = pressure, w_em, o[O_T_EM]
+    row[R_EMOTOR_EFFICIENCY] = o[O_EMOTOR_EFFICIENCY]
+    row[R_EMOTOR_ELECTRIC_POWER], row[R_EMOTOR_MECHANICAL_POWER] = electric_power, o[O_T_EM] * w_em
+    row[R_HST_EFFICIENCY] = wheel_power / pump_shaft_power if driving and pump_shaft_power > 0.0 else math.nan
+    row[R_TOTAL_EFFICIENCY] = wheel_power / electric_power if driving and electric_power > 0.0 else math.nan
+    row[R_VALVE_MODE], row[R_ACCUMULATOR_PRESSURE] = mode, acc_pressure
+    row[R_ACCUMULATOR_STATE_OF_CHARGE] = _min(_max(soc_fraction, 0.0), 1.0)
+    row[R_ENERGY_ELECTRIC], row[R_ENERGY_WHEEL_POSITIVE] = state[S_ENERGY_ELECTRIC], state[S_ENERGY_WHEEL]
+    row[R_ENERGY_FRICTION_BRAKE], row[R_ENERGY_ACCUMULATOR] = state[S_ENERGY_BRAKE], stored
+    row[R_LIMIT_PRESSURE_RELIEF], row[R_LIMIT_MOTOR_SPEED] = _flag(f_relief), _flag(f_motor_speed)
+    row[R_LIMIT_PUMP_SPEED], row[R_LIMIT_EMOTOR_TORQUE] = _flag(f_pump_speed), _flag(f_em_torque)
+    row[R_LIMIT_EMOTOR_POWER], row[R_LIMIT_EMOTOR_SPEED] = _flag(f_em_power), _flag(f_em_speed)
+    row[R_LIMIT_VIOLATIONS], row[R_REJECTED_COMMANDS] = state[S_VIOLATIONS], state[S_REJECTED]
+    row[R_LIMIT_MOTOR_TORQUE] = _flag(f_motor_torque)
+    row[R_BATTERY_STATE_OF_CHARGE] = state[S_BATTERY_STATE_OF_CHARGE]
+    row[R_BATTERY_VOLTAGE], row[R_BATTERY_CURRENT] = state[S_BATTERY_VOLTAGE], current
+    row[R_ACCUMULATOR_GAS_TEMPERATURE] = gas_temperature
+    row[R_ENERGY_BATTERY_INTERNAL], row[R_ENERGY_IDLE_COAST_LOSS] = state[S_ENERGY_BATTERY_INTERNAL], state[S_ENERGY_IDLE_COAST]
+    row[R_PLANT_MODEL] = 1.0   # PLANT_MODEL_DYNAMIC
+    row[R_PRESSURE_REFERENCE], row[R_RELIEF_FLOW] = o[O_P_REF], state[S_RELIEF_FLOW]
+    row[R_LINE_STORED_ENERGY] = 0.5 * c[C_LINE_C] * pressure * pressure
+    row[R_ENERGY_RELIEF] = state[S_ENERGY_RELIEF]
+    row[R_MOTOR_DISPLACEMENT_RATE], row[R_PUMP_DISPLACEMENT_RATE] = o[O_V_M], o[O_V_P]
+    row[R_EMOTOR_SPEED_REFERENCE] = o[O_W_REF]
+
+
 def warm_up() -> None:
     """Compile the kernel into numba's on-disk cache (tools/setup.sh, once per change of this
     file): one DynamicPlant of the repository's parameters steps in DRIVE (its construction
@@ -563,4 +1015,6 @@ def warm_up() -> None:
     plant.step(DriverCommandSample(0, 0.5, 0.0, 0.5), HstCommandSample(0, 1.0, 1.0, float("nan"), VALVE_MODE_DRIVE))
 
 
-__all__ = ["substeps_kernel", "pack_constants", "CONSTANT_NAMES", "OUT_NAMES", "N_OUT", "warm_up"]
+__all__ = ["substeps_kernel", "plant_step_kernel", "admissible_mode", "pack_constants", "CONSTANT_NAMES",
+           "OUT_NAMES", "N_OUT", "STATE_NAMES", "N_STATE", "ROW_NAMES", "N_ROW", "ENERGY_TERMS", "SENSOR_COLUMNS",
+           "ROW_LAYOUT_KEY", "row_layout_key", "warm_up"]
