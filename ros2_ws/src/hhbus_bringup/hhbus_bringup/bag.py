@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
 
+import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -193,6 +194,106 @@ def read_messages(path, topics: Iterable[str] | None = None) -> Iterator[tuple[s
         conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
         for conn, ts, data in reader.messages(connections=conns):
             yield conn.topic, ts, reader.deserialize(bytes(data), conn.msgtype)
+
+
+#: numpy type of each primitive ROS field type, little-endian (its size is its CDR alignment)
+_NUMPY_TYPES = {"bool": "?", "byte": "u1", "char": "u1", "octet": "u1", "uint8": "u1", "int8": "i1",
+                "uint16": "<u2", "int16": "<i2", "uint32": "<u4", "int32": "<i4", "uint64": "<u8",
+                "int64": "<i8", "float32": "<f4", "float64": "<f8"}
+_HEADER_EMPTY_FRAME_ID_END = 13  # body offset after std_msgs/Header: stamp (8), frame_id length (4), its NUL
+
+
+def _primitive_fields(store, msgtype: str) -> list[tuple[str, str]]:
+    """(name, ROS type) of the top-level primitive fields of ``msgtype``, in order; the first
+    field may be a std_msgs/Header (not listed). A field of any other kind: ValueError."""
+    _consts, defs = store.fielddefs[msgtype]
+    out = []
+    for i, (name, (_kind, spec)) in enumerate(defs):
+        if i == 0 and spec == "std_msgs/msg/Header":
+            continue
+        ros_type = spec[0] if isinstance(spec, tuple) else spec
+        if ros_type not in _NUMPY_TYPES:
+            raise ValueError(f"{msgtype}: field {name} ({ros_type}) is not primitive")
+        out.append((name, ros_type))
+    return out
+
+
+def _fixed_layout(store, msgtype: str):
+    """numpy dtype of the whole CDR message as the graph's nodes write it (little-endian, a
+    std_msgs/Header with an empty frame_id, then primitive fields, each aligned to its own size
+    from the body start; hhbus_node_shell.cdr), or None when ``msgtype`` is not of that shape.
+    ``__encapsulation`` and ``__frame_id_length`` let the caller check that a message has it."""
+    _consts, defs = store.fielddefs[msgtype]
+    if not defs or defs[0][1][1] != "std_msgs/msg/Header":
+        return None
+    try:
+        body = _primitive_fields(store, msgtype)
+    except ValueError:
+        return None
+    names, formats, offsets = ["__encapsulation", "__frame_id_length"], ["u1", "<u4"], [1, 4 + 8]
+    off = _HEADER_EMPTY_FRAME_ID_END
+    for name, ros_type in body:
+        size = np.dtype(_NUMPY_TYPES[ros_type]).itemsize
+        off += -off % size
+        names.append(name)
+        formats.append(_NUMPY_TYPES[ros_type])
+        offsets.append(4 + off)
+        off += size
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": 4 + off})
+
+
+def _as_decoded(column: np.ndarray) -> np.ndarray:
+    """A column in the dtype numpy gives the deserialised values (Python int, float, bool):
+    int64, float64, bool."""
+    kind = column.dtype.kind
+    if kind == "f":
+        return column.astype(np.float64)
+    if kind in "iu" and not (column.dtype == np.uint64 and column.size and column.max() >= 2**63):
+        return column.astype(np.int64)
+    return column.astype(column.dtype.newbyteorder("="))
+
+
+def _decode_columns(store, msgtype: str, blobs: list) -> dict[str, np.ndarray]:
+    """{field: array} of the primitive top-level fields of ``blobs`` (CDR bytes of ``msgtype``).
+    One numpy call when every message has the graph's fixed layout (the recorder's bags: one
+    frombuffer over the joined bytes), else message by message through rosbags."""
+    layout = _fixed_layout(store, msgtype)
+    if layout is not None and all(len(b) == layout.itemsize for b in blobs):
+        rows = np.frombuffer(b"".join(blobs), dtype=layout)
+        if np.all(rows["__encapsulation"] == 1) and np.all(rows["__frame_id_length"] == 1):
+            return {name: _as_decoded(rows[name]) for name in layout.names if not name.startswith("__")}
+    names = [name for name, _t in _primitive_fields(store, msgtype)]
+    messages = [store.deserialize_cdr(bytes(b), msgtype) for b in blobs]
+    return {name: np.array([getattr(m, name) for m in messages]) for name in names}
+
+
+def read_columns(path, topics: Iterable[str]) -> dict[str, dict[str, np.ndarray]]:
+    """{topic: {field: array}}: every primitive top-level field of every message of ``topics``, in
+    the bag's (timestamp) order, decoded by the definitions the bag carries (ours for a bag without
+    them), in the dtypes numpy gives the deserialised values (int64, float64, bool): equal to
+    ``np.array([getattr(m, field) for m in read_messages(...)])``, without a message object per
+    message (82,000 steps: ~0.3 s instead of ~10 s; tests/test_report.py). A topic with no message
+    in the bag is absent."""
+    wanted = set(topics)
+    with AnyReader([bag_dir(path)], default_typestore=typestore()) as reader:
+        conns = [c for c in reader.connections if c.topic in wanted]
+        blobs: dict[tuple[str, str], list] = {}
+        by_conn = {}
+        for conn in conns:
+            by_conn[conn.id] = blobs.setdefault((conn.topic, conn.msgtype), [])
+        for conn, _ts, data in reader.messages(connections=conns):
+            by_conn[conn.id].append(data)
+        store = reader.typestore
+        kinds: dict[str, list[str]] = {}
+        for topic, msgtype in blobs:
+            kinds.setdefault(topic, []).append(msgtype)
+        out = {}
+        for topic, msgtypes in kinds.items():
+            if len(msgtypes) > 1:
+                raise BagError(f"{path}: topic {topic} is recorded with several types ({', '.join(msgtypes)})")
+            if blobs[(topic, msgtypes[0])]:
+                out[topic] = _decode_columns(store, msgtypes[0], blobs[(topic, msgtypes[0])])
+        return out
 
 
 def topic_counts(path) -> dict[str, int]:

@@ -30,28 +30,81 @@ RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 
 def load_bag_series(path) -> dict[str, dict[str, np.ndarray]]:
     """{'state'|'hst'|'driver'|'reference': {field: array ordered by step}} from a bag.
-    A step recorded twice (e.g. a replayed bag) keeps its last message."""
-    from hhbus_bringup.bag import BagError, read_messages
+    A step recorded twice (e.g. a replayed bag) keeps its last message. The bag is decoded into
+    arrays per field (hhbus_bringup.bag.read_columns), not into a message object per message; a
+    field the bag's definitions lack (a bag recorded before it was added) is its sample default."""
+    from dataclasses import MISSING
 
-    by_step: dict[str, dict[int, object]] = {key: {} for key, _ in TOPICS.values()}
-    for topic, _, msg in read_messages(path, topics=list(TOPICS)):
-        key, _ = TOPICS[topic]
-        by_step[key][int(msg.step)] = msg
-    if not by_step["state"]:
+    from hhbus_bringup.bag import BagError, read_columns
+
+    columns = read_columns(path, list(TOPICS))
+    if "/hhbus/plant/state" not in columns:
         raise BagError(f"{path}: the bag holds no /hhbus/plant/state message")
     out = {}
     for topic, (key, sample_type) in TOPICS.items():
-        messages = [by_step[key][k] for k in sorted(by_step[key])]
-        out[key] = {f.name: np.array([getattr(m, f.name) for m in messages]) for f in fields(sample_type)}
+        if topic not in columns:
+            out[key] = {f.name: np.array([]) for f in fields(sample_type)}
+            continue
+        cols = columns[topic]
+        keep = last_of_each_step(cols["step"])
+        out[key] = {}
+        for f in fields(sample_type):
+            if f.name in cols:
+                out[key][f.name] = cols[f.name][keep]
+            elif f.default is not MISSING:
+                out[key][f.name] = np.array([f.default] * len(keep))
+            else:
+                raise BagError(f"{path}: {topic} has no field {f.name}")
     return out
+
+
+def last_of_each_step(steps: np.ndarray) -> np.ndarray:
+    """Indices of the last occurrence of each step, in step order (a dict keyed by step, sorted)."""
+    order = np.argsort(steps, kind="stable")
+    ordered = steps[order]
+    last = np.ones(len(order), dtype=bool)
+    last[:-1] = ordered[1:] != ordered[:-1]
+    return order[last]
 
 
 def aligned(data, key, name, steps):
     """Field `name` of topic `key` at the plant steps `steps` (NaN where missing)."""
-    source_steps = data[key]["step"]
-    values = data[key][name].astype(float)
-    index = {int(s): i for i, s in enumerate(source_steps)}
-    return np.array([values[index[s]] if s in index else math.nan for s in steps])
+    source_steps = np.asarray(data[key]["step"], dtype=np.int64)
+    values = np.asarray(data[key][name]).astype(float)
+    steps = np.asarray(steps, dtype=np.int64)
+    if not len(source_steps):
+        return np.full(len(steps), math.nan)
+    last = last_of_each_step(source_steps)  # a step held twice: its last row (as a dict by step keeps it)
+    source_steps, values = source_steps[last], values[last]
+    at = np.minimum(np.searchsorted(source_steps, steps), len(source_steps) - 1)
+    return np.where(source_steps[at] == steps, values[at], math.nan)
+
+
+def drawn(x, y, buckets: int):
+    """The points of the line (x, y) that draw it: of each of `buckets` runs of consecutive
+    samples its first, last, smallest and largest (the M4 aggregation of Jugel et al., "M4: a
+    visualization-oriented time series data aggregation", VLDB 2014: with a bucket per pixel
+    column or finer it rasterises as the whole line does), and every NaN with its neighbours (the
+    line's gaps). 82,000 samples on a 1,100-pixel figure: ~9,000 points, the same figure."""
+    y = np.asarray(y, dtype=float)
+    n = len(y)
+    if n <= 4 * buckets:
+        return x, y
+    size = -(-n // buckets)
+    rows = -(-n // size)
+    missing = np.isnan(y)
+    low = np.full(rows * size, np.inf)
+    low[:n] = np.where(missing, np.inf, y)
+    high = np.full(rows * size, -np.inf)
+    high[:n] = np.where(missing, -np.inf, y)
+    start = np.arange(rows) * size
+    nan_at = np.flatnonzero(missing)
+    keep = np.concatenate([start, np.minimum(start + size - 1, n - 1),
+                           start + np.argmin(low.reshape(rows, size), axis=1),
+                           start + np.argmax(high.reshape(rows, size), axis=1),
+                           nan_at, nan_at - 1, nan_at + 1])
+    keep = np.unique(np.clip(keep, 0, n - 1))
+    return np.asarray(x)[keep], y[keep]
 
 
 def bag_summary(data, cycle: str = "", strategy: str = "", mode: str = "", rate_hz: float = math.nan) -> dict:
@@ -70,12 +123,14 @@ def bag_summary(data, cycle: str = "", strategy: str = "", mode: str = "", rate_
         limit_violations=col["limit_violations"], valve_mode=col["valve_mode"])
 
 
-def write_report(bag_path, out_dir, title: str | None = None) -> dict:
-    """Draw every figure of the run into `out_dir`; returns {'figures': [...], 'summary': {...}}."""
+def write_report(bag_path, out_dir, title: str | None = None, data: dict | None = None) -> dict:
+    """Draw every figure of the run into `out_dir`; returns {'figures': [...], 'summary': {...}}.
+    `data`: the bag's load_bag_series, when the caller has read it already."""
     from hhbus_common.figures import FigureWriter, pyplot
 
     plt = pyplot()
-    data = load_bag_series(bag_path)
+    if data is None:
+        data = load_bag_series(bag_path)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if title is None:
@@ -97,58 +152,85 @@ def write_report(bag_path, out_dir, title: str | None = None) -> dict:
               "emotor_efficiency": s["emotor_efficiency"], "accumulator_pressure": s["accumulator_pressure"],
               "accumulator_state_of_charge": s["accumulator_state_of_charge"], "valve_mode": s["valve_mode"]}
     writer = FigureWriter(out_dir)
-    figures, save = writer.paths, writer.save
+    figures = writer.paths
+
+    full: list = []  # (line, y) of the open figure
+
+    def plot(ax, y, *style, **kw):
+        """ax.plot(t, y, ...), remembered to be thinned when the figure is saved."""
+        full.extend((line, y) for line in ax.plot(t, y, *style, **kw))
+
+    def save(fig, name):
+        """Lay the figure out and place its legends with every sample drawn (matplotlib's "best"
+        place counts the points it would cover), fix them there, then draw each solid line through
+        the points that draw it (two buckets per pixel of the figure's width; a dashed or dotted
+        line stays whole: its dashes follow the path's length)."""
+        fig.tight_layout()
+        dpi = fig.dpi
+        fig.set_dpi(writer.dpi)  # the legends' places at the resolution savefig draws them
+        renderer = fig.canvas.get_renderer()
+        for ax in fig.axes:
+            legend = ax.get_legend()
+            if legend is not None:
+                legend.set_loc(tuple(ax.transAxes.inverted().transform(legend.get_window_extent(renderer).p0)))
+        fig.set_dpi(dpi)
+        buckets = 2 * int(fig.get_figwidth() * writer.dpi)
+        for line, y in full:
+            if line.get_linestyle() == "-" and line.get_marker() in ("None", None, ""):
+                line.set_data(*drawn(t, y, buckets))
+        full.clear()
+        writer.save(fig, name)
 
     fig, ax = plt.subplots(figsize=(10, 4))
-    ax.plot(t, series["reference_speed"] * 3.6, "k--", lw=1.0, label="desired")
-    ax.plot(t, series["vehicle_speed"] * 3.6, lw=1.0, label="actual")
+    plot(ax, series["reference_speed"] * 3.6, "k--", lw=1.0, label="desired")
+    plot(ax, series["vehicle_speed"] * 3.6, lw=1.0, label="actual")
     ax.set(xlabel="time (s)", ylabel="speed (km/h)", title=f"{title}: desired vs actual velocity (figs 8.1/8.3)")
     ax.legend()
     save(fig, "report_speed.png")
 
     fig, ax = plt.subplots(figsize=(10, 3.5))
-    ax.plot(t, 100 * series["accelerator_pedal"], lw=0.9, label="accelerator")
-    ax.plot(t, -100 * series["brake_pedal"], lw=0.9, label="brake (negative)")
+    plot(ax, 100 * series["accelerator_pedal"], lw=0.9, label="accelerator")
+    plot(ax, -100 * series["brake_pedal"], lw=0.9, label="brake (negative)")
     ax.set(xlabel="time (s)", ylabel="pedal compression (%)", title="pedal compression (figs 8.2/8.4)")
     ax.legend()
     save(fig, "report_pedals.png")
 
     fig, ax = plt.subplots(figsize=(10, 4))
-    ax.plot(t, series["reference_emotor_speed"] * RPM_PER_RAD_S, "k--", lw=1.0, label="ideal (map)")
-    ax.plot(t, series["emotor_speed"] * RPM_PER_RAD_S, lw=0.9, label="actual")
+    plot(ax, series["reference_emotor_speed"] * RPM_PER_RAD_S, "k--", lw=1.0, label="ideal (map)")
+    plot(ax, series["emotor_speed"] * RPM_PER_RAD_S, lw=0.9, label="actual")
     ax.set(xlabel="time (s)", ylabel="e-motor speed (rpm)", title="ideal vs actual e-motor speed (figs 8.5/8.7)")
     ax.legend()
     save(fig, "report_emotor_speed.png")
 
     fig, ax = plt.subplots(figsize=(10, 3.5))
-    ax.plot(t, series["commanded_motor_displacement"], "k:", lw=1.0, label="commanded Dm")
-    ax.plot(t, series["motor_displacement_fraction"], lw=1.0, label="actual Dm (rate limited)")
-    ax.plot(t, series["pump_displacement_fraction"], lw=0.8, label="Dp")
+    plot(ax, series["commanded_motor_displacement"], "k:", lw=1.0, label="commanded Dm")
+    plot(ax, series["motor_displacement_fraction"], lw=1.0, label="actual Dm (rate limited)")
+    plot(ax, series["pump_displacement_fraction"], lw=0.8, label="Dp")
     ax.set(xlabel="time (s)", ylabel="displacement fraction", title="hydraulic motor displacement (figs 8.6/8.8)")
     ax.legend()
     save(fig, "report_displacement.png")
 
     fig, ax = plt.subplots(figsize=(10, 3.5))
-    ax.plot(t, series["emotor_electric_power"] / 1e3, lw=0.8)
+    plot(ax, series["emotor_electric_power"] / 1e3, lw=0.8)
     ax.set(xlabel="time (s)", ylabel="electric power (kW)", title="power consumption (figs 8.9/8.10)")
     save(fig, "report_power.png")
 
     fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
-    axes[0].plot(t, series["pressure"] / 1e5, lw=0.8)
+    plot(axes[0], series["pressure"] / 1e5, lw=0.8)
     axes[0].set(ylabel="pressure (bar)", title="HST pressure and efficiencies")
     for name, label in (("total_efficiency", "total"), ("hst_efficiency", "HST (pump x motor)"),
                         ("emotor_efficiency", "e-motor")):
-        axes[1].plot(t, series[name], lw=0.7, label=label)
+        plot(axes[1], series[name], lw=0.7, label=label)
     axes[1].set(xlabel="time (s)", ylabel="efficiency", ylim=(0, 1))
     axes[1].legend(fontsize=8)
     save(fig, "report_pressure_efficiency.png")
 
     if np.any(series["valve_mode"] != 0):
         fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
-        axes[0].plot(t, series["accumulator_pressure"] / 1e5, lw=0.9)
+        plot(axes[0], series["accumulator_pressure"] / 1e5, lw=0.9)
         axes[0].set(ylabel="accumulator pressure (bar)", title="accumulator")
-        axes[1].plot(t, series["accumulator_state_of_charge"], lw=0.9, label="state of charge")
-        axes[1].plot(t, series["valve_mode"] / 2, lw=0.6, label="valve mode / 2")
+        plot(axes[1], series["accumulator_state_of_charge"], lw=0.9, label="state of charge")
+        plot(axes[1], series["valve_mode"] / 2, lw=0.6, label="valve mode / 2")
         axes[1].set(xlabel="time (s)")
         axes[1].legend(fontsize=8)
         save(fig, "report_accumulator.png")

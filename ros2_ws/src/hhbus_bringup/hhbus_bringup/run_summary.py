@@ -99,7 +99,7 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
                     "missed_deadlines", "late_commands", "overruns", "work_p99_ms"):
             summary[key] = _num(v.get(key))
     if plots:
-        report = write_report(bag, work, title=run_name(work))
+        report = write_report(bag, work, title=run_name(work), data=data)
         summary["plots"] = [Path(p).name for p in report["figures"]]
     summary = {k: _finite(x) for k, x in summary.items()}
     from hhbus_common.files import atomic_write
