@@ -370,6 +370,7 @@ def test_step_row_equals_step(params, loop_commands):
             want = [float(getattr(state, name)) for name in ROW_NAMES]
             assert all(a == b or (a != a and b != b) for a, b in zip(values, want)), (compiled, state.step)
             rebuilt = sample_from_row(values)
+            assert rebuilt == state
             assert [type(getattr(rebuilt, n)) for n in ROW_NAMES] == [type(getattr(state, n)) for n in ROW_NAMES]
         np.testing.assert_array_equal(by_step.state_vector(), by_row.state_vector())
         assert by_step.energy_balance() == by_row.energy_balance()

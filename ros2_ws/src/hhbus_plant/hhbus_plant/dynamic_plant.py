@@ -94,12 +94,20 @@ _BOOL_FIELDS, _bool_values = _field_kinds("bool")
 _nonzero = (0.0).__ne__
 
 
+_HST_EFFICIENCY, _TOTAL_EFFICIENCY = ROW_NAMES.index("hst_efficiency"), ROW_NAMES.index("total_efficiency")
+
+
 def sample_from_row(values) -> PlantStateSample:
     """The PlantStateSample of a row's values (ROW_NAMES order, the list of a `plant_step_kernel`
-    row; ints and bools made so again) through `signals.from_fields`."""
+    row; ints and bools made so again) through `signals.from_fields`. The efficiencies' "none"
+    is `math.nan` itself, as the Python step gives it (so samples compare equal, by identity)."""
     state = dict(zip(ROW_NAMES, values))
     state.update(zip(_INT_FIELDS, map(int, _int_values(values))))
     state.update(zip(_BOOL_FIELDS, map(_nonzero, _bool_values(values))))
+    if values[_HST_EFFICIENCY] != values[_HST_EFFICIENCY]:
+        state["hst_efficiency"] = math.nan
+    if values[_TOTAL_EFFICIENCY] != values[_TOTAL_EFFICIENCY]:
+        state["total_efficiency"] = math.nan
     return from_fields(PlantStateSample, state)
 
 
