@@ -2,7 +2,9 @@
 
 Writing goes through ``rosbags.rosbag2.Writer`` (rosbag2 format version 9, MCAP storage), with
 the message definitions (``ros2msg``) and the ROS type hashes (RIHS01) embedded, so rosbags, the
-mcap library, ``ros2 bag info`` and Foxglove read the result.
+mcap library, ``ros2 bag info`` and Foxglove read the result; :class:`BagWriter` only keeps each
+message in a list until its chunk closes (the same bytes, a quarter of the cost per message).
+Reading for the report goes by arrays per field (:func:`read_columns`), not by message objects.
 
 Chunking and the loss bound. rosbags' MCAP writer keeps the open chunk in memory and writes it
 when it passes 1 MiB. :class:`BagWriter` closes the chunk earlier, whenever it holds
@@ -17,8 +19,8 @@ from __future__ import annotations
 
 import os
 import shutil
+import struct
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
 
@@ -88,14 +90,22 @@ def typestore():
     return store
 
 
-@dataclass
-class _Conn:
-    connection: object
-    count: int = 0
+#: an MCAP Message record's head: opcode 0x05, record length, channel id, sequence, log time, publish time
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_HEAD_FIXED = _MESSAGE_HEAD.size - 9  # the record's length counts the fields after its opcode and length
+#: rosbags' McapWriter closes a chunk itself once it passes 1 MiB
+_ROSBAGS_CHUNK_LIMIT = 2**20
 
 
 class BagWriter:
-    """A rosbag2 (v9, MCAP) writer with bounded chunks; ``write`` takes the CDR bytes as received."""
+    """A rosbag2 (v9, MCAP) writer with bounded chunks; ``write`` takes the CDR bytes as received.
+
+    rosbags' Writer opens the bag, adds the connections (schemas, channels), closes each chunk and
+    writes the summary and metadata.yaml. The messages of the open chunk are only kept in a list
+    by ``write`` (~0.5 us; rosbags' ``Writer.write`` built each record in a BytesIO, ~4 us) and
+    handed to rosbags' pending chunk when it is closed, as the records its ``McapWriter.write``
+    makes: the file is byte for byte the one rosbags writes message by message
+    (tests/test_bag_writer.py)."""
 
     def __init__(self, path: str | os.PathLike, topics: dict[str, str],
                  chunk_bytes: int = DEFAULT_CHUNK_BYTES, chunk_period_s: float = DEFAULT_CHUNK_PERIOD_S,
@@ -108,27 +118,32 @@ class BagWriter:
         for key, value in (custom_data or {}).items():
             self.writer.set_custom_data(key, str(value))
         self.writer.open()
-        self.conns: dict[str, _Conn] = {}
         # every connection (and with it every schema) is added before the first message, so
         # the first chunk carries all schemas and channels: any complete chunk prefix decodes
-        for topic, msgtype in topics.items():
-            self.conns[topic] = _Conn(self.writer.add_connection(topic, msgtype, typestore=store))
+        self._channel = {topic: self.writer.add_connection(topic, msgtype, typestore=store).id
+                         for topic, msgtype in topics.items()}
+        self._written = {cid: 0 for cid in self._channel.values()}  # messages per channel in closed chunks
+        self._pending: list[tuple[int, int, bytes]] = []  # (channel id, timestamp, data) of the open chunk
+        # the open chunk's size as rosbags counts it (the first chunk holds the schemas and channels)
+        self._pending_bytes = self.writer.storage.chunk.bio.tell()
+        # a chunk closes at chunk_bytes, or where rosbags would close it itself (past 1 MiB)
+        self._limit = min(self.chunk_bytes, _ROSBAGS_CHUNK_LIMIT + 1)
         self._chunk_opened: float | None = None
         self.chunks_written = 0
         self.closed = False
 
-    @property
-    def _storage(self):
-        return self.writer.storage
-
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
-        conn = self.conns[topic]
-        self.writer.write(conn.connection, timestamp_ns, data)
-        conn.count += 1
+        self._pending.append((self._channel[topic], timestamp_ns, data))
         if self._chunk_opened is None:
             self._chunk_opened = time.monotonic()
-        if self._storage.chunk.bio.tell() >= self.chunk_bytes:
-            self._flush_chunk()
+        self._pending_bytes += _MESSAGE_HEAD.size + len(data)
+        if self._pending_bytes >= self._limit:
+            if self._pending_bytes >= self.chunk_bytes:
+                self._flush_chunk()
+            else:  # past rosbags' own limit (chunk_bytes > 1 MiB): closed as rosbags closes it
+                self._hand_over()
+                self.writer.storage.close_chunk()
+                self._pending_bytes = 0
 
     def tick(self) -> None:
         """Close the open chunk if it is older than ``chunk_period_s`` (call it from a timer)."""
@@ -136,20 +151,63 @@ class BagWriter:
                 and time.monotonic() - self._chunk_opened >= self.chunk_period_s):
             self._flush_chunk()
 
+    def _hand_over(self) -> None:
+        """The open chunk's messages into rosbags' pending chunk, its counts and time bounds, as
+        ``McapWriter.write`` and ``Writer.write`` leave them message by message."""
+        pending = self._pending
+        if not pending:
+            return
+        writer = self.writer
+        storage = writer.storage
+        chunk = storage.chunk
+        index = chunk.msgs
+        offset = chunk.bio.tell()
+        records = []
+        pack = _MESSAGE_HEAD.pack
+        written = self._written
+        low, high = chunk.message_start_time, chunk.message_end_time
+        for cid, stamp, data in pending:
+            index[cid].append((stamp, offset))
+            size = len(data)
+            records.append(pack(0x05, _MESSAGE_HEAD_FIXED + size, cid, 0, stamp, stamp))
+            records.append(data)
+            offset += _MESSAGE_HEAD.size + size
+            written[cid] += 1
+            if stamp < low:
+                low = stamp
+            if stamp > high:
+                high = stamp
+        chunk.bio.write(b"".join(records))
+        chunk.message_start_time, chunk.message_end_time = low, high
+        storage.message_start_time = min(storage.message_start_time, low)
+        storage.message_end_time = max(storage.message_end_time, high)
+        writer.min_timestamp = min(writer.min_timestamp, low)
+        writer.max_timestamp = max(writer.max_timestamp, high)
+        for cid, count in written.items():
+            storage.channel_stats[cid] = writer.counts[cid] = count
+        pending.clear()
+
     def _flush_chunk(self) -> None:
-        storage = self._storage
+        self._hand_over()
+        storage = self.writer.storage
         if storage.chunk.msgs:  # only chunks holding messages (the first also holds the schemas)
             storage.close_chunk()
             self.chunks_written += 1
         storage.bio.flush()
+        self._pending_bytes = storage.chunk.bio.tell()
         self._chunk_opened = None
 
     def counts(self) -> dict[str, int]:
-        return {topic: c.count for topic, c in self.conns.items()}
+        """Messages written per topic (the open chunk's included)."""
+        pending: dict[int, int] = {}
+        for cid, _stamp, _data in self._pending:
+            pending[cid] = pending.get(cid, 0) + 1
+        return {topic: self._written[cid] + pending.get(cid, 0) for topic, cid in self._channel.items()}
 
     def close(self) -> None:
         if not self.closed:
             self.closed = True
+            self._hand_over()
             self.writer.close()
             try:
                 fd = os.open(self.path, os.O_RDONLY)
