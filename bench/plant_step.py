@@ -4,16 +4,19 @@
                                             [--no-loop] [--no-compile-times] [--out FILE.json]
 
 1. `plant_step_us`: us per DynamicPlant.step by what the step did (the admitted valve mode: DRIVE,
-   REGENERATION, DISCHARGE; `freewheel`: DRIVE with the inverter off), for the compiled kernel
-   (the default) and the plain-Python loop (`compiled=False`, the oracle), with their ratio. The
+   REGENERATION, DISCHARGE; `freewheel`: DRIVE with the inverter off), for the compiled whole step
+   (the default: `plant_step_kernel` and the PlantStateSample built from its row), the same
+   without the sample (`compiled_row`: `DynamicPlant.step_row`) and the plain-Python step
+   (`compiled=False`, the oracle), with their ratio. The
    commands are a closed loop's (fuzzy driver, fuzzy strategy with regeneration and the freewheel
    coast policy) over the first --seconds of --cycle, replayed open loop into a fresh plant
    --repeat times; each figure is the mean over that category's steps, min and median over the
    repeats (wall clock; the load average beside it: the machine is shared).
    `plant_step_parts_us`: each part of one compiled DRIVE step timed alone (timeit, min of the
-   repeats): the command checks, the tractive limit, the mode admission, the envelope, the road
-   forces, the kernel (with its output's tolist), the gas's heat exchange, the battery, the
-   sensors, the state sample; their sum against the whole step is the step's own bookkeeping.
+   repeats): the substep loop alone (`substeps_kernel`, H1's kernel, at that step's arguments),
+   the whole step's kernel alone (`plant_step_kernel`: the loop and everything around it), the
+   kernel with its Python call (`step_row`), the row's tolist, the sample built from it
+   (`sample_from_row`), and the whole `step`: where the remaining microseconds go.
 2. `inprocess_us_per_step`: hhbus_analysis.simulation's closed loop (fuzzy driver and strategy,
    as bench/graph.py's) per plant model: dynamic (compiled), dynamic_oracle, quasi_static; wall
    (the loop's own wall_time) and CPU (process time of the loop, the parts built before it).
@@ -59,24 +62,36 @@ def _category(state, hst) -> str:
     return CATEGORIES[state.valve_mode]
 
 
-def step_times(params, commands, compiled: bool, repeat: int) -> dict:
+def step_times(params, commands, compiled: bool, repeat: int, row: bool = False) -> dict:
     """{category: {"min": us, "median": us, "steps": n}} of the replayed steps (`compiled` None:
-    the plant's default, e.g. an older tree's plant without the argument)."""
+    the plant's default, e.g. an older tree's plant without the argument; `row`: `step_row`, no
+    sample)."""
     from hhbus_plant.dynamic_plant import DynamicPlant
 
     plant = DynamicPlant(params, DT) if compiled is None else DynamicPlant(params, DT, compiled=compiled)
     clock = time.perf_counter
     per_repeat = {c: [] for c in CATEGORIES}
     counts = {}
+    numbers = [(d.accelerator_pedal, d.brake_pedal, h.motor_displacement_fraction, h.pump_displacement_fraction,
+                h.valve_mode, h.emotor_enabled, g) for d, h, g in commands]
+    if row:
+        from hhbus_plant.components.step_kernel import R_VALVE_MODE
     for _ in range(repeat):
         plant.reset()
         sums = dict.fromkeys(CATEGORIES, 0.0)
         counts = dict.fromkeys(CATEGORIES, 0)
-        for driver, hst, grade in commands:
-            t0 = clock()
-            state = plant.step(driver, hst, grade)
-            t1 = clock()
-            c = _category(state, hst)
+        for (driver, hst, grade), args in zip(commands, numbers):
+            if row:
+                t0 = clock()
+                values = plant.step_row(*args)
+                t1 = clock()
+                mode = int(values[R_VALVE_MODE])
+                c = "freewheel" if mode == 0 and not hst.emotor_enabled else CATEGORIES[mode]
+            else:
+                t0 = clock()
+                state = plant.step(driver, hst, grade)
+                t1 = clock()
+                c = _category(state, hst)
             sums[c] += t1 - t0
             counts[c] += 1
         for c in CATEGORIES:
@@ -87,58 +102,54 @@ def step_times(params, commands, compiled: bool, repeat: int) -> dict:
 
 
 def step_parts(params, commands, repeat: int, number: int = 2000) -> dict:
-    """us per call of each part of one compiled step (DynamicPlant.step's calls, in its order), at
-    the state of the replay's busiest DRIVE step (the largest tractive demand), with that step's
-    arguments: where the step's time goes. `step` is the whole step from that state."""
+    """us per call of each part of one compiled step, at the state of the replay's busiest DRIVE
+    step (the largest tractive demand), with that step's commands: where the step's time goes.
+    The substep loop alone takes the arguments the Python step (the oracle, at the same state)
+    hands its own loop; the whole kernel alone has its noise row index put back before each call
+    (so it stays in the drawn block, one array store)."""
     import timeit
 
     from hhbus_plant import dynamic_plant as dp
-    from hhbus_plant.hst import max_tractive_torque
-    from hhbus_plant.plant import Plant
+    from hhbus_plant.components.step_kernel import S_NOISE_INDEX, plant_step_kernel, substeps_kernel
 
-    plant = dp.DynamicPlant(params, DT)
+    plant, oracle = dp.DynamicPlant(params, DT), dp.DynamicPlant(params, DT, compiled=False)
     k = max(range(len(commands)), key=lambda i: commands[i][0].accelerator_pedal
             if commands[i][1].valve_mode == 0 and commands[i][1].emotor_enabled else -1.0)
     for driver, hst, grade in commands[:k]:
         plant.step(driver, hst, grade)
+        oracle.step(driver, hst, grade)
     driver, hst, grade = commands[k]
     captured = {}
-    kernel = dp.substeps_kernel
+    python_loop = oracle._substeps
 
     def recording(*args):
         captured["args"] = args
-        return kernel(*args)
-    dp.substeps_kernel = recording
-    try:
-        snapshot = (plant._sanitize(driver, hst, grade), plant._speed, plant._emotor_speed)  # as step() will
-        state = plant.step(driver, hst, grade)
-    finally:
-        dp.substeps_kernel = kernel
-    (acc, brk, _, _, _, mode, _), speed, w_em = snapshot
-    args, out = captured["args"], plant._out
-    flags = {name: getattr(state, name) for name in plant._no_flags}
-    demand = state.tractive_torque_demand
-    parts = {
-        "sanitize": lambda: plant._sanitize(driver, hst, grade),
-        "tractive_limit": lambda: max_tractive_torque(params, speed),
-        "mode_admission": lambda: Plant._admissible_mode(plant, mode, acc, brk, speed, demand),
-        "envelope": lambda: plant.rotor.envelope(w_em),
-        "road_forces": lambda: plant._road_forces(grade),
-        "kernel": lambda: (kernel(*args), out.tolist()),
-        "gas_relax": lambda: plant.accumulator.relax(DT),
-        "battery": lambda: plant._battery.step(state.emotor_electric_power, DT),
-        "sensors": lambda: plant.sensors.sample(plant._true_channels()),
-        "make_state": lambda: plant._make_state(state.motor_torque, 1000.0, 0.0, 500.0, flags, grade, (acc, brk),
-                                                demand=demand),
-    }
-    out_us = {name: round(1e6 * min(timeit.repeat(fn, number=number, repeat=repeat)) / number, 2)
-              for name, fn in parts.items()}
-    out_us["sum_of_parts"] = round(sum(out_us.values()), 2)
+        return python_loop(*args)
+    oracle._substeps = recording
+    oracle.step(driver, hst, grade)
+    loop_args = (plant._constants, plant.substeps, *captured["args"], plant._out)
+    numbers = (driver.accelerator_pedal, driver.brake_pedal, hst.motor_displacement_fraction,
+               hst.pump_displacement_fraction, hst.valve_mode, hst.emotor_enabled, grade)
+    plant.step_row(*numbers)   # the noise block drawn
+    vector = plant._vector
+    index = float(vector[S_NOISE_INDEX])
+    kernel_args = (plant._constants, plant.substeps, plant._sensor_table, plant._battery_table, plant._noise,
+                   vector, plant._row, plant._out, *numbers[:4], numbers[4], bool(numbers[5]), numbers[6])
 
-    def whole():
-        plant.step(driver, hst, grade)
-    out_us["step"] = round(1e6 * min(timeit.repeat(whole, number=number // 10, repeat=repeat)) / (number // 10), 2)
-    return out_us
+    def whole_kernel():
+        vector[S_NOISE_INDEX] = index
+        plant_step_kernel(*kernel_args)
+    values = plant._row.tolist()
+    parts = {
+        "substeps_kernel": lambda: substeps_kernel(*loop_args),
+        "plant_step_kernel": whole_kernel,
+        "step_row": lambda: plant.step_row(*numbers),
+        "row_tolist": lambda: plant._row.tolist(),
+        "sample_from_row": lambda: dp.sample_from_row(values),
+        "step": lambda: plant.step(driver, hst, grade),
+    }
+    return {name: round(1e6 * min(timeit.repeat(fn, number=number, repeat=repeat)) / number, 2)
+            for name, fn in parts.items()}
 
 
 def inprocess_times(cycle_name: str, seconds: float, repeat: int) -> dict:
@@ -212,15 +223,17 @@ def main(argv=None) -> int:
     results: dict = {"cycle": args.cycle, "seconds": args.seconds, "repeat": args.repeat}
     load_before = os.getloadavg()[0]
     compiled = step_times(params, commands, True, args.repeat)
+    compiled_row = step_times(params, commands, True, args.repeat, row=True)
     oracle = step_times(params, commands, False, args.repeat)
-    results["plant_step_us"] = {"compiled": compiled, "oracle": oracle}
+    results["plant_step_us"] = {"compiled": compiled, "compiled_row": compiled_row, "oracle": oracle}
     results["plant_step_load"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
     print(f"dynamic plant step, us (min / median of {args.repeat} replays of {args.cycle} {args.seconds:g} s; "
           f"load {load_before:.2f} -> {os.getloadavg()[0]:.2f}):")
     for c in CATEGORIES:
         if c in compiled:
-            k, o = compiled[c], oracle[c]
+            k, r, o = compiled[c], compiled_row[c], oracle[c]
             print(f"  {c:13s} {k['steps']:5d} steps: compiled {k['min']:7.1f} / {k['median']:7.1f}, "
+                  f"without the sample {r['min']:6.1f} / {r['median']:6.1f}, "
                   f"oracle {o['min']:7.1f} / {o['median']:7.1f}  (x{o['min'] / k['min']:.1f} / "
                   f"x{o['median'] / k['median']:.1f})")
     parts = step_parts(params, commands, args.repeat)

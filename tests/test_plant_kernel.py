@@ -493,3 +493,58 @@ def test_layouts(params):
                                           HstCommandSample(0, 1.0, 1.0, math.nan, VALVE_MODE_DRIVE))
     assert state.plant_model == PLANT_MODEL_DYNAMIC and type(state.valve_mode) is int
     assert type(state.limit_pressure_relief) is bool and type(state.step) is int and state.step == 1
+
+
+def _command_array(commands):
+    from hhbus_common.signals import VALVE_MODES
+
+    return np.array([(d.accelerator_pedal, d.brake_pedal, h.motor_displacement_fraction, h.pump_displacement_fraction,
+                      h.valve_mode if h.valve_mode in VALVE_MODES else -1, float(bool(h.emotor_enabled)), g)
+                     for d, h, g in commands], dtype=float)
+
+
+@pytest.mark.parametrize("ideal", [False, True])
+def test_replay_equals_the_steps(params, loop_commands, ideal):
+    """`replay` (one compiled loop over a command array, rows out: the plant's half of a compiled
+    closed loop) gives the rows of `step_row` one by one, bit for bit, and the plant steps on
+    after it as after those steps; across the sensors' noise blocks; the oracle's replay too."""
+    if ideal:
+        params = replace(params, sensors=replace(params.sensors, ideal=True))
+    commands = loop_commands[:2600]
+    replayed, stepped = DynamicPlant(params, DT), DynamicPlant(params, DT, compiled=False)
+    pieces = [replayed.replay(_command_array(part)) for part in (commands[:700], commands[700:2500])]
+    rows = np.concatenate(pieces)
+    want = np.array([stepped.step_row(*_numbers(*command)).copy() for command in commands[:2500]])
+    assert_rows_close(rows, want)
+    for command in commands[2500:]:   # stepping on, both
+        assert_rows_close(replayed.step_row(*_numbers(*command))[None], stepped.step_row(*_numbers(*command))[None])
+    assert_rows_close(replayed.state_vector()[None], stepped.state_vector()[None])
+    again = DynamicPlant(params, DT)
+    np.testing.assert_array_equal(again.replay(_command_array(commands[:2500])), rows)   # bit for bit, compiled
+    oracle_rows = DynamicPlant(params, DT, compiled=False).replay(_command_array(commands[:300]))
+    np.testing.assert_array_equal(oracle_rows, want[:300])
+    with pytest.raises(ValueError, match="shape"):
+        again.replay(np.zeros((3, 6)))
+
+
+def assert_rows_close(got, want):
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    scale = np.nanmax(np.abs(want), axis=0, initial=0.0)
+    finite = ~np.isnan(want)
+    np.testing.assert_array_less(np.abs(got - want)[finite], (RTOL * np.maximum(np.abs(want), scale) + 1e-300)[finite])
+
+
+def test_a_stale_row_layout_recompiles(params, monkeypatch):
+    """numba's cache follows step_kernel.py only: machine code compiled for another PlantStateSample
+    layout (its row_layout_key() not ROW_LAYOUT_KEY) is recompiled when a plant is built."""
+    from hhbus_plant import dynamic_plant as dp
+
+    recompiled = []
+    for kernel in (dp.row_layout_key, dp.plant_step_kernel, dp.replay_kernel):
+        monkeypatch.setattr(kernel, "recompile", lambda kernel=kernel: recompiled.append(kernel))
+    DynamicPlant(params, DT)
+    assert recompiled == []
+    monkeypatch.setattr(dp, "ROW_LAYOUT_KEY", dp.ROW_LAYOUT_KEY + 1)
+    DynamicPlant(params, DT)
+    assert recompiled == [dp.row_layout_key, dp.plant_step_kernel, dp.replay_kernel]
+    assert len(dp.replay_kernel.signatures) == 1

@@ -153,7 +153,8 @@ fi
 # that no run, node or test spends the ~10-20 s of a first compilation (numba also recompiles by
 # itself, at the first use, whenever a module's source is newer than its cache).
 KERNELS=("$WS/src/hhbus_fuzzy/hhbus_fuzzy/kernels.py" "$WS/src/hhbus_plant/hhbus_plant/maps/kernels.py"
-         "$WS/src/hhbus_plant/hhbus_plant/components/step_kernel.py")
+         "$WS/src/hhbus_plant/hhbus_plant/components/step_kernel.py"
+         "$WS/src/hhbus_common/hhbus_common/signals.py")  # the plant step's row: PlantStateSample's fields
 KERNEL_STAMP="$WS/install/.hhbus-kernels.sha256"
 k_key="$( { sha_of_files "${KERNELS[@]}"; cat "$REQ_STAMP"; } | sha256sum | cut -d' ' -f1)"
 if stamp_ok "$KERNEL_STAMP" "$k_key"; then

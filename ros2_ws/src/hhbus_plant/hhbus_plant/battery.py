@@ -37,7 +37,8 @@ class BatteryStep:
 def interpolate(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
     """`np.interp(x, xp, fp)` at one point for increasing `xp`, in plain floats: the same
     operations as numpy's (compiled_base.c arr_interp: clamped to the ends, the node's value at a
-    node, else slope * (x - xp[j]) + fp[j]), so the same bits at a fraction of the call's cost."""
+    node, else slope * (x - xp[j]) + fp[j]), so the same bits at a fraction of the call's cost.
+    `Battery.step` with it is mirrored by `components.step_kernel.plant_step_kernel`."""
     if x != x:  # NaN
         return x
     last = len(xp) - 1

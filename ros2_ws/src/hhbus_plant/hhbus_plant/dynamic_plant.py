@@ -67,9 +67,9 @@ from hhbus_plant.components.rotor import EMotorRotor
 from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK, SensorSet
 from hhbus_plant.components.servo import DisplacementServo
 from hhbus_plant.components import step_kernel as kernels
-from hhbus_plant.components.step_kernel import (ENERGY_TERMS, N_OUT, N_ROW, ROW_LAYOUT_KEY, ROW_NAMES, S_NOISE_INDEX,
-                                                STATE_NAMES, pack_constants, plant_step_kernel, row_layout_key,
-                                                substeps_kernel)
+from hhbus_plant.components.step_kernel import (COMMAND_NAMES, ENERGY_TERMS, N_OUT, N_ROW, ROW_LAYOUT_KEY, ROW_NAMES,
+                                                S_NOISE_INDEX, STATE_NAMES, pack_constants, plant_step_kernel,
+                                                replay_kernel, row_layout_key, substeps_kernel)
 from hhbus_plant.components.units import AffineUnit
 from hhbus_plant import accumulator as ac
 from hhbus_plant.hst import LIMIT_NAMES, max_tractive_torque
@@ -196,15 +196,16 @@ class DynamicPlant:
     def _warm_up_step(self) -> None:
         """Compile or load the whole-step kernel (one DRIVE step on copies of the state); recompile it
         when its cached machine code has another PlantStateSample layout than signals.py's now."""
-        def probe():
-            vector = self._vector.copy()
-            vector[S_NOISE_INDEX] = 0.0
-            plant_step_kernel(self._constants, self.substeps, self._sensor_table, self._battery_table, self._noise,
-                              vector, self._row.copy(), np.empty(N_OUT), 0.1, 0.0, 1.0, 1.0, 0, True, 0.0)
-        probe()
+        vector = self._vector.copy()
+        vector[S_NOISE_INDEX] = 0.0
+        plant_step_kernel(self._constants, self.substeps, self._sensor_table, self._battery_table, self._noise,
+                          vector.copy(), self._row.copy(), np.empty(N_OUT), 0.1, 0.0, 1.0, 1.0, 0, True, 0.0)
         if hasattr(row_layout_key, "recompile") and row_layout_key() != ROW_LAYOUT_KEY:
-            row_layout_key.recompile()
-            plant_step_kernel.recompile()
+            replay_kernel(self._constants, self.substeps, self._sensor_table, self._battery_table, self._noise,
+                          vector, np.array([[0.1, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0]]), np.empty((1, N_ROW)),
+                          np.empty(N_OUT))  # loaded, so that recompile replaces it
+            for kernel in (row_layout_key, plant_step_kernel, replay_kernel):
+                kernel.recompile()
 
     def _kernel_constants(self) -> np.ndarray:
         """The constants of `components.step_kernel.substeps_kernel` (CONSTANT_NAMES), each read off
@@ -482,6 +483,41 @@ class DynamicPlant:
                           enabled is True or bool(enabled), grade if type(grade) is float else _as_float(grade))
         self._stale = True
         return self._row
+
+    def replay(self, commands) -> np.ndarray:
+        """`step_row` for each row of `commands` (an (N, 7) float array, step_kernel.COMMAND_NAMES;
+        the valve mode -1 outside VALVE_MODES, enabled 1.0/0.0): the (N, N_ROW) rows of the N steps.
+        Compiled: one `replay_kernel` call, the sensors' noise drawn ahead for the N steps in the
+        blocks `step_row` draws (so stepping on after it is as after N `step_row`s)."""
+        commands = np.ascontiguousarray(commands, dtype=np.float64)
+        if commands.ndim != 2 or commands.shape[1] != len(COMMAND_NAMES):
+            raise ValueError(f"replay: commands of shape {commands.shape}, not (N, {len(COMMAND_NAMES)})")
+        rows = np.empty((len(commands), N_ROW))
+        if not self.compiled:
+            for k, (acc, brk, x_m, x_p, mode, enabled, grade) in enumerate(commands.tolist()):
+                rows[k] = self.step_row(acc, brk, x_m, x_p, int(mode), enabled != 0.0, grade)
+            return rows
+        if not len(commands):
+            return rows
+        vector, noise = self._vector, self._noise
+        if self._noisy:
+            index = int(vector[S_NOISE_INDEX])
+            blocks = [noise[index:]]
+            left = NOISE_BLOCK - index
+            while left < len(commands):
+                blocks.append(self.sensors._rng.standard_normal((NOISE_BLOCK, len(CHANNELS))))
+                left += NOISE_BLOCK
+            noise = np.concatenate(blocks)
+            vector[S_NOISE_INDEX] = 0.0
+        replay_kernel(self._constants, self.substeps, self._sensor_table, self._battery_table, noise, vector,
+                      commands, rows, self._out)
+        if self._noisy:  # the last block drawn, and the row reached in it
+            self._noise = blocks[-1] if len(blocks) > 1 else self._noise
+            vector[S_NOISE_INDEX] = NOISE_BLOCK - (len(noise) - len(commands))
+        self._row[:] = rows[-1]
+        self._state = sample_from_row(rows[-1].tolist())
+        self._stale = True
+        return rows
 
     def _python_step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0):
         """The whole step in Python, the components' own methods: the oracle of `plant_step_kernel`."""

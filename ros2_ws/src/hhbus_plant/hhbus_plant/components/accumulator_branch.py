@@ -22,7 +22,8 @@ and the oil volume is conserved exactly. Energy: the valve's k |Q|^3 and backwar
 both throttling, booked as `valve_loss`; both are >= 0.
 
 `pressure`, `unit_flow` and `exchange` are mirrored by `components.step_kernel` (the compiled
-substep loop; `relax` runs in Python once per step); tests/test_plant_kernel.py holds them together.
+substep loop), `relax` and `stored_energy`/`state_of_charge` by its whole step (`plant_step_kernel`);
+tests/test_plant_kernel.py holds them together.
 """
 from __future__ import annotations
 

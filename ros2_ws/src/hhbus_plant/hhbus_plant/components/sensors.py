@@ -16,6 +16,8 @@ timeout they read 0.
 | sensed_*_displacement_fraction | swash-plate angle sensor | 1 / 2^bits |
 
 `ideal` passes the true values through unchanged (the limit the tests compare against).
+`sample` is mirrored by `components.step_kernel.plant_step_kernel` (the compiled step reads the
+channels from `kernel_table` and the same generator's noise in the same NOISE_BLOCK rows).
 """
 from __future__ import annotations
 

@@ -1,16 +1,27 @@
-"""The dynamic plant's substep loop compiled (numba, issue 15; docs/dynamic_plant.md "The kernel").
+"""The dynamic plant's step compiled (numba, issue 15; docs/dynamic_plant.md "The compiled step").
 
-`substeps_kernel` is the `for i in range(n)` loop of `DynamicPlant.step` with what it calls, the
-same operations in the same order and grouping, so it gives the same numbers as the plain-Python
-loop (`DynamicPlant(..., compiled=False)`, the oracle; tests/test_plant_kernel.py holds them
-together). It mirrors, and the components' docstrings say so:
+`plant_step_kernel` is the whole of `DynamicPlant.step` (its Python path, `_python_step`, the
+oracle): the command checks (`_sanitize`), the governor and the tractive limit
+(`hst.max_tractive_torque`'s scalar path), the valve mode's admission (`admissible_mode`, the
+quasi-static plant's rules, `Plant._admissible_mode`, pinned to it by a test over its input space),
+the displacement cap or the valve-open displacement, the substep loop (`substeps_kernel`, below),
+the flags, every energy term, the gas's heat exchange (`AccumulatorBranch.relax`), the battery
+(`battery.Battery.step`: the Rint circuit on the SoC tables, `battery.interpolate`), the sensors
+(`SensorSet.sample`: lag, the noise from the block the plant draws ahead, encoders, quantisation)
+and the step's PlantStateSample (`DynamicPlant._make_state`) written into one float64 row
+(ROW_NAMES, generated from `dataclasses.fields(PlantStateSample)`). The plant's state is one
+float64 array (STATE_NAMES). The same operations in the same order and grouping as the Python
+path, so the same numbers (tests/test_plant_kernel.py: within 1e-12, bit for bit but for pow).
+
+`substeps_kernel` is the `for i in range(n)` loop of the step with what it calls. It mirrors,
+and the components' docstrings say so:
 
 - `components.servo.DisplacementServo.advance` (both servos, `_servo`);
 - `components.line.HydraulicLine.advance` (the exact exponential update, `_line_advance`);
 - `components.rotor.EMotorRotor`: `torque_command`, `advance_torque`, `advance_speed`,
   `load_torque`, `freewheel_loss_torque`, `electric_energy`;
 - `components.accumulator_branch.AccumulatorBranch`: `pressure`, `unit_flow`, `exchange` (with
-  and without heat transfer; `relax` stays in Python, once per step);
+  and without heat transfer; `relax`, once per step, is in `plant_step_kernel`);
 - `components.units.AffineUnit.motor_pressure_for_torque`;
 - `hhbus_plant.emotor.power_loss` per substep and `emotor.scalar_efficiency`;
 - the vehicle's forces and every energy sum of the step.
@@ -22,10 +33,13 @@ could round differently in the last bit (the e-motor loss `|w|^1.5`, `|w|^3`) th
 difference at 1e-12 relative.
 
 Constants: one float64 array built once (`pack_constants`, `DynamicPlant.__init__`), indexed by
-the names below; the states and the step's commands as scalars; the results fill a preallocated
-float64 array indexed by the `OUT_*` names (`OUT_NAMES` order). numba compiles at the first call
-(`DynamicPlant.__init__`, before any node's gate opens) and caches the machine code beside this
-file; tools/setup.sh compiles it at setup (`warm_up`).
+the names below; the substep loop takes the states and the step's commands as scalars and fills a
+preallocated float64 array indexed by the `O_*` names (`OUT_NAMES` order). numba compiles at the
+first call (`DynamicPlant.__init__`, before any node's gate opens) and caches the machine code
+beside this file; tools/setup.sh compiles it at setup (`warm_up`). numba's cache follows this
+file only: the row's layout comes from signals.py, so `row_layout_key()` returns the layout the
+machine code was compiled with and `DynamicPlant` recompiles on a mismatch (and setup's kernel
+stamp covers signals.py). Every kernel is in this one file so that its cache stays whole.
 """
 from __future__ import annotations
 
@@ -1003,18 +1017,33 @@ def plant_step_kernel(c, n, sensor_table, battery_table, noise, state, row, scra
     row[R_EMOTOR_SPEED_REFERENCE] = o[O_W_REF]
 
 
+
+COMMAND_NAMES = ("accelerator", "brake", "x_m_cmd", "x_p_cmd", "valve_mode", "enabled", "road_grade")
+
+
+@njit(cache=True)
+def replay_kernel(c, n, sensor_table, battery_table, noise, state, commands, rows, scratch):
+    """`plant_step_kernel` over the rows of `commands` (COMMAND_NAMES: the valve mode -1 outside
+    VALVE_MODES, enabled 1.0 or 0.0), step k's row into rows[k]: the plant's half of a compiled
+    closed loop, arrays in and out. `noise` holds a row for every step from state[S_NOISE_INDEX]."""
+    for k in range(commands.shape[0]):
+        cmd = commands[k]
+        plant_step_kernel(c, n, sensor_table, battery_table, noise, state, rows[k], scratch, cmd[0], cmd[1], cmd[2],
+                          cmd[3], int(cmd[4]), cmd[5] != 0.0, cmd[6])
+
 def warm_up() -> None:
     """Compile the kernel into numba's on-disk cache (tools/setup.sh, once per change of this
     file): one DynamicPlant of the repository's parameters steps in DRIVE (its construction
-    compiles or loads the kernel)."""
+    compiles or loads the step's kernels) and replays one step (`replay_kernel`)."""
     from hhbus_common.signals import VALVE_MODE_DRIVE, DriverCommandSample, HstCommandSample
     from hhbus_plant.dynamic_plant import DynamicPlant
     from hhbus_plant.params import load_parameters
 
     plant = DynamicPlant(load_parameters(), 0.01)
     plant.step(DriverCommandSample(0, 0.5, 0.0, 0.5), HstCommandSample(0, 1.0, 1.0, float("nan"), VALVE_MODE_DRIVE))
+    plant.replay(np.array([[0.5, 0.0, 1.0, 1.0, VALVE_MODE_DRIVE, 1.0, 0.0]]))
 
 
-__all__ = ["substeps_kernel", "plant_step_kernel", "admissible_mode", "pack_constants", "CONSTANT_NAMES",
+__all__ = ["substeps_kernel", "plant_step_kernel", "replay_kernel", "COMMAND_NAMES", "admissible_mode", "pack_constants", "CONSTANT_NAMES",
            "OUT_NAMES", "N_OUT", "STATE_NAMES", "N_STATE", "ROW_NAMES", "N_ROW", "ENERGY_TERMS", "SENSOR_COLUMNS",
            "ROW_LAYOUT_KEY", "row_layout_key", "warm_up"]
