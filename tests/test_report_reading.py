@@ -97,9 +97,13 @@ def _hst(step, dm, mode=0, enabled=True):
             "emotor_enabled": enabled}
 
 
-def test_a_replayed_step_and_a_frame_id_read_as_the_oracle_does(run_bag, tmp_path):
-    """Steps recorded twice keep their last message; messages of another layout (a frame_id) go
-    through rosbags message by message; both equal the oracle."""
+@pytest.mark.parametrize("frame_id", ["", "bench"])
+def test_a_replayed_step_and_a_frame_id_read_as_the_oracle_does(run_bag, tmp_path, frame_id):
+    """Steps recorded twice keep their last message; a bag of the recorder's layout is read through
+    the MCAP's indexes, one with a message of another layout (a frame_id) through rosbags (that
+    topic message by message); both equal the oracle."""
+    from hhbus_bringup.bag import _indexed_messages
+
     result, _bag = run_bag
     store = typestore()
     bag = tmp_path / "bag"
@@ -114,7 +118,7 @@ def test_a_replayed_step_and_a_frame_id_read_as_the_oracle_does(run_bag, tmp_pat
         for k in range(30):
             writer.write("/hhbus/hst/command", k * 10**7, _message_bytes(
                 store, TOPIC_TYPES["/hhbus/hst/command"], _hst(k, 0.5 + k / 100, k % 3, k % 2 == 0), k * 10**7,
-                frame_id="bench" if k == 11 else ""))
+                frame_id=frame_id if k == 11 else ""))
         # a replay of steps 5..9 of the states, later in the bag, with other values: they win
         for k in range(5, 10):
             values = {f.name: getattr(state_codec[k], f.name) for f in fields(state_codec[k])}
@@ -123,6 +127,7 @@ def test_a_replayed_step_and_a_frame_id_read_as_the_oracle_does(run_bag, tmp_pat
                          _message_bytes(store, TOPIC_TYPES["/hhbus/plant/state"], values, (100 + k) * 10**7))
     finally:
         writer.close()
+    assert (_indexed_messages(bag / "bag.mcap", set(TOPICS)) is None) == bool(frame_id)
     new, old = load_bag_series(bag), oracle_load_bag_series(bag)
     assert_same_series(new, old)
     assert list(new["state"]["vehicle_speed"][5:10]) == [-6.0, -7.0, -8.0, -9.0, -10.0]

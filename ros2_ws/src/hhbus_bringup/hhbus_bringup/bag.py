@@ -93,6 +93,8 @@ def typestore():
 #: an MCAP Message record's head: opcode 0x05, record length, channel id, sequence, log time, publish time
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 _MESSAGE_HEAD_FIXED = _MESSAGE_HEAD.size - 9  # the record's length counts the fields after its opcode and length
+_MESSAGE_RECORD = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"),
+                            ("log_time", "<u8"), ("publish_time", "<u8")])
 #: rosbags' McapWriter closes a chunk itself once it passes 1 MiB
 _ROSBAGS_CHUNK_LIMIT = 2**20
 
@@ -316,7 +318,12 @@ def _decode_columns(store, msgtype: str, blobs: list) -> dict[str, np.ndarray]:
     One numpy call when every message has the graph's fixed layout (the recorder's bags: one
     frombuffer over the joined bytes), else message by message through rosbags."""
     layout = _fixed_layout(store, msgtype)
-    if layout is not None and all(len(b) == layout.itemsize for b in blobs):
+    if isinstance(blobs, np.ndarray):  # the messages as rows of bytes (_indexed_messages)
+        rows = np.ascontiguousarray(blobs).reshape(-1).view(layout)
+        if np.all(rows["__encapsulation"] == 1) and np.all(rows["__frame_id_length"] == 1):
+            return {name: _as_decoded(rows[name]) for name in layout.names if not name.startswith("__")}
+        blobs = [row.tobytes() for row in blobs]
+    elif layout is not None and all(len(b) == layout.itemsize for b in blobs):
         rows = np.frombuffer(b"".join(blobs), dtype=layout)
         if np.all(rows["__encapsulation"] == 1) and np.all(rows["__frame_id_length"] == 1):
             return {name: _as_decoded(rows[name]) for name in layout.names if not name.startswith("__")}
@@ -325,15 +332,81 @@ def _decode_columns(store, msgtype: str, blobs: list) -> dict[str, np.ndarray]:
     return {name: np.array([getattr(m, name) for m in messages]) for name in names}
 
 
+def _indexed_messages(mcap_path: Path, topics: set[str]) -> dict[str, tuple[str, np.ndarray]] | None:
+    """{topic: (msgtype, the messages' bytes as rows of a uint8 array)} of an MCAP file whose
+    chunks are uncompressed and whose messages of each topic are of one length (the recorder's
+    bags), found through the file's own indexes (summary, chunk and message indexes) with numpy,
+    in (log time, file position) order; None for any other file (read it through rosbags)."""
+    from mcap.reader import make_reader
+
+    with open(mcap_path, "rb") as f:
+        summary = make_reader(f).get_summary()
+        f.seek(0)
+        raw = f.read()
+    if summary is None or any(c.compression for c in summary.chunk_indexes):
+        return None
+    from numpy.lib.stride_tricks import sliding_window_view
+    data = np.frombuffer(raw, dtype=np.uint8)
+    channels = {cid: ch for cid, ch in summary.channels.items() if ch.topic in topics}
+    found: dict[int, tuple[list, list]] = {cid: ([], []) for cid in channels}
+    for chunk in summary.chunk_indexes:
+        records = chunk.chunk_start_offset + chunk.chunk_length - chunk.compressed_size
+        for cid, at in chunk.message_index_offsets.items():
+            if cid in found:  # MessageIndex: opcode, length, channel id (2), pairs' length (4), (log time, offset) pairs
+                count = int(np.frombuffer(raw, dtype="<u4", count=1, offset=at + 11)[0]) // 16
+                pairs = np.frombuffer(raw, dtype="<u8", count=2 * count, offset=at + 15).reshape(-1, 2)
+                found[cid][0].append(pairs[:, 0])
+                found[cid][1].append(records + pairs[:, 1].astype(np.int64))
+    out: dict[str, tuple[str, np.ndarray]] = {}
+    per_topic: dict[str, list] = {}
+    for cid, (stamps, positions) in found.items():
+        if stamps:
+            ch = channels[cid]
+            per_topic.setdefault(ch.topic, []).append((summary.schemas[ch.schema_id].name, cid,
+                                                       np.concatenate(stamps), np.concatenate(positions)))
+    for topic, parts in per_topic.items():
+        if len({msgtype for msgtype, *_ in parts}) > 1:
+            return None
+        stamps = np.concatenate([p[2] for p in parts])
+        positions = np.concatenate([p[3] for p in parts])
+        ids = np.concatenate([np.full(len(p[3]), p[1]) for p in parts])
+        order = np.lexsort((positions, stamps))
+        positions, ids = positions[order], ids[order]
+        # each Message record: opcode 0x05, length, channel id, sequence, log time, publish time, data
+        # the records' bytes as rows: a window of the file at each record (a view; the rows copied once)
+        head = sliding_window_view(data, _MESSAGE_HEAD.size)[positions].reshape(-1).view(_MESSAGE_RECORD)
+        lengths = head["length"]
+        if (np.any(head["op"] != 0x05) or np.any(head["channel"] != ids) or np.any(head["log_time"] != stamps[order])
+                or np.any(lengths != lengths[0])):
+            return None
+        size = int(lengths[0]) - _MESSAGE_HEAD_FIXED
+        out[topic] = (parts[0][0], sliding_window_view(data, size)[positions + _MESSAGE_HEAD.size])
+    return out
+
+
 def read_columns(path, topics: Iterable[str]) -> dict[str, dict[str, np.ndarray]]:
     """{topic: {field: array}}: every primitive top-level field of every message of ``topics``, in
     the bag's (timestamp) order, decoded by the definitions the bag carries (ours for a bag without
     them), in the dtypes numpy gives the deserialised values (int64, float64, bool): equal to
     ``np.array([getattr(m, field) for m in read_messages(...)])``, without a message object per
-    message (82,000 steps: ~0.3 s instead of ~10 s; tests/test_report.py). A topic with no message
-    in the bag is absent."""
+    message (82,000 steps: ~0.3 s instead of ~10 s; tests/test_report_reading.py). The recorder's
+    bags are found through the MCAP's indexes and decoded in one numpy call per topic; any other
+    bag goes through rosbags' reader. A topic with no message in the bag is absent."""
     wanted = set(topics)
-    with AnyReader([bag_dir(path)], default_typestore=typestore()) as reader:
+    directory = bag_dir(path)
+    with AnyReader([directory], default_typestore=typestore()) as reader:
+        store = reader.typestore
+        files = sorted(directory.glob("*.mcap"))
+        indexed = _indexed_messages(files[0], wanted) if len(files) == 1 else None
+        if indexed is not None:
+            out = {}
+            for topic, (msgtype, rows) in indexed.items():
+                layout = _fixed_layout(store, msgtype)
+                if layout is None or rows.shape[1] != layout.itemsize:
+                    break
+                out[topic] = _decode_columns(store, msgtype, rows)
+            else:
+                return out
         conns = [c for c in reader.connections if c.topic in wanted]
         blobs: dict[tuple[str, str], list] = {}
         by_conn = {}
@@ -341,7 +414,6 @@ def read_columns(path, topics: Iterable[str]) -> dict[str, dict[str, np.ndarray]
             by_conn[conn.id] = blobs.setdefault((conn.topic, conn.msgtype), [])
         for conn, _ts, data in reader.messages(connections=conns):
             by_conn[conn.id].append(data)
-        store = reader.typestore
         kinds: dict[str, list[str]] = {}
         for topic, msgtype in blobs:
             kinds.setdefault(topic, []).append(msgtype)
