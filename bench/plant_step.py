@@ -17,6 +17,9 @@
    the whole step's kernel alone (`plant_step_kernel`: the loop and everything around it), the
    kernel with its Python call (`step_row`), the row's tolist, the sample built from it
    (`sample_from_row`), and the whole `step`: where the remaining microseconds go.
+   `plant_replay_us`: us per step of `DynamicPlant.replay` over the whole replay (one compiled loop,
+   a command array in, the rows out: the plant's half of a future compiled closed loop, with no
+   Python and no numba dispatch per step), min and median over the repeats.
 2. `inprocess_us_per_step`: hhbus_analysis.simulation's closed loop (fuzzy driver and strategy,
    as bench/graph.py's) per plant model: dynamic (compiled), dynamic_oracle, quasi_static; wall
    (the loop's own wall_time) and CPU (process time of the loop, the parts built before it).
@@ -152,6 +155,25 @@ def step_parts(params, commands, repeat: int, number: int = 2000) -> dict:
             for name, fn in parts.items()}
 
 
+def replay_times(params, commands, repeat: int) -> dict:
+    """{"min", "median": us per step} of DynamicPlant.replay over the commands (a fresh plant each)."""
+    import numpy as np
+
+    from hhbus_common.signals import VALVE_MODES
+    from hhbus_plant.dynamic_plant import DynamicPlant
+
+    array = np.array([(d.accelerator_pedal, d.brake_pedal, h.motor_displacement_fraction,
+                       h.pump_displacement_fraction, h.valve_mode if h.valve_mode in VALVE_MODES else -1,
+                       float(bool(h.emotor_enabled)), g) for d, h, g in commands], dtype=float)
+    times = []
+    for _ in range(repeat):
+        plant = DynamicPlant(params, DT)
+        t0 = time.perf_counter()
+        plant.replay(array)
+        times.append(1e6 * (time.perf_counter() - t0) / len(array))
+    return {"min": round(min(times), 2), "median": round(statistics.median(times), 2)}
+
+
 def inprocess_times(cycle_name: str, seconds: float, repeat: int) -> dict:
     """{plant: {"min", "median": wall us per step, "cpu_min", "cpu_median": CPU us per step}} of the
     closed loop (driver, strategy and plant built before it, so the CPU time is the loop's)."""
@@ -236,6 +258,10 @@ def main(argv=None) -> int:
                   f"without the sample {r['min']:6.1f} / {r['median']:6.1f}, "
                   f"oracle {o['min']:7.1f} / {o['median']:7.1f}  (x{o['min'] / k['min']:.1f} / "
                   f"x{o['median'] / k['median']:.1f})")
+    replay = replay_times(params, commands, args.repeat)
+    results["plant_replay_us"] = replay
+    print(f"  the whole replay in one compiled loop (DynamicPlant.replay, rows out): {replay['min']:.2f} / "
+          f"{replay['median']:.2f} us per step")
     parts = step_parts(params, commands, args.repeat)
     results["plant_step_parts_us"] = parts
     print(f"  where a compiled DRIVE step's time goes, us per call (min of {args.repeat}; load "
