@@ -352,7 +352,7 @@ def _indexed_messages(mcap_path: Path, topics: set[str]) -> dict[str, tuple[str,
     for chunk in summary.chunk_indexes:
         records = chunk.chunk_start_offset + chunk.chunk_length - chunk.compressed_size
         for cid, at in chunk.message_index_offsets.items():
-            if cid in found:  # MessageIndex: opcode, length, channel id (2), pairs' length (4), (log time, offset) pairs
+            if cid in found:  # MessageIndex: opcode, length, channel id, pairs' length, (log time, offset) pairs
                 count = int(np.frombuffer(raw, dtype="<u4", count=1, offset=at + 11)[0]) // 16
                 pairs = np.frombuffer(raw, dtype="<u8", count=2 * count, offset=at + 15).reshape(-1, 2)
                 found[cid][0].append(pairs[:, 0])
