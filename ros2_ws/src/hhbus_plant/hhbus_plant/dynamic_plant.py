@@ -51,6 +51,15 @@ on (the unit's hydraulic work less the line's stored change and the work pushed 
 valve A's k |Q|^3 and the line's equalisation C dp^2/2 through it when a mode switch meets the
 line at another pressure), `accumulator_stored` the gas's energy above precharge, `accumulator_heat` its heat to
 the shell, `accumulator_relief` what the full accumulator's relief spills.
+
+Compiled (issue 15, the default): the whole step is one numba kernel,
+`components.step_kernel.plant_step_kernel`, on the plant's state as one float64 array
+(`state_vector()`, STATE_NAMES); it writes the step's PlantStateSample as one float64 row
+(ROW_NAMES), which `step` turns into the sample (`sample_from_row`) and `step_row` returns as is;
+`replay` runs many steps in one compiled loop. `compiled=False` runs the same step in Python on
+the components' own methods (`_python_step`), the kernel's oracle (tests/test_plant_kernel.py).
+The Python attributes follow the array only when read (`energy_balance`, `accumulator_pressure`,
+`_sync`).
 """
 from __future__ import annotations
 
@@ -66,7 +75,6 @@ from hhbus_plant.components.line import HydraulicLine
 from hhbus_plant.components.rotor import EMotorRotor
 from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK, SensorSet
 from hhbus_plant.components.servo import DisplacementServo
-from hhbus_plant.components import step_kernel as kernels
 from hhbus_plant.components.step_kernel import (COMMAND_NAMES, ENERGY_TERMS, N_OUT, N_ROW, ROW_LAYOUT_KEY, ROW_NAMES,
                                                 S_NOISE_INDEX, STATE_NAMES, pack_constants, plant_step_kernel,
                                                 replay_kernel, row_layout_key, substeps_kernel)
@@ -172,10 +180,10 @@ class DynamicPlant:
         self._hydraulic_ratio = v.differential_ratio * v.differential_efficiency  # wheel torque per motor torque
         self._motor_torque_limit = params.motor_torque_limit  # N*m, the motor's rating when enforced, else inf
         self._grade_forces = (math.nan, (0.0, 0.0, 0.0))  # (grade, its road forces): the last grade's
-        # the substep loop: compiled (components.step_kernel) unless `compiled` is False (the
-        # plain-Python loop, its oracle); numba compiles or loads it here, before any realtime period
-        # and the whole step (components.step_kernel.plant_step_kernel): the state one float64 array
-        # (STATE_NAMES), the step's sample one float64 row (ROW_NAMES)
+        # the step: compiled (components.step_kernel.plant_step_kernel, with its substep loop) unless
+        # `compiled` is False (the plain-Python step, its oracle); numba compiles or loads it here,
+        # before any realtime period. Its state is one float64 array (STATE_NAMES), the step's
+        # sample one float64 row (ROW_NAMES)
         self.compiled = bool(compiled)
         self._constants = self._kernel_constants()
         self._out = np.empty(N_OUT)
