@@ -3,10 +3,13 @@ the substep loop `substeps_kernel` in it; issue 15) against its oracle, the plai
 components' own methods (`DynamicPlant(..., compiled=False)`).
 
 Every PlantState field and every energy term of `energy_balance()`, and the plant's whole state
-(`state_vector()`, STATE_NAMES), step by step, over whole short runs: a closed loop of sort1 with regeneration and the
-freewheel coast policy (DRIVE, REGENERATION, DISCHARGE, the inverter off), with the accumulator's
-heat transfer on and off, with the default (noisy) sensors; scripted runs at the relief valve and
-at the speed limits; bad commands; random command sequences (hypothesis). Tolerance 1e-12 relative
+(`state_vector()`, STATE_NAMES), step by step, over whole short runs: a closed loop of sort1 with
+regeneration and the freewheel coast policy (DRIVE, REGENERATION, DISCHARGE, the inverter off),
+with the accumulator's heat transfer on and off, with the default (noisy) sensors and ideal ones;
+scripted runs at the relief valve and at the speed limits; bad and non-float commands; random
+command sequences (hypothesis). `step_row`, `replay` and `step` against each other (bit for bit);
+the kernel's mode admission against `Plant._admissible_mode` over its input space; the row and
+state layouts and the stale-layout recompilation. Tolerance 1e-12 relative
 plus 1e-12 of the quantity's scale over the run: the kernel's e-motor loss |w|^1.5, |w|^3 is libm's
 pow, numpy's (the oracle's) a SIMD pow that may differ in the last bit; everything else is the
 same operations in the same order. Then the kernel run by CPython (NUMBA_DISABLE_JIT=1, in a
