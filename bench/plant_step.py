@@ -15,8 +15,9 @@
    `plant_step_parts_us`: each part of one compiled DRIVE step timed alone (timeit, min of the
    repeats): the substep loop alone (`substeps_kernel`, H1's kernel, at that step's arguments),
    the whole step's kernel alone (`plant_step_kernel`: the loop and everything around it), the
-   kernel with its Python call (`step_row`), the row's tolist, the sample built from it
-   (`sample_from_row`), and the whole `step`: where the remaining microseconds go.
+   kernel with its Python call (`step_row`), the row's tolist alone, the sample built from the
+   row (`sample_from_row`, its tolist included), and the whole `step`: where the remaining
+   microseconds go.
    `plant_replay_us`: us per step of `DynamicPlant.replay` over the whole replay (one compiled loop,
    a command array in, the rows out: the plant's half of a future compiled closed loop, with no
    Python and no numba dispatch per step), min and median over the repeats.
@@ -142,13 +143,13 @@ def step_parts(params, commands, repeat: int, number: int = 2000) -> dict:
     def whole_kernel():
         vector[S_NOISE_INDEX] = index
         plant_step_kernel(*kernel_args)
-    values = plant._row.tolist()
+    row = plant._row.copy()
     parts = {
         "substeps_kernel": lambda: substeps_kernel(*loop_args),
         "plant_step_kernel": whole_kernel,
         "step_row": lambda: plant.step_row(*numbers),
         "row_tolist": lambda: plant._row.tolist(),
-        "sample_from_row": lambda: dp.sample_from_row(values),
+        "sample_from_row": lambda: dp.sample_from_row(row),
         "step": lambda: plant.step(driver, hst, grade),
     }
     return {name: round(1e6 * min(timeit.repeat(fn, number=number, repeat=repeat)) / number, 2)

@@ -372,7 +372,7 @@ def test_step_row_equals_step(params, loop_commands):
             values = row.tolist()
             want = [float(getattr(state, name)) for name in ROW_NAMES]
             assert all(a == b or (a != a and b != b) for a, b in zip(values, want)), (compiled, state.step)
-            rebuilt = sample_from_row(values)
+            rebuilt = sample_from_row(row)
             assert rebuilt == state
             assert [type(getattr(rebuilt, n)) for n in ROW_NAMES] == [type(getattr(state, n)) for n in ROW_NAMES]
         np.testing.assert_array_equal(by_step.state_vector(), by_row.state_vector())

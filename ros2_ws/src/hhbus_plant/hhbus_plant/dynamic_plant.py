@@ -65,7 +65,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import fields
-from operator import itemgetter
 
 import numpy as np
 
@@ -90,33 +89,30 @@ from hhbus_common.signals import (PLANT_MODEL_DYNAMIC, VALVE_MODE_DRIVE, VALVE_M
 from hhbus_plant.vehicle import road_load
 
 
-def _field_kinds(kind: str) -> tuple[tuple[str, ...], itemgetter]:
-    """PlantStateSample's fields of type `kind` (int, bool) and the getter of their row values."""
-    names = [(k, f.name) for k, f in enumerate(fields(PlantStateSample))
-             if (f.type if isinstance(f.type, str) else f.type.__name__) == kind]
-    return tuple(name for _, name in names), itemgetter(*(k for k, _ in names))
+def _field_columns(kind: str) -> tuple[int, ...]:
+    """The row columns of PlantStateSample's fields of type `kind` (int, bool)."""
+    return tuple(k for k, f in enumerate(fields(PlantStateSample))
+                 if (f.type if isinstance(f.type, str) else f.type.__name__) == kind)
 
 
-_INT_FIELDS, _int_values = _field_kinds("int")
-_BOOL_FIELDS, _bool_values = _field_kinds("bool")
-_nonzero = (0.0).__ne__
-
-
+_INT_COLUMNS, _BOOL_COLUMNS = _field_columns("int"), _field_columns("bool")
 _HST_EFFICIENCY, _TOTAL_EFFICIENCY = ROW_NAMES.index("hst_efficiency"), ROW_NAMES.index("total_efficiency")
 
 
-def sample_from_row(values) -> PlantStateSample:
-    """The PlantStateSample of a row's values (ROW_NAMES order, the list of a `plant_step_kernel`
-    row; ints and bools made so again) through `signals.from_fields`. The efficiencies' "none"
-    is `math.nan` itself, as the Python step gives it (so samples compare equal, by identity)."""
-    state = dict(zip(ROW_NAMES, values))
-    state.update(zip(_INT_FIELDS, map(int, _int_values(values))))
-    state.update(zip(_BOOL_FIELDS, map(_nonzero, _bool_values(values))))
+def sample_from_row(row: np.ndarray) -> PlantStateSample:
+    """The PlantStateSample of a `plant_step_kernel` row (ROW_NAMES order; its ints and bools made so
+    again) through `signals.from_fields`. The efficiencies' "none" is `math.nan` itself, as the
+    Python step gives it (so samples compare equal, by identity)."""
+    values = row.tolist()
+    for k in _INT_COLUMNS:
+        values[k] = int(values[k])
+    for k in _BOOL_COLUMNS:
+        values[k] = values[k] != 0.0
     if values[_HST_EFFICIENCY] != values[_HST_EFFICIENCY]:
-        state["hst_efficiency"] = math.nan
+        values[_HST_EFFICIENCY] = math.nan
     if values[_TOTAL_EFFICIENCY] != values[_TOTAL_EFFICIENCY]:
-        state["total_efficiency"] = math.nan
-    return from_fields(PlantStateSample, state)
+        values[_TOTAL_EFFICIENCY] = math.nan
+    return from_fields(PlantStateSample, dict(zip(ROW_NAMES, values)))
 
 
 _INT_STATES = frozenset(("step", "mode", "violations", "rejected"))
@@ -462,7 +458,7 @@ class DynamicPlant:
             return self._python_step(driver, hst, road_grade)
         self.step_row(driver.accelerator_pedal, driver.brake_pedal, hst.motor_displacement_fraction,
                       hst.pump_displacement_fraction, hst.valve_mode, hst.emotor_enabled, road_grade)
-        self._state = state = sample_from_row(self._row.tolist())
+        self._state = state = sample_from_row(self._row)
         return state
 
     def step_row(self, accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, enabled, grade=0.0) -> np.ndarray:
@@ -523,7 +519,7 @@ class DynamicPlant:
             self._noise = blocks[-1] if len(blocks) > 1 else self._noise
             vector[S_NOISE_INDEX] = NOISE_BLOCK - (len(noise) - len(commands))
         self._row[:] = rows[-1]
-        self._state = sample_from_row(rows[-1].tolist())
+        self._state = sample_from_row(rows[-1])
         self._stale = True
         return rows
 
