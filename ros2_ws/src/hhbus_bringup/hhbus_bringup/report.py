@@ -165,14 +165,16 @@ def write_report(bag_path, out_dir, title: str | None = None, data: dict | None 
         place counts the points it would cover), fix them there, then draw each solid line through
         the points that draw it (two buckets per pixel of the figure's width; a dashed or dotted
         line stays whole: its dashes follow the path's length)."""
+        legends = [(ax, ax.get_legend()) for ax in fig.axes if ax.get_legend() is not None]
+        for _ax, legend in legends:  # a legend inside its axes does not move the layout: not placed twice
+            legend.set_in_layout(False)
         fig.tight_layout()
         dpi = fig.dpi
         fig.set_dpi(writer.dpi)  # the legends' places at the resolution savefig draws them
         renderer = fig.canvas.get_renderer()
-        for ax in fig.axes:
-            legend = ax.get_legend()
-            if legend is not None:
-                legend.set_loc(tuple(ax.transAxes.inverted().transform(legend.get_window_extent(renderer).p0)))
+        for ax, legend in legends:
+            legend.set_loc(tuple(ax.transAxes.inverted().transform(legend.get_window_extent(renderer).p0)))
+            legend.set_in_layout(True)
         fig.set_dpi(dpi)
         buckets = 2 * int(fig.get_figwidth() * writer.dpi)
         for line, y in full:
