@@ -543,11 +543,11 @@ def test_a_stale_row_layout_recompiles(params, monkeypatch):
     from hhbus_plant import dynamic_plant as dp
 
     recompiled = []
-    for kernel in (dp.row_layout_key, dp.plant_step_kernel, dp.replay_kernel):
+    for kernel in (dp.row_layout_key, dp.kernels._plant_step, dp.plant_step_kernel, dp.replay_kernel):
         monkeypatch.setattr(kernel, "recompile", lambda kernel=kernel: recompiled.append(kernel))
     DynamicPlant(params, DT)
     assert recompiled == []
     monkeypatch.setattr(dp, "ROW_LAYOUT_KEY", dp.ROW_LAYOUT_KEY + 1)
     DynamicPlant(params, DT)
-    assert recompiled == [dp.row_layout_key, dp.plant_step_kernel, dp.replay_kernel]
+    assert recompiled == [dp.row_layout_key, dp.kernels._plant_step, dp.plant_step_kernel, dp.replay_kernel]
     assert len(dp.replay_kernel.signatures) == 1

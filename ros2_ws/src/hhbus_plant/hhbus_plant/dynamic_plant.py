@@ -73,6 +73,7 @@ from hhbus_plant.components.accumulator_branch import AccumulatorBranch
 from hhbus_plant.components.line import HydraulicLine
 from hhbus_plant.components.rotor import EMotorRotor
 from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK, SensorSet
+from hhbus_plant.components import step_kernel as kernels
 from hhbus_plant.components.servo import DisplacementServo
 from hhbus_plant.components.step_kernel import (COMMAND_NAMES, ENERGY_TERMS, N_OUT, N_ROW, ROW_LAYOUT_KEY, ROW_NAMES,
                                                 S_NOISE_INDEX, STATE_NAMES, pack_constants, plant_step_kernel,
@@ -208,7 +209,7 @@ class DynamicPlant:
             replay_kernel(self._constants, self.substeps, self._sensor_table, self._battery_table, self._noise,
                           vector, np.array([[0.1, 0.0, 1.0, 1.0, 0.0, 1.0, 0.0]]), np.empty((1, N_ROW)),
                           np.empty(N_OUT))  # loaded, so that recompile replaces it
-            for kernel in (row_layout_key, plant_step_kernel, replay_kernel):
+            for kernel in (row_layout_key, kernels._plant_step, plant_step_kernel, replay_kernel):  # callee first
                 kernel.recompile()
 
     def _kernel_constants(self) -> np.ndarray:

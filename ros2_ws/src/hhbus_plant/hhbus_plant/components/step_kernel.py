@@ -138,10 +138,16 @@ def _min(a, b):
 
 @njit(cache=True)
 def _fsum(values, count):
-    """math.fsum(values[:count]) for finite values: Shewchuk's partials and CPython's half-even
-    correction across them (mathmodule.c), so the correctly rounded sum, the same bits; a
-    non-finite value gives the plain sum (inf or NaN, as fsum's value or its error would)."""
-    partials = np.empty(count + 1)
+    """math.fsum(values[:count]) (`_fsum_into` with its own partials)."""
+    return _fsum_into(values, count, np.empty(count + 1))
+
+
+@njit(cache=True)
+def _fsum_into(values, count, partials):
+    """math.fsum(values[:count]) for finite values: Shewchuk's partials (in `partials`, at least
+    count + 1 long) and CPython's half-even correction across them (mathmodule.c), so the correctly
+    rounded sum, the same bits; a non-finite value gives the plain sum (inf or NaN, as fsum's value
+    or its error would)."""
     n = 0
     for k in range(count):
         x = values[k]
@@ -369,6 +375,9 @@ def _scalar_efficiency(mechanical, electric):
 
 # -- the loop --------------------------------------------------------------------------------------
 
+WORK_ROWS = 5   # the substeps' work array: mean torques, mid speeds, loss powers, coasting (1/0), fsum's partials
+
+
 @njit(cache=True)
 def substeps_kernel(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand,
                     motor_torque_limit, envelope, brake_command, rolling, drag, grade_force,
@@ -377,7 +386,18 @@ def substeps_kernel(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, h
     """The n substeps of one plant step (DynamicPlant.step's loop; the names are its locals):
     the constants `c`, the step's commands and the states at its start in; `out` (N_OUT) filled
     with the states at its end, the flags (1.0/0.0), every energy of the step and its electric
-    energy (OUT_NAMES)."""
+    energy (OUT_NAMES). `_substeps` with its own work array."""
+    _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand, motor_torque_limit, envelope,
+              brake_command, rolling, drag, grade_force, x_m, x_p, v_m, v_p, pressure, w_em, t_em, acceleration,
+              speed, w_ref, gas_volume, gas_temperature, out, np.empty((WORK_ROWS, n + 1)))
+
+
+@njit(cache=True)
+def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand, motor_torque_limit, envelope,
+              brake_command, rolling, drag, grade_force, x_m, x_p, v_m, v_p, pressure, w_em, t_em, acceleration,
+              speed, w_ref, gas_volume, gas_temperature, out, work):
+    """`substeps_kernel`'s loop with a (WORK_ROWS, >= n + 1) work array from the caller (no
+    allocation per step)."""
     h = c[C_H]
     d_p, d_m = c[C_D_P], c[C_D_M]
     cw_p, cp_p, tc_p = c[C_CW_P], c[C_CP_P], c[C_TC_P]
@@ -391,10 +411,7 @@ def substeps_kernel(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, h
     k_valve, g_m, c_line = c[C_K_VALVE], c[C_G_M], c[C_LINE_C]
     fill = c_line / h
     v_empty = c[C_V_0]
-    torques = np.empty(n)
-    speeds = np.empty(n)
-    losses = np.empty(n)
-    coasting = np.zeros(n, dtype=np.bool_)
+    torques, speeds, losses, coasting, partials = work[0], work[1], work[2], work[3], work[4]
     wheel = brake = road = diff = spin_loss = gear_loss = charge = pump_loss = motor_loss = leakage = relief = 0.0
     idle = 0.0
     pump_shaft_energy = relief_volume = distance = 0.0
@@ -519,6 +536,7 @@ def substeps_kernel(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, h
         w_em_mid = 0.5 * (w_em + w_em_new)
         w_p_mid = w_em_mid / gear
         torques[i], speeds[i] = t_mean, w_em_mid
+        coasting[i] = 0.0
         if not enabled:
             losses[i] = t_spin * w_em_mid
         tractive_force = wheel_force - motor_mass * acceleration
@@ -533,10 +551,10 @@ def substeps_kernel(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, h
         substep_pump = loss_pump * w_p_mid * h + pump_leak_share * sub_leakage
         substep_motor = loss_motor * w_m_mid * h + (1.0 - pump_leak_share) * sub_leakage
         if open_valve:
-            coasting[i] = True
+            coasting[i] = 1.0
             idle += substep_gear + substep_charge + substep_pump
         elif t_hm <= 0.0:
-            coasting[i] = True
+            coasting[i] = 1.0
             idle += (substep_diff + substep_spin + substep_gear + substep_charge + substep_pump
                      + substep_motor + sub_relief)
         diff += substep_diff
@@ -558,21 +576,21 @@ def substeps_kernel(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, h
         for i in range(n):
             losses[i] = _power_loss(c, torques[i], speeds[i])
         end_loss = _power_loss(c, t_em, w_em)
-        emotor_loss = _fsum(losses, n) * h
+        emotor_loss = _fsum_into(losses, n, partials) * h
         for i in range(n):
             torques[i] = torques[i] * speeds[i]
-        electric = _fsum(torques, n) * h + emotor_loss
+        electric = _fsum_into(torques, n, partials) * h + emotor_loss
         mechanical = t_em * w_em
         efficiency = _scalar_efficiency(mechanical, mechanical + end_loss)
     else:
-        emotor_loss = _fsum(losses, n) * h
+        emotor_loss = _fsum_into(losses, n, partials) * h
         electric = efficiency = 0.0
     count = 0
     for i in range(n):
-        if coasting[i]:
+        if coasting[i] != 0.0:
             speeds[count] = losses[i]
             count += 1
-    idle_coast = idle + _fsum(speeds, count) * h
+    idle_coast = idle + _fsum_into(speeds, count, partials) * h
     # OUT_NAMES order, in two tuples (CPython builds a longer one from a list, which numba refuses)
     states = (x_m, x_p, v_m, v_p, pressure, w_em, t_em, acceleration, speed, w_ref,
               p_ref, brake_force, resisting, tractive_force, t_hm,
@@ -761,13 +779,22 @@ def _rint(x):
 @njit(cache=True)
 def plant_step_kernel(c, n, sensor_table, battery_table, noise, state, row, scratch,
                       accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, enabled, road_grade):
+    """One whole DynamicPlant.step: `_plant_step` with its own work array (see there)."""
+    _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, np.empty((WORK_ROWS, n + 1)),
+                accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, enabled, road_grade)
+
+
+@njit(cache=True)
+def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, work,
+                accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, enabled, road_grade):
     """One whole DynamicPlant.step (its Python path, `compiled=False`, is the oracle): the
     commands' checks, the governor and the tractive limit, the valve mode's admission, the
     displacement cap or the valve-open displacement, the n substeps (`substeps_kernel`, into
     `scratch`), the flags, the energies, the gas's heat exchange, the battery, the sensors (the
     noise's row state[S_NOISE_INDEX] of `noise`; the caller draws the next block when it is
     used up) and the step's PlantStateSample into `row`. `state` (STATE_NAMES) is advanced in
-    place. `valve_mode` is -1 for a mode outside VALVE_MODES."""
+    place. `valve_mode` is -1 for a mode outside VALVE_MODES; `work` the substeps' (WORK_ROWS,
+    >= n + 1) work array."""
     # -- the commands (DynamicPlant._sanitize: NaN/inf held, out of range clamped, counted)
     x_m_min, x_p_min = c[C_MOTOR_MIN_FRACTION], c[C_PUMP_MIN_FRACTION]
     if (0.0 <= accelerator <= 1.0 and 0.0 <= brake <= 1.0 and x_m_min <= x_m_cmd <= 1.0
@@ -838,10 +865,10 @@ def plant_step_kernel(c, n, sensor_table, battery_table, noise, state, row, scra
     # road load of the grade (hhbus_plant.vehicle.road_load at 1 m/s: rolling, drag coefficient, grade)
     rolling = c[C_ROLLING_WEIGHT] * math.cos(grade)
     grade_force = c[C_WEIGHT] * math.sin(grade)
-    substeps_kernel(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand, motor_torque_limit,
-                    envelope, brake_command, rolling, c[C_DRAG], grade_force, state[S_X_M], state[S_X_P],
-                    state[S_V_M], state[S_V_P], state[S_PRESSURE], w_em0, state[S_EMOTOR_TORQUE],
-                    state[S_ACCELERATION], speed, state[S_SPEED_REFERENCE], gas_volume, gas_temperature, scratch)
+    _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand, motor_torque_limit,
+              envelope, brake_command, rolling, c[C_DRAG], grade_force, state[S_X_M], state[S_X_P],
+              state[S_V_M], state[S_V_P], state[S_PRESSURE], w_em0, state[S_EMOTOR_TORQUE],
+              state[S_ACCELERATION], speed, state[S_SPEED_REFERENCE], gas_volume, gas_temperature, scratch, work)
     o = scratch
     w_em = o[O_W_EM]
     if o[O_RELIEF_REACHED] != 0.0:
@@ -1026,10 +1053,11 @@ def replay_kernel(c, n, sensor_table, battery_table, noise, state, commands, row
     """`plant_step_kernel` over the rows of `commands` (COMMAND_NAMES: the valve mode -1 outside
     VALVE_MODES, enabled 1.0 or 0.0), step k's row into rows[k]: the plant's half of a compiled
     closed loop, arrays in and out. `noise` holds a row for every step from state[S_NOISE_INDEX]."""
+    work = np.empty((WORK_ROWS, n + 1))
     for k in range(commands.shape[0]):
         cmd = commands[k]
-        plant_step_kernel(c, n, sensor_table, battery_table, noise, state, rows[k], scratch, cmd[0], cmd[1], cmd[2],
-                          cmd[3], int(cmd[4]), cmd[5] != 0.0, cmd[6])
+        _plant_step(c, n, sensor_table, battery_table, noise, state, rows[k], scratch, work, cmd[0], cmd[1], cmd[2],
+                    cmd[3], int(cmd[4]), cmd[5] != 0.0, cmd[6])
 
 def warm_up() -> None:
     """Compile the kernel into numba's on-disk cache (tools/setup.sh, once per change of this
