@@ -100,8 +100,8 @@ def _hst(step, dm, mode=0, enabled=True):
 @pytest.mark.parametrize("frame_id", ["", "bench"])
 def test_a_replayed_step_and_a_frame_id_read_as_the_oracle_does(run_bag, tmp_path, frame_id):
     """Steps recorded twice keep their last message; a bag of the recorder's layout is read through
-    the MCAP's indexes, one with a message of another layout (a frame_id) through rosbags (that
-    topic message by message); both equal the oracle."""
+    the MCAP's indexes, a topic with a message of another layout (a frame_id) through rosbags
+    (message by message); both equal the oracle."""
     from hhbus_bringup.bag import _indexed_messages
 
     result, _bag = run_bag
@@ -127,7 +127,9 @@ def test_a_replayed_step_and_a_frame_id_read_as_the_oracle_does(run_bag, tmp_pat
                          _message_bytes(store, TOPIC_TYPES["/hhbus/plant/state"], values, (100 + k) * 10**7))
     finally:
         writer.close()
-    assert (_indexed_messages(bag / "bag.mcap", set(TOPICS)) is None) == bool(frame_id)
+    indexed = _indexed_messages(bag / "bag.mcap", set(TOPICS))
+    assert indexed["/hhbus/plant/state"] is not None and "/hhbus/driver/command" not in indexed
+    assert (indexed["/hhbus/hst/command"] is None) == bool(frame_id)  # mixed lengths: through rosbags
     new, old = load_bag_series(bag), oracle_load_bag_series(bag)
     assert_same_series(new, old)
     assert list(new["state"]["vehicle_speed"][5:10]) == [-6.0, -7.0, -8.0, -9.0, -10.0]

@@ -263,19 +263,20 @@ _NUMPY_TYPES = {"bool": "?", "byte": "u1", "char": "u1", "octet": "u1", "uint8":
 _HEADER_EMPTY_FRAME_ID_END = 13  # body offset after std_msgs/Header: stamp (8), frame_id length (4), its NUL
 
 
-def _primitive_fields(store, msgtype: str) -> list[tuple[str, str]]:
-    """(name, ROS type) of the top-level primitive fields of ``msgtype``, in order; the first
-    field may be a std_msgs/Header (not listed). A field of any other kind: ValueError."""
+def _primitive_fields(store, msgtype: str) -> tuple[list[tuple[str, str]], bool]:
+    """(name, ROS type) of the top-level primitive fields of ``msgtype``, in order (a leading
+    std_msgs/Header not listed), and whether every other field is one."""
     _consts, defs = store.fielddefs[msgtype]
-    out = []
+    out, complete = [], True
     for i, (name, (_kind, spec)) in enumerate(defs):
         if i == 0 and spec == "std_msgs/msg/Header":
             continue
         ros_type = spec[0] if isinstance(spec, tuple) else spec
-        if ros_type not in _NUMPY_TYPES:
-            raise ValueError(f"{msgtype}: field {name} ({ros_type}) is not primitive")
-        out.append((name, ros_type))
-    return out
+        if ros_type in _NUMPY_TYPES:
+            out.append((name, ros_type))
+        else:
+            complete = False
+    return out, complete
 
 
 def _fixed_layout(store, msgtype: str):
@@ -286,9 +287,8 @@ def _fixed_layout(store, msgtype: str):
     _consts, defs = store.fielddefs[msgtype]
     if not defs or defs[0][1][1] != "std_msgs/msg/Header":
         return None
-    try:
-        body = _primitive_fields(store, msgtype)
-    except ValueError:
+    body, complete = _primitive_fields(store, msgtype)
+    if not complete:
         return None
     names, formats, offsets = ["__encapsulation", "__frame_id_length"], ["u1", "<u4"], [1, 4 + 8]
     off = _HEADER_EMPTY_FRAME_ID_END
@@ -327,16 +327,17 @@ def _decode_columns(store, msgtype: str, blobs: list) -> dict[str, np.ndarray]:
         rows = np.frombuffer(b"".join(blobs), dtype=layout)
         if np.all(rows["__encapsulation"] == 1) and np.all(rows["__frame_id_length"] == 1):
             return {name: _as_decoded(rows[name]) for name in layout.names if not name.startswith("__")}
-    names = [name for name, _t in _primitive_fields(store, msgtype)]
+    names = [name for name, _t in _primitive_fields(store, msgtype)[0]]
     messages = [store.deserialize_cdr(bytes(b), msgtype) for b in blobs]
     return {name: np.array([getattr(m, name) for m in messages]) for name in names}
 
 
-def _indexed_messages(mcap_path: Path, topics: set[str]) -> dict[str, tuple[str, np.ndarray]] | None:
-    """{topic: (msgtype, the messages' bytes as rows of a uint8 array)} of an MCAP file whose
-    chunks are uncompressed and whose messages of each topic are of one length (the recorder's
-    bags), found through the file's own indexes (summary, chunk and message indexes) with numpy,
-    in (log time, file position) order; None for any other file (read it through rosbags)."""
+def _indexed_messages(mcap_path: Path, topics: set[str]) -> dict[str, tuple[str, np.ndarray] | None] | None:
+    """{topic: (msgtype, the messages' bytes as rows of a uint8 array)} of an MCAP file with
+    uncompressed chunks (the recorder's bags), found through the file's own indexes (summary,
+    chunk and message indexes) with numpy, in (log time, file position) order; a topic with no
+    message is absent, one whose messages differ in length (or type) is None, and the whole
+    answer None for another kind of file: read those through rosbags."""
     from mcap.reader import make_reader
 
     with open(mcap_path, "rb") as f:
@@ -357,7 +358,7 @@ def _indexed_messages(mcap_path: Path, topics: set[str]) -> dict[str, tuple[str,
                 pairs = np.frombuffer(raw, dtype="<u8", count=2 * count, offset=at + 15).reshape(-1, 2)
                 found[cid][0].append(pairs[:, 0])
                 found[cid][1].append(records + pairs[:, 1].astype(np.int64))
-    out: dict[str, tuple[str, np.ndarray]] = {}
+    out: dict[str, tuple[str, np.ndarray] | None] = {}
     per_topic: dict[str, list] = {}
     for cid, (stamps, positions) in found.items():
         if stamps:
@@ -366,7 +367,8 @@ def _indexed_messages(mcap_path: Path, topics: set[str]) -> dict[str, tuple[str,
                                                        np.concatenate(stamps), np.concatenate(positions)))
     for topic, parts in per_topic.items():
         if len({msgtype for msgtype, *_ in parts}) > 1:
-            return None
+            out[topic] = None
+            continue
         stamps = np.concatenate([p[2] for p in parts])
         positions = np.concatenate([p[3] for p in parts])
         ids = np.concatenate([np.full(len(p[3]), p[1]) for p in parts])
@@ -376,9 +378,11 @@ def _indexed_messages(mcap_path: Path, topics: set[str]) -> dict[str, tuple[str,
         # the records' bytes as rows: a window of the file at each record (a view; the rows copied once)
         head = sliding_window_view(data, _MESSAGE_HEAD.size)[positions].reshape(-1).view(_MESSAGE_RECORD)
         lengths = head["length"]
-        if (np.any(head["op"] != 0x05) or np.any(head["channel"] != ids) or np.any(head["log_time"] != stamps[order])
-                or np.any(lengths != lengths[0])):
-            return None
+        if np.any(head["op"] != 0x05) or np.any(head["channel"] != ids) or np.any(head["log_time"] != stamps[order]):
+            return None  # not the file its indexes describe
+        if np.any(lengths != lengths[0]):
+            out[topic] = None
+            continue
         size = int(lengths[0]) - _MESSAGE_HEAD_FIXED
         out[topic] = (parts[0][0], sliding_window_view(data, size)[positions + _MESSAGE_HEAD.size])
     return out
@@ -398,14 +402,14 @@ def read_columns(path, topics: Iterable[str]) -> dict[str, dict[str, np.ndarray]
         store = reader.typestore
         files = sorted(directory.glob("*.mcap"))
         indexed = _indexed_messages(files[0], wanted) if len(files) == 1 else None
+        out = {}
         if indexed is not None:
-            out = {}
-            for topic, (msgtype, rows) in indexed.items():
-                layout = _fixed_layout(store, msgtype)
-                if layout is None or rows.shape[1] != layout.itemsize:
-                    break
-                out[topic] = _decode_columns(store, msgtype, rows)
-            else:
+            for topic, found in indexed.items():
+                layout = None if found is None else _fixed_layout(store, found[0])
+                if layout is not None and found[1].shape[1] == layout.itemsize:
+                    out[topic] = _decode_columns(store, found[0], found[1])
+            wanted = {t for t, found in indexed.items() if t not in out}  # the rest through rosbags
+            if not wanted:
                 return out
         conns = [c for c in reader.connections if c.topic in wanted]
         blobs: dict[tuple[str, str], list] = {}
@@ -417,7 +421,6 @@ def read_columns(path, topics: Iterable[str]) -> dict[str, dict[str, np.ndarray]
         kinds: dict[str, list[str]] = {}
         for topic, msgtype in blobs:
             kinds.setdefault(topic, []).append(msgtype)
-        out = {}
         for topic, msgtypes in kinds.items():
             if len(msgtypes) > 1:
                 raise BagError(f"{path}: topic {topic} is recorded with several types ({', '.join(msgtypes)})")
