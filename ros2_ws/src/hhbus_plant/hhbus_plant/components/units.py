@@ -5,8 +5,8 @@
     torque    T_l = c_w |w| + c_p dp + T_c   (c_w = C_v mu D, c_p = C_f D)
 so its coefficients, read off the model at construction, reproduce it exactly on scalars at a
 fraction of the cost of a numpy call; the construction checks that (a loss model that stops being
-affine is refused, not approximated). `motor_pressure_for_torque` and the coefficients are
-mirrored by `components.step_kernel` (the compiled substep loop; tests/test_plant_kernel.py).
+affine is refused, not approximated). `motor_pressure_for_torque`, `torque_loss`, `efficiencies` and the
+coefficients are mirrored by `components.step_kernel` (the compiled step; tests/test_plant_kernel.py).
 """
 from __future__ import annotations
 
