@@ -1,10 +1,11 @@
 """Figures and summary of a recorded run, from its bag alone (thesis figs 8.1-8.10; issue 7).
 
-Reads the rosbag2 (MCAP) directory with rosbags, pairs the messages of each topic by their
-`step`, and draws: desired vs actual velocity (8.1/8.3), pedal compression (8.2/8.4), ideal vs
-actual e-motor speed (8.5/8.7), motor displacement (8.6/8.8), electric power (8.9/8.10),
-pressure and efficiencies, and the accumulator when a run used it. The plotted arrays are saved
-beside the figures (report_series.npz) so they can be checked against the bag.
+Reads the rosbag2 (MCAP) directory into arrays per field (hhbus_bringup.bag.read_columns), pairs
+the messages of each topic by their `step`, and draws: desired vs actual velocity (8.1/8.3),
+pedal compression (8.2/8.4), ideal vs actual e-motor speed (8.5/8.7), motor displacement
+(8.6/8.8), electric power (8.9/8.10), pressure and efficiencies, and the accumulator when a run
+used it. The plotted arrays are saved beside the figures (report_series.npz) so they can be
+checked against the bag.
 """
 from __future__ import annotations
 
@@ -84,8 +85,10 @@ def drawn(x, y, buckets: int):
     """The points of the line (x, y) that draw it: of each of `buckets` runs of consecutive
     samples its first, last, smallest and largest (the M4 aggregation of Jugel et al., "M4: a
     visualization-oriented time series data aggregation", VLDB 2014: with a bucket per pixel
-    column or finer it rasterises as the whole line does), and every NaN with its neighbours (the
-    line's gaps). 82,000 samples on a 1,100-pixel figure: ~9,000 points, the same figure."""
+    column it rasterises as the whole line does; finer buckets, not aligned to the pixels, leave
+    anti-aliasing differences), and every NaN with its neighbours (the line's gaps). 82,000
+    samples on a 1,100-pixel figure: ~9,000 points (tests/test_report_reading.py: < 0.5 % of the
+    pixels differ by more than a quarter)."""
     y = np.asarray(y, dtype=float)
     n = len(y)
     if n <= 4 * buckets:
