@@ -23,6 +23,7 @@ import math
 import os
 import sys
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
@@ -447,6 +448,31 @@ def local_cluster(workers: int | None = None):
         signal.signal(signal.SIGINT, previous)
 
 
+INTERRUPT_POLL_S = 0.05  # s: how often the Dask loop looks for Ctrl-C (and new results) when none arrived
+
+
+@contextmanager
+def _interrupt_at_safe_points():
+    """Ctrl-C (SIGINT) as a flag the Dask loop reads between results (yields its reader), so the
+    KeyboardInterrupt is raised in our loop, not wherever the signal lands inside distributed's
+    threads and callbacks (one landing there was swallowed: the sweep ran to its end, exit 0). Only
+    while SIGINT has Python's default handler (a shell's background job ignores it, and keeps doing
+    so), and only in the main thread."""
+    import signal
+    import threading
+
+    flag = threading.Event()
+    if threading.current_thread() is not threading.main_thread() \
+            or signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+        yield flag.is_set
+        return
+    previous = signal.signal(signal.SIGINT, lambda _signum, _frame: flag.set())
+    try:
+        yield flag.is_set
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 @dataclass
 class SweepOutcome:
     total: int
@@ -492,9 +518,17 @@ def execute(runs: list[dict], params, cycles: dict, catalogue, store: ResultStor
             shared = client.scatter([params, cycles, catalogue], broadcast=True)
             futures = [client.submit(run_one, run, *shared, key=f"hhbus-run-{run['run_id']}", pure=False, retries=3)
                        for run in todo]
-            for future in as_completed(futures):
-                take(future.result())
-                future.release()
+            with _interrupt_at_safe_points() as interrupted:
+                pending = as_completed(futures)
+                while not pending.is_empty():
+                    if interrupted():
+                        raise KeyboardInterrupt
+                    done = pending.next_batch(block=False)
+                    if not done:
+                        time.sleep(INTERRUPT_POLL_S)
+                    for future in done:
+                        take(future.result())
+                        future.release()
     finally:
         bar.close()
         if outcome.ran or not store.path.is_file():
