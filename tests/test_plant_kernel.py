@@ -96,19 +96,24 @@ def _columns(rows):
 
 def assert_kernel_equals_oracle(compiled_rows, oracle_rows) -> float:
     """Every quantity within RTOL relative + RTOL of its scale (its largest magnitude over the
-    run), NaN where the oracle has NaN, the exact fields equal; returns the largest relative
-    difference found."""
+    run; the balance residual's, the energy terms' it is the difference of), NaN where the oracle
+    has NaN, the exact fields equal; returns the largest relative difference found."""
     assert len(compiled_rows) == len(oracle_rows)
     compiled, compiled_exact = _columns(compiled_rows)
     oracle, oracle_exact = _columns(oracle_rows)
     assert compiled_exact == oracle_exact
     assert compiled.keys() == oracle.keys()
     worst = 0.0
+    # the balance residual is a difference of the energy terms: its rounding is theirs, at their scale
+    terms = [w for n, w in oracle.items() if n.startswith("energy.") and n != "energy.residual"]
+    term_scale = max((float(np.nanmax(np.abs(w), initial=0.0)) for w in terms), default=0.0)
     for name, want in oracle.items():
         got = compiled[name]
         np.testing.assert_array_equal(np.isnan(got), np.isnan(want), err_msg=name)
         finite = ~np.isnan(want)
         scale = float(np.max(np.abs(want[finite]), initial=0.0))
+        if name == "energy.residual":
+            scale = max(scale, term_scale)
         np.testing.assert_allclose(got[finite], want[finite], rtol=RTOL, atol=RTOL * scale, err_msg=name)
         diff = np.abs(got[finite] - want[finite])
         if diff.any():
