@@ -296,7 +296,7 @@ def main(argv=None) -> int:
               f"(target >= 1000x)")
 
     # 5. the batch entry point
-    batch_s = 20.0 if q else 30.0
+    batch_s = 20.0 if q else 120.0  # each scenario long enough that the pool's start (~1-2 s) is not the figure
     _c, batch_csv = _cycle_csv(args.cycle, batch_s, tmp)
     rate, cpu = batch_rate(batch_csv, batch_n)
     results["batch_scenario_steps_per_s"] = {str(w): v for w, v in rate.items()}
