@@ -1,0 +1,206 @@
+"""The compiled closed loop (issue 15): cycle -> fuzzy driver -> fuzzy strategy -> dynamic plant in
+one numba kernel, arrays in and out.
+
+`run_compiled(cycle, params, dt)` runs what `hhbus_analysis.simulation.run_closed_loop(cycle,
+"fuzzy", params, dt)` runs, in its step order (docs/ARCHITECTURE.md), for the default variant
+only: the driver `ours` (FuzzyDriver, thesis section 7.3), the strategy `fuzzy` (section 7.4) with
+its coast policy `destroke` and no regeneration (valve mode DRIVE), the dynamic plant (its whole
+step, `step_kernel._plant_step`, H6's kernel, called as `replay_kernel` calls it). Per step: the
+cycle's reference from arrays, the driver's step (hhbus_driver.kernels around the driver system's
+compiled fuzzy kernel), the strategy's step (hhbus_hst_ctrl.kernels, the optimal map's
+`lookup_kernel`, the controller system's fuzzy kernel), the plant's step, the row stored. The
+Python objects are built as run_closed_loop builds them and give the kernels their tables, so the
+two loops agree to the last bit but for the fuzzy engine's grid-sum dot product (BLAS, numpy's
+vs numba's; not reached on sort1) and the sensors' noise, drawn ahead here as
+`DynamicPlant.replay` draws it (the same numbers). tests/test_compiled_loop.py holds them together.
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from hhbus_common.errors import ArgumentError
+from hhbus_common.signals import VALVE_MODE_DRIVE
+from hhbus_driver.kernels import driver_inputs, driver_pedals
+from hhbus_fuzzy.kernels import NEEDS_GRID_SUMS, NON_FINITE, evaluate_kernel
+from hhbus_hst_ctrl.kernels import (fuzzy_motor_fraction, fuzzy_strategy_inputs, strategy_command,
+                                    strategy_constants, strategy_reference)
+from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK
+from hhbus_plant.components.step_kernel import N_OUT, N_ROW, ROW_NAMES, WORK_ROWS, _plant_step
+
+# the row columns the driver and the strategy read (passed to the kernel: not compiled in)
+SENSED_COLUMNS = ("vehicle_speed", "sensed_vehicle_speed", "emotor_speed", "sensed_emotor_speed",
+                  "tractive_torque_demand")
+DRIVER_COMMAND_NAMES = ("accelerator_pedal", "brake_pedal", "pedal_compression")
+HST_COMMAND_NAMES = ("motor_displacement_fraction", "pump_displacement_fraction", "reference_emotor_speed",
+                     "emotor_enabled")
+
+
+@dataclass
+class CompiledLoopResult:
+    """Arrays of one compiled run: `states` (N+1, N_ROW) in `state_names` order (PlantStateSample's
+    fields; ints and bools as floats), `driver_commands` (N, 3) DRIVER_COMMAND_NAMES,
+    `hst_commands` (N, 4) HST_COMMAND_NAMES; `wall_time` the kernel's own wall time, s."""
+    cycle_name: str
+    dt: float
+    states: np.ndarray
+    driver_commands: np.ndarray
+    hst_commands: np.ndarray
+    wall_time: float
+    state_names: tuple = ROW_NAMES
+
+    def series(self, name: str) -> np.ndarray:
+        return self.states[:, self.state_names.index(name)]
+
+
+@njit(cache=True)
+def _fuzzy_output(x, ints, floats, weights, no_sums):
+    """CompiledSystem.evaluate's first output: the kernel, again with the grid sums where it asks."""
+    status, crisp = evaluate_kernel(x, ints, floats, no_sums)
+    if status == NEEDS_GRID_SUMS:
+        sums = no_sums.copy()
+        while status == NEEDS_GRID_SUMS:
+            o, first_point, end_point = int(crisp[0]), int(crisp[1]), int(crisp[2])
+            part = np.ascontiguousarray(weights[:, first_point:end_point])
+            dot = np.dot(part, crisp[3:].copy())
+            sums[2 * o], sums[2 * o + 1] = dot[0], dot[1]
+            status, crisp = evaluate_kernel(x, ints, floats, sums)
+    if status == NON_FINITE:
+        raise ValueError("compiled closed loop: a fuzzy system's input is not finite")
+    return crisp[0]
+
+
+@njit(cache=True)
+def closed_loop_kernel(speed, acceleration, grade, columns, driver_ints, driver_floats, driver_weights, driver_sums,
+                       driver_constants, strategy_ints, strategy_floats, strategy_weights, strategy_sums,
+                       strategy_k, map_ints, map_floats, c, n, sensor_table, battery_table, noise, state, rows,
+                       driver_out, hst_out, scratch, valve_mode):
+    """Steps k = 0..N-1 of the loop: rows[0] the initial state, step k's commands into driver_out[k]
+    and hst_out[k], its state into rows[k + 1]; `state` (step_kernel.STATE_NAMES) advanced in place.
+    driver_constants: lookahead, v_floor, error_actual (1/0), alpha, brake_gain, the pedal lag's
+    state; strategy_k: hst_ctrl.kernels.strategy_constants, then Dm, Dp held."""
+    work = np.empty((WORK_ROWS, n + 1))
+    x = np.empty(3)
+    v_col, sv_col, w_col, sw_col, demand_col = columns[0], columns[1], columns[2], columns[3], columns[4]
+    lookahead, v_floor, error_actual = driver_constants[0], driver_constants[1], driver_constants[2] != 0.0
+    alpha, brake_gain, lagged = driver_constants[3], driver_constants[4], driver_constants[5]
+    motor_fraction, pump_fraction = strategy_k[-2], strategy_k[-1]
+    for k in range(speed.shape[0]):
+        row = rows[k]
+        v_measured = row[sv_col] if math.isfinite(row[sv_col]) else row[v_col]     # signals.measured
+        # the driver (FuzzyDriver.command)
+        x[0], x[1], x[2] = driver_inputs(speed[k], acceleration[k], v_measured, lookahead, v_floor, error_actual)
+        accelerator, brake, compression, lagged = driver_pedals(
+            _fuzzy_output(x, driver_ints, driver_floats, driver_weights, driver_sums), lagged, alpha, brake_gain)
+        # the strategy (Strategy.command, FuzzyStrategy._displacements)
+        demand = row[demand_col]
+        driving, optimal_speed, _, optimal_pump = strategy_reference(demand, v_measured, map_ints, map_floats)
+        if driving:
+            w_measured = row[sw_col] if math.isfinite(row[sw_col]) else row[w_col]
+            x[0], x[1], x[2] = fuzzy_strategy_inputs(strategy_k, demand, v_measured, w_measured, optimal_speed)
+            rate = _fuzzy_output(x, strategy_ints, strategy_floats, strategy_weights, strategy_sums)
+            x_m = fuzzy_motor_fraction(strategy_k, rate, motor_fraction, demand, v_measured)
+            x_p = optimal_pump
+        else:
+            x_m, x_p = motor_fraction, pump_fraction
+        x_m, x_p, enabled = strategy_command(strategy_k, x_m, x_p, demand, v_measured)
+        motor_fraction, pump_fraction = x_m, x_p
+        # the plant (DynamicPlant.step_row)
+        _plant_step(c, n, sensor_table, battery_table, noise, state, rows[k + 1], scratch, work,
+                    accelerator, brake, x_m, x_p, valve_mode, enabled, grade[k])
+        driver_out[k, 0], driver_out[k, 1], driver_out[k, 2] = accelerator, brake, compression
+        hst_out[k, 0], hst_out[k, 1], hst_out[k, 2] = x_m, x_p, optimal_speed
+        hst_out[k, 3] = 1.0 if enabled else 0.0
+
+
+def _system_tables(system, what: str):
+    """The compiled fuzzy kernel's tables of `system` (one output)."""
+    compiled = system.compiled
+    if compiled is None or len(system.outputs) != 1:
+        raise ArgumentError(f"compiled loop: the {what} system {system.source} has no compiled kernel "
+                            "(or more than one output)")
+    weights = compiled.point_weights[0]
+    weights = np.zeros((2, 1)) if weights is None else np.ascontiguousarray(weights, dtype=np.float64)
+    return compiled.ints, compiled.floats, weights, compiled.no_sums
+
+
+def _noise_ahead(plant, steps: int):
+    """The sensors' noise for `steps` steps from the plant's current row, drawn in the blocks
+    `DynamicPlant.step_row` draws (as `DynamicPlant.replay`): (noise, blocks drawn)."""
+    from hhbus_plant.components.step_kernel import STATE_NAMES
+    vector, noise = plant._vector, plant._noise
+    if not plant._noisy:
+        return noise, []
+    index = STATE_NAMES.index("noise_index")
+    at = int(vector[index])
+    blocks = [noise[at:]]
+    left = NOISE_BLOCK - at
+    while left < steps:
+        blocks.append(plant.sensors._rng.standard_normal((NOISE_BLOCK, len(CHANNELS))))
+        left += NOISE_BLOCK
+    vector[index] = 0.0
+    return np.concatenate(blocks), blocks
+
+
+def build_loop(cycle, params, dt: float, data=None):
+    """The driver, strategy and plant run_closed_loop builds for (`fuzzy`, the default variant),
+    checked to be what the kernel covers; `cycle` resampled to dt."""
+    from hhbus_driver.driver import make_driver
+    from hhbus_hst_ctrl.strategies import FuzzyStrategy, make_strategy
+    from hhbus_plant.dynamic_plant import DynamicPlant, make_plant
+
+    dt = float(dt)
+    if abs(cycle.dt - dt) > 1e-12:
+        cycle = cycle.resample(dt)
+    driver = make_driver(params, dt, data=data)
+    strategy = make_strategy("fuzzy", params, dt, data=data)
+    plant = make_plant(params, dt)
+    if not isinstance(plant, DynamicPlant) or not plant.compiled:
+        raise ArgumentError(f"compiled loop: plant model {params.plant.model!r} is not the compiled dynamic plant")
+    if not isinstance(strategy, FuzzyStrategy) or strategy.regeneration or strategy.coast_policy == "freewheel":
+        raise ArgumentError("compiled loop: only the fuzzy strategy without regeneration, coast policy hold or destroke")
+    if strategy.reference.map is None or not strategy.reference.map.packed().any_feasible:
+        raise ArgumentError("compiled loop: the fuzzy strategy needs an optimal map with a feasible node")
+    return cycle, driver, strategy, plant
+
+
+def run_compiled(cycle, params, dt: float, data=None, loop=None) -> CompiledLoopResult:
+    """run_closed_loop(cycle, "fuzzy", params, dt, data=data) as one compiled kernel (see the module
+    docstring); `loop`: a (cycle, driver, strategy, plant) of `build_loop`, fresh, to reuse."""
+    cycle, driver, strategy, plant = loop if loop is not None else build_loop(cycle, params, dt, data)
+    steps = len(cycle)
+    reference = cycle.reference(0)  # fills the cycle's sample lists (the values run_closed_loop reads)
+    del reference
+    speed, acceleration, grade = (np.array(values, dtype=np.float64) for values in cycle._samples)
+    columns = np.array([ROW_NAMES.index(name) for name in SENSED_COLUMNS], dtype=np.int64)
+    d_ints, d_floats, d_weights, d_sums = _system_tables(driver.system, "driver")
+    s_ints, s_floats, s_weights, s_sums = _system_tables(strategy.system, "HST controller")
+    driver_constants = np.array([driver.lookahead, driver.v_floor, driver.error_form == "actual",
+                                 driver._alpha, driver.brake_gain, driver._u], dtype=np.float64)
+    strategy_k = np.concatenate((strategy_constants(strategy), [strategy.motor_fraction, strategy.pump_fraction]))
+    packed = strategy.reference.map.packed()
+    rows = np.empty((steps + 1, N_ROW))
+    initial = plant.initial_state()
+    rows[0] = [float(getattr(initial, name)) for name in ROW_NAMES]
+    driver_out, hst_out = np.empty((steps, len(DRIVER_COMMAND_NAMES))), np.empty((steps, len(HST_COMMAND_NAMES)))
+    noise, blocks = _noise_ahead(plant, steps)
+    start = _time.perf_counter()
+    closed_loop_kernel(speed, acceleration, grade, columns, d_ints, d_floats, d_weights, d_sums, driver_constants,
+                       s_ints, s_floats, s_weights, s_sums, strategy_k, packed.ints, packed.floats,
+                       plant._constants, plant.substeps, plant._sensor_table, plant._battery_table, noise,
+                       plant._vector, rows, driver_out, hst_out, np.empty(N_OUT), VALVE_MODE_DRIVE)
+    wall_time = _time.perf_counter() - start
+    if blocks:  # the plant as after `steps` step_rows (the last block, the row reached in it)
+        from hhbus_plant.components.step_kernel import STATE_NAMES
+        plant._noise = blocks[-1] if len(blocks) > 1 else plant._noise
+        plant._vector[STATE_NAMES.index("noise_index")] = NOISE_BLOCK - (len(noise) - steps)
+    return CompiledLoopResult(cycle_name=cycle.name, dt=float(dt), states=rows, driver_commands=driver_out,
+                              hst_commands=hst_out, wall_time=wall_time)
+
+
+__all__ = ["run_compiled", "build_loop", "closed_loop_kernel", "CompiledLoopResult", "DRIVER_COMMAND_NAMES",
+           "HST_COMMAND_NAMES"]

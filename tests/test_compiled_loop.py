@@ -1,0 +1,117 @@
+"""The compiled closed loop (hhbus_analysis.compiled_loop, issue 15) against the in-process loop.
+
+`run_compiled` on sort1's first 60 s at 10 ms equals `run_closed_loop(cycle, "fuzzy", params,
+dt=0.01)` on every PlantStateSample field of every step, and on the driver's and the strategy's
+commands, within 1e-12 relative plus 1e-12 of the field's scale over the run (it is bit for bit
+today: the same operations in the same order), with the default (noisy) sensors and with ideal
+ones; the kernel run by CPython (NUMBA_DISABLE_JIT=1, in a subprocess) equals the compiled one bit
+for bit; what the kernel does not cover is refused. No ROS.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hhbus_analysis.compiled_loop import DRIVER_COMMAND_NAMES, HST_COMMAND_NAMES, run_compiled
+from hhbus_analysis.simulation import run_closed_loop
+from hhbus_common.errors import ArgumentError
+from hhbus_driver.cycles import load_cycle
+from hhbus_driver.cycles.cycle import DrivingCycle
+from hhbus_plant.params import load_parameters
+
+ROOT = Path(__file__).resolve().parents[1]
+DT = 0.01
+TOLERANCE = 1e-12
+
+
+def _sort1(seconds: int) -> DrivingCycle:
+    full = load_cycle("sort1")
+    n = int(round(seconds / full.dt)) + 1
+    return DrivingCycle.from_speed(f"sort1_{seconds}s", f"first {seconds} s of sort1", full.speed[:n], full.dt)
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_parameters()
+
+
+def _assert_close(expected: np.ndarray, actual: np.ndarray, names, what: str) -> None:
+    assert expected.shape == actual.shape, (what, expected.shape, actual.shape)
+    both_nan = np.isnan(expected) & np.isnan(actual)
+    assert not (np.isnan(expected) ^ np.isnan(actual)).any(), f"{what}: NaN in one loop only"
+    scale = np.nanmax(np.abs(np.where(both_nan, 0.0, expected)), axis=0)
+    limit = TOLERANCE * np.abs(expected) + TOLERANCE * scale
+    bad = np.argwhere(~both_nan & ~(np.abs(actual - expected) <= limit))
+    assert not len(bad), [(what, int(k), names[j], expected[k, j], actual[k, j]) for k, j in bad[:5]]
+
+
+def _compare(params, seconds: int) -> None:
+    cycle = _sort1(seconds)
+    compiled = run_compiled(cycle, params, DT)
+    oracle = run_closed_loop(cycle, "fuzzy", params, dt=DT)
+    names = compiled.state_names
+    expected = np.array([[float(getattr(s, name)) for name in names] for s in oracle.states])
+    assert len(expected) == int(round(seconds / DT)) + 2    # the initial state and N+1 steps of the cycle
+    _assert_close(expected, compiled.states, names, "states")
+    driver = np.array([[float(getattr(c, name)) for name in DRIVER_COMMAND_NAMES] for c in oracle.driver_commands])
+    _assert_close(driver, compiled.driver_commands, DRIVER_COMMAND_NAMES, "driver commands")
+    hst = np.array([[float(getattr(c, name)) for name in HST_COMMAND_NAMES] for c in oracle.hst_commands])
+    _assert_close(hst, compiled.hst_commands, HST_COMMAND_NAMES, "hst commands")
+    # the run drove, coasted and braked (the loop's branches were taken)
+    assert (compiled.driver_commands[:, 0] > 0).any() and (compiled.driver_commands[:, 1] > 0).any()
+    assert np.isfinite(compiled.hst_commands[:, 2]).any() and np.isnan(compiled.hst_commands[:, 2]).any()
+    assert compiled.series("vehicle_speed").max() > 5.0
+
+
+def test_default_sensors_are_noisy(params):
+    assert not params.sensors.ideal   # maps/dynamics.yaml: so the default run below has noise, lag, quantisation
+
+
+def test_compiled_loop_equals_the_in_process_loop(params):
+    _compare(params, 60)
+
+
+def test_compiled_loop_equals_the_in_process_loop_with_ideal_sensors(params):
+    _compare(replace(params, sensors=replace(params.sensors, ideal=True)), 60)
+
+
+UNCOMPILED = """
+import json, sys
+import numpy as np
+from hhbus_analysis.compiled_loop import run_compiled
+from hhbus_driver.cycles import load_cycle
+from hhbus_driver.cycles.cycle import DrivingCycle
+from hhbus_plant.params import load_parameters
+full = load_cycle("sort1")
+cycle = DrivingCycle.from_speed("sort1_8s", "first 8 s of sort1", full.speed[:9], full.dt)
+r = run_compiled(cycle, load_parameters(), 0.01)
+print(json.dumps({"states": r.states.tolist(), "driver": r.driver_commands.tolist(), "hst": r.hst_commands.tolist()}))
+"""
+
+
+def test_kernel_equals_the_same_code_uncompiled(params):
+    env = dict(os.environ, NUMBA_DISABLE_JIT="1")
+    done = subprocess.run([sys.executable, "-c", UNCOMPILED], capture_output=True, env=env, timeout=600, cwd=ROOT)
+    assert done.returncode == 0, done.stderr.decode()[-3000:]
+    uncompiled = json.loads(done.stdout)
+    compiled = run_compiled(DrivingCycle.from_speed("sort1_8s", "first 8 s of sort1", load_cycle("sort1").speed[:9],
+                                                    1.0), params, DT)
+    for key, ours in (("states", compiled.states), ("driver", compiled.driver_commands), ("hst", compiled.hst_commands)):
+        theirs = np.array(uncompiled[key], dtype=float)
+        assert theirs.shape == ours.shape
+        same = (theirs == ours) | (np.isnan(theirs) & np.isnan(ours))
+        assert same.all(), (key, np.argwhere(~same)[:5].tolist())
+    assert compiled.driver_commands[:, 0].max() > 0.0
+
+
+def test_what_the_kernel_does_not_cover_is_refused(params):
+    quasi_static = replace(params, plant=replace(params.plant, model="quasi_static"))
+    with pytest.raises(ArgumentError, match="quasi_static"):
+        run_compiled(_sort1(2), quasi_static, DT)
