@@ -8,7 +8,9 @@ timed alone over the recorded inputs, `--repeat` times (min and median of the re
 `reference` (DrivingCycle.reference), `driver` (FuzzyDriver.command, reset first), `strategy`
 (Strategy.command, reset first), `plant` (Plant.step from reset with the recorded commands),
 `state_sample` (PlantStateSample(**fields) of a recorded state), `loop` (the whole run_closed_loop)
-in CPU time (time.thread_time), and `loop_wall` (run_closed_loop's own wall_time per step). The parts' sum against the loop is the loop's own
+in CPU time (time.thread_time), and `loop_wall` (run_closed_loop's own wall_time per step); with the
+dynamic plant and `fuzzy`, `compiled_loop_wall` (hhbus_analysis.compiled_loop.run_compiled's kernel, wall
+us per step, after a warm-up). The parts' sum against the loop is the loop's own
 bookkeeping. The load average is printed beside the figures (the machine is shared).
 """
 from __future__ import annotations
@@ -91,7 +93,18 @@ def measure(cycle, strategy_name: str, plant_model: str, repeat: int) -> dict:
     parts["loop"] = _timed(loop, n, repeat)
     parts["loop_wall"] = {"min": round(min(walls), 2), "median": round(statistics.median(walls), 2)}
     parts["parts_sum_min"] = round(sum(parts[k]["min"] for k in ("reference", "driver", "strategy", "plant")), 2)
+    if plant_model == "dynamic" and strategy_name == "fuzzy":
+        parts["compiled_loop_wall"] = _compiled_wall(cycle, params, dt, n, repeat)
     return parts
+
+
+def _compiled_wall(cycle, params, dt, n: int, repeat: int) -> dict:
+    """run_compiled's wall us per step (its kernel alone), min and median of `repeat` after one warm-up."""
+    from hhbus_analysis.compiled_loop import build_loop, run_compiled
+
+    walls = [1e6 * run_compiled(cycle, params, dt, loop=build_loop(cycle, params, dt)).wall_time / n
+             for _ in range(repeat + 1)][1:]
+    return {"min": round(min(walls), 2), "median": round(statistics.median(walls), 2)}
 
 
 def main() -> None:
