@@ -17,8 +17,11 @@ vs numba's; not reached on sort1) and the sensors' noise, drawn ahead here as
 from __future__ import annotations
 
 import math
+import sys
 import time as _time
+import zlib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -38,6 +41,25 @@ SENSED_COLUMNS = ("vehicle_speed", "sensed_vehicle_speed", "emotor_speed", "sens
 DRIVER_COMMAND_NAMES = ("accelerator_pedal", "brake_pedal", "pedal_compression")
 HST_COMMAND_NAMES = ("motor_displacement_fraction", "pump_displacement_fraction", "reference_emotor_speed",
                      "emotor_enabled")
+
+
+# numba's on-disk cache of a kernel tracks its own file only, not the kernels it calls in other files:
+# the machine code of this loop (and of hst_ctrl.kernels.strategy_reference, which calls the map's
+# lookup kernel) would keep an old plant step, fuzzy or map kernel after those files change. The
+# sources they are compiled from, hashed: a cached loop compiled from other sources is recompiled
+# (`_recompile_if_stale`), callees first.
+_DEPENDENCY_MODULES = ("hhbus_common.signals", "hhbus_fuzzy.defuzzify", "hhbus_fuzzy.kernels",
+                       "hhbus_plant.maps.kernels", "hhbus_plant.components.sensors",
+                       "hhbus_plant.components.step_kernel", "hhbus_driver.kernels", "hhbus_hst_ctrl.kernels",
+                       __name__)
+DEPENDENCIES_KEY = zlib.crc32(b"".join(Path(sys.modules[name].__file__).read_bytes() for name in _DEPENDENCY_MODULES))
+_fresh = False
+
+
+@njit(cache=True)
+def dependencies_key():
+    """DEPENDENCIES_KEY as compiled (a cache compiled from other sources differs)."""
+    return DEPENDENCIES_KEY
 
 
 @dataclass
@@ -188,11 +210,14 @@ def run_compiled(cycle, params, dt: float, data=None, loop=None) -> CompiledLoop
     rows[0] = [float(getattr(initial, name)) for name in ROW_NAMES]
     driver_out, hst_out = np.empty((steps, len(DRIVER_COMMAND_NAMES))), np.empty((steps, len(HST_COMMAND_NAMES)))
     noise, blocks = _noise_ahead(plant, steps)
+    arguments = [speed, acceleration, grade, columns, d_ints, d_floats, d_weights, d_sums, driver_constants,
+                 s_ints, s_floats, s_weights, s_sums, strategy_k, packed.ints, packed.floats,
+                 plant._constants, plant.substeps, plant._sensor_table, plant._battery_table, noise,
+                 plant._vector, rows, driver_out, hst_out, np.empty(N_OUT), VALVE_MODE_DRIVE]
+    if not _fresh:
+        _recompile_if_stale(arguments)
     start = _time.perf_counter()
-    closed_loop_kernel(speed, acceleration, grade, columns, d_ints, d_floats, d_weights, d_sums, driver_constants,
-                       s_ints, s_floats, s_weights, s_sums, strategy_k, packed.ints, packed.floats,
-                       plant._constants, plant.substeps, plant._sensor_table, plant._battery_table, noise,
-                       plant._vector, rows, driver_out, hst_out, np.empty(N_OUT), VALVE_MODE_DRIVE)
+    closed_loop_kernel(*arguments)
     wall_time = _time.perf_counter() - start
     if blocks:  # the plant as after `steps` step_rows (the last block, the row reached in it)
         from hhbus_plant.components.step_kernel import STATE_NAMES
@@ -200,6 +225,22 @@ def run_compiled(cycle, params, dt: float, data=None, loop=None) -> CompiledLoop
         plant._vector[STATE_NAMES.index("noise_index")] = NOISE_BLOCK - (len(noise) - steps)
     return CompiledLoopResult(cycle_name=cycle.name, dt=float(dt), states=rows, driver_commands=driver_out,
                               hst_commands=hst_out, wall_time=wall_time)
+
+
+def _recompile_if_stale(arguments) -> None:
+    """Once per process: load the kernels (a run of no steps on copies), and recompile them, callees
+    first, when the cache's DEPENDENCIES_KEY is not the sources' now."""
+    global _fresh
+    from hhbus_hst_ctrl.kernels import strategy_reference as reference
+
+    empty = [a[:0] if i < 3 else (a.copy() if isinstance(a, np.ndarray) else a) for i, a in enumerate(arguments)]
+    closed_loop_kernel(*empty)
+    if hasattr(dependencies_key, "recompile") and dependencies_key() != DEPENDENCIES_KEY:
+        reference(1.0, 1.0, arguments[14], arguments[15])
+        _fuzzy_output(np.zeros(3), arguments[4], arguments[5], arguments[6], arguments[7])
+        for kernel in (reference, _fuzzy_output, closed_loop_kernel, dependencies_key):   # callees first
+            kernel.recompile()
+    _fresh = True
 
 
 __all__ = ["run_compiled", "build_loop", "closed_loop_kernel", "CompiledLoopResult", "DRIVER_COMMAND_NAMES",
