@@ -169,7 +169,7 @@ class DynamicPlant:
         self._pump_limit = min(params.pump.max_speed, params.emotor.max_speed / params.transmission.gear_ratio)
         self._pump_share = self.pump_unit.leakage_conductance / self.line.leakage_conductance
         self._m_eff = v.equivalent_mass + self._motor_mass  # kg, the vehicle and the motor's inertia
-        self._x_m_min, self._x_p_min = params.motor.min_displacement_fraction, params.pump.min_displacement_fraction
+        self._x_min_m, self._x_min_p = params.motor.min_displacement_fraction, params.pump.min_displacement_fraction
         self._no_flags = dict.fromkeys(LIMIT_NAMES, False)
         # per-step constants (the parameters' properties, read once)
         self._leak_at_max_pressure = self.line.leakage_conductance * params.max_pressure  # m^3/s
@@ -417,31 +417,8 @@ class DynamicPlant:
         e["residual"] = e["electric"] + e["battery_loss"] - sinks
         return e
 
-    # -- commands (as the quasi-static plant: NaN/inf held, out of range clamped, counted) ---------
-    def _sanitize(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade):
-        acc, brk = driver.accelerator_pedal, driver.brake_pedal
-        x_m, x_p, grade = hst.motor_displacement_fraction, hst.pump_displacement_fraction, road_grade
-        if (type(acc) is float and type(brk) is float and type(x_m) is float and type(x_p) is float
-                and type(grade) is float and 0.0 <= acc <= 1.0 and 0.0 <= brk <= 1.0
-                and self._x_m_min <= x_m <= 1.0 and self._x_p_min <= x_p <= 1.0 and -0.3 <= grade <= 0.3
-                and hst.valve_mode in VALVE_MODES):  # every command finite and in range (NaN fails)
-            self._last_driver, self._last_hst = (acc, brk), (x_m, x_p)
-            return acc, brk, x_m, x_p, grade, hst.valve_mode, False
-        acc, bad_a = _finite_or(driver.accelerator_pedal, self._last_driver[0])
-        brk, bad_b = _finite_or(driver.brake_pedal, self._last_driver[1])
-        acc, clip_a = _clamped(acc, 0.0, 1.0)
-        brk, clip_b = _clamped(brk, 0.0, 1.0)
-        x_m, bad_m = _finite_or(hst.motor_displacement_fraction, self._last_hst[0])
-        x_p, bad_p = _finite_or(hst.pump_displacement_fraction, self._last_hst[1])
-        x_m, clip_m = _clamped(x_m, self.params.motor.min_displacement_fraction, 1.0)
-        x_p, clip_p = _clamped(x_p, self.params.pump.min_displacement_fraction, 1.0)
-        mode = hst.valve_mode if hst.valve_mode in VALVE_MODES else VALVE_MODE_DRIVE
-        bad_v = hst.valve_mode not in VALVE_MODES
-        grade, bad_g = _finite_or(road_grade, 0.0)
-        grade, clip_g = _clamped(grade, -0.3, 0.3)
-        self._last_driver, self._last_hst = (acc, brk), (x_m, x_p)
-        rejected = any((bad_a, bad_b, clip_a, clip_b, bad_m, bad_p, clip_m, clip_p, bad_g, clip_g, bad_v))
-        return acc, brk, x_m, x_p, grade, mode, rejected
+    # -- commands: the quasi-static plant's checks (NaN/inf held, out of range clamped, counted) ----
+    _sanitize = Plant._sanitize
 
     def _motor_displacement_cap(self, x_p: float, motor_speed: float) -> float:
         """Largest motor displacement keeping pump and e-motor within their speed limits at the
