@@ -31,7 +31,7 @@ from hhbus_common.signals import VALVE_MODE_DRIVE
 from hhbus_driver.kernels import driver_inputs, driver_pedals
 from hhbus_fuzzy.kernels import NEEDS_GRID_SUMS, NON_FINITE, evaluate_kernel
 from hhbus_hst_ctrl.kernels import (fuzzy_motor_fraction, fuzzy_strategy_inputs, strategy_command,
-                                    strategy_constants, strategy_reference)
+                                    strategy_constants, strategy_reference, torque_floor)
 from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK
 from hhbus_plant.components.step_kernel import N_OUT, N_ROW, ROW_NAMES, WORK_ROWS, _plant_step
 
@@ -44,8 +44,8 @@ HST_COMMAND_NAMES = ("motor_displacement_fraction", "pump_displacement_fraction"
 
 
 # numba's on-disk cache of a kernel tracks its own file only, not the kernels it calls in other files:
-# the machine code of this loop (and of hst_ctrl.kernels.strategy_reference, which calls the map's
-# lookup kernel) would keep an old plant step, fuzzy or map kernel after those files change. The
+# the machine code of this loop (and of the driver's and the strategy's kernels, which call the
+# plant's and the map's) would keep an old plant step, fuzzy or map kernel after those files change. The
 # sources they are compiled from, hashed: a cached loop compiled from other sources is recompiled
 # (`_recompile_if_stale`), callees first.
 _DEPENDENCY_MODULES = ("hhbus_common.signals", "hhbus_fuzzy.defuzzify", "hhbus_fuzzy.kernels",
@@ -231,14 +231,19 @@ def _recompile_if_stale(arguments) -> None:
     """Once per process: load the kernels (a run of no steps on copies), and recompile them, callees
     first, when the cache's DEPENDENCIES_KEY is not the sources' now."""
     global _fresh
-    from hhbus_hst_ctrl.kernels import strategy_reference as reference
 
     empty = [a[:0] if i < 3 else (a.copy() if isinstance(a, np.ndarray) else a) for i, a in enumerate(arguments)]
     closed_loop_kernel(*empty)
     if hasattr(dependencies_key, "recompile") and dependencies_key() != DEPENDENCIES_KEY:
-        reference(1.0, 1.0, arguments[14], arguments[15])
+        k = arguments[13]
+        driver_inputs(1.0, 0.1, 0.9, 0.3, 2.0, False), driver_pedals(0.5, 0.0, 0.1, 1.0)  # loaded, to be recompiled
+        strategy_reference(1.0, 1.0, arguments[14], arguments[15]), torque_floor(k, 1.0, 1.0)
+        fuzzy_strategy_inputs(k, 1.0, 1.0, 1.0, 1.0), fuzzy_motor_fraction(k, 0.1, 1.0, 1.0, 1.0)
+        strategy_command(k, 1.0, 1.0, 1.0, 1.0)
         _fuzzy_output(np.zeros(3), arguments[4], arguments[5], arguments[6], arguments[7])
-        for kernel in (reference, _fuzzy_output, closed_loop_kernel, dependencies_key):   # callees first
+        for kernel in (driver_inputs, driver_pedals, strategy_reference, torque_floor, fuzzy_strategy_inputs,
+                       fuzzy_motor_fraction, strategy_command, _fuzzy_output, closed_loop_kernel,
+                       dependencies_key):   # callees first
             kernel.recompile()
     _fresh = True
 

@@ -14,19 +14,9 @@ import math
 
 from numba import njit
 
+from hhbus_plant.components.step_kernel import _max, _min   # Python's max/min tie rule
+
 KMH_PER_MPS = 3.6
-
-
-@njit(cache=True)
-def _max(a, b):
-    """Python's max(a, b): the first unless the second is larger."""
-    return b if b > a else a
-
-
-@njit(cache=True)
-def _min(a, b):
-    """Python's min(a, b): the first unless the second is smaller."""
-    return b if b < a else a
 
 
 @njit(cache=True)

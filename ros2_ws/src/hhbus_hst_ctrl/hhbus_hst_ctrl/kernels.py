@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from hhbus_plant.maps.kernels import lookup_kernel
+from hhbus_plant.components.step_kernel import _max, _min   # Python's max/min tie rule
 
 # strategy_constants' slots
 (K_MOTOR_MIN_FRACTION, K_PUMP_MIN_FRACTION, K_RATE_LIMIT, K_DT, K_WHEEL_RADIUS, K_DIFFERENTIAL_RATIO,
@@ -44,18 +45,6 @@ def strategy_constants(strategy) -> np.ndarray:
     k[K_COAST_POLICY] = COAST_POLICY_CODES[strategy.coast_policy]
     k[K_DESTROKE_MIN_SPEED], k[K_EMOTOR_SPEED_FLOOR] = DESTROKE_MIN_SPEED, EMOTOR_SPEED_FLOOR
     return k
-
-
-@njit(cache=True)
-def _max(a, b):
-    """Python's max(a, b): the first unless the second is larger."""
-    return b if b > a else a
-
-
-@njit(cache=True)
-def _min(a, b):
-    """Python's min(a, b): the first unless the second is smaller."""
-    return b if b < a else a
 
 
 @njit(cache=True)
