@@ -115,3 +115,24 @@ def test_what_the_kernel_does_not_cover_is_refused(params):
     quasi_static = replace(params, plant=replace(params.plant, model="quasi_static"))
     with pytest.raises(ArgumentError, match="quasi_static"):
         run_compiled(_sort1(2), quasi_static, DT)
+
+
+@pytest.mark.parametrize("name", ["driver.fis", "hst_controller.fis", "hst_controller_thesis.fis"])
+def test_the_loops_fuzzy_call_equals_the_systems_evaluate(name):
+    # hst_controller_thesis.fis reaches the grid sums' dot product (more than four active output
+    # terms: tests/test_kernels.py), which the loop takes with numba's np.dot, the class with numpy's
+    from hhbus_analysis.compiled_loop import _fuzzy_output, _system_tables
+    from hhbus_fuzzy.fis import read_fis
+    from hhbus_fuzzy.kernels import NEEDS_GRID_SUMS, evaluate_kernel
+
+    system = read_fis(ROOT / "maps" / name)
+    tables = _system_tables(system, name)
+    rng = np.random.default_rng(7)
+    lo, hi = np.array([v.lo for v in system.inputs]), np.array([v.hi for v in system.inputs])
+    X = lo + (hi - lo) * rng.uniform(-0.1, 1.1, (3000, len(lo)))
+    ours = np.array([_fuzzy_output(x, *tables) for x in X])
+    theirs = np.array([system.evaluate(x)[0] for x in X])
+    assert np.array_equal(ours, theirs), np.argwhere(ours != theirs)[:5].tolist()
+    if name == "hst_controller_thesis.fis":
+        c = system.compiled
+        assert sum(evaluate_kernel(x, c.ints, c.floats, c.no_sums)[0] == NEEDS_GRID_SUMS for x in X) > 20
