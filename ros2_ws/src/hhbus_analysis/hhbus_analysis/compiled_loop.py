@@ -74,6 +74,7 @@ class CompiledLoopResult:
     hst_commands: np.ndarray
     wall_time: float
     state_names: tuple = ROW_NAMES
+    plant: object = None        # the plant, for its energy balance
 
     def series(self, name: str) -> np.ndarray:
         return self.states[:, self.state_names.index(name)]
@@ -219,12 +220,18 @@ def run_compiled(cycle, params, dt: float, data=None, loop=None) -> CompiledLoop
     start = _time.perf_counter()
     closed_loop_kernel(*arguments)
     wall_time = _time.perf_counter() - start
-    if blocks:  # the plant as after `steps` step_rows (the last block, the row reached in it)
+    # the plant as after `steps` step_rows (as DynamicPlant.replay leaves it): its energy balance
+    # and state can be read; the driver's and the strategy's objects are not advanced
+    from hhbus_plant.dynamic_plant import sample_from_row
+    if blocks:  # the last noise block, and the row reached in it
         from hhbus_plant.components.step_kernel import STATE_NAMES
         plant._noise = blocks[-1] if len(blocks) > 1 else plant._noise
         plant._vector[STATE_NAMES.index("noise_index")] = NOISE_BLOCK - (len(noise) - steps)
+    plant._row[:] = rows[-1]
+    plant._state = sample_from_row(rows[-1])
+    plant._stale = True
     return CompiledLoopResult(cycle_name=cycle.name, dt=float(dt), states=rows, driver_commands=driver_out,
-                              hst_commands=hst_out, wall_time=wall_time)
+                              hst_commands=hst_out, wall_time=wall_time, plant=plant)
 
 
 def _recompile_if_stale(arguments) -> None:
