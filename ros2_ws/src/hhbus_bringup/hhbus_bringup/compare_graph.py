@@ -20,16 +20,6 @@ from hhbus_analysis.metrics import J_PER_KWH
 IN_PROCESS_ONLY = ("electric",)
 
 
-def _coast_policy(strategy: str, regeneration: bool, rate_hz: float, maps_dir, coast_policy=None) -> str:
-    """What the hst_ctrl node's strategy does while coasting (hhbus_hst_ctrl.strategies), as in-process."""
-    from hhbus_hst_ctrl.strategies import make_strategy
-    from hhbus_plant.params import load_parameters
-
-    params = load_parameters(maps_dir or None)
-    return make_strategy(strategy, params, 1.0 / rate_hz, data=maps_dir or None, regeneration=regeneration,
-                         coast_policy=coast_policy).coast_policy
-
-
 def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: Path,
                    plant_model: str = "", coast_policy: str | None = None) -> VariantResult:
     from hhbus_bringup.launcher import RunConfig, launch
@@ -59,7 +49,7 @@ def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: 
     # carried no drive torque, the battery's own loss (V_oc I - terminal), and the strategy's coast policy
     summary["idle_coast_loss_kwh"] = float(state["energy_idle_coast_loss"][-1]) / J_PER_KWH
     summary["battery_loss_kwh"] = float(state["energy_battery_internal"][-1] - state["energy_electric"][-1]) / J_PER_KWH
-    summary["coast_policy"] = _coast_policy(strategy, regeneration, rate_hz, maps_dir, coast_policy)
+    summary["coast_policy"] = (result.summary or {}).get("coast_policy")  # the run's (run_summary)
     after = state["step"] >= 1
     series = {name: state[name][after] for name in SERIES}
     steps = state["step"][after]

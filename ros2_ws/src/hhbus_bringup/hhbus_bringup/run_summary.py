@@ -66,6 +66,7 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
                   recovered, plots: bool = True, extra: dict | None = None) -> dict:
     from hhbus_bringup.bag import topic_counts
     from hhbus_bringup.report import bag_summary, load_bag_series, write_report
+    from hhbus_hst_ctrl.strategies import coast_policy_of
 
     data = load_bag_series(bag)
     summary = bag_summary(data, cycle=str(cfg.cycle), strategy=cfg.strategy + ("+regen" if cfg.regeneration else ""), mode=cfg.mode,
@@ -82,6 +83,8 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
         "plant_model": plant_model_name(data["state"]),
         # the driver_node's variant (ours | thesis); None when the run started no driver (--without driver)
         "driver_variant": None if "driver" in cfg.without else str(cfg.driver_variant),
+        # what the hst_ctrl node's strategy did while coasting (--coast-policy, else the strategy's own)
+        "coast_policy": None if "hst_ctrl" in cfg.without else coast_policy_of(cfg.strategy, cfg.coast_policy),
         "launcher_wall_s": wall,
         "status": "ok" if code == 0 else "failed",
         "exit_code": code,

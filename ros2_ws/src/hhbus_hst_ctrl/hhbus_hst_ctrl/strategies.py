@@ -293,16 +293,28 @@ class FuzzyStrategy(_SpeedTracker):
         return self._limits(self.motor_fraction + delta, state), self._pump(optimum)
 
 
-def make_strategy(name: str, params: BusParameters, dt: float, optimal_map=None, data=None, **options) -> Strategy:
-    """The strategy called `name` (one of STRATEGIES). `ideal`, `fuzzy` and `pi` need the map;
-    when `optimal_map` is None it is loaded from `data` (a DataDirectory or path; default: the
-    directory `params` came from), refusing a stale one; `fuzzy` reads `data`'s hst_controller.fis."""
-    from hhbus_hst_ctrl.fuzzy_thesis import CONTROLLER_FIS as THESIS_FIS, FuzzyThesisStrategy
+def strategy_class(name: str) -> type[Strategy]:
+    """The class of the strategy called `name` (one of STRATEGIES); ArgumentError naming it else."""
+    from hhbus_hst_ctrl.fuzzy_thesis import FuzzyThesisStrategy
     from hhbus_hst_ctrl.power_split_strategy import PowerSplitStrategy  # its own map (issue 17)
     classes = {"fixed": FixedStrategy, "ideal": IdealStrategy, "fuzzy": FuzzyStrategy, "pi": PiStrategy,
                "fuzzy_thesis": FuzzyThesisStrategy, "power_split": PowerSplitStrategy}
     if name not in classes:
         raise ArgumentError(f"unknown strategy {name!r} (choose one of {', '.join(STRATEGIES)})")
+    return classes[name]
+
+
+def coast_policy_of(name: str, coast_policy: str | None = None) -> str:
+    """What the strategy `name` does while coasting: `coast_policy` if given, else its own."""
+    return coast_policy or strategy_class(name).default_coast_policy
+
+
+def make_strategy(name: str, params: BusParameters, dt: float, optimal_map=None, data=None, **options) -> Strategy:
+    """The strategy called `name` (one of STRATEGIES). `ideal`, `fuzzy` and `pi` need the map;
+    when `optimal_map` is None it is loaded from `data` (a DataDirectory or path; default: the
+    directory `params` came from), refusing a stale one; `fuzzy` reads `data`'s hst_controller.fis."""
+    from hhbus_hst_ctrl.fuzzy_thesis import CONTROLLER_FIS as THESIS_FIS
+    cls = strategy_class(name)
     data = DataDirectory.resolve(data if data is not None else params.source_directory, check=False)
     if optimal_map is None and name != "power_split":  # power_split reads its own map
         from hhbus_plant.maps import load_map
@@ -316,4 +328,4 @@ def make_strategy(name: str, params: BusParameters, dt: float, optimal_map=None,
         options.setdefault("fis_path", data.controller_fis)
     if name == "fuzzy_thesis":
         options.setdefault("fis_path", data.root / THESIS_FIS)
-    return classes[name](params, dt, optimal_map=optimal_map, **options)
+    return cls(params, dt, optimal_map=optimal_map, **options)
