@@ -154,7 +154,9 @@ fi
 # itself, at the first use, whenever a module's source is newer than its cache).
 KERNELS=("$WS/src/hhbus_fuzzy/hhbus_fuzzy/kernels.py" "$WS/src/hhbus_plant/hhbus_plant/maps/kernels.py"
          "$WS/src/hhbus_plant/hhbus_plant/components/step_kernel.py"
-         "$WS/src/hhbus_common/hhbus_common/signals.py")  # the plant step's row: PlantStateSample's fields
+         "$WS/src/hhbus_common/hhbus_common/signals.py"  # the plant step's row: PlantStateSample's fields
+         "$WS/src/hhbus_driver/hhbus_driver/kernels.py" "$WS/src/hhbus_hst_ctrl/hhbus_hst_ctrl/kernels.py"
+         "$WS/src/hhbus_analysis/hhbus_analysis/compiled_loop.py")
 KERNEL_STAMP="$WS/install/.hhbus-kernels.sha256"
 k_key="$( { sha_of_files "${KERNELS[@]}"; cat "$REQ_STAMP"; } | sha256sum | cut -d' ' -f1)"
 if stamp_ok "$KERNEL_STAMP" "$k_key"; then
@@ -162,9 +164,14 @@ if stamp_ok "$KERNEL_STAMP" "$k_key"; then
 else
     say "compiling the numba kernels into their on-disk cache"
     t0=$SECONDS
-    PYTHONPATH="$WS/src/hhbus_common:$WS/src/hhbus_fuzzy:$WS/src/hhbus_plant" "$VENV/bin/python" -c \
+    PYTHONPATH="$WS/src/hhbus_common:$WS/src/hhbus_fuzzy:$WS/src/hhbus_plant:$WS/src/hhbus_driver:$WS/src/hhbus_hst_ctrl:$WS/src/hhbus_analysis" \
+        "$VENV/bin/python" -c \
         'import hhbus_fuzzy.kernels as f, hhbus_plant.maps.kernels as m, hhbus_plant.components.step_kernel as s
-f.warm_up(); m.warm_up(); s.warm_up()' \
+f.warm_up(); m.warm_up(); s.warm_up()
+from hhbus_analysis.compiled_loop import run_compiled
+from hhbus_driver.cycles import load_cycle
+from hhbus_plant.params import load_parameters
+run_compiled(load_cycle("sort1", dt=0.01), load_parameters(), 0.01)  # the compiled loop (sort1: 0.1 s)' \
         || die "compiling the numba kernels failed"
     echo "$k_key" > "$KERNEL_STAMP"
     say "kernels compiled in $((SECONDS - t0)) s"
