@@ -4,7 +4,6 @@ The copies are the reference path (replay, tests, any client with rclpy messages
 path is ``hhbus_node_shell.cdr.SampleCodec`` (sample <-> CDR bytes), which equals them (issue 15)."""
 from __future__ import annotations
 
-import math
 from dataclasses import MISSING, fields
 from typing import Callable
 
@@ -90,12 +89,6 @@ def msg_to_sample(msg, sample_type):
     return sample_type(**{name: getattr(msg, name) for name in names if hasattr(msg, name)})
 
 
-def time_msg(t_seconds: float) -> Time:
-    """builtin_interfaces/Time of a simulated time in seconds (rounded to the nanosecond)."""
-    ns = int(round(t_seconds * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-
-
 def step_stamp_ns(step: int, dt: float) -> int:
     """The stamp of lockstep step k in nanoseconds: t_k = k * dt, from integers so it never drifts."""
     return step * int(round(dt * 1e9))
@@ -110,10 +103,3 @@ def stamp_of(step: int, dt: float) -> Time:
     """The stamp of lockstep step k (``step_stamp_ns``) as a builtin_interfaces/Time."""
     return time_of_ns(step_stamp_ns(step, dt))
 
-
-def all_finite(sample) -> bool:
-    for name in _names(type(sample)):
-        v = getattr(sample, name)
-        if isinstance(v, float) and not math.isfinite(v):
-            return False
-    return True
