@@ -104,11 +104,11 @@ def _stream(n_steps: int, seed: int, big: bool = False):
     return out
 
 
-def _write(cls, path, stream, chunk_bytes, monkeypatch, tick_every=None):
+def _write(cls, path, stream, chunk_bytes, monkeypatch, tick_every=None, **options):
     """Write `stream` with `cls`; the clock advances 0.1 ms per message, tick() every `tick_every`."""
     clock = [0.0]
     monkeypatch.setattr(bagmod, "time", types.SimpleNamespace(monotonic=lambda: clock[0]))
-    writer = cls(path, TOPIC_TYPES, chunk_bytes, 0.05, custom_data={"hhbus.test": "1"})
+    writer = cls(path, TOPIC_TYPES, chunk_bytes, 0.05, custom_data={"hhbus.test": "1"}, **options)
     counts_seen = []
     for i, (topic, ns, data) in enumerate(stream):
         writer.write(topic, ns, data)
@@ -126,7 +126,8 @@ def _write(cls, path, stream, chunk_bytes, monkeypatch, tick_every=None):
                                                           (64 * 1024, 211, False), (2 * 2**20, None, True)])
 def test_bag_is_byte_for_byte_rosbags_own(tmp_path, monkeypatch, chunk_bytes, tick_every, big):
     stream = _stream(60 if big else 1500, seed=chunk_bytes, big=big)
-    new, new_counts, new_seen = _write(BagWriter, tmp_path / "new", stream, chunk_bytes, monkeypatch, tick_every)
+    new, new_counts, new_seen = _write(BagWriter, tmp_path / "new", stream, chunk_bytes, monkeypatch, tick_every,
+                                       crcs=False, compression="none")
     old, old_counts, old_seen = _write(OracleBagWriter, tmp_path / "old", stream, chunk_bytes, monkeypatch, tick_every)
     assert new_counts == old_counts and new_seen == old_seen
     assert new.chunks_written == old.chunks_written
@@ -168,3 +169,69 @@ def test_counts_include_the_open_chunk(tmp_path):
     writer.close()
     with Reader(tmp_path / "bag") as reader:
         assert reader.message_count == 10
+
+
+def _crc_fields_zeroed(mcap: bytes) -> bytes:
+    """The file with every CRC field set to 0 (chunks, DataEnd, Footer), found by walking its records."""
+    out = bytearray(mcap)
+    at = 8
+    while at < len(out) - 8:
+        op, length = out[at], int.from_bytes(out[at + 1:at + 9], "little")
+        if op == 0x06:  # Chunk: start, end, uncompressed size, uncompressed CRC
+            out[at + 9 + 24:at + 9 + 28] = bytes(4)
+        elif op in (0x0F, 0x02):  # DataEnd's data section CRC, Footer's summary CRC: the record's last 4 bytes
+            out[at + 9 + length - 4:at + 9 + length] = bytes(4)
+        at += 9 + length
+    return bytes(out)
+
+
+def test_the_crcs_are_rosbags_file_with_its_zeros_filled_in(tmp_path, monkeypatch):
+    """With CRCs (the default) the file is rosbags' own but for the CRC fields, and every CRC (chunks,
+    data section, summary) is the one the mcap library computes and checks."""
+    from mcap.reader import make_reader
+    from mcap.stream_reader import StreamReader
+
+    stream = _stream(1500, seed=2)
+    _write(BagWriter, tmp_path / "plain", stream, 8192, monkeypatch, 97, crcs=False, compression="none")
+    _write(BagWriter, tmp_path / "crc00", stream, 8192, monkeypatch, 97, compression="none")
+    crc = (tmp_path / "crc00" / "crc00.mcap").read_bytes()
+    plain = (tmp_path / "plain" / "plain.mcap").read_bytes().replace(b"plain.mcap", b"crc00.mcap")
+    assert crc != plain and _crc_fields_zeroed(crc) == _crc_fields_zeroed(plain) == plain
+    records = list(StreamReader(str(tmp_path / "crc00" / "crc00.mcap"), validate_crcs=True).records)
+    data_end = [r for r in records if type(r).__name__ == "DataEnd"][0]
+    assert data_end.data_section_crc == __import__("zlib").crc32(crc[:crc.index(b"\x0f\x04\x00\x00\x00\x00\x00\x00\x00")])
+    with open(tmp_path / "crc00" / "crc00.mcap", "rb") as f:
+        summary = make_reader(f, validate_crcs=True).get_summary()
+    assert all(c.compression == "" for c in summary.chunk_indexes)
+    footer = crc[-8 - 29:-8]
+    start = int.from_bytes(footer[9:17], "little")
+    assert int.from_bytes(footer[-4:], "little") == __import__("zlib").crc32(crc[start:len(crc) - 12])
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4"])
+def test_compressed_bags_read_message_for_message(tmp_path, monkeypatch, compression):
+    """zstd and lz4 chunks: the mcap library (CRCs checked), rosbags and read_columns give the messages
+    of the uncompressed bag; the chunks close at the same uncompressed size (the loss bound holds)."""
+    from mcap.reader import make_reader
+
+    stream = _stream(900, seed=3)
+    plain, _c, _s = _write(BagWriter, tmp_path / "plain", stream, 8192, monkeypatch, 61, compression="none")
+    packed, _c, _s = _write(BagWriter, tmp_path / "packed", stream, 8192, monkeypatch, 61, compression=compression)
+    assert packed.chunks_written == plain.chunks_written
+    with open(tmp_path / "packed" / "packed.mcap", "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        chunks = reader.get_summary().chunk_indexes
+        got = sorted((ch.topic, m.log_time, m.data) for _s, ch, m in reader.iter_messages())
+    assert {c.compression for c in chunks} == {compression}
+    assert sum(c.compressed_size for c in chunks) < sum(c.uncompressed_size for c in chunks)
+    assert got == sorted(stream)
+    with Reader(tmp_path / "packed") as reader:
+        assert sorted((c.topic, ts, bytes(d)) for c, ts, d in reader.messages()) == got
+    from hhbus_bringup.bag import read_columns
+    topics = ["/hhbus/plant/state", "/hhbus/hst/command", "/clock"]
+    a, b = read_columns(tmp_path / "plain", topics), read_columns(tmp_path / "packed", topics)
+    assert a.keys() == b.keys() == set(topics)
+    for topic in topics:
+        for name in a[topic]:
+            assert a[topic][name].dtype == b[topic][name].dtype
+            assert a[topic][name].tobytes() == b[topic][name].tobytes()

@@ -97,17 +97,18 @@ def _hst(step, dm, mode=0, enabled=True):
             "emotor_enabled": enabled}
 
 
-@pytest.mark.parametrize("frame_id", ["", "bench"])
-def test_a_replayed_step_and_a_frame_id_read_as_the_oracle_does(run_bag, tmp_path, frame_id):
+@pytest.mark.parametrize("frame_id, compression", [("", "none"), ("bench", "none"), ("", "zstd"),
+                                                    ("bench", "lz4")])
+def test_a_replayed_step_and_a_frame_id_read_as_the_oracle_does(run_bag, tmp_path, frame_id, compression):
     """Steps recorded twice keep their last message; a bag of the recorder's layout is read through
-    the MCAP's indexes, a topic with a message of another layout (a frame_id) through rosbags
-    (message by message); both equal the oracle."""
-    from hhbus_bringup.bag import _indexed_messages
+    the MCAP's indexes (chunks compressed or not), a topic with a message of another layout (a
+    frame_id) through rosbags (message by message); both equal the oracle."""
+    from hhbus_bringup.bag import _indexed_columns
 
     result, _bag = run_bag
     store = typestore()
     bag = tmp_path / "bag"
-    writer = BagWriter(bag, TOPIC_TYPES, chunk_bytes=2048)
+    writer = BagWriter(bag, TOPIC_TYPES, chunk_bytes=2048, compression=compression)
     state_codec = result.states[:40]
     try:
         for k, state in enumerate(state_codec):
@@ -127,7 +128,7 @@ def test_a_replayed_step_and_a_frame_id_read_as_the_oracle_does(run_bag, tmp_pat
                          _message_bytes(store, TOPIC_TYPES["/hhbus/plant/state"], values, (100 + k) * 10**7))
     finally:
         writer.close()
-    indexed = _indexed_messages(bag / "bag.mcap", set(TOPICS))
+    indexed = _indexed_columns(bag / "bag.mcap", set(TOPICS), store)
     assert indexed["/hhbus/plant/state"] is not None and "/hhbus/driver/command" not in indexed
     assert (indexed["/hhbus/hst/command"] is None) == bool(frame_id)  # mixed lengths: through rosbags
     new, old = load_bag_series(bag), oracle_load_bag_series(bag)

@@ -21,12 +21,17 @@ import os
 import shutil
 import struct
 import time
+import zlib
+from collections import defaultdict
+from io import BytesIO
 from pathlib import Path
 from typing import Iterable, Iterator
 
 import numpy as np
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.enums import CompressionMode
+from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from hhbus_common.errors import HhbusError
@@ -34,6 +39,9 @@ from hhbus_common.errors import HhbusError
 HHBUS_MSG_TYPES = ("CycleReference", "PlantState", "DriverCommand", "HstCommand")
 DEFAULT_CHUNK_BYTES = 64 * 1024
 DEFAULT_CHUNK_PERIOD_S = 0.5
+#: MCAP chunk compression (rosbag2's MCAP storage offers both); the default from bench/bag_write.py
+COMPRESSIONS = ("none", "zstd", "lz4")
+DEFAULT_COMPRESSION = "zstd"
 
 #: the topics of a run and their types (same table as hhbus_node_shell.TOPIC_TYPES,
 #: repeated here so this module needs no rclpy)
@@ -99,6 +107,105 @@ _MESSAGE_RECORD = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"),
 _ROSBAGS_CHUNK_LIMIT = 2**20
 
 
+def _compressor(name: str):
+    """The chunk compressor of ``name`` (``none``, ``zstd`` at level 1, ``lz4`` frames) and its MCAP
+    compression string."""
+    if name == "zstd":
+        try:
+            from compression import zstd  # Python >= 3.14
+        except ImportError:
+            from backports import zstd
+        return "zstd", lambda data: zstd.compress(data, 1)
+    if name == "lz4":
+        import lz4.frame
+        return "lz4", lz4.frame.compress
+    if name == "none":
+        return "", bytes
+    raise HhbusError(f"bag compression {name!r}: unknown (one of {', '.join(COMPRESSIONS)})")
+
+
+_CHUNK_HEAD = struct.Struct("<QQQI")  # Chunk: message start and end time, uncompressed size, uncompressed CRC
+_FOOTER = struct.Struct("<BQQQI")  # Footer record: opcode, length, summary start, summary offset start, summary CRC
+_DATA_END_SIZE = 13  # DataEnd record: opcode, length, data section CRC
+
+
+class _CheckedMcapWriter(McapWriter):
+    """rosbags' MCAP storage writer with the CRCs rosbag2's MCAP writer writes (every chunk's CRC of
+    its uncompressed records, the data section's CRC in DataEnd, the summary's in the Footer; rosbags
+    writes 0 for each) and chunk compression ``none``, ``zstd`` or ``lz4`` (:meth:`use_compression`).
+    The data section's CRC runs over the bytes as they are written; the Metadata record rosbags adds
+    at ``close`` and the summary are read back from the file (a few KiB)."""
+
+    def __init__(self, path: Path, compression: CompressionMode) -> None:
+        super().__init__(path, CompressionMode.NONE)
+        self.bio.flush()
+        head = self.path.read_bytes()  # magic and Header record
+        self._crc: int | None = zlib.crc32(head)
+        self._crc_end = len(head)
+        self.use_compression("none")
+
+    def use_compression(self, name: str) -> None:
+        self.compression, self.compressor = _compressor(name)
+
+    def close_chunk(self) -> None:
+        """rosbags' ``close_chunk`` (Chunk, its MessageIndex records, the ChunkIndex kept for the
+        summary) with the chunk's CRC and its compression."""
+        chunk = self.chunk
+        records = chunk.bio.getvalue()
+        compressed = self.compressor(records)
+        comp = self.compression.encode()
+        body = b"".join((_CHUNK_HEAD.pack(chunk.message_start_time, chunk.message_end_time, len(records),
+                                          zlib.crc32(records)),
+                         struct.pack("<I", len(comp)), comp, struct.pack("<Q", len(compressed))))
+        chunk_start = self.bio.tell()
+        out = [struct.pack("<BQ", 0x06, len(body) + len(compressed)), body, compressed]
+        offset = chunk_start + 9 + len(body) + len(compressed)
+        chunk_end = offset
+        index_offsets = []
+        for cid, msgs in chunk.msgs.items():
+            index_offsets.append(struct.pack("<HQ", cid, offset))
+            pairs = np.asarray(msgs, dtype="<u8").tobytes()
+            rec = struct.pack("<BQHI", 0x07, 6 + len(pairs), cid, len(pairs))
+            out += (rec, pairs)
+            offset += len(rec) + len(pairs)
+        data = b"".join(out)
+        if self._crc is not None:
+            self._crc = zlib.crc32(data, self._crc) if chunk_start == self._crc_end else None
+            self._crc_end = chunk_start + len(data)
+        self.bio.write(data)
+        offsets = b"".join(index_offsets)
+        rec = BytesIO()
+        rec.write(struct.pack("<QQQQI", chunk.message_start_time, chunk.message_end_time, chunk_start,
+                              chunk_end - chunk_start, len(offsets)))
+        rec.write(offsets)
+        rec.write(struct.pack("<QI", offset - chunk_end, len(comp)) + comp
+                  + struct.pack("<QQ", len(compressed), len(records)))
+        self.chunks.append(rec)
+        self.chunk = type(chunk)(2**63 - 1, 0, BytesIO(), defaultdict(list))
+
+    def close(self, version: int, metadata: str) -> None:
+        super().close(version, metadata)
+        with open(self.path, "r+b") as f:
+            size = f.seek(0, os.SEEK_END)
+            f.seek(size - 8 - _FOOTER.size)
+            _op, _len, summary_start, _offsets, _crc = _FOOTER.unpack(f.read(_FOOTER.size))
+            data_end = summary_start - _DATA_END_SIZE
+            if self._crc is not None and data_end >= self._crc_end:
+                f.seek(self._crc_end)
+                crc = zlib.crc32(f.read(data_end - self._crc_end), self._crc)  # the Metadata record
+                f.seek(data_end + 9)
+                f.write(struct.pack("<I", crc))
+            f.seek(summary_start)
+            summary = f.read(size - 8 - 4 - summary_start)  # through the Footer's summary offset start
+            f.write(struct.pack("<I", zlib.crc32(summary)))
+
+
+class _CheckedWriter(Writer):
+    """rosbags' rosbag2 Writer on :class:`_CheckedMcapWriter`."""
+
+    STORAGE_PLUGINS = {**Writer.STORAGE_PLUGINS, StoragePlugin.MCAP: _CheckedMcapWriter}
+
+
 class BagWriter:
     """A rosbag2 (v9, MCAP) writer with bounded chunks; ``write`` takes the CDR bytes as received.
 
@@ -111,15 +218,21 @@ class BagWriter:
 
     def __init__(self, path: str | os.PathLike, topics: dict[str, str],
                  chunk_bytes: int = DEFAULT_CHUNK_BYTES, chunk_period_s: float = DEFAULT_CHUNK_PERIOD_S,
-                 custom_data: dict[str, str] | None = None):
+                 custom_data: dict[str, str] | None = None, compression: str = DEFAULT_COMPRESSION,
+                 crcs: bool = True):
         store = typestore()
         self.path = Path(path)
         self.chunk_bytes = int(chunk_bytes)
         self.chunk_period_s = float(chunk_period_s)
-        self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        _compressor(compression)  # an unknown name refused before the directory is made
+        self.writer = (_CheckedWriter if crcs else Writer)(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         for key, value in (custom_data or {}).items():
             self.writer.set_custom_data(key, str(value))
         self.writer.open()
+        if crcs:
+            self.writer.storage.use_compression(compression)
+        elif compression != "none":
+            raise HhbusError("bag compression without CRCs: not offered (rosbags' own writer)")
         # every connection (and with it every schema) is added before the first message, so
         # the first chunk carries all schemas and channels: any complete chunk prefix decodes
         self._channel = {topic: self.writer.add_connection(topic, msgtype, typestore=store).id
@@ -318,12 +431,7 @@ def _decode_columns(store, msgtype: str, blobs: list) -> dict[str, np.ndarray]:
     One numpy call when every message has the graph's fixed layout (the recorder's bags: one
     frombuffer over the joined bytes), else message by message through rosbags."""
     layout = _fixed_layout(store, msgtype)
-    if isinstance(blobs, np.ndarray):  # the messages as rows of bytes (_indexed_messages)
-        rows = np.ascontiguousarray(blobs).reshape(-1).view(layout)
-        if np.all(rows["__encapsulation"] == 1) and np.all(rows["__frame_id_length"] == 1):
-            return {name: _as_decoded(rows[name]) for name in layout.names if not name.startswith("__")}
-        blobs = [row.tobytes() for row in blobs]
-    elif layout is not None and all(len(b) == layout.itemsize for b in blobs):
+    if layout is not None and all(len(b) == layout.itemsize for b in blobs):
         rows = np.frombuffer(b"".join(blobs), dtype=layout)
         if np.all(rows["__encapsulation"] == 1) and np.all(rows["__frame_id_length"] == 1):
             return {name: _as_decoded(rows[name]) for name in layout.names if not name.startswith("__")}
@@ -332,59 +440,109 @@ def _decode_columns(store, msgtype: str, blobs: list) -> dict[str, np.ndarray]:
     return {name: np.array([getattr(m, name) for m in messages]) for name in names}
 
 
-def _indexed_messages(mcap_path: Path, topics: set[str]) -> dict[str, tuple[str, np.ndarray] | None] | None:
-    """{topic: (msgtype, the messages' bytes as rows of a uint8 array)} of an MCAP file with
-    uncompressed chunks (the recorder's bags), found through the file's own indexes (summary,
-    chunk and message indexes) with numpy, in (log time, file position) order; a topic with no
-    message is absent, one whose messages differ in length (or type) is None, and the whole
-    answer None for another kind of file: read those through rosbags."""
+def _chunk_records(f, chunk, name) -> bytes:
+    """The uncompressed records of the chunk at ``chunk`` (a ChunkIndex) of the open MCAP file ``f``,
+    their CRC checked when the file has one; a damaged chunk is a BagError naming file and offset."""
+    f.seek(chunk.chunk_start_offset)
+    record = f.read(chunk.chunk_length)
+    where = f"{name}: chunk at byte {chunk.chunk_start_offset}"
+    if len(record) != chunk.chunk_length or record[0] != 0x06:
+        raise BagError(f"{where}: not a chunk record (the file is damaged; `hhbus bag info` checks it)")
+    _start, _end, size, crc = _CHUNK_HEAD.unpack_from(record, 9)
+    comp_len = struct.unpack_from("<I", record, 37)[0]
+    comp = record[41:41 + comp_len].decode("ascii", "replace")
+    at = 41 + comp_len + 8
+    payload = record[at:]
+    try:
+        if comp == "zstd":
+            import zstandard
+            data = zstandard.decompress(payload, size)
+        elif comp == "lz4":
+            import lz4.frame
+            data = lz4.frame.decompress(payload)
+        elif comp == "":
+            data = payload
+        else:
+            raise BagError(f"{where}: unknown compression {comp!r}")
+    except BagError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - the decompressor's own error on damaged bytes
+        raise BagError(f"{where}: {comp} data does not decompress ({exc})") from None
+    if len(data) != size or (crc and zlib.crc32(data) != crc):
+        raise BagError(f"{where}: CRC mismatch (the chunk is damaged; `hhbus bag info` checks the file)")
+    return data
+
+
+def _indexed_columns(mcap_path: Path, topics: set[str], store) -> dict[str, dict[str, np.ndarray] | None] | None:
+    """{topic: {field: array}} of an MCAP file with a summary (the recorder's bags, chunks compressed
+    or not), read chunk by chunk through the file's own indexes (summary, chunk and message indexes)
+    and decoded with numpy, in (log time, file position) order. One chunk's records are in memory at a
+    time besides the columns. A topic with no message is absent; one whose messages are not all of
+    the graph's fixed layout (hhbus_node_shell.cdr) is None, and the whole answer None for a file
+    without a summary: read those through rosbags."""
     from mcap.reader import make_reader
+    from numpy.lib.stride_tricks import sliding_window_view
 
     with open(mcap_path, "rb") as f:
         summary = make_reader(f).get_summary()
-        f.seek(0)
-        raw = f.read()
-    if summary is None or any(c.compression for c in summary.chunk_indexes):
-        return None
-    from numpy.lib.stride_tricks import sliding_window_view
-    data = np.frombuffer(raw, dtype=np.uint8)
-    channels = {cid: ch for cid, ch in summary.channels.items() if ch.topic in topics}
-    found: dict[int, tuple[list, list]] = {cid: ([], []) for cid in channels}
-    for chunk in summary.chunk_indexes:
-        records = chunk.chunk_start_offset + chunk.chunk_length - chunk.compressed_size
-        for cid, at in chunk.message_index_offsets.items():
-            if cid in found:  # MessageIndex: opcode, length, channel id, pairs' length, (log time, offset) pairs
-                count = int(np.frombuffer(raw, dtype="<u4", count=1, offset=at + 11)[0]) // 16
-                pairs = np.frombuffer(raw, dtype="<u8", count=2 * count, offset=at + 15).reshape(-1, 2)
-                found[cid][0].append(pairs[:, 0])
-                found[cid][1].append(records + pairs[:, 1].astype(np.int64))
-    out: dict[str, tuple[str, np.ndarray] | None] = {}
-    per_topic: dict[str, list] = {}
-    for cid, (stamps, positions) in found.items():
-        if stamps:
-            ch = channels[cid]
-            per_topic.setdefault(ch.topic, []).append((summary.schemas[ch.schema_id].name, cid,
-                                                       np.concatenate(stamps), np.concatenate(positions)))
-    for topic, parts in per_topic.items():
-        if len({msgtype for msgtype, *_ in parts}) > 1:
-            out[topic] = None
+        if summary is None:
+            return None
+        channels = {cid: ch for cid, ch in summary.channels.items() if ch.topic in topics}
+        layouts = {}
+        for cid, ch in channels.items():
+            schema = summary.schemas.get(ch.schema_id)
+            msgtype = schema.name if schema is not None else None
+            layouts[cid] = (msgtype, _fixed_layout(store, msgtype) if msgtype in store.fielddefs else None)
+        types_of: dict[str, set] = {}
+        for cid, ch in channels.items():
+            types_of.setdefault(ch.topic, set()).add(layouts[cid][0])
+        parts: dict[str, list] = {}  # topic: [(stamps, positions, {field: column})] per chunk and channel
+        bad: set[str] = {t for t, kinds in types_of.items() if len(kinds) > 1}
+        for number, chunk in enumerate(summary.chunk_indexes):
+            wanted = {cid: at for cid, at in chunk.message_index_offsets.items()
+                      if cid in channels and channels[cid].topic not in bad}
+            if not wanted:
+                continue
+            data = np.frombuffer(_chunk_records(f, chunk, mcap_path), dtype=np.uint8)
+            index_start = chunk.chunk_start_offset + chunk.chunk_length
+            f.seek(index_start)
+            indexes = f.read(chunk.message_index_length)
+            for cid, at in wanted.items():
+                topic = channels[cid].topic
+                msgtype, layout = layouts[cid]
+                at -= index_start  # MessageIndex: opcode, length, channel id, pairs' length, (log time, offset) pairs
+                count = struct.unpack_from("<I", indexes, at + 11)[0] // 16
+                pairs = np.frombuffer(indexes, dtype="<u8", count=2 * count, offset=at + 15).reshape(-1, 2)
+                if layout is None or topic in bad:
+                    bad.add(topic)
+                    continue
+                offsets = pairs[:, 1].astype(np.int64)
+                if offsets.size and (offsets.max() + _MESSAGE_HEAD.size + layout.itemsize > data.size):
+                    raise BagError(f"{mcap_path}: chunk at byte {chunk.chunk_start_offset}: its message index "
+                                   "points past the chunk (the file is damaged)")
+                head = sliding_window_view(data, _MESSAGE_HEAD.size)[offsets].reshape(-1).view(_MESSAGE_RECORD)
+                if (np.any(head["op"] != 0x05) or np.any(head["channel"] != cid)
+                        or np.any(head["log_time"] != pairs[:, 0])):
+                    raise BagError(f"{mcap_path}: chunk at byte {chunk.chunk_start_offset}: its message index "
+                                   "does not match its records (the file is damaged)")
+                if np.any(head["length"] != _MESSAGE_HEAD_FIXED + layout.itemsize):
+                    bad.add(topic)
+                    continue
+                rows = sliding_window_view(data, layout.itemsize)[offsets + _MESSAGE_HEAD.size]
+                rows = np.ascontiguousarray(rows).reshape(-1).view(layout)
+                if np.any(rows["__encapsulation"] != 1) or np.any(rows["__frame_id_length"] != 1):
+                    bad.add(topic)
+                    continue
+                parts.setdefault(topic, []).append(
+                    (pairs[:, 0], (number << 32) + offsets,
+                     {n: rows[n].copy() for n in layout.names if not n.startswith("__")}))
+    out: dict[str, dict[str, np.ndarray] | None] = {t: None for t in bad}
+    for topic, found in parts.items():
+        if topic in bad:
             continue
-        stamps = np.concatenate([p[2] for p in parts])
-        positions = np.concatenate([p[3] for p in parts])
-        ids = np.concatenate([np.full(len(p[3]), p[1]) for p in parts])
-        order = np.lexsort((positions, stamps))
-        positions, ids = positions[order], ids[order]
-        # each Message record: opcode 0x05, length, channel id, sequence, log time, publish time, data
-        # the records' bytes as rows: a window of the file at each record (a view; the rows copied once)
-        head = sliding_window_view(data, _MESSAGE_HEAD.size)[positions].reshape(-1).view(_MESSAGE_RECORD)
-        lengths = head["length"]
-        if np.any(head["op"] != 0x05) or np.any(head["channel"] != ids) or np.any(head["log_time"] != stamps[order]):
-            return None  # not the file its indexes describe
-        if np.any(lengths != lengths[0]):
-            out[topic] = None
-            continue
-        size = int(lengths[0]) - _MESSAGE_HEAD_FIXED
-        out[topic] = (parts[0][0], sliding_window_view(data, size)[positions + _MESSAGE_HEAD.size])
+        stamps = np.concatenate([p[0] for p in found])
+        order = np.lexsort((np.concatenate([p[1] for p in found]), stamps))
+        out[topic] = {n: _as_decoded(np.concatenate([p[2][n] for p in found])[order]) for n in found[0][2]}
     return out
 
 
@@ -401,14 +559,11 @@ def read_columns(path, topics: Iterable[str]) -> dict[str, dict[str, np.ndarray]
     with AnyReader([directory], default_typestore=typestore()) as reader:
         store = reader.typestore
         files = sorted(directory.glob("*.mcap"))
-        indexed = _indexed_messages(files[0], wanted) if len(files) == 1 else None
+        indexed = _indexed_columns(files[0], wanted, store) if len(files) == 1 else None
         out = {}
         if indexed is not None:
-            for topic, found in indexed.items():
-                layout = None if found is None else _fixed_layout(store, found[0])
-                if layout is not None and found[1].shape[1] == layout.itemsize:
-                    out[topic] = _decode_columns(store, found[0], found[1])
-            wanted = {t for t, found in indexed.items() if t not in out}  # the rest through rosbags
+            out = {topic: cols for topic, cols in indexed.items() if cols is not None}
+            wanted = {t for t, cols in indexed.items() if cols is None}  # the rest through rosbags
             if not wanted:
                 return out
         conns = [c for c in reader.connections if c.topic in wanted]
