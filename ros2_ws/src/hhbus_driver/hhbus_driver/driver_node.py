@@ -4,9 +4,10 @@ Thin shell over ``hhbus_driver.driver.make_driver``: when CycleReference k and P
 both arrived (matched by ``step``, in either order) it publishes
 ``DriverCommand k = driver.command(reference_k, state_k)``, stamped with the state's stamp. Messages
 go in and out as CDR bytes through ``hhbus_node_shell.cdr.SampleCodec`` (raw subscriptions).
-Parameter ``driver_variant`` (``ours`` | ``thesis``, default ``ours``) is make_driver's ``variant``:
-``thesis`` is the thesis' driver (fig 7.11 rules alone, the error of eq. 7.1, no look-ahead); any
-other value stops the node at start with exit status 2.
+Parameter ``driver_variant`` (``ours`` | ``thesis``, default ``ours``, or a driver plugin:
+hhbus_driver.registry) is make_driver's ``variant``: ``thesis`` is the thesis' driver (fig 7.11
+rules alone, the error of eq. 7.1, no look-ahead); an unknown one stops the node at start with exit
+status 2.
 """
 from __future__ import annotations
 
@@ -24,16 +25,18 @@ class DriverNode(GraphNode):
         super().__init__("driver_node")
         from hhbus_common.data_directory import DataDirectory
         from hhbus_common.errors import ParameterError
-        from hhbus_driver.driver import DRIVER_VARIANTS, make_driver
+        from hhbus_common.plugins import PluginError
+        from hhbus_driver.registry import make_named_driver
         from hhbus_plant.params import load_parameters
 
         self.rate_hz = self.declare_rate()
         data = DataDirectory.resolve(str(declare(self, "maps_dir", "")))  # "" = the repository's maps/
         variant = str(declare(self, "driver_variant", "ours"))
-        if variant not in DRIVER_VARIANTS:
-            raise ParameterError(f"parameter 'driver_variant': {variant!r} is not one of {', '.join(DRIVER_VARIANTS)}")
         subs = expected_counts(self, "expected_subscribers", {"driver": 0})
-        self.driver = make_driver(load_parameters(data), 1.0 / self.rate_hz, data=data, variant=variant)
+        try:  # a built-in (make_driver's variant), an hhbus.drivers entry point or path/to/file.py:Name
+            self.driver = make_named_driver(variant, load_parameters(data), 1.0 / self.rate_hz, data=data)
+        except PluginError as exc:
+            raise ParameterError(f"parameter 'driver_variant': {exc}") from None
         qos = graph_qos()
         self.pub = self.gate.add_publisher(self.create_publisher(DriverCommand, TOPIC_DRIVER, qos),
                                            subs["driver"])

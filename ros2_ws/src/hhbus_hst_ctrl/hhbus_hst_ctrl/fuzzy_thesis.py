@@ -25,11 +25,13 @@ from hhbus_common.data_directory import DataDirectory
 from hhbus_common.errors import ArgumentError
 from hhbus_common.signals import PlantStateSample, measured
 from hhbus_hst_ctrl.estimator import AccelerationTorqueEstimator
+from hhbus_hst_ctrl.registry import register_strategy
 from hhbus_hst_ctrl.strategies import EMOTOR_SPEED_FLOOR, Strategy
 
 CONTROLLER_FIS = "hst_controller_thesis.fis"  # beside hst_controller.fis in the data directory
 
 
+@register_strategy("fuzzy_thesis")
 class FuzzyThesisStrategy(Strategy):
     """Section 7.4 as published: fuzzy (torque, velocity, e-motor speed error) -> absolute Dm; Dp = 1."""
 

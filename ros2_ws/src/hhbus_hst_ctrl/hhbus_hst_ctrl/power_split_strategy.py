@@ -21,9 +21,11 @@ import math
 
 from hhbus_common.errors import ArgumentError
 from hhbus_common.signals import VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION, HstCommandSample, PlantStateSample
+from hhbus_hst_ctrl.registry import register_strategy
 from hhbus_hst_ctrl.strategies import MODE_DWELL, Strategy
 
 
+@register_strategy("power_split")
 class PowerSplitStrategy(Strategy):
     name = "power_split"
     default_coast_policy = "hold"  # not driving, the plant locks the train up itself

@@ -62,8 +62,11 @@ from hhbus_plant.params import BusParameters
 from hhbus_plant.vehicle import motor_speed_from_vehicle
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
                                  HstCommandSample, PlantStateSample, measured)
+from hhbus_hst_ctrl.contract import GuardedStrategy
+from hhbus_hst_ctrl.registry import builtin_strategy_names, find_strategy, register_strategy
 
-STRATEGIES = ("fixed", "ideal", "fuzzy", "pi", "fuzzy_thesis", "power_split")  # power_split: issue 17
+# STRATEGIES (the built-in names, from their @register_strategy decorators): module __getattr__ below;
+# every name a user can give, plugins included: hhbus_hst_ctrl.registry.strategy_names()
 COAST_POLICIES = ("hold", "destroke", "freewheel")
 DESTROKE_MIN_SPEED = 2.0  # m/s: below this `destroke` strokes the motor back to 1 (ready to launch)
 LAUNCH_ASSIST_SPEED = 50.0 / 3.6  # m/s: the accumulator drives the bus below this speed (launch assist)
@@ -194,6 +197,7 @@ class Strategy:
                                 emotor_enabled=not (coasting and self.coast_policy == "freewheel"))
 
 
+@register_strategy("fixed")
 class FixedStrategy(Strategy):
     name = "fixed"
 
@@ -201,6 +205,7 @@ class FixedStrategy(Strategy):
         return 1.0, 1.0
 
 
+@register_strategy("ideal")
 class IdealStrategy(Strategy):
     """The map's optimal (Dm, Dp); held (or destroked, the coast policy) while not driving."""
     name = "ideal"
@@ -250,6 +255,7 @@ class _SpeedTracker(Strategy):
         return optimum[2] if optimum is not None else self.pump_fraction
 
 
+@register_strategy("pi")
 class PiStrategy(_SpeedTracker):
     """Velocity-form PI on the relative e-motor speed error: dDm = -(Kp de + Ki e dt)."""
     name = "pi"
@@ -266,6 +272,7 @@ class PiStrategy(_SpeedTracker):
         return self._limits(self.motor_fraction + delta, state), self._pump(optimum)
 
 
+@register_strategy("fuzzy")
 class FuzzyStrategy(_SpeedTracker):
     """Section 7.4: fuzzy system (torque N*m, velocity km/h, relative e-motor speed error) -> Dm rate
     as a fraction of the actuator's rate limit."""
@@ -293,15 +300,17 @@ class FuzzyStrategy(_SpeedTracker):
         return self._limits(self.motor_fraction + delta, state), self._pump(optimum)
 
 
+def __getattr__(name: str):
+    if name == "STRATEGIES":  # the built-in strategies (a module attribute for the importers of the old tuple)
+        return builtin_strategy_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 def strategy_class(name: str) -> type[Strategy]:
-    """The class of the strategy called `name` (one of STRATEGIES); ArgumentError naming it else."""
-    from hhbus_hst_ctrl.fuzzy_thesis import FuzzyThesisStrategy
-    from hhbus_hst_ctrl.power_split_strategy import PowerSplitStrategy  # its own map (issue 17)
-    classes = {"fixed": FixedStrategy, "ideal": IdealStrategy, "fuzzy": FuzzyStrategy, "pi": PiStrategy,
-               "fuzzy_thesis": FuzzyThesisStrategy, "power_split": PowerSplitStrategy}
-    if name not in classes:
-        raise ArgumentError(f"unknown strategy {name!r} (choose one of {', '.join(STRATEGIES)})")
-    return classes[name]
+    """The class of the strategy called `name`: a built-in, an ``hhbus.strategies`` entry point or
+    ``path/to/file.py:ClassName`` (hhbus_hst_ctrl.registry); PluginError (an ArgumentError's sibling,
+    exit 2) naming it else."""
+    return find_strategy(name).obj
 
 
 def coast_policy_of(name: str, coast_policy: str | None = None) -> str:
@@ -314,7 +323,8 @@ def make_strategy(name: str, params: BusParameters, dt: float, optimal_map=None,
     when `optimal_map` is None it is loaded from `data` (a DataDirectory or path; default: the
     directory `params` came from), refusing a stale one; `fuzzy` reads `data`'s hst_controller.fis."""
     from hhbus_hst_ctrl.fuzzy_thesis import CONTROLLER_FIS as THESIS_FIS
-    cls = strategy_class(name)
+    plugin = find_strategy(name)
+    cls = plugin.obj
     data = DataDirectory.resolve(data if data is not None else params.source_directory, check=False)
     if optimal_map is None and name != "power_split":  # power_split reads its own map
         from hhbus_plant.maps import load_map
@@ -328,4 +338,13 @@ def make_strategy(name: str, params: BusParameters, dt: float, optimal_map=None,
         options.setdefault("fis_path", data.controller_fis)
     if name == "fuzzy_thesis":
         options.setdefault("fis_path", data.root / THESIS_FIS)
-    return cls(params, dt, optimal_map=optimal_map, **options)
+    if plugin.builtin:
+        return cls(params, dt, optimal_map=optimal_map, **options)
+    try:  # a plugin is held to docs/strategy_contract.md from its construction on
+        strategy = cls(params, dt, optimal_map=optimal_map, **options)
+    except HhbusError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - whatever foreign code raises names the plugin
+        raise ArgumentError(f"strategy plugin {plugin.name!r} ({plugin.origin}) failed to construct: "
+                            f"{type(exc).__name__}: {exc}") from exc
+    return GuardedStrategy(strategy, plugin.name, params, dt)
