@@ -16,7 +16,7 @@ from hhbus_bringup.commands.results import BEGIN, END, QUASI_STATIC_BESIDE, summ
 from hhbus_common.errors import ArgumentError
 
 HEADER = ("| cycle | variant | energy kWh | kWh/km | saving vs fixed | QS energy kWh | QS saving vs fixed | % of bound | "
-          "speed error | e-motor speed error | thesis |")
+          "speed error | e-motor speed error | EM speed ripple | power ripple | thesis |")
 
 
 def _fake(variant, energy, plant_model="dynamic", qs_energy=None):

@@ -19,11 +19,9 @@ import numpy as np
 
 from hhbus_analysis.metrics import J_PER_KWH
 from hhbus_plant.transmissions import TRANSMISSIONS  # `--transmission` of run, compare and results
-
-DRIVE_STRATEGIES = ("fixed", "ideal", "fuzzy", "pi", "fuzzy_thesis")
-# issue 14: `fuzzy_thesis` is the thesis' section 7.4 controller with our driver; `thesis` is the
-# thesis as published, that controller with the thesis driver (fig 7.11 alone, eq. 7.1, no look-ahead)
-VARIANTS = DRIVE_STRATEGIES + ("thesis", "fuzzy+regen", "electric", "power_split", "power_split+regen")
+# the one registry of variants (issue 25): names and their parts (driver, strategy, transmission,
+# regeneration, coast policy); `thesis` is fuzzy_thesis with the thesis' driver; a plugin's name is a variant too
+from hhbus_analysis.variants import VARIANTS, variant as parse_variant
 
 # the thesis' figures (sections 8.1-8.3, abstract), shown beside ours
 THESIS = {
@@ -48,28 +46,20 @@ class VariantResult:
 
 
 def variant_parts(variant: str):
-    if variant not in VARIANTS:
-        from hhbus_common.errors import ArgumentError
-        raise ArgumentError(f"unknown variant {variant!r} (choose from {', '.join(VARIANTS)})")
-    if variant == "electric":
-        return "fixed", False, True
-    if variant == "thesis":
-        return "fuzzy_thesis", False, False
-    strategy, _, extra = variant.partition("+")
-    return strategy, extra == "regen", False
+    """(strategy, regeneration, electric) of the variant (hhbus_analysis.variants.variant)."""
+    v = parse_variant(variant)
+    return v.strategy, v.regeneration, v.transmission == "electric"
 
 
 def variant_driver(variant: str) -> str:
     """The driver a variant drives with (make_driver's and driver_node's ``variant``): ``thesis``, the
     thesis' driver (fig 7.11 alone, eq. 7.1, no look-ahead), for `thesis`; ``ours`` for every other."""
-    variant_parts(variant)  # an unknown variant is an ArgumentError
-    return "thesis" if variant == "thesis" else "ours"
+    return parse_variant(variant).driver  # an unknown variant is an ArgumentError
 
 
 def variant_transmission(variant: str) -> str:
     """The transmission a variant runs on (one of TRANSMISSIONS)."""
-    variant_parts(variant)  # an unknown variant is an ArgumentError
-    return variant if variant == "electric" else "power_split" if variant.startswith("power_split") else "hst"
+    return parse_variant(variant).transmission  # an unknown variant is an ArgumentError
 
 
 def select_transmissions(variants, transmissions: str | None):
@@ -92,7 +82,7 @@ def variant_coast_policy(variant: str, coast_policy: str | None) -> str | None:
     """The coast policy a variant's strategy is given: `coast_policy` (one of
     hhbus_hst_ctrl.strategies.COAST_POLICIES, None: the strategy's own) for a variant on the HST;
     None (its own) for `electric` (its machine is the drive) and another transmission (its own plant)."""
-    return coast_policy if variant != "electric" and variant_transmission(variant) == "hst" else None
+    return parse_variant(variant).with_coast_policy(coast_policy).coast_policy
 
 
 def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
@@ -128,6 +118,7 @@ def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
     summary["transmission"] = variant_transmission(variant)
     if electric:
         summary["em_speed_error_pct"] = math.nan  # no transmission ratio to control: not defined
+        summary["em_speed_tracking_error_pct"] = math.nan
     balance = result.plant.energy_balance()
     summary["friction_brake_kwh"] = balance["brake"] / J_PER_KWH
     summary["accumulator_end_kwh"] = balance["accumulator_stored"] / J_PER_KWH
@@ -241,10 +232,11 @@ def add_bound_shares(results: list[VariantResult]) -> None:
     not drive it) and where no bound or no saving is there."""
     by = {r.variant: r.summary for r in results}
     for r in results:
-        if r.variant not in BOUNDS and r.variant.partition("+")[0] not in DRIVE_STRATEGIES + ("thesis",):
+        if r.variant not in BOUNDS and not parse_variant(r.variant).drives_hst:
             r.summary["saving_pct_of_bound"] = math.nan  # another powertrain (electric, power split)
             continue
-        bound = by.get("dp_bound_regen" if r.variant.endswith("+regen") or r.variant == "dp_bound_regen" else "dp_bound")
+        regenerates = r.variant == "dp_bound_regen" or (r.variant not in BOUNDS and parse_variant(r.variant).regeneration)
+        bound = by.get("dp_bound_regen" if regenerates else "dp_bound")
         share = math.nan
         if r.summary.get("speed_error_pct", 0.0) > FOLLOWS_CYCLE_PCT:
             pass  # it did not drive the cycle (the thesis driver): its energy is not comparable
@@ -259,6 +251,20 @@ TABLE_COLUMNS = (("energy_electric_kwh", "energy kWh", "{:.4f}"), ("kwh_per_km",
                  ("friction_brake_kwh", "friction kWh", "{:.4f}"),
                  ("balance_residual_pct", "balance %", "{:+.3f}"), ("coast_policy", "coast", "{}"),
                  ("idle_coast_loss_kwh", "idle/coast kWh", "{:.4f}"))
+
+
+# issue 24 (hhbus_analysis.control_quality): the control-quality table beside the energy table
+CONTROL_COLUMNS = (("em_speed_ripple_pct", "EM speed ripple %", "{:.2f}"), ("power_ripple_pct", "power ripple %", "{:.2f}"),
+                   ("pressure_ripple_pct", "pressure ripple %", "{:.2f}"),
+                   ("em_speed_error_pct", "EM speed err %", "{:.2f}"),
+                   ("em_speed_tracking_error_pct", "EM tracking err %", "{:.2f}"),
+                   ("motor_displacement_travel_per_km", "Dm travel /km", "{:.1f}"),
+                   ("pump_displacement_travel_per_km", "Dp travel /km", "{:.1f}"),
+                   ("launches", "launches", "{:d}"), ("launch_accelerator_reversals_max", "launch reversals max", "{:.0f}"),
+                   ("launch_accelerator_overshoot_max", "launch overshoot max", "{:.2f}"),
+                   ("launch_pressure_p2p_bar_max", "launch p p-p max bar", "{:.0f}"),
+                   ("pedal_flips", "pedal flips", "{:d}"), ("max_pressure_of_relief_pct", "max p % of relief", "{:.1f}"),
+                   ("relief_energy_j", "relief J", "{:.0f}"))
 
 
 def format_value(fmt, value):
@@ -290,20 +296,26 @@ def quasi_static_values(result: VariantResult, columns=QUASI_STATIC_COLUMNS) -> 
     return [format_value(fmt, qs.get(key)) for key, _, fmt in columns]
 
 
-def table_text(results: list[VariantResult], markdown: bool = False) -> str:
-    """The per-variant table; with the quasi-static columns where any row has a run beside it."""
-    beside = any(r.quasi_static is not None for r in results)
+def table_text(results: list[VariantResult], markdown: bool = False, columns=TABLE_COLUMNS) -> str:
+    """The per-variant table; with the quasi-static columns where any row has a run beside it.
+    `columns=CONTROL_COLUMNS`: the control-quality table (no QS or thesis columns; the DP bounds,
+    which have no time series, left out)."""
+    energy = columns is TABLE_COLUMNS
+    if not energy:
+        results = [r for r in results if r.variant not in BOUNDS]
+    beside = energy and any(r.quasi_static is not None for r in results)
     extra = [label for _, label, _ in QUASI_STATIC_COLUMNS] if beside else []
-    header = ["variant"] + [label for _, label, _ in TABLE_COLUMNS] + extra + ["thesis"]
-    rows = [[r.variant] + [format_value(fmt, r.summary.get(key)) for key, _, fmt in TABLE_COLUMNS]
-            + (quasi_static_values(r) if beside else []) + [thesis_text(r.variant)]
+    header = ["variant"] + [label for _, label, _ in columns] + extra + (["thesis"] if energy else [])
+    rows = [[r.variant] + [format_value(fmt, r.summary.get(key)) for key, _, fmt in columns]
+            + (quasi_static_values(r) if beside else []) + ([thesis_text(r.variant)] if energy else [])
             for r in results]
     if markdown:
         lines = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
         lines += ["| " + " | ".join(row) + " |" for row in rows]
         return "\n".join(lines)
     widths = [max(len(str(x)) for x in col) for col in zip(header, *rows)]
-    fmt_row = lambda row: "  ".join(str(x).ljust(w) if i in (0, len(row) - 1) else str(x).rjust(w)  # noqa: E731
+    left = (0, len(header) - 1) if energy else (0,)  # the variant and the thesis' text
+    fmt_row = lambda row: "  ".join(str(x).ljust(w) if i in left else str(x).rjust(w)  # noqa: E731
                                     for i, (x, w) in enumerate(zip(row, widths)))
     return "\n".join([fmt_row(header)] + [fmt_row(row) for row in rows])
 
@@ -383,7 +395,11 @@ def markdown_report(results: list[VariantResult], cycle_name: str, figures, mode
              "Battery energy of each variant over the cycle, its saving against `fixed` (Dm = Dp = 1, the HST",
              "without optimisation), the driver's speed error (100 x mean|v - v_ref| / mean v_ref) and the",
              "e-motor speed error against the map's optimum (while driving). The thesis column gives its",
-             "figures (sections 8.1-8.3).", "", table_text(results, markdown=True), ""]
+             "figures (sections 8.1-8.3).", "", table_text(results, markdown=True), "",
+             "Control quality (docs/controller.md, \"Control quality\"): ripple in steady cruise (RMS about the 2 s",
+             "moving mean, relative to the mean), the e-motor speed error of that moving mean, displacement travel per",
+             "km, the worst launch, pedal flips, the relief valve.", "",
+             table_text(results, markdown=True, columns=CONTROL_COLUMNS), ""]
     if "fuzzy" in by and "ideal" in by and by["ideal"]["saving_pct"] > 0:
         lines += [f"The fuzzy controller keeps {100 * by['fuzzy']['saving_pct'] / by['ideal']['saving_pct']:.0f} % "
                   f"of the ideal saving (thesis: 4.5 of 6 = 75 %).", ""]

@@ -42,12 +42,15 @@ def emotor_speed_error_pct(emotor_speed, optimal_emotor_speed, tractive_torque, 
 def summarize(*, cycle: str, strategy: str, mode: str, rate_hz: float, time, vehicle_speed, reference_speed,
               distance, energy_electric, energy_wheel_positive, emotor_speed, optimal_emotor_speed,
               tractive_torque, pressure, limit_violations, valve_mode=None, limit_motor_speed=None,
-              energy_idle_coast_loss=None, **extra) -> dict:
+              energy_idle_coast_loss=None, control=None, **extra) -> dict:
     """The summary.json keys of issue 6 from per-step arrays (SI in, the units in the key names out).
 
     Issue 13, when the arrays are given: `top_speed_limited_steps` (steps on which the bus was above
     its top speed, the governor cutting the drive: a cycle faster than the bus is followed, flagged)
-    and `idle_coast_loss_kwh` (the losses of the spinning units while the HST carried no drive torque)."""
+    and `idle_coast_loss_kwh` (the losses of the spinning units while the HST carried no drive torque).
+    Issue 24, `control`: the further arrays of hhbus_analysis.control_quality.control_quality
+    (electric power, displacements, pedals, relief energy and flow, and the scalar relief_pressure);
+    its keys (ripple in cruise, tracking apart from the ripple, travel, launches, pedal flips, relief)."""
     time = np.asarray(time, dtype=float)
     distance_m = float(np.asarray(distance)[-1]) if len(distance) else 0.0
     e_el = float(np.asarray(energy_electric)[-1]) / J_PER_KWH if len(energy_electric) else 0.0
@@ -68,5 +71,11 @@ def summarize(*, cycle: str, strategy: str, mode: str, rate_hz: float, time, veh
         summary["top_speed_limited_steps"] = int(np.count_nonzero(limit_motor_speed))
     if energy_idle_coast_loss is not None:
         summary["idle_coast_loss_kwh"] = float(np.asarray(energy_idle_coast_loss)[-1]) / J_PER_KWH if len(energy_idle_coast_loss) else 0.0
+    if control is not None:
+        from hhbus_analysis.control_quality import control_quality
+        summary.update(control_quality(time=time, reference_speed=reference_speed, vehicle_speed=vehicle_speed,
+                                       emotor_speed=emotor_speed, optimal_emotor_speed=optimal_emotor_speed,
+                                       distance=distance, tractive_torque=tractive_torque, pressure=pressure,
+                                       valve_mode=valve_mode, **control))
     summary.update(extra)
     return summary

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from hhbus_analysis.control_quality import STATE_COLUMNS
 from hhbus_analysis.metrics import summarize
 from hhbus_plant.dynamic_plant import make_plant
 from hhbus_common.signals import (CycleReferenceSample, DriverCommandSample, HstCommandSample,
@@ -53,7 +54,13 @@ class ClosedLoopResult:
             optimal_emotor_speed=np.array([c.reference_emotor_speed for c in self.hst_commands]),
             tractive_torque=col("tractive_torque"), pressure=col("pressure"),
             limit_violations=col("limit_violations"), valve_mode=col("valve_mode"),
-            real_time_factor=self.real_time_factor)
+            control=self.control_arrays(col), real_time_factor=self.real_time_factor)
+
+    def control_arrays(self, col) -> dict:
+        """summarize's `control` (issue 24): the state columns control_quality needs beyond the
+        metrics', and the plant's relief cracking pressure (None where the plant has no HST)."""
+        transmission = getattr(getattr(self.plant, "params", None), "transmission", None)
+        return {name: col(name) for name in STATE_COLUMNS} | {"relief_pressure": getattr(transmission, "relief_pressure", None)}
 
 
 def run_closed_loop(cycle, strategy_name: str, params, dt: float | None = None, optimal_map=None,

@@ -24,6 +24,7 @@ def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: 
                    plant_model: str = "", coast_policy: str | None = None) -> VariantResult:
     from hhbus_bringup.launcher import RunConfig, launch
     from hhbus_bringup.report import aligned, bag_summary, load_bag_series
+    from hhbus_bringup.run_summary import relief_pressure_of
     from hhbus_common.errors import HhbusError
 
     strategy, regeneration, _ = variant_parts(variant)
@@ -38,7 +39,8 @@ def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: 
     if result.code != 0:
         raise HhbusError(f"compare --graph: the run of {variant!r} failed: {result.message} (see {out}/logs)")
     data = load_bag_series(out / "bag")
-    summary = bag_summary(data, cycle=cycle, strategy=variant, mode="lockstep", rate_hz=rate_hz)
+    summary = bag_summary(data, cycle=cycle, strategy=variant, mode="lockstep", rate_hz=rate_hz,
+                          relief_pressure=relief_pressure_of(maps_dir))
     summary["real_time_factor"] = (result.summary or {}).get("real_time_factor", math.nan)
     summary["plant_model"] = (result.summary or {}).get("plant_model", "unknown")
     state = data["state"]

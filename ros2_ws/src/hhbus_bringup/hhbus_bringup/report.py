@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hhbus_analysis.control_quality import STATE_COLUMNS
 from hhbus_analysis.metrics import summarize
 from hhbus_common.signals import (CycleReferenceSample, DriverCommandSample, HstCommandSample,
                                  PlantStateSample)
@@ -110,8 +111,10 @@ def drawn(x, y, buckets: int):
     return np.asarray(x)[keep], y[keep]
 
 
-def bag_summary(data, cycle: str = "", strategy: str = "", mode: str = "", rate_hz: float = math.nan) -> dict:
-    """summary.json metrics computed from the bag's data: state k+1 with the commands of step k."""
+def bag_summary(data, cycle: str = "", strategy: str = "", mode: str = "", rate_hz: float = math.nan,
+                relief_pressure: float | None = None) -> dict:
+    """summary.json metrics computed from the bag's data: state k+1 with the commands of step k;
+    the control-quality keys too (issue 24; `relief_pressure`, Pa: the run's relief cracking pressure)."""
     state = data["state"]
     after = state["step"] >= 1
     steps = state["step"][after]
@@ -123,12 +126,15 @@ def bag_summary(data, cycle: str = "", strategy: str = "", mode: str = "", rate_
         energy_wheel_positive=col["energy_wheel_positive"], emotor_speed=col["emotor_speed"],
         optimal_emotor_speed=aligned(data, "hst", "reference_emotor_speed", steps - 1),
         tractive_torque=col["tractive_torque"], pressure=col["pressure"],
-        limit_violations=col["limit_violations"], valve_mode=col["valve_mode"])
+        limit_violations=col["limit_violations"], valve_mode=col["valve_mode"],
+        control={**{name: col[name] for name in STATE_COLUMNS}, "relief_pressure": relief_pressure})
 
 
-def write_report(bag_path, out_dir, title: str | None = None, data: dict | None = None) -> dict:
+def write_report(bag_path, out_dir, title: str | None = None, data: dict | None = None,
+                 relief_pressure: float | None = None) -> dict:
     """Draw every figure of the run into `out_dir`; returns {'figures': [...], 'summary': {...}}.
-    `data`: the bag's load_bag_series, when the caller has read it already."""
+    `data`: the bag's load_bag_series, when the caller has read it already; `relief_pressure` (Pa):
+    the run's relief cracking pressure, for the summary and the cruise zoom (None: not known)."""
     from hhbus_common.figures import FigureWriter, pyplot
 
     plt = pyplot()
@@ -242,7 +248,7 @@ def write_report(bag_path, out_dir, title: str | None = None, data: dict | None 
 
     # uncompressed: 12 MB for 82,000 steps in 0.05 s (zlib: 4 MB in 0.9 s)
     np.savez(out_dir / "report_series.npz", **series)
-    summary = bag_summary(data)
+    summary = bag_summary(data, relief_pressure=relief_pressure)
     summary = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
     (out_dir / "report_summary.json").write_text(json.dumps(summary, indent=2))
     return {"figures": figures, "summary": summary}

@@ -62,6 +62,18 @@ def run_name(work: Path) -> str:
     return name
 
 
+def relief_pressure_of(maps_dir) -> float | None:
+    """The relief valve's cracking pressure (Pa, transmission.relief_pressure_bar) of the data
+    directory `maps_dir` ("" or None: the default); None when its parameters do not load."""
+    from hhbus_common.data_directory import DataDirectory
+    from hhbus_common.errors import HhbusError
+    from hhbus_plant.params import load_parameters
+    try:
+        return float(load_parameters(DataDirectory.resolve(maps_dir)).transmission.relief_pressure)
+    except (HhbusError, OSError):
+        return None
+
+
 def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: str,
                   recovered, plots: bool = True, extra: dict | None = None) -> dict:
     from hhbus_bringup.bag import topic_counts
@@ -69,8 +81,9 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
     from hhbus_hst_ctrl.strategies import coast_policy_of
 
     data = load_bag_series(bag)
+    relief = relief_pressure_of(cfg.maps_dir)
     summary = bag_summary(data, cycle=str(cfg.cycle), strategy=cfg.strategy + ("+regen" if cfg.regeneration else ""), mode=cfg.mode,
-                          rate_hz=float(cfg.rate_hz))
+                          rate_hz=float(cfg.rate_hz), relief_pressure=relief)
     counts = topic_counts(bag)
     diag = plant_diagnostics(bag)
     v = diag["values"]
@@ -102,7 +115,7 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
                     "missed_deadlines", "late_commands", "overruns", "work_p99_ms"):
             summary[key] = _num(v.get(key))
     if plots:
-        report = write_report(bag, work, title=run_name(work), data=data)
+        report = write_report(bag, work, title=run_name(work), data=data, relief_pressure=relief)
         summary["plots"] = [Path(p).name for p in report["figures"]]
     summary = {k: _finite(x) for k, x in summary.items()}
     from hhbus_common.files import atomic_write

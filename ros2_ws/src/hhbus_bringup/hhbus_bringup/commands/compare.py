@@ -34,13 +34,16 @@ def _workers(text: str) -> int:
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from hhbus_analysis.compare import VARIANTS
+    from hhbus_analysis.variants import VARIANTS, choices_text
 
     p = subparsers.add_parser(NAME, help="compare displacement strategies on a cycle",
                               description=__doc__.split("\n\n")[1])
     p.add_argument("--cycle", default="bogota_urban", help="built-in cycle name or CSV path (default bogota_urban)")
     p.add_argument("--variants", default=",".join(VARIANTS),
-                   help=f"comma-separated subset of {','.join(VARIANTS)} (default: all)")
+                   help=f"comma-separated variants (default: all of {','.join(VARIANTS)}): {choices_text()}")
+    p.add_argument("--strategy", action="append", default=[], metavar="NAME",
+                   help="add a strategy to --variants: a plugin (hhbus.strategies entry point) or "
+                        "path/to/file.py:ClassName, NAME+regen with regeneration (docs/plugins.md); repeatable")
     p.add_argument("--transmission", default=None, metavar="T[,T]",
                    help="only the variants of these transmissions: hst, power_split, electric (default: all)")
     p.add_argument("--rate", type=float, default=100.0, help="control rate, Hz (10-1000, default 100)")
@@ -82,10 +85,12 @@ def run(args: argparse.Namespace) -> int:
 
     if not 10.0 <= args.rate <= 1000.0:
         raise ArgumentError(f"--rate {args.rate:g} Hz is outside 10..1000 Hz")
-    variants = tuple(v.strip() for v in args.variants.split(",") if v.strip())
-    for v in variants:
-        if v not in cmp.VARIANTS:
-            raise ArgumentError(f"--variants: unknown variant {v!r} (choose from {', '.join(cmp.VARIANTS)})")
+    variants = tuple(v.strip() for v in args.variants.split(",") if v.strip()) + tuple(args.strategy)
+    for v in variants:  # a named variant, a registered strategy or a file spec (hhbus_analysis.variants)
+        try:
+            cmp.parse_variant(v)
+        except ArgumentError as exc:
+            raise ArgumentError(f"--variants: {exc}") from None
     variants = cmp.select_transmissions(variants, args.transmission)
     from hhbus_hst_ctrl.strategies import COAST_POLICIES
     if args.coast_policy is not None and args.coast_policy not in COAST_POLICIES:
@@ -120,6 +125,8 @@ def run(args: argparse.Namespace) -> int:
     mode = "ROS 2 graph, lockstep" if args.graph else "in-process"
     print(f"\n{cycle.name} ({cycle.duration:.0f} s, {cycle.distance / 1e3:.2f} km), {mode}, {args.rate:g} Hz\n")
     print(cmp.table_text(results))
+    print("\ncontrol quality (docs/controller.md):\n")
+    print(cmp.table_text(results, columns=cmp.CONTROL_COLUMNS))
 
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}-"))

@@ -20,13 +20,25 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _run_maps_dir(bag: Path) -> str:
+    """The data directory of the run the bag belongs to (its summary.json's config.maps_dir; "" the
+    default when there is none): where its relief setting comes from."""
+    import json
+    try:
+        return str(json.loads((bag.parent / "summary.json").read_text())["config"].get("maps_dir") or "")
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return ""
+
+
 def run(args: argparse.Namespace) -> int:
     from hhbus_bringup.bag import bag_dir
     from hhbus_bringup.report import write_report
+    from hhbus_bringup.run_summary import relief_pressure_of
 
     bag = bag_dir(args.bag)
     out = args.out or bag.parent / "report"
-    result = write_report(bag, out, title=bag.parent.name if bag.name == "bag" else bag.name)
+    relief = relief_pressure_of(_run_maps_dir(bag))
+    result = write_report(bag, out, title=bag.parent.name if bag.name == "bag" else bag.name, relief_pressure=relief)
     s = result["summary"]
     fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
     print(f"{bag}: {fmt(s['duration_s'], '.1f')} s, {fmt(s['distance_km'], '.3f')} km, "

@@ -43,12 +43,14 @@ def _atomic_write(path: Path, text: str) -> None:
 
 def summary_table(all_results: dict) -> str:
     """One row per cycle and variant; the QS columns: the same variant on the quasi-static plant
-    (`.quasi_static`), "-" where it ran quasi-static already (the bounds) or is not in QUASI_STATIC_BESIDE."""
+    (`.quasi_static`), "-" where it ran quasi-static already (the bounds) or is not in QUASI_STATIC_BESIDE;
+    the ripple columns: e-motor speed and electric power ripple in steady cruise (issue 24,
+    hhbus_analysis.control_quality), "-" for the bounds."""
     from hhbus_analysis.compare import format_value, quasi_static_values, thesis_text
 
     lines = ["| cycle | variant | energy kWh | kWh/km | saving vs fixed | QS energy kWh | QS saving vs fixed | % of bound | "
-             "speed error | e-motor speed error | thesis |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
+             "speed error | e-motor speed error | EM speed ripple | power ripple | thesis |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |"]
     for cycle, results in all_results.items():
         for r in results:
             s = r.summary
@@ -58,6 +60,7 @@ def summary_table(all_results: dict) -> str:
                          f"{qs_energy} | {qs_saving} | "
                          f"{format_value('{:.0f} %', s.get('saving_pct_of_bound'))} | "
                          f"{format_value('{:.2f} %', s['speed_error_pct'])} | {format_value('{:.2f} %', s['em_speed_error_pct'])} | "
+                         f"{format_value('{:.2f} %', s.get('em_speed_ripple_pct'))} | {format_value('{:.2f} %', s.get('power_ripple_pct'))} | "
                          f"{thesis_text(r.variant)} |")
     return "\n".join(lines)
 
@@ -86,7 +89,9 @@ def run(args: argparse.Namespace) -> int:
            "The QS columns: the same variant on the quasi-static plant, its saving against the quasi-static `fixed`; "
            "\"-\" where the variant runs quasi-static already (the bounds) or is not run twice.", "", table, ""]
     for cycle, results in all_results.items():
-        doc += [f"## {cycle}", "", cmp.table_text(results, markdown=True), ""]
+        doc += [f"## {cycle}", "", cmp.table_text(results, markdown=True), "",
+                "Control quality (issue 24; definitions in [controller.md](controller.md#control-quality)):", "",
+                cmp.table_text(results, markdown=True, columns=cmp.CONTROL_COLUMNS), ""]
     if args.mismatch:
         from hhbus_analysis import mismatch as mm
         print(f"results: mismatch, {args.mismatch} plants on {args.mismatch_cycle} ...", file=sys.stderr, flush=True)
