@@ -40,6 +40,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("results", "hhbus_bringup.commands.results", "regenerate the README's results table (default cycle and SORT 1-3)"),
     ("report", "hhbus_bringup.commands.report", "summary and plots of a recorded run"),
     ("replay", "hhbus_bringup.commands.replay", "replay a recorded bag onto the graph"),
+    ("export", "hhbus_bringup.commands.export", "export a run to MF4, Parquet or CSV (channels with units)"),
     ("bag", "hhbus_bringup.commands.bag", "bag info DIR | bag recover DIR: what a bag holds; repair a killed recorder's bag"),
     ("can-bench", "hhbus_bringup.commands.can_bench", "the CAN bench simulator (the plant core behind a CAN bus)"),
     ("info", "hhbus_bringup.commands.info", "print the parameter set and the environment"),

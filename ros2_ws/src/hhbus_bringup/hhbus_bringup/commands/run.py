@@ -71,6 +71,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--live-host", default="127.0.0.1", metavar="HOST",
                    help="the address the live view listens on (default 127.0.0.1, this machine only)")
     add_maps_argument(p)
+    p.add_argument("--bag-compression", default="zstd", choices=("zstd", "lz4", "none"),
+                   help="MCAP chunk compression of the bag (default zstd: docs/faults.md)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -114,6 +116,8 @@ def run(args) -> int:
         if not 0 <= args.live_port <= 65535:
             raise ArgumentError(f"argument --live-port: {args.live_port} is outside 0..65535")
         node_params["recorder"] = {"live_port": int(args.live_port), "live_host": str(args.live_host)}
+    if args.bag_compression != "zstd":  # the recorder's default
+        node_params.setdefault("recorder", {})["compression"] = args.bag_compression
     cfg = RunConfig(cycle=args.cycle, strategy=strategy, driver_variant=args.driver, regeneration=args.regeneration,
                     coast_policy=args.coast_policy, mode=args.mode, rate_hz=rate, out=args.out,
                     without=tuple(args.without), duration_s=args.duration, step_timeout_s=args.step_timeout,
