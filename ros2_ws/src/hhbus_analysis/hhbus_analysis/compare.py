@@ -86,10 +86,11 @@ def variant_coast_policy(variant: str, coast_policy: str | None) -> str | None:
 
 
 def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
-                plant_model: str | None = None, coast_policy: str | None = None) -> VariantResult:
+                plant_model: str | None = None, coast_policy: str | None = None,
+                duration_s: float = 0.0) -> VariantResult:
     """One variant on one cycle, in-process (no ROS); `maps_dir`: a DataDirectory or path (default maps/);
     `plant_model`: dynamic | quasi_static (default: the parameters' plant.model); `coast_policy`: see
-    `variant_coast_policy`."""
+    `variant_coast_policy`; `duration_s`: only the cycle's first seconds (0: the whole cycle)."""
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_common.data_directory import DataDirectory
     from hhbus_driver.cycles import load_cycle
@@ -99,7 +100,7 @@ def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
     data = DataDirectory.resolve(maps_dir)
     params = with_plant_model(load_parameters(data), plant_model)  # regeneration too (both models have it)
     strategy_name, regeneration, electric = variant_parts(variant)
-    cycle = load_cycle(cycle_name, dt=dt)
+    cycle = load_cycle(cycle_name, dt=dt).head(duration_s)
     strategy = make_strategy(strategy_name, params, dt, data=data, regeneration=regeneration,
                              coast_policy=variant_coast_policy(variant, coast_policy))
     plant = None

@@ -9,8 +9,6 @@ docs/ARCHITECTURE.md; it only takes one message hop off the lockstep critical pa
 """
 from __future__ import annotations
 
-import dataclasses
-import math
 import time
 
 from hhbus_msgs.msg import CycleReference, PlantState
@@ -26,14 +24,9 @@ RESEND_AFTER_S = 1.0  # wall s without a new plant state before the pending refe
 
 
 def truncate_cycle(cycle, duration_s: float):
-    """The first ``duration_s`` seconds of a cycle (samples unchanged; 0 or more = the whole cycle)."""
-    if duration_s <= 0:
-        return cycle
-    n = min(len(cycle), int(math.floor(duration_s / cycle.dt + 1e-9)) + 1)
-    if n >= len(cycle):
-        return cycle
-    return dataclasses.replace(cycle, time=cycle.time[:n], speed=cycle.speed[:n],
-                               acceleration=cycle.acceleration[:n], grade=cycle.grade[:n])
+    """The first ``duration_s`` seconds of a cycle (samples unchanged; 0 or more = the whole cycle):
+    ``DrivingCycle.head``."""
+    return cycle.head(duration_s)
 
 
 class CycleNode(GraphNode):

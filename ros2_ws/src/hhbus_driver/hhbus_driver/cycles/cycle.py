@@ -165,6 +165,17 @@ class DrivingCycle:
         """Distance in m, trapezoidal integral of speed."""
         return float(np.trapezoid(self.speed, dx=self.dt))
 
+    def head(self, duration_s: float) -> "DrivingCycle":
+        """The first ``duration_s`` seconds (samples unchanged; 0, less, or the whole duration or
+        more: the cycle itself)."""
+        if duration_s <= 0:
+            return self
+        n = min(len(self), int(math.floor(duration_s / self.dt + 1e-9)) + 1)
+        if n >= len(self):
+            return self
+        return DrivingCycle(name=self.name, source=self.source, time=self.time[:n], speed=self.speed[:n],
+                            acceleration=self.acceleration[:n], grade=self.grade[:n], dt=self.dt)
+
     def resample(self, dt: float) -> "DrivingCycle":
         """Linear interpolation of speed and grade onto a new step dt (s); acceleration recomputed.
 
