@@ -37,6 +37,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("efficiency", "hhbus_bringup.commands.efficiency", "efficiency maps of pump, motor and e-motor"),
     ("maps", "hhbus_bringup.commands.maps", "build or inspect the optimisation maps"),
     ("compare", "hhbus_bringup.commands.compare", "compare displacement strategies on a cycle"),
+    ("loops", "hhbus_bringup.commands.loops", "loop analysis: gain and phase margins over the map and the cruise points"),
     ("results", "hhbus_bringup.commands.results", "regenerate the README's results table (default cycle and SORT 1-3)"),
     ("report", "hhbus_bringup.commands.report", "summary and plots of a recorded run"),
     ("replay", "hhbus_bringup.commands.replay", "replay a recorded bag onto the graph"),
