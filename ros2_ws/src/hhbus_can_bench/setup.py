@@ -28,5 +28,10 @@ setup(
         'console_scripts': [
             'can_gateway_node = hhbus_can_bench.gateway_node:main',
         ],
+        # the TCP CAN FD segment as a python-can interface: can.Bus(interface="hhbus_tcp",
+        # channel="127.0.0.1:29536"), and python -m can.logger / can.viewer / can.player -i hhbus_tcp
+        'can.interface': [
+            'hhbus_tcp = hhbus_can_bench.buses:TcpBus',
+        ],
     },
 )

@@ -23,6 +23,7 @@ from hhbus_plant.plant_node import EXIT_STALE, EXIT_TIMEOUT, PlantNode
 from hhbus_can_bench.buses import open_bus
 from hhbus_can_bench.can_plant import BenchLate, BenchTimeout, CanPlant
 from hhbus_can_bench.protocol import DEFAULT_DBC, BenchProtocol
+from hhbus_can_bench.trace import traced
 
 
 class CanGatewayNode(PlantNode):
@@ -33,6 +34,7 @@ class CanGatewayNode(PlantNode):
         dbc = str(declare(self, "can_dbc", "")) or str(DEFAULT_DBC)
         answer_window = float(declare(self, "can_answer_window", 0.8))
         resend_s = float(declare(self, "can_resend_s", 0.2))
+        can_log = str(declare(self, "can_log", ""))  # a trace of every frame: FILE.blf|.asc|.log (trace.py)
         if not 0.05 <= answer_window <= 0.95:
             raise ValueError(f"parameter 'can_answer_window': {answer_window} is outside 0.05..0.95 periods")
         self.bench = None
@@ -48,7 +50,7 @@ class CanGatewayNode(PlantNode):
             self.bench = BenchSimulator(open_bus(interface, channel), params, self.rate_hz, BenchProtocol(dbc),
                                         plant_model=str(self.get_parameter("plant_model").value) or None)
             self.bench.start_thread()
-        self.bus = open_bus(interface, channel)
+        self.bus = traced(open_bus(interface, channel), can_log)
         self.plant = CanPlant(self.bus, self.rate_hz, BenchProtocol(dbc), realtime=self.mode == "realtime",
                               step_timeout_s=self.step_timeout_s if self.step_timeout_s > 0 else 5.0,
                               resend_s=resend_s, answer_window=answer_window)

@@ -31,6 +31,18 @@ def add_can_arguments(parser, default_interface: str = "tcp") -> None:
     parser.add_argument("--can-channel", default=None,
                         help="socketcan: the interface (can0, vcan0); tcp: HOST:PORT (default 127.0.0.1:29536); "
                              "virtual: the bus name (default hhbus)")
+    parser.add_argument("--can-log", default=None, metavar="FILE",
+                        help="write a trace of every frame the link's gateway sends and receives (python-can's "
+                             "Logger; the suffix picks the format: .blf Vector BLF, .asc Vector ASC, .log candump)")
+
+
+def can_log_path(args) -> str:
+    """--can-log as an absolute path ("" when not given), its suffix and directory checked."""
+    from hhbus_can_bench.trace import check_trace_path
+
+    if not getattr(args, "can_log", None):
+        return ""
+    return str(check_trace_path(args.can_log).resolve())
 
 
 def can_channel(args) -> str:
@@ -68,6 +80,7 @@ def run(args) -> int:
     from hhbus_can_bench.protocol import BenchProtocol
 
     _check_rate(args.rate)
+    can_log_path(args)  # a bad --can-log before anything runs
     data = data_directory(args)
     params = load_parameters(data)
     protocol = BenchProtocol()
@@ -84,7 +97,8 @@ def run(args) -> int:
             from hhbus_common.errors import ArgumentError
             raise ArgumentError(f"argument --can-channel: cannot listen on {host}:{port}: {exc}") from None
         channel = hub.channel
-    bus = open_bus(args.can_interface, channel)
+    from hhbus_can_bench.trace import traced
+    bus = traced(open_bus(args.can_interface, channel), can_log_path(args))  # the bench's side of the link
     bench = BenchSimulator(bus, params, args.rate, protocol, plant_model=args.plant_model or None)
     print(f"can-bench: {args.can_interface} {channel}, {args.rate:g} Hz, DBC {protocol.path}; "
           f"{len(protocol.frames_per_step())} frames per step, nominal bus load "
@@ -119,7 +133,9 @@ def _virtual_run(args, params, data, protocol, channel) -> int:
 
     dt = 1.0 / args.rate
     cycle = truncate_cycle(load_cycle(args.cycle, dt=dt), float(args.seconds or 0.0))
-    bench_bus, gateway_bus = open_bus("virtual", channel), open_bus("virtual", channel)
+    from hhbus_can_bench.trace import traced
+    log = can_log_path(args)  # the gateway's side of the link
+    bench_bus, gateway_bus = open_bus("virtual", channel), traced(open_bus("virtual", channel), log)
     bench = BenchSimulator(bench_bus, params, args.rate, protocol, plant_model=args.plant_model or None)
     thread = bench.start_thread()
     try:

@@ -112,6 +112,11 @@ def run(args) -> int:
         from hhbus_bringup.commands.can_bench import can_channel
         node_params["plant"] = {"can_interface": args.can_interface, "can_channel": can_channel(args),
                                 "can_simulated_bench": args.can_interface == "virtual"}
+        from hhbus_bringup.commands.can_bench import can_log_path
+        if args.can_log:
+            node_params["plant"]["can_log"] = can_log_path(args)
+    elif args.can_log:
+        raise ArgumentError("argument --can-log: a trace of the CAN link needs --plant can")
     if args.live:
         if not 0 <= args.live_port <= 65535:
             raise ArgumentError(f"argument --live-port: {args.live_port} is outside 0..65535")
