@@ -699,33 +699,37 @@ def plot_margin_maps(st: LoopStudy, writer) -> list:
                 ("phase_margin_deg", "phase margin (deg)", "RdYlGn", (-60.0, 90.0)),
                 ("gain_margin_db", "gain margin (dB)", "RdYlGn", (-12.0, 24.0)))):
             grid = np.full((len(st.torques), len(st.speeds)), np.nan)
-            inactive = np.zeros_like(grid, bool)
-            saturated = np.zeros_like(grid, bool)
+            notes = np.full(grid.shape, "", dtype=object)   # "" no point; "-" no crossover or no feedback
             for p in st.grid:
                 i = int(np.searchsorted(st.torques, p.point.torque))
                 j = int(np.searchsorted(st.speeds, p.point.speed))
                 r = p.loops[loop]
                 value = r.phase_margin_deg if key == "phase_margin_deg" else (
                     20 * math.log10(r.gain_margin) if r.gain_margin > 0 else -math.inf)
-                inactive[i, j] = not math.isfinite(value)
-                grid[i, j] = np.clip(value, *lim) if math.isfinite(value) else lim[1]
-                saturated[i, j] = p.point.saturated
+                if r.no_feedback or not math.isfinite(value):
+                    notes[i, j] = "-"
+                else:
+                    grid[i, j] = np.clip(value, *lim)
+                    notes[i, j] = f"{value:.0f}"
+                if p.point.saturated:
+                    notes[i, j] += "\nsat"
             kmh = st.speeds * 3.6
-            im = ax.pcolormesh(_edges(kmh), _edges(st.torques), grid, cmap=cmap, vmin=lim[0], vmax=lim[1],
-                               shading="flat")
+            ax.set_facecolor("white")
+            inactive = np.ma.masked_where(~((notes != "") & np.isnan(grid)), np.ones_like(grid))
+            ax.pcolormesh(_edges(kmh), _edges(st.torques), inactive, cmap="Greys", vmin=0.0, vmax=4.0,
+                          shading="flat")
+            im = ax.pcolormesh(_edges(kmh), _edges(st.torques), np.ma.masked_invalid(grid), cmap=cmap,
+                               vmin=lim[0], vmax=lim[1], shading="flat")
             for i in range(grid.shape[0]):
                 for j in range(grid.shape[1]):
-                    if np.isnan(grid[i, j]):
-                        continue
-                    text = "-" if inactive[i, j] else f"{grid[i, j]:.0f}"
-                    ax.text(kmh[j], st.torques[i], text + ("\ns" if saturated[i, j] else ""), ha="center",
-                            va="center", fontsize=7)
+                    if notes[i, j]:
+                        ax.text(kmh[j], st.torques[i], notes[i, j], ha="center", va="center", fontsize=7)
             ax.set_xlabel("vehicle speed (km/h)")
             ax.set_ylabel("tractive torque demand (N m)")
             ax.set_title(f"{label}")
             fig.colorbar(im, ax=ax)
         fig.suptitle(f"{LOOP_TITLES[loop]}: strategy {st.strategy}, driver {st.driver}\n"
-                     "'-': no crossover / no feedback; s: Dm at its stop (the map's optimum is 1)", fontsize=10)
+                     "grey '-': no crossover or no feedback (loop open); sat: Dm at its stop (the map's optimum is 1); white: infeasible", fontsize=10)
         paths.append(writer.save(fig, f"loops_margin_map_{loop}.png"))
     return paths
 
@@ -751,7 +755,8 @@ def plot_worst_bode(st: LoopStudy, writer) -> list:
         r = p.loops[loop]
         fig = plt.figure(figsize=(8, 6.5))
         omega = frequency_grid(DT, 800)
-        control.bode_plot(control.frequency_response(r.L, omega), display_margins=True, Hz=True, dB=True,
+        L = control.ss(r.L.A, r.L.B, r.L.C, r.L.D, r.L.dt, name="L")
+        control.bode_plot(control.frequency_response(L, omega), display_margins=True, Hz=True, dB=True,
                           title=f"{LOOP_TITLES[loop]}\n{st.strategy} / {st.driver}, worst point: T = "
                                 f"{p.point.torque:.0f} N m, v = {p.point.speed * 3.6:.1f} km/h {p.label}")
         paths.append(writer.save(fig, f"loops_bode_{loop}.png"))
