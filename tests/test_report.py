@@ -18,7 +18,8 @@ from hhbus_plant.params import load_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
 FIGURES = {"report_speed.png", "report_pedals.png", "report_emotor_speed.png", "report_displacement.png",
-           "report_power.png", "report_pressure_efficiency.png", "report_accumulator.png"}
+           "report_power.png", "report_pressure_efficiency.png", "report_accumulator.png",
+           "report_cruise_zoom.png"}  # the square signal's cruise (issue 24)
 
 
 @pytest.fixture(scope="module")

@@ -3,8 +3,9 @@
 Reads the rosbag2 (MCAP) directory into arrays per field (hhbus_bringup.bag.read_columns), pairs
 the messages of each topic by their `step`, and draws: desired vs actual velocity (8.1/8.3),
 pedal compression (8.2/8.4), ideal vs actual e-motor speed (8.5/8.7), motor displacement
-(8.6/8.8), electric power (8.9/8.10), pressure and efficiencies, and the accumulator when a run
-used it. The plotted arrays are saved beside the figures (report_series.npz) so they can be
+(8.6/8.8), electric power (8.9/8.10), pressure and efficiencies, the accumulator when a run
+used it, and a 10 s zoom into the longest steady cruise (report_cruise_zoom.png, issue 24). The
+plotted arrays are saved beside the figures (report_series.npz) so they can be
 checked against the bag.
 """
 from __future__ import annotations
@@ -130,6 +131,53 @@ def bag_summary(data, cycle: str = "", strategy: str = "", mode: str = "", rate_
         control={**{name: col[name] for name in STATE_COLUMNS}, "relief_pressure": relief_pressure})
 
 
+ZOOM_S = 10.0  # s, the cruise zoom's window
+
+
+def cruise_window(time, reference_speed, seconds: float = ZOOM_S) -> slice | None:
+    """`seconds` in the middle of the run's longest steady cruise (hhbus_analysis.control_quality;
+    all of it when it is shorter), as a slice of the samples; None when the run has no cruise."""
+    from hhbus_analysis.control_quality import longest_cruise, step_of
+
+    dt = step_of(time)
+    if not dt > 0:
+        return None
+    span = longest_cruise(reference_speed, dt)
+    if span is None:
+        return None
+    first, end = span
+    n = min(end - first, int(round(seconds / dt)) + 1)
+    start = first + (end - first - n) // 2
+    return slice(start, start + n)
+
+
+def cruise_zoom(plt, series, window: slice, summary: dict, title: str, save) -> None:
+    """report_cruise_zoom.png: a window of steady cruise, sample by sample (issue 24): e-motor speed
+    and the map's optimum, motor displacement (commanded and actual), electric power, line pressure;
+    the run's cruise ripple figures in the titles."""
+    t = series["time"][window]
+    fmt = lambda key: "-" if not isinstance(summary.get(key), (int, float)) or not math.isfinite(summary[key]) else f"{summary[key]:.2f} %"  # noqa: E731
+    fig, axes = plt.subplots(4, 1, figsize=(10, 8.5), sharex=True)
+    axes[0].plot(t, series["reference_emotor_speed"][window] * RPM_PER_RAD_S, "k--", lw=1.0, label="ideal (map)")
+    axes[0].plot(t, series["emotor_speed"][window] * RPM_PER_RAD_S, lw=1.0, label="actual")
+    fig.suptitle(f"{title}: steady cruise, {t[0]:.1f}-{t[-1]:.1f} s at "
+                 f"{np.nanmean(series['reference_speed'][window]) * 3.6:.1f} km/h (ripple: over all of the run's cruise)")
+    axes[0].set(ylabel="e-motor speed (rpm)", title=f"e-motor speed ripple {fmt('em_speed_ripple_pct')}")
+    axes[0].legend(fontsize=8)
+    axes[1].plot(t, series["commanded_motor_displacement"][window], "k:", lw=1.0, label="commanded Dm")
+    axes[1].plot(t, series["motor_displacement_fraction"][window], lw=1.0, label="actual Dm")
+    dp = [f"{f(series['pump_displacement_fraction'][window]):.2f}" for f in (np.nanmin, np.nanmax)]
+    axes[1].set(ylabel="Dm fraction", title=f"motor displacement (pump displacement {'-'.join(dict.fromkeys(dp))})")
+    axes[1].legend(fontsize=8)
+    axes[2].plot(t, series["emotor_electric_power"][window] / 1e3, lw=1.0)
+    axes[2].set(ylabel="electric power (kW)", title=f"power ripple {fmt('power_ripple_pct')}")
+    axes[3].plot(t, series["pressure"][window] / 1e5, lw=1.0)
+    axes[3].set(xlabel="time (s)", ylabel="pressure (bar)", title=f"pressure ripple {fmt('pressure_ripple_pct')}")
+    for ax in axes:
+        ax.grid(True, lw=0.3, alpha=0.5)
+    save(fig, "report_cruise_zoom.png")
+
+
 def write_report(bag_path, out_dir, title: str | None = None, data: dict | None = None,
                  relief_pressure: float | None = None) -> dict:
     """Draw every figure of the run into `out_dir`; returns {'figures': [...], 'summary': {...}}.
@@ -246,9 +294,13 @@ def write_report(bag_path, out_dir, title: str | None = None, data: dict | None 
         axes[1].legend(fontsize=8)
         save(fig, "report_accumulator.png")
 
+    summary = bag_summary(data, relief_pressure=relief_pressure)
+    zoom = cruise_window(series["time"], series["reference_speed"])
+    if zoom is not None:
+        cruise_zoom(plt, series, zoom, summary, title, save)
+
     # uncompressed: 12 MB for 82,000 steps in 0.05 s (zlib: 4 MB in 0.9 s)
     np.savez(out_dir / "report_series.npz", **series)
-    summary = bag_summary(data, relief_pressure=relief_pressure)
     summary = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
     (out_dir / "report_summary.json").write_text(json.dumps(summary, indent=2))
     return {"figures": figures, "summary": summary}

@@ -45,6 +45,13 @@ def run(args: argparse.Namespace) -> int:
           f"{fmt(s['energy_electric_kwh'], '.4f')} kWh ({fmt(s['kwh_per_km'], '.3f')} kWh/km), "
           f"speed error {fmt(s['speed_error_pct'], '.2f')} %, e-motor speed error {fmt(s['em_speed_error_pct'], '.2f')} %, "
           f"max pressure {fmt(s['max_pressure_bar'], '.0f')} bar, {s['limit_violations']} limit steps")
+    print(f"control quality: in {fmt(s.get('cruise_s'), '.0f')} s of steady cruise e-motor speed ripple "
+          f"{fmt(s.get('em_speed_ripple_pct'), '.2f')} %, power ripple {fmt(s.get('power_ripple_pct'), '.2f')} %, "
+          f"pressure ripple {fmt(s.get('pressure_ripple_pct'), '.2f')} %; e-motor speed tracking error "
+          f"{fmt(s.get('em_speed_tracking_error_pct'), '.2f')} %; {s.get('launches', 0)} launches, "
+          f"at worst {fmt(s.get('launch_accelerator_reversals_max'), '.0f')} accelerator reversals and "
+          f"{fmt(s.get('launch_pressure_p2p_bar_max'), '.0f')} bar peak-to-peak; {s.get('pedal_flips', 0)} pedal flips; "
+          f"relief valve {fmt(s.get('relief_energy_j'), '.0f')} J")
     for path in result["figures"]:
         print(f"wrote {path}")
     return 0
