@@ -15,17 +15,23 @@ from graph_support import (graph_env, live_state_step, read_json, recorded_state
 pytestmark = requires_ros
 
 
-def test_sigkill_driver_in_realtime_gives_safe_state(tmp_path):
+@pytest.mark.parametrize("rate, kill_at_state, duration", [(100, 650, "30"), (1000, 1500, "10")],
+                         ids=["100Hz", "1kHz"])
+def test_sigkill_driver_in_realtime_gives_safe_state(tmp_path, rate, kill_at_state, duration):
+    """A driver killed in realtime: the safe state within two periods, at 100 Hz and at 1 kHz (issue
+    29; a process per node, so that the driver alone can be killed)."""
     from hhbus_bringup.bag import read_messages
     out = tmp_path / "run"
-    proc = start_hhbus_run(out, "--cycle", "square", "--duration", "30", "--mode", "realtime", "--no-plots")
+    proc = start_hhbus_run(out, "--cycle", "square", "--duration", duration, "--mode", "realtime",
+                           "--rate", str(rate), "--processes", "separate", "--no-plots")
     try:
         work = wait_for(lambda: work_dir(out, proc.pid) if (work_dir(out, proc.pid) / "pids.json").exists() else None,
                         60, "the launcher's pids.json")
         pids = read_json(work / "pids.json")
         mcap = work / "bag" / "bag.mcap"
-        # kill while the bus is moving (square cycle: moving from 5 s)
-        wait_for(lambda: live_state_step(mcap) >= 650, 60, "plant state 650 in the bag", interval=0.2)
+        # at 100 Hz kill while the bus is moving (square cycle: moving from 5 s); at 1 kHz after 1.5 s
+        wait_for(lambda: live_state_step(mcap) >= kill_at_state, 60, f"plant state {kill_at_state} in the bag",
+                 interval=0.2)
         os.kill(pids["driver_node"], signal.SIGKILL)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
@@ -38,7 +44,7 @@ def test_sigkill_driver_in_realtime_gives_safe_state(tmp_path):
     states = [m for _t, _ts, m in read_messages(out / "bag", ["/hhbus/plant/state"])]
     drivers = [m for _t, _ts, m in read_messages(out / "bag", ["/hhbus/driver/command"])]
     last_cmd = max(int(m.step) for m in drivers)
-    assert last_cmd >= 600  # the bag keeps everything published before the fault
+    assert last_cmd >= kill_at_state - 50  # the bag keeps everything published before the fault
     diags = [st for _t, _ts, m in read_messages(out / "bag", ["/diagnostics"]) for st in m.status
              if st.name == "plant_node" and "stale command" in st.message]
     assert diags, "the safe state is reported on /diagnostics"

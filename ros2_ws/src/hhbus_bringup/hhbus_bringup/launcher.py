@@ -75,7 +75,7 @@ class RunConfig:
     plots: bool = True
     optimize: bool = False           # start the nodes with python -O (measured: no gain)
     domain: int | None = None        # join this known ROS domain; None = lease one of the run's own
-    processes: str = ""              # composed | separate; "" = composed for lockstep, else separate
+    processes: str = ""              # composed | separate; "" = composed, separate with --without
     plant: str = "model"             # model (hhbus_plant.plant_node) | can (the bench over CAN, docs/can_bench.md)
 
 
@@ -129,13 +129,21 @@ def validate(cfg: RunConfig):
         validate_domain_id(cfg.domain)
     if cfg.processes not in ("",) + PROCESS_FORMS:
         raise ArgumentError(f"argument --processes: {cfg.processes!r} is not one of {', '.join(PROCESS_FORMS)}")
-    if cfg.processes == "composed" and (cfg.mode != "lockstep" or "plant" in cfg.without):
-        raise ArgumentError("argument --processes: composed runs a lockstep graph with its own plant "
-                            "(realtime and --without plant keep one process per node)")
+    if cfg.processes == "composed" and "plant" in cfg.without:
+        raise ArgumentError("argument --processes: composed runs a graph with its own plant "
+                            "(--without plant keeps one process per node)")
     if cfg.plant not in PLANT_MODULES:
         raise ArgumentError(f"argument --plant: {cfg.plant!r} is not one of {', '.join(PLANT_MODULES)}")
     if cfg.plant != "model" and "plant" in cfg.without:
         raise ArgumentError(f"argument --plant: {cfg.plant} starts a plant; --without plant starts none")
+    if cfg.plant == "can":
+        # the bench link's limit (docs/can_bench.md): six frames per step fill CAN FD at 463 steps/s;
+        # a faster rate is refused here, before anything starts, rather than by the gateway at start
+        from hhbus_can_bench.protocol import DEFAULT_DBC, BenchProtocol
+        try:
+            BenchProtocol(str((cfg.node_params.get("plant") or {}).get("can_dbc") or DEFAULT_DBC)).check_rate(rate)
+        except HhbusError as exc:
+            raise ArgumentError(f"argument --rate: over CAN (--plant can): {exc}") from None
     if cfg.out is not None and Path(cfg.out).exists():
         raise ArgumentError(f"argument --out: {cfg.out} exists already (choose a new directory)")
     from hhbus_common.data_directory import DataDirectory
@@ -150,7 +158,7 @@ def process_form(cfg: RunConfig) -> str:
     """composed (every node in one process, one executor) or separate (a process per node)."""
     if cfg.processes:
         return cfg.processes
-    return "composed" if cfg.mode == "lockstep" and not cfg.without else "separate"  # --without: separate
+    return "composed" if not cfg.without else "separate"  # --without: separate (issue 29: realtime composed too)
 
 
 def default_out_dir() -> Path:
@@ -189,13 +197,21 @@ def _start_nodes(cfg: RunConfig, nodes: set[str], work: Path, lease) -> dict:
         files[name].write_text(_yaml(node_parameters(cfg, name, work, nodes)))
     procs = {}
     if process_form(cfg) == "composed":
-        lead_first = ["plant"] + [n for n in ordered if n != "plant"]
+        # realtime: the recorder (not in the loop) in a process of its own, so its writing never
+        # holds the loop's GIL (issue 29, docs/realtime.md)
+        alone = ["recorder"] if cfg.mode == "realtime" and "recorder" in ordered else []
+        for name in alone:
+            argv = [*python, "-m", node_module(cfg, name), "--ros-args", "--params-file", str(files[name])]
+            procs[name] = Process(name, argv, work / "logs" / f"{name}.log", env, pass_fds=(lease.fd,))
+        lead_first = ["plant"] + [n for n in ordered if n != "plant" and n not in alone]
         composed = ["can_gateway" if n == "plant" and cfg.plant == "can" else n for n in lead_first]
         argv = [*python, "-m", "hhbus_bringup.composed_graph", ",".join(composed), "--ros-args"]
         for name in lead_first:
             argv += ["--params-file", str(files[name])]
-        procs[COMPOSED] = Process(COMPOSED, argv, work / "logs" / f"{COMPOSED}.log", env, pass_fds=(lease.fd,))
-        pids = {ROS_NAMES[n]: procs[COMPOSED].pid for n in ordered}
+        preexec = raise_priority(REALTIME_NICE) if cfg.mode == "realtime" else None
+        procs[COMPOSED] = Process(COMPOSED, argv, work / "logs" / f"{COMPOSED}.log", env, preexec,
+                                  pass_fds=(lease.fd,))
+        pids = {ROS_NAMES[n]: procs[n if n in alone else COMPOSED].pid for n in ordered}
     else:
         for name in ordered:
             argv = [*python, "-m", node_module(cfg, name), "--ros-args", "--params-file", str(files[name])]
@@ -219,6 +235,21 @@ def _refusal(p) -> str | None:
     return lines[-1].split("]: ", 1)[-1] if lines else None
 
 
+#: realtime, separate processes: SCHED_FIFO of every thread of the cycle, driver and controller
+#: processes once the graph runs (the plant's period thread: 80, its other threads 79-78)
+HANDSHAKE_PRIORITY = 70
+
+
+def _raise_handshake_nodes(procs: dict) -> None:
+    """Realtime with a process per node: the nodes that answer the plant get SCHED_FIFO once the run
+    has started (after discovery, whose waits would compete with it), where the OS allows it
+    (hhbus_common.realtime.raise_process_threads; docs/realtime.md)."""
+    from hhbus_common.realtime import raise_process_threads
+    for name in ("cycle", "driver", "hst_ctrl"):
+        if name in procs and procs[name].poll() is None:
+            raise_process_threads(HANDSHAKE_PRIORITY, procs[name].pid)
+
+
 def _supervise(cfg: RunConfig, procs: dict, probe, n_steps: int, duration: float, stop_signal: list,
                wall_start: float) -> tuple[int, str, bool, float]:
     """Follow the run until the plant is done, a node fails, discovery times out or a signal
@@ -228,9 +259,13 @@ def _supervise(cfg: RunConfig, procs: dict, probe, n_steps: int, duration: float
     progress = Progress(duration, cfg.progress)
     code, message, plant_done = 0, "", False
     last_progress_wall = time.monotonic()
+    raise_nodes = cfg.mode == "realtime" and process_form(cfg) == "separate"
     while True:
         probe.spin(0.05)
         now = time.monotonic()
+        if raise_nodes and probe.first_state_wall is not None:
+            raise_nodes = False
+            _raise_handshake_nodes(procs)
         if probe.first_state_wall is not None and probe.step < n_steps:
             progress.update(probe.sim_time, now - probe.first_state_wall)
             last_progress_wall = now
@@ -276,11 +311,15 @@ def _supervise(cfg: RunConfig, procs: dict, probe, n_steps: int, duration: float
 def _stop_and_collect(procs: dict, probe, work: Path) -> tuple[int, dict | None]:
     """Stop the publishers, then the recorder once it holds what they sent (its counts on
     /diagnostics); rebuild the bag if the recorder died. Returns (recorder status, recovery).
-    A composed graph has drained its recorder itself when its lead ended."""
+    A composed graph has drained its recorder itself when its lead ended (unless the recorder
+    runs in a process of its own: realtime)."""
     for name in PUBLISHERS:
         if name in procs:
             procs[name].stop()
-    if COMPOSED in procs:
+    graph_rc = 0
+    if COMPOSED in procs and "recorder" in procs:
+        graph_rc = procs[COMPOSED].stop(timeouts=(15.0, 5.0, 2.0))
+    elif COMPOSED in procs:
         rc = procs[COMPOSED].stop(timeouts=(15.0, 5.0, 2.0))
         bag = work / "bag"
         recovered = None
@@ -305,7 +344,7 @@ def _stop_and_collect(procs: dict, probe, work: Path) -> tuple[int, dict | None]
     if not (bag / "metadata.yaml").is_file() and bag.is_dir():
         from hhbus_bringup.bag import recover_bag
         recovered = recover_bag(bag)
-    return rec_rc, recovered
+    return rec_rc or graph_rc, recovered
 
 
 def launch(cfg: RunConfig) -> RunResult:

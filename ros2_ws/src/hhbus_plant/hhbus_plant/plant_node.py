@@ -12,12 +12,15 @@ lockstep (default)
     exits with status 3. After stepping with the reference flagged ``finished`` it publishes the
     final state and exits 0.
 realtime
-    a steady wall-clock timer at ``rate_hz`` steps the plant with the last command received
-    (zero-order hold). A command older than ``stale_periods`` periods puts the plant in its safe
+    a thread of its own steps the plant every period of ``rate_hz`` (monotonic clock: a sleep,
+    then a spin of ``rt_spin_us`` to the deadline; SCHED_FIFO ``rt_priority``, mlockall and the
+    CPU ``rt_cpu`` where the OS allows them: hhbus_common.realtime, docs/realtime.md) with the last
+    command received (zero-order hold). A command older than ``stale_periods`` periods puts the plant in its safe
     state (accelerator 0, brake ``safe_brake_pedal``, displacements held), reported on
     /diagnostics; the fault is latched and the node exits with status 4 after
-    ``fault_exit_after_s``. Period error p50/p99, missed deadlines, late commands and overruns
-    are published on /diagnostics at 1 Hz.
+    ``fault_exit_after_s``. Period error p50/p99/max, missed deadlines, late commands, overruns
+    and the command latency (state k published -> each command answering it at the plant) are
+    published on /diagnostics at 1 Hz.
 
 The two clocks are two policies (``Lockstep``, ``Realtime``) behind one node: the node owns the
 plant, the topics, the state publication, the safe state (``fault``, the held displacement) and the
@@ -30,16 +33,20 @@ policies see samples.
 from __future__ import annotations
 
 import math
+import sys
+import threading
 import time
+import traceback
 
 from hhbus_msgs.msg import CycleReference, DriverCommand, HstCommand, PlantState
 from rosgraph_msgs.msg import Clock as ClockMsg
 
-from hhbus_node_shell.cdr import SampleCodec, clock_cdr
+from hhbus_node_shell.cdr import SampleCodec, cdr_stamp_ns, clock_cdr
 from hhbus_node_shell.conversions import stamp_of, step_stamp_ns, time_of_ns
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_CLOCK, TOPIC_DRIVER, TOPIC_HST, TOPIC_REFERENCE, TOPIC_STATE
+from hhbus_common.realtime import Histogram, apply_realtime_settings, raise_process_threads, wait_until
 from hhbus_common.signals import (
     VALVE_MODE_DRIVE, CycleReferenceSample, DriverCommandSample, HstCommandSample, PlantStateSample,
 )
@@ -47,13 +54,7 @@ from hhbus_common.signals import (
 EXIT_TIMEOUT = 3
 EXIT_STALE = 4
 RESEND_AFTER_S = 1.0  # wall s without a command before the current state is published again
-
-
-def percentile(sorted_values: list[float], q: float) -> float:
-    if not sorted_values:
-        return float("nan")
-    i = min(len(sorted_values) - 1, max(0, int(math.ceil(q / 100.0 * len(sorted_values))) - 1))
-    return sorted_values[i]
+GIL_SWITCH_INTERVAL_S = 50e-6  # realtime: sys.setswitchinterval (docs/realtime.md)
 
 
 def safe_commands(step: int, held_displacement: tuple[float, float],
@@ -87,6 +88,11 @@ class PlantNode(GraphNode):
         self.fault_exit_after_s = float(declare(self, "fault_exit_after_s", 1.0))
         self.exit_on_finish = bool(declare(self, "exit_on_finish", True))
         self.max_steps = int(declare(self, "max_steps", 0))
+        # realtime: the period thread (hhbus_common.realtime; what each setting buys: docs/realtime.md)
+        self.rt_priority = int(declare(self, "rt_priority", 80))
+        self.rt_cpu = int(declare(self, "rt_cpu", -1))
+        self.rt_lock_memory = bool(declare(self, "rt_lock_memory", True))
+        self.rt_spin_s = float(declare(self, "rt_spin_us", 150.0)) * 1e-6
         subs = expected_counts(self, "expected_subscribers", {"clock": 0, "state": 0})
         pubs = expected_counts(self, "expected_publishers", {"reference": 1, "driver": 1, "hst": 1})
 
@@ -131,7 +137,7 @@ class PlantNode(GraphNode):
         decode = codec.decode
 
         def on_message(data: bytes):
-            self.policy.on_command(kind, decode(data))
+            self.policy.on_command(kind, decode(data), data)
         return on_message
 
     # ---------------------------------------------------------------- common
@@ -247,7 +253,7 @@ class Lockstep:
         self.node._publish_state()
         self._try_step()
 
-    def on_command(self, kind: str, sample) -> None:
+    def on_command(self, kind: str, sample, data: bytes = b"") -> None:
         if sample.step >= self.node.k:
             self.buffers[kind][sample.step] = sample
             self._try_step()
@@ -285,37 +291,70 @@ class Lockstep:
 
 
 class Realtime:
-    """A steady wall-clock timer at ``rate_hz`` steps the plant with the newest commands (zero-order
-    hold). The watchdog arms once every command stream delivered its first message; a command
+    """A thread of its own steps the plant every period of ``rate_hz`` with the newest commands
+    (zero-order hold): monotonic clock, a sleep then a spin of ``rt_spin_us`` to the deadline
+    (hhbus_common.realtime.wait_until), SCHED_FIFO / mlockall / affinity where the OS allows them.
+    The watchdog arms once every command stream delivered its first message; a command
     ``stale_periods`` steps old puts the plant in its safe state (latched), and after
-    ``fault_exit_after_s`` the node ends with EXIT_STALE. Timing statistics go on /diagnostics."""
+    ``fault_exit_after_s`` the node ends with EXIT_STALE. Timing statistics (fixed-bin histograms,
+    no allocation per step) go on /diagnostics."""
 
     publishes_clock = False
 
     def __init__(self, node: PlantNode):
         self.node = node
         self.latest: dict[str, object] = {"reference": None, "driver": None, "hst": None}
-        self.rx_time: dict[str, float | None] = {"reference": None, "driver": None, "hst": None}
-        self.period_errors: list[float] = []
-        self.work_times: list[float] = []
+        self.period_errors = Histogram()
+        self.work_times = Histogram()
+        # state k published (its stamp, system clock) -> a command answering it (driver k, hst k) at the plant
+        self.latency = Histogram()
         self.missed_deadlines = 0
         self.late_commands = 0
         self.overruns = 0
         self.ticks = 0
         self.t0 = None
         self.armed = False
+        self.settings: dict[str, str] = {}
+        self.executor_settings: dict[str, str] = {}
+        self.thread: threading.Thread | None = None
 
     def stamp_ns(self) -> int:
-        return self.node.get_clock().now().nanoseconds
+        return time.time_ns()  # the node's ROS clock without sim time: the system clock
 
     def start(self) -> None:
+        node = self.node
+        # the executor's thread (this one: the gate opened in a callback) answers the commands: it
+        # runs just below the period thread (in a composed graph it is the driver's and controller's too)
+        if node.rt_priority > 2:
+            self.executor_settings = apply_realtime_settings(node.rt_priority - 1)
+            self.executor_settings["other_threads"] = raise_process_threads(node.rt_priority - 2)
+        # a thread waiting for the GIL asks for it after the switch interval (5 ms by default: five
+        # periods at 1 kHz); the period thread must get it within microseconds of its deadline
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         self.t0 = time.monotonic()
-        self.node.create_timer(self.node.dt, self.node._tick, clock=steady_clock())
-        self.node._publish_state()  # tick 0: state 0 at t0
+        node._publish_state()  # tick 0: state 0 at t0
+        self.thread = threading.Thread(target=self._run, name="plant_period", daemon=True)
+        self.thread.start()
 
-    def on_command(self, kind: str, sample) -> None:
+    def _run(self) -> None:
+        """The period thread: wait for each deadline of the grid t0 + i dt, then tick."""
+        node = self.node
+        self.settings = apply_realtime_settings(node.rt_priority, node.rt_cpu, node.rt_lock_memory)
+        deadline = time.monotonic()
+        try:
+            while not node.finished and not node.done.done():
+                deadline = (self.t0 + (self.ticks + 1) * node.dt) if self.armed else deadline + node.dt
+                wait_until(deadline, node.rt_spin_s)
+                node._tick()
+        except Exception as exc:  # noqa: BLE001 - a fault of the period thread ends the node, loudly
+            traceback.print_exc(file=sys.stderr)
+            node.finish(1, f"plant period thread: {exc!r}")
+
+    def on_command(self, kind: str, sample, data: bytes = b"") -> None:
         self.latest[kind] = sample
-        self.rx_time[kind] = time.monotonic()
+        if kind == "reference":
+            return
+        self.latency.add((time.time_ns() - cdr_stamp_ns(data)) * 1e-9)
 
     def _arm(self, now: float) -> None:
         """Until every command stream has delivered its first message (the answers to state 0)
@@ -340,32 +379,33 @@ class Realtime:
             return
         self.ticks += 1
         err = now - (self.t0 + self.ticks * node.dt)
-        if err > node.dt:  # the timer skipped ticks: count them as missed deadlines
+        if err > node.dt:  # the thread woke ticks late: count them as missed deadlines
             skipped = int(err // node.dt)
             self.missed_deadlines += skipped
             self.ticks += skipped
             err -= skipped * node.dt
-        self.period_errors.append(err)
+        self.period_errors.add(abs(err))
         k = node.k
         # stale: the newest command is more than `stale_periods` periods old in plant time, i.e.
         # it answers a state at least that many steps back (the answers to the last states never
         # came). Counting in steps, not wall age, keeps a late tick of the plant itself (which
         # published no new state meanwhile) from blaming the commands; that is a missed deadline.
+        latest = self.latest
         stale = [name for name in ("reference", "driver", "hst")
-                 if k - int(self.latest[name].step) >= node.stale_periods]
-        if self.latest["driver"].step < k or self.latest["hst"].step < k:
+                 if k - int(latest[name].step) >= node.stale_periods]
+        if latest["driver"].step < k or latest["hst"].step < k:
             self.late_commands += 1
         if stale and node.fault is None:
             self._enter_safe_state(stale, k, now)
         if node.fault is not None:
             drv, hst = safe_commands(k, node.held_displacement, node.safe_brake)
         else:
-            drv, hst = self.latest["driver"], self.latest["hst"]
+            drv, hst = latest["driver"], latest["hst"]
             node.held_displacement = (float(hst.motor_displacement_fraction), float(hst.pump_displacement_fraction))
-        ref = self.latest["reference"]
+        ref = latest["reference"]
         node.step_plant(drv, hst, float(ref.road_grade))
         work = time.monotonic() - now
-        self.work_times.append(work)
+        self.work_times.add(work)
         if work > node.dt:
             self.overruns += 1
         if node.fault is not None and now - node.fault_since >= node.fault_exit_after_s:
@@ -386,17 +426,23 @@ class Realtime:
         node.get_logger().error(text)
 
     def values(self) -> dict:
-        errs = sorted(abs(e) for e in self.period_errors)
-        work = sorted(self.work_times)
+        errs, work, lat = self.period_errors, self.work_times, self.latency
+        settings = {f"period_thread.{k}": v for k, v in self.settings.items()}
+        settings.update({f"executor_thread.{k}": v for k, v in self.executor_settings.items()
+                         if k in ("sched", "other_threads")})
         return {
-            "period_error_p50_ms": percentile(errs, 50) * 1e3,
-            "period_error_p99_ms": percentile(errs, 99) * 1e3,
-            "period_error_max_ms": (errs[-1] * 1e3) if errs else float("nan"),
-            "work_p99_ms": percentile(work, 99) * 1e3,
+            "period_error_p50_ms": errs.percentile(50) * 1e3,
+            "period_error_p99_ms": errs.percentile(99) * 1e3,
+            "period_error_max_ms": errs.max * 1e3,
+            "work_p99_ms": work.percentile(99) * 1e3,
+            "command_latency_p50_ms": lat.percentile(50) * 1e3,
+            "command_latency_p99_ms": lat.percentile(99) * 1e3,
+            "command_latency_max_ms": lat.max * 1e3,
             "missed_deadlines": self.missed_deadlines + self.overruns,
             "late_commands": self.late_commands, "overruns": self.overruns,
             "ticks": self.ticks, "fault": self.node.fault or "",
             "safe_since_step": -1 if self.node.safe_since_step is None else self.node.safe_since_step,
+            "realtime_settings": ", ".join(f"{k} {v}" for k, v in settings.items()),
         }
 
 

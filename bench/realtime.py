@@ -1,0 +1,149 @@
+"""Realtime at the rate of a HIL rig (issue 29; issue 30's "graph under load"): per rate and process form.
+
+    tools/env.sh python bench/realtime.py [--rates 100,250,500,1000,2000] [--forms composed,separate]
+                                          [--duration 20] [--cycle sort1] [--hog 0|1|2] [--out F.json]
+
+For every rate (Hz) and process form (`composed`: the nodes in one process; `separate`: a process per
+node) one `./hhbus run --mode realtime` (hhbus_bringup.launcher.launch, dynamic plant, no plots) of
+--duration s, and from its summary.json (the plant's own statistics, hhbus_plant.plant_node.Realtime):
+
+- missed deadlines (periods the plant did not step on time: skipped ticks + overruns),
+- late commands (a period stepped with a command older than the state it answers) and whether the
+  run ended in the safe state (stale commands: `stale_periods` periods old; the run then fails),
+- period error p50/p99/max (the tick's lateness against its grid, monotonic clock),
+- command latency p50/p99/max: from the publication of state k (its stamp) until both commands
+  answering it (driver k and hst k) have reached the plant: the loop's round trip,
+- the 1-minute load average before and after, and the mean over the run (sampled every second).
+
+`--hog N`: N CPU hogs (busy loops, one pinned to each of cores 0..N-1) run during every run: the graph
+under load (issue 30). Prints one line per run and the table, the JSON last (and into --out).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+KEYS = ("missed_deadlines", "late_commands", "overruns", "period_error_p50_ms", "period_error_p99_ms",
+        "period_error_max_ms", "command_latency_p50_ms", "command_latency_p99_ms", "command_latency_max_ms",
+        "work_p99_ms")
+
+
+class LoadSampler(threading.Thread):
+    """The 1-minute load average every second while a run goes."""
+
+    def __init__(self):
+        super().__init__(daemon=True)
+        self.samples: list[float] = []
+        self._halt = threading.Event()
+
+    def run(self):
+        while not self._halt.wait(1.0):
+            self.samples.append(os.getloadavg()[0])
+
+    def stop(self) -> float:
+        self._halt.set()
+        self.join()
+        return sum(self.samples) / len(self.samples) if self.samples else os.getloadavg()[0]
+
+
+def start_hogs(n: int) -> list[subprocess.Popen]:
+    """n busy loops, hog i pinned to core i (a CPU hog on each of n cores)."""
+    hogs = []
+    for i in range(n):
+        core = i % (os.cpu_count() or 1)
+        hogs.append(subprocess.Popen([sys.executable, "-c",
+                                      f"import os; os.sched_setaffinity(0, {{{core}}})\nwhile True: pass"]))
+    return hogs
+
+
+def run_one(rate: float, form: str, duration: float, cycle: str, tmp: Path) -> dict:
+    from hhbus_common.errors import HhbusError
+    from hhbus_bringup.launcher import RunConfig, launch
+
+    row = {"rate_hz": rate, "processes": form, "load_before": os.getloadavg()[0]}
+    sampler = LoadSampler()
+    sampler.start()
+    t0 = time.monotonic()
+    try:
+        r = launch(RunConfig(cycle=cycle, mode="realtime", rate_hz=rate, processes=form, duration_s=duration,
+                             out=str(tmp / f"{form}-{rate:g}"), progress=False, plots=False, plant_model="dynamic"))
+    except HhbusError as exc:
+        sampler.stop()
+        row.update({"result": f"refused: {exc}"})
+        return row
+    row["load_mean"] = sampler.stop()
+    row["load_after"] = os.getloadavg()[0]
+    row["wall_s"] = time.monotonic() - t0
+    s = r.summary or {}
+    row["result"] = "completed" if r.code == 0 else f"failed at {s.get('duration_s', 0):.2f} s: " + \
+        r.message.splitlines()[0][:160]
+    row["duration_s"] = s.get("duration_s")
+    for key in KEYS:
+        row[key] = s.get(key)
+    row["realtime_settings"] = s.get("realtime_settings")
+    return row
+
+
+def _f(x, fmt="{:.3f}"):
+    return "-" if x is None else fmt.format(x)
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| rate | processes | result | missed | late cmds | period err p50/p99/max ms | "
+             "cmd latency p50/p99/max ms | load (mean) |", "| ---: | --- | --- | ---: | ---: | --- | --- | ---: |"]
+    for r in rows:
+        lines.append(
+            f"| {r['rate_hz']:g} Hz | {r['processes']} | {r['result']} | {_f(r.get('missed_deadlines'), '{:.0f}')} | "
+            f"{_f(r.get('late_commands'), '{:.0f}')} | {_f(r.get('period_error_p50_ms'))} / "
+            f"{_f(r.get('period_error_p99_ms'))} / {_f(r.get('period_error_max_ms'))} | "
+            f"{_f(r.get('command_latency_p50_ms'))} / {_f(r.get('command_latency_p99_ms'))} / "
+            f"{_f(r.get('command_latency_max_ms'))} | {_f(r.get('load_mean'), '{:.2f}')} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--rates", default="100,250,500,1000,2000")
+    ap.add_argument("--forms", default="composed,separate")
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--cycle", default="sort1")
+    ap.add_argument("--hog", type=int, default=0, help="CPU hogs, one pinned to each of cores 0..N-1")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    rates = [float(x) for x in args.rates.split(",") if x]
+    forms = [x for x in args.forms.split(",") if x]
+    tmp = Path(tempfile.mkdtemp(prefix="hhbus-bench-realtime-"))
+    hogs = start_hogs(args.hog)
+    rows = []
+    try:
+        for form in forms:
+            for rate in rates:
+                row = run_one(rate, form, args.duration, args.cycle, tmp)
+                row["hogs"] = args.hog
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    print(f"\nrealtime bench, {args.cycle} {args.duration:g} s per run, {args.hog} CPU hog(s), "
+          f"{os.cpu_count()} cores:")
+    print(table(rows))
+    result = {"cycle": args.cycle, "duration_s": args.duration, "hogs": args.hog, "rows": rows}
+    if args.out:
+        from hhbus_common.files import write_json_atomic
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(args.out, result)
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
