@@ -43,6 +43,7 @@ COMMANDS: tuple[tuple[str, str, str], ...] = (
     ("replay", "hhbus_bringup.commands.replay", "replay a recorded bag onto the graph"),
     ("export", "hhbus_bringup.commands.export", "export a run to MF4, Parquet or CSV (channels with units)"),
     ("bag", "hhbus_bringup.commands.bag", "bag info DIR | bag recover DIR: what a bag holds; repair a killed recorder's bag"),
+    ("fmu", "hhbus_bringup.commands.fmu", "the plant as an FMI 2.0 co-simulation FMU: export, check"),
     ("can-bench", "hhbus_bringup.commands.can_bench", "the CAN bench simulator (the plant core behind a CAN bus)"),
     ("info", "hhbus_bringup.commands.info", "print the parameter set and the environment"),
 )

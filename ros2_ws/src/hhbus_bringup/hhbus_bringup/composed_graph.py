@@ -21,6 +21,7 @@ from hhbus_node_shell.graph_node import run_nodes
 NODE_CLASSES = {
     "plant": ("hhbus_plant.plant_node", "PlantNode"),
     "can_gateway": ("hhbus_can_bench.gateway_node", "CanGatewayNode"),  # the plant over CAN (--plant can)
+    "fmu_plant": ("hhbus_plant.fmu_node", "FmuPlantNode"),  # an FMU as the plant (--plant fmu:FILE.fmu)
     "cycle": ("hhbus_driver.cycle_node", "CycleNode"),
     "driver": ("hhbus_driver.driver_node", "DriverNode"),
     "hst_ctrl": ("hhbus_hst_ctrl.hst_ctrl_node", "HstCtrlNode"),

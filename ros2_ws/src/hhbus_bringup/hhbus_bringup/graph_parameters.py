@@ -23,8 +23,11 @@ MODULES = {
     "hst_ctrl": "hhbus_hst_ctrl.hst_ctrl_node",
     "plant": "hhbus_plant.plant_node",
 }
-#: the plant's implementations (``./hhbus run --plant``): the model, or the gateway to a bench over CAN
-PLANT_MODULES = {"model": MODULES["plant"], "can": "hhbus_can_bench.gateway_node"}
+#: the plant's implementations (``./hhbus run --plant``): the model, the gateway to a bench over CAN, or
+#: an FMI 2.0 co-simulation FMU (``--plant fmu:FILE.fmu``, docs/fmu.md)
+PLANT_MODULES = {"model": MODULES["plant"], "can": "hhbus_can_bench.gateway_node", "fmu": "hhbus_plant.fmu_node"}
+#: the plant's node key in a composed graph (hhbus_bringup.composed_graph.NODE_CLASSES), per ``--plant``
+COMPOSED_PLANTS = {"model": "plant", "can": "can_gateway", "fmu": "fmu_plant"}
 ROS_NAMES = {"recorder": "recorder_node", "cycle": "cycle_node", "driver": "driver_node",
              "hst_ctrl": "hst_ctrl_node", "plant": "plant_node"}
 

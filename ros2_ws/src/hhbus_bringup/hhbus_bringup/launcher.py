@@ -39,7 +39,8 @@ from pathlib import Path
 
 from hhbus_common.errors import ArgumentError, HhbusError
 
-from hhbus_bringup.graph_parameters import (NODES, OPTIONAL_NODES, PLANT_MODULES, ROS_NAMES, node_module,
+from hhbus_bringup.graph_parameters import (COMPOSED_PLANTS, NODES, OPTIONAL_NODES, PLANT_MODULES, ROS_NAMES,
+                                            node_module,
                                             node_parameters)
 from hhbus_driver.driver import DRIVER_VARIANTS
 from hhbus_hst_ctrl.strategies import COAST_POLICIES, STRATEGIES
@@ -204,7 +205,7 @@ def _start_nodes(cfg: RunConfig, nodes: set[str], work: Path, lease) -> dict:
             argv = [*python, "-m", node_module(cfg, name), "--ros-args", "--params-file", str(files[name])]
             procs[name] = Process(name, argv, work / "logs" / f"{name}.log", env, pass_fds=(lease.fd,))
         lead_first = ["plant"] + [n for n in ordered if n != "plant" and n not in alone]
-        composed = ["can_gateway" if n == "plant" and cfg.plant == "can" else n for n in lead_first]
+        composed = [COMPOSED_PLANTS[cfg.plant] if n == "plant" else n for n in lead_first]
         argv = [*python, "-m", "hhbus_bringup.composed_graph", ",".join(composed), "--ros-args"]
         for name in lead_first:
             argv += ["--params-file", str(files[name])]

@@ -5,6 +5,7 @@
                 [--mode lockstep|realtime]
                 [--rate HZ] [--out DIR] [--without plant] [--duration S]
                 [--plant can --can-interface virtual|socketcan|tcp --can-channel NAME]
+                [--plant fmu:FILE.fmu [--fmu-map MAP.yaml]]
                 [--live [--live-port P] [--live-host HOST]] [--transmission hst|power_split|electric]
 
 Leaves in DIR (default runs/<timestamp>/): bag/ (rosbag2, MCAP), summary.json (computed from the
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from hhbus_bringup.commands import add_maps_argument, data_directory
 
@@ -60,8 +62,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="hst (default) | power_split (its own strategy, docs/power_split.md) | electric (future work 5)")
     p.add_argument("--plant-model", default=d.plant_model, metavar="MODEL",
                    help="dynamic | quasi_static (default: plant.model in the data directory's dynamics.yaml)")
-    p.add_argument("--plant", default=d.plant, choices=("model", "can"),
-                   help="model (the plant node, default) | can: the gateway to a bench over CAN (docs/can_bench.md)")
+    p.add_argument("--plant", default=d.plant, metavar="model|can|fmu:FILE.fmu",
+                   help="model (the plant node, default) | can: the gateway to a bench over CAN (docs/can_bench.md) "
+                        "| fmu:FILE.fmu: an FMI 2.0 co-simulation FMU stepped in the plant's place (docs/fmu.md)")
+    p.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.yaml",
+                   help="with --plant fmu:FILE.fmu: which FMU variables are the contract's (default: our export's names)")
     from hhbus_bringup.commands.can_bench import add_can_arguments
     add_can_arguments(p, default_interface="virtual")
     p.add_argument("--live", action="store_true",
@@ -103,6 +108,10 @@ def run(args) -> int:
     except ValueError:
         raise ArgumentError(f"argument --rate: {args.rate!r} is not a number") from None
     node_params = {}
+    from hhbus_bringup.commands.fmu import plant_choice
+    args.plant, fmu_parameters = plant_choice(args)  # fmu:FILE.fmu: the FMU and its map checked before any node starts
+    if fmu_parameters:
+        node_params["plant"] = fmu_parameters
     strategy = _strategy_for_transmission(args, RunConfig().strategy)
     if args.transmission != "hst":
         if args.plant == "can":

@@ -61,12 +61,9 @@ def message_units() -> dict[str, dict[str, tuple[str, str]]]:
     the source tree); empty when neither is found (the FMU then has no units)."""
     names = {"driver": "DriverCommand.msg", "hst": "HstCommand.msg", "reference": "CycleReference.msg",
              "state": "PlantState.msg"}
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(Path(get_package_share_directory("hhbus_msgs")) / "msg")
-    except Exception:  # noqa: BLE001 (no ament index: no ROS environment)
-        pass
+    # the ament prefixes (what ament_index looks through), then the source tree
+    candidates = [Path(prefix) / "share" / "hhbus_msgs" / "msg"
+                  for prefix in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if prefix]
     candidates.append(_package_dirs()["hhbus_plant"].parent.parent / "hhbus_msgs" / "msg")
     for directory in candidates:
         if all((directory / f).is_file() for f in names.values()):

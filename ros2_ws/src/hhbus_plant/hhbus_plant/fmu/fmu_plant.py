@@ -105,6 +105,13 @@ def check_fmu(path: str | Path, fmu_map: dict | None = None) -> FmuInterface:
     with zipfile.ZipFile(path) as z:
         if "modelDescription.xml" not in z.namelist():
             raise FmuError(f"{where}: no modelDescription.xml in the archive")
+        from xml.etree import ElementTree
+        try:
+            version = ElementTree.fromstring(z.read("modelDescription.xml")).get("fmiVersion", "(none)")
+        except ElementTree.ParseError as exc:
+            raise FmuError(f"{where}: modelDescription.xml is not XML ({exc})") from None
+    if version != "2.0":
+        raise FmuError(f"{where}: FMI {version}, not FMI 2.0")
     try:
         md = read_model_description(str(path), validate=False)
     except Exception as exc:  # noqa: BLE001 (fmpy raises plain exceptions for a bad description)

@@ -187,8 +187,12 @@ class HhbusPlant(Fmi2Slave):
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if abs(step_size - self.dt) > 1e-9 * self.dt:
-            self.log(f"communication step {step_size!r} s: this FMU steps only its fixed step_size "
-                     f"{self.dt!r} s (the plant's dt)", Fmi2Status.error)
+            # pythonfmu's statuses: True ok, False fmi2Discard, an exception fmi2Fatal. A refused step
+            # is fmi2Discard with the reason logged as an error: the state stays at t_k (the master may
+            # retry with step_size); the instance stays usable (fatal would end it)
+            self.log(f"communication step {step_size!r} s refused: this FMU steps only its fixed "
+                     f"step_size {self.dt!r} s (the plant's dt); state unchanged at step {self.k}",
+                     Fmi2Status.error)
             return False
         from hhbus_common.signals import DriverCommandSample, HstCommandSample
 
