@@ -6,7 +6,8 @@
 #
 # Sets PATH/VIRTUAL_ENV (the venv), AMENT_PREFIX_PATH, CMAKE_PREFIX_PATH, PYTHONPATH
 # and LD_LIBRARY_PATH (venv prefix + ros2_ws/install via its local_setup.sh),
-# RMW_IMPLEMENTATION=rmw_fastrtps_cpp, ROS_DISTRO=jazzy, ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
+# RMW_IMPLEMENTATION=rmw_fastrtps_cpp, ROS_DISTRO=jazzy, FASTRTPS_DEFAULT_PROFILES_FILE (the
+# loopback-only DDS profile) with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT
 # (each only if not already set, except ROS_DISTRO). It also sets
 # LD_LIBRARY_PATH for the wheels itself and _ROS_WHEELS_BOOTSTRAP_COMPLETE=1, so the
 # ros_wheels_bootstrapper .pth does not re-execute every Python process (a node
@@ -44,9 +45,21 @@ _hhbus_env_main() {
     export ROS_VERSION=2
     export ROS_PYTHON_VERSION=3
     export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
-    # DDS discovery stays on this machine unless the user asks otherwise (a real bench
-    # on the network: export ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET before sourcing).
-    export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+    # Every DDS socket binds 127.0.0.1 (issue 30, hhbus_bringup/network.py): the Fast DDS profile
+    # config/fastdds_loopback.xml (UDPv4 allowlist 127.0.0.1 + shared memory, builtin transports
+    # off, unicast discovery on the loopback), unless the user set a profile of their own. With it
+    # the discovery range must not be LOCALHOST (rmw_fastrtps then adds a UDP transport on every
+    # interface): SYSTEM_DEFAULT lets the profile decide. The network is reached with
+    # `./hhbus run --network ADDR|SUBNET|IFACE` (docs/ros_conventions.md).
+    local profile="$root/config/fastdds_loopback.xml"
+    if [[ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" || "${FASTRTPS_DEFAULT_PROFILES_FILE}" == "$profile" ]]; then
+        export FASTRTPS_DEFAULT_PROFILES_FILE="$profile"
+        case "${ROS_AUTOMATIC_DISCOVERY_RANGE:-}" in
+            ""|LOCALHOST) export ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT ;;
+        esac
+    else
+        export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
+    fi
     export PYTHONUNBUFFERED=1
     # colcon's local_setup.sh prepends install/<pkg> to AMENT_PREFIX_PATH,
     # install/<pkg>/lib/python3.11/site-packages (and the symlinked build dirs) to

@@ -78,6 +78,7 @@ class RunConfig:
     domain: int | None = None        # join this known ROS domain; None = lease one of the run's own
     processes: str = ""              # composed | separate; "" = composed, separate with --without
     plant: str = "model"             # model (hhbus_plant.plant_node) | can (the bench over CAN, docs/can_bench.md)
+    network: str = ""                # "" = every socket on 127.0.0.1; ADDR|SUBNET|IFACE: DDS on that interface too (hhbus_bringup.network)
 
 
 class StrangerError(HhbusError):
@@ -147,6 +148,9 @@ def validate(cfg: RunConfig):
             raise ArgumentError(f"argument --rate: over CAN (--plant can): {exc}") from None
     if cfg.out is not None and Path(cfg.out).exists():
         raise ArgumentError(f"argument --out: {cfg.out} exists already (choose a new directory)")
+    if cfg.network:
+        from hhbus_bringup.network import interface_address
+        interface_address(cfg.network)  # raises ArgumentError naming what matched no interface
     from hhbus_common.data_directory import DataDirectory
     DataDirectory.resolve(cfg.maps_dir)  # raises ParameterError naming a missing directory or file
     from hhbus_driver.cycle_node import truncate_cycle
@@ -368,12 +372,18 @@ def launch(cfg: RunConfig) -> RunResult:
     procs: dict = {}
     probe = None
     lease = None
+    saved_env: dict = {}
     wall_start = time.monotonic()
     try:
         from hhbus_bringup.domains import join_domain, lease_domain
         # a domain of the run's own (isolated), or the known one it joins (a bench, --without plant)
         lease = join_domain(cfg.domain) if cfg.domain is not None else lease_domain()
         os.environ["ROS_DOMAIN_ID"] = str(lease.domain_id)  # for messages; the probe is told directly
+        # who can reach the graph (issue 30): the DDS profile of the launcher's probe and every node
+        from hhbus_bringup.network import dds_environment
+        dds_env = dds_environment(work, cfg.network)
+        saved_env = {k: os.environ.get(k) for k in dds_env}
+        os.environ.update(dds_env)
         # with a local plant the progress comes from its 1 Hz /diagnostics (step, simulated time):
         # following every state would add a callback per step to the lockstep critical path
         probe = Probe(follow_state="plant" not in nodes, domain_id=lease.domain_id)
@@ -400,7 +410,8 @@ def launch(cfg: RunConfig) -> RunResult:
                                                "first_step_wall_s": (None if probe.first_state_wall is None
                                                                      else probe.first_state_wall - wall_start),
                                                "launch_unix_s": time.time() - (time.monotonic() - wall_start),
-                                               "strangers": _strangers(work)})
+                                               "strangers": _strangers(work),
+                                               "dds_network": cfg.network or "loopback"})
             except HhbusError:
                 if code == 0:
                     raise
@@ -421,6 +432,8 @@ def launch(cfg: RunConfig) -> RunResult:
             probe.close()
         if lease is not None:
             lease.release()
+        for k, v in saved_env.items():  # the DDS profile of this run (--network) was for it alone
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
         for s, h in previous.items():
             signal.signal(s, h)
 

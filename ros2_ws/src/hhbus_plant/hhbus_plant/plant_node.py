@@ -53,6 +53,9 @@ from hhbus_common.signals import (
 
 EXIT_TIMEOUT = 3
 EXIT_STALE = 4
+EXIT_INTRUDER = 5  # realtime: a stranger published on a command topic after the gates opened
+#: the topics whose publishers move the plant: a late stranger there is a fault in realtime (issue 30)
+COMMAND_TOPICS = (TOPIC_REFERENCE, TOPIC_DRIVER, TOPIC_HST)
 RESEND_AFTER_S = 1.0  # wall s without a command before the current state is published again
 GIL_SWITCH_INTERVAL_S = 50e-6  # realtime: sys.setswitchinterval (docs/realtime.md)
 
@@ -220,7 +223,8 @@ class PlantNode(GraphNode):
         sim = self.k * self.dt
         fault = self.fault
         level = "error" if fault else "ok"
-        message = f"stale command: safe state ({fault})" if fault else f"running, step {self.k}"
+        message = ((f"safe state: {fault}" if fault.startswith("stranger") else f"stale command: safe state ({fault})")
+                   if fault else f"running, step {self.k}")
         self.publish_diagnostic(level, message, self._values(wall, sim))
 
     def stats(self) -> dict:
@@ -397,6 +401,8 @@ class Realtime:
             self.late_commands += 1
         if stale and node.fault is None:
             self._enter_safe_state(stale, k, now)
+        if node.gate.strangers and node.fault is None:
+            self._check_intruders(k, now)
         if node.fault is not None:
             drv, hst = safe_commands(k, node.held_displacement, node.safe_brake)
         else:
@@ -411,7 +417,10 @@ class Realtime:
         if node.fault is not None and now - node.fault_since >= node.fault_exit_after_s:
             node.finished = True
             node.report_diagnostics()
-            node.finish(EXIT_STALE, f"safe state held {node.fault_exit_after_s:g} s after stale {node.fault}")
+            intruder = node.fault.startswith("stranger")
+            node.finish(EXIT_INTRUDER if intruder else EXIT_STALE,
+                        f"safe state held {node.fault_exit_after_s:g} s after "
+                        f"{node.fault if intruder else 'stale ' + node.fault}")
             return
         if node.fault is None and node.sim_done(bool(ref.finished)):
             node.finish_run()
@@ -423,6 +432,22 @@ class Realtime:
         text = (f"stale command ({node.fault}): older than {node.stale_periods:g} periods; "
                 f"safe state from step {k} (accelerator 0, brake {node.safe_brake:g}, displacement held)")
         node.publish_diagnostic("error", text, {"step": k, "stale": stale, "last_step": last, "safe_state": True})
+        node.get_logger().error(text)
+
+    def _check_intruders(self, k: int, now: float) -> None:
+        """A publisher that matched a command topic after the gates opened (the gate's late
+        strangers) may be moving the swash plates: the same safe state as a stale command, latched,
+        then EXIT_INTRUDER (docs/ros_conventions.md: why stop rather than report)."""
+        node = self.node
+        intruders = {t: list(e) for t, e in list(node.gate.strangers.items()) if t in COMMAND_TOPICS}
+        if not intruders:
+            return
+        node.fault = "stranger on " + "; ".join(f"{t}: {', '.join(e)}" for t, e in sorted(intruders.items()))
+        node.fault_since, node.safe_since_step = now, k
+        text = (f"{node.fault}: a publisher the graph does not have joined a command topic; safe state "
+                f"from step {k} (accelerator 0, brake {node.safe_brake:g}, displacement held)")
+        node.publish_diagnostic("error", text, {"step": k, "safe_state": True,
+                                                **{f"stranger:{t}": ", ".join(e) for t, e in intruders.items()}})
         node.get_logger().error(text)
 
     def values(self) -> dict:

@@ -75,6 +75,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--live-port", type=int, default=8765, metavar="P", help="the live view's port (default 8765)")
     p.add_argument("--live-host", default="127.0.0.1", metavar="HOST",
                    help="the address the live view listens on (default 127.0.0.1, this machine only)")
+    p.add_argument("--network", default="", metavar="ADDR|SUBNET|IFACE",
+                   help="let DDS use this interface of the machine too (192.168.1.20, 192.168.1.0/24 or eth0); "
+                        "default: every socket of the run binds 127.0.0.1 (docs/ros_conventions.md)")
     add_maps_argument(p)
     p.add_argument("--bag-compression", default="zstd", choices=("zstd", "lz4", "none"),
                    help="MCAP chunk compression of the bag (default zstd: docs/faults.md)")
@@ -136,7 +139,8 @@ def run(args) -> int:
                     coast_policy=args.coast_policy, mode=args.mode, rate_hz=rate, out=args.out,
                     without=tuple(args.without), duration_s=args.duration, step_timeout_s=args.step_timeout,
                     stale_periods=args.stale_periods, executor=args.executor, plant_model=args.plant_model, maps_dir=str(data_directory(args)), progress=not args.quiet, plots=not args.no_plots,
-                    domain=args.domain, processes=args.processes, plant=args.plant, node_params=node_params)
+                    domain=args.domain, processes=args.processes, plant=args.plant, node_params=node_params,
+                    network=args.network)
     result = launch(cfg)
     s = result.summary or {}
     if result.code == 0:
