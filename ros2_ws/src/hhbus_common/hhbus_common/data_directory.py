@@ -5,7 +5,8 @@ parameter) and handed to everything that reads data: the parameters (hhbus_plant
 driver's fuzzy system (hhbus_driver.driver), the controller's fuzzy system and the optimal map
 (hhbus_hst_ctrl.strategies), the electric comparison bus (hhbus_plant.electric_drive). It only
 knows paths; loading stays with the package that owns the format. The default is the
-repository's ``maps/`` ($HHBUS_MAPS_DIR overrides).
+repository's ``maps/`` ($HHBUS_MAPS_DIR overrides); outside a checkout (an install tree, moved
+anywhere) it is ``share/hhbus_plant/maps`` of the install tree (``share_directory``).
 """
 from __future__ import annotations
 
@@ -28,14 +29,37 @@ INPUT_FILES = PARAMETER_FILES + (DYNAMICS_FILE, ELECTRIC_DRIVE_FILE, DRIVER_FIS_
 ENV_VARIABLE = "HHBUS_MAPS_DIR"
 
 
+#: the package whose install tree holds the data directory (share/hhbus_plant/maps, setup.py data_files)
+DATA_PACKAGE = "hhbus_plant"
+
+
+def share_directory(package: str) -> Path | None:
+    """``share/<package>`` of the install tree this module was installed into (colcon's isolated
+    layout ``<install>/<package>/share/<package>`` or a merged ``<install>/share/<package>``),
+    else of the first prefix on $AMENT_PREFIX_PATH that has it; None when none has. Found from
+    this file's own location first, so an install tree that was moved still finds its share/."""
+    here = Path(__file__).resolve()
+    prefixes = [p for parent in here.parents for p in (parent, parent / package)]
+    prefixes += [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    for prefix in prefixes:
+        share = prefix / "share" / package
+        if (share / "package.xml").is_file():
+            return share
+    return None
+
+
 @functools.lru_cache(maxsize=1)
 def _repository_maps() -> Path:
+    """The repository's maps/ (a source checkout), else share/hhbus_plant/maps of an install tree."""
     here = Path(__file__).resolve()
     for parent in here.parents:
         if (parent / "maps" / PARAMETER_FILES[0]).is_file():
             return parent / "maps"
-    raise ParameterError(f"cannot find the maps/ directory with {PARAMETER_FILES[0]} above {here}; "
-                         f"set {ENV_VARIABLE} or pass --maps DIR")
+    share = share_directory(DATA_PACKAGE)
+    if share is not None and (share / "maps" / PARAMETER_FILES[0]).is_file():
+        return share / "maps"
+    raise ParameterError(f"cannot find the maps/ directory with {PARAMETER_FILES[0]} above {here} "
+                         f"nor share/{DATA_PACKAGE}/maps in an install tree; set {ENV_VARIABLE} or pass --maps DIR")
 
 
 def default_root() -> Path:
