@@ -5,7 +5,7 @@ plant_node:
   ros__parameters:
     use_sim_time: false       # the time master: it publishes /clock
     mode: lockstep            # lockstep (time master, publishes /clock) | realtime (wall-clock timer)
-    rate_hz: 100.0            # 10..1000
+    rate_hz: 100.0            # 10..2000
     maps_dir: ""              # the data directory (hhbus_common.data_directory; "" = the repository's maps/)
     plant_model: ""           # dynamic | quasi_static; "" = the data directory's dynamics.yaml plant.model
     transmission: hst         # hst | power_split | electric (issue 17; plant_model applies to the HST)

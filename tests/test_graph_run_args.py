@@ -12,8 +12,8 @@ pytestmark = requires_ros
 
 
 @pytest.mark.parametrize("args, text", [
-    (["--rate", "5"], "argument --rate: 5 Hz is outside 10..1000 Hz"),
-    (["--rate", "2000"], "outside 10..1000 Hz"),
+    (["--rate", "5"], "argument --rate: 5 Hz is outside 10..2000 Hz"),
+    (["--rate", "2500"], "outside 10..2000 Hz"),
     (["--rate", "fast"], "argument --rate: 'fast' is not a number"),
     (["--strategy", "magic"], "unknown strategy 'magic'"),
     (["--mode", "turbo"], "argument --mode: 'turbo'"),

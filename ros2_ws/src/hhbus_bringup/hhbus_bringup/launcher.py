@@ -1,7 +1,7 @@
 """The graph launcher behind ``./hhbus run`` (there is no ``ros2 launch`` in the wheels).
 
 ``launch(config)``:
-1. validates everything first (rate 10..1000 Hz, mode, strategy, driver, the data directory, the
+1. validates everything first (rate 10..2000 Hz, mode, strategy, driver, the data directory, the
    cycle loads) - nothing is started or written on a bad argument;
 2. writes one ROS parameter YAML per node into ``<out>.tmp-<pid>/params/`` and starts every node
    as its own process (``python -m <module> --ros-args --params-file ...``; the environment of
@@ -46,6 +46,7 @@ from hhbus_driver.driver import DRIVER_VARIANTS
 from hhbus_hst_ctrl.strategies import COAST_POLICIES, STRATEGIES
 
 MODES = ("lockstep", "realtime")
+MAX_RATE_HZ = 2000.0  # the nodes' limit too (hhbus_node_shell.graph_node.MAX_RATE_HZ; issue 29: a HIL rig's 1-2 kHz)
 PROCESS_FORMS = ("composed", "separate")
 PUBLISHERS = ("plant", "cycle", "driver", "hst_ctrl")  # stopped before the recorder
 LEADS = ("plant", "graph")  # the process whose exit 0 ends the run: the plant's, or the composed graph's
@@ -99,8 +100,8 @@ def validate(cfg: RunConfig):
         rate = float(cfg.rate_hz)
     except (TypeError, ValueError):
         raise ArgumentError(f"argument --rate: {cfg.rate_hz!r} is not a number") from None
-    if not math.isfinite(rate) or not 10.0 <= rate <= 1000.0:
-        raise ArgumentError(f"argument --rate: {rate:g} Hz is outside 10..1000 Hz")
+    if not math.isfinite(rate) or not 10.0 <= rate <= MAX_RATE_HZ:
+        raise ArgumentError(f"argument --rate: {rate:g} Hz is outside 10..{MAX_RATE_HZ:g} Hz")
     if cfg.strategy not in STRATEGIES:
         raise ArgumentError(f"argument --strategy: unknown strategy {cfg.strategy!r} "
                             f"(choose one of {', '.join(STRATEGIES)})")

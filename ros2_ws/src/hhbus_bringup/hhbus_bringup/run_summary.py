@@ -112,8 +112,11 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
         summary["real_time_factor"] = summary["duration_s"] / wall
     if cfg.mode == "realtime":
         for key in ("period_error_p50_ms", "period_error_p99_ms", "period_error_max_ms",
-                    "missed_deadlines", "late_commands", "overruns", "work_p99_ms"):
+                    "missed_deadlines", "late_commands", "overruns", "work_p99_ms",
+                    "command_latency_p50_ms", "command_latency_p99_ms", "command_latency_max_ms"):
             summary[key] = _num(v.get(key))
+        # what the OS granted the plant's period thread (SCHED_FIFO, mlockall, ...; docs/realtime.md)
+        summary["realtime_settings"] = str(v.get("realtime_settings", ""))
     if plots:
         report = write_report(bag, work, title=run_name(work), data=data, relief_pressure=relief)
         summary["plots"] = [Path(p).name for p in report["figures"]]

@@ -37,6 +37,8 @@ def expected_counts(node: Node, prefix: str, topics: dict[str, int]) -> dict[str
     return {key: int(declare(node, f"{prefix}.{key}", int(default))) for key, default in topics.items()}
 
 
+#: the highest step rate of the graph (issue 29: a HIL rig closes its loops at 1-2 kHz)
+MAX_RATE_HZ = 2000.0
 #: exit status of a node that refused to start because of unexpected endpoints (a usage error)
 EXIT_STRANGER = 2
 #: how long a node that ends with a fault waits for its /diagnostics to be acknowledged (before_exit)
@@ -69,10 +71,10 @@ class GraphNode(Node):
         self.create_timer(1.0, self.report_diagnostics, clock=steady_clock())
 
     def declare_rate(self) -> float:
-        """The fixed step rate every node shares: parameter `rate_hz`, 10..1000 Hz (default 100)."""
+        """The fixed step rate every node shares: parameter `rate_hz`, 10..MAX_RATE_HZ (2000) Hz (default 100)."""
         rate = float(declare(self, "rate_hz", 100.0))
-        if not 10.0 <= rate <= 1000.0:
-            raise ValueError(f"parameter 'rate_hz': {rate} is outside 10..1000 Hz")
+        if not 10.0 <= rate <= MAX_RATE_HZ:
+            raise ValueError(f"parameter 'rate_hz': {rate} is outside 10..{MAX_RATE_HZ:g} Hz")
         return rate
 
     def report_diagnostics(self) -> None:
