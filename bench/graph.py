@@ -163,9 +163,10 @@ def inprocess(cycle, plant_model: str) -> dict:
 
 def batch_rate(cycle_csv: str, scenarios_n: int) -> dict:
     from hhbus_analysis import batch
+    from hhbus_analysis.variants import DRIVE_VARIANTS
 
-    variants = ["fixed", "ideal", "fuzzy", "pi"]
-    scenarios = [batch.scenario(cycle_csv, variants[i % 4], seed=i) for i in range(scenarios_n)]
+    variants = DRIVE_VARIANTS[:4]  # fixed, ideal, fuzzy, pi (the registry of variants' order)
+    scenarios = [batch.scenario(cycle_csv, variants[i % len(variants)], seed=i) for i in range(scenarios_n)]
     out, cpu = {}, {}
     for workers in (1, 2):
         t0 = time.perf_counter()

@@ -163,7 +163,8 @@ def _run_variant(s: dict, context: _Context) -> dict:
     from hhbus_analysis.mismatch import PlantDraw, perturbed
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_analysis.sweep import apply_changes
-    from hhbus_driver.driver import make_driver
+    from hhbus_analysis.variants import variant as parse_variant
+    from hhbus_driver.registry import make_named_driver
     from hhbus_hst_ctrl.strategies import make_strategy
     from hhbus_plant.dynamic_plant import make_plant
 
@@ -177,7 +178,7 @@ def _run_variant(s: dict, context: _Context) -> dict:
     cycle = context.cycle(s["cycle"], dt)
     data = context.data
     strategy = make_strategy(strategy_name, bus, dt, data=data, regeneration=regeneration)
-    driver = make_driver(bus, dt, data=data, variant="thesis" if variant == "thesis" else "ours")
+    driver = make_named_driver(parse_variant(variant).driver, bus, dt, data=data)
     plant_params = perturbed(bus, PlantDraw(**s["plant"])) if s.get("plant") is not None else bus
     if s.get("seed") is not None and plant_params.sensors is not None:
         plant_params = replace(plant_params, sensors=replace(plant_params.sensors, seed=int(s["seed"])))

@@ -25,9 +25,8 @@ def calibration_figures(params: BusParameters) -> dict[str, float]:
 
 
 def plot_efficiency_maps(params: BusParameters, directory) -> list[Path]:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from hhbus_common.figures import pyplot
+    plt = pyplot()  # the backend is the caller's (the CLI: Agg)
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

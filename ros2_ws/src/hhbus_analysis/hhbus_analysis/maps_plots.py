@@ -24,10 +24,8 @@ FIGURES = {
 
 def plot_maps(omap: OptimalMap, out_dir, title_suffix: str = "") -> list[Path]:
     """Write one PNG per entry of FIGURES into out_dir; infeasible mesh points stay blank."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from hhbus_common.figures import pyplot
+    plt = pyplot()  # the backend is the caller's (the CLI: Agg)
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)

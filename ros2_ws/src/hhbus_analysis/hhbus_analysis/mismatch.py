@@ -22,11 +22,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from hhbus_analysis.variants import DRIVE_VARIANTS
+
 FACTOR_RANGE = (0.7, 1.3)
 SENSOR_RANGE = (0.5, 2.0)
 LOAD_CAPACITY = 3672.0  # kg, table 6.1
 METRICS = ("energy_electric_kwh", "saving_pct", "speed_error_pct", "em_speed_error_pct")
-DEFAULT_VARIANTS = ("fixed", "ideal", "fuzzy", "pi", "fuzzy_thesis")
+DEFAULT_VARIANTS = DRIVE_VARIANTS  # the HST's drive-mode variants with our driver (hhbus_analysis.variants)
 
 
 @dataclass(frozen=True)

@@ -30,11 +30,14 @@ from typing import Callable
 
 import numpy as np
 
+from hhbus_analysis.variants import SWEEP_VARIANTS, variant
 from hhbus_common.errors import HhbusError
 
 KERNELS = ("ideal", "closed_loop")
 DESIGNS = ("one_at_a_time", "grid", "latin_hypercube")
-STRATEGIES = ("fixed", "ideal", "fuzzy", "pi", "fuzzy+regen")  # +regen: regenerative braking into the accumulator
+# the sweep's named strategies (hhbus_analysis.variants; +regen: regenerative braking into the accumulator);
+# any other strategy of the registry (a plugin, path/to/file.py:Class) is accepted too
+STRATEGIES = SWEEP_VARIANTS
 RESULTS_FILE = "results.parquet"
 
 
@@ -121,6 +124,12 @@ def check_value(name: str, value, path="spec", key=None, catalogue=None, kernel=
         kind = p.kind.split(":")[1]
         if catalogue is not None and value not in catalogue.of_kind(kind):
             raise _err(path, key, f"= {value!r} is not a catalogue {kind} (known: {', '.join(catalogue.of_kind(kind))})")
+    elif name == "strategy" and value not in p.choices:
+        try:
+            if not variant(value).drives_hst:
+                raise HhbusError("the sweep runs the HST")
+        except HhbusError as exc:
+            raise _err(path, key, f"= {value!r} is not one of {', '.join(p.choices)} nor a strategy plugin: {exc}") from None
     elif p.choices and value not in p.choices:
         raise _err(path, key, f"= {value!r} is not one of {', '.join(p.choices)}")
     elif name == "cycle":
@@ -342,8 +351,8 @@ def run_one(run: dict, params, cycles: dict, catalogue) -> dict:
 
             from hhbus_hst_ctrl.strategies import make_strategy
 
-            strategy, _, extra = changes.get("strategy", "fuzzy").partition("+")
-            regeneration = extra == "regen"
+            chosen = variant(changes.get("strategy", "fuzzy"))
+            strategy, regeneration = chosen.strategy, chosen.regeneration
             base = run_closed_loop(cycle, "fixed", p, settings["dt"], optimal_map=omap).summary()
             if strategy == "fixed" and not regeneration:
                 res = base

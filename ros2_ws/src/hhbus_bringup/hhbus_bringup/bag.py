@@ -23,6 +23,7 @@ import struct
 import time
 import zlib
 from collections import defaultdict
+from contextlib import contextmanager
 from io import BytesIO
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -219,7 +220,7 @@ class BagWriter:
     def __init__(self, path: str | os.PathLike, topics: dict[str, str],
                  chunk_bytes: int = DEFAULT_CHUNK_BYTES, chunk_period_s: float = DEFAULT_CHUNK_PERIOD_S,
                  custom_data: dict[str, str] | None = None, compression: str = DEFAULT_COMPRESSION,
-                 crcs: bool = True):
+                 crcs: bool = True, definitions: dict[str, str] | None = None):
         store = typestore()
         self.path = Path(path)
         self.chunk_bytes = int(chunk_bytes)
@@ -235,7 +236,12 @@ class BagWriter:
             raise HhbusError("bag compression without CRCs: not offered (rosbags' own writer)")
         # every connection (and with it every schema) is added before the first message, so
         # the first chunk carries all schemas and channels: any complete chunk prefix decodes
-        self._channel = {topic: self.writer.add_connection(topic, msgtype, typestore=store).id
+        definitions = definitions or {}
+        self._channel = {topic: (self.writer.add_connection(topic, msgtype, typestore=store)
+                                 if msgtype in store.fielddefs or topic not in definitions else
+                                 # a type we do not know (a recovered bag's): its own definition
+                                 self.writer.add_connection(topic, msgtype, msgdef=definitions[topic],
+                                                            rihs01="RIHS01_" + "0" * 64)).id
                          for topic, msgtype in topics.items()}
         self._written = {cid: 0 for cid in self._channel.values()}  # messages per channel in closed chunks
         self._pending: list[tuple[int, int, bytes]] = []  # (channel id, timestamp, data) of the open chunk
@@ -246,25 +252,55 @@ class BagWriter:
         self._chunk_opened: float | None = None
         self.chunks_written = 0
         self.closed = False
+        self.failed: str | None = None
 
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
+        """Take one message; a failed write (disk full) raises BagError once (``failed`` holds it),
+        and the messages after it are dropped."""
+        if self.failed:
+            return
         self._pending.append((self._channel[topic], timestamp_ns, data))
         if self._chunk_opened is None:
             self._chunk_opened = time.monotonic()
         self._pending_bytes += _MESSAGE_HEAD.size + len(data)
         if self._pending_bytes >= self._limit:
-            if self._pending_bytes >= self.chunk_bytes:
-                self._flush_chunk()
-            else:  # past rosbags' own limit (chunk_bytes > 1 MiB): closed as rosbags closes it
-                self._hand_over()
-                self.writer.storage.close_chunk()
-                self._pending_bytes = 0
+            try:
+                if self._pending_bytes >= self.chunk_bytes:
+                    self._flush_chunk()
+                else:  # past rosbags' own limit (chunk_bytes > 1 MiB): closed as rosbags closes it
+                    self._hand_over()
+                    self.writer.storage.close_chunk()
+                    self._pending_bytes = 0
+            except OSError as exc:
+                self._io_failed(exc)
 
     def tick(self) -> None:
         """Close the open chunk if it is older than ``chunk_period_s`` (call it from a timer)."""
-        if (self._chunk_opened is not None and not self.closed
+        if (self._chunk_opened is not None and not self.closed and not self.failed
                 and time.monotonic() - self._chunk_opened >= self.chunk_period_s):
-            self._flush_chunk()
+            try:
+                self._flush_chunk()
+            except OSError as exc:
+                self._io_failed(exc)
+
+    def _io_failed(self, exc: OSError) -> None:
+        """A write the OS refused (ENOSPC, EFBIG past RLIMIT_FSIZE, EIO): the file keeps the chunks
+        closed before it; no summary and no metadata.yaml are written (``hhbus bag recover``)."""
+        import errno
+        mcap = self.writer.storage.path
+        try:
+            size = mcap.stat().st_size
+        except OSError:
+            size = -1
+        name = errno.errorcode.get(exc.errno or 0, "")
+        self.failed = (f"{mcap}: writing the bag failed at byte {size}: {exc.strerror or exc}"
+                       f"{f' ({name})' if name else ''}; the {self.chunks_written} chunks closed before it "
+                       f"read back with `hhbus bag recover {self.path}`")
+        try:
+            self.writer.storage.bio.close()
+        except OSError:
+            pass  # its buffer could not be flushed either: that is the open chunk, lost
+        raise BagError(self.failed) from None
 
     def _hand_over(self) -> None:
         """The open chunk's messages into rosbags' pending chunk, its counts and time bounds, as
@@ -320,10 +356,18 @@ class BagWriter:
         return {topic: self._written[cid] + pending.get(cid, 0) for topic, cid in self._channel.items()}
 
     def close(self) -> None:
+        """Write the summary and metadata.yaml (rosbags' close); after a failed write only the file
+        is closed. A close the OS refuses raises BagError with no metadata.yaml left behind."""
         if not self.closed:
             self.closed = True
+            if self.failed:
+                return
             self._hand_over()
-            self.writer.close()
+            try:
+                self.writer.close()
+            except OSError as exc:
+                (self.path / "metadata.yaml").unlink(missing_ok=True)  # never a half-written one
+                self._io_failed(exc)
             try:
                 fd = os.open(self.path, os.O_RDONLY)
                 try:
@@ -348,9 +392,28 @@ def bag_dir(path: str | os.PathLike) -> Path:
     raise BagError(f"{p}: not a rosbag2 directory (no metadata.yaml)")
 
 
+@contextmanager
+def reading(path):
+    """The rosbag2 directory of ``path``, checked (hhbus_bringup.bag_check.precheck: metadata.yaml,
+    the files' ends, the summary CRC) before it is read; an error of the readers inside the block
+    (rosbags, mcap, numpy on a damaged file) becomes a BagError naming the directory."""
+    from hhbus_bringup.bag_check import precheck
+
+    directory = bag_dir(path)
+    precheck(directory)
+    try:
+        yield directory
+    except HhbusError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - a damaged file the CRCs did not catch (a bag without them)
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        raise BagError(f"{directory}: unreadable bag ({type(exc).__name__}: {first}); "
+                       f"`hhbus bag info {directory}` checks it") from None
+
+
 def read_raw(path, topics: Iterable[str] | None = None) -> Iterator[tuple[str, str, int, bytes]]:
     """(topic, msgtype, timestamp_ns, cdr bytes) of every message, in timestamp order."""
-    with Reader(bag_dir(path)) as reader:
+    with reading(path) as directory, Reader(directory) as reader:
         wanted = set(topics) if topics is not None else None
         conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
         for conn, ts, data in reader.messages(connections=conns):
@@ -362,7 +425,7 @@ def read_messages(path, topics: Iterable[str] | None = None) -> Iterator[tuple[s
     the definitions the bag carries (ours for a bag without them): a bag recorded before a field
     was added (HstCommand.emotor_enabled) decodes without it, and `msg_to_sample` gives the
     field its default."""
-    with AnyReader([bag_dir(path)], default_typestore=typestore()) as reader:
+    with reading(path) as directory, AnyReader([directory], default_typestore=typestore()) as reader:
         wanted = set(topics) if topics is not None else None
         conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
         for conn, ts, data in reader.messages(connections=conns):
@@ -440,6 +503,9 @@ def _decode_columns(store, msgtype: str, blobs: list) -> dict[str, np.ndarray]:
     return {name: np.array([getattr(m, name) for m in messages]) for name in names}
 
 
+_BATCH_BYTES = 8 * 2**20  # chunk records decoded together by read_columns
+
+
 def _chunk_records(f, chunk, name) -> bytes:
     """The uncompressed records of the chunk at ``chunk`` (a ChunkIndex) of the open MCAP file ``f``,
     their CRC checked when the file has one; a damaged chunk is a BagError naming file and offset."""
@@ -496,35 +562,29 @@ def _indexed_columns(mcap_path: Path, topics: set[str], store) -> dict[str, dict
         types_of: dict[str, set] = {}
         for cid, ch in channels.items():
             types_of.setdefault(ch.topic, set()).add(layouts[cid][0])
-        parts: dict[str, list] = {}  # topic: [(stamps, positions, {field: column})] per chunk and channel
+        parts: dict[str, list] = {}  # topic: [(stamps, positions, {field: column})] per batch and channel
         bad: set[str] = {t for t, kinds in types_of.items() if len(kinds) > 1}
-        for number, chunk in enumerate(summary.chunk_indexes):
-            wanted = {cid: at for cid, at in chunk.message_index_offsets.items()
-                      if cid in channels and channels[cid].topic not in bad}
-            if not wanted:
-                continue
-            data = np.frombuffer(_chunk_records(f, chunk, mcap_path), dtype=np.uint8)
-            index_start = chunk.chunk_start_offset + chunk.chunk_length
-            f.seek(index_start)
-            indexes = f.read(chunk.message_index_length)
-            for cid, at in wanted.items():
+        batch: list[bytes] = []  # the records of consecutive chunks, decoded together (~_BATCH_BYTES)
+        index: dict[int, list] = {}  # channel: [(log times, offsets in the batch, positions in the file)]
+        held = 0
+
+        def decode_batch():
+            data = np.frombuffer(b"".join(batch), dtype=np.uint8)
+            for cid, found in index.items():
                 topic = channels[cid].topic
                 msgtype, layout = layouts[cid]
-                at -= index_start  # MessageIndex: opcode, length, channel id, pairs' length, (log time, offset) pairs
-                count = struct.unpack_from("<I", indexes, at + 11)[0] // 16
-                pairs = np.frombuffer(indexes, dtype="<u8", count=2 * count, offset=at + 15).reshape(-1, 2)
                 if layout is None or topic in bad:
                     bad.add(topic)
                     continue
-                offsets = pairs[:, 1].astype(np.int64)
-                if offsets.size and (offsets.max() + _MESSAGE_HEAD.size + layout.itemsize > data.size):
-                    raise BagError(f"{mcap_path}: chunk at byte {chunk.chunk_start_offset}: its message index "
-                                   "points past the chunk (the file is damaged)")
+                stamps = np.concatenate([x[0] for x in found])
+                offsets = np.concatenate([x[1] for x in found])
+                if offsets.size and offsets.max() + _MESSAGE_HEAD.size + layout.itemsize > data.size:
+                    raise BagError(f"{mcap_path}: a chunk's message index points past the chunk (the file is "
+                                   "damaged; `hhbus bag info` checks it)")
                 head = sliding_window_view(data, _MESSAGE_HEAD.size)[offsets].reshape(-1).view(_MESSAGE_RECORD)
-                if (np.any(head["op"] != 0x05) or np.any(head["channel"] != cid)
-                        or np.any(head["log_time"] != pairs[:, 0])):
-                    raise BagError(f"{mcap_path}: chunk at byte {chunk.chunk_start_offset}: its message index "
-                                   "does not match its records (the file is damaged)")
+                if np.any(head["op"] != 0x05) or np.any(head["channel"] != cid) or np.any(head["log_time"] != stamps):
+                    raise BagError(f"{mcap_path}: a chunk's message index does not match its records (the file "
+                                   "is damaged; `hhbus bag info` checks it)")
                 if np.any(head["length"] != _MESSAGE_HEAD_FIXED + layout.itemsize):
                     bad.add(topic)
                     continue
@@ -534,8 +594,33 @@ def _indexed_columns(mcap_path: Path, topics: set[str], store) -> dict[str, dict
                     bad.add(topic)
                     continue
                 parts.setdefault(topic, []).append(
-                    (pairs[:, 0], (number << 32) + offsets,
+                    (stamps, np.concatenate([x[2] for x in found]),
                      {n: rows[n].copy() for n in layout.names if not n.startswith("__")}))
+            batch.clear()
+            index.clear()
+
+        for number, chunk in enumerate(summary.chunk_indexes):
+            wanted = {cid: at for cid, at in chunk.message_index_offsets.items()
+                      if cid in channels and channels[cid].topic not in bad}
+            if not wanted:
+                continue
+            records = _chunk_records(f, chunk, mcap_path)
+            index_start = chunk.chunk_start_offset + chunk.chunk_length
+            f.seek(index_start)
+            indexes = f.read(chunk.message_index_length)
+            for cid, at in wanted.items():
+                at -= index_start  # MessageIndex: opcode, length, channel id, pairs' length, (log time, offset) pairs
+                count = struct.unpack_from("<I", indexes, at + 11)[0] // 16
+                pairs = np.frombuffer(indexes, dtype="<u8", count=2 * count, offset=at + 15).reshape(-1, 2)
+                offsets = pairs[:, 1].astype(np.int64)
+                index.setdefault(cid, []).append((pairs[:, 0], held + offsets, (number << 32) + offsets))
+            batch.append(records)
+            held += len(records)
+            if held >= _BATCH_BYTES:
+                decode_batch()
+                held = 0
+        if batch:
+            decode_batch()
     out: dict[str, dict[str, np.ndarray] | None] = {t: None for t in bad}
     for topic, found in parts.items():
         if topic in bad:
@@ -555,8 +640,7 @@ def read_columns(path, topics: Iterable[str]) -> dict[str, dict[str, np.ndarray]
     bags are found through the MCAP's indexes and decoded in one numpy call per topic; any other
     bag goes through rosbags' reader. A topic with no message in the bag is absent."""
     wanted = set(topics)
-    directory = bag_dir(path)
-    with AnyReader([directory], default_typestore=typestore()) as reader:
+    with reading(path) as directory, AnyReader([directory], default_typestore=typestore()) as reader:
         store = reader.typestore
         files = sorted(directory.glob("*.mcap"))
         indexed = _indexed_columns(files[0], wanted, store) if len(files) == 1 else None
@@ -585,7 +669,7 @@ def read_columns(path, topics: Iterable[str]) -> dict[str, dict[str, np.ndarray]
 
 
 def topic_counts(path) -> dict[str, int]:
-    with Reader(bag_dir(path)) as reader:
+    with reading(path) as directory, Reader(directory) as reader:
         out: dict[str, int] = {}
         for c in reader.connections:
             out[c.topic] = out.get(c.topic, 0) + c.msgcount
@@ -619,50 +703,95 @@ def read_mcap_prefix(mcap_path: str | os.PathLike):
 
 
 def recover_bag(path: str | os.PathLike) -> dict:
-    """Rewrite the MCAP of an unfinished bag directory (recorder killed) into a complete rosbag2.
+    """Rewrite the MCAP of an unfinished bag directory (recorder killed, disk full) or of a damaged
+    one (cut short, a chunk whose CRC does not match, metadata.yaml lost or not YAML) into a complete
+    rosbag2 directory, with CRCs and the default compression.
 
-    Every message of every complete chunk is kept. Returns {"messages": n, "topics": {...}}.
-    """
+    Every message of every intact chunk is kept, in file order, one chunk at a time in memory
+    (hhbus_bringup.bag_check.salvage: a damaged stretch is skipped up to the next valid chunk). The new bag is written beside the old one and replaces it in two
+    renames; a damaged file that had metadata.yaml (a complete bag once) is kept in the directory as
+    ``<name>.mcap.damaged``. Returns {"messages": n, "topics": {...}, "kept": name or None}."""
     p = Path(path)
     mcaps = sorted(p.glob("*.mcap"))
     if not mcaps:
         raise BagError(f"{p}: no .mcap file to recover")
-    schemas, channels, messages, _complete = read_mcap_prefix(mcaps[0])
-    store = typestore()
+    if len(mcaps) > 1:
+        raise BagError(f"{p}: {len(mcaps)} .mcap files; recover one bag file at a time")
+    source = mcaps[0]
+    damaged = (p / "metadata.yaml").is_file()  # a bag that was complete once: keep its file
+    from hhbus_bringup.bag_check import salvage
+
     tmp = p.with_name(p.name + ".recovering")
     if tmp.exists():
         shutil.rmtree(tmp)
-    writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.set_custom_data("hhbus.recovered_from", mcaps[0].name)
-    writer.open()
-    conns = {}
-    for cid, ch in sorted(channels.items()):
-        schema = schemas.get(ch.schema_id)
-        msgtype = schema.name if schema else TOPIC_TYPES.get(ch.topic)
-        try:
-            conns[cid] = writer.add_connection(ch.topic, msgtype, typestore=store)
-        except Exception:  # noqa: BLE001 - unknown type: keep its own definition
-            conns[cid] = writer.add_connection(ch.topic, msgtype, msgdef=schema.data.decode(),
-                                               rihs01="RIHS01_" + "0" * 64)
-    counts: dict[str, int] = {}
-    for m in sorted(messages, key=lambda m: (m.log_time, m.sequence)):
-        conn = conns.get(m.channel_id)
-        if conn is None:
-            continue
-        writer.write(conn, m.log_time, m.data)
-        counts[conn.topic] = counts.get(conn.topic, 0) + 1
-    writer.close()
+    schemas, channels, counts = {}, {}, {}
+    writer = None
+    topics_of: dict[int, str] = {}
+
+    def open_writer():
+        """The recovered bag, with the channels named before its first message (the summary's, when
+        it parses, and the recorder's first chunk name them all)."""
+        types, definitions = {}, {}
+        for cid, (topic, sid) in sorted(channels.items()):
+            schema = schemas.get(sid)
+            msgtype = schema[0] if schema else TOPIC_TYPES.get(topic)
+            if msgtype is None or topic in types:
+                continue  # no type known, or a second channel of the topic: not recovered
+            types[topic] = msgtype
+            if schema is not None:
+                definitions[topic] = schema[2].decode(errors="replace")
+            topics_of[cid] = topic
+        return BagWriter(tmp, types, custom_data={"hhbus.recovered_from": source.name,
+                                                  "hhbus.recovered_chunks_lost": str(stats.get("chunks_lost", 0))},
+                         definitions=definitions)
+
+    stats: dict = {}
+    try:
+        for record in salvage(source, stats):
+            if record[0] == "schema":
+                schemas.setdefault(record[1], record[2])
+            elif record[0] == "channel":
+                channels.setdefault(record[1], record[2])  # one named after the first message is not recovered
+            else:
+                if writer is None:
+                    writer = open_writer()
+                topic = topics_of.get(record[1])
+                if topic is not None:
+                    writer.write(topic, record[2], record[3])
+                    counts[topic] = counts.get(topic, 0) + 1
+        if writer is None:
+            if not channels:
+                raise BagError(f"{source}: nothing to recover (no intact chunk and no readable summary: "
+                               "not even the channels)")
+            writer = open_writer()
+        writer.close()
+    except BaseException as exc:
+        if writer is not None and not writer.closed:
+            writer.closed = True
+        shutil.rmtree(tmp, ignore_errors=True)
+        if writer is not None and writer.failed:
+            raise BagError(f"{p}: recovery failed, the bag is left as it was: {writer.failed}") from None
+        if isinstance(exc, (HhbusError, KeyboardInterrupt)):
+            raise
+        if isinstance(exc, OSError):
+            raise BagError(f"{tmp}: recovery failed writing the new bag: {exc.strerror or exc}; "
+                           f"{p} is left as it was") from None
+        raise
+    produced = tmp / f"{tmp.name}.mcap"
+    target = tmp / f"{p.name}.mcap"
+    produced.rename(target)
+    meta = tmp / "metadata.yaml"
+    meta.write_text(meta.read_text().replace(produced.name, target.name))
+    kept = None
+    if damaged:
+        kept = f"{source.name}.damaged"
+        source.rename(tmp / kept)
     broken = p.with_name(p.name + ".unfinished")
     if broken.exists():
         shutil.rmtree(broken)
     p.rename(broken)
     tmp.rename(p)
-    # keep the recovered file under the directory's own name and drop the unfinished copy
-    produced = p / f"{tmp.name}.mcap"
-    target = p / f"{p.name}.mcap"
-    if produced.exists() and produced != target:
-        produced.rename(target)
-        meta = (p / "metadata.yaml").read_text().replace(produced.name, target.name)
-        (p / "metadata.yaml").write_text(meta)
     shutil.rmtree(broken)
-    return {"messages": sum(counts.values()), "topics": counts}
+    return {"messages": sum(counts.values()), "topics": counts, "kept": kept,
+            "chunks_kept": stats["chunks_kept"], "chunks_lost": stats["chunks_lost"],
+            "bytes_skipped": stats["bytes_skipped"]}

@@ -106,6 +106,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # the CLI draws into files: the Agg backend, chosen here and nowhere in the library (issue 27)
+    os.environ.setdefault("MPLBACKEND", "Agg")
     parser = build_parser()
     args = parser.parse_args(argv)
     run = getattr(args, "_run", None)

@@ -8,16 +8,18 @@ for `thesis`: the thesis' driver); `electric` has no graph plant and runs in-pro
 from __future__ import annotations
 
 import math
+import re
 import tempfile
 from pathlib import Path
 
 from hhbus_analysis.compare import (SERIES, VariantResult, add_savings, run_variant, variant_coast_policy,
                                     variant_driver, variant_parts, variant_transmission)
 from hhbus_analysis.metrics import J_PER_KWH
+from hhbus_analysis.variants import NAMED
 
 
 # no graph counterpart: the electric bus has no graph plant
-IN_PROCESS_ONLY = ("electric",)
+IN_PROCESS_ONLY = tuple(v.name for v in NAMED if v.transmission == "electric")
 
 
 def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: Path,
@@ -30,7 +32,7 @@ def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: 
     strategy, regeneration, _ = variant_parts(variant)
     coast_policy = variant_coast_policy(variant, coast_policy)
     node_params = {"plant": {"transmission": variant_transmission(variant)}}
-    out = workdir / variant.replace("+", "_")
+    out = workdir / (re.sub(r"[^A-Za-z0-9_.-]+", "_", variant).strip("_") or "variant")  # a file spec too
     result = launch(RunConfig(cycle=cycle, strategy=strategy, driver_variant=variant_driver(variant),
                               regeneration=regeneration, coast_policy=coast_policy or "", rate_hz=rate_hz,
                               out=str(out), maps_dir=str(maps_dir or ""), plant_model=plant_model or "",

@@ -24,13 +24,14 @@ def _message(store, msgtype: str, sample, stamp_ns: int):
     return types[msgtype](header=header, **values)
 
 
-def write_run_bag(result, path) -> dict[str, int]:
+def write_run_bag(result, path, **options) -> dict[str, int]:
     """Write `result` (hhbus_analysis.simulation.ClosedLoopResult) to the bag directory `path`.
-    Step k's reference and commands are stamped t_k; state k at t_k. Returns counts per topic."""
+    Step k's reference and commands are stamped t_k; state k at t_k. Returns counts per topic.
+    `options`: BagWriter's (chunk_bytes, compression)."""
     store = typestore()
     path = Path(path)
     writer = BagWriter(path, TOPIC_TYPES, custom_data={"hhbus.source": "in-process", "hhbus.cycle": result.cycle_name,
-                                                       "hhbus.strategy": result.strategy})
+                                                       "hhbus.strategy": result.strategy}, **options)
     dt_ns = round(result.dt * 1e9)
     try:
         streams = (("/hhbus/plant/state", result.states), ("/hhbus/cycle/reference", result.references),

@@ -42,8 +42,9 @@ from hhbus_common.errors import ArgumentError, HhbusError
 from hhbus_bringup.graph_parameters import (COMPOSED_PLANTS, NODES, OPTIONAL_NODES, PLANT_MODULES, ROS_NAMES,
                                             node_module,
                                             node_parameters)
-from hhbus_driver.driver import DRIVER_VARIANTS
-from hhbus_hst_ctrl.strategies import COAST_POLICIES, STRATEGIES
+from hhbus_driver.registry import drivers
+from hhbus_hst_ctrl.registry import strategies
+from hhbus_hst_ctrl.strategies import COAST_POLICIES
 
 MODES = ("lockstep", "realtime")
 MAX_RATE_HZ = 2000.0  # the nodes' limit too (hhbus_node_shell.graph_node.MAX_RATE_HZ; issue 29: a HIL rig's 1-2 kHz)
@@ -102,12 +103,15 @@ def validate(cfg: RunConfig):
         raise ArgumentError(f"argument --rate: {cfg.rate_hz!r} is not a number") from None
     if not math.isfinite(rate) or not 10.0 <= rate <= MAX_RATE_HZ:
         raise ArgumentError(f"argument --rate: {rate:g} Hz is outside 10..{MAX_RATE_HZ:g} Hz")
-    if cfg.strategy not in STRATEGIES:
-        raise ArgumentError(f"argument --strategy: unknown strategy {cfg.strategy!r} "
-                            f"(choose one of {', '.join(STRATEGIES)})")
-    if cfg.driver_variant not in DRIVER_VARIANTS:
-        raise ArgumentError(f"argument --driver: unknown driver {cfg.driver_variant!r} "
-                            f"(choose one of {', '.join(DRIVER_VARIANTS)})")
+    # the registries (hhbus_hst_ctrl.registry, hhbus_driver.registry): a built-in, an installed plugin or
+    # path/to/file.py:Class, loaded here so a bad one fails before anything starts; a file spec's path
+    # is made absolute for the nodes (they start in another directory)
+    for label, registry, attr in (("--strategy", strategies, "strategy"), ("--driver", drivers, "driver_variant")):
+        try:
+            registry.get(getattr(cfg, attr))
+        except ArgumentError as exc:
+            raise ArgumentError(f"argument {label}: {exc}") from None
+        setattr(cfg, attr, registry.canonical(getattr(cfg, attr)))
     if cfg.coast_policy and cfg.coast_policy not in COAST_POLICIES:
         raise ArgumentError(f"argument --coast-policy: unknown policy {cfg.coast_policy!r} "
                             f"(choose one of {', '.join(COAST_POLICIES)})")

@@ -32,6 +32,11 @@ def replay(bag, topics=None, rate: float = 1.0, wait_subscribers: int = 1, disco
     if not (rate > 0):
         raise ArgumentError(f"argument --rate: {rate!r} must be > 0 (1 = original timing)")
     available = topic_counts(bag)
+    # all or nothing: a damaged chunk is found before the first message goes out, not half-way
+    from hhbus_bringup.bag import bag_dir
+    from hhbus_bringup.bag_check import verify_mcap
+    for mcap in sorted(bag_dir(bag).glob("*.mcap")):
+        verify_mcap(mcap)
     wanted = list(available) if not topics else list(topics)
     unknown = [t for t in wanted if t not in available]
     if unknown:

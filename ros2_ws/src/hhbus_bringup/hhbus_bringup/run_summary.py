@@ -6,6 +6,8 @@ import math
 from dataclasses import asdict
 from pathlib import Path
 
+from hhbus_analysis.variants import variant_name
+
 
 def diagnostic_level(value) -> int:
     """DiagnosticStatus.level (a ROS ``byte``: bytes in rclpy, int in rosbags) as an int."""
@@ -82,7 +84,7 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
 
     data = load_bag_series(bag)
     relief = relief_pressure_of(cfg.maps_dir)
-    summary = bag_summary(data, cycle=str(cfg.cycle), strategy=cfg.strategy + ("+regen" if cfg.regeneration else ""), mode=cfg.mode,
+    summary = bag_summary(data, cycle=str(cfg.cycle), strategy=variant_name(cfg.strategy, cfg.regeneration), mode=cfg.mode,
                           rate_hz=float(cfg.rate_hz), relief_pressure=relief)
     counts = topic_counts(bag)
     diag = plant_diagnostics(bag)

@@ -5,9 +5,9 @@ from pathlib import Path
 
 
 def pyplot():
-    """matplotlib.pyplot on the non-interactive Agg backend (no display needed)."""
-    import matplotlib
-    matplotlib.use("Agg")
+    """matplotlib.pyplot, its backend left as the caller has it (issue 27): the CLI selects Agg
+    (hhbus_bringup.cli sets MPLBACKEND), a notebook keeps its inline backend, and without a display
+    matplotlib falls back to Agg by itself."""
     import matplotlib.pyplot as plt
     return plt
 

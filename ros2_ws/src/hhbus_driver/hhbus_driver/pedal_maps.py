@@ -96,9 +96,8 @@ def pedal_maps(params: BusParameters, speed=None, acceleration=None) -> PedalMap
 
 def plot_pedal_maps(params: BusParameters, directory) -> list[Path]:
     """docs/figures/pedal_accelerator.png (fig 7.5 + the linear-model map) and pedal_brake.png (fig 7.6)."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from hhbus_common.figures import pyplot
+    plt = pyplot()  # the backend is the caller's (the CLI: Agg)
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)

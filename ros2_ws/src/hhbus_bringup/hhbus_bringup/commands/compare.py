@@ -156,7 +156,7 @@ def _run_mismatch(args, cycle, data, variants) -> int:
     if args.graph:
         raise ArgumentError("--mismatch runs in-process; leave out --graph")
     if args.variants == ",".join(cmp.VARIANTS):
-        variants = mm.DEFAULT_VARIANTS
+        variants = mm.DEFAULT_VARIANTS + tuple(args.strategy)
     model = args.plant_model or "dynamic"
     out = args.out or Path("runs") / f"mismatch-{cycle.name}"
 

@@ -31,6 +31,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--mismatch", type=int, default=5, metavar="N",
                    help="plants of the model-mismatch study (default 5, dynamic plant: ~15 min; 0: none)")
     p.add_argument("--mismatch-cycle", default="sort1", help="its cycle (default sort1)")
+    p.add_argument("--strategy", action="append", default=[], metavar="NAME",
+                   help="add a strategy plugin (or path/to/file.py:ClassName, NAME+regen) to the variants and "
+                        "the mismatch study (docs/plugins.md); repeatable")
     p.add_argument("--root", type=Path, default=None, help="repository root (default: this checkout)")
     add_maps_argument(p)
     return p
@@ -72,7 +75,9 @@ def run(args: argparse.Namespace) -> int:
     root = args.root or repo_root()
     cycles = [c.strip() for c in args.cycles.split(",") if c.strip()]
     data = data_directory(args)
-    variants = cmp.select_transmissions(cmp.VARIANTS, args.transmission)
+    for name in args.strategy:  # a plugin's variant (hhbus_analysis.variants), checked before any run
+        cmp.parse_variant(name)
+    variants = cmp.select_transmissions(cmp.VARIANTS + tuple(args.strategy), args.transmission)
     all_results = {}
     for cycle in cycles:
         print(f"results: {cycle} ...", file=sys.stderr, flush=True)
@@ -95,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
     if args.mismatch:
         from hhbus_analysis import mismatch as mm
         print(f"results: mismatch, {args.mismatch} plants on {args.mismatch_cycle} ...", file=sys.stderr, flush=True)
-        study = mm.mismatch(args.mismatch_cycle, args.mismatch, seed=0, dt=0.01, maps_dir=data)
+        study = mm.mismatch(args.mismatch_cycle, args.mismatch, seed=0, dt=0.01, maps_dir=data,
+                            variants=mm.DEFAULT_VARIANTS + tuple(args.strategy))
         figures += mm.plot_mismatch(study, root / "docs" / "figures" / "results")
         doc += [f"## Model mismatch ({args.mismatch_cycle}, {args.mismatch} plants, seed 0, {study['plant_model']} plant)", "",
                 "`./hhbus compare --cycle " + args.mismatch_cycle + f" --mismatch {args.mismatch} --seed 0`: viscosity, "

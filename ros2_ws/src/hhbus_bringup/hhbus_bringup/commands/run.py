@@ -1,6 +1,6 @@
 """``hhbus run``: run a scenario on the ROS 2 node graph and record it (see hhbus_bringup.launcher).
 
-    ./hhbus run [--cycle NAME|CSV] [--strategy fixed|ideal|fuzzy|pi] [--driver ours|thesis]
+    ./hhbus run [--cycle NAME|CSV] [--strategy NAME|path/to/file.py:Class] [--driver ours|thesis]
                 [--coast-policy hold|destroke|freewheel]
                 [--mode lockstep|realtime]
                 [--rate HZ] [--out DIR] [--without plant] [--duration S]
@@ -31,10 +31,13 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(NAME, help="run a scenario on the node graph and record it",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cycle", default=d.cycle, help="built-in cycle name or a CSV file (default %(default)s)")
-    p.add_argument("--strategy", default=d.strategy, help="fixed | ideal | fuzzy | pi (default %(default)s)")
+    from hhbus_driver.registry import drivers
+    from hhbus_hst_ctrl.registry import strategies
+    p.add_argument("--strategy", default=d.strategy, metavar="NAME",
+                   help=f"the displacement strategy: {strategies.choices_text()} (docs/plugins.md; default %(default)s)")
     p.add_argument("--driver", default=d.driver_variant, metavar="VARIANT",
                    help="ours (default: driver.fis, look-ahead) | thesis (the thesis' driver: fig 7.11 rules "
-                        "alone, the error of eq. 7.1, no look-ahead)")
+                        f"alone, the error of eq. 7.1, no look-ahead); all: {drivers.choices_text()}")
     p.add_argument("--regeneration", action="store_true",
                    help="regenerative braking into the accumulator and launch assist (valve modes, docs/regeneration.md)")
     p.add_argument("--coast-policy", default=d.coast_policy, metavar="POLICY",
