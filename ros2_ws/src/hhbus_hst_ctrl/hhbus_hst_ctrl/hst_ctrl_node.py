@@ -1,8 +1,14 @@
-"""hst_ctrl_node: the displacement controller (strategy fixed | ideal | fuzzy | pi) on the graph.
+"""hst_ctrl_node: the displacement controller (any strategy of hhbus_hst_ctrl.registry) on the graph.
 
 Thin shell over ``hhbus_hst_ctrl.strategies.make_strategy``: on PlantState k it publishes
 ``HstCommand k = strategy.command(state_k)``, stamped with the state's stamp. Messages go in and
 out as CDR bytes through ``hhbus_node_shell.cdr.SampleCodec`` (a raw subscription).
+
+Parameter ``strategy``: a built-in, an ``hhbus.strategies`` plugin or ``/abs/path/file.py:Class``. A
+plugin that breaks docs/strategy_contract.md (raises, NaN, out of range, too slow) ends the node
+with exit status 2 and an error naming it, after publishing the safe command of that step
+(`GuardedStrategy.safe_command`: displacements held, valves in DRIVE, inverter off); the launcher then
+stops the run and closes the bag.
 """
 from __future__ import annotations
 
@@ -13,19 +19,24 @@ from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_HST, TOPIC_STATE
 from hhbus_common.signals import HstCommandSample, PlantStateSample
+from hhbus_hst_ctrl.contract import StrategyContractError
 
 
 class HstCtrlNode(GraphNode):
     def __init__(self):
         super().__init__("hst_ctrl_node")
         from hhbus_common.data_directory import DataDirectory
-        from hhbus_hst_ctrl.strategies import STRATEGIES, make_strategy
+        from hhbus_common.plugins import PluginError
+        from hhbus_hst_ctrl.registry import find_strategy
+        from hhbus_hst_ctrl.strategies import make_strategy
         from hhbus_plant.params import load_parameters
 
         self.rate_hz = self.declare_rate()
         self.strategy_name = str(declare(self, "strategy", "fuzzy"))
-        if self.strategy_name not in STRATEGIES:
-            raise ValueError(f"parameter 'strategy': {self.strategy_name!r} is not one of {', '.join(STRATEGIES)}")
+        try:
+            find_strategy(self.strategy_name)
+        except PluginError as exc:
+            raise ValueError(f"parameter 'strategy': {exc}") from None
         regeneration = bool(declare(self, "regeneration", False))
         coast_policy = str(declare(self, "coast_policy", ""))  # "" = the strategy's own (hhbus_hst_ctrl.strategies)
         data = DataDirectory.resolve(str(declare(self, "maps_dir", "")))  # "" = the repository's maps/
@@ -41,10 +52,17 @@ class HstCtrlNode(GraphNode):
 
     def _on_state(self, data: bytes):
         k = cdr_step(data)
-        if k <= self.last_answered:
-            return  # a duplicate (e.g. a replayed bag looping): answer each step once
+        if k <= self.last_answered or self.done.done():
+            return  # a duplicate (e.g. a replayed bag looping): answer each step once; or the node has ended
         stamp_ns = cdr_stamp_ns(data)
-        cmd = self.strategy.command(self._state.decode(data))
+        state = self._state.decode(data)
+        try:
+            cmd = self.strategy.command(state)
+        except StrategyContractError as exc:  # a plugin broke its contract: the safe state, then the end
+            self.gate.publish(self.pub, self._command.encode(self.strategy.safe_command(state), stamp_ns))
+            self.publish_diagnostic("error", str(exc), {"step": k})
+            self.finish(2, str(exc))
+            return
         self.gate.publish(self.pub, self._command.encode(cmd, stamp_ns))
         self.last_answered = k
         self.last_input_stamp_ns = stamp_ns

@@ -1,0 +1,156 @@
+"""The figures engineers ask of a run (issue 27): operating points over the efficiency maps, the energy
+and loss breakdown per component, several runs overlaid. ROS-free: each takes a run's plant-state
+series (a dict field -> array over the steps, as `ClosedLoopResult.arrays()` and
+`hhbus_bringup.report.load_bag_series(bag)["state"]` give) and returns a matplotlib Figure, leaving
+the backend alone (the CLI chooses Agg, a notebook its inline one).
+
+The maps are the plant's own models: the Wilson loss model of the pump and the motor (eq. 5.4-5.7,
+`hhbus_plant.hydraulic_units`) over pressure x displacement at the speed the unit turned at most
+while driving, and the e-motor's loss model over speed x torque (`hhbus_plant.emotor`); the points
+are the run's steps while the unit carries power, coloured by the efficiency the plant reported.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hhbus_common.figures import pyplot
+from hhbus_plant import emotor as em
+from hhbus_plant import hydraulic_units as hu
+from hhbus_plant.params import BAR, RPM, BusParameters
+
+UNITS = ("pump", "motor", "emotor")
+LEVELS = [0.3, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.88, 0.9, 0.92, 0.94, 0.95, 0.96, 0.97]
+MAX_POINTS = 4000  # per axes: enough to see the cloud, few enough for a light SVG/PDF
+J_PER_KWH = 3.6e6
+
+
+def _thin(mask: np.ndarray) -> np.ndarray:
+    index = np.flatnonzero(mask)
+    return index[:: max(1, math.ceil(len(index) / MAX_POINTS))]
+
+
+def _driving(states) -> np.ndarray:
+    return np.asarray(states["emotor_electric_power"]) > 1e3  # W: the HST carries drive power
+
+
+def plot_operating_points(states: dict, params: BusParameters, label: str = "", units=UNITS):
+    """One axes per unit of `units` ("pump", "motor", "emotor"): the unit's efficiency map with
+    the run's operating points on it (driving steps, thinned to MAX_POINTS)."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, len(units), figsize=(5.2 * len(units), 4.4), squeeze=False)
+    driving = _driving(states)
+    pressure_bar = np.asarray(states["pressure"]) / BAR
+    for ax, unit_name in zip(axes[0], units):
+        if unit_name in ("pump", "motor"):
+            unit = getattr(params, unit_name)
+            fn = hu.pump_efficiency if unit_name == "pump" else hu.motor_efficiency
+            speed = np.abs(np.asarray(states[f"{unit_name}_speed"]))
+            points = _thin(driving & (speed > 1.0))
+            w_map = float(np.median(speed[points])) if len(points) else 0.5 * unit.max_speed
+            p = np.linspace(5, params.max_pressure / BAR, 120)
+            x = np.linspace(unit.min_displacement_fraction, 1, 100)
+            eff = fn(unit, p[None, :] * BAR, x[:, None], w_map).total
+            cs = ax.contourf(p, x, eff, levels=[0] + LEVELS + [1], cmap="viridis")
+            ax.contour(p, x, eff, levels=LEVELS, colors="k", linewidths=0.3)
+            eta = (np.asarray(states[f"{unit_name}_volumetric_efficiency"])
+                   * np.asarray(states[f"{unit_name}_mechanical_efficiency"]))
+            ax.scatter(pressure_bar[points], np.asarray(states[f"{unit_name}_displacement_fraction"])[points],
+                       c=eta[points], cmap="viridis", vmin=0, vmax=1, s=5, edgecolors="w", linewidths=0.2)
+            ax.set(xlabel="pressure (bar)", ylabel="displacement fraction",
+                   title=f"{unit_name}: map at {w_map / RPM:.0f} rpm (median), points at their speed")
+        else:
+            e = params.emotor
+            w = np.linspace(50, e.max_speed, 200)
+            t = np.linspace(-e.max_torque, e.max_torque, 161)
+            envelope = em.max_torque(e, w)
+            eta = np.where(np.abs(t[:, None]) <= envelope[None, :], em.efficiency(e, t[:, None], w[None, :]), np.nan)
+            cs = ax.contourf(w / RPM, t, eta, levels=[0.5, 0.7, 0.8, 0.85, 0.88, 0.9, 0.92, 0.93, 0.94, 0.95, 0.96, 0.97],
+                             cmap="viridis")
+            ax.plot(w / RPM, envelope, "r-", w / RPM, -envelope, "r-", lw=0.8)
+            speed, torque = np.asarray(states["emotor_speed"]), np.asarray(states["emotor_torque"])
+            points = _thin(np.abs(np.asarray(states["emotor_electric_power"])) > 1e3)
+            ax.scatter(speed[points] / RPM, torque[points], c=np.asarray(states["emotor_efficiency"])[points],
+                       cmap="viridis", vmin=0.5, vmax=0.97, s=5, edgecolors="w", linewidths=0.2)
+            ax.set(xlabel="e-motor speed (rpm)", ylabel="torque (N m)", title="e-motor: loss-model map and points")
+        fig.colorbar(cs, ax=ax, label="total efficiency")
+    fig.suptitle(f"operating points{': ' + label if label else ''} ({int(driving.sum())} driving steps)")
+    fig.tight_layout()
+    return fig
+
+
+def energy_breakdown(states: dict) -> dict[str, float]:
+    """kWh per component over the run, from the state series: the cells' energy, the battery's own
+    loss, the e-motor, pump and motor losses (the rectangle rule over the step of power in minus
+    power out: eq. 5.1, 5.4-5.7), the friction brakes, the relief valve, and the wheel's positive
+    energy; `other` closes the sum to the cells' energy (road load, idle and coast losses of the
+    gear, differential and charge pump, kinetic and stored energy changes)."""
+    t = np.asarray(states["time"], dtype=float)
+    dt = np.diff(t, prepend=t[0]) if len(t) > 1 else np.zeros_like(t)
+
+    def integral(power):
+        return float(np.sum(np.nan_to_num(power) * dt)) / J_PER_KWH
+
+    def last(name):
+        values = np.asarray(states.get(name, [0.0]), dtype=float)
+        return float(values[-1] - values[0]) / J_PER_KWH if len(values) else 0.0
+
+    p = np.asarray(states["pressure"])
+    out = {
+        "battery cells": last("energy_battery_internal") or last("energy_electric"),
+        "battery loss": max(0.0, last("energy_battery_internal") - last("energy_electric")),
+        "e-motor loss": integral(np.asarray(states["emotor_electric_power"]) - np.asarray(states["emotor_mechanical_power"])),
+        "pump loss": integral(np.asarray(states["pump_torque"]) * np.asarray(states["pump_speed"]) - p * np.asarray(states["pump_flow"])),
+        "motor loss": integral(p * np.asarray(states["motor_flow"]) - np.asarray(states["motor_torque"]) * np.asarray(states["motor_speed"])),
+        "friction brake": last("energy_friction_brake"),
+        "relief valve": last("energy_relief"),
+        "wheel (positive)": last("energy_wheel_positive"),
+    }
+    parts = ("battery loss", "e-motor loss", "pump loss", "motor loss", "friction brake", "relief valve", "wheel (positive)")
+    out["other"] = out["battery cells"] - sum(out[k] for k in parts)
+    return out
+
+
+def plot_energy_breakdown(runs: dict):
+    """Stacked bars, one per run (`runs`: label -> state series): where the cells' energy went."""
+    plt = pyplot()
+    rows = {label: energy_breakdown(states) for label, states in runs.items()}
+    parts = ("wheel (positive)", "e-motor loss", "pump loss", "motor loss", "battery loss", "friction brake",
+             "relief valve", "other")
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.6 * len(rows) + 3.5), 4.6))
+    labels = list(rows)
+    bottom = np.zeros(len(labels))
+    for part, colour in zip(parts, plt.get_cmap("tab10").colors):
+        values = np.array([rows[k][part] for k in labels])
+        ax.bar(labels, values, bottom=bottom, label=part, color=colour)
+        bottom += values
+    for i, k in enumerate(labels):
+        ax.annotate(f"{rows[k]['battery cells']:.3f} kWh", (i, rows[k]["battery cells"]), ha="center", va="bottom", fontsize=8)
+    ax.set(ylabel="energy (kWh)", title="energy and losses per component (from the plant state)")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    fig.tight_layout()
+    return fig
+
+
+OVERLAY = (("vehicle_speed", 3.6, "speed (km/h)"), ("emotor_speed", 60 / (2 * math.pi), "e-motor speed (rpm)"),
+           ("motor_displacement_fraction", 1.0, "Dm fraction"), ("emotor_electric_power", 1e-3, "electric power (kW)"),
+           ("pressure", 1 / BAR, "pressure (bar)"), ("energy_electric", 1 / J_PER_KWH, "battery energy (kWh)"))
+
+
+def plot_overlay(runs: dict, panels=OVERLAY):
+    """Several runs overlaid (`runs`: label -> state series): one axes per (field, scale, label)."""
+    plt = pyplot()
+    fig, axes = plt.subplots(len(panels), 1, figsize=(10, 1.9 * len(panels)), sharex=True, squeeze=False)
+    for ax, (name, scale, ylabel) in zip(axes[:, 0], panels):
+        for label, states in runs.items():
+            ax.plot(np.asarray(states["time"]), np.asarray(states[name]) * scale, lw=0.8, label=label)
+        ax.set(ylabel=ylabel)
+    axes[0, 0].legend(fontsize=8, ncol=min(4, len(runs)))
+    axes[-1, 0].set(xlabel="time (s)")
+    axes[0, 0].set_title(f"{len(runs)} runs overlaid")
+    fig.tight_layout()
+    return fig
+
+
+__all__ = ["plot_operating_points", "energy_breakdown", "plot_energy_breakdown", "plot_overlay", "UNITS", "OVERLAY"]
