@@ -107,7 +107,7 @@ def test_a_silent_bench_puts_the_gateway_in_the_safe_state_within_two_periods(tm
     # the last state came at most one period before the first unanswered tick; the fault latches at
     # the second unanswered tick's answer window: within two periods (+ the window, + scheduling)
     assert silent_ms <= 2.0 * period_ms + 0.8 * period_ms + 15.0, silent_ms
-    assert values["safe_state"] == "True" and json.loads(values["stale"]) == ["bench"]
+    assert values["safe_state"] == "True" and values["stale.count"] == "1" and values["stale.0"] == "bench"
     stats = json.loads((tmp_path / "stats.json").read_text())
     assert stats["exit_code"] == 4 and stats["values"]["can_bad_frames"] == 0
     print(f"silent bench -> safe state after {silent_ms:.1f} ms ({silent_ms / period_ms:.2f} periods at {rate:g} Hz)")
