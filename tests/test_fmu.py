@@ -63,17 +63,9 @@ def assert_within(a: np.ndarray, b: np.ndarray, tol: float = 1e-9) -> None:
 
 
 def command_signals(loop) -> np.ndarray:
-    """The loop's commands as fmpy's input signal (structured array, one row per step k at t_k)."""
-    from hhbus_plant.fmu.contract import INPUT_FIELDS
-    n = len(loop.driver_commands)
-    kinds = {"valve_mode": np.int32, "emotor_enabled": np.bool_}
-    names = [(g, f) for g, fs in INPUT_FIELDS.items() for f in fs]
-    sig = np.zeros(n, dtype=[("time", np.float64)] + [(f"{g}.{f}", kinds.get(f, np.float64)) for g, f in names])
-    sig["time"] = np.arange(n) * DT
-    sources = {"driver": loop.driver_commands, "hst": loop.hst_commands, "reference": loop.references}
-    for g, f in names:
-        sig[f"{g}.{f}"] = [getattr(x, f) for x in sources[g]]
-    return sig
+    """The loop's commands as fmpy's input signal (one row per step k at t_k)."""
+    from hhbus_plant.fmu.fmu_plant import input_signals
+    return input_signals(loop.driver_commands, loop.hst_commands, loop.references, DT)
 
 
 # ---------------------------------------------------------------- export + fmpy's checks

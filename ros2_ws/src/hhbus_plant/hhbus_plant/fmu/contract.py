@@ -55,7 +55,7 @@ STEP_SIZE = "step_size"  # the parameter that is the plant's dt (s)
 _UNIT_NAMES = {"m^3/s": "m3/s", "m/s^2": "m/s2", "N*m": "N.m", "m^3/rad": "m3/rad", "kg*m^2": "kg.m2"}
 _KNOWN_UNITS = {"1", "s", "m", "m/s", "m/s^2", "rad", "rad/s", "N", "N*m", "Pa", "m^3/s", "W", "J", "K",
                 "V", "A", "1/s", "kg"}
-_FIELD = re.compile(r"^\s*(float64|uint64|uint8|int32|bool)\s+(\w+)(?:\s+\S+)?\s*#\s*(.*)$")
+_FIELD = re.compile(r"^\s*(float(?:32|64)|u?int(?:8|16|32|64)|bool)\s+(\w+)(?:\s+\S+)?\s*#\s*(.*)$")
 
 
 def fmi_type(python_type) -> str:
@@ -75,7 +75,8 @@ def units_from_msg(text: str) -> dict[str, tuple[str, str]]:
         comment = m.group(3).strip()
         head = re.split(r"[,\s(]", comment, maxsplit=1)[0]
         unit = _UNIT_NAMES.get(head, head) if head in _KNOWN_UNITS else ""
-        out[m.group(2)] = (unit, comment)
+        text = comment[len(head):].lstrip(" ,") if unit else comment  # the unit is the variable's own attribute
+        out[m.group(2)] = (unit, text)
     return out
 
 

@@ -171,6 +171,22 @@ def check_fmu(path: str | Path, fmu_map: dict | None = None) -> FmuInterface:
     return FmuInterface(path, md, inputs, outputs, parameters)
 
 
+def input_signals(driver_commands, hst_commands, references, dt: float):
+    """Recorded commands (step k at t_k = k dt) as fmpy's input signal for our FMU's names: a numpy
+    structured array with ``time`` and one column per contract input (``fmpy.simulate_fmu(input=...)``)."""
+    import numpy as np
+
+    kinds = {"valve_mode": np.int32, "emotor_enabled": np.bool_}
+    names = [(g, f) for g, fs in INPUT_FIELDS.items() for f in fs]
+    n = len(driver_commands)
+    signal = np.zeros(n, dtype=[("time", np.float64)] + [(f"{g}.{f}", kinds.get(f, np.float64)) for g, f in names])
+    signal["time"] = np.arange(n) * dt
+    sources = {"driver": driver_commands, "hst": hst_commands, "reference": references}
+    for g, f in names:
+        signal[f"{g}.{f}"] = [getattr(x, f) for x in sources[g]]
+    return signal
+
+
 class FmuPlant:
     """The plant behind an FMI 2.0 co-simulation FMU (fmpy's FMU2Slave); see the module docstring."""
 
@@ -286,4 +302,4 @@ class FmuPlant:
             self._unzipped = None
 
 
-__all__ = ["FmuError", "FmuInterface", "FmuPlant", "check_fmu", "load_fmu_map", "INPUT_FIELDS"]
+__all__ = ["FmuError", "FmuInterface", "FmuPlant", "check_fmu", "input_signals", "load_fmu_map"]
