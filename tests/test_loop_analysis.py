@@ -161,6 +161,27 @@ def test_a_stable_loop_has_a_closed_loop_inside_the_unit_circle(analyser):
     assert r.loops["vehicle_speed"].phase_margin_deg > 0
 
 
+@pytest.mark.parametrize("strategy", ["fuzzy", "pi"])
+def test_the_linear_loop_predicts_the_nonlinear_one(params, strategy):
+    """At the bogota_urban cruise point (8.85 m/s, the road load), whatever strategy is in force:
+    a closed loop outside the unit circle means the nonlinear loop (the strategy on the plant's own
+    step, speed held) hunts at the linear loop's phase crossover; inside, the kick dies out."""
+    from hhbus_plant.vehicle import tractive_torque
+
+    torque = float(tractive_torque(params.vehicle, 8.85, 0.0))
+    an = la.LoopAnalyser(params, strategy, "ours")
+    linear = an.analyse(torque, 8.85)
+    run = la.held_speed_run(an, torque, 8.85, seconds=4.0)
+    em = linear.loops["emotor_speed"]
+    if linear.spectral_radius > 1.0:
+        assert em.gain_margin < 1.0
+        assert run.relative_peak_to_peak > 0.005
+        assert 1.0 / run.period_s == pytest.approx(em.phase_crossover_rad_s / (2 * math.pi), rel=0.15)
+    else:
+        assert em.no_feedback or em.gain_margin > 1.0
+        assert run.relative_peak_to_peak < 1e-3
+
+
 # -- the command ------------------------------------------------------------------------------------------
 def test_loops_command_writes_json_and_figures(tmp_path):
     from hhbus_bringup.cli import main

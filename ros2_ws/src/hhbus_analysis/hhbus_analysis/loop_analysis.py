@@ -342,22 +342,45 @@ def linearise_plant(lp: LinearisablePlant, point: OperatingPoint, outputs: tuple
 
 
 # -- trimming the controllers ----------------------------------------------------------------------------
-def warm_strategy(strategy, sample: PlantStateSample, point: OperatingPoint, seconds: float = WARM_UP_S):
-    """`strategy` reset and run on the settled sample, its held displacements kept at the point's."""
+_SPEED_FIELDS = ("vehicle_speed", "sensed_vehicle_speed")
+_MOTOR_SPEED_FIELDS = ("motor_speed", "sensed_motor_speed")
+
+
+def _ramp(sample: PlantStateSample, acceleration: float, steps: int):
+    """The warm-up's samples: the sample's vehicle (and motor) speed advancing at `acceleration`,
+    reaching the sample's own at the last (a bus passing through the point, so that a controller
+    that differentiates the speed sees the acceleration the point has)."""
+    ratio = sample.motor_speed / sample.vehicle_speed if sample.vehicle_speed > 0 else 0.0
+    out = []
+    for k in range(steps):
+        dv = acceleration * DT * (k - (steps - 1))
+        changes = {n: getattr(sample, n) + dv for n in _SPEED_FIELDS}
+        changes.update({n: getattr(sample, n) + dv * ratio for n in _MOTOR_SPEED_FIELDS})
+        out.append(replace(sample, **changes))
+    return out
+
+
+def warm_strategy(strategy, sample: PlantStateSample, point: OperatingPoint, acceleration: float = 0.0,
+                  seconds: float = WARM_UP_S):
+    """`strategy` reset and run on the settled sample (its speed ramped at `acceleration` up to the
+    point's, `_ramp`), its held displacements kept at the point's."""
     strategy.reset()
-    for _ in range(max(1, int(round(seconds / DT)))):
+    for s in _ramp(sample, acceleration, max(1, int(round(seconds / DT)))):
         strategy.motor_fraction, strategy.pump_fraction = point.motor_fraction, point.pump_fraction
-        strategy.command(sample)
+        strategy.command(s)
     strategy.motor_fraction, strategy.pump_fraction = point.motor_fraction, point.pump_fraction
     return strategy
 
 
-def _driver_steady(driver, reference, sample, seconds=WARM_UP_S):
-    """`driver` reset and run on a constant reference and sample: (driver, its last command)."""
+def _driver_steady(driver, reference, sample, acceleration=0.0, seconds=WARM_UP_S):
+    """`driver` reset and run on the reference and sample, both ramped at `acceleration` up to their
+    own values: (driver, its last command)."""
     driver.reset()
     out = None
-    for _ in range(max(1, int(round(seconds / DT)))):
-        out = driver.command(reference, sample)
+    steps = max(1, int(round(seconds / DT)))
+    for k, s in enumerate(_ramp(sample, acceleration, steps)):
+        ref = replace(reference, reference_speed=reference.reference_speed + acceleration * DT * (k - (steps - 1)))
+        out = driver.command(ref, s)
     return driver, out
 
 
@@ -370,14 +393,15 @@ def warm_driver(driver, sample: PlantStateSample, point: OperatingPoint, acceler
                                     reference_acceleration=float(acceleration), road_grade=point.grade)
 
     def miss(v_ref):
-        return _driver_steady(driver, reference_at(v_ref), sample)[1].accelerator_pedal - point.accelerator
+        return _driver_steady(driver, reference_at(v_ref), sample, acceleration)[1].accelerator_pedal \
+            - point.accelerator
 
     lo, hi = max(point.speed - 3.0, 0.0), point.speed + 3.0
     f_lo, f_hi = miss(lo), miss(hi)
     if f_lo * f_hi > 0.0:
         v_ref = lo if abs(f_lo) < abs(f_hi) else hi
     else:
-        for _ in range(50):
+        for _ in range(40):
             mid = 0.5 * (lo + hi)
             f_mid = miss(mid)
             if (f_mid <= 0.0) == (f_lo <= 0.0):
@@ -386,7 +410,7 @@ def warm_driver(driver, sample: PlantStateSample, point: OperatingPoint, acceler
                 hi = mid
         v_ref = 0.5 * (lo + hi)
     reference = reference_at(v_ref)
-    d, out = _driver_steady(driver, reference, sample)
+    d, out = _driver_steady(driver, reference, sample, acceleration)
     return d, reference, float(out.accelerator_pedal - point.accelerator)
 
 
@@ -533,8 +557,9 @@ class LoopAnalyser:
         from hhbus_plant.components.step_kernel import S_ACCELERATION
 
         sample = self.plant.sample(point.row)
-        strategy = Machine(warm_strategy(self.strategy, sample, point), STRATEGY_OUTPUTS)
-        driver_obj, reference, trim_error = warm_driver(self.driver, sample, point, float(point.x[S_ACCELERATION]))
+        acceleration = float(point.x[S_ACCELERATION])
+        strategy = Machine(warm_strategy(self.strategy, sample, point, acceleration), STRATEGY_OUTPUTS)
+        driver_obj, reference, trim_error = warm_driver(self.driver, sample, point, acceleration)
         driver = Machine(driver_obj, DRIVER_OUTPUTS, reference)
         k_block, d_block = linearise_machine(strategy, sample), linearise_machine(driver, sample)
         used = []
@@ -761,3 +786,53 @@ def plot_worst_bode(st: LoopStudy, writer) -> list:
                                 f"{p.point.torque:.0f} N m, v = {p.point.speed * 3.6:.1f} km/h {p.label}")
         paths.append(writer.save(fig, f"loops_bode_{loop}.png"))
     return paths
+
+
+# -- the nonlinear loop beside the linear one --------------------------------------------------------------
+@dataclass
+class HeldSpeedRun:
+    """The nonlinear e-motor speed loop at a point (the strategy on the plant, the accelerator and
+    the vehicle speed held, noise-free sensors), started with a Dm kick."""
+    time: np.ndarray              # s
+    emotor_speed: np.ndarray      # rad/s, the resolver's channel (lag only)
+    motor_command: np.ndarray     # the strategy's Dm command
+    period_s: float               # mean period of the last half's oscillation (nan: none)
+    peak_to_peak: float           # rad/s, of the e-motor speed over the last half
+
+    @property
+    def relative_peak_to_peak(self) -> float:
+        return self.peak_to_peak / float(np.mean(self.emotor_speed[len(self.emotor_speed) // 2:]))
+
+
+def held_speed_run(analyser: LoopAnalyser, torque: float, speed: float, grade: float = 0.0, seconds: float = 4.0,
+                   kick: float = 0.01) -> HeldSpeedRun | None:
+    """The nonlinear counterpart of the e-motor loop's linear analysis at (torque, speed): the
+    strategy in the loop on the plant's own step (`LinearisablePlant`: the lags, no noise or
+    quantisation), the accelerator at the point's, the vehicle speed held, Dm kicked by `kick`.
+    A limit cycle shows as a peak-to-peak that stays; its period is the mean zero-crossing period
+    of the last half."""
+    from hhbus_plant.components.step_kernel import S_SPEED
+
+    point = trim(analyser.plant, analyser.map, torque, speed, grade)
+    if point is None:
+        return None
+    lp = analyser.plant
+    sample = lp.sample(point.row)
+    strategy = warm_strategy(analyser.strategy, sample, point)
+    x, u = point.x.copy(), point.u.copy()
+    strategy.motor_fraction = min(point.motor_fraction + kick, 1.0)
+    n = int(round(seconds / lp.dt))
+    w, cmd = np.empty(n), np.empty(n)
+    col = lp.row_names.index("sensed_emotor_speed")
+    for k in range(n):
+        command = strategy.command(sample)
+        u[2], u[3] = command.motor_displacement_fraction, command.pump_displacement_fraction
+        x, row = lp.step(x, u, grade)
+        x[S_SPEED] = speed
+        row = _row_with_speed(lp, row, speed)
+        sample = lp.sample(row)
+        w[k], cmd[k] = row[col], u[2]
+    tail = w[n // 2:] - np.mean(w[n // 2:])
+    crossings = np.flatnonzero(np.diff(np.signbit(tail)))
+    period = 2.0 * lp.dt * float(np.mean(np.diff(crossings))) if len(crossings) >= 3 else math.nan
+    return HeldSpeedRun(np.arange(1, n + 1) * lp.dt, w, cmd, period, float(np.ptp(w[n // 2:])))
