@@ -266,3 +266,35 @@ def test_run_refuses_a_bad_fmu_before_any_node_starts(fmus, tmp_path):
     assert proc.returncode == 2, proc.stderr
     assert proc.stderr.strip() == f"hhbus: error: FMU {bad}: no variable 'state.pressure'"
     assert not out.exists()
+
+
+def test_cli_exports_and_checks(tmp_path, capsys):
+    """`./hhbus fmu export` and `./hhbus fmu check` (the command module with its own parser; the CLI's
+    error line is the run test's above): a 50 Hz export, fmpy's validation, a bad file refused."""
+    import argparse
+
+    from fmpy import read_model_description
+
+    from hhbus_bringup.commands import fmu as command
+    from hhbus_common.errors import HhbusError
+    from hhbus_plant.fmu.fmu_plant import FmuError
+    parser = argparse.ArgumentParser()
+    command.add_parser(parser.add_subparsers())
+
+    def cli(*argv):
+        return command.run(parser.parse_args(["fmu", *argv]))
+
+    out = tmp_path / "qs50.fmu"
+    assert cli("export", "--plant-model", "quasi_static", "--out", str(out), "--rate", "50") == 0
+    assert cli("check", str(out)) == 0
+    assert "69 of 69 state outputs mapped; fmpy validation passed" in capsys.readouterr().out
+    md = read_model_description(str(out))
+    assert md.defaultExperiment.stepSize == 0.02
+    assert float(next(v for v in md.modelVariables if v.name == "step_size").start) == 0.02
+    not_fmu = tmp_path / "x.fmu"
+    not_fmu.write_text("text")
+    with pytest.raises(FmuError, match="not a zip archive"):
+        cli("check", str(not_fmu))
+    with pytest.raises(HhbusError, match="does not end in .fmu"):
+        cli("export", "--out", str(tmp_path / "plant.zip"))
+    assert not (tmp_path / "plant.zip").exists()
