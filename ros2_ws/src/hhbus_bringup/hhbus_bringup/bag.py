@@ -341,10 +341,11 @@ class BagWriter:
     def _flush_chunk(self) -> None:
         self._hand_over()
         storage = self.writer.storage
-        if storage.chunk.msgs:  # only chunks holding messages (the first also holds the schemas)
+        closed = bool(storage.chunk.msgs)
+        if closed:  # only chunks holding messages (the first also holds the schemas)
             storage.close_chunk()
-            self.chunks_written += 1
         storage.bio.flush()
+        self.chunks_written += closed  # counted once it is in the file (a full disk fails the flush)
         self._pending_bytes = storage.chunk.bio.tell()
         self._chunk_opened = None
 

@@ -318,6 +318,16 @@ def _supervise(cfg: RunConfig, procs: dict, probe, n_steps: int, duration: float
     return code, message, plant_done, time.monotonic() - (probe.first_state_wall or wall_start)
 
 
+def _recover(bag: Path) -> dict:
+    """recover_bag of a bag its recorder did not finish; when that fails too (the disk is still full)
+    the unfinished bag stays as it is, for `hhbus bag recover` once there is room (docs/faults.md)."""
+    from hhbus_bringup.bag import BagError, recover_bag
+    try:
+        return recover_bag(bag)
+    except BagError as exc:
+        return {"error": str(exc)}
+
+
 def _stop_and_collect(procs: dict, probe, work: Path) -> tuple[int, dict | None]:
     """Stop the publishers, then the recorder once it holds what they sent (its counts on
     /diagnostics); rebuild the bag if the recorder died. Returns (recorder status, recovery).
@@ -334,8 +344,7 @@ def _stop_and_collect(procs: dict, probe, work: Path) -> tuple[int, dict | None]
         bag = work / "bag"
         recovered = None
         if not (bag / "metadata.yaml").is_file() and bag.is_dir():
-            from hhbus_bringup.bag import recover_bag
-            recovered = recover_bag(bag)
+            recovered = _recover(bag)
         return rc, recovered
     sent: dict[str, int] = {}
     for name in PUBLISHERS:
@@ -352,8 +361,7 @@ def _stop_and_collect(procs: dict, probe, work: Path) -> tuple[int, dict | None]
     bag = work / "bag"
     recovered = None
     if not (bag / "metadata.yaml").is_file() and bag.is_dir():
-        from hhbus_bringup.bag import recover_bag
-        recovered = recover_bag(bag)
+        recovered = _recover(bag)
     return rec_rc or graph_rc, recovered
 
 
@@ -396,6 +404,9 @@ def launch(cfg: RunConfig) -> RunResult:
         code, message, plant_done, wall = _supervise(cfg, procs, probe, len(cycle), cycle.duration,
                                                      stop_signal, wall_start)
         rec_rc, recovered = _stop_and_collect(procs, probe, work)
+        if recovered and recovered.get("error"):  # the bag could not be rebuilt here (disk full)
+            code = code or EXIT_NODE_FAILED
+            message = ((f"{message}; " if message else "") + recovered["error"]).replace(str(work), str(out))
         if rec_rc != 0 and code == 0:
             code = EXIT_NODE_FAILED
             rec = procs.get("recorder", procs.get(COMPOSED))
