@@ -50,6 +50,8 @@ class BenchSimulator:
         self.safe_since_s: float | None = None
         self.last_command_s: float | None = None
         self.command_timeouts = 0
+        self.unencodable_states = 0  # state values outside the DBC's range, sent as not available
+        self.last_unencodable = ""
         self.steps = 0
         self.states: list = []  # every state sent (unquantised), for tests and the bench's own log
         self.keep_states = False
@@ -58,13 +60,17 @@ class BenchSimulator:
 
     # ---- frames out
     def _send_state(self) -> None:
-        for name, values in self.protocol.state_frame_values(self.state):
+        for name, values in self.protocol.state_frame_values(self.state, on_unencodable=self._count_unencodable):
             self.bus.send(self.endpoint.pack(name, values))
         c = self.endpoint.counters
         self.bus.send(self.endpoint.pack(STATUS, {
             "step": int(self.state.step), "rate_hz": self.rate_hz, "bench_safe_state": int(self.safe_state),
             "bad_frames": c.bad_frames, "lost_frames": c.lost_frames,
             "command_timeouts": self.command_timeouts, "state_frames": len(self.protocol.state_frames)}))
+
+    def _count_unencodable(self, name, value):
+        self.unencodable_states += 1
+        self.last_unencodable = f"{name} = {value!r}"
 
     def _record(self):
         if self.keep_states:

@@ -348,12 +348,29 @@ class BenchProtocol:
             out[name] = bool(v) if kind == "bool" else int(v) if kind == "int" else float(v)
         return PlantStateSample(**out)
 
-    def state_frame_values(self, state: PlantStateSample) -> list[tuple[str, dict]]:
-        """(frame name, values) of every state frame of ``state`` (each carries the step)."""
+    def state_frame_values(self, state: PlantStateSample, on_unencodable=None) -> list[tuple[str, dict]]:
+        """(frame name, values) of every state frame of ``state`` (each carries the step). A value the
+        DBC cannot carry (outside its plausible range: a transient hst_efficiency above 1.2 while the
+        line's stored energy drives the motor) becomes not available (NaN; 0 for an integer) and is
+        reported to ``on_unencodable(name, value)``, as ``command_values`` does for commands: the
+        frame still goes out."""
         step = int(state.step)
-        return [(f.message.name, {"step": step, **{s.name: getattr(state, s.name)
-                                                   for s in f.signals if s.name != "step"}})
-                for f in self.state_frames]
+        out = []
+        for f in self.state_frames:
+            values = {"step": step}
+            for sig in f.signals:
+                if sig.name == "step":
+                    continue
+                value = getattr(state, sig.name)
+                try:
+                    sig.to_raw(value)
+                except (ValueError, OverflowError):
+                    if on_unencodable is not None:
+                        on_unencodable(sig.name, value)
+                    value = math.nan if sig.is_float else 0
+                values[sig.name] = value
+            out.append((f.message.name, values))
+        return out
 
 
 class StateAssembler:
