@@ -13,7 +13,11 @@ node) one `./hhbus run --mode realtime` (hhbus_bringup.launcher.launch, dynamic 
 - period error p50/p99/max (the tick's lateness against its grid, monotonic clock),
 - command latency p50/p99/max: from the publication of state k (its stamp) until both commands
   answering it (driver k and hst k) have reached the plant: the loop's round trip,
-- the 1-minute load average before and after, and the mean over the run (sampled every second).
+- the 1-minute load average before and after, and the mean over the run (sampled every second),
+- the steal time over the run (/proc/stat: the share of the CPUs' time the hypervisor gave to other
+  guests; on a virtual machine a stall no guest setting removes),
+- first, per rate, the floor of the machine: the same period loop (hhbus_common.realtime, SCHED_FIFO
+  where allowed) with no ROS and no work, for the same duration (`processes: no_ros`).
 
 `--hog N`: N CPU hogs (busy loops, one pinned to each of cores 0..N-1) run during every run: the graph
 under load (issue 30). Prints one line per run and the table, the JSON last (and into --out).
@@ -63,6 +67,46 @@ def start_hogs(n: int) -> list[subprocess.Popen]:
     return hogs
 
 
+def cpu_times() -> list[int]:
+    with open("/proc/stat") as f:
+        return [int(x) for x in f.readline().split()[1:9]]  # user nice system idle iowait irq softirq steal
+
+
+def steal_pct(before: list[int], after: list[int]) -> float:
+    d = [b - a for a, b in zip(before, after)]
+    return 100.0 * d[7] / max(1, sum(d))
+
+
+def floor_loop(rate: float, duration: float, priority: int = 80) -> dict:
+    """The period loop alone (no ROS, no work): what the OS and the hypervisor give a thread."""
+    from hhbus_common.realtime import Histogram, apply_realtime_settings, wait_until
+    import threading as th
+    out: dict = {}
+
+    def body():
+        settings = apply_realtime_settings(priority, -1, False)
+        dt, h, missed, i = 1.0 / rate, Histogram(), 0, 0
+        t0 = time.monotonic()
+        n = int(duration * rate)
+        while i < n:
+            i += 1
+            deadline = t0 + i * dt
+            err = wait_until(deadline, 150e-6) - deadline
+            if err > dt:
+                skipped = int(err // dt)
+                missed += skipped
+                i += skipped
+                err -= skipped * dt
+            h.add(err)
+        out.update({"missed_deadlines": missed, "period_error_p50_ms": h.percentile(50) * 1e3,
+                    "period_error_p99_ms": h.percentile(99) * 1e3, "period_error_max_ms": h.max * 1e3,
+                    "realtime_settings": ", ".join(f"{k} {v}" for k, v in settings.items())})
+    t = th.Thread(target=body)
+    t.start()
+    t.join()
+    return out
+
+
 def run_one(rate: float, form: str, duration: float, cycle: str, tmp: Path) -> dict:
     from hhbus_common.errors import HhbusError
     from hhbus_bringup.launcher import RunConfig, launch
@@ -71,6 +115,12 @@ def run_one(rate: float, form: str, duration: float, cycle: str, tmp: Path) -> d
     sampler = LoadSampler()
     sampler.start()
     t0 = time.monotonic()
+    cpu0 = cpu_times()
+    if form == "no_ros":
+        row.update(floor_loop(rate, duration))
+        row.update({"result": "completed", "load_mean": sampler.stop(), "load_after": os.getloadavg()[0],
+                    "steal_pct": steal_pct(cpu0, cpu_times()), "duration_s": duration})
+        return row
     try:
         r = launch(RunConfig(cycle=cycle, mode="realtime", rate_hz=rate, processes=form, duration_s=duration,
                              out=str(tmp / f"{form}-{rate:g}"), progress=False, plots=False, plant_model="dynamic"))
@@ -79,6 +129,7 @@ def run_one(rate: float, form: str, duration: float, cycle: str, tmp: Path) -> d
         row.update({"result": f"refused: {exc}"})
         return row
     row["load_mean"] = sampler.stop()
+    row["steal_pct"] = steal_pct(cpu0, cpu_times())
     row["load_after"] = os.getloadavg()[0]
     row["wall_s"] = time.monotonic() - t0
     s = r.summary or {}
@@ -97,21 +148,24 @@ def _f(x, fmt="{:.3f}"):
 
 def table(rows: list[dict]) -> str:
     lines = ["| rate | processes | result | missed | late cmds | period err p50/p99/max ms | "
-             "cmd latency p50/p99/max ms | load (mean) |", "| ---: | --- | --- | ---: | ---: | --- | --- | ---: |"]
+             "cmd latency p50/p99/max ms | load (mean) | steal |",
+             "| ---: | --- | --- | ---: | ---: | --- | --- | ---: | ---: |"]
     for r in rows:
         lines.append(
             f"| {r['rate_hz']:g} Hz | {r['processes']} | {r['result']} | {_f(r.get('missed_deadlines'), '{:.0f}')} | "
             f"{_f(r.get('late_commands'), '{:.0f}')} | {_f(r.get('period_error_p50_ms'))} / "
             f"{_f(r.get('period_error_p99_ms'))} / {_f(r.get('period_error_max_ms'))} | "
             f"{_f(r.get('command_latency_p50_ms'))} / {_f(r.get('command_latency_p99_ms'))} / "
-            f"{_f(r.get('command_latency_max_ms'))} | {_f(r.get('load_mean'), '{:.2f}')} |")
+            f"{_f(r.get('command_latency_max_ms'))} | {_f(r.get('load_mean'), '{:.2f}')} | "
+            f"{_f(r.get('steal_pct'), '{:.1f} %')} |")
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rates", default="100,250,500,1000,2000")
-    ap.add_argument("--forms", default="composed,separate")
+    ap.add_argument("--forms", default="no_ros,composed,separate",
+                    help="no_ros (the bare period loop: the machine's floor), composed, separate")
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--cycle", default="sort1")
     ap.add_argument("--hog", type=int, default=0, help="CPU hogs, one pinned to each of cores 0..N-1")

@@ -14,9 +14,10 @@ plant_node:
     safe_brake_pedal: 1.0     # realtime safe state: brake pedal (accelerator 0, displacement held)
     fault_exit_after_s: 1.0   # realtime: hold the safe state this long, then exit 4
     rt_priority: 80           # realtime: SCHED_FIFO priority of the period thread (the executor's: one less); 0 = off (docs/realtime.md)
-    rt_cpu: -1                # realtime: pin the period thread to this CPU; -1 = off
+    rt_cpu: -1                # realtime: the CPU of the whole loop (every thread of the process); -1 = the last CPU, -2 = none
     rt_lock_memory: true      # realtime: mlockall (no page faults in the hot path) where the OS allows it
-    rt_spin_us: 150.0         # realtime: spin on the clock for the last part of each period (us)
+    rt_spin_us: 50.0          # realtime: spin on the clock for the last part of each period (us)
+    rt_warmup_s: 0.5          # realtime: the first steps at the pace of the answers (the nodes' first calls), then the period and the watchdog
     exit_on_finish: true      # exit 0 after the state that follows the `finished` reference
     max_steps: 0              # 0 = until the finished reference
     executor: events          # events (rclpy.experimental EventsExecutor) | single

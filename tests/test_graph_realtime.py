@@ -38,8 +38,13 @@ def test_realtime_timing_statistics_reported(run_dir):
     from hhbus_bringup.run_summary import plant_diagnostics
     s = read_json(run_dir / "summary.json")
     assert s["mode"] == "realtime"
-    for key in ("period_error_p50_ms", "period_error_p99_ms", "missed_deadlines", "late_commands"):
+    for key in ("period_error_p50_ms", "period_error_p99_ms", "missed_deadlines", "late_commands",
+                "command_latency_p50_ms", "command_latency_p99_ms", "command_latency_max_ms"):
         assert s[key] is not None and s[key] >= 0, key
+    assert s["command_latency_p50_ms"] <= s["command_latency_p99_ms"] <= s["command_latency_max_ms"]
+    assert "period_thread.sched" in s["realtime_settings"]  # what the OS granted, or refused
     values = plant_diagnostics(run_dir / "bag")["values"]
     assert float(values["period_error_p99_ms"]) == pytest.approx(s["period_error_p99_ms"])
-    assert int(values["ticks"]) >= 300
+    # the first rt_warmup_s (0.5 s: 50 steps) go at the pace of the answers, then the period ticks
+    assert int(values["warmup_steps"]) == 50
+    assert int(values["ticks"]) + int(values["warmup_steps"]) >= 300

@@ -254,10 +254,12 @@ def _raise_handshake_nodes(procs: dict) -> None:
     """Realtime with a process per node: the nodes that answer the plant get SCHED_FIFO once the run
     has started (after discovery, whose waits would compete with it), where the OS allows it
     (hhbus_common.realtime.raise_process_threads; docs/realtime.md)."""
-    from hhbus_common.realtime import raise_process_threads
+    from hhbus_common.realtime import loop_cpu, pin_process_threads, raise_process_threads
     for name in ("cycle", "driver", "hst_ctrl"):
         if name in procs and procs[name].poll() is None:
             raise_process_threads(HANDSHAKE_PRIORITY, procs[name].pid)
+            # on the plant's CPU (its rt_cpu default): the whole loop freezes together, see pin_process_threads
+            pin_process_threads(loop_cpu(-1), procs[name].pid)
 
 
 def _supervise(cfg: RunConfig, procs: dict, probe, n_steps: int, duration: float, stop_signal: list,

@@ -10,8 +10,10 @@ What each OS setting buys (docs/realtime.md has the measurements):
   core (sched_rt_runtime_us), so a runaway thread cannot lock the machine.
 - ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault (first touch, reclaim) in the hot path.
   Needs RLIMIT_MEMLOCK above the process' size (root: unlimited); refused otherwise.
-- CPU affinity (``cpu``): the thread stays on one core (warm caches, no migration); on a 2-core
-  machine shared with other work it is off by default (pinning to a busy core hurts more).
+- CPU affinity: the whole loop (the period thread, the executor's, the middleware's threads, in a
+  process of their own the nodes answering the plant) on one CPU, the last one by default: warm
+  caches, no migration, and above all (``pin_process_threads``) a vCPU taken away by the
+  hypervisor freezes the whole loop rather than half of it (a late period, not stale commands).
 - timer slack 1 ns (``PR_SET_TIMERSLACK``): a normal thread's sleep ends within microseconds of the
   request instead of up to the default 50 us slack (a SCHED_FIFO thread has no slack anyway).
 """
@@ -124,14 +126,68 @@ def raise_process_threads(priority: int, pid: int | str = "self") -> str:
     return f"SCHED_FIFO {int(priority)}: {raised} threads" + (f", {refused} refused" if refused else "")
 
 
+def pin_process_threads(cpu: int, pid: int | str = "self") -> str:
+    """Pin every thread of process ``pid`` (default this one) to ``cpu`` (threads created later
+    inherit it from their creator). On a virtual machine whose host takes a vCPU away for tens of
+    ms at a time (steal time), a loop spread over two vCPUs sees one half run on while the other is
+    frozen: the plant ticks on and the commands go stale. On one vCPU the loop freezes as a whole,
+    and a freeze is a late period, not a stale command."""
+    pinned, refused = 0, 0
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError as exc:
+        return f"refused: {exc.__class__.__name__}"
+    for tid in tids:
+        try:
+            os.sched_setaffinity(int(tid), {int(cpu)})
+            pinned += 1
+        except (OSError, ValueError):
+            refused += 1
+    return f"cpu {int(cpu)}: {pinned} threads" + (f", {refused} refused" if refused else "")
+
+
+def loop_cpu(setting: int) -> int | None:
+    """The CPU a realtime loop is pinned to: ``setting`` -1 = the machine's last CPU, -2 = none."""
+    if setting == -2:
+        return None
+    return (os.cpu_count() or 1) - 1 if setting == -1 else int(setting)
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+_CLOCK_MONOTONIC, _TIMER_ABSTIME = 1, 1
+try:
+    _clock_nanosleep = _libc().clock_nanosleep
+    _clock_nanosleep.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec), ctypes.c_void_p]
+except (OSError, AttributeError):  # not Linux/glibc: time.sleep below
+    _clock_nanosleep = None
+
+
+def sleep_until(deadline: float) -> None:
+    """Sleep until ``deadline`` (time.monotonic s, CLOCK_MONOTONIC) with an absolute
+    clock_nanosleep: no drift from computing the remaining time, and the GIL is released while it
+    sleeps (a ctypes call), so the executor's thread answers the commands meanwhile."""
+    if _clock_nanosleep is None:
+        remaining = deadline - time.monotonic()
+        if remaining > 0:
+            time.sleep(remaining)
+        return
+    sec = int(deadline)
+    ts = _Timespec(sec, int((deadline - sec) * 1e9))
+    while _clock_nanosleep(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None) == 4:  # EINTR
+        pass
+
+
 def wait_until(deadline: float, spin_s: float) -> float:
     """Sleep until ``spin_s`` before ``deadline`` (time.monotonic s), then spin on the clock to it;
-    returns the time reached (>= deadline). The spin is what makes the tick land within a few us:
-    a sleep alone ends up to the wake-up latency late. The spin holds the GIL, so keep it short
-    (other threads of the process, e.g. the executor answering the commands, wait meanwhile)."""
-    remaining = deadline - time.monotonic()
-    if remaining > spin_s:
-        time.sleep(remaining - spin_s)
+    returns the time reached (>= deadline). The spin is what makes the tick land within a few us
+    when the wake-up latency is not small (a normal thread, a loaded machine); it holds the GIL, so
+    keep it short (other threads of the process, e.g. the executor answering the commands, wait
+    meanwhile)."""
+    if deadline - time.monotonic() > spin_s:
+        sleep_until(deadline - spin_s)
     now = time.monotonic()
     while now < deadline:
         now = time.monotonic()

@@ -46,7 +46,8 @@ from hhbus_node_shell.conversions import stamp_of, step_stamp_ns, time_of_ns
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_CLOCK, TOPIC_DRIVER, TOPIC_HST, TOPIC_REFERENCE, TOPIC_STATE
-from hhbus_common.realtime import Histogram, apply_realtime_settings, raise_process_threads, wait_until
+from hhbus_common.realtime import (Histogram, apply_realtime_settings, loop_cpu, pin_process_threads,
+                                   raise_process_threads, wait_until)
 from hhbus_common.signals import (
     VALVE_MODE_DRIVE, CycleReferenceSample, DriverCommandSample, HstCommandSample, PlantStateSample,
 )
@@ -93,9 +94,10 @@ class PlantNode(GraphNode):
         self.max_steps = int(declare(self, "max_steps", 0))
         # realtime: the period thread (hhbus_common.realtime; what each setting buys: docs/realtime.md)
         self.rt_priority = int(declare(self, "rt_priority", 80))
-        self.rt_cpu = int(declare(self, "rt_cpu", -1))
+        self.rt_cpu = int(declare(self, "rt_cpu", -1))  # -1: the last CPU, -2: none
         self.rt_lock_memory = bool(declare(self, "rt_lock_memory", True))
-        self.rt_spin_s = float(declare(self, "rt_spin_us", 150.0)) * 1e-6
+        self.rt_spin_s = float(declare(self, "rt_spin_us", 50.0)) * 1e-6
+        self.rt_warmup_s = float(declare(self, "rt_warmup_s", 0.5))
         subs = expected_counts(self, "expected_subscribers", {"clock": 0, "state": 0})
         pubs = expected_counts(self, "expected_publishers", {"reference": 1, "driver": 1, "hst": 1})
 
@@ -321,6 +323,10 @@ class Realtime:
         self.settings: dict[str, str] = {}
         self.executor_settings: dict[str, str] = {}
         self.thread: threading.Thread | None = None
+        # mlockall now, while discovery runs: locking (and faulting in) the whole process holds its
+        # address space's lock for some 100 ms, which stalls every thread that faults a page meanwhile
+        self.mlockall = apply_realtime_settings(lock_memory=node.rt_lock_memory)["mlockall"]
+        self.warmup_steps = int(round(node.rt_warmup_s * node.rate_hz))
 
     def stamp_ns(self) -> int:
         return time.time_ns()  # the node's ROS clock without sim time: the system clock
@@ -332,6 +338,9 @@ class Realtime:
         if node.rt_priority > 2:
             self.executor_settings = apply_realtime_settings(node.rt_priority - 1)
             self.executor_settings["other_threads"] = raise_process_threads(node.rt_priority - 2)
+        cpu = loop_cpu(node.rt_cpu)
+        if cpu is not None:  # the period thread, created below, inherits it
+            self.executor_settings["affinity"] = pin_process_threads(cpu)
         # a thread waiting for the GIL asks for it after the switch interval (5 ms by default: five
         # periods at 1 kHz); the period thread must get it within microseconds of its deadline
         sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
@@ -343,7 +352,7 @@ class Realtime:
     def _run(self) -> None:
         """The period thread: wait for each deadline of the grid t0 + i dt, then tick."""
         node = self.node
-        self.settings = apply_realtime_settings(node.rt_priority, node.rt_cpu, node.rt_lock_memory)
+        self.settings = {**apply_realtime_settings(node.rt_priority, -1, False), "mlockall": self.mlockall}
         deadline = time.monotonic()
         try:
             while not node.finished and not node.done.done():
@@ -362,10 +371,27 @@ class Realtime:
 
     def _arm(self, now: float) -> None:
         """Until every command stream has delivered its first message (the answers to state 0)
-        the plant holds state 0 and steps nothing."""
+        the plant holds state 0 and steps nothing. Then the warm-up: the first ``rt_warmup_s`` of
+        steps go at the pace of the answers (a step once the commands of step k are in, checked every
+        period, no watchdog), so that the nodes' first calls (compiled kernels loaded from numba's
+        cache, the first pass of each branch: tens to hundreds of ms) do not count as stale commands;
+        then the wall-clock period and the watchdog start."""
         node = self.node
-        if all(self.latest[n] is not None for n in ("reference", "driver", "hst")):
-            self.armed, self.t0, self.ticks = True, now, 0
+        latest = self.latest
+        if all(latest[n] is not None for n in ("reference", "driver", "hst")):
+            k = node.k
+            answered = min(int(latest[n].step) for n in ("reference", "driver", "hst")) >= k
+            if answered and k >= self.warmup_steps:
+                self.armed, self.t0, self.ticks = True, now, 0
+            elif answered:
+                ref = latest["reference"]
+                node.step_plant(latest["driver"], latest["hst"], float(ref.road_grade))
+                node.last_progress = now
+                if node.sim_done(bool(ref.finished)):
+                    node.finish_run()
+            elif node.step_timeout_s > 0 and now - node.last_progress > node.step_timeout_s:
+                node.fail(EXIT_TIMEOUT, f"realtime warm-up: no commands for step {k} within "
+                          f"{node.step_timeout_s:g} s", {"step": k})
         elif node.step_timeout_s > 0 and now - node.started_wall > node.step_timeout_s:
             missing = [n for n in ("reference", "driver", "hst") if self.latest[n] is None]
             node.fail(EXIT_TIMEOUT, f"realtime start: no first {', '.join(missing)} command within "
@@ -388,6 +414,10 @@ class Realtime:
             self.missed_deadlines += skipped
             self.ticks += skipped
             err -= skipped * node.dt
+            # and re-phase the grid on this tick: the next one a whole period later, not the rest of
+            # one (after a freeze of the whole loop, e.g. a vCPU the hypervisor took away, two ticks in
+            # a row would leave the commands no time to answer and count them stale)
+            self.t0 = now - self.ticks * node.dt
         self.period_errors.add(abs(err))
         k = node.k
         # stale: the newest command is more than `stale_periods` periods old in plant time, i.e.
@@ -454,7 +484,7 @@ class Realtime:
         errs, work, lat = self.period_errors, self.work_times, self.latency
         settings = {f"period_thread.{k}": v for k, v in self.settings.items()}
         settings.update({f"executor_thread.{k}": v for k, v in self.executor_settings.items()
-                         if k in ("sched", "other_threads")})
+                         if k in ("sched", "other_threads", "affinity")})
         return {
             "period_error_p50_ms": errs.percentile(50) * 1e3,
             "period_error_p99_ms": errs.percentile(99) * 1e3,
@@ -465,7 +495,7 @@ class Realtime:
             "command_latency_max_ms": lat.max * 1e3,
             "missed_deadlines": self.missed_deadlines + self.overruns,
             "late_commands": self.late_commands, "overruns": self.overruns,
-            "ticks": self.ticks, "fault": self.node.fault or "",
+            "ticks": self.ticks, "warmup_steps": self.warmup_steps, "fault": self.node.fault or "",
             "safe_since_step": -1 if self.node.safe_since_step is None else self.node.safe_since_step,
             "realtime_settings": ", ".join(f"{k} {v}" for k, v in settings.items()),
         }
