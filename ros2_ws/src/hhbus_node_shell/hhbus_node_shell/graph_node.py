@@ -28,8 +28,17 @@ def steady_clock() -> Clock:
 
 
 def declare(node: Node, name: str, default):
-    """declare_parameter + value in one call."""
-    return node.declare_parameter(name, default).value
+    """declare_parameter + value in one call, with the parameter's descriptor (description with
+    the unit, range, read-only: hhbus_node_shell.parameters); a value out of range is a ValueError."""
+    from rclpy.exceptions import InvalidParameterValueException
+    from hhbus_node_shell.parameters import range_text, spec_of, descriptor
+    try:
+        return node.declare_parameter(name, default, descriptor(name, default)).value
+    except InvalidParameterValueException:
+        given = getattr(node, "_parameter_overrides", {}).get(name)
+        value = given.value if given is not None else default
+        raise ValueError(f"parameter {name!r}: {value} is outside {range_text(spec_of(name))} "
+                         f"({spec_of(name).description})") from None
 
 
 def expected_counts(node: Node, prefix: str, topics: dict[str, int]) -> dict[str, int]:
@@ -37,8 +46,8 @@ def expected_counts(node: Node, prefix: str, topics: dict[str, int]) -> dict[str
     return {key: int(declare(node, f"{prefix}.{key}", int(default))) for key, default in topics.items()}
 
 
-#: the highest step rate of the graph (issue 29: a HIL rig closes its loops at 1-2 kHz)
-MAX_RATE_HZ = 2000.0
+#: the highest step rate of the graph (issue 29: a HIL rig closes its loops at 1-2 kHz): parameters.py
+from hhbus_node_shell.parameters import MAX_RATE_HZ  # noqa: E402,F401 (graph_node.MAX_RATE_HZ stays)
 #: exit status of a node that refused to start because of unexpected endpoints (a usage error)
 EXIT_STRANGER = 2
 #: how long a node that ends with a fault waits for its /diagnostics to be acknowledged (before_exit)
@@ -55,6 +64,8 @@ class GraphNode(Node):
         # own: it takes time from the stamps it answers, issue 15); its diagnostics carry it
         self.last_input_stamp_ns: int | None = None
         self.gate = DiscoveryGate(self)
+        # `ros2 param set` / set_parameters: applied where safe, else refused with a reason (parameters.py)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         # the launcher knows its graph exactly: more endpoints than expected is a stranger
         self.gate.refuse_strangers = bool(declare(self, "refuse_strangers", False))
         self.gate.on_stranger(lambda message: self.finish(EXIT_STRANGER, message))
@@ -88,6 +99,25 @@ class GraphNode(Node):
                                 {**{f"sent:{t}": n for t, n in self.gate.sent.items()},
                                  **({} if self.gate.open else {"missing": self.gate.missing()}),
                                  **({"strangers": strangers} if strangers else {})})
+
+    def _on_set_parameters(self, parameters):
+        """A runtime change: a runtime parameter (parameters.SPECS ``runtime``) is assigned to the
+        attribute the node reads where it uses it, anything else is refused with the reason. During
+        declaration (the parameter not declared yet) every value is accepted: rclpy checks the range."""
+        from rcl_interfaces.msg import SetParametersResult
+        from hhbus_node_shell.parameters import check_runtime, spec_of
+        changes = [p for p in parameters if self.has_parameter(p.name)]
+        for p in changes:
+            reason = check_runtime(p.name, p.value)
+            if reason:
+                self.get_logger().warning(f"refused: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
+        for p in changes:
+            attribute = spec_of(p.name).runtime
+            old = getattr(self, attribute)
+            setattr(self, attribute, type(old)(p.value))
+            self.get_logger().info(f"parameter {p.name!r}: {old!r} -> {getattr(self, attribute)!r}, applied at runtime")
+        return SetParametersResult(successful=True)
 
     # -- lifecycle
     def finish(self, code: int, reason: str = "") -> None:
