@@ -36,6 +36,16 @@ def test_cruise_mask_is_the_steady_reference_above_3_m_s_with_5_s_either_side():
     assert not np.any(cq.cruise_mask(8.0 + 0.1 * np.sin(2 * np.pi * t / 3.0), DT))  # outside it
 
 
+def test_the_report_zooms_into_the_middle_of_the_longest_cruise():
+    from hhbus_bringup.report import cruise_window
+    t = _t(120.0)
+    ref = np.where(t < 40.0, 5.0, np.where(t < 50.0, 0.0, 8.0))  # cruise 5-35 s (30 s), then 55-115 s (60 s)
+    assert cq.longest_cruise(ref, DT) == (5500, 11501)
+    window = cruise_window(t, ref)
+    assert t[window][0] == pytest.approx(80.0) and t[window][-1] == pytest.approx(90.0)  # 10 s in its middle
+    assert cq.longest_cruise(np.zeros(t.size), DT) is None and cruise_window(t, np.zeros(t.size)) is None
+
+
 @pytest.mark.parametrize("period", [0.25, 0.4, 0.5, 1.0])
 def test_ripple_of_a_sine_is_its_rms_over_its_mean_and_of_a_constant_zero(period):
     t = _t(60.0)
