@@ -82,8 +82,10 @@ def run_case(kind: str | None, rate: float, mode: str, args, out: Path) -> dict:
         case["exit"] = json.loads((out / "logs" / "plant.stats.json").read_text())["exit_code"]
     except (OSError, ValueError, KeyError):
         pass
-    if r.returncode not in (0, 3, 4) or "safe_step" not in case and "error" in case:
-        case["stderr"] = r.stderr[-600:]
+    if case.get("steps", 0) < 5:  # the graph itself failed (a node that did not start): say why
+        lines = [ln for ln in (r.stderr or "").splitlines() if ln.strip()]
+        case["graph_error"] = lines[-1][-200:] if lines else ""
+        case["stderr"] = r.stderr[-2000:]
     return case
 
 
@@ -161,14 +163,18 @@ def outcome_text(case: dict) -> str:
         return f"safe state {t:.2f} s after the first hit (silent {case['silent_ms']:.0f} ms)"
     if "timeout_step" in case:
         return f"bench timeout at step {case['timeout_step']} (exit {case['exit']})"
+    if case.get("steps", 0) < 5:
+        return f"the graph did not run: {case.get('graph_error', case.get('error', ''))}"
+    bench_safe = f"; the bench's own safe state from step {case['bench_safe_step']}" if "bench_safe_step" in case else ""
     if case["mode"] == "lockstep":
         if case.get("equal"):
-            return "equal to the clean run, bit for bit"
+            return "equal to the clean run, bit for bit" + bench_safe
         d = case.get("max_abs_diff", {})
         return "differs: max |dv| {:.3g} m/s, |dp| {:.3g} Pa".format(d.get("vehicle_speed", float("nan")),
-                                                                    d.get("pressure", float("nan")))
+                                                                    d.get("pressure", float("nan"))) + bench_safe
     if "distance_pct" in case:
-        return f"ran to the end: distance {case['distance_pct']:+.2f} %, energy {case['energy_pct']:+.2f} %"
+        return (f"ran to the end: distance {case['distance_pct']:+.2f} %, energy {case['energy_pct']:+.2f} % "
+                f"at step {case['compared_at_step']}" + bench_safe)
     return f"exit {case['exit']} {case.get('error', '')}"
 
 

@@ -132,8 +132,10 @@ def test_a_recorded_blf_replays_against_the_gateway(trace):
     assert bench.mismatched == 0, bench.first_mismatch
     assert bench.matched == len(bench.turns)
     recorded, _ = decode_states([m for m in frames if m.is_rx], protocol)
-    assert len(result.states) == len(recorded)
-    for a, b in zip(result.states, recorded):
+    by_step = {s.step: s for s in recorded}  # a resent command is answered with the same state again
+    assert [s.step for s in result.states] == sorted(by_step)
+    for a in result.states:
+        b = by_step[a.step]
         assert a == b or all(x == y or (x != x and y != y) for x, y in zip(vars(a).values(), vars(b).values()))
 
 

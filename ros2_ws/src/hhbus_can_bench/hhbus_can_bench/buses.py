@@ -98,7 +98,8 @@ class CanTcpHub:
 
     def _run(self):
         while not self._stop.is_set():
-            for key, _events in self.selector.select(timeout=0.1):
+            self._tick()
+            for key, _events in self.selector.select(timeout=self._timeout()):
                 sock = key.fileobj
                 if sock is self.server:
                     try:
@@ -121,14 +122,27 @@ class CanTcpHub:
                 buffer.extend(chunk)
                 records = _split(buffer)
                 if records:
-                    payload = b"".join(records)
-                    for other in list(self.clients):
-                        if other is not sock:
-                            try:
-                                other.sendall(payload)
-                            except OSError:
-                                self._drop(other)
-                    self.frames_forwarded += len(records)
+                    self._forward(sock, records)
+
+    # hooks of a hub that does more than forward (hhbus_can_bench.faults.FaultyHub)
+    def _timeout(self) -> float:
+        return 0.1
+
+    def _tick(self) -> None:
+        """Called before each wait for frames."""
+
+    def _forward(self, sender, records: list[bytes]) -> None:
+        """The records ``sender`` sent, to every other client."""
+        self._send_to_others(sender, b"".join(records))
+        self.frames_forwarded += len(records)
+
+    def _send_to_others(self, sender, payload: bytes) -> None:
+        for other in list(self.clients):
+            if other is not sender:
+                try:
+                    other.sendall(payload)
+                except OSError:
+                    self._drop(other)
 
     def _drop(self, sock):
         self.clients.pop(sock, None)

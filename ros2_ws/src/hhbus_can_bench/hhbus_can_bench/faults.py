@@ -27,15 +27,12 @@ from __future__ import annotations
 
 import heapq
 import random
-import selectors
-import socket
-import threading
 import time
 from dataclasses import dataclass, field
 
 import can
 
-from hhbus_can_bench.buses import CanTcpHub, _pack, _split, _unpack
+from hhbus_can_bench.buses import CanTcpHub, _pack, _unpack
 from hhbus_can_bench.protocol import _crc, frame_time_s
 
 FAULTS = ("drop", "bad_crc", "stale_counter", "late", "duplicate", "reorder", "error_passive", "bus_off")
@@ -155,49 +152,24 @@ class FaultyHub(CanTcpHub):
         self.injector = injector
         self._due: list = []  # (time, sequence, sender, record bytes)
         self._sequence = 0
-        self._lock = threading.Lock()
         super().__init__(host, port)
 
-    def _run(self):
-        while not self._stop.is_set():
-            now = time.monotonic()
-            self._release(now)
-            wait = 0.05 if not self._due else max(0.0, min(0.05, self._due[0][0] - now))
-            for key, _events in self.selector.select(timeout=wait):
-                sock = key.fileobj
-                if sock is self.server:
-                    try:
-                        client, _addr = self.server.accept()
-                    except BlockingIOError:
-                        continue
-                    client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                    client.setblocking(True)
-                    self.clients[client] = bytearray()
-                    self.selector.register(client, selectors.EVENT_READ)
-                    continue
-                try:
-                    chunk = sock.recv(65536)
-                except OSError:
-                    chunk = b""
-                if not chunk:
-                    self._drop(sock)
-                    continue
-                buffer = self.clients[sock]
-                buffer.extend(chunk)
-                now = time.monotonic()
-                for record in _split(buffer):
-                    for delay, msg in self.injector.apply(sock, _unpack(record), now):
-                        self._sequence += 1
-                        heapq.heappush(self._due, (now + delay, self._sequence, sock, _pack(msg)))
-                self._release(time.monotonic())
+    def _timeout(self) -> float:
+        return 0.05 if not self._due else max(0.0, min(0.05, self._due[0][0] - time.monotonic()))
+
+    def _tick(self) -> None:
+        self._release(time.monotonic())
+
+    def _forward(self, sender, records: list[bytes]) -> None:
+        now = time.monotonic()
+        for record in records:
+            for delay, msg in self.injector.apply(sender, _unpack(record), now):
+                self._sequence += 1
+                heapq.heappush(self._due, (now + delay, self._sequence, sender, _pack(msg)))
+        self._release(time.monotonic())
 
     def _release(self, now: float) -> None:
         while self._due and self._due[0][0] <= now:
             _t, _seq, sender, record = heapq.heappop(self._due)
-            for other in list(self.clients):
-                if other is not sender:
-                    try:
-                        other.sendall(record)
-                    except OSError:
-                        self._drop(other)
+            self._send_to_others(sender, record)
             self.frames_forwarded += 1
