@@ -16,9 +16,17 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
+  <exec_depend>python3-numba</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
+    <!-- Python dependencies with no rosdep key in ros/rosdistro (rosdep/python.yaml): pip installs
+         them, pinned in requirements.txt (tests/test_package_xml.py) -->
+    <hhbus_pip_depend>control</hhbus_pip_depend>
+    <hhbus_pip_depend>dask</hhbus_pip_depend>
+    <hhbus_pip_depend>distributed</hhbus_pip_depend>
+    <hhbus_pip_depend>pyarrow</hhbus_pip_depend>
   </export>
 </package>

@@ -23,9 +23,27 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
+  <exec_depend>hhbus_can_bench</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-psutil</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
+    <!-- Python dependencies with no rosdep key in ros/rosdistro (rosdep/python.yaml): pip installs
+         them, pinned in requirements.txt (tests/test_package_xml.py) -->
+    <hhbus_pip_depend>asammdf</hhbus_pip_depend>
+    <hhbus_pip_depend>backports.zstd</hhbus_pip_depend>
+    <hhbus_pip_depend>distributed</hhbus_pip_depend>
+    <hhbus_pip_depend>fmpy</hhbus_pip_depend>
+    <hhbus_pip_depend>foxglove-sdk</hhbus_pip_depend>
+    <hhbus_pip_depend>lz4</hhbus_pip_depend>
+    <hhbus_pip_depend>mcap</hhbus_pip_depend>
+    <hhbus_pip_depend>pyarrow</hhbus_pip_depend>
+    <hhbus_pip_depend>zstandard</hhbus_pip_depend>
   </export>
 </package>

@@ -13,6 +13,9 @@
   <exec_depend>hhbus_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
 
+  <exec_depend>python3-can</exec_depend>
+  <exec_depend>python3-cantools-pip</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>

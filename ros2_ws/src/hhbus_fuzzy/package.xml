@@ -10,9 +10,14 @@
   <exec_depend>hhbus_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
 
+  <exec_depend>python3-numba</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
+    <!-- Python dependencies with no rosdep key in ros/rosdistro (rosdep/python.yaml): pip installs
+         them, pinned in requirements.txt (tests/test_package_xml.py) -->
+    <hhbus_pip_depend>scikit-fuzzy</hhbus_pip_depend>
   </export>
 </package>

@@ -18,9 +18,15 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
+  <exec_depend>python3-numba</exec_depend>
+
   <test_depend>python3-pytest</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
+    <!-- Python dependencies with no rosdep key in ros/rosdistro (rosdep/python.yaml): pip installs
+         them, pinned in requirements.txt (tests/test_package_xml.py) -->
+    <hhbus_pip_depend>fmpy</hhbus_pip_depend>
+    <hhbus_pip_depend>pythonfmu</hhbus_pip_depend>
   </export>
 </package>
