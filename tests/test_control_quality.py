@@ -36,8 +36,8 @@ def test_cruise_mask_is_the_steady_reference_above_3_m_s_with_5_s_either_side():
     assert not np.any(cq.cruise_mask(8.0 + 0.1 * np.sin(2 * np.pi * t / 3.0), DT))  # outside it
 
 
-def test_the_report_zooms_into_the_middle_of_the_longest_cruise():
-    from hhbus_bringup.report import cruise_window
+def test_the_zooms_are_10_s_in_the_middle_of_the_longest_cruise():
+    cruise_window = cq.cruise_window
     t = _t(120.0)
     ref = np.where(t < 40.0, 5.0, np.where(t < 50.0, 0.0, 8.0))  # cruise 5-35 s (30 s), then 55-115 s (60 s)
     assert cq.longest_cruise(ref, DT) == (5500, 11501)

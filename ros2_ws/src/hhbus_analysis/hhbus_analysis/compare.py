@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hhbus_analysis.control_quality import cruise_window
 from hhbus_analysis.metrics import J_PER_KWH
 from hhbus_plant.transmissions import TRANSMISSIONS  # `--transmission` of run, compare and results
 # the one registry of variants (issue 25): names and their parts (driver, strategy, transmission,
@@ -362,6 +363,29 @@ def plot_comparison(results: list[VariantResult], directory, cycle_name: str) ->
     ax.set(xlabel="time (s)", ylabel="electric power (kW)", title=f"{cycle_name}: power consumption (figs 8.9/8.10)")
     ax.legend(fontsize=8, ncol=3)
     save(fig, "compare_power.png")
+
+    zoom_variants = [name for name in ("ideal", "pi", "fuzzy", "fuzzy_thesis") if name in by]
+    window = cruise_window(first["time"], first["reference_speed"]) if zoom_variants else None
+    if window is not None:  # issue 24: the cruise sample by sample, where a hunting controller shows
+        fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True)
+        for name in zoom_variants:
+            s, ripple = by[name].series, by[name].summary
+            t = s["time"][window]
+            axes[0].plot(t, s["emotor_speed"][window] * 60 / (2 * math.pi), lw=0.9,
+                         label=f"{name} ({format_value('{:.2f} %', ripple.get('em_speed_ripple_pct'))})")
+            axes[1].plot(t, s["motor_displacement_fraction"][window], lw=0.9, label=name)
+            axes[2].plot(t, s["emotor_electric_power"][window] / 1e3, lw=0.9,
+                         label=f"{name} ({format_value('{:.2f} %', ripple.get('power_ripple_pct'))})")
+        s = by[zoom_variants[0]].series
+        axes[0].plot(s["time"][window], s["reference_emotor_speed"][window] * 60 / (2 * math.pi), "k:", lw=1.0,
+                     label=f"optimal (map, {zoom_variants[0]})")
+        axes[0].set(ylabel="e-motor speed (rpm)",
+                    title=f"{cycle_name}: 10 s of the longest steady cruise (legend: the run's cruise ripple)")
+        axes[1].set(ylabel="Dm fraction")
+        axes[2].set(xlabel="time (s)", ylabel="electric power (kW)")
+        for ax in axes:
+            ax.legend(fontsize=8, ncol=5)
+        save(fig, "compare_cruise_zoom.png")
 
     fig, ax = plt.subplots(figsize=(8, 4))
     names = [r.variant for r in results]

@@ -285,3 +285,21 @@ def longest_cruise(reference_speed, dt: float) -> tuple[int, int] | None:
     starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     i = int(np.argmax(ends - starts))
     return int(starts[i]), int(ends[i])
+
+
+ZOOM_S = 10.0  # s, the cruise zooms' window (report_cruise_zoom.png, compare_cruise_zoom.png)
+
+
+def cruise_window(time, reference_speed, seconds: float = ZOOM_S) -> slice | None:
+    """`seconds` in the middle of the run's longest steady cruise (all of it when it is shorter), as
+    a slice of the samples; None when the run has no cruise."""
+    dt = step_of(time)
+    if not dt > 0:
+        return None
+    span = longest_cruise(reference_speed, dt)
+    if span is None:
+        return None
+    first, end = span
+    n = min(end - first, int(round(seconds / dt)) + 1)
+    start = first + (end - first - n) // 2
+    return slice(start, start + n)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hhbus_analysis.control_quality import STATE_COLUMNS
+from hhbus_analysis.control_quality import STATE_COLUMNS, cruise_window
 from hhbus_analysis.metrics import summarize
 from hhbus_common.signals import (CycleReferenceSample, DriverCommandSample, HstCommandSample,
                                  PlantStateSample)
@@ -131,26 +131,6 @@ def bag_summary(data, cycle: str = "", strategy: str = "", mode: str = "", rate_
         control={**{name: col[name] for name in STATE_COLUMNS}, "relief_pressure": relief_pressure})
 
 
-ZOOM_S = 10.0  # s, the cruise zoom's window
-
-
-def cruise_window(time, reference_speed, seconds: float = ZOOM_S) -> slice | None:
-    """`seconds` in the middle of the run's longest steady cruise (hhbus_analysis.control_quality;
-    all of it when it is shorter), as a slice of the samples; None when the run has no cruise."""
-    from hhbus_analysis.control_quality import longest_cruise, step_of
-
-    dt = step_of(time)
-    if not dt > 0:
-        return None
-    span = longest_cruise(reference_speed, dt)
-    if span is None:
-        return None
-    first, end = span
-    n = min(end - first, int(round(seconds / dt)) + 1)
-    start = first + (end - first - n) // 2
-    return slice(start, start + n)
-
-
 def cruise_zoom(plt, series, window: slice, summary: dict, title: str, save) -> None:
     """report_cruise_zoom.png: a window of steady cruise, sample by sample (issue 24): e-motor speed
     and the map's optimum, motor displacement (commanded and actual), electric power, line pressure;
@@ -179,8 +159,8 @@ def cruise_zoom(plt, series, window: slice, summary: dict, title: str, save) -> 
 
 
 def write_report(bag_path, out_dir, title: str | None = None, data: dict | None = None,
-                 relief_pressure: float | None = None) -> dict:
-    """Draw every figure of the run into `out_dir`; returns {'figures': [...], 'summary': {...}}.
+                 relief_pressure: float | None = None, fmt: str = "png") -> dict:
+    """Draw every figure of the run into `out_dir` (`fmt`: png | svg | pdf); returns {'figures': [...], 'summary': {...}}.
     `data`: the bag's load_bag_series, when the caller has read it already; `relief_pressure` (Pa):
     the run's relief cracking pressure, for the summary and the cruise zoom (None: not known)."""
     from hhbus_common.figures import FigureWriter, pyplot
@@ -208,7 +188,7 @@ def write_report(bag_path, out_dir, title: str | None = None, data: dict | None 
               "total_efficiency": s["total_efficiency"], "hst_efficiency": s["hst_efficiency"],
               "emotor_efficiency": s["emotor_efficiency"], "accumulator_pressure": s["accumulator_pressure"],
               "accumulator_state_of_charge": s["accumulator_state_of_charge"], "valve_mode": s["valve_mode"]}
-    writer = FigureWriter(out_dir)
+    writer = FigureWriter(out_dir, fmt=fmt)
     figures = writer.paths
 
     full: list = []  # (line, y) of the open figure
