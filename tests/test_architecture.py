@@ -25,7 +25,7 @@ DOC = ROOT / "docs" / "ARCHITECTURE.md"
 
 #: the order of docs/ARCHITECTURE.md: a package may import those on lower levels only
 LEVELS = [("hhbus_common",), ("hhbus_fuzzy", "hhbus_plant"), ("hhbus_driver", "hhbus_hst_ctrl", "hhbus_can_bench"),
-          ("hhbus_analysis",), ("hhbus_bringup",)]
+          ("hhbus_analysis",), ("hhbus_bringup",), ("hhbus",)]
 ROS_PACKAGES = {"rclpy", "hhbus_msgs", "hhbus_node_shell", "rosgraph_msgs", "diagnostic_msgs",
                 "builtin_interfaces", "std_msgs", "ament_index_python"}
 #: backticked words on the page that are not code names: unit-naming examples, parameter and file names

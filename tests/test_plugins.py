@@ -193,25 +193,56 @@ def test_conformance(name, on_path):
     assert all(f["cpu_us_per_call"] > 0 for f in figures["coast_policies"].values())
 
 
-def test_the_example_is_ranked_against_fuzzy_in_process_and_on_the_graph(site, tmp_path):
-    """docs/plugins.md's steps: compare in-process (the entry point and the file spec of the same
-    class give the same energy), then on the lockstep graph, which equals the in-process loop."""
+def test_the_example_package_is_ranked_against_fuzzy(site, tmp_path):
+    """The pip-installed example by its entry point, and the same class by its file spec: one energy."""
     cycle = _cycle_csv(tmp_path / "short.csv")
-    env = _env(site)
     spec = f"{EXAMPLE / 'my_controller.py'}:MyController"
     r = _hhbus("compare", "--cycle", str(cycle), "--variants", "fixed,fuzzy,my_controller", "--strategy", spec,
-               "--no-bound", "--workers", "1", "--out", str(tmp_path / "inproc"), env=env)
+               "--no-bound", "--workers", "1", "--out", str(tmp_path / "inproc"), env=_env(site))
     assert r.returncode == 0, r.stderr
     assert "my_controller" in r.stdout
     inproc = json.loads((tmp_path / "inproc" / "compare.json").read_text())["variants"]
     mine = inproc["my_controller"]["energy_electric_kwh"]
     assert mine == inproc[spec]["energy_electric_kwh"]
     assert 0.5 * inproc["fuzzy"]["energy_electric_kwh"] < mine < 1.5 * inproc["fixed"]["energy_electric_kwh"]
-    r = _hhbus("compare", "--cycle", str(cycle), "--variants", "my_controller", "--graph", "--no-bound",
-               "--out", str(tmp_path / "graph"), env=env)
-    assert r.returncode == 0, r.stderr
-    graph = json.loads((tmp_path / "graph" / "compare.json").read_text())["variants"]
-    assert graph["my_controller"]["energy_electric_kwh"] == pytest.approx(mine, rel=1e-9)
+
+
+def _doc_block(text: str, marker: str) -> str:
+    block = text.split(f"<!-- {marker}:begin -->", 1)[1].split(f"<!-- {marker}:end -->", 1)[0]
+    return block.split("```", 2)[1].split("\n", 1)[1]
+
+
+def test_the_steps_of_docs_plugins_md(tmp_path):
+    """docs/plugins.md as a new user follows it: the file outside the repository, compare, the
+    conformance test, run and compare on the graph (which equals the in-process table), the package
+    installed (into a target directory here) and ranked by its entry-point name."""
+    doc = (ROOT / "docs" / "plugins.md").read_text()
+    home = tmp_path / "my_ctrl"
+    home.mkdir()
+    (home / "mine.py").write_text(_doc_block(doc, "plugin-file"))
+    (home / "pyproject.toml").write_text(_doc_block(doc, "plugin-pyproject"))
+    cycle = str(_cycle_csv(tmp_path / "short.csv"))
+    site = tmp_path / "site"
+    env = _env(site)
+    lines = [ln for marker in ("plugin-steps", "plugin-install") for ln in _doc_block(doc, marker).splitlines() if ln.strip()]
+    assert len(lines) == 6
+    for line in lines:
+        line = line.replace("~/my_ctrl", str(home)).replace("--cycle sort1", f"--cycle {cycle}")
+        line = line.replace("pip install --no-build-isolation", f"pip install -q --no-build-isolation --no-deps --no-index --target {site}")
+        r = subprocess.run(["bash", "-c", line], capture_output=True, text=True, cwd=ROOT, env=env, timeout=900)
+        assert r.returncode == 0, f"{line}\n{r.stdout}\n{r.stderr}"
+        if "conformance" in line:
+            assert "conforms to docs/strategy_contract.md" in r.stdout
+    spec = f"{home}/mine.py:Mine"
+    inproc = json.loads((home / "compare" / "compare.json").read_text())["variants"]
+    graph = json.loads((home / "graph" / "compare.json").read_text())["variants"]
+    installed = json.loads((home / "compare-installed" / "compare.json").read_text())["variants"]
+    assert inproc[spec]["energy_electric_kwh"] < inproc["fixed"]["energy_electric_kwh"]
+    assert graph[spec]["energy_electric_kwh"] == pytest.approx(inproc[spec]["energy_electric_kwh"], rel=1e-9)
+    assert graph["fuzzy"]["energy_electric_kwh"] == pytest.approx(inproc["fuzzy"]["energy_electric_kwh"], rel=1e-9)
+    assert installed["mine"]["energy_electric_kwh"] == inproc[spec]["energy_electric_kwh"]
+    assert (home / "run" / "bag" / "metadata.yaml").is_file()
+    assert json.loads((home / "run" / "summary.json").read_text())["strategy"] == spec
 
 
 def test_a_plugin_that_breaks_the_contract_ends_the_run_in_the_safe_state(bad, tmp_path):

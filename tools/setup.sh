@@ -147,6 +147,16 @@ else
     say "colcon build done in $((SECONDS - t0)) s"
 fi
 
+# ------------------------------------------------- 3b. plain python finds the packages (issue 27)
+# A .pth in the venv puts every colcon package of ros2_ws on sys.path of the venv's interpreter, so
+# `.venv/bin/python -c "import hhbus"` (and a Jupyter kernel of the venv) works without tools/env.sh;
+# the ROS parts (rclpy, the nodes) still need tools/env.sh. Rewritten on every setup (the checkout may move).
+pth_line="import glob, os, sys; sys.path.extend(p for p in sorted(glob.glob('$WS/install/*/lib/python3.11/site-packages')) + sorted(os.path.dirname(os.path.dirname(f)) for f in glob.glob('$WS/build/*/*/__init__.py')) if p not in sys.path)"
+if [[ "$(cat "$SITE/hhbus.pth" 2>/dev/null)" != "$pth_line" ]]; then
+    printf '%s\n' "$pth_line" > "$SITE/hhbus.pth.tmp" && mv -f "$SITE/hhbus.pth.tmp" "$SITE/hhbus.pth"
+    say "wrote $SITE/hhbus.pth (import hhbus from plain python)"
+fi
+
 # ---------------------------------------------------------------- 4. numba kernels
 # The compiled kernels (issue 15) keep their machine code in numba's on-disk cache, __pycache__
 # beside each module (ignored by git). Compile them here, once per change of a kernel module, so

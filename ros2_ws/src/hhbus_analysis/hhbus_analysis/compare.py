@@ -44,6 +44,7 @@ class VariantResult:
     series: dict  # name -> array over steps 1..N (plus reference_speed, reference_emotor_speed)
     # issue 13: the same variant on the quasi-static plant, run beside it (compare(quasi_static=...)); not in compare.json
     quasi_static: "VariantResult | None" = None
+    run: object = None  # the ClosedLoopResult itself (run_variant(keep_run=True): the Python API); not in compare.json
 
 
 def variant_parts(variant: str):
@@ -88,7 +89,7 @@ def variant_coast_policy(variant: str, coast_policy: str | None) -> str | None:
 
 def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
                 plant_model: str | None = None, coast_policy: str | None = None,
-                duration_s: float = 0.0) -> VariantResult:
+                duration_s: float = 0.0, keep_run: bool = False) -> VariantResult:
     """One variant on one cycle, in-process (no ROS); `maps_dir`: a DataDirectory or path (default maps/);
     `plant_model`: dynamic | quasi_static (default: the parameters' plant.model); `coast_policy`: see
     `variant_coast_policy`; `duration_s`: only the cycle's first seconds (0: the whole cycle)."""
@@ -133,7 +134,7 @@ def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
     series = {name: result.series(name)[1:] for name in SERIES}
     series["reference_speed"] = np.array([r.reference_speed for r in result.references])
     series["reference_emotor_speed"] = np.array([c.reference_emotor_speed for c in result.hst_commands])
-    return VariantResult(variant, summary, balance, series)
+    return VariantResult(variant, summary, balance, series, run=result if keep_run else None)
 
 
 def with_plant_model(params, plant_model: str | None):
@@ -155,8 +156,9 @@ def _run_args(args):
 
 def compare(cycle_name: str, variants=VARIANTS, dt: float = 0.01, maps_dir=None, workers: int | None = None,
             progress=None, plant_model: str | None = None, quasi_static=(),
-            coast_policy: str | None = None) -> list[VariantResult]:
-    """Run the variants (in parallel processes, one per core by default) and add the savings.
+            coast_policy: str | None = None, duration_s: float = 0.0) -> list[VariantResult]:
+    """Run the variants (in parallel processes, one per core by default) and add the savings;
+    `duration_s`: only the cycle's first seconds (0: the whole cycle).
 
     `quasi_static`: variants (of `variants`) also run on the quasi-static plant, in the same pool, each
     attached to its row as `.quasi_static` with its saving against the quasi-static `fixed` (issue 13);
@@ -164,8 +166,8 @@ def compare(cycle_name: str, variants=VARIANTS, dt: float = 0.01, maps_dir=None,
     `coast_policy`: every HST variant's (`variant_coast_policy`; None: each strategy's own)."""
     also = ([v for v in variants if v in quasi_static and variant_transmission(v) == "hst"]
             if plant_model != "quasi_static" else [])
-    jobs = [(v, cycle_name, dt, maps_dir, plant_model, coast_policy) for v in variants]
-    jobs += [(v, cycle_name, dt, maps_dir, "quasi_static", coast_policy) for v in also]
+    jobs = [(v, cycle_name, dt, maps_dir, plant_model, coast_policy, duration_s) for v in variants]
+    jobs += [(v, cycle_name, dt, maps_dir, "quasi_static", coast_policy, duration_s) for v in also]
     workers = workers or min(len(jobs), os.cpu_count() or 1)
     if workers <= 1:
         results = []

@@ -7,7 +7,8 @@ the backend alone (the CLI chooses Agg, a notebook its inline one).
 The maps are the plant's own models: the Wilson loss model of the pump and the motor (eq. 5.4-5.7,
 `hhbus_plant.hydraulic_units`) over pressure x displacement at the speed the unit turned at most
 while driving, and the e-motor's loss model over speed x torque (`hhbus_plant.emotor`); the points
-are the run's steps while the unit carries power, coloured by the efficiency the plant reported.
+are the run's steps while the unit carries power (their mean efficiency, as the plant reported it, in
+the legend).
 """
 from __future__ import annotations
 
@@ -57,7 +58,8 @@ def plot_operating_points(states: dict, params: BusParameters, label: str = "", 
             eta = (np.asarray(states[f"{unit_name}_volumetric_efficiency"])
                    * np.asarray(states[f"{unit_name}_mechanical_efficiency"]))
             ax.scatter(pressure_bar[points], np.asarray(states[f"{unit_name}_displacement_fraction"])[points],
-                       c=eta[points], cmap="viridis", vmin=0, vmax=1, s=5, edgecolors="w", linewidths=0.2)
+                       s=4, color="tab:red", alpha=0.5, linewidths=0, label=f"run (mean efficiency {np.nanmean(eta[points]):.3f})")
+            ax.legend(fontsize=7, loc="lower right")
             ax.set(xlabel="pressure (bar)", ylabel="displacement fraction",
                    title=f"{unit_name}: map at {w_map / RPM:.0f} rpm (median), points at their speed")
         else:
@@ -71,8 +73,9 @@ def plot_operating_points(states: dict, params: BusParameters, label: str = "", 
             ax.plot(w / RPM, envelope, "r-", w / RPM, -envelope, "r-", lw=0.8)
             speed, torque = np.asarray(states["emotor_speed"]), np.asarray(states["emotor_torque"])
             points = _thin(np.abs(np.asarray(states["emotor_electric_power"])) > 1e3)
-            ax.scatter(speed[points] / RPM, torque[points], c=np.asarray(states["emotor_efficiency"])[points],
-                       cmap="viridis", vmin=0.5, vmax=0.97, s=5, edgecolors="w", linewidths=0.2)
+            ax.scatter(speed[points] / RPM, torque[points], s=4, color="tab:red", alpha=0.5, linewidths=0,
+                       label=f"run (mean efficiency {np.nanmean(np.asarray(states['emotor_efficiency'])[points]):.3f})")
+            ax.legend(fontsize=7, loc="lower right")
             ax.set(xlabel="e-motor speed (rpm)", ylabel="torque (N m)", title="e-motor: loss-model map and points")
         fig.colorbar(cs, ax=ax, label="total efficiency")
     fig.suptitle(f"operating points{': ' + label if label else ''} ({int(driving.sum())} driving steps)")
@@ -81,53 +84,57 @@ def plot_operating_points(states: dict, params: BusParameters, label: str = "", 
 
 
 def energy_breakdown(states: dict) -> dict[str, float]:
-    """kWh per component over the run, from the state series: the cells' energy, the battery's own
-    loss, the e-motor, pump and motor losses (the rectangle rule over the step of power in minus
-    power out: eq. 5.1, 5.4-5.7), the friction brakes, the relief valve, and the wheel's positive
-    energy; `other` closes the sum to the cells' energy (road load, idle and coast losses of the
-    gear, differential and charge pump, kinetic and stored energy changes)."""
+    """kWh over the run, from the state series: `battery cells` (the energy drawn from the cells) and
+    where it went, parts that add up to it: the wheel's positive energy split into `friction brake`
+    and `road load and kinetic` (the rest of it), the `e-motor loss`, `pump loss` and `motor loss`
+    (the rectangle rule over the steps of power in minus power out: eq. 5.1, 5.4-5.7; the pump's
+    includes its leakage), the `battery loss`, the `relief valve` and `other drivetrain` (what
+    remains: gear, differential, charge pump, line; minus what regeneration gave back)."""
     t = np.asarray(states["time"], dtype=float)
     dt = np.diff(t, prepend=t[0]) if len(t) > 1 else np.zeros_like(t)
 
     def integral(power):
         return float(np.sum(np.nan_to_num(power) * dt)) / J_PER_KWH
 
-    def last(name):
+    def gained(name):
         values = np.asarray(states.get(name, [0.0]), dtype=float)
         return float(values[-1] - values[0]) / J_PER_KWH if len(values) else 0.0
 
     p = np.asarray(states["pressure"])
+    cells = gained("energy_battery_internal") or gained("energy_electric")
+    wheel, brake = gained("energy_wheel_positive"), gained("energy_friction_brake")
     out = {
-        "battery cells": last("energy_battery_internal") or last("energy_electric"),
-        "battery loss": max(0.0, last("energy_battery_internal") - last("energy_electric")),
+        "road load and kinetic": wheel - brake,
+        "friction brake": brake,
         "e-motor loss": integral(np.asarray(states["emotor_electric_power"]) - np.asarray(states["emotor_mechanical_power"])),
         "pump loss": integral(np.asarray(states["pump_torque"]) * np.asarray(states["pump_speed"]) - p * np.asarray(states["pump_flow"])),
         "motor loss": integral(p * np.asarray(states["motor_flow"]) - np.asarray(states["motor_torque"]) * np.asarray(states["motor_speed"])),
-        "friction brake": last("energy_friction_brake"),
-        "relief valve": last("energy_relief"),
-        "wheel (positive)": last("energy_wheel_positive"),
+        "battery loss": max(0.0, cells - gained("energy_electric")),
+        "relief valve": gained("energy_relief"),
     }
-    parts = ("battery loss", "e-motor loss", "pump loss", "motor loss", "friction brake", "relief valve", "wheel (positive)")
-    out["other"] = out["battery cells"] - sum(out[k] for k in parts)
+    out["other drivetrain"] = cells - sum(out.values())
+    out["battery cells"] = cells
     return out
+
+
+PARTS = ("road load and kinetic", "friction brake", "e-motor loss", "pump loss", "motor loss", "battery loss",
+         "relief valve", "other drivetrain")
 
 
 def plot_energy_breakdown(runs: dict):
     """Stacked bars, one per run (`runs`: label -> state series): where the cells' energy went."""
     plt = pyplot()
     rows = {label: energy_breakdown(states) for label, states in runs.items()}
-    parts = ("wheel (positive)", "e-motor loss", "pump loss", "motor loss", "battery loss", "friction brake",
-             "relief valve", "other")
     fig, ax = plt.subplots(figsize=(max(5.0, 1.6 * len(rows) + 3.5), 4.6))
     labels = list(rows)
     bottom = np.zeros(len(labels))
-    for part, colour in zip(parts, plt.get_cmap("tab10").colors):
+    for part, colour in zip(PARTS, plt.get_cmap("tab10").colors):
         values = np.array([rows[k][part] for k in labels])
         ax.bar(labels, values, bottom=bottom, label=part, color=colour)
         bottom += values
     for i, k in enumerate(labels):
         ax.annotate(f"{rows[k]['battery cells']:.3f} kWh", (i, rows[k]["battery cells"]), ha="center", va="bottom", fontsize=8)
-    ax.set(ylabel="energy (kWh)", title="energy and losses per component (from the plant state)")
+    ax.set(ylabel="energy (kWh)", title="where the battery's energy went (from the plant state)")
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     return fig
@@ -153,4 +160,4 @@ def plot_overlay(runs: dict, panels=OVERLAY):
     return fig
 
 
-__all__ = ["plot_operating_points", "energy_breakdown", "plot_energy_breakdown", "plot_overlay", "UNITS", "OVERLAY"]
+__all__ = ["plot_operating_points", "energy_breakdown", "plot_energy_breakdown", "plot_overlay", "UNITS", "OVERLAY", "PARTS"]

@@ -12,18 +12,23 @@ def pyplot():
     return plt
 
 
-class FigureWriter:
-    """Saves figures into `directory` (created) at one resolution and keeps their paths."""
+FORMATS = ("png", "svg", "pdf")  # what `--format` of the figure commands offers (matplotlib writes each)
 
-    def __init__(self, directory, dpi: int = 110):
+
+class FigureWriter:
+    """Saves figures into `directory` (created) at one resolution and keeps their paths; `fmt`
+    (one of FORMATS) replaces the suffix of every name (a vector format ignores `dpi` but for images)."""
+
+    def __init__(self, directory, dpi: int = 110, fmt: str = "png"):
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         self.dpi = dpi
+        self.fmt = fmt
         self.paths: list[Path] = []
 
     def save(self, fig, name: str) -> Path:
         fig.tight_layout()
-        path = self.directory / name
+        path = (self.directory / name).with_suffix("." + self.fmt)
         fig.savefig(path, dpi=self.dpi)
         pyplot().close(fig)
         self.paths.append(path)

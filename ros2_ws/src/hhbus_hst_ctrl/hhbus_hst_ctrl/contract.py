@@ -34,7 +34,7 @@ from hhbus_common.signals import (SENSED, VALVE_MODE_DRIVE, VALVE_MODES, HstComm
 
 #: the state fields a strategy sees as they are (commands echoed by the plant, the accumulator's gauge)
 VISIBLE = ("step", "time", "road_grade", "accelerator_pedal", "brake_pedal", "tractive_torque_demand",
-           "valve_mode", "accumulator_pressure", "accumulator_state_of_charge", "plant_model", "emotor_enabled")
+           "valve_mode", "accumulator_pressure", "accumulator_state_of_charge", "plant_model")
 WINDOW = 100          # calls over which the mean CPU time is checked
 BUDGET_SHARE = 0.5    # of the period: the driver, the plant and the messages need the rest
 

@@ -1,8 +1,13 @@
-"""``hhbus report BAG``: every figure of a recorded run from its bag alone (figs 8.1-8.10).
+"""``hhbus report BAG [BAG ...]``: every figure of a recorded run from its bag alone (figs 8.1-8.10).
 
 BAG is a rosbag2 directory (or a run directory holding bag/), from `hhbus run` or from a
-recording of `hhbus replay`. Writes the PNG figures, report_series.npz (the plotted arrays)
+recording of `hhbus replay`. Writes the figures (--format png, svg or pdf), among them the
+operating points over the pump, motor and e-motor efficiency maps (report_operating_points) and
+the energy and loss breakdown per component (report_energy), report_series.npz (the plotted arrays)
 and report_summary.json (the run metrics recomputed from the bag) into --out (default BAG/../report).
+With several BAGs: each run's report beside its bag as above, and the runs overlaid
+(report_overlay: speed, e-motor speed, Dm, power, pressure, energy; report_energy of every run) into
+--out (default runs/report-overlay).
 """
 from __future__ import annotations
 
@@ -15,8 +20,11 @@ NAME = "report"
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(NAME, help="summary and plots of a recorded run",
                               description=__doc__.split("\n\n")[1])
-    p.add_argument("bag", type=Path, help="rosbag2 directory or run directory")
-    p.add_argument("--out", type=Path, default=None, help="output directory (default: report/ beside the bag)")
+    from hhbus_common.figures import FORMATS
+    p.add_argument("bag", type=Path, nargs="+", help="rosbag2 directory or run directory (several: overlaid)")
+    p.add_argument("--out", type=Path, default=None,
+                   help="output directory (default: report/ beside the bag; several bags: runs/report-overlay)")
+    p.add_argument("--format", default="png", choices=FORMATS, help="the figures' file format (default png)")
     return p
 
 
@@ -30,15 +38,63 @@ def _run_maps_dir(bag: Path) -> str:
         return ""
 
 
+def _label(bag: Path) -> str:
+    return bag.parent.name if bag.name == "bag" else bag.name
+
+
+def _run_figures(data: dict, bag: Path, writer) -> None:
+    """The run's operating points on the efficiency maps and its energy breakdown (issue 27)."""
+    from hhbus_analysis.run_plots import plot_energy_breakdown, plot_operating_points
+    from hhbus_common.data_directory import DataDirectory
+    from hhbus_plant.params import load_parameters
+
+    params = load_parameters(DataDirectory.resolve(_run_maps_dir(bag) or None))
+    writer.save(plot_operating_points(data["state"], params, label=_label(bag)), "report_operating_points.png")
+    writer.save(plot_energy_breakdown({_label(bag): data["state"]}), "report_energy.png")
+
+
+def _overlay(bags: list, datas: list, out: Path, fmt: str) -> list:
+    """report_overlay and report_energy of several runs into `out`."""
+    from hhbus_analysis.run_plots import plot_energy_breakdown, plot_overlay
+    from hhbus_common.figures import FigureWriter
+
+    runs = {}
+    for bag, data in zip(bags, datas):
+        label = _label(bag)
+        while label in runs:
+            label += "'"
+        runs[label] = data["state"]
+    writer = FigureWriter(out, fmt=fmt)
+    writer.save(plot_overlay(runs), "report_overlay.png")
+    writer.save(plot_energy_breakdown(runs), "report_energy.png")
+    return writer.paths
+
+
 def run(args: argparse.Namespace) -> int:
     from hhbus_bringup.bag import bag_dir
+    from hhbus_bringup.report import load_bag_series
+
+    bags = [bag_dir(b) for b in args.bag]  # every bag checked before anything is drawn
+    datas = [load_bag_series(b) for b in bags]
+    for bag, data in zip(bags, datas):
+        _report_one(bag, data, args.out if len(bags) == 1 else None, args.format)
+    if len(bags) > 1:
+        for path in _overlay(bags, datas, args.out or Path("runs") / "report-overlay", args.format):
+            print(f"wrote {path}")
+    return 0
+
+
+def _report_one(bag: Path, data: dict, out: Path | None, fmt: str) -> None:
     from hhbus_bringup.report import write_report
     from hhbus_bringup.run_summary import relief_pressure_of
+    from hhbus_common.figures import FigureWriter
 
-    bag = bag_dir(args.bag)
-    out = args.out or bag.parent / "report"
+    out = out or bag.parent / "report"
     relief = relief_pressure_of(_run_maps_dir(bag))
-    result = write_report(bag, out, title=bag.parent.name if bag.name == "bag" else bag.name, relief_pressure=relief)
+    result = write_report(bag, out, title=_label(bag), data=data, relief_pressure=relief, fmt=fmt)
+    writer = FigureWriter(out, fmt=fmt)
+    _run_figures(data, bag, writer)
+    result["figures"] = list(result["figures"]) + writer.paths
     s = result["summary"]
     fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
     print(f"{bag}: {fmt(s['duration_s'], '.1f')} s, {fmt(s['distance_km'], '.3f')} km, "
@@ -54,4 +110,3 @@ def run(args: argparse.Namespace) -> int:
           f"relief valve {fmt(s.get('relief_energy_j'), '.0f')} J")
     for path in result["figures"]:
         print(f"wrote {path}")
-    return 0
