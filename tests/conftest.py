@@ -30,6 +30,8 @@ _FILE_SECONDS = {  # `pytest tests -n 2 --dist loadfile --durations=0` at 22912d
     "test_plant_oracle.py": 15, "test_live_view.py": 14, "test_graph_power_split.py": 12,
     "test_kernels.py": 12, "test_batch.py": 10, "test_mismatch.py": 9, "test_driver.py": 9,
     "test_graph_plant_contract.py": 9, "test_can_tcp.py": 7, "test_graph_run_args.py": 7,
+    # issue 28/30 (measured alone at a load of 10-12, so about twice what a quiet machine takes)
+    "test_can_faults.py": 110, "test_can_trace.py": 80, "test_export.py": 35,
 }
 
 

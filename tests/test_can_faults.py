@@ -14,6 +14,7 @@ pytest.importorskip("cantools")
 
 import can  # noqa: E402
 
+from graph_support import requires_ros  # noqa: E402
 from hhbus_can_bench.faults import FAULTS, FaultInjector  # noqa: E402
 from hhbus_can_bench.protocol import BadFrame, BenchProtocol, Endpoint  # noqa: E402
 
@@ -173,12 +174,11 @@ def _bench_module():
     return module
 
 
+@requires_ros
 def test_realtime_bad_crc_on_every_frame_is_the_safe_state_with_the_counters_on_diagnostics(tmp_path):
     """One case of the matrix on the graph: realtime at 10 Hz, every frame from step 20 on with a bad
     CRC: the gateway drops them, counts them (can_bad_frames on /diagnostics), and two periods without
     a state put it in the safe state (exit 4)."""
-    from graph_support import requires_ros  # noqa: F401 -- the graph tests' skip when rclpy is absent
-
     bench = _bench_module()
 
     class Args:

@@ -17,6 +17,7 @@ pytest.importorskip("cantools")
 
 import can  # noqa: E402
 
+from graph_support import requires_ros  # noqa: E402
 from hhbus_can_bench.buses import CanTcpHub  # noqa: E402
 from hhbus_can_bench.protocol import STATUS, BenchProtocol, Endpoint, StateAssembler  # noqa: E402
 
@@ -174,6 +175,7 @@ def test_can_player_and_can_logger_open_the_tcp_segment(trace, tmp_path):
     assert [bytes(m.data) for m in copied] == [bytes(m.data) for m in recorded]
 
 
+@requires_ros
 def test_run_plant_can_writes_the_gateways_trace(tmp_path):
     """`./hhbus run --plant can --can-log FILE.log`: the gateway node's trace (candump log); the states
     it assembles are the ones the bag holds."""
