@@ -46,10 +46,8 @@ def check_metadata(directory: Path) -> dict:
     try:
         meta = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise _error(f"{path}: not YAML: {where}{problem}") from None
+        from hhbus_common.files import yaml_error_text
+        raise _error(f"{path}: not YAML: {yaml_error_text(exc)}") from None
     info = meta.get("rosbag2_bagfile_information") if isinstance(meta, dict) else None
     if not isinstance(info, dict):
         raise _error(f"{path}: not rosbag2 metadata (no rosbag2_bagfile_information mapping)")

@@ -36,17 +36,33 @@ def write_json_atomic(path, data) -> Path:
     return atomic_write(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
+def yaml_error_text(exc) -> str:
+    """A YAML parser error as one line: "line L, column C: <problem>" (PyYAML's own text spans lines)."""
+    mark = getattr(exc, "problem_mark", None) or getattr(exc, "context_mark", None)
+    where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark is not None else ""
+    problem = getattr(exc, "problem", None) or getattr(exc, "context", None) or (str(exc).splitlines() or [""])[0]
+    return f"{where}{problem}"
+
+
 def read_yaml_mapping(path, error, what: str = "file", top_level: str = "a mapping") -> dict:
     """A YAML file whose top level is a mapping, or `error` (an HhbusError subclass) naming the file:
-    "<path>: <what> not found", "<path>: not valid YAML: ..." or "<path>: expected <top_level> at top level"."""
+    "<path>: <what> not found", "<path>: not valid YAML: line L, column C: ...", "<path>, line L,
+    column C: not UTF-8 text" or "<path>: expected <top_level> at top level"."""
     import yaml
     path = Path(path)
     if not path.is_file():
         raise error(f"{path}: {what} not found")
+    raw = path.read_bytes()
     try:
-        data = yaml.safe_load(path.read_text())
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        column = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise error(f"{path}, line {line}, column {column}: not UTF-8 text ({exc.reason})") from None
+    try:
+        data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise error(f"{path}: not valid YAML: {exc}") from None
+        raise error(f"{path}: not valid YAML: {yaml_error_text(exc)}") from None
     if not isinstance(data, dict):
         raise error(f"{path}: expected {top_level} at top level")
     return data

@@ -2,7 +2,7 @@
 (`write_cycle_csv`).
 
 ``#`` comment lines and blank lines anywhere; one header line naming the columns;
-comma-separated numbers. Columns: ``time_s`` (required), exactly one of ``speed_kmh`` /
+comma-separated numbers, read by the stdlib csv module (a cell may be quoted: ``"1.5"``). Columns: ``time_s`` (required), exactly one of ``speed_kmh`` /
 ``speed_mps`` / ``speed_mph``, optionally one of ``grade_pct`` / ``grade_rad`` (positive uphill).
 Time must start at or above 0 and strictly increase; it is shifted to start at 0. A uniformly
 sampled file keeps its step unless ``dt`` is given; otherwise it is resampled (linear
@@ -12,6 +12,7 @@ line (1-based) and column.
 """
 from __future__ import annotations
 
+import csv
 import math
 import os
 import re
@@ -43,11 +44,36 @@ def _split_lines(text: str) -> list[str]:
     return _LINE_BREAK.split(text)
 
 
-def _cell(raw: str) -> str:
-    value = raw.strip()
-    if len(value) >= 2 and value[0] == value[-1] == '"':
-        value = value[1:-1].strip()
-    return value
+def _records(text: str, where: str, comments: list[str]):
+    """(line number, cells) of each record of ``text`` through the stdlib csv module (quoted fields,
+    a comma inside quotes, doubled quotes; strict: a stray quote is an error naming its line), with
+    blank lines and ``#`` comment lines left out (those before the first record go to ``comments``);
+    each cell stripped of surrounding blanks."""
+    taken: list[int] = []
+
+    def lines():
+        for number, raw in enumerate(_split_lines(text), start=1):
+            stripped = raw.strip()
+            if not stripped:
+                continue
+            if stripped.startswith("#"):
+                if not taken:
+                    comments.append(stripped.lstrip("#").strip())
+                continue
+            taken.append(number)
+            yield raw
+
+    reader = csv.reader(lines(), skipinitialspace=True, strict=True)
+    while True:
+        start = len(taken)
+        try:
+            cells = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            line = taken[-1] if taken else 1
+            raise CycleError(f"{where}, line {line}: not a CSV record ({exc})") from None
+        yield taken[start] if start < len(taken) else taken[-1], [c.strip() for c in cells]
 
 
 def parse_cycle_csv(text: str, filename: str = "<string>", name: str | None = None,
@@ -65,19 +91,11 @@ def parse_cycle_csv(text: str, filename: str = "<string>", name: str | None = No
     header: list[str] | None = None
     header_line = 0
     rows: list[tuple[int, list[str]]] = []
-    for number, raw in enumerate(_split_lines(text), start=1):
-        stripped = raw.strip()
-        if not stripped:
-            continue
-        if stripped.startswith("#"):
-            if header is None:
-                comments.append(stripped.lstrip("#").strip())
-            continue
+    for number, cells in _records(text, where, comments):
         if header is None:
-            header = [_cell(c) for c in stripped.split(",")]
-            header_line = number
-            continue
-        rows.append((number, [_cell(c) for c in stripped.split(",")]))
+            header, header_line = cells, number
+        else:
+            rows.append((number, cells))
 
     if header is None:
         raise CycleError(f"{where}: no header and no data rows (empty file); expected a header "
