@@ -100,16 +100,19 @@ def bench_model(model: str, fmu: Path, params, loop, commands, repeat: int) -> d
 
 
 def bundled_first_step(fmu: Path) -> float:
-    """Seconds for a Python without hhbus on its path (the venv's, PYTHONPATH cleared) to build the
+    """Seconds for a Python without hhbus on its path (the venv's site-packages alone) to build the
     FMU's plant from its bundled sources and step it once (fmpy.simulate_fmu of one step)."""
     code = ("import time; t = time.perf_counter(); from fmpy import simulate_fmu; "
             f"simulate_fmu({str(fmu)!r}, stop_time={DT}, step_size={DT}, output_interval={DT}); "
             "import sys; assert 'resources/python' in sys.modules['hhbus_plant'].__file__; "
             "print(time.perf_counter() - t)")
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
+    import sysconfig
+    # -S: none of the venv's .pth files (hhbus.pth, the ROS install's paths): its site-packages alone
+    env = {k: os.environ[k] for k in ("PATH", "HOME", "LANG", "TMPDIR") if k in os.environ}
+    env["PYTHONPATH"] = sysconfig.get_paths()["purelib"]
     with tempfile.TemporaryDirectory() as cache:
         env["NUMBA_CACHE_DIR"] = cache
-        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True,
+        out = subprocess.run([sys.executable, "-S", "-c", code], env=env, capture_output=True, text=True, check=True,
                              cwd=tempfile.gettempdir())
     return float(out.stdout.strip().splitlines()[-1])
 

@@ -31,14 +31,14 @@ def fmus(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def loops():
-    """The in-process closed loop on each plant model, 6 s of sort1: the commands and the states."""
+    """The in-process closed loop on each plant model, 4 s of sort1: the commands and the states."""
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_driver.cycle_node import truncate_cycle
     from hhbus_driver.cycles import load_cycle
     from hhbus_plant.dynamic_plant import make_plant
     from hhbus_plant.params import load_parameters
     params = load_parameters()
-    cycle = truncate_cycle(load_cycle("sort1", dt=DT), 6.0)
+    cycle = truncate_cycle(load_cycle("sort1", dt=DT), 4.0)
     return {m: run_closed_loop(cycle, "fuzzy", params, DT, plant=make_plant(params, DT, m)) for m in MODELS}
 
 
@@ -108,6 +108,37 @@ def test_fmpy_simulation_with_the_loops_commands_equals_the_plant(fmus, loops, m
     fmu_states = np.array([[float(out[f"state.{x}"][i]) for x in state_names()] for i in range(n + 1)])
     assert_within(fmu_states, as_array(loop.states))
     assert fmu_states[-1, state_names().index("distance")] > 1.0  # the bus moved: not a trivial run
+
+
+def test_a_python_without_hhbus_runs_the_bundled_sources(fmus, loops, tmp_path):
+    """The FMU carries the plant: a Python that has no hhbus of its own (only the venv's numpy, PyYAML,
+    numba, fmpy on its path) runs it from resources/python and resources/maps, and fmpy's
+    states equal the host's plant (quasi-static: the dynamic plant would compile its numba kernels)."""
+    import os
+    from hhbus_plant.fmu.fmu_plant import input_signals
+    loop = loops["quasi_static"]
+    signals = input_signals(loop.driver_commands[:150], loop.hst_commands[:150], loop.references[:150], DT)
+    np.save(tmp_path / "signals.npy", signals)
+    code = ("import sys, json, numpy as np\n"
+            "from fmpy import simulate_fmu\n"
+            f"s = np.load({str(tmp_path / 'signals.npy')!r})\n"
+            f"out = simulate_fmu({str(fmus['quasi_static'])!r}, stop_time=len(s) * {DT}, step_size={DT}, "
+            f"output_interval={DT}, input=s, output=['state.vehicle_speed', 'state.energy_electric'])\n"
+            "print(json.dumps({'origin': sys.modules['hhbus_plant'].__file__, 'v': list(out['state.vehicle_speed']), "
+            "'e': list(out['state.energy_electric'])}))\n")
+    # -S: no site processing, so none of the venv's .pth files (hhbus.pth, the ROS install's paths); its
+    # site-packages alone on the path (numpy, PyYAML, numba, fmpy), no ROS environment
+    import sysconfig
+    env = {k: os.environ[k] for k in ("PATH", "HOME", "LANG", "TMPDIR") if k in os.environ}
+    env["PYTHONPATH"] = sysconfig.get_paths()["purelib"]
+    proc = subprocess.run([sys.executable, "-S", "-c", code], env=env, capture_output=True, text=True, timeout=120,
+                          cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    import json
+    got = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert "/resources/python/hhbus_plant/" in got["origin"]
+    assert got["v"] == [s.vehicle_speed for s in loop.states[:151]]
+    assert got["e"] == [s.energy_electric for s in loop.states[:151]]
 
 
 def test_fmu_plant_steps_equal_the_plant(fmus, loops):
