@@ -104,6 +104,8 @@ class HhbusPlant(Fmi2Slave):
         for name, spec in self.config["parameter_table"].items():
             self._register_parameter(name, spec)
         self._build()
+        # which code runs the plant (a host whose own hhbus differs but was imported first runs its own)
+        self.log(f"plant code: {self.source} ({sys.modules['hhbus_plant'].__file__})")
 
     # ---------------------------------------------------------------- variables
     def _register(self, var: dict) -> None:
