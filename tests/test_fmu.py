@@ -287,6 +287,17 @@ def test_not_a_zip_and_bad_map_are_refused(fmus, tmp_path):
         check_fmu(fmus["quasi_static"], load_fmu_map(bad_map))
 
 
+def test_an_fmu_without_a_step_parameter_must_have_the_runs_step(fmus, tmp_path):
+    """With `step_size: null` the FMU's DefaultExperiment step must be the run's dt, else refused."""
+    from hhbus_plant.fmu.fmu_plant import FmuError, FmuPlant
+    fmu_map = tmp_path / "map.yaml"
+    fmu_map.write_text("step_size: null\n")
+    with pytest.raises(FmuError, match=r"its step is 0.01 s, the run's 0.02 s \(and it has no step_size parameter\)"):
+        FmuPlant(fmus["quasi_static"], 0.02, fmu_map)
+    plant = FmuPlant(fmus["quasi_static"], DT, fmu_map)  # the FMU's own step: runs
+    plant.close()
+
+
 def test_run_refuses_a_bad_fmu_before_any_node_starts(fmus, tmp_path):
     """`./hhbus run --plant fmu:...` with a bad FMU: one error line, exit 2, no run directory."""
     bad = rewrite_description(fmus["quasi_static"], tmp_path / "bad.fmu", BAD["missing variable"][0])
