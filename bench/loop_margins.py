@@ -6,8 +6,8 @@
 For each strategy/driver pair, `hhbus_analysis.loop_analysis.study` over the optimal map's grid and
 the built-in cycles' cruise points: the e-motor speed loop (the strategy, cut at the Dm command)
 and the speed loop (the driver, cut at the accelerator), each at its worst point of the grid and of
-the cruise points (least phase margin; points where the loop is open or Dm sits at its stop are
-ranked last), and how many points have a closed loop outside the unit circle. `./hhbus loops`
+the cruise points (least phase margin; points where the loop is open, where L itself is unstable
+or, for the e-motor loop, where Dm sits at its stop are ranked last), and how many points have a closed loop outside the unit circle. `./hhbus loops`
 gives every point and the figures.
 """
 from __future__ import annotations
@@ -31,7 +31,9 @@ def _line(kind, p, loop):
     return (f"    {kind:<7} T {p.point.torque:6.0f} N m, v {p.point.speed * 3.6:5.1f} km/h, Dm {p.point.motor_fraction:.2f}: "
             f"GM {r.gain_margin:6.2f} ({gm_db:6.1f} dB), PM {r.phase_margin_deg:7.1f} deg, crossover "
             f"{r.crossover_hz:5.2f} Hz, phase crossover {r.phase_crossover_rad_s / (2 * math.pi):5.2f} Hz"
-            + ("  (Dm at its stop)" if p.point.saturated else "") + (f"  {p.label}" if p.label else ""))
+            + ("  (Dm at its stop)" if p.point.saturated else "")
+            + (f"  (L unstable: {r.unstable_open_loop} poles)" if r.unstable_open_loop else "")
+            + (f"  {p.label}" if p.label else ""))
 
 
 def main() -> int:

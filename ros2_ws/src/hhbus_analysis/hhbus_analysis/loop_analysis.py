@@ -429,6 +429,8 @@ class LoopResult:
     dc_gain: float              # |L| at the lowest frequency analysed
     no_feedback: bool           # L is zero: the command does not read the measurement
     L: object = field(default=None, repr=False)
+    unstable_open_loop: int = 0  # poles of L outside the unit circle (the other loop unstable there):
+    #                              the margins then do not decide stability (Nyquist: the closed loop's poles do)
 
     @property
     def crossover_hz(self) -> float:
@@ -441,6 +443,7 @@ class LoopResult:
         out["crossover_hz"] = _json_number(self.crossover_hz)
         out["gain_margin_db"] = _json_number(20.0 * math.log10(self.gain_margin) if self.gain_margin > 0 else -math.inf)
         out["no_feedback"] = self.no_feedback
+        out["unstable_open_loop"] = self.unstable_open_loop
         return out
 
 
@@ -476,7 +479,8 @@ def loop_margins(L, dt: float = DT, loop: str = "") -> LoopResult:
         response = control.step_response(T, T=t)
         info = control.step_info(response.outputs.ravel(), t, SettlingTimeThreshold=0.02)
         overshoot, settling = float(info["Overshoot"]), float(info["SettlingTime"])
-    return LoopResult(loop, gm, pm, wgc, wpc, float(sm), overshoot, settling, float(mag[0]), False, L)
+    unstable = int(np.sum(np.abs(np.linalg.eigvals(L.A)) > 1.0 + 1e-9)) if L.nstates else 0
+    return LoopResult(loop, gm, pm, wgc, wpc, float(sm), overshoot, settling, float(mag[0]), False, L, unstable)
 
 
 @dataclass
@@ -601,9 +605,6 @@ def _restrict(block: LinearBlock, used: tuple) -> LinearBlock:
 
 # -- operating points: the map's grid and the cycles' cruise -------------------------------------------
 CRUISE_CYCLES = ("bogota_urban", "sort1", "sort2", "sort3", "vecto_urban_9m")
-CRUISE_BAND = 0.05        # m/s: steady cruise, the reference within this over +- CRUISE_HALF_WINDOW
-CRUISE_HALF_WINDOW = 5.0  # s
-CRUISE_MIN_SPEED = 3.0    # m/s
 CRUISE_MERGE = 0.5        # m/s: cruise segments closer than this in speed are one point
 
 
@@ -617,21 +618,16 @@ def grid_points(optimal_map, torques: int = 8, speeds: int = 8) -> list[tuple[fl
 
 
 def cruise_points(cycle, params, max_points: int = 6) -> list[tuple[float, float, float, float]]:
-    """The cycle's steady-cruise points (torque, speed, grade, seconds spent): the reference within
-    CRUISE_BAND over +- CRUISE_HALF_WINDOW and above CRUISE_MIN_SPEED; the segments merged by speed
-    (CRUISE_MERGE), the longest `max_points`; the torque the road load there (eq. 5.9, 5.11, a = 0)."""
+    """The cycle's steady-cruise points (torque, speed, grade, seconds spent): steady cruise as
+    `hhbus_analysis.control_quality.cruise_mask` defines it, the cruise samples merged by speed
+    (CRUISE_MERGE), the longest `max_points` that drive; the torque the road load there (eq. 5.9,
+    5.11, a = 0)."""
+    from hhbus_analysis.control_quality import cruise_mask
     from hhbus_plant.vehicle import tractive_torque
 
     v, g, dt = np.asarray(cycle.speed, float), np.asarray(cycle.grade, float), float(cycle.dt)
-    w = max(1, int(round(CRUISE_HALF_WINDOW / dt)))
-    from numpy.lib.stride_tricks import sliding_window_view
-    if len(v) < 2 * w + 1:
-        return []
-    windows = sliding_window_view(v, 2 * w + 1)
-    steady = np.zeros(len(v), bool)
-    steady[w:len(v) - w] = (windows.max(axis=1) - windows.min(axis=1) <= 2 * CRUISE_BAND) & (v[w:len(v) - w] > CRUISE_MIN_SPEED)
-    groups: list[list] = []   # [speed sum x time, grade sum, seconds]
-    for k in np.flatnonzero(steady):
+    groups: list[list] = []   # [speed sum, grade sum, samples]
+    for k in np.flatnonzero(cruise_mask(v, dt)):
         for grp in groups:
             if abs(grp[0] / grp[2] - v[k]) <= CRUISE_MERGE:
                 grp[0] += v[k]; grp[1] += g[k]; grp[2] += 1   # noqa: E702
@@ -640,11 +636,12 @@ def cruise_points(cycle, params, max_points: int = 6) -> list[tuple[float, float
             groups.append([v[k], g[k], 1])
     groups.sort(key=lambda grp: -grp[2])
     out = []
-    for sv, sg, count in groups[:max_points]:
+    for sv, sg, count in groups:
         speed, grade = sv / count, sg / count
         torque = float(tractive_torque(params.vehicle, float(speed), 0.0, float(grade)))
-        out.append((torque, float(speed), float(grade), count * dt))
-    return out
+        if torque > 0.0:   # downhill cruise is braking or coasting: no drive loop
+            out.append((torque, float(speed), float(grade), count * dt))
+    return out[:max_points]
 
 
 @dataclass
@@ -676,9 +673,14 @@ class LoopStudy:
 
 
 def _severity(p: PointAnalysis, loop: str):
+    """Worst first: the least phase margin, then the least gain margin; last the points where the
+    loop is open, where L itself is unstable (the margins do not apply) and, for the e-motor loop,
+    where Dm is at its stop (the strategy's command is clamped there: no linear loop)."""
     r = p.loops[loop]
     inactive = r.no_feedback or not math.isfinite(r.phase_margin_deg) and not math.isfinite(r.gain_margin)
-    return (inactive, r.phase_margin_deg if math.isfinite(r.phase_margin_deg) else math.inf,
+    clamped = loop == "emotor_speed" and p.point.saturated
+    return (inactive or clamped or r.unstable_open_loop > 0,
+            r.phase_margin_deg if math.isfinite(r.phase_margin_deg) else math.inf,
             r.gain_margin if math.isfinite(r.gain_margin) else math.inf)
 
 

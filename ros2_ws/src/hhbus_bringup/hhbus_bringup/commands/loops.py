@@ -60,7 +60,8 @@ def _row(p, loop) -> str:
     r = p.loops[loop]
     gm_db = 20 * math.log10(r.gain_margin) if 0 < r.gain_margin < math.inf else (math.inf if r.gain_margin > 0 else -math.inf)
     where = f"{p.point.torque:7.0f} {p.point.speed * 3.6:6.1f}"
-    flags = ("sat " if p.point.saturated else "") + ("open" if r.no_feedback else "")
+    flags = ("sat " if p.point.saturated else "") + ("open " if r.no_feedback else "") + (
+        f"L unstable ({r.unstable_open_loop}) " if r.unstable_open_loop else "")
     return (f"{where} {p.point.motor_fraction:5.2f} {_fmt(r.gain_margin)} {_fmt(gm_db, '.1f', 6)} "
             f"{_fmt(r.phase_margin_deg, '.1f', 7)} {_fmt(r.crossover_hz, '.2f', 7)} "
             f"{_fmt(r.phase_crossover_rad_s / (2 * math.pi), '.2f', 7)} {_fmt(r.overshoot_pct, '.1f', 7)} "
@@ -104,7 +105,9 @@ def run(args: argparse.Namespace) -> int:
           f"{1 / la.DT:.0f} Hz; {len(st.grid)} grid points, {len(st.cruise)} cruise points")
     print("L = -(command out / command in), the loop cut at its command, the other loop closed; GM, PM from "
           "control.stability_margins; wc the gain crossover, w180 the phase crossover; over/ts: step of "
-          "L/(1+L); max|z|: the closed loop's (both loops) largest pole (>= 1: unstable)")
+          "L/(1+L); max|z|: the closed loop's (both loops) largest pole (>= 1: unstable); sat: Dm at its stop "
+          "(the e-motor loop is clamped there); L unstable (n): L has n poles outside the unit circle (the other "
+          "loop is unstable there; the margins then do not decide stability, max|z| does)")
     for loop in la.LOOPS:
         ranked = st.worst(loop, st.grid)
         print(f"\n{la.LOOP_TITLES[loop]}: map grid, worst first ({min(args.rows, len(ranked))} of {len(ranked)})")
