@@ -32,6 +32,7 @@ _FILE_SECONDS = {  # `pytest tests -n 2 --dist loadfile --durations=0` at 22912d
     "test_graph_plant_contract.py": 9, "test_can_tcp.py": 7, "test_graph_run_args.py": 7,
     # issue 28/30 (measured alone at a load of 10-12, so about twice what a quiet machine takes)
     "test_can_faults.py": 110, "test_can_trace.py": 80, "test_export.py": 35,
+    "test_fmu.py": 42, "test_graph_fmu.py": 29,
 }
 
 
