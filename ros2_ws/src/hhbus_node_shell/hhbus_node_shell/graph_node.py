@@ -9,6 +9,7 @@ from typing import Callable
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.task import Future
 
@@ -54,16 +55,25 @@ EXIT_STRANGER = 2
 FAULT_DIAGNOSTIC_ACK_S = 10.0
 
 
-class GraphNode(Node):
-    """Base of the hhbus nodes: a done future (exit code), a gate, stats and diagnostics."""
+class GraphNode(LifecycleNode):
+    """Base of the hhbus nodes: a done future (exit code), a gate, stats and diagnostics.
+
+    A managed (lifecycle) node that moves itself through its states (docs/ros_conventions.md):
+    the constructor reads the parameters and builds the core, and ``run_nodes`` then triggers
+    *configure* (unconfigured -> inactive); the discovery gate opening is *activate* (inactive ->
+    active: the publications go out from then on); when the run is over ``run_nodes`` triggers
+    *deactivate* and *cleanup*. ``/<node>/get_state`` answers where it is; ``lifecycle`` (the
+    states passed) is in the stats file."""
 
     def __init__(self, name: str, **kwargs):
         super().__init__(name, **kwargs)
+        self.lifecycle: list[str] = ["unconfigured"]
         self.done: Future = Future()
         # the stamp (ns) of the last message this node answered (a lockstep node has no clock of its
         # own: it takes time from the stamps it answers, issue 15); its diagnostics carry it
         self.last_input_stamp_ns: int | None = None
         self.gate = DiscoveryGate(self)
+        self.gate.on_open(self._activate)  # first of the gate's callbacks: activation is the gate opening
         # `ros2 param set` / set_parameters: applied where safe, else refused with a reason (parameters.py)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # the launcher knows its graph exactly: more endpoints than expected is a stranger
@@ -119,6 +129,38 @@ class GraphNode(Node):
             self.get_logger().info(f"parameter {p.name!r}: {old!r} -> {getattr(self, attribute)!r}, applied at runtime")
         return SetParametersResult(successful=True)
 
+    # -- the managed node's transitions (self-driven: run_nodes and the gate trigger them)
+    def _transition(self, state: str) -> TransitionCallbackReturn:
+        self.lifecycle.append(state)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("inactive")
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        super().on_activate(state)
+        return self._transition("active")
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        super().on_deactivate(state)
+        return self._transition("inactive")
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("unconfigured")
+
+    def _activate(self) -> None:
+        if self.lifecycle[-1] == "inactive":  # configured by run_nodes (a node built elsewhere stays as it is)
+            self.trigger_activate()
+
+    def end_lifecycle(self) -> None:
+        """active -> inactive -> unconfigured at the end of the run (best effort at shutdown)."""
+        for state, trigger in (("active", self.trigger_deactivate), ("inactive", self.trigger_cleanup)):
+            if self.lifecycle[-1] == state:
+                try:
+                    trigger()
+                except Exception:  # noqa: BLE001 - the context may be going down
+                    return
+
     # -- lifecycle
     def finish(self, code: int, reason: str = "") -> None:
         if reason:
@@ -158,7 +200,8 @@ class GraphNode(Node):
             self.get_name(), level, message, values))
 
     def stats(self) -> dict:
-        return {"node": self.get_name(), "sent": dict(self.gate.sent), "strangers": dict(self.gate.strangers)}
+        return {"node": self.get_name(), "sent": dict(self.gate.sent), "strangers": dict(self.gate.strangers),
+                "lifecycle": list(self.lifecycle)}
 
 
 def make_executor(name: str):
@@ -200,6 +243,7 @@ def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None =
         try:
             for factory in factories:
                 nodes.append(factory())
+                nodes[-1].trigger_configure()  # parameters read and core built: unconfigured -> inactive
         except ValueError as exc:  # HhbusError and parameter errors: one line, status 2
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -261,6 +305,7 @@ def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None =
         code = 0
     finally:
         for node in nodes:
+            node.end_lifecycle()
             if node.stats_file:
                 write_json_atomic(node.stats_file, {**node.stats(), "exit_code": _result(node) or 0})
             try:
