@@ -193,3 +193,45 @@ def test_realtime_bad_crc_on_every_frame_is_the_safe_state_with_the_counters_on_
     assert counters["can_bad_frames"] > 0 and counters["can_late_answers"] >= 2
     assert counters["bench_bad_frames"] is not None
     assert case["injected"]["hit"] == case["injected"]["frames"] > 0
+
+
+def test_the_bench_tolerates_one_lost_command_and_brakes_after_two(protocol):
+    """Realtime at 10 Hz: a lost command is a gap of two periods between valid commands; the bench
+    goes on (it latched its safe state there when its threshold was 2.0 periods: the matrix found it
+    at 1 % of bad CRCs). Two lost in a row (2.5 periods without one) and it brakes itself."""
+    import time
+
+    from hhbus_can_bench.bench import BenchSimulator
+    from hhbus_can_bench.protocol import COMMAND, CONTROL
+    from hhbus_plant.params import load_parameters
+
+    dt = 0.1
+    bus = can.Bus(interface="virtual", channel="faults-watchdog", fd=True)
+    peer = can.Bus(interface="virtual", channel="faults-watchdog", fd=True)
+    bench = BenchSimulator(bus, load_parameters(), 1.0 / dt, protocol)
+    thread = bench.start_thread()
+    tx = Endpoint(protocol)
+    values = {"road_grade": 0.0, "accelerator_pedal": 0.3, "brake_pedal": 0.0, "pedal_compression": 0.3,
+              "motor_displacement_fraction": 1.0, "pump_displacement_fraction": 1.0,
+              "reference_emotor_speed": 100.0, "valve_mode": 0, "emotor_enabled": 1}
+    try:
+        peer.send(tx.pack(CONTROL, {"step": 0, "request": 1, "rate_hz": 1.0 / dt, "realtime": 1}))
+        deadline = time.monotonic() + 5.0
+        while bench.state is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        t0 = time.monotonic()
+        for k, at in ((0, 0.0), (1, 1.0), (2, 3.0), (3, 4.0)):  # the command of period 2 is lost
+            time.sleep(max(0.0, t0 + at * dt - time.monotonic()))
+            peer.send(tx.pack(COMMAND, {**values, "step": k}))
+        time.sleep(0.5 * dt)
+        assert not bench.safe_state and bench.steps == 4 and bench.command_timeouts == 0
+        last = time.monotonic()
+        while not bench.safe_state and time.monotonic() < last + 10 * dt:
+            time.sleep(0.005)
+        assert bench.safe_state and bench.command_timeouts == 1
+        assert bench.safe_since_s - bench.last_command_s >= 2.5 * dt
+    finally:
+        bench.stop()
+        thread.join(timeout=2.0)
+        bus.shutdown()
+        peer.shutdown()

@@ -177,8 +177,10 @@ def test_a_silent_bench_is_a_timeout_in_lockstep_and_late_in_realtime(params, pr
         bus.shutdown()
 
 
-def test_the_bench_goes_to_its_safe_state_within_two_periods_of_silence(params, protocol):
-    """Realtime: commands stop (the gateway died or its frames are lost) -> the bench brakes itself."""
+def test_the_bench_goes_to_its_safe_state_after_two_missed_command_periods(params, protocol):
+    """Realtime: commands stop (the gateway died or its frames are lost) -> the bench brakes itself
+    once two command periods in a row brought none (2.5 periods after the last command; one lost
+    command, a gap of two periods, is tolerated: tests/test_can_faults.py)."""
     with bench_link(params, protocol, RATE_RT) as (bench, bus):
         plant = CanPlant(bus, RATE_RT, protocol, realtime=True)
         plant.initial_state()
@@ -192,7 +194,7 @@ def test_the_bench_goes_to_its_safe_state_within_two_periods_of_silence(params, 
             time.sleep(0.001)
         assert bench.safe_state, "the bench never reached its safe state"
         latency = bench.safe_since_s - last
-        assert latency <= 2.5 * DT_RT, f"safe state {latency * 1e3:.1f} ms after the last command"
+        assert 2.5 * DT_RT <= latency <= 3.0 * DT_RT, f"safe state {latency * 1e3:.1f} ms after the last command"
         time.sleep(5 * DT_RT)
         safe = [s for s in bench.states if s.step > bench.states[0].step + 10]
         assert safe and all(s.accelerator_pedal == 0.0 and s.brake_pedal == 1.0 for s in safe)

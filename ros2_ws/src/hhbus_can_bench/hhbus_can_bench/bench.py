@@ -8,8 +8,10 @@ It behaves as a bench's real-time computer would (docs/can_bench.md):
   ignored.
 - Bad frames (checksum, length, alive counter repeated, a value outside the DBC range) are dropped
   and counted; so are alive-counter gaps (lost frames). Both are in every status frame.
-- realtime: no valid command for ``command_timeout_periods`` periods (counted from the first
-  command after a reset) -> its own safe state
+- realtime: two command periods in a row without a valid command (no valid command for
+  ``command_timeout_periods`` = 2.5 periods, counted from the first command after a reset; one lost
+  command is a gap of 2 periods between valid ones and is tolerated, as the gateway tolerates one
+  unanswered period) -> its own safe state
   (accelerator 0, brake ``safe_brake_pedal``, displacements held), stepped at its own period and
   flagged (``bench_safe_state``) until a reset.
 ROS-free.
@@ -27,7 +29,7 @@ from hhbus_can_bench.protocol import COMMAND, CONTROL, REQUEST_RESET, STATUS, Be
 
 class BenchSimulator:
     def __init__(self, bus: can.BusABC, params, rate_hz: float, protocol: BenchProtocol | None = None,
-                 command_timeout_periods: float = 2.0, safe_brake_pedal: float = 1.0, plant_model: str | None = None):
+                 command_timeout_periods: float = 2.5, safe_brake_pedal: float = 1.0, plant_model: str | None = None):
         from hhbus_plant.dynamic_plant import make_plant
 
         self.bus = bus
