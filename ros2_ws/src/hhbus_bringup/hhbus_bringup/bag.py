@@ -484,10 +484,10 @@ def _as_decoded(column: np.ndarray) -> np.ndarray:
     int64, float64, bool."""
     kind = column.dtype.kind
     if kind == "f":
-        return column.astype(np.float64)
+        return column.astype(np.float64, copy=False)
     if kind in "iu" and not (column.dtype == np.uint64 and column.size and column.max() >= 2**63):
-        return column.astype(np.int64)
-    return column.astype(column.dtype.newbyteorder("="))
+        return column.astype(np.int64, copy=False)
+    return column.astype(column.dtype.newbyteorder("="), copy=False)
 
 
 def _decode_columns(store, msgtype: str, blobs: list) -> dict[str, np.ndarray]:
@@ -623,12 +623,20 @@ def _indexed_columns(mcap_path: Path, topics: set[str], store) -> dict[str, dict
         if batch:
             decode_batch()
     out: dict[str, dict[str, np.ndarray] | None] = {t: None for t in bad}
-    for topic, found in parts.items():
+    for topic in list(parts):
+        found = parts.pop(topic)
         if topic in bad:
             continue
         stamps = np.concatenate([p[0] for p in found])
         order = np.lexsort((np.concatenate([p[1] for p in found]), stamps))
-        out[topic] = {n: _as_decoded(np.concatenate([p[2][n] for p in found])[order]) for n in found[0][2]}
+        del stamps
+        in_order = bool(np.all(order[1:] > order[:-1]))  # the recorder's bags: already in time order
+        cols = {}
+        for n in list(found[0][2]):  # field by field, each batch's piece freed once joined (bounded peak)
+            column = np.concatenate([p[2].pop(n) for p in found])
+            cols[n] = _as_decoded(column if in_order else column[order])
+            del column
+        out[topic] = cols
     return out
 
 

@@ -48,12 +48,14 @@ def load_bag_series(path) -> dict[str, dict[str, np.ndarray]]:
         if topic not in columns:
             out[key] = {f.name: np.array([]) for f in fields(sample_type)}
             continue
-        cols = columns[topic]
+        cols = columns.pop(topic)
         keep = last_of_each_step(cols["step"])
+        # every step once and in order (a run's bag): the columns as read, no copy (bounded memory)
+        whole = len(keep) == len(cols["step"]) and bool(np.all(keep[1:] > keep[:-1]))
         out[key] = {}
         for f in fields(sample_type):
             if f.name in cols:
-                out[key][f.name] = cols[f.name][keep]
+                out[key][f.name] = cols.pop(f.name) if whole else cols.pop(f.name)[keep]
             elif f.default is not MISSING:
                 out[key][f.name] = np.array([f.default] * len(keep))
             else:
