@@ -22,6 +22,7 @@ from hhbus_common.signals import measured
 from hhbus_driver.cycles import load_cycle
 from hhbus_driver.driver import make_driver
 from hhbus_hst_ctrl.contract import GuardedStrategy, StrategyContractError
+from hhbus_hst_ctrl import strategies as _strategies
 from hhbus_hst_ctrl.strategies import COAST_POLICIES, DESTROKE_MIN_SPEED, make_strategy
 from hhbus_plant.dynamic_plant import make_plant
 from hhbus_plant.params import PlantModelParameters, load_parameters
@@ -40,6 +41,17 @@ def _loop(strategy, params, data, ref, n, dt):
     return commands, states
 
 
+def _settled_coast(states, dt: float) -> list[bool]:
+    """Per state: the coast policy applies (no drive demand for COAST_DELAY, hhbus_hst_ctrl.strategies;
+    a shorter lift-off of the pedal is not a coast)."""
+    delay = getattr(_strategies, "COAST_DELAY", 0.0)
+    out, coast_for = [], 0.0
+    for s in states:
+        coast_for = coast_for + dt if not s.tractive_torque_demand > 0.0 else 0.0
+        out.append(coast_for > 0.0 and coast_for >= delay - 1e-12)
+    return out
+
+
 def _build(name, params, dt, data, what, **options):
     try:
         strategy = make_strategy(name, params, dt, data=data, **options)
@@ -55,8 +67,8 @@ def check_strategy(name: str, maps_dir=None, dt: float = 0.01, cycle: str = "sor
                    plant_model: str = "dynamic", coast_policies=COAST_POLICIES) -> dict:
     """Check the strategy `name` against the contract on `duration_s` of `cycle`: every command
     (the guard), `reset()` (the second run equals the first bit for bit), the coast policy (destroke
-    and freewheel: Dm at its minimum while coasting above DESTROKE_MIN_SPEED; freewheel: the inverter
-    off while coasting, every other policy: on), regeneration (constructs and runs). Returns the
+    and freewheel: Dm at its minimum while coasting above DESTROKE_MIN_SPEED, once the coast has lasted
+    COAST_DELAY; freewheel: the inverter off then, every other policy: on), regeneration (constructs and runs). Returns the
     figures (CPU us per call, coasting steps, the valve modes used); raises StrategyContractError."""
     data = DataDirectory.resolve(maps_dir)
     params = replace(load_parameters(data), plant=PlantModelParameters(plant_model))
@@ -75,7 +87,7 @@ def check_strategy(name: str, maps_dir=None, dt: float = 0.01, cycle: str = "sor
         if differ:
             raise StrategyContractError(f"strategy {name!r}: after reset() the commands differ from the first run's "
                                         f"from step {differ[0]} (reset must restore the state at construction)")
-        coasting = [(s, c) for s, c in zip(states, commands) if not s.tractive_torque_demand > 0.0]
+        coasting = [(s, c) for s, c, settled in zip(states, commands, _settled_coast(states, dt)) if settled]
         if policy != "hold":
             wrong = [s.step for s, c in coasting if measured(s, "vehicle_speed") > DESTROKE_MIN_SPEED
                      and c.motor_displacement_fraction > x_m_min + 1e-9]

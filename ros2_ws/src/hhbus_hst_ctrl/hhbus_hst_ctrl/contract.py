@@ -29,8 +29,7 @@ import time
 from dataclasses import fields
 
 from hhbus_common.plugins import PluginError
-from hhbus_common.signals import (SENSED, VALVE_MODE_DRIVE, VALVE_MODES, HstCommandSample, PlantStateSample,
-                                  from_fields, measured)
+from hhbus_common.signals import SENSED, VALVE_MODE_DRIVE, VALVE_MODES, HstCommandSample, PlantStateSample, from_fields
 
 #: the state fields a strategy sees as they are (commands echoed by the plant, the accumulator's gauge)
 VISIBLE = ("step", "time", "road_grade", "accelerator_pedal", "brake_pedal", "tractive_torque_demand",
@@ -48,15 +47,19 @@ _HIDDEN_FLOATS = tuple(f.name for f in _FIELDS if f.name not in VISIBLE and f.na
                        and f.name not in SENSED and f.type in ("float", float))
 
 
+_HIDDEN = dict.fromkeys(_HIDDEN_FLOATS, math.nan)
+_SENSED = tuple(SENSED.items())
+
+
 def sensor_view(state: PlantStateSample) -> PlantStateSample:
     """What a controller may read of `state`: sensed quantities from their sensors, the unmeasurable
     ones NaN, the commands and the accumulator gauge as they are (ints and bools unchanged)."""
-    values = dict(state.__dict__)
-    for name in _HIDDEN_FLOATS:
-        values[name] = math.nan
-    for name in SENSED:
-        values[name] = measured(state, name)
-    return from_fields(PlantStateSample, values)
+    values = state.__dict__
+    view = {**values, **_HIDDEN}
+    for name, sensor in _SENSED:  # hhbus_common.signals.measured, inlined
+        sensed = values[sensor]
+        view[name] = sensed if sensed == sensed and abs(sensed) != math.inf else values[name]
+    return from_fields(PlantStateSample, view)
 
 
 class GuardedStrategy:
