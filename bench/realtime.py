@@ -107,7 +107,7 @@ def floor_loop(rate: float, duration: float, priority: int = 80) -> dict:
     return out
 
 
-def run_one(rate: float, form: str, duration: float, cycle: str, tmp: Path) -> dict:
+def run_one(rate: float, form: str, duration: float, cycle: str, tmp: Path, stale_periods: float = 2.0) -> dict:
     from hhbus_common.errors import HhbusError
     from hhbus_bringup.launcher import RunConfig, launch
 
@@ -123,7 +123,8 @@ def run_one(rate: float, form: str, duration: float, cycle: str, tmp: Path) -> d
         return row
     try:
         r = launch(RunConfig(cycle=cycle, mode="realtime", rate_hz=rate, processes=form, duration_s=duration,
-                             out=str(tmp / f"{form}-{rate:g}"), progress=False, plots=False, plant_model="dynamic"))
+                             stale_periods=stale_periods,
+                             out=str(tmp / f"{form}-{rate:g}-{len(list(tmp.iterdir()))}"), progress=False, plots=False, plant_model="dynamic"))
     except HhbusError as exc:
         sampler.stop()
         row.update({"result": f"refused: {exc}"})
@@ -169,6 +170,7 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--cycle", default="sort1")
     ap.add_argument("--hog", type=int, default=0, help="CPU hogs, one pinned to each of cores 0..N-1")
+    ap.add_argument("--stale-periods", type=float, default=2.0, help="the watchdog (default 2, the run's default)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     rates = [float(x) for x in args.rates.split(",") if x]
@@ -179,8 +181,9 @@ def main(argv=None) -> int:
     try:
         for form in forms:
             for rate in rates:
-                row = run_one(rate, form, args.duration, args.cycle, tmp)
+                row = run_one(rate, form, args.duration, args.cycle, tmp, args.stale_periods)
                 row["hogs"] = args.hog
+                row["stale_periods"] = args.stale_periods
                 rows.append(row)
                 print(json.dumps(row), flush=True)
     finally:
@@ -190,7 +193,8 @@ def main(argv=None) -> int:
     print(f"\nrealtime bench, {args.cycle} {args.duration:g} s per run, {args.hog} CPU hog(s), "
           f"{os.cpu_count()} cores:")
     print(table(rows))
-    result = {"cycle": args.cycle, "duration_s": args.duration, "hogs": args.hog, "rows": rows}
+    result = {"cycle": args.cycle, "duration_s": args.duration, "hogs": args.hog,
+              "stale_periods": args.stale_periods, "rows": rows}
     if args.out:
         from hhbus_common.files import write_json_atomic
         args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -59,6 +59,7 @@ EXIT_INTRUDER = 5  # realtime: a stranger published on a command topic after the
 COMMAND_TOPICS = (TOPIC_REFERENCE, TOPIC_DRIVER, TOPIC_HST)
 RESEND_AFTER_S = 1.0  # wall s without a command before the current state is published again
 GIL_SWITCH_INTERVAL_S = 50e-6  # realtime: sys.setswitchinterval (docs/realtime.md)
+LATE_TICK_PERIODS = 0.5  # realtime: a tick later than this is a missed deadline, the step waits for the next period
 
 
 def safe_commands(step: int, held_displacement: tuple[float, float],
@@ -409,15 +410,18 @@ class Realtime:
             return
         self.ticks += 1
         err = now - (self.t0 + self.ticks * node.dt)
-        if err > node.dt:  # the thread woke ticks late: count them as missed deadlines
+        if err > LATE_TICK_PERIODS * node.dt:
+            # the thread woke more than half a period late (the loop was frozen: a vCPU the hypervisor
+            # took away, a stall): this tick and the ones it skipped are missed deadlines, and the
+            # plant steps at the next period, a whole period from now (the grid re-phased). Stepping
+            # now would leave the commands answering the state published before the freeze (frozen
+            # too) less than a period, and the tick after would count them stale.
             skipped = int(err // node.dt)
-            self.missed_deadlines += skipped
+            self.missed_deadlines += skipped + 1
             self.ticks += skipped
-            err -= skipped * node.dt
-            # and re-phase the grid on this tick: the next one a whole period later, not the rest of
-            # one (after a freeze of the whole loop, e.g. a vCPU the hypervisor took away, two ticks in
-            # a row would leave the commands no time to answer and count them stale)
             self.t0 = now - self.ticks * node.dt
+            self.period_errors.add(err - skipped * node.dt)
+            return
         self.period_errors.add(abs(err))
         k = node.k
         # stale: the newest command is more than `stale_periods` periods old in plant time, i.e.
