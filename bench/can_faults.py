@@ -62,7 +62,7 @@ def run_case(kind: str | None, rate: float, mode: str, args, out: Path) -> dict:
         injector = FaultInjector(kind, rate, period_s=1.0 / hz, seed=args.seed, onset_step=args.onset)
         hub = FaultyHub(injector, "127.0.0.1", 0)
     bench_bus = TcpBus(hub.channel)
-    bench = BenchSimulator(bench_bus, load_parameters(), hz, BenchProtocol())
+    bench = RecordingBench(bench_bus, load_parameters(), hz, BenchProtocol())
     thread = bench.start_thread()
     t0 = time.perf_counter()
     try:
@@ -78,6 +78,8 @@ def run_case(kind: str | None, rate: float, mode: str, args, out: Path) -> dict:
     case = {"fault": kind or "none", "rate": rate, "mode": mode, "rate_hz": hz, "exit": r.returncode,
             "wall_s": time.perf_counter() - t0, "injected": injector.counts.as_dict() if injector else {}}
     case.update(read_outcome(out, hz))
+    if mode == "lockstep" and case.get("steps", 0) >= 5:
+        case["link"] = link_check(out, bench)
     try:  # the gateway's own exit status (3 bench timeout, 4 safe state held)
         case["exit"] = json.loads((out / "logs" / "plant.stats.json").read_text())["exit_code"]
     except (OSError, ValueError, KeyError):
@@ -87,6 +89,79 @@ def run_case(kind: str | None, rate: float, mode: str, args, out: Path) -> dict:
         case["graph_error"] = lines[-1][-200:] if lines else ""
         case["stderr"] = r.stderr[-2000:]
     return case
+
+
+def _recording_bench():
+    from hhbus_can_bench.bench import BenchSimulator
+
+    class RecordingBench(BenchSimulator):
+        """The bench simulator, keeping every command it applied and every state it stepped to."""
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.keep_states = True
+            self.applied = []  # (step, driver, hst, road grade) of each command stepped on
+
+        def _step(self, driver, hst, road_grade):
+            self.applied.append((int(self.state.step), driver, hst, road_grade))
+            super()._step(driver, hst, road_grade)
+
+    return RecordingBench
+
+
+def RecordingBench(*args, **kwargs):  # noqa: N802 -- the class, built where hhbus_can_bench is importable
+    return _recording_bench()(*args, **kwargs)
+
+
+def link_check(out: Path, bench) -> dict:
+    """Lockstep: did the link carry every command and every state once and unchanged? The bench
+    stepped once per step (no step twice, none missed), on the graph's commands of that step as the
+    bag holds them (through the DBC's scaling), and every state the gateway published is the bench's
+    state of that step (through the DBC). Independent of the code the clean run had (the checkout is
+    shared and changes under a long matrix)."""
+    from hhbus_bringup.bag import read_columns
+
+    protocol = bench.protocol
+    cols = read_columns(out / "bag", [PLANT, "/hhbus/driver/command", "/hhbus/hst/command"])
+    steps = [k for k, *_ in bench.applied]
+    problems = []
+    if steps != list(range(len(steps))):
+        problems.append(f"the bench stepped on steps {steps[:3]}...: not once each")
+    drv, hst = cols["/hhbus/driver/command"], cols["/hhbus/hst/command"]
+    last_of = lambda c: {int(k): i for i, k in enumerate(c["step"])}  # noqa: E731
+    di, hi = last_of(drv), last_of(hst)
+    for k, d, h, _grade in bench.applied:
+        if k not in di or k not in hi:
+            problems.append(f"step {k}: no command in the bag")
+            break
+        from hhbus_common.signals import DriverCommandSample, HstCommandSample
+        bag_d = DriverCommandSample(**{f: drv[f][di[k]].item() for f in ("step", "accelerator_pedal", "brake_pedal",
+                                                                         "pedal_compression")})
+        bag_h = HstCommandSample(**{f: hst[f][hi[k]].item() for f in ("step", "motor_displacement_fraction",
+                                                                      "pump_displacement_fraction",
+                                                                      "reference_emotor_speed", "valve_mode",
+                                                                      "emotor_enabled")})
+        qd, qh, _g = protocol.quantise_command(bag_d, bag_h, _grade)
+        if not (_same(qd, d) and _same(qh, h)):
+            problems.append(f"step {k}: the bench applied another command than the graph's")
+            break
+    states = cols[PLANT]
+    si = last_of(states)
+    by_step = {int(s.step): s for s in bench.states}
+    for k, i in si.items():
+        q = protocol.quantise_state(by_step[k]) if k in by_step else None
+        if q is None or any(not _eq(getattr(q, n), states[n][i]) for n in protocol.state_signals):
+            problems.append(f"step {k}: the published state is not the bench's")
+            break
+    return {"exact": not problems, "steps": len(steps), "problems": problems}
+
+
+def _eq(a, b) -> bool:
+    return a == b or (a != a and b != b)
+
+
+def _same(a, b) -> bool:
+    return all(_eq(x, y) for x, y in zip(vars(a).values(), vars(b).values()))
 
 
 def read_outcome(out: Path, hz: float) -> dict:
@@ -167,6 +242,13 @@ def outcome_text(case: dict) -> str:
         return f"the graph did not run: {case.get('graph_error', case.get('error', ''))}"
     bench_safe = f"; the bench's own safe state from step {case['bench_safe_step']}" if "bench_safe_step" in case else ""
     if case["mode"] == "lockstep":
+        link = case.get("link", {})
+        if link.get("exact"):
+            return (f"every command and state crossed once, unchanged ({link['steps']} steps); "
+                    + ("equal to the clean run" if case.get("equal") else "the clean run differs (other code)")
+                    + bench_safe)
+        if link.get("problems"):
+            return f"link NOT exact: {link['problems'][0]}" + bench_safe
         if case.get("equal"):
             return "equal to the clean run, bit for bit" + bench_safe
         d = case.get("max_abs_diff", {})

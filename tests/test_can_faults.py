@@ -69,8 +69,10 @@ def test_every_fault_does_what_it_says(protocol):
     with pytest.raises(BadFrame, match="repeated"):
         rx.unpack(out[1])
 
-    out = [m for _d, m in through(FaultInjector("reorder", 1.0, PERIOD), msgs[:4])]
-    assert out == [msgs[0], msgs[1], msgs[2]]  # each released by the next; the 4th still held
+    out = [m for _d, m in through(FaultInjector("reorder", 1.0, PERIOD), msgs[:5])]
+    assert out == [msgs[1], msgs[0], msgs[3], msgs[2]]  # pairs swap places; the 5th is held
+    out = [m for _d, m in through(FaultInjector("reorder", 0.5, PERIOD, seed=2), msgs)]
+    assert sorted(out, key=lambda m: m.data[1] & 15) == msgs[:len(out)] and out != msgs[:len(out)]
 
     inj = FaultInjector("late", 1.0, PERIOD, seed=3)
     delays = [d for d, _m in through(inj, frames(protocol, 200))]

@@ -14,7 +14,8 @@ would hand them. The faults:
   sender's counter stuck), CRC recomputed: the receiver drops it as a repeated counter.
 - ``late``: the frame is delivered 1-5 periods late (uniform, whole periods).
 - ``duplicate``: the frame is delivered twice, back to back (the second is a repeated counter).
-- ``reorder``: the frame is held and delivered after the next frame of the same sender.
+- ``reorder``: the frame is held and delivered right after the next frame of the same sender (the
+  two swap places; a frame of the same identifier then arrives with an older alive counter).
 - ``error_passive``: the sender's controller is error-passive: an error frame goes on the bus before
   the frame (receivers ignore it: ``ignored_frames``) and the frame comes one frame time later
   (the retransmission after the error; suspend transmission included).
@@ -88,14 +89,14 @@ class FaultInjector:
         if len(data) >= 2:
             self.last_counter[key] = data[1] & 0x0F
         if not self.active(now) or msg.is_error_frame:
-            return self._release_held(sender) + [(0.0, msg)]
+            return [(0.0, msg)] + self._release_held(sender)
         c = self.counts
         c.frames += 1
         if self.kind == "bus_off" and now < self.bus_off_until.get(sender, 0.0):
             c.lost += 1
             return []
         if self.random.random() >= self.rate:
-            return self._release_held(sender) + [(0.0, msg)]
+            return [(0.0, msg)] + self._release_held(sender)
         c.hit += 1
         if c.first_hit_step is None:
             c.first_hit_step, c.first_hit_time = self.last_step, time.time()
@@ -118,10 +119,8 @@ class FaultInjector:
         if kind == "duplicate":
             return self._release_held(sender) + [(0.0, msg), (0.0, msg)]
         if kind == "reorder":
-            out = self._release_held(sender)
-            if out:  # a frame already held goes first: this one is held in its place
-                self.held[sender] = msg
-                return out
+            if sender in self.held:  # already holding one: this frame goes first, then the held one
+                return [(0.0, msg)] + self._release_held(sender)
             self.held[sender] = msg
             return []
         if kind == "error_passive":
