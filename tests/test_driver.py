@@ -81,29 +81,35 @@ def test_fig_7_11_rules_present_exactly():
     table_rules = {}
     error_rules = []
     for ante, cons in rules:
-        if ante[0] and ante[1]:
-            assert ante[2] == 0, "fig 7.11 rules do not depend on the error"
+        if ante[1]:
+            assert ante[0] and ante[2] == 0, "fig 7.11 rules do not depend on the error"
             key = (acc_terms[ante[0] - 1], vel_terms[ante[1] - 1])
             assert key not in table_rules, f"duplicate rule for {key}"
             table_rules[key] = out_terms[cons[0] - 1]
         else:
-            assert ante[0] == ante[1] == 0 and ante[2] > 0
-            error_rules.append((err_terms[ante[2] - 1], out_terms[cons[0] - 1]))
+            assert ante[1] == 0 and ante[2] > 0
+            error_rules.append((acc_terms[ante[0] - 1] if ante[0] else None, err_terms[ante[2] - 1],
+                                out_terms[cons[0] - 1]))
     assert len(table_rules) == 99
     for acc, row in TABLE.items():
         for vel, label in zip(VEL, row):
             assert table_rules[(acc, vel)] == label, (acc, vel)
-    # error rules: too slow (error < 0) -> accelerator, too fast -> brake
+    # error rules: too slow (error < 0) -> accelerator, too fast -> brake; never the other pedal than
+    # the reference's acceleration allows (issue 24: no brake-to-accelerator jab at the end of a stop)
     assert error_rules
-    for err, label in error_rules:
+    for acc, err, label in error_rules:
         assert (err.startswith("Neg") and label.startswith("Acc")) or (err.startswith("Pos") and label.startswith("Brake"))
+        if label.startswith("Acc"):
+            assert acc is not None and ACC.index(acc) >= ACC.index("NegVeryLow"), (acc, err, label)
+        else:
+            assert acc is not None and ACC.index(acc) <= ACC.index("Zero"), (acc, err, label)
 
 
 def test_fis_loads_and_matches_generator(params, system):
     assert system.input_names == ("acceleration", "velocity", "error")
     assert system.output_names == ("pedal",)
     assert (system.outputs[0].lo, system.outputs[0].hi) == (-1.0, 1.5)  # above 1: the AccFull shoulder only
-    assert len(system.rules) == 99 + 4
+    assert len(system.rules) == 99 + 19
     sys.path.insert(0, str(ROOT / "tools"))
     try:
         import make_driver_fis
@@ -199,10 +205,15 @@ def test_error_sign_drives_the_pedal(params):
 
 
 def test_driver_presses_the_whole_pedal(params):
-    """The AccFull shoulder (issue 14): far too slow on a hard launch -> the whole accelerator."""
+    """The AccFull shoulder (issue 14): far too slow on a hard launch -> most of the accelerator, past
+    the table's top (AccVeryHigh 0.55). Issue 24: the rule pulls with weight 0.3, so 0.88 here; at
+    weight 1 the launches rang (5 accelerator reversals on bogota_urban: docs/driver.md)."""
     ref = CycleReferenceSample(3, 10.0, 1.1, 0.0)
     cmd = make_driver(params, 0.01, tau=0.0).command(ref, _state(params, 7.0))
-    assert cmd.accelerator_pedal == 1.0 and cmd.brake_pedal == 0.0
+    assert cmd.accelerator_pedal > 0.85 and cmd.brake_pedal == 0.0
+    # the thesis' driver cannot: fig 7.11's top is its limit
+    thesis = make_driver(params, 0.01, tau=0.0, variant="thesis").command(ref, _state(params, 7.0))
+    assert thesis.accelerator_pedal < 0.6
     # on the table alone (error zero) the pedal stays where fig 7.11 puts it
     assert make_driver(params, 0.01, tau=0.0, lookahead=0.0).command(ref, _state(params, 10.0)).accelerator_pedal < 0.6
 

@@ -119,9 +119,17 @@ def sort1_runs(request):
 
     params = with_plant_model(load_parameters(), request.param)
     cycle = truncate_cycle(load_cycle("sort1", dt=DT), SORT1_S)
+    from hhbus_hst_ctrl import kernels
+
     runs = {policy: run_closed_loop(cycle, "fuzzy", params, DT,
                                     strategy=make_strategy("fuzzy", params, DT, coast_policy=policy))
             for policy in ("destroke", "freewheel")}
+    # the plant's spin-up after every lift-off: the inverter off at once (no COAST_DELAY, issue 24),
+    # so that sort1's short lift-offs at speed are re-enables to measure
+    at_once = make_strategy("fuzzy", params, DT, coast_policy="freewheel")
+    at_once.coast_delay = 0.0
+    at_once._command_constants = kernels.strategy_constants(at_once)
+    runs["freewheel_at_once"] = run_closed_loop(cycle, "fuzzy", params, DT, strategy=at_once)
     return request.param, params, runs
 
 
@@ -142,7 +150,7 @@ def _intervals(commands, enabled: bool, min_steps: int):
 
 def test_freewheel_loses_less_while_coasting_and_closes_the_balance(sort1_runs):
     model, _params, runs = sort1_runs
-    balances = {policy: r.plant.energy_balance() for policy, r in runs.items()}
+    balances = {policy: r.plant.energy_balance() for policy, r in runs.items() if policy != "freewheel_at_once"}
     for policy, b in balances.items():
         assert abs(b["residual"]) < 0.005 * b["wheel"], (model, policy, b["residual"], b["wheel"])
     assert balances["freewheel"]["idle_coast"] < 0.6 * balances["destroke"]["idle_coast"], model
@@ -150,8 +158,13 @@ def test_freewheel_loses_less_while_coasting_and_closes_the_balance(sort1_runs):
     # the same trip: the bus rolls and drives the cycle either way
     d_free, d_destroke = runs["freewheel"].states[-1].distance, runs["destroke"].states[-1].distance
     assert abs(d_free - d_destroke) < 0.01 * d_destroke
-    assert not any(c.emotor_enabled for c in runs["freewheel"].hst_commands
-                   if not c.step or not runs["freewheel"].states[c.step].tractive_torque_demand > 0.0)
+    # the inverter is off once there has been no demand for COAST_DELAY (a shorter lift-off keeps it on)
+    from hhbus_hst_ctrl.strategies import COAST_DELAY
+    free = runs["freewheel"]
+    idle = 0
+    for c in free.hst_commands:
+        idle = idle + 1 if not free.states[c.step].tractive_torque_demand > 0.0 else 0
+        assert c.emotor_enabled == (idle * DT < COAST_DELAY - 1e-9), (c.step, idle)
     assert all(c.emotor_enabled for c in runs["destroke"].hst_commands)
 
 
@@ -179,7 +192,7 @@ def test_freewheel_emotor_back_at_flow_matched_speed_within_the_spin_up_time(sor
     from hhbus_plant.idle import rotor_inertia
 
     model, params, runs = sort1_runs
-    states, commands = runs["freewheel"].states, runs["freewheel"].hst_commands
+    states, commands = runs["freewheel_at_once"].states, runs["freewheel_at_once"].hst_commands
     j, gear = rotor_inertia(params), params.transmission.gear_ratio
     loop = 3.0 / (2.0 * math.pi * params.dynamics.speed_loop_bandwidth) if model == "dynamic" else 0.0
     resumes = [a for a, _b in _intervals(commands, True, 50) if a > 1 and states[a - 1].vehicle_speed > 2.0]

@@ -7,7 +7,8 @@ The committed .fis is the data the driver loads; this script is how it was made 
 
 - inputs: acceleration (m/s^2, 11 sets), velocity (km/h, 9 sets), error (eq. 7.1 made safe,
   5 sets); output: signed pedal compression in [-1, 1] (11 sets, BrakeVeryHigh .. AccVeryHigh).
-- rules: the 99 rules of fig 7.11 exactly (error "don't care") + the error rules (ours);
+- rules: the 99 rules of fig 7.11 exactly (error "don't care") + the error rules (ours, for large
+  errors, each only where the reference's acceleration allows that pedal; issue 24);
   driver_thesis.fis: the 99 rules of fig 7.11 alone (the thesis gives no error rule).
 - the top accelerator term AccFull is a shoulder from AccVeryHigh's peak to 100 % pedal (and on to
   the universe's end, 1.5), so a fully firing AccFull defuzzifies above 1 and the driver's clip gives
@@ -64,19 +65,29 @@ ACC_RANGE = (-1.5, 1.5)
 # columns are equal); MedLow..VeryHigh the power-limited region where the pedal grows with v.
 VEL_CENTRES = (0.0, 14.0, 28.0, 40.0, 46.0, 52.0, 58.0, 64.0, 70.0)
 VEL_RANGE = (0.0, 70.0)
-# Error of eq. 7.1 made safe: (v - v_ref) / max(v_ref, v_floor); set centres (1).
-ERR_CENTRES = (-0.12, -0.04, 0.0, 0.04, 0.12)
+# Error of eq. 7.1 made safe: (v - v_target) / max(v_ref, v_floor); set centres (1). Issue 24: the
+# small errors are the driver's preview acceleration's (hhbus_driver.driver, PREVIEW_TIME), the
+# error rules act on large ones only (before: NegHigh -0.12, NegLow -0.04, PosLow 0.04, PosHigh
+# 0.12 with fixed-label rules, whose centroid pull made the surface non-monotonic and the launch
+# loop's phase margin negative).
+ERR_CENTRES = (-0.29, -0.08, 0.0, 0.08, 0.25)
 ERR_RANGE = (-0.3, 0.3)
-# Error rules (ours; the thesis gives none): too slow -> more accelerator, too fast -> brake.
-ERROR_RULES = (("NegHigh", "AccFull"), ("NegLow", "AccHigh"),
-               ("PosLow", "BrakeLow"), ("PosHigh", "BrakeHigh"))
+_NEG = ACC_TERMS[:ACC_TERMS.index("Zero") + 1]        # the reference does not accelerate: brake allowed
+_NOT_BRAKING = ACC_TERMS[ACC_TERMS.index("NegVeryLow"):]  # coast or accelerate: accelerator allowed
+# Error rules (ours; the thesis gives none): (acceleration terms the rule applies in, error term,
+# pedal term, weight). Too fast -> brake, only while the reference does not accelerate; far too slow
+# -> the whole pedal (weight 0.3: a pull, not a jump), only while it does not brake. So a foot never
+# crosses to the other pedal against the reference's acceleration (no brake-to-accelerator jab at the
+# end of a stop), and the pedal dwell of the driver does the rest.
+ERROR_RULES = ((_NEG, "PosLow", "BrakeLow", 1.0), (_NEG, "PosHigh", "BrakeHigh", 1.0),
+               (_NOT_BRAKING, "NegHigh", "AccFull", 0.3))
 # Peaks of the output sets used only by the error rules (not by fig 7.11); signed pedal.
 EXTRA_PEAKS = {"BrakeVeryHigh": -0.9, "BrakeHigh": -0.55, "BrakeMed": -0.35, "BrakeLow": -0.22}
 PEDAL_RANGE = (-1.0, 1.5)  # signed pedal; above 1 only the AccFull shoulder (the driver clips to 1)
 FULL_PEDAL = 1.0  # AccFull: membership 1 from the whole pedal on
 # The thesis driver's error, eq. 7.1: (v - v_ref) / v_actual, floored at standstill; set centres (1).
 # Beside our error it is larger when the bus is slow (divided by v < v_ref) and unbounded at rest.
-THESIS_ERR_CENTRES = ERR_CENTRES
+THESIS_ERR_CENTRES = (-0.12, -0.04, 0.0, 0.04, 0.12)  # as before issue 24 (it fires no rule)
 
 
 def _partition(name, centres, lo, hi, names):
@@ -138,8 +149,10 @@ def driver_spec(params, acc_centres=ACC_CENTRES, vel_centres=VEL_CENTRES, err_ce
     for acc_term in ACC_TERMS:
         for vel_term, label in zip(VEL_TERMS, FIG_7_11[acc_term]):
             rules.append({"if": {"acceleration": acc_term, "velocity": vel_term}, "then": {"pedal": label}})
-    for err_term, label in error_rules:
-        rules.append({"if": {"error": err_term}, "then": {"pedal": label}})
+    for acc_terms, err_term, label, weight in error_rules:
+        for acc_term in acc_terms:
+            rules.append({"if": {"acceleration": acc_term, "error": err_term}, "then": {"pedal": label},
+                          "weight": weight})
     return {
         "name": "driver",
         "inputs": [_partition("acceleration", acc_centres, *ACC_RANGE, ACC_TERMS),

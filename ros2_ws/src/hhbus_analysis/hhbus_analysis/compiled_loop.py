@@ -105,32 +105,42 @@ def closed_loop_kernel(speed, acceleration, grade, columns, driver_ints, driver_
     """Steps k = 0..N-1 of the loop: rows[0] the initial state, step k's commands into driver_out[k]
     and hst_out[k], its state into rows[k + 1]; `state` (step_kernel.STATE_NAMES) advanced in place.
     driver_constants: lookahead, v_floor, error_actual (1/0), alpha, brake_gain, the pedal lag's
-    state; strategy_k: hst_ctrl.kernels.strategy_constants, then Dm, Dp held."""
+    state, preview time, pedal dwell, dt, the pedal side, the time both pedals are released, gravity; strategy_k: hst_ctrl.kernels.strategy_constants, then Dm, Dp held."""
     work = np.empty((WORK_ROWS, n + 1))
     x = np.empty(3)
     v_col, sv_col, w_col, sw_col, demand_col = columns[0], columns[1], columns[2], columns[3], columns[4]
     lookahead, v_floor, error_actual = driver_constants[0], driver_constants[1], driver_constants[2] != 0.0
     alpha, brake_gain, lagged = driver_constants[3], driver_constants[4], driver_constants[5]
-    motor_fraction, pump_fraction = strategy_k[-2], strategy_k[-1]
+    error_acceleration, dwell, driver_dt = driver_constants[6], driver_constants[7], driver_constants[8]
+    side, released_for, gravity = driver_constants[9], driver_constants[10], driver_constants[11]
+    motor_fraction, pump_fraction, previous_error = strategy_k[-4], strategy_k[-3], strategy_k[-2]
+    coast_for = strategy_k[-1]
     for k in range(speed.shape[0]):
         row = rows[k]
         v_measured = row[sv_col] if math.isfinite(row[sv_col]) else row[v_col]     # signals.measured
         # the driver (FuzzyDriver.command)
-        x[0], x[1], x[2] = driver_inputs(speed[k], acceleration[k], v_measured, lookahead, v_floor, error_actual)
-        accelerator, brake, compression, lagged = driver_pedals(
-            _fuzzy_output(x, driver_ints, driver_floats, driver_weights, driver_sums), lagged, alpha, brake_gain)
+        x[0], x[1], x[2] = driver_inputs(speed[k], acceleration[k], v_measured, lookahead, v_floor, error_actual,
+                                         error_acceleration, gravity, grade[k])
+        accelerator, brake, compression, lagged, side, released_for = driver_pedals(
+            _fuzzy_output(x, driver_ints, driver_floats, driver_weights, driver_sums), lagged, alpha, brake_gain,
+            dwell, side, released_for, driver_dt)
         # the strategy (Strategy.command, FuzzyStrategy._displacements)
         demand = row[demand_col]
-        driving, optimal_speed, _, optimal_pump = strategy_reference(demand, v_measured, map_ints, map_floats)
+        driving, optimal_speed, optimal_motor, optimal_pump = strategy_reference(demand, v_measured, map_ints,
+                                                                                 map_floats)
         if driving:
             w_measured = row[sw_col] if math.isfinite(row[sw_col]) else row[w_col]
             x[0], x[1], x[2] = fuzzy_strategy_inputs(strategy_k, demand, v_measured, w_measured, optimal_speed)
+            error = x[2]
             rate = _fuzzy_output(x, strategy_ints, strategy_floats, strategy_weights, strategy_sums)
-            x_m = fuzzy_motor_fraction(strategy_k, rate, motor_fraction, demand, v_measured)
+            x_m = fuzzy_motor_fraction(strategy_k, rate, motor_fraction, demand, v_measured, optimal_motor, error,
+                                       previous_error)
+            previous_error = error
             x_p = optimal_pump
         else:
             x_m, x_p = motor_fraction, pump_fraction
-        x_m, x_p, enabled = strategy_command(strategy_k, x_m, x_p, demand, v_measured)
+            previous_error = math.nan
+        x_m, x_p, enabled, coast_for = strategy_command(strategy_k, x_m, x_p, demand, v_measured, coast_for)
         motor_fraction, pump_fraction = x_m, x_p
         # the plant (DynamicPlant.step_row)
         _plant_step(c, n, sensor_table, battery_table, noise, state, rows[k + 1], scratch, work,
@@ -203,8 +213,12 @@ def run_compiled(cycle, params, dt: float, data=None, loop=None) -> CompiledLoop
     d_ints, d_floats, d_weights, d_sums = _system_tables(driver.system, "driver")
     s_ints, s_floats, s_weights, s_sums = _system_tables(strategy.system, "HST controller")
     driver_constants = np.array([driver.lookahead, driver.v_floor, driver.error_form == "actual",
-                                 driver._alpha, driver.brake_gain, driver._u], dtype=np.float64)
-    strategy_k = np.concatenate((strategy_constants(strategy), [strategy.motor_fraction, strategy.pump_fraction]))
+                                 driver._alpha, driver.brake_gain, driver._u, driver.error_acceleration,
+                                 driver.pedal_dwell, driver.dt, driver._side, driver._released_for,
+                                 driver.gravity],
+                                dtype=np.float64)
+    strategy_k = np.concatenate((strategy_constants(strategy), [strategy.motor_fraction, strategy.pump_fraction,
+                                                                 strategy.previous_error, strategy.coast_for]))
     packed = strategy.reference.map.packed()
     rows = np.empty((steps + 1, N_ROW))
     initial = plant.initial_state()
@@ -243,10 +257,11 @@ def _recompile_if_stale(arguments) -> None:
     closed_loop_kernel(*empty)
     if hasattr(dependencies_key, "recompile") and dependencies_key() != DEPENDENCIES_KEY:
         k = arguments[13]
-        driver_inputs(1.0, 0.1, 0.9, 0.3, 2.0, False), driver_pedals(0.5, 0.0, 0.1, 1.0)  # loaded, to be recompiled
+        driver_inputs(1.0, 0.1, 0.9, 0.3, 2.0, False, 10.0, 9.81, 0.0)  # loaded, to be recompiled
+        driver_pedals(0.5, 0.0, 0.1, 1.0, 0.3, 0.0, 0.0, 0.01)
         strategy_reference(1.0, 1.0, arguments[14], arguments[15]), torque_floor(k, 1.0, 1.0)
-        fuzzy_strategy_inputs(k, 1.0, 1.0, 1.0, 1.0), fuzzy_motor_fraction(k, 0.1, 1.0, 1.0, 1.0)
-        strategy_command(k, 1.0, 1.0, 1.0, 1.0)
+        fuzzy_strategy_inputs(k, 1.0, 1.0, 1.0, 1.0), fuzzy_motor_fraction(k, 0.1, 1.0, 1.0, 1.0, 0.5, 0.0, 0.0)
+        strategy_command(k, 1.0, 1.0, 1.0, 1.0, 0.0)
         _fuzzy_output(np.zeros(3), arguments[4], arguments[5], arguments[6], arguments[7])
         for kernel in (driver_inputs, driver_pedals, strategy_reference, torque_floor, fuzzy_strategy_inputs,
                        fuzzy_motor_fraction, strategy_command, _fuzzy_output, closed_loop_kernel,

@@ -62,6 +62,7 @@ from hhbus_plant.params import BusParameters
 from hhbus_plant.vehicle import motor_speed_from_vehicle
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
                                  HstCommandSample, PlantStateSample, measured)
+from hhbus_hst_ctrl import kernels as _kernels
 from hhbus_hst_ctrl.contract import GuardedStrategy
 from hhbus_hst_ctrl.registry import builtin_strategy_names, find_strategy, register_strategy
 
@@ -69,6 +70,7 @@ from hhbus_hst_ctrl.registry import builtin_strategy_names, find_strategy, regis
 # every name a user can give, plugins included: hhbus_hst_ctrl.registry.strategy_names()
 COAST_POLICIES = ("hold", "destroke", "freewheel")
 DESTROKE_MIN_SPEED = 2.0  # m/s: below this `destroke` strokes the motor back to 1 (ready to launch)
+COAST_DELAY = 1.0  # s: no drive demand for this long is a coast (the coast policy acts); a shorter lift-off is not
 LAUNCH_ASSIST_SPEED = 50.0 / 3.6  # m/s: the accumulator drives the bus below this speed (launch assist)
 ASSIST_MIN_STATE_OF_CHARGE = 0.02  # 1: below this the accumulator is left alone (the plant also refuses)
 
@@ -155,6 +157,7 @@ class Strategy:
 
     name = "base"
     default_coast_policy = "hold"
+    coast_delay = COAST_DELAY  # s without drive demand before the coast policy acts
 
     def __init__(self, params: BusParameters, dt: float, optimal_map=None, regeneration: bool = False,
                  coast_policy: str | None = None):
@@ -169,11 +172,13 @@ class Strategy:
         self.reference = _Reference(optimal_map)
         self.regeneration = bool(regeneration)
         self.modes = ValveModeSelector(params, dt) if regeneration else None
+        self._command_constants = _kernels.strategy_constants(self)
         self.reset()
 
     def reset(self) -> None:
         self.motor_fraction = 1.0
         self.pump_fraction = 1.0
+        self.coast_for = 0.0  # s without drive demand (COAST_DELAY)
 
     def _displacements(self, state: PlantStateSample, optimum):
         raise NotImplementedError
@@ -181,20 +186,17 @@ class Strategy:
     def command(self, state: PlantStateSample) -> HstCommandSample:
         optimum = self.reference.at(state)
         x_m, x_p = self._displacements(state, optimum)
-        coasting = not state.tractive_torque_demand > 0.0
-        x_m_min = self._x_m_min
-        if self.coast_policy != "hold" and coasting:
-            # coasting: the motor destroked; slowing to a stop: stroked back for the launch
-            x_m = x_m_min if measured(state, "vehicle_speed") > DESTROKE_MIN_SPEED else 1.0
-        # commands within the units' ranges (an interpolated optimum can be 1 + 1 ulp)
-        x_m = min(max(x_m, x_m_min), 1.0)
-        x_p = min(max(x_p, self._x_p_min), 1.0)
+        # the coast policy (after COAST_DELAY without demand) and the units' ranges (an interpolated
+        # optimum can be 1 + 1 ulp): hhbus_hst_ctrl.kernels.strategy_command, its one implementation
+        x_m, x_p, enabled, self.coast_for = _kernels.strategy_command(
+            self._command_constants, x_m, x_p, state.tractive_torque_demand, measured(state, "vehicle_speed"),
+            self.coast_for)
         self.motor_fraction, self.pump_fraction = x_m, x_p
         return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_m),
                                 pump_displacement_fraction=float(x_p),
                                 reference_emotor_speed=optimum[0] if optimum else math.nan,
                                 valve_mode=self.modes.select(state) if self.modes else VALVE_MODE_DRIVE,
-                                emotor_enabled=not (coasting and self.coast_policy == "freewheel"))
+                                emotor_enabled=bool(enabled))
 
 
 @register_strategy("fixed")
@@ -275,8 +277,14 @@ class PiStrategy(_SpeedTracker):
 @register_strategy("fuzzy")
 class FuzzyStrategy(_SpeedTracker):
     """Section 7.4: fuzzy system (torque N*m, velocity km/h, relative e-motor speed error) -> Dm rate
-    as a fraction of the actuator's rate limit."""
+    as a fraction of the actuator's rate limit, integrated; gain-scheduled by the map's Dm_opt and
+    with a proportional path on the error's change (issue 24; docs/controller.md "Loop analysis"):
+        dDm = (Dm_opt / schedule_fraction) rate R dt - proportional_gain Dm_opt (e - e_prev).
+    The arithmetic is hhbus_hst_ctrl.kernels' (inputs, Dm with the torque floor): one implementation
+    that this class, the node and the compiled loop share."""
     name = "fuzzy"
+    schedule_fraction = 1.0   # 1: the surface's gain is the design's at Dm_opt = 1 (scaled by Dm_opt / 1)
+    proportional_gain = 0.45  # 1 per unit relative error, times Dm_opt: Kp of the loop (its phase lead)
 
     def __init__(self, params, dt, optimal_map=None, fis_path=None, regeneration=False, coast_policy=None):
         """`fis_path`: the controller's .fis (default: hst_controller.fis of the parameters' data directory)."""
@@ -289,15 +297,26 @@ class FuzzyStrategy(_SpeedTracker):
             raise ArgumentError(f"{self.system.source}: the HST controller needs 3 inputs (tractive torque, "
                                 f"velocity, e-motor speed error) and 1 output, got {names}")
         super().__init__(params, dt, optimal_map, regeneration=regeneration, coast_policy=coast_policy)
+        self._inputs = np.empty(3)
+
+    def reset(self) -> None:
+        super().reset()
+        self.previous_error = math.nan  # no proportional step on the first driving step
 
     def _displacements(self, state, optimum):
         if optimum is None:
+            self.previous_error = math.nan
             return self.motor_fraction, self.pump_fraction
-        error = self.relative_error(state, optimum)
-        rate = float(self.system.evaluate(np.array([state.tractive_torque_demand,
-                                                    measured(state, "vehicle_speed") * 3.6, error]))[0])
-        delta = rate * self.params.transmission.displacement_rate_limit * self.dt
-        return self._limits(self.motor_fraction + delta, state), self._pump(optimum)
+        k, kernels, inputs = self._command_constants, _kernels, self._inputs
+        demand, speed = state.tractive_torque_demand, measured(state, "vehicle_speed")
+        inputs[0], inputs[1], inputs[2] = kernels.fuzzy_strategy_inputs(
+            k, demand, speed, measured(state, "emotor_speed"), optimum[0])
+        error = inputs[2]
+        rate = float(self.system.evaluate(inputs)[0])
+        x_m = kernels.fuzzy_motor_fraction(k, rate, self.motor_fraction, demand, speed, optimum[1], error,
+                                           self.previous_error)
+        self.previous_error = error
+        return x_m, self._pump(optimum)
 
 
 def __getattr__(name: str):
