@@ -260,3 +260,21 @@ def test_a_plugin_that_breaks_the_contract_ends_the_run_in_the_safe_state(bad, t
     hst = load_bag_series(out / "bag")["hst"]
     assert int(hst["step"][-1]) == 120 and not bool(hst["emotor_enabled"][-1])  # the safe command, recorded
     assert bool(hst["emotor_enabled"][:-1].all())
+
+
+def test_sweep_batch_and_mismatch_take_a_plugin(tmp_path):
+    """A file spec through the sweep's spec check, the batch (the one way sweeps and mismatch studies
+    run) and a mismatch scenario: the batch's energy is the in-process compare's."""
+    from hhbus_analysis import batch, mismatch, sweep
+    from hhbus_analysis.compare import run_variant
+
+    spec = f"{EXAMPLE / 'my_controller.py'}:MyController"
+    assert sweep.check_value("strategy", spec, kernel="closed_loop") == spec
+    assert sweep.check_value("strategy", spec + "+regen", kernel="closed_loop") == spec + "+regen"
+    with pytest.raises(sweep.SweepSpecError, match="strategy.*'nope' is not one of fixed"):
+        sweep.check_value("strategy", "nope", kernel="closed_loop")
+    cycle = str(_cycle_csv(tmp_path / "short.csv"))
+    row = batch.run_batch([batch.scenario(cycle, spec, plant_model="dynamic")], workers=1)[0]
+    assert row["energy_electric_kwh"] == run_variant(spec, cycle, plant_model="dynamic").summary["energy_electric_kwh"]
+    draw = mismatch.draw_plants(1, 0)[0]
+    assert mismatch.scenarios(cycle, [draw], [spec], 0.01)[0]["changes"]["strategy"] == spec
