@@ -1,4 +1,5 @@
 """ament_python packaging of hhbus_bringup (built by tools/setup.sh with colcon)."""
+import glob
 import os
 
 from setuptools import find_packages, setup
@@ -20,22 +21,6 @@ for pkg in find_packages(where=here, exclude=['test', 'test.*']):
     package_data[pkg] = patterns
 
 
-def tree(dest, src):
-    """data_files entries installing every file under ``src`` (relative to this file) to ``dest``,
-    directory by directory: the data an install tree carries to share/ (issue 28: a moved install
-    tree finds it; hhbus_common.data_directory.share_directory)."""
-    out = []
-    top = os.path.normpath(os.path.join(here, src))
-    for root, dirs, files in os.walk(top):
-        dirs[:] = sorted(d for d in dirs if not d.startswith(('.', '__')))
-        files = sorted(f for f in files if not f.startswith('.'))
-        if files:
-            rel = os.path.relpath(root, top)
-            out.append((dest if rel == '.' else os.path.join(dest, rel),
-                        [os.path.relpath(os.path.join(root, f), here) for f in files]))
-    return out
-
-
 setup(
     name=package_name,
     version='0.1.0',
@@ -45,8 +30,11 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
-    ] + tree('share/' + package_name + '/config', os.path.join('..', '..', '..', 'config'))
-        + tree('share/' + package_name + '/launch', 'launch'),
+        # issue 28: what an install tree needs at share/ (a moved tree finds it): the node parameter
+        # files and the loopback DDS profile of the repository's config/, the launch file
+        ('share/' + package_name + '/config', sorted(glob.glob(os.path.join('..', '..', '..', 'config', '*.*')))),
+        ('share/' + package_name + '/launch', sorted(glob.glob(os.path.join('launch', '*.launch.py')))),
+    ],
     install_requires=['setuptools'],
     zip_safe=False,
     maintainer='hhbus developers',
