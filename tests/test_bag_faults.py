@@ -43,7 +43,7 @@ def damaged_copy(good: Path, where: Path, kind: str, seed: int = 0) -> Path:
     """A copy of `good` with one kind of damage."""
     bag = where / "bag"
     shutil.copytree(good, bag)
-    mcap = bag / "bag.mcap"
+    mcap = next(bag.glob("*.mcap"))
     data = bytearray(mcap.read_bytes())
     rng = random.Random(seed)
     if kind == "flipped":

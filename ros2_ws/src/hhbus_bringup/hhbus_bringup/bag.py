@@ -750,9 +750,7 @@ def recover_bag(path: str | os.PathLike) -> dict:
             if schema is not None:
                 definitions[topic] = schema[2].decode(errors="replace")
             topics_of[cid] = topic
-        return BagWriter(tmp, types, custom_data={"hhbus.recovered_from": source.name,
-                                                  "hhbus.recovered_chunks_lost": str(stats.get("chunks_lost", 0))},
-                         definitions=definitions)
+        return BagWriter(tmp, types, custom_data={"hhbus.recovered_from": source.name}, definitions=definitions)
 
     stats: dict = {}
     try:

@@ -226,7 +226,7 @@ def _chunk(path, at, body, facts, schemas, channels, decode, store) -> None:
 # ----------------------------------------------------------------------------------- salvage
 #: top-level record opcodes of an MCAP data section and the longest such record (not a chunk) we trust
 _DATA_OPS = {0x01, 0x03, 0x04, 0x05, 0x07, 0x09, 0x0C}
-_MAX_SMALL_RECORD = 16 * 2**20
+_MAX_SMALL_RECORD = 2**20
 
 
 def _parse_schema(body: bytes):
@@ -350,7 +350,7 @@ def salvage(path: str | os.PathLike, stats: dict | None = None):
         while pos + 9 <= size:
             f.seek(pos)
             op, length = _RECORD_HEAD.unpack(f.read(9))
-            if op == 0x0F:  # DataEnd: the data section is over
+            if op == 0x0F and length == 4:  # DataEnd: the data section is over
                 break
             found = _chunk_at(f, pos, size) if op == 0x06 else None
             if found is not None:
@@ -374,10 +374,12 @@ def salvage(path: str | os.PathLike, stats: dict | None = None):
                             pass
                     pos += 9 + length
                     continue
-            elif op in _DATA_OPS and op != 0x06 and pos + 9 + length <= size and length <= _MAX_SMALL_RECORD:
-                if op != 0x07 or (length >= 6 and struct.unpack(
-                        "<I", (f.seek(pos + 11), f.read(4))[1])[0] == length - 6):
-                    pos += 9 + length  # a message index (its length consistent), header, metadata: skipped
+            elif op in _DATA_OPS and pos + 9 + length < size and length <= _MAX_SMALL_RECORD:
+                consistent = op != 0x07 or (length >= 6 and struct.unpack(
+                    "<I", (f.seek(pos + 11), f.read(4))[1])[0] == length - 6)
+                f.seek(pos + 9 + length)
+                if consistent and f.read(1)[0] in _DATA_OPS | {0x06, 0x0F}:  # a record follows it
+                    pos += 9 + length  # a message index, header, metadata: skipped
                     continue
             # damage at pos: on at the next chunk the summary lists, else the next valid chunk start
             stats["chunks_lost"] += 1

@@ -137,7 +137,9 @@ def run_recover(args) -> int:
         else:
             raise BagError(f"{directory}: the bag is complete and its CRCs match: nothing to recover")
     result = recover_bag(directory)
-    print(f"recovered {directory}: {result['messages']} messages"
+    print(f"recovered {directory}: {result['messages']} messages from {result['chunks_kept']} intact chunks"
+          + (f", {result['chunks_lost']} damaged stretches ({result['bytes_skipped']} bytes) skipped"
+             if result["chunks_lost"] else "")
           + (f" (the damaged file kept as {result['kept']})" if result.get("kept") else ""))
     for topic, n in sorted(result["topics"].items()):
         print(f"    {topic:28s} {n:9d}")
