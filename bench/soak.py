@@ -10,7 +10,8 @@
    the growth between them (target < 5 %), the peak; the bag complete (metadata.yaml written, not
    recovered) and the counts: every topic's count in the bag equals what its publisher sent, and the
    plant's states are one per step (steps + 1, state 0 included);
-2. realtime: --realtime-s of the same repeated cycle at 100 Hz (the default realtime graph), with the
+2. realtime: --realtime-s of the same repeated cycle at 100 Hz (the default realtime graph, the watchdog
+   at --stale-periods), with the
    same RSS sampling and the plant's timing statistics (missed deadlines, late commands, period error,
    command latency), the load average and the steal time over the run.
 Prints a line per phase and the JSON last (and into --out).
@@ -148,6 +149,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=10)
     ap.add_argument("--realtime-s", type=float, default=600.0)
+    ap.add_argument("--stale-periods", type=float, default=2.0, help="realtime: the watchdog (default 2)")
     ap.add_argument("--skip-lockstep", action="store_true")
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--out", type=Path, default=None)
@@ -165,7 +167,9 @@ def main(argv=None) -> int:
         print(json.dumps(row), flush=True)
     if not args.skip_realtime:
         row = run_phase("realtime_100hz", {"cycle": str(csv), "mode": "realtime", "rate_hz": 100.0,
-                                           "duration_s": args.realtime_s}, tmp / "realtime", 0.1)
+                                           "duration_s": args.realtime_s, "stale_periods": args.stale_periods},
+                        tmp / "realtime", 0.1)
+        row["stale_periods"] = args.stale_periods
         result["phases"].append(row)
         print(json.dumps(row), flush=True)
     for row in result["phases"]:
