@@ -721,7 +721,7 @@ def plot_margin_maps(st: LoopStudy, writer) -> list:
     plt = __import__("hhbus_common.figures", fromlist=["pyplot"]).pyplot()
     paths = []
     for loop in LOOPS:
-        fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
+        fig, axes = plt.subplots(1, 2, figsize=(12, 5.2))
         for ax, (key, label, cmap, lim) in zip(axes, (
                 ("phase_margin_deg", "phase margin (deg)", "RdYlGn", (-60.0, 90.0)),
                 ("gain_margin_db", "gain margin (dB)", "RdYlGn", (-12.0, 24.0)))):
@@ -735,6 +735,8 @@ def plot_margin_maps(st: LoopStudy, writer) -> list:
                     20 * math.log10(r.gain_margin) if r.gain_margin > 0 else -math.inf)
                 if r.no_feedback or not math.isfinite(value):
                     notes[i, j] = "-"
+                elif r.unstable_open_loop:   # the margins do not decide stability there
+                    notes[i, j] = f"({value:.0f})\nL unst."
                 else:
                     grid[i, j] = np.clip(value, *lim)
                     notes[i, j] = f"{value:.0f}"
@@ -756,7 +758,8 @@ def plot_margin_maps(st: LoopStudy, writer) -> list:
             ax.set_title(f"{label}")
             fig.colorbar(im, ax=ax)
         fig.suptitle(f"{LOOP_TITLES[loop]}: strategy {st.strategy}, driver {st.driver}\n"
-                     "grey '-': no crossover or no feedback (loop open); sat: Dm at its stop (the map's optimum is 1); white: infeasible", fontsize=10)
+                     "grey: '-' no crossover or no feedback (loop open); 'L unst.' L has unstable poles (the other loop is\n"
+                     "unstable there: the margin does not decide); sat: Dm at its stop; white: infeasible", fontsize=10)
         paths.append(writer.save(fig, f"loops_margin_map_{loop}.png"))
     return paths
 
