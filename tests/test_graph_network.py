@@ -102,3 +102,23 @@ def test_network_flag_names_an_interface_or_is_refused(tmp_path):
     assert r.stderr.startswith("hhbus: error: argument --network: no interface of this machine is in 203.0.113.0/24")
     assert not (tmp_path / "run").exists()
     assert os.listdir(tmp_path) == []
+
+
+def test_network_flag_runs_the_graph_on_that_interface_too(tmp_path):
+    """--network ADDR: the run's profile allows 127.0.0.1 and ADDR (multicast discovery on them),
+    every process of a separate-processes run uses it, and the run completes."""
+    import psutil
+    address = next((a.address for addrs in psutil.net_if_addrs().values() for a in addrs
+                    if a.family == socket.AF_INET and not a.address.startswith("127.")), None)
+    if address is None:
+        pytest.skip("no network interface besides the loopback")
+    from graph_support import hhbus_run
+    out = tmp_path / "run"
+    r = hhbus_run(out, "--cycle", "sort1", "--duration", "3", "--processes", "separate", "--no-plots",
+                  "--network", address)
+    assert r.returncode == 0, r.stderr
+    summary = read_json(out / "summary.json")
+    assert summary["dds_network"] == address
+    profile = (out / "fastdds_profile.xml").read_text()
+    assert f"<address>{address}</address>" in profile and "<address>127.0.0.1</address>" in profile
+    assert summary["messages_recorded"] > 0
