@@ -40,7 +40,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                               description=__doc__.split("\n\n")[1])
     p.add_argument("--cycle", default="bogota_urban", help="built-in cycle name or CSV path (default bogota_urban)")
     p.add_argument("--variants", default=",".join(VARIANTS),
-                   help=f"comma-separated variants (default: all of {','.join(VARIANTS)}): {choices_text()}")
+                   help=f"comma-separated variants (default: all named ones): {choices_text()}")
     p.add_argument("--strategy", action="append", default=[], metavar="NAME",
                    help="add a strategy to --variants: a plugin (hhbus.strategies entry point) or "
                         "path/to/file.py:ClassName, NAME+regen with regeneration (docs/plugins.md); repeatable")
