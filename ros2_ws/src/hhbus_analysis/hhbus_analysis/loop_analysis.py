@@ -44,7 +44,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from hhbus_common.signals import (VALVE_MODE_DRIVE, CycleReferenceSample, DriverCommandSample, PlantStateSample)
+from hhbus_common.signals import VALVE_MODE_DRIVE, CycleReferenceSample, PlantStateSample
 
 DT = 0.01                 # s, the loop's step (lockstep at 100 Hz)
 SETTLE_S = 3.0            # s, fast states settled with the vehicle speed held (12 line time constants)
@@ -113,7 +113,7 @@ class LinearisablePlant:
     noise, quantisation and encoder timing left out (no slope)."""
 
     def __init__(self, params, dt: float = DT):
-        from hhbus_plant.components.step_kernel import STATE_NAMES, T_ENCODER, T_QUANTUM, T_SIGMA
+        from hhbus_plant.components.step_kernel import ROW_NAMES, STATE_NAMES, T_ENCODER, T_QUANTUM, T_SIGMA
         from hhbus_plant.dynamic_plant import DynamicPlant
 
         self.params, self.dt = params, float(dt)
@@ -123,7 +123,6 @@ class LinearisablePlant:
         plant._sensor_table, plant._noisy = table, False
         self.state_names = STATE_NAMES
         self.continuous = [k for k, name in enumerate(STATE_NAMES) if name not in _DISCRETE_STATES]
-        from hhbus_plant.components.step_kernel import ROW_NAMES
         self.row_names = ROW_NAMES
 
     def step(self, x, u, grade: float = 0.0):
@@ -187,10 +186,10 @@ def trim(lp: LinearisablePlant, optimal_map, torque: float, speed: float, grade:
         x, row = lp.step(x, u, grade)
         x[S_SPEED] = speed
         residual = float(np.max(np.abs(x[fast] - before) / np.maximum(np.abs(x[fast]), 1e-6)))
-    x_next, row = lp.step(x, u, grade)   # the row of state x (its sensors' lags settled)
-    # the row is of the state after the step: take that state, speed held
-    x_next[S_SPEED] = speed
-    x, row = x_next, _row_with_speed(lp, row, speed)
+    # one more step: the state it leaves (speed held) and that state's sample row are the point
+    x, row = lp.step(x, u, grade)
+    x[S_SPEED] = speed
+    row = _row_with_speed(lp, row, speed)
     return OperatingPoint(float(torque), float(speed), float(grade), float(accelerator), dm, dp, float(w_opt), x,
                           row, residual, dm >= SATURATION)
 
@@ -290,11 +289,6 @@ class LinearBlock:
     states: tuple
     inputs: tuple
     outputs: tuple
-
-    def ss(self, dt: float = DT, name: str | None = None):
-        import control
-        return control.ss(self.A, self.B, self.C, self.D, dt, inputs=list(self.inputs), outputs=list(self.outputs),
-                          states=[str(s) for s in self.states], name=name)
 
 
 def linearise_machine(machine: Machine, sample: PlantStateSample) -> LinearBlock:
