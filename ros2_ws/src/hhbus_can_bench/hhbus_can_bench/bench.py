@@ -125,6 +125,12 @@ class BenchSimulator:
         """Handle frames for up to ``timeout`` s; in realtime also the bench's own watchdog."""
         deadline = time.monotonic() + timeout
         while True:
+            # the frames already received first: a bench thread that was itself held up (a loaded
+            # machine) must not find the gateway silent while its command waits in the queue
+            msg = self.bus.recv(timeout=0.0)
+            while msg is not None:
+                self.handle(msg)
+                msg = self.bus.recv(timeout=0.0)
             now = time.monotonic()
             if self.realtime and self.state is not None and self.last_command_s is not None:
                 silent = now - self.last_command_s
