@@ -124,12 +124,13 @@ def sort1_runs(request):
     runs = {policy: run_closed_loop(cycle, "fuzzy", params, DT,
                                     strategy=make_strategy("fuzzy", params, DT, coast_policy=policy))
             for policy in ("destroke", "freewheel")}
-    # the plant's spin-up after every lift-off: the inverter off at once (no COAST_DELAY, issue 24),
-    # so that sort1's short lift-offs at speed are re-enables to measure
+    # the plant's spin-up after a coast at speed: the short cycle's coast down and drive again, the
+    # inverter off at once (no COAST_DELAY, issue 24), so that every lift-off is a re-enable to measure
     at_once = make_strategy("fuzzy", params, DT, coast_policy="freewheel")
     at_once.coast_delay = 0.0
     at_once._command_constants = kernels.strategy_constants(at_once)
-    runs["freewheel_at_once"] = run_closed_loop(cycle, "fuzzy", params, DT, strategy=at_once)
+    runs["freewheel_at_once"] = run_closed_loop(load_cycle(str(_short_cycle_csv()), dt=DT), "fuzzy", params, DT,
+                                                strategy=at_once)
     return request.param, params, runs
 
 
@@ -239,10 +240,11 @@ def _power_split_plant(params):
 
 
 def _short_cycle_csv() -> Path:
-    """8 s: launch, coast down, drive again, coast (the freewheel transitions in a short run)."""
+    """10 s: launch, coast down (2.5 s: longer than COAST_DELAY), drive again, cruise (the freewheel
+    transitions in a short run)."""
     import tempfile
-    path = Path(tempfile.gettempdir()) / "hhbus_test_freewheel_cycle.csv"
-    path.write_text("time_s,speed_kmh\n0,0\n0.5,0\n3.5,20\n5,16\n6.5,22\n8,22\n")
+    path = Path(tempfile.gettempdir()) / "hhbus_test_freewheel_cycle_v2.csv"
+    path.write_text("time_s,speed_kmh\n0,0\n0.5,0\n3.5,20\n6,13\n7.5,20\n10,20\n")
     return path
 
 
