@@ -192,3 +192,30 @@ def test_thinned_line_draws_the_whole_lines_figure(tmp_path):
         images.append(plt.imread(path))
     differ = np.abs(images[0] - images[1]).max(axis=2) > 0.25
     assert differ.mean() < 0.005
+
+
+def test_column_sink_grows_past_a_short_count_and_orders_by_time_then_position():
+    """The reader's column store: a count the summary gave too small is grown into, and rows out of
+    time order come back in (log time, file position) order, as rosbags orders them."""
+    from hhbus_bringup.bag import _ColumnSink
+
+    layout = np.dtype({"names": ["__encapsulation", "x", "flag", "n"], "formats": ["u1", "<f4", "?", "<u8"],
+                       "offsets": [1, 4, 8, 12], "itemsize": 20})
+    rng = np.random.default_rng(0)
+    sink = _ColumnSink(layout, 3)
+    stamps_all, positions_all, rows_all = [], [], []
+    for batch in range(5):
+        k = 7
+        stamps = rng.integers(0, 20, k).astype(np.uint64)
+        positions = (batch << 32) + np.arange(k, dtype=np.int64)
+        rows = np.zeros(k, dtype=layout)
+        rows["x"], rows["flag"], rows["n"] = rng.normal(size=k), rng.random(k) < 0.5, rng.integers(0, 99, k)
+        sink.add(stamps, positions, rows)
+        stamps_all.append(stamps), positions_all.append(positions), rows_all.append(rows)
+    out = sink.finish()
+    rows = np.concatenate(rows_all)
+    order = np.lexsort((np.concatenate(positions_all), np.concatenate(stamps_all)))
+    np.testing.assert_array_equal(out["x"], rows["x"][order].astype(np.float64))
+    np.testing.assert_array_equal(out["flag"], rows["flag"][order])
+    np.testing.assert_array_equal(out["n"], rows["n"][order].astype(np.int64))
+    assert out["x"].dtype == np.float64 and out["n"].dtype == np.int64 and out["flag"].dtype == np.bool_

@@ -563,7 +563,11 @@ def _indexed_columns(mcap_path: Path, topics: set[str], store) -> dict[str, dict
         types_of: dict[str, set] = {}
         for cid, ch in channels.items():
             types_of.setdefault(ch.topic, set()).add(layouts[cid][0])
-        parts: dict[str, list] = {}  # topic: [(stamps, positions, {field: column})] per batch and channel
+        counts = dict(summary.statistics.channel_message_counts) if summary.statistics else {}
+        capacity: dict[str, int] = {}
+        for cid, ch in channels.items():
+            capacity[ch.topic] = capacity.get(ch.topic, 0) + int(counts.get(cid, 0))
+        sinks: dict[str, _ColumnSink] = {}  # topic: its columns, filled batch by batch
         bad: set[str] = {t for t, kinds in types_of.items() if len(kinds) > 1}
         batch: list[bytes] = []  # the records of consecutive chunks, decoded together (~_BATCH_BYTES)
         index: dict[int, list] = {}  # channel: [(log times, offsets in the batch, positions in the file)]
@@ -594,9 +598,9 @@ def _indexed_columns(mcap_path: Path, topics: set[str], store) -> dict[str, dict
                 if np.any(rows["__encapsulation"] != 1) or np.any(rows["__frame_id_length"] != 1):
                     bad.add(topic)
                     continue
-                parts.setdefault(topic, []).append(
-                    (stamps, np.concatenate([x[2] for x in found]),
-                     {n: rows[n].copy() for n in layout.names if not n.startswith("__")}))
+                if topic not in sinks:
+                    sinks[topic] = _ColumnSink(layout, capacity.get(topic, 0))
+                sinks[topic].add(stamps, np.concatenate([x[2] for x in found]), rows)
             batch.clear()
             index.clear()
 
@@ -623,21 +627,66 @@ def _indexed_columns(mcap_path: Path, topics: set[str], store) -> dict[str, dict
         if batch:
             decode_batch()
     out: dict[str, dict[str, np.ndarray] | None] = {t: None for t in bad}
-    for topic in list(parts):
-        found = parts.pop(topic)
-        if topic in bad:
-            continue
-        stamps = np.concatenate([p[0] for p in found])
-        order = np.lexsort((np.concatenate([p[1] for p in found]), stamps))
-        del stamps
-        in_order = bool(np.all(order[1:] > order[:-1]))  # the recorder's bags: already in time order
-        cols = {}
-        for n in list(found[0][2]):  # field by field, each batch's piece freed once joined (bounded peak)
-            column = np.concatenate([p[2].pop(n) for p in found])
-            cols[n] = _as_decoded(column if in_order else column[order])
-            del column
-        out[topic] = cols
+    for topic in list(sinks):
+        sink = sinks.pop(topic)
+        if topic not in bad:
+            out[topic] = sink.finish()
     return out
+
+
+def _decoded_dtype(dtype: np.dtype) -> np.dtype:
+    """The dtype :func:`_as_decoded` gives a column of ``dtype`` (uint64 kept until its values are seen)."""
+    if dtype.kind == "f":
+        return np.dtype(np.float64)
+    if dtype.kind == "u" and dtype.itemsize == 8:
+        return np.dtype(np.uint64)
+    if dtype.kind in "iu":
+        return np.dtype(np.int64)
+    return dtype.newbyteorder("=")
+
+
+class _ColumnSink:
+    """The columns of one topic, allocated once at the message count the summary gives (grown if the
+    count was short) and filled batch by batch: memory is the columns, not the columns twice."""
+
+    def __init__(self, layout: np.dtype, capacity: int):
+        self.names = [n for n in layout.names if not n.startswith("__")]
+        self.capacity = max(int(capacity), 1)
+        self.cols = {n: np.empty(self.capacity, dtype=_decoded_dtype(layout.fields[n][0])) for n in self.names}
+        self.stamps = np.empty(self.capacity, dtype=np.uint64)
+        self.positions = np.empty(self.capacity, dtype=np.int64)
+        self.n = 0
+
+    def _grow(self, need: int) -> None:
+        self.capacity = max(need, 2 * self.capacity)
+        for name in ("stamps", "positions"):
+            setattr(self, name, np.resize(getattr(self, name), self.capacity))
+        self.cols = {n: np.resize(c, self.capacity) for n, c in self.cols.items()}
+
+    def add(self, stamps: np.ndarray, positions: np.ndarray, rows: np.ndarray) -> None:
+        end = self.n + len(stamps)
+        if end > self.capacity:
+            self._grow(end)
+        self.stamps[self.n:end] = stamps
+        self.positions[self.n:end] = positions
+        for n in self.names:
+            self.cols[n][self.n:end] = rows[n]
+        self.n = end
+
+    def finish(self) -> dict[str, np.ndarray]:
+        """The columns in (log time, file position) order (reordered field by field only when the
+        bag is not in that order already, as the recorder's bags are)."""
+        n = self.n
+        stamps, positions = self.stamps[:n], self.positions[:n]
+        in_order = bool(np.all((stamps[1:] > stamps[:-1]) | ((stamps[1:] == stamps[:-1])
+                                                               & (positions[1:] > positions[:-1]))))
+        order = None if in_order else np.lexsort((positions, stamps))
+        self.stamps = self.positions = None
+        out = {}
+        for name in self.names:
+            column = self.cols.pop(name)[:n]
+            out[name] = _as_decoded(column if order is None else column[order])
+        return out
 
 
 def read_columns(path, topics: Iterable[str]) -> dict[str, dict[str, np.ndarray]]:

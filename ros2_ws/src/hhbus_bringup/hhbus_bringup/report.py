@@ -119,7 +119,10 @@ def bag_summary(data, cycle: str = "", strategy: str = "", mode: str = "", rate_
     """summary.json metrics computed from the bag's data: state k+1 with the commands of step k;
     the control-quality keys too (issue 24; `relief_pressure`, Pa: the run's relief cracking pressure)."""
     state = data["state"]
-    after = state["step"] >= 1
+    every = state["step"]
+    after = every >= 1
+    if len(every) < 2 or bool(np.all(every[1:] >= every[:-1])):  # ordered by step (load_bag_series):
+        after = slice(int(np.searchsorted(every, 1)), None)      # a suffix, the columns as views (no copy)
     steps = state["step"][after]
     col = {name: state[name][after] for name in state}
     return summarize(
