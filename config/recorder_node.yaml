@@ -7,6 +7,7 @@ recorder_node:
     topics: [/hhbus/cycle/reference, /hhbus/plant/state, /hhbus/driver/command, /hhbus/hst/command, /clock, /diagnostics]
     chunk_bytes: 65536        # close (and flush) the MCAP chunk at this size ...
     chunk_period_s: 0.5       # ... or when its first message is this old: the SIGKILL loss bound
+    compression: zstd         # MCAP chunk compression: zstd | lz4 | none (./hhbus run --bag-compression; docs/faults.md)
     drain_idle_s: 0.3         # on SIGINT/SIGTERM keep receiving until idle this long
     drain_max_s: 10.0
     executor: events
