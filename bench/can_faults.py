@@ -80,8 +80,10 @@ def run_case(kind: str | None, rate: float, mode: str, args, out: Path) -> dict:
     case.update(read_outcome(out, hz))
     if mode == "lockstep" and case.get("steps", 0) >= 5:
         case["link"] = link_check(out, bench)
-    try:  # the gateway's own exit status (3 bench timeout, 4 safe state held)
-        case["exit"] = json.loads((out / "logs" / "plant.stats.json").read_text())["exit_code"]
+    try:  # the gateway's own exit status (3 bench timeout, 4 safe state held) and its period timing
+        stats = json.loads((out / "logs" / "plant.stats.json").read_text())
+        case["exit"] = stats["exit_code"]
+        case["timing"] = {k: stats["values"].get(k) for k in ("missed_deadlines", "period_error_max_ms")}
     except (OSError, ValueError, KeyError):
         pass
     if case.get("steps", 0) < 5:  # the graph itself failed (a node that did not start): say why
@@ -267,12 +269,17 @@ def row(case: dict) -> str:
                 f" | {c.get('can_late_answers', '-')} | {c.get('can_resent_commands', '-')}"
                 f" | {c.get('bench_bad_frames', '-')}/{c.get('bench_lost_frames', '-')}/{c.get('bench_command_timeouts', '-')}")
     hit = f"{inj.get('hit', 0)}/{inj.get('frames', 0)}" if inj else "-"
+    timing = case.get("timing") or {}
+    missed = timing.get("missed_deadlines")
+    late_ms = timing.get("period_error_max_ms")
+    machine = f"{missed} / {late_ms:.0f} ms" if case["mode"] == "realtime" and missed is not None and late_ms is not None else "-"
     return (f"| {case['mode']} | {case['fault']} | {100 * case['rate']:g} % | {hit} | {outcome_text(case)} | "
-            f"{case['exit']} | {counters} |")
+            f"{case['exit']} | {counters} | {machine} |")
 
 
 HEADER = ("| mode | fault | rate | frames hit | outcome | exit | gateway bad/lost/ignored | late answers | resent | "
-          "bench bad/lost/timeouts |\n| --- | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |")
+          "bench bad/lost/timeouts | gateway's missed deadlines / worst period error |\n"
+          "| --- | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
 
 
 def main() -> int:
