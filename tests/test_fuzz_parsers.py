@@ -365,8 +365,7 @@ def test_can_frames(protocol, data, tally):
         return
     name, values = result
     assert name == frame.message.name and all(math.isfinite(v) for v in values.values())
-    if name == "PlantState" or "State" in name:
-        pass
+    assert end.counters.bad_frames == 0 and frame_id in end.rx_counter  # the alive counter taken
     tally.ok()
 
 
