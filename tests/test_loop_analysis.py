@@ -161,6 +161,21 @@ def test_a_stable_loop_has_a_closed_loop_inside_the_unit_circle(analyser):
     assert r.loops["vehicle_speed"].phase_margin_deg > 0
 
 
+def test_a_wrapped_plugin_strategy_is_analysed_as_itself(params, analyser):
+    """A strategy behind the plugin contract's wrapper (GuardedStrategy: the sensor view, its own
+    bookkeeping floats) gives the loop of the strategy it wraps."""
+    from hhbus_hst_ctrl.contract import GuardedStrategy
+    from hhbus_hst_ctrl.strategies import make_strategy
+
+    inner = make_strategy("pi", params, la.DT, optimal_map=analyser.map)
+    wrapped = la.LoopAnalyser(params, "pi", "ours", optimal_map=analyser.map,
+                              strategy=GuardedStrategy(inner, "pi-plugin", params, la.DT))
+    a, b = analyser.analyse(1000.0, 8.85), wrapped.analyse(1000.0, 8.85)
+    for loop in la.LOOPS:
+        assert b.loops[loop].gain_margin == pytest.approx(a.loops[loop].gain_margin, rel=1e-6)
+        assert b.loops[loop].phase_margin_deg == pytest.approx(a.loops[loop].phase_margin_deg, rel=1e-6)
+
+
 @pytest.mark.parametrize("strategy", ["fuzzy", "pi"])
 def test_the_linear_loop_predicts_the_nonlinear_one(params, strategy):
     """At the bogota_urban cruise point (8.85 m/s, the road load), whatever strategy is in force:

@@ -123,6 +123,7 @@ class LinearisablePlant:
         plant._sensor_table, plant._noisy = table, False
         self.state_names = STATE_NAMES
         self.continuous = [k for k, name in enumerate(STATE_NAMES) if name not in _DISCRETE_STATES]
+        self._noise_index = STATE_NAMES.index("noise_index")
         self.row_names = ROW_NAMES
 
     def step(self, x, u, grade: float = 0.0):
@@ -130,6 +131,9 @@ class LinearisablePlant:
         `u` = PLANT_INPUTS (valve mode DRIVE, inverter on)."""
         plant = self.plant
         plant._vector[:] = x
+        # the noise block's row: the kernel reads noise[row] (zeros here, sigma 0) and counts on. The
+        # plant draws the next block only when noisy, so the row is held at 0 (never past the block)
+        plant._vector[self._noise_index] = 0.0
         row = plant.step_row(float(u[0]), float(u[1]), float(u[2]), float(u[3]), VALVE_MODE_DRIVE, True,
                              float(grade))
         return plant._vector.copy(), row.copy()
@@ -201,12 +205,15 @@ def _row_with_speed(lp, row, speed):
 
 
 # -- strategies and drivers as state machines ------------------------------------------------------------
-_OPAQUE_PACKAGES = ("hhbus_fuzzy", "hhbus_plant", "hhbus_common")   # parameters, maps, fuzzy systems
+# parameters, maps, fuzzy systems and libraries: not searched for a controller's state
+_OPAQUE_PACKAGES = ("hhbus_fuzzy", "hhbus_plant", "hhbus_common", "numpy", "scipy", "skfuzzy", "numba", "control",
+                    "matplotlib", "builtins")
 
 
 def _attribute_paths(obj, prefix=(), depth=3, seen=None) -> list[tuple]:
-    """Paths to the float attributes (and the entries of small float arrays) of `obj` and of the
-    hhbus objects it holds (not parameters, maps or fuzzy systems)."""
+    """Paths to the finite float attributes (and the entries of small float arrays and lists) of
+    `obj` and of the objects it holds (a plugin's too; not parameters, maps, fuzzy systems or
+    library objects)."""
     seen = set() if seen is None else seen
     if id(obj) in seen or depth < 0:
         return []
@@ -214,17 +221,16 @@ def _attribute_paths(obj, prefix=(), depth=3, seen=None) -> list[tuple]:
     paths = []
     for name, value in sorted(vars(obj).items()):
         path = prefix + (name,)
-        if isinstance(value, float) and not isinstance(value, bool):
-            paths.append(path)
-        elif isinstance(value, np.floating):
-            paths.append(path)
+        if isinstance(value, (float, np.floating)):
+            if math.isfinite(value):
+                paths.append(path)
         elif isinstance(value, np.ndarray) and value.dtype.kind == "f" and value.ndim == 1 and value.size <= 32:
-            paths.extend(path + (k,) for k in range(value.size))
+            paths.extend(path + (k,) for k in range(value.size) if math.isfinite(value[k]))
         elif isinstance(value, list) and 0 < len(value) <= 32 and all(isinstance(v, float) for v in value):
-            paths.extend(path + (k,) for k in range(len(value)))
-        elif hasattr(value, "__dict__") and not isinstance(value, type):
+            paths.extend(path + (k,) for k in range(len(value)) if math.isfinite(value[k]))
+        elif hasattr(value, "__dict__") and not isinstance(value, type) and not callable(value):
             module = type(value).__module__ or ""
-            if module.startswith("hhbus_") and not module.startswith(_OPAQUE_PACKAGES):
+            if not module.startswith(_OPAQUE_PACKAGES):
                 paths.extend(_attribute_paths(value, path, depth - 1, seen))
     return paths
 
@@ -358,12 +364,22 @@ def warm_strategy(strategy, sample: PlantStateSample, point: OperatingPoint, acc
                   seconds: float = WARM_UP_S):
     """`strategy` reset and run on the settled sample (its speed ramped at `acceleration` up to the
     point's, `_ramp`), its held displacements kept at the point's."""
+    holder = _holder(strategy)
     strategy.reset()
     for s in _ramp(sample, acceleration, max(1, int(round(seconds / DT)))):
-        strategy.motor_fraction, strategy.pump_fraction = point.motor_fraction, point.pump_fraction
+        holder.motor_fraction, holder.pump_fraction = point.motor_fraction, point.pump_fraction
         strategy.command(s)
-    strategy.motor_fraction, strategy.pump_fraction = point.motor_fraction, point.pump_fraction
+    holder.motor_fraction, holder.pump_fraction = point.motor_fraction, point.pump_fraction
     return strategy
+
+
+def _holder(strategy):
+    """The object that holds the strategy's displacements: the strategy, or the one a wrapper
+    (`hhbus_hst_ctrl.contract.GuardedStrategy`: `inner`) holds."""
+    obj = strategy
+    while "motor_fraction" not in vars(obj) and hasattr(obj, "inner") and "inner" in vars(obj):
+        obj = obj.inner
+    return obj
 
 
 def _driver_steady(driver, reference, sample, acceleration=0.0, seconds=WARM_UP_S):
@@ -826,7 +842,13 @@ def held_speed_run(analyser: LoopAnalyser, torque: float, speed: float, grade: f
     for k in range(n):
         command = strategy.command(sample)
         u[2], u[3] = command.motor_displacement_fraction, command.pump_displacement_fraction
+        before = x
         x, row = lp.step(x, u, grade)
+        if not math.isfinite(row[col]):
+            bad = [lp.state_names[j] for j in lp.continuous if not math.isfinite(x[j])]
+            raise FloatingPointError(f"held_speed_run: step {k} at T = {torque:g} N m, v = {speed:g} m/s gave a "
+                                     f"non-finite e-motor speed from commands {u.tolist()} (state before finite: "
+                                     f"{bool(np.all(np.isfinite(before[lp.continuous])))}; non-finite after: {bad})")
         x[S_SPEED] = speed
         row = _row_with_speed(lp, row, speed)
         sample = lp.sample(row)
