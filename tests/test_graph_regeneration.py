@@ -11,7 +11,7 @@ from graph_support import hhbus_run, requires_ros
 
 pytestmark = requires_ros
 
-CYCLE, DURATION, RATE = "square", 45.0, 100.0  # launch, cruise, regenerative stop (14 s), assisted launch (42 s)
+CYCLE, DURATION, RATE = "square", 60.0, 100.0  # launch, cruise, regenerative stop (34-41 s), assisted launch (55 s)
 
 
 @pytest.fixture(scope="module")

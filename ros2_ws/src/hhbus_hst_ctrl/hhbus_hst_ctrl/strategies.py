@@ -73,6 +73,11 @@ DESTROKE_MIN_SPEED = 2.0  # m/s: below this `destroke` strokes the motor back to
 COAST_DELAY = 1.0  # s: no drive demand for this long is a coast (the coast policy acts); a shorter lift-off is not
 LAUNCH_ASSIST_SPEED = 50.0 / 3.6  # m/s: the accumulator drives the bus below this speed (launch assist)
 ASSIST_MIN_STATE_OF_CHARGE = 0.02  # 1: below this the accumulator is left alone (the plant also refuses)
+ASSIST_START_STATE_OF_CHARGE = 0.05  # 1: a discharge begins only above this (hysteresis: an emptied
+#   accumulator whose gas warms back past 0.02 no longer re-requests DISCHARGE every few seconds in cruise)
+ASSIST_ACCELERATOR = (0.15, 0.10)  # a discharge begins above 15 % accelerator and ends below 10 %: it
+#   assists launches and accelerations, not a cruise (issue 24: a discharge running out in cruise was a
+#   mode-switch transient of 14-30 % power ripple)
 
 
 EMOTOR_SPEED_FLOOR = 10.0  # rad/s: the relative speed error is normalised by at least this speed
@@ -101,8 +106,9 @@ class ValveModeSelector:
         speed = measured(state, "vehicle_speed")
         if state.brake_pedal > 0.0 and speed >= self.params.accumulator.min_regeneration_speed and soc < 0.999:
             return VALVE_MODE_REGENERATION
-        if (state.accelerator_pedal > 0.0 and speed < LAUNCH_ASSIST_SPEED
-                and soc > ASSIST_MIN_STATE_OF_CHARGE
+        discharging = self.requested == VALVE_MODE_DISCHARGE
+        if (state.accelerator_pedal > ASSIST_ACCELERATOR[1 if discharging else 0] and speed < LAUNCH_ASSIST_SPEED
+                and soc > (ASSIST_MIN_STATE_OF_CHARGE if discharging else ASSIST_START_STATE_OF_CHARGE)
                 and state.tractive_torque_demand < self.assist_capacity(state) * (
                     ASSIST_TORQUE_MARGIN[1] if self.requested == VALVE_MODE_DISCHARGE else ASSIST_TORQUE_MARGIN[0])):
             return VALVE_MODE_DISCHARGE
