@@ -85,7 +85,7 @@ def test_a_run_whose_driver_node_refuses_its_variant_names_the_parameter(tmp_pat
     assert proc.returncode == 0, proc.stderr
     code, message = proc.stdout.split("\n", 1)
     assert code == "1" and "composed graph (exit status 2)" in message
-    assert "parameter 'driver_variant': 'tesis' is not one of ours, thesis" in message
+    assert "parameter 'driver_variant': unknown driver 'tesis' (choose one of ours, thesis" in message
 
 
 def test_compare_graph_runs_the_thesis_variant_on_the_graph(tmp_path):

@@ -298,6 +298,10 @@ def _supervise(cfg: RunConfig, procs: dict, probe, n_steps: int, duration: float
             detail = [m for _n, m in probe.errors]
             message = f"{_process_label(p)} ({p.describe_exit()}) ended the run" + (f": {detail[-1]}" if detail else "")
             tail = p.tail(3)
+            # composed, the node's error line is followed by the other nodes' shutdown lines: keep it
+            errors = [line for line in p.tail(60).splitlines() if "Error" in line or "error:" in line]
+            if errors and errors[-1] not in tail:
+                tail = errors[-1] + "\n" + tail
             if tail and p.poll() not in (-signal.SIGKILL,):
                 message += f"\n--- last lines of {p.log_path.name}:\n{tail}"
             break
