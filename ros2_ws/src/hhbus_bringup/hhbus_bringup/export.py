@@ -61,8 +61,7 @@ class TopicTable:
 def message_units() -> dict[str, dict[str, str]]:
     """{'hhbus_msgs/msg/X': {field: unit}} from the comments of the message definitions (the unit is
     the comment's first comma-separated part when that is a single token: ``# m/s``, ``# 1, ...``)."""
-    from hhbus_bringup.bag import _msg_dirs
-    from hhbus_node_shell.topics import TOPIC_TYPES
+    from hhbus_bringup.bag import TOPIC_TYPES, _msg_dirs  # the bag's own topic table (no node shell here)
 
     out: dict[str, dict[str, str]] = {}
     names = {t.split("/")[-1] for t in TOPIC_TYPES.values() if t.startswith("hhbus_msgs/")}
