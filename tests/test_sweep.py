@@ -136,7 +136,7 @@ parameters:
     results = out / "results.parquet"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        if results.is_file() and pq.read_table(results).num_rows >= 4:
+        if sw.read_results(out).num_rows >= 4:  # the part files appended while it runs
             break
         time.sleep(0.2)
     else:
@@ -235,3 +235,48 @@ parameters: {gear_ratio: [3.0, 5.0], leakage_scale: [2.0]}
     assert "| sort1 |" in md and "gear_ratio 3 |" in md and f"{band['nominal_pct']:.1f} %" in md
     (path,) = sw.plot_tornado(rows, spec, tmp_path / "fig")
     assert path.name == "tornado.png" and path.stat().st_size > 1000
+
+
+def test_store_appends_parts_and_reads_one_row_per_run(tmp_path):
+    """Each flush is one new part file (nothing rewritten); a crash between the compact file's rename
+    and the parts' deletion (both on disk) reads back one row per run; resume skips them."""
+    store = sw.ResultStore(tmp_path)
+    store.add({"run_id": "a", "status": "ok", "error": None, "energy_kwh": 1.0})
+    first = store.flush()
+    store.add({"run_id": "b", "status": "failed", "error": "boom", "p_gear_ratio": 3.0})
+    store.add({"run_id": "a", "status": "ok", "error": None, "energy_kwh": 9.0})  # a run already stored
+    second = store.flush()
+    assert first != second and first.stat().st_size > 0 and len(list(store.parts.glob("part-*.parquet"))) == 2
+    before = first.read_bytes()
+    rows = sw.read_results(tmp_path).to_pylist()
+    assert [r["run_id"] for r in rows] == ["a", "b"] and rows[0]["energy_kwh"] == 1.0 and rows[1]["error"] == "boom"
+    assert first.read_bytes() == before  # appended, not rewritten
+    import shutil
+    saved = tmp_path / "saved"
+    shutil.copytree(store.parts, saved)
+    store.compact()
+    assert not list(store.parts.glob("part-*.parquet")) and pq.read_table(store.path).num_rows == 2
+    for part in saved.iterdir():  # the crash: the parts survived the compaction
+        shutil.copy(part, store.parts / part.name)
+    assert sw.pq_rows_on_disk(tmp_path) == 4
+    again = sw.ResultStore(tmp_path)
+    assert sorted(again.rows) == ["a", "b"] and again.rows["a"]["energy_kwh"] == 1.0
+    assert sw.read_results(tmp_path).num_rows == 2
+    again.compact()
+    assert sw.pq_rows_on_disk(tmp_path) == 2
+
+
+def test_a_worker_with_other_model_code_is_refused(setup, client, tmp_path):
+    spec, params, runs, cycles, cat = setup
+    stamp = dict(runs[0]["stamp"], code_hash="0" * 24)  # the runs of a client whose model code differs
+    other = [dict(r, stamp=stamp) for r in runs[:2]]
+    store = sw.ResultStore(tmp_path / "other")
+    with pytest.raises(sw.CodeMismatchError, match=r"dask worker\(s\) tcp://127\.0\.0\.1:\d+ \(code hash [0-9a-f]{24}\)"
+                       r".*run other model code than the sweep's runs \(0{24}"):
+        sw.execute(other, params, cycles, cat, store, client=client, progress=False)
+    assert not store.rows and sw.read_results(tmp_path / "other").num_rows == 0
+    # a worker that joined after that check refuses each run itself, and no failed row is kept
+    future = client.submit(sw.run_one, other[0], params, cycles, cat, pure=False)
+    with pytest.raises(sw.CodeMismatchError, match=r"dask worker tcp://127\.0\.0\.1:\d+ runs other model code"):
+        future.result()
+    sw.check_code(runs[0])  # the sweep's own runs pass

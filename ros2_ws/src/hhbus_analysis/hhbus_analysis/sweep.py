@@ -11,11 +11,13 @@ call of `run_one`: the in-process loop of the thesis' method, either
 - kernel `closed_loop`: `simulation.run_closed_loop` (fuzzy driver, a strategy, the plant) against
   the same loop with the `fixed` strategy.
 `execute` runs them on dask.distributed (a LocalCluster on 127.0.0.1 sized to the cores, or the
-cluster at `--scheduler`); `ResultStore` keeps DIR/results.parquet, one row per run, written
-atomically as rows arrive, so an interrupted sweep resumes with only the missing runs.
+cluster at `--scheduler`); `ResultStore` keeps one row per run, appended as rows arrive (a part
+file per batch under DIR/results.parts/, compacted into DIR/results.parquet at the end), so an
+interrupted sweep resumes with only the missing runs.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import json
@@ -43,6 +45,41 @@ RESULTS_FILE = "results.parquet"
 
 class SweepSpecError(HhbusError):
     """A sweep spec names an unknown parameter, a value out of range, or an empty design."""
+
+
+class CodeMismatchError(HhbusError):
+    """A Dask worker computes with other model code than the sweep's runs name (their stamp's
+    code_hash, the provenance hash of hhbus_plant.maps.provenance.CODE_MODULES): refused."""
+
+
+class SchedulerLostError(HhbusError):
+    """The Dask scheduler went away mid-sweep; the rows that arrived are stored, a rerun resumes."""
+
+
+@functools.lru_cache(maxsize=1)
+def local_code_hash() -> str:
+    """This process's model-code hash, as `context_stamp` writes it into every run (computed once)."""
+    from hhbus_plant.maps.provenance import code_hashes, combined_hash
+    return combined_hash(code_hashes())[:24]
+
+
+def _where() -> str:
+    try:
+        from distributed import get_worker
+        return f"dask worker {get_worker().address}"
+    except (ImportError, ValueError):
+        return f"process {os.getpid()}"
+
+
+def check_code(run: dict) -> None:
+    """Refuse a run whose stamp names other model code than this process runs (`CodeMismatchError`,
+    raised out of `run_one`, not stored as a failed row). A stamp without a code_hash is not checked."""
+    stamp = run.get("stamp")
+    expected = stamp.get("code_hash") if isinstance(stamp, dict) else None
+    if expected is not None and local_code_hash() != expected:
+        raise CodeMismatchError(
+            f"{_where()} runs other model code (code hash {local_code_hash()}, the sweep's runs {expected}; "
+            f"hhbus_plant.maps.provenance.CODE_MODULES): refused; run the sweep's commit on every worker host")
 
 
 @dataclass(frozen=True)
@@ -327,6 +364,7 @@ def run_one(run: dict, params, cycles: dict, catalogue) -> dict:
     from hhbus_plant.maps import build_optimal_map
     from hhbus_plant.solver import J_PER_KWH
 
+    check_code(run)
     started = time.perf_counter()
     row = {"run_id": run["run_id"], "cycle": run["cycle"], "kernel": run["kernel"],
            "config_json": json.dumps({k: run[k] for k in ("cycle", "kernel", "settings", "changes", "stamp")},
@@ -371,33 +409,120 @@ def run_one(run: dict, params, cycles: dict, catalogue) -> dict:
     return row
 
 
+PARTS_DIR = "results.parts"  # the append-only journal beside results.parquet: one part file per batch of rows
+
+
 class ResultStore:
-    """DIR/results.parquet: one row per run_id, rewritten atomically (temp file + os.replace)."""
+    """The rows of a sweep, one per run_id, append-only (issue 30): each `flush` writes the rows
+    added since the last one as one new part file, DIR/results.parts/part-<time_ns>-<pid>-<n>.parquet,
+    atomically (temp file, fsync, rename); nothing already written is rewritten, so storing N rows
+    costs O(N), not the O(N^2) of rewriting one file. `compact` (at the end of `execute`, also on
+    Ctrl-C) writes DIR/results.parquet, every row of the dataset, atomically, and then deletes the
+    parts it holds. The rows are read back as one table (`read_results`: pyarrow.dataset over
+    results.parquet and the parts, schemas unified), the first row of each run_id kept: a crash
+    between the compact file's rename and the parts' deletion leaves each of those rows twice on
+    disk, once on read."""
 
     def __init__(self, directory):
         self.directory = Path(directory)
         self.path = self.directory / RESULTS_FILE
+        self.parts = self.directory / PARTS_DIR
         self.rows: dict[str, dict] = {}
-        if self.path.is_file():
-            import pyarrow.parquet as pq
-            for row in pq.read_table(self.path).to_pylist():
-                self.rows[row["run_id"]] = row
+        self.pending: list[dict] = []
+        self.write_s = 0.0          # s spent writing part files (the store's write cost)
+        self.rows_written = 0
+        self.parts_written = 0
+        if result_files(self.directory):
+            self.rows = {r["run_id"]: r for r in read_results(self.directory).to_pylist()}
 
     def add(self, row: dict) -> None:
+        """A run's row; a run_id already stored is not stored again (one row per run)."""
+        if row["run_id"] in self.rows:
+            return
         self.rows[row["run_id"]] = row
+        self.pending.append(row)
 
-    def flush(self) -> Path:
-        import pyarrow as pa
-        import pyarrow.parquet as pq
+    def flush(self) -> Path | None:
+        """The pending rows as one new part file (None when there are none)."""
+        if not self.pending:
+            return None
+        started = time.perf_counter()
+        self.parts.mkdir(parents=True, exist_ok=True)
+        path = self.parts / f"part-{time.time_ns():020d}-{os.getpid()}-{self.parts_written:06d}.parquet"
+        _write_parquet_atomic(path, self.pending)
+        self.rows_written += len(self.pending)
+        self.parts_written += 1
+        self.pending = []
+        self.write_s += time.perf_counter() - started
+        return path
 
+    def compact(self) -> Path:
+        """DIR/results.parquet with every stored row (one per run_id), then the parts it holds deleted."""
+        self.flush()
         self.directory.mkdir(parents=True, exist_ok=True)
-        rows = list(self.rows.values())
-        columns = sorted({k for r in rows for k in r})
-        table = pa.Table.from_pylist([{c: r.get(c) for c in columns} for r in rows])
-        tmp = self.directory / f".{RESULTS_FILE}.{os.getpid()}.tmp"
-        pq.write_table(table, tmp)
-        os.replace(tmp, self.path)
+        merged = result_files(self.directory)[1:] if self.path.is_file() else result_files(self.directory)
+        _write_parquet_atomic(self.path, list(self.rows.values()))
+        for part in merged:
+            if part.parent == self.parts:
+                part.unlink(missing_ok=True)
         return self.path
+
+
+def _write_parquet_atomic(path: Path, rows: list[dict]) -> Path:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    from hhbus_common.files import atomic_write
+
+    columns = sorted({k for r in rows for k in r})
+    sink = pa.BufferOutputStream()
+    pq.write_table(pa.Table.from_pylist([{c: r.get(c) for c in columns} for r in rows]), sink)
+    return atomic_write(path, sink.getvalue().to_pybytes())
+
+
+def result_files(directory) -> list[Path]:
+    """The files of a sweep's results, in the order they were written: results.parquet, then the parts."""
+    directory = Path(directory)
+    files = [directory / RESULTS_FILE] if (directory / RESULTS_FILE).is_file() else []
+    parts = directory / PARTS_DIR
+    if parts.is_dir():
+        files += sorted(p for p in parts.glob("part-*.parquet") if p.is_file())
+    return files
+
+
+def pq_rows_on_disk(directory) -> int:
+    """The rows of every results file before deduplication (what the store holds on disk)."""
+    import pyarrow.parquet as pq
+    return sum(pq.ParquetFile(f).metadata.num_rows for f in result_files(directory))
+
+
+def read_results(directory, _attempts: int = 5):
+    """Every row of a sweep directory as one pyarrow Table (pyarrow.dataset over results.parquet and
+    the part files, their schemas unified: a column all null in one part takes the type the others
+    give it), one row per run_id (the first written kept). Safe beside a running sweep: a part
+    deleted by its compaction while read is read again from the compact file."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.dataset as ds
+
+    for attempt in range(_attempts):
+        files = result_files(directory)
+        if not files:
+            return pa.table({"run_id": pa.array([], pa.string())})
+        try:
+            datasets = [ds.dataset(str(f), format="parquet") for f in files]
+            schema = pa.unify_schemas([d.schema for d in datasets], promote_options="permissive")
+            table = ds.dataset([str(f) for f in files], schema=schema, format="parquet").to_table()
+            break
+        except (FileNotFoundError, OSError):
+            if attempt == _attempts - 1:
+                raise
+            time.sleep(0.05)
+    if table.num_rows == 0:
+        return table
+    index = pa.array(np.arange(table.num_rows))
+    first = table.append_column("_row", index).group_by("run_id").aggregate([("_row", "min")])
+    keep = pc.sort_indices(first["_row_min"])
+    return table.take(pc.take(first["_row_min"], keep))
 
 
 class ProgressBar:
@@ -522,8 +647,11 @@ def execute(runs: list[dict], params, cycles: dict, catalogue, store: ResultStor
             run_batch(todo, workers=1, params=params, cycles=cycles, catalogue=catalogue,
                       on_result=lambda _index, row: take(row))
         elif todo:
+            from concurrent.futures import CancelledError
+
             from distributed import as_completed
 
+            check_workers(client, todo)
             shared = client.scatter([params, cycles, catalogue], broadcast=True)
             futures = [client.submit(run_one, run, *shared, key=f"hhbus-run-{run['run_id']}", pure=False, retries=3)
                        for run in todo]
@@ -536,14 +664,35 @@ def execute(runs: list[dict], params, cycles: dict, catalogue, store: ResultStor
                     if not done:
                         time.sleep(INTERRUPT_POLL_S)
                     for future in done:
-                        take(future.result())
+                        try:
+                            row = future.result()
+                        except CancelledError as exc:  # distributed: "... cancelled for reason: scheduler-connection-lost"
+                            raise SchedulerLostError(
+                                f"the Dask scheduler {client.scheduler.address} was lost mid-sweep ({exc}); "
+                                f"{len(store.rows)} rows are stored in {store.directory}: rerun to resume") from None
+                        take(row)
                         future.release()
     finally:
         bar.close()
-        if outcome.ran or not store.path.is_file():
-            store.flush()
+        if outcome.ran or not store.path.is_file() or store.parts.is_dir():
+            store.compact()
         outcome.wall_s = time.monotonic() - started
     return outcome
+
+
+def check_workers(client, runs: list[dict]) -> None:
+    """Before any run is submitted: every worker of the cluster must compute with the model code the
+    runs' stamps name (`local_code_hash` on each worker); otherwise `CodeMismatchError` naming them.
+    A worker that joins later is checked by each run it takes (`check_code`)."""
+    expected = {r["stamp"].get("code_hash") for r in runs if isinstance(r.get("stamp"), dict)} - {None}
+    if not expected:
+        return
+    bad = {address: h for address, h in client.run(local_code_hash).items() if h not in expected}
+    if bad:
+        raise CodeMismatchError(
+            f"dask worker(s) {', '.join(f'{a} (code hash {h})' for a, h in sorted(bad.items()))} run other model "
+            f"code than the sweep's runs ({', '.join(sorted(expected))}; hhbus_plant.maps.provenance.CODE_MODULES): "
+            f"refused; run the sweep's commit on every worker host")
 
 
 def load_cycles(names, dt: float | None = None) -> dict:
