@@ -280,3 +280,65 @@ def test_a_worker_with_other_model_code_is_refused(setup, client, tmp_path):
     with pytest.raises(sw.CodeMismatchError, match=r"dask worker tcp://127\.0\.0\.1:\d+ runs other model code"):
         future.result()
     sw.check_code(runs[0])  # the sweep's own runs pass
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_a_killed_scheduler_is_a_resumed_sweep_nothing_lost_or_doubled(tmp_path):
+    """`dask scheduler` and `dask worker` started by hand, the sweep through --scheduler; the
+    scheduler SIGKILLed once rows are stored: the command ends with one error line (exit 2), the rows
+    that arrived kept; the rerun (here in-process) adds only the missing ones, each run once."""
+    spec = write_spec(tmp_path / "sched.yaml", """
+name: sched
+design: grid
+settings: {dt: 0.2, mesh: [20, 20], grid: [17, 17]}
+cycles: [sort3]
+parameters:
+  gear_ratio: [3.0, 3.25, 3.5, 3.75, 4.0, 4.25, 4.5, 4.75, 5.0, 5.25]
+  oil_viscosity_scale: [0.6, 1.0, 1.5, 2.0, 2.5, 3.0]
+""")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    quiet = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)
+    scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                  "--port", str(port), "--no-dashboard"], **quiet)
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
+                               "--no-dashboard"], **quiet)
+    out = tmp_path / "out"
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "hhbus_bringup.cli", "sweep", str(spec), "--out", str(out),
+                                 "--scheduler", address, "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if sw.read_results(out).num_rows >= 4:
+                break
+            time.sleep(0.1)
+        else:
+            proc.kill()
+            pytest.fail(f"no rows appeared: {proc.communicate()}")
+        scheduler.kill()
+        stdout, stderr = proc.communicate(timeout=90)
+    finally:
+        for p in (scheduler, worker):
+            p.kill()
+            p.wait()
+    assert proc.returncode == 2, (stdout, stderr)
+    error = [line for line in stderr.splitlines() if line.startswith("hhbus: error:")]
+    assert error and "scheduler" in error[0] and "lost mid-sweep" in error[0] and "rerun to resume" in error[0], stderr
+    first = {r["run_id"]: r for r in pq.read_table(out / "results.parquet").to_pylist()}  # compacted on the way out
+    assert 4 <= len(first) < 60
+    r = _cli("sweep", str(spec), "--out", str(out), "--serial", "--no-progress")
+    assert r.returncode == 0, r.stderr
+    assert f"{len(first)} already in" in r.stdout and f"ran {60 - len(first)} runs" in r.stdout
+    final = pq.read_table(out / "results.parquet").to_pylist()
+    ids = [row["run_id"] for row in final]
+    assert len(ids) == len(set(ids)) == 60 and sw.pq_rows_on_disk(out) == 60
+    for row in final:
+        if row["run_id"] in first:
+            assert row["wall_s"] == first[row["run_id"]]["wall_s"]

@@ -668,7 +668,8 @@ def execute(runs: list[dict], params, cycles: dict, catalogue, store: ResultStor
                             row = future.result()
                         except CancelledError as exc:  # distributed: "... cancelled for reason: scheduler-connection-lost"
                             raise SchedulerLostError(
-                                f"the Dask scheduler {client.scheduler.address} was lost mid-sweep ({exc}); "
+                                f"the Dask scheduler {client.scheduler.address} was lost mid-sweep "
+                                f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); "
                                 f"{len(store.rows)} rows are stored in {store.directory}: rerun to resume") from None
                         take(row)
                         future.release()
