@@ -53,8 +53,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="join the known ROS domain N (a real bench, a plant on another host, --without "
                         "plant); default: a domain of the run's own, free on this machine")
     p.add_argument("--processes", default=d.processes, metavar="FORM",
-                   help="composed (every node in one process, one executor: the lockstep default) | "
-                        "separate (a process per node: the realtime and --without default)")
+                   help="composed (every node in one process, one executor; realtime: the recorder in its own; "
+                        "the default) | separate (a process per node: the --without default)")
     p.add_argument("--duration", type=float, default=d.duration_s, help="run only the first S seconds of the cycle")
     p.add_argument("--step-timeout", type=float, default=d.step_timeout_s,
                    help="lockstep: seconds a command may take (default %(default)g)")
