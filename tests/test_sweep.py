@@ -342,3 +342,40 @@ parameters:
     for row in final:
         if row["run_id"] in first:
             assert row["wall_s"] == first[row["run_id"]]["wall_s"]
+
+
+def test_a_worker_from_a_checkout_with_other_model_code_is_refused(setup, tmp_path):
+    """A second `dask worker` started from another environment whose hhbus_plant differs by one
+    statement of the vehicle model joins the local cluster: the sweep is refused before any run,
+    naming that worker, and nothing is stored."""
+    import shutil
+    from distributed import Client
+
+    spec, params, runs, cycles, cat = setup
+    import hhbus_plant
+    other = tmp_path / "other_checkout"
+    shutil.copytree(Path(hhbus_plant.__file__).resolve().parent, other / "hhbus_plant",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    vehicle = other / "hhbus_plant" / "vehicle.py"
+    vehicle.write_text(vehicle.read_text() + "\nOTHER_MODEL_CONSTANT = 1.0\n")  # a statement: other model code
+    cluster = sw.local_cluster(1)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(other), os.environ.get("PYTHONPATH", "")]))
+    worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", cluster.scheduler_address,
+                               "--nthreads", "1", "--no-dashboard", "--name", "other"], env=env, cwd=tmp_path,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    client = Client(cluster)
+    try:
+        client.wait_for_workers(2, timeout=60)
+        hashes = client.run(sw.local_code_hash)
+        assert len(set(hashes.values())) == 2 and sw.local_code_hash() in hashes.values()
+        (bad,) = [a for a, h in hashes.items() if h != sw.local_code_hash()]
+        store = sw.ResultStore(tmp_path / "out")
+        with pytest.raises(sw.CodeMismatchError, match=rf"dask worker\(s\) {bad} \(code hash {hashes[bad]}\) run "
+                                                      rf"other model code.*refused"):
+            sw.execute(runs[:3], params, cycles, cat, store, client=client, progress=False)
+        assert not store.rows and sw.read_results(tmp_path / "out").num_rows == 0
+    finally:
+        client.close()
+        worker.kill()
+        worker.wait()
+        cluster.close()
