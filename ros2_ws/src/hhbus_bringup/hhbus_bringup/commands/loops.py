@@ -23,7 +23,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(NAME, help="loop analysis: gain and phase margins over the map and the cruise points",
                               description=__doc__.split("\n\n")[1])
     p.add_argument("--strategy", default="fuzzy", help="displacement strategy (default fuzzy): fuzzy | pi | "
-                                                       "fuzzy_thesis | ideal | fixed")
+                                                       "fuzzy_thesis | ideal | fixed | a plugin's name")
     p.add_argument("--driver", default="ours", help="driver variant (default ours): ours | thesis")
     p.add_argument("--cycle", default="all",
                    help="the cruise points of this cycle (built-in name or CSV), 'all' (default: bogota_urban, "
@@ -78,12 +78,11 @@ def run(args: argparse.Namespace) -> int:
     from hhbus_common.figures import FigureWriter
     from hhbus_common.files import atomic_write
     from hhbus_driver.driver import DRIVER_VARIANTS
-    from hhbus_hst_ctrl.strategies import STRATEGIES
     from hhbus_plant.params import load_parameters
 
-    if args.strategy not in STRATEGIES or args.strategy == "power_split":
-        raise ArgumentError(f"argument --strategy: {args.strategy!r} is not one of "
-                            f"{', '.join(s for s in STRATEGIES if s != 'power_split')}")
+    if args.strategy == "power_split":   # another transmission: not the HST's loops
+        raise ArgumentError("argument --strategy: power_split drives the power-split transmission; the loop "
+                            "analysis is the HST's (any other strategy name or plugin)")
     if args.driver not in DRIVER_VARIANTS:
         raise ArgumentError(f"argument --driver: {args.driver!r} is not one of {', '.join(DRIVER_VARIANTS)}")
     nt, nv = _grid(args.grid)
