@@ -109,7 +109,7 @@ def test_fis_loads_and_matches_generator(params, system):
     assert system.input_names == ("acceleration", "velocity", "error")
     assert system.output_names == ("pedal",)
     assert (system.outputs[0].lo, system.outputs[0].hi) == (-1.0, 1.5)  # above 1: the AccFull shoulder only
-    assert len(system.rules) == 99 + 19
+    assert len(system.rules) == 99 + 22
     sys.path.insert(0, str(ROOT / "tools"))
     try:
         import make_driver_fis

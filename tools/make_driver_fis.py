@@ -74,13 +74,16 @@ ERR_CENTRES = (-0.29, -0.08, 0.0, 0.08, 0.25)
 ERR_RANGE = (-0.3, 0.3)
 _NEG = ACC_TERMS[:ACC_TERMS.index("Zero") + 1]        # the reference does not accelerate: brake allowed
 _NOT_BRAKING = ACC_TERMS[ACC_TERMS.index("NegVeryLow"):]  # coast or accelerate: accelerator allowed
+_HARD = ACC_TERMS[ACC_TERMS.index("PosMed"):]  # hard accelerations: fig 7.11's top label (AccVeryHigh, 0.55) is
+#   below what the power-limited bus needs above ~40 km/h, so a small shortfall already pulls towards AccFull
+NEG_LOW_WEIGHT = 0.1  # the small shortfall's pull (0.2: the SORT launches zig-zag, 14 reversals)
 # Error rules (ours; the thesis gives none): (acceleration terms the rule applies in, error term,
 # pedal term, weight). Too fast -> brake, only while the reference does not accelerate; far too slow
 # -> the whole pedal (weight 0.3: a pull, not a jump), only while it does not brake. So a foot never
 # crosses to the other pedal against the reference's acceleration (no brake-to-accelerator jab at the
 # end of a stop), and the pedal dwell of the driver does the rest.
 ERROR_RULES = ((_NEG, "PosLow", "BrakeLow", 1.0), (_NEG, "PosHigh", "BrakeHigh", 1.0),
-               (_NOT_BRAKING, "NegHigh", "AccFull", 0.3))
+               (_NOT_BRAKING, "NegHigh", "AccFull", 0.3), (_HARD, "NegLow", "AccFull", NEG_LOW_WEIGHT))
 # Peaks of the output sets used only by the error rules (not by fig 7.11); signed pedal.
 EXTRA_PEAKS = {"BrakeVeryHigh": -0.9, "BrakeHigh": -0.55, "BrakeMed": -0.35, "BrakeLow": -0.22}
 PEDAL_RANGE = (-1.0, 1.5)  # signed pedal; above 1 only the AccFull shoulder (the driver clips to 1)
