@@ -331,6 +331,7 @@ parameters:
     assert proc.returncode == 2, (stdout, stderr)
     error = [line for line in stderr.splitlines() if line.startswith("hhbus: error:")]
     assert error and "scheduler" in error[0] and "lost mid-sweep" in error[0] and "rerun to resume" in error[0], stderr
+    assert stderr.strip().endswith(error[0]), stderr  # the last line (distributed logs its reconnect attempts before it)
     first = {r["run_id"]: r for r in pq.read_table(out / "results.parquet").to_pylist()}  # compacted on the way out
     assert 4 <= len(first) < 60
     r = _cli("sweep", str(spec), "--out", str(out), "--serial", "--no-progress")

@@ -666,7 +666,9 @@ def execute(runs: list[dict], params, cycles: dict, catalogue, store: ResultStor
                     for future in done:
                         try:
                             row = future.result()
-                        except CancelledError as exc:  # distributed: "... cancelled for reason: scheduler-connection-lost"
+                        # distributed: "... cancelled for reason: scheduler-connection-lost", or the result's
+                        # fetch cut (CommClosedError, an OSError; run_one returns its own errors as rows)
+                        except (CancelledError, OSError) as exc:
                             raise SchedulerLostError(
                                 f"the Dask scheduler {client.scheduler.address} was lost mid-sweep "
                                 f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__}); "
