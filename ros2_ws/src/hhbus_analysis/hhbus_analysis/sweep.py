@@ -620,9 +620,11 @@ class SweepOutcome:
 def execute(runs: list[dict], params, cycles: dict, catalogue, store: ResultStore, client=None,
             progress: bool = True, flush_every_s: float = 1.0, on_row: Callable | None = None) -> SweepOutcome:
     """Run every run not yet in `store` on the Dask `client` (default: in this process, one after
-    the other, through `batch.run_batch`); rows go to the store as they arrive, flushed at most every `flush_every_s` and at the
-    end (also when interrupted). A worker lost mid-run: the scheduler runs its tasks again elsewhere
-    (run_id is the task key: one row per run, never two)."""
+    the other, through `batch.run_batch`); rows go to the store as they arrive, a part file at most
+    every `flush_every_s`, compacted at the end (also when interrupted or the scheduler is lost:
+    `SchedulerLostError`). A worker lost mid-run: the scheduler runs its tasks again elsewhere
+    (run_id is the task key: one row per run, never two). Workers with other model code than the
+    runs' stamps: `CodeMismatchError` before any run (`check_workers`)."""
     todo = [r for r in runs if r["run_id"] not in store.rows]
     outcome = SweepOutcome(total=len(runs), skipped=len(runs) - len(todo), ran=0, failed=0, wall_s=0.0, store=store)
     bar = ProgressBar(len(todo), progress)
