@@ -51,13 +51,15 @@ def params():
 @pytest.fixture(scope="module")
 def loop_commands(params):
     """The commands of a closed loop (fuzzy driver, fuzzy strategy with regeneration and the
-    freewheel coast policy) over sort1's first 45 s: (driver, hst, road grade) per step."""
+    freewheel coast policy) over sort1's first 80 s (its second launch is assisted by the accumulator:
+    a discharge begins above 15 % accelerator and 5 % state of charge, issue 24): (driver, hst, road
+    grade) per step."""
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_driver.cycle_node import truncate_cycle
     from hhbus_driver.cycles import load_cycle
     from hhbus_hst_ctrl.strategies import make_strategy
 
-    cycle = truncate_cycle(load_cycle("sort1", dt=DT), 45.0)
+    cycle = truncate_cycle(load_cycle("sort1", dt=DT), 80.0)
     strategy = make_strategy("fuzzy", params, DT, regeneration=True, coast_policy="freewheel")
     r = run_closed_loop(cycle, "fuzzy", params, DT, strategy=strategy)
     return [(d, h, ref.road_grade) for d, h, ref in zip(r.driver_commands, r.hst_commands, r.references)]
@@ -260,7 +262,7 @@ print(json.dumps({"states": states, "energy": plant.energy_balance()}))
 
 
 def test_kernel_equals_the_same_code_uncompiled(params, loop_commands):
-    commands = loop_commands[:1200]   # DRIVE, freewheel and the first regeneration (12 s)
+    commands = loop_commands[:1800]   # DRIVE, freewheel and the first regeneration (from 17.4 s)
     src = [str(p) for p in sorted((ROOT / "ros2_ws" / "src").iterdir()) if p.is_dir()]
     env = dict(os.environ, NUMBA_DISABLE_JIT="1")
     done = subprocess.run([sys.executable, "-c", UNCOMPILED, json.dumps(src)], input=pickle.dumps(commands),
