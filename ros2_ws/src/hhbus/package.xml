@@ -9,12 +9,18 @@
 
   <exec_depend>hhbus_analysis</exec_depend>
   <exec_depend>hhbus_bringup</exec_depend>
+  <exec_depend>hhbus_common</exec_depend>
+  <exec_depend>hhbus_driver</exec_depend>
+  <exec_depend>hhbus_hst_ctrl</exec_depend>
+  <exec_depend>hhbus_plant</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-pandas</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
+    <hhbus_pip_depend>pyarrow</hhbus_pip_depend>
   </export>
 </package>
