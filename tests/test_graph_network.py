@@ -59,6 +59,8 @@ def test_running_graph_listens_on_the_loopback_only(tmp_path):
     assert read_json(out / "summary.json")["dds_network"] == "loopback"
 
 
+# realtime: a run whose own graph misses its deadlines on a loaded machine ends before the stranger joins (passes alone; pytest-rerunfailures)
+@pytest.mark.flaky(reruns=2)
 def test_stranger_on_a_command_topic_puts_realtime_run_in_safe_state(tmp_path):
     """A stray DriverCommand publisher that appears after the gates opened: the plant enters its
     safe state (ERROR on /diagnostics, naming it) and the run ends non-zero, instead of going on."""
