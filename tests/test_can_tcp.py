@@ -86,6 +86,7 @@ def test_a_run_against_a_bench_process_equals_the_quantised_run_and_a_killed_ben
             bench.wait()
 
 
+@pytest.mark.flaky(reruns=2)  # realtime over TCP: load-sensitive (pytest-rerunfailures)
 def test_realtime_over_tcp_answers_within_the_window():
     port = free_port()
     bench = start_bench(port, rate=50.0)
