@@ -105,7 +105,9 @@ def closed_loop_kernel(speed, acceleration, grade, columns, driver_ints, driver_
     """Steps k = 0..N-1 of the loop: rows[0] the initial state, step k's commands into driver_out[k]
     and hst_out[k], its state into rows[k + 1]; `state` (step_kernel.STATE_NAMES) advanced in place.
     driver_constants: lookahead, v_floor, error_actual (1/0), alpha, brake_gain, the pedal lag's
-    state, preview time, pedal dwell, dt, the pedal side, the time both pedals are released, gravity; strategy_k: hst_ctrl.kernels.strategy_constants, then Dm, Dp held."""
+    state, the error acceleration, pedal dwell, dt, the pedal side, the time both pedals are released,
+    gravity; strategy_k: hst_ctrl.kernels.strategy_constants, then Dm and Dp held, the previous error
+    and the time coasting so far."""
     work = np.empty((WORK_ROWS, n + 1))
     x = np.empty(3)
     v_col, sv_col, w_col, sw_col, demand_col = columns[0], columns[1], columns[2], columns[3], columns[4]
