@@ -10,6 +10,7 @@ for bit; what the kernel does not cover is refused. No ROS.
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -73,6 +74,28 @@ def _compare(params, seconds: int) -> None:
     assert (compiled.driver_commands[:, 0] > 0).any() and (compiled.driver_commands[:, 1] > 0).any()
     assert np.isfinite(compiled.hst_commands[:, 2]).any() and np.isnan(compiled.hst_commands[:, 2]).any()
     assert compiled.series("vehicle_speed").max() > 5.0
+
+
+def test_closed_loop_view_summarises_as_the_in_process_loop(params):
+    # the API the studies call (compare.run_variant): summary(), series(), the samples, the energy balance
+    from hhbus_analysis.compiled_loop import compiled_support
+
+    cycle = _sort1(20)
+    assert compiled_support("fuzzy", params) is None
+    compiled = run_compiled(cycle, params, DT, variant="fuzzy").closed_loop()
+    oracle = run_closed_loop(cycle, "fuzzy", params, dt=DT)
+    ours, theirs = compiled.summary(), oracle.summary()
+    ours.pop("real_time_factor"), theirs.pop("real_time_factor")
+    assert ours.keys() == theirs.keys()
+    same = lambda a, b: a == b or (isinstance(b, float) and math.isnan(b) and math.isnan(a))  # noqa: E731
+    assert all(same(ours[k], theirs[k]) for k in theirs), {k: (ours[k], theirs[k]) for k in theirs if not same(ours[k], theirs[k])}
+    for source in ("states", "references", "driver_commands", "hst_commands"):
+        assert len(getattr(compiled, source)) == len(getattr(oracle, source))
+        for k in (5, -1):
+            a, b = getattr(compiled, source)[k], getattr(oracle, source)[k]
+            assert type(a) is type(b) and all(same(getattr(a, f), getattr(b, f)) for f in vars(b)), (source, a, b)
+    assert np.array_equal(compiled.series("valve_mode", "hst_commands"), oracle.series("valve_mode", "hst_commands"))
+    assert compiled.plant.energy_balance() == oracle.plant.energy_balance()
 
 
 def test_default_sensors_are_noisy(params):

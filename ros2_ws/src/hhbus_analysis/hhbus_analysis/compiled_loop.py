@@ -20,14 +20,18 @@ import math
 import sys
 import time as _time
 import zlib
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
 from numba import njit
 
+from hhbus_analysis.simulation import ClosedLoopResult
+from hhbus_analysis.variants import Variant, variant as find_variant
 from hhbus_common.errors import ArgumentError
-from hhbus_common.signals import VALVE_MODE_DRIVE
+from hhbus_common.signals import (VALVE_MODE_DRIVE, CycleReferenceSample, DriverCommandSample, HstCommandSample,
+                                  PlantStateSample)
 from hhbus_driver.kernels import driver_inputs, driver_pedals
 from hhbus_fuzzy.kernels import NEEDS_GRID_SUMS, NON_FINITE, evaluate_kernel
 from hhbus_hst_ctrl.kernels import (fuzzy_motor_fraction, fuzzy_strategy_inputs, strategy_command,
@@ -40,7 +44,8 @@ SENSED_COLUMNS = ("vehicle_speed", "sensed_vehicle_speed", "emotor_speed", "sens
                   "tractive_torque_demand")
 DRIVER_COMMAND_NAMES = ("accelerator_pedal", "brake_pedal", "pedal_compression")
 HST_COMMAND_NAMES = ("motor_displacement_fraction", "pump_displacement_fraction", "reference_emotor_speed",
-                     "emotor_enabled")
+                     "emotor_enabled", "valve_mode")
+REFERENCE_NAMES = ("reference_speed", "reference_acceleration", "road_grade")
 
 
 # numba's on-disk cache of a kernel tracks its own file only, not the kernels it calls in other files:
@@ -75,9 +80,85 @@ class CompiledLoopResult:
     wall_time: float
     state_names: tuple = ROW_NAMES
     plant: object = None        # the plant, for its energy balance
+    variant: Variant | None = None
+    references: np.ndarray | None = None   # (N, 3) REFERENCE_NAMES: the cycle's samples of steps 0..N-1
+    coast_policy: str | None = None        # the strategy's coast policy in force
 
     def series(self, name: str) -> np.ndarray:
         return self.states[:, self.state_names.index(name)]
+
+    def closed_loop(self) -> "CompiledClosedLoopResult":
+        """This run as `hhbus_analysis.simulation.ClosedLoopResult` gives it (summary(), series(name,
+        source), references, driver_commands, hst_commands, states, plant, wall_time), held as the
+        arrays: a sample is built only when one is indexed."""
+        return CompiledClosedLoopResult(self)
+
+
+def _columns_of(sample_type, names) -> dict:
+    """{field: (column, type)} of `sample_type`'s fields in `names` (`step` the row number)."""
+    kinds = {"int": int, "bool": bool, "float": float}
+    return {f.name: (names.index(f.name) if f.name in names else None, kinds.get(str(f.type), float))
+            for f in fields(sample_type)}
+
+
+class _Samples(Sequence):
+    """One source of a compiled run (states, references, driver or HST commands) as a sequence of its
+    samples, each built from its array row when indexed (row k is step k + `step0`)."""
+
+    def __init__(self, array, sample_type, names, step0=0, extra=None):
+        self.array, self.sample_type, self.step0 = array, sample_type, step0
+        self.columns = _columns_of(sample_type, names)
+        self.extra = extra or {}   # field -> a function of the step (e.g. `finished`)
+
+    def __len__(self) -> int:
+        return len(self.array)
+
+    def column(self, name: str) -> np.ndarray:
+        """The field `name` over the run, as ClosedLoopResult.series gives it (ints and bools typed)."""
+        index, kind = self.columns[name]
+        if name in self.extra:
+            return np.array([self.extra[name](k) for k in range(len(self))])
+        if index is None:   # `step`
+            return np.arange(self.step0, self.step0 + len(self))
+        values = self.array[:, index]
+        return values != 0.0 if kind is bool else values.astype(np.int64) if kind is int else values
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        k = range(len(self))[k]
+        if self.sample_type is PlantStateSample:
+            from hhbus_plant.dynamic_plant import sample_from_row
+            return sample_from_row(self.array[k])
+        row = self.array[k]
+        values = {}
+        for name, (index, kind) in self.columns.items():
+            if name in self.extra:
+                values[name] = self.extra[name](k)
+            elif index is None:
+                values[name] = k + self.step0
+            else:
+                values[name] = (row[index] != 0.0) if kind is bool else int(row[index]) if kind is int else float(row[index])
+        return self.sample_type(**values)
+
+
+class CompiledClosedLoopResult(ClosedLoopResult):
+    """A compiled run (CompiledLoopResult) as the in-process loop's ClosedLoopResult: the same
+    summary(), series() and energy balance (its plant), its samples built only when indexed."""
+
+    def __init__(self, run: CompiledLoopResult):
+        n = len(run.driver_commands)
+        super().__init__(cycle_name=run.cycle_name, strategy=run.variant.name if run.variant else "fuzzy", dt=run.dt,
+                         wall_time=run.wall_time, plant=run.plant)
+        self.run = run
+        self.states = _Samples(run.states, PlantStateSample, run.state_names)
+        self.references = _Samples(run.references, CycleReferenceSample, REFERENCE_NAMES,
+                                   extra={"finished": lambda k: k == n - 1})
+        self.driver_commands = _Samples(run.driver_commands, DriverCommandSample, DRIVER_COMMAND_NAMES)
+        self.hst_commands = _Samples(run.hst_commands, HstCommandSample, HST_COMMAND_NAMES)
+
+    def series(self, name: str, source: str = "states") -> np.ndarray:
+        return getattr(self, source).column(name)
 
 
 @njit(cache=True)
@@ -150,6 +231,7 @@ def closed_loop_kernel(speed, acceleration, grade, columns, driver_ints, driver_
         driver_out[k, 0], driver_out[k, 1], driver_out[k, 2] = accelerator, brake, compression
         hst_out[k, 0], hst_out[k, 1], hst_out[k, 2] = x_m, x_p, optimal_speed
         hst_out[k, 3] = 1.0 if enabled else 0.0
+        hst_out[k, 4] = valve_mode
 
 
 def _system_tables(system, what: str):
@@ -181,32 +263,74 @@ def _noise_ahead(plant, steps: int):
     return np.concatenate(blocks), blocks
 
 
-def build_loop(cycle, params, dt: float, data=None):
-    """The driver, strategy and plant run_closed_loop builds for (`fuzzy`, the default variant),
-    checked to be what the kernel covers; `cycle` resampled to dt."""
+def _as_variant(variant) -> Variant:
+    return variant if isinstance(variant, Variant) else find_variant(str(variant))
+
+
+#: the strategies, drivers and coast policies the kernel covers
+COMPILED_STRATEGIES = ("fuzzy",)
+COMPILED_DRIVERS = ("ours", "thesis")
+COMPILED_COAST_POLICIES = ("hold", "destroke")
+
+
+def compiled_support(variant, params) -> str | None:
+    """None when `variant` (a Variant or its name) on `params`' plant runs in the compiled loop, else
+    the reason it does not (it then runs as Python objects: hhbus_analysis.simulation.run_closed_loop)."""
+    v = _as_variant(variant)
+    if not v.builtin:
+        return f"strategy {v.strategy!r} is a plugin (Python objects only)"
+    if v.transmission != "hst":
+        return f"the {v.transmission} plant has no compiled step in the loop"
+    if params.plant.model != "dynamic":
+        return f"plant model {params.plant.model!r} is not the compiled dynamic plant"
+    if v.strategy not in COMPILED_STRATEGIES:
+        return f"strategy {v.strategy!r} has no compiled step"
+    if v.driver not in COMPILED_DRIVERS:
+        return f"driver {v.driver!r} has no compiled step"
+    if v.regeneration:
+        return "regeneration (the valve-mode selector) has no compiled step"
+    if v.coast_policy is not None and v.coast_policy not in COMPILED_COAST_POLICIES:
+        return f"coast policy {v.coast_policy!r} has no compiled step"
+    return None
+
+
+def build_loop(cycle, params, dt: float, data=None, variant="fuzzy"):
+    """The driver, strategy and plant run_closed_loop runs for `variant` (a Variant or its name; as
+    compare.run_variant builds them), checked to be what the kernel covers (ArgumentError naming
+    what is not: `compiled_support`); `cycle` resampled to dt."""
     from hhbus_driver.driver import make_driver
-    from hhbus_hst_ctrl.strategies import FuzzyStrategy, make_strategy
+    from hhbus_hst_ctrl.strategies import make_strategy
     from hhbus_plant.dynamic_plant import DynamicPlant, make_plant
 
+    v = _as_variant(variant)
+    reason = compiled_support(v, params)
+    if reason is not None:
+        raise ArgumentError(f"compiled loop: variant {v.name!r}: {reason}")
     dt = float(dt)
     if abs(cycle.dt - dt) > 1e-12:
         cycle = cycle.resample(dt)
-    driver = make_driver(params, dt, data=data)
-    strategy = make_strategy("fuzzy", params, dt, data=data)
+    driver = make_driver(params, dt, data=data, variant=v.driver)
+    strategy = make_strategy(v.strategy, params, dt, data=data, regeneration=v.regeneration,
+                             coast_policy=v.coast_policy)
     plant = make_plant(params, dt)
     if not isinstance(plant, DynamicPlant) or not plant.compiled:
         raise ArgumentError(f"compiled loop: plant model {params.plant.model!r} is not the compiled dynamic plant")
-    if not isinstance(strategy, FuzzyStrategy) or strategy.regeneration or strategy.coast_policy == "freewheel":
-        raise ArgumentError("compiled loop: only the fuzzy strategy without regeneration, coast policy hold or destroke")
+    if strategy.coast_policy not in COMPILED_COAST_POLICIES:
+        raise ArgumentError(f"compiled loop: variant {v.name!r}: coast policy {strategy.coast_policy!r} has no "
+                            "compiled step")
     if strategy.reference.map is None or not strategy.reference.map.packed().any_feasible:
-        raise ArgumentError("compiled loop: the fuzzy strategy needs an optimal map with a feasible node")
+        raise ArgumentError(f"compiled loop: variant {v.name!r}: the strategy needs an optimal map with a feasible node")
     return cycle, driver, strategy, plant
 
 
-def run_compiled(cycle, params, dt: float, data=None, loop=None) -> CompiledLoopResult:
-    """run_closed_loop(cycle, "fuzzy", params, dt, data=data) as one compiled kernel (see the module
-    docstring); `loop`: a (cycle, driver, strategy, plant) of `build_loop`, fresh, to reuse."""
-    cycle, driver, strategy, plant = loop if loop is not None else build_loop(cycle, params, dt, data)
+def run_compiled(cycle, params, dt: float, data=None, variant="fuzzy", loop=None) -> CompiledLoopResult:
+    """run_closed_loop of `variant` (a Variant or its name, default `fuzzy`) on `cycle` at `dt`, as one
+    compiled kernel (see the module docstring); `compiled_support(variant, params)` says whether it
+    can (else ArgumentError with its reason). `loop`: a (cycle, driver, strategy, plant) of
+    `build_loop` for the same variant, fresh, to reuse. `.closed_loop()` of the result is the
+    ClosedLoopResult run_closed_loop returns."""
+    v = _as_variant(variant)
+    cycle, driver, strategy, plant = loop if loop is not None else build_loop(cycle, params, dt, data, v)
     steps = len(cycle)
     reference = cycle.reference(0)  # fills the cycle's sample lists (the values run_closed_loop reads)
     del reference
@@ -247,7 +371,9 @@ def run_compiled(cycle, params, dt: float, data=None, loop=None) -> CompiledLoop
     plant._state = sample_from_row(rows[-1])
     plant._stale = True
     return CompiledLoopResult(cycle_name=cycle.name, dt=float(dt), states=rows, driver_commands=driver_out,
-                              hst_commands=hst_out, wall_time=wall_time, plant=plant)
+                              hst_commands=hst_out, wall_time=wall_time, plant=plant, variant=v,
+                              references=np.column_stack((speed, acceleration, grade)),
+                              coast_policy=strategy.coast_policy)
 
 
 def _recompile_if_stale(arguments) -> None:
@@ -272,5 +398,5 @@ def _recompile_if_stale(arguments) -> None:
     _fresh = True
 
 
-__all__ = ["run_compiled", "build_loop", "closed_loop_kernel", "CompiledLoopResult", "DRIVER_COMMAND_NAMES",
-           "HST_COMMAND_NAMES"]
+__all__ = ["run_compiled", "compiled_support", "build_loop", "closed_loop_kernel", "CompiledLoopResult",
+           "CompiledClosedLoopResult", "DRIVER_COMMAND_NAMES", "HST_COMMAND_NAMES", "REFERENCE_NAMES"]

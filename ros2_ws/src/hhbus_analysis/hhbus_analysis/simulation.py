@@ -43,15 +43,15 @@ class ClosedLoopResult:
 
     def summary(self, mode: str = "inprocess") -> dict:
         """summary.json keys (issue 6), pairing state k+1 with the commands of step k."""
-        after = self.states[1:]
-        col = lambda name: np.array([getattr(s, name) for s in after])  # noqa: E731
+        # through `series`, so a result held as arrays (hhbus_analysis.compiled_loop) summarises alike
+        col = lambda name: self.series(name)[1:]  # noqa: E731
         return summarize(
             cycle=self.cycle_name, strategy=self.strategy, mode=mode, rate_hz=1.0 / self.dt,
             time=col("time"), vehicle_speed=col("vehicle_speed"),
-            reference_speed=np.array([r.reference_speed for r in self.references[1:]] + [np.nan]),
+            reference_speed=np.append(self.series("reference_speed", "references")[1:], np.nan),
             distance=col("distance"), energy_electric=col("energy_electric"),
             energy_wheel_positive=col("energy_wheel_positive"), emotor_speed=col("emotor_speed"),
-            optimal_emotor_speed=np.array([c.reference_emotor_speed for c in self.hst_commands]),
+            optimal_emotor_speed=self.series("reference_emotor_speed", "hst_commands"),
             tractive_torque=col("tractive_torque"), pressure=col("pressure"),
             limit_violations=col("limit_violations"), valve_mode=col("valve_mode"),
             control=self.control_arrays(col), real_time_factor=self.real_time_factor)
