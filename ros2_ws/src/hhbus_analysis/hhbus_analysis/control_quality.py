@@ -162,10 +162,14 @@ def travel_per_km(displacement, distance_m: float) -> float:
 def reversals(x, hysteresis: float = REVERSAL_HYSTERESIS, rising: bool = True) -> int:
     """Direction changes of x larger than `hysteresis` (a zig-zag count starting in the direction
     `rising` says: a rise to a plateau is 0, a rise, an overshoot and the way back is 1)."""
-    direction = 1 if rising else -1
-    extreme = None
-    count = 0
-    for value in np.asarray(x, dtype=float):
+    return reversal_state(x, (1 if rising else -1, None, 0), hysteresis)[2]
+
+
+def reversal_state(x, state=(1, None, 0), hysteresis: float = REVERSAL_HYSTERESIS):
+    """The zig-zag count of `reversals` resumed: (direction, extreme, count) after the values of x,
+    starting from `state` (a count over x1 then x2 is the count over x1 + x2, for the streamed report)."""
+    direction, extreme, count = state
+    for value in np.asarray(x, dtype=float).tolist():
         if extreme is None:
             extreme = value
         elif direction > 0:
@@ -178,7 +182,7 @@ def reversals(x, hysteresis: float = REVERSAL_HYSTERESIS, rising: bool = True) -
                 extreme = value
             elif value - extreme > hysteresis:
                 count, direction, extreme = count + 1, 1, value
-    return count
+    return direction, extreme, count
 
 
 def launches(vehicle_speed, accelerator, brake, pressure, dt: float) -> list[dict]:
