@@ -5,6 +5,7 @@ cycle_node:
     use_sim_time: false       # no node follows /clock: lockstep time comes from the stamps it answers (issue 15)
     mode: lockstep            # stamps: k*dt in lockstep, wall time in realtime
     rate_hz: 100.0
+    qos_deadline_periods: 0.0  # realtime: ./hhbus run sets 3 (DDS deadline + liveliness of the node topics, periods)
     cycle: bogota_urban       # built-in name (bogota_urban, square, sort1..3) or a CSV path
     duration_s: 0.0           # 0 = the whole cycle, else its first duration_s seconds
     lookahead: 1              # on state k publish references up to k + lookahead

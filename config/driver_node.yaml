@@ -4,6 +4,7 @@ driver_node:
   ros__parameters:
     use_sim_time: false       # lockstep time comes from the stamps it answers (issue 15)
     rate_hz: 100.0
+    qos_deadline_periods: 0.0  # realtime: ./hhbus run sets 3 (DDS deadline + liveliness of the node topics, periods)
     maps_dir: ""
     driver_variant: ours      # ours (driver.fis, look-ahead) | thesis (driver_thesis.fis: fig 7.11 alone, eq. 7.1)
     executor: events

@@ -4,6 +4,7 @@ hst_ctrl_node:
   ros__parameters:
     use_sim_time: false       # lockstep time comes from the stamps it answers (issue 15)
     rate_hz: 100.0
+    qos_deadline_periods: 0.0  # realtime: ./hhbus run sets 3 (DDS deadline + liveliness of the node topics, periods)
     strategy: fuzzy           # fixed | ideal | fuzzy | pi
     regeneration: false       # valve modes: regenerative braking + launch assist (docs/regeneration.md)
     coast_policy: ""          # hold | destroke | freewheel; "" = the strategy's own (hhbus_hst_ctrl/strategies.py)

@@ -6,6 +6,7 @@ plant_node:
     use_sim_time: false       # the time master: it publishes /clock
     mode: lockstep            # lockstep (time master, publishes /clock) | realtime (wall-clock timer)
     rate_hz: 100.0            # 10..2000
+    qos_deadline_periods: 0.0  # realtime: ./hhbus run sets 3 (DDS deadline + liveliness of the node topics, periods)
     maps_dir: ""              # the data directory (hhbus_common.data_directory; "" = the repository's maps/)
     plant_model: ""           # dynamic | quasi_static; "" = the data directory's dynamics.yaml plant.model
     transmission: hst         # hst | power_split | electric (issue 17; plant_model applies to the HST)

@@ -116,6 +116,11 @@ def node_parameters(cfg, node: str, workdir: Path, nodes: set[str]) -> dict:
         p["rate_hz"] = float(cfg.rate_hz)
     if node in ("plant", "driver", "hst_ctrl"):
         p["maps_dir"] = str(cfg.maps_dir)
+    if node != "recorder" and cfg.mode == "realtime" and not cfg.without:
+        # the DDS watchdog (docs/realtime.md): every node of the graph requests and offers the same
+        # deadline; with --without the other side's nodes keep theirs (0: none), and a reader that
+        # requested a deadline would not match a writer that offers none
+        p["qos_deadline_periods"] = float(cfg.qos_deadline_periods)
     if node == "plant":
         p.update({"mode": cfg.mode, "step_timeout_s": float(cfg.step_timeout_s), "plant_model": str(cfg.plant_model),
                   "stale_periods": float(cfg.stale_periods), "exit_on_finish": True})

@@ -69,6 +69,7 @@ class RunConfig:
     duration_s: float = 0.0          # 0 = the whole cycle
     step_timeout_s: float = 5.0      # lockstep: wall seconds a command may take
     stale_periods: float = 2.0       # realtime watchdog
+    qos_deadline_periods: float = 3.0  # realtime: the DDS deadline / liveliness of the node topics (0 = off)
     executor: str = "events"
     maps_dir: str = ""
     plant_model: str = ""            # dynamic | quasi_static; "" = maps/dynamics.yaml's plant.model
@@ -123,6 +124,8 @@ def validate(cfg: RunConfig):
             raise ArgumentError(f"argument --coast-policy: {exc}") from None
     if cfg.mode not in MODES:
         raise ArgumentError(f"argument --mode: {cfg.mode!r} is not one of {', '.join(MODES)}")
+    if not (math.isfinite(float(cfg.qos_deadline_periods)) and 0.0 <= float(cfg.qos_deadline_periods) <= 1.0e6):
+        raise ArgumentError(f"argument --qos-deadline-periods: {cfg.qos_deadline_periods:g} is outside 0..1e6")
     for name in cfg.without:
         if name not in OPTIONAL_NODES:
             raise ArgumentError(f"argument --without: {name!r} is not one of {', '.join(OPTIONAL_NODES)}")

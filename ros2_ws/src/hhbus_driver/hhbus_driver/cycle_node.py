@@ -16,7 +16,6 @@ from hhbus_msgs.msg import CycleReference, PlantState
 from hhbus_node_shell.cdr import SampleCodec, cdr_step
 from hhbus_node_shell.conversions import step_stamp_ns
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
-from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_REFERENCE, TOPIC_STATE
 from hhbus_common.signals import CycleReferenceSample
 
@@ -43,11 +42,9 @@ class CycleNode(GraphNode):
         subs = expected_counts(self, "expected_subscribers", {"reference": 0})
         self.cycle = truncate_cycle(load_cycle(name, dt=self.dt), duration)
         self.n = len(self.cycle)
-        qos = graph_qos()
-        self.pub = self.gate.add_publisher(self.create_publisher(CycleReference, TOPIC_REFERENCE, qos),
-                                           subs["reference"])
+        self.pub = self.gate.add_publisher(self.graph_publisher(CycleReference, TOPIC_REFERENCE), subs["reference"])
         # raw: only the step index is needed, read from the CDR bytes without deserialising
-        self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos, raw=True)
+        self.graph_subscription(PlantState, TOPIC_STATE, self._on_state)
         self.next_step = 0
         self.last_state_step = -1
         self.last_state_wall = time.monotonic()

@@ -15,7 +15,6 @@ from hhbus_msgs.msg import CycleReference, DriverCommand, PlantState
 
 from hhbus_node_shell.cdr import SampleCodec, cdr_stamp_ns, cdr_step
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node
-from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_DRIVER, TOPIC_REFERENCE, TOPIC_STATE
 from hhbus_common.signals import CycleReferenceSample, DriverCommandSample, PlantStateSample
 
@@ -37,11 +36,9 @@ class DriverNode(GraphNode):
             self.driver = make_named_driver(variant, load_parameters(data), 1.0 / self.rate_hz, data=data)
         except PluginError as exc:
             raise ParameterError(f"parameter 'driver_variant': {exc}") from None
-        qos = graph_qos()
-        self.pub = self.gate.add_publisher(self.create_publisher(DriverCommand, TOPIC_DRIVER, qos),
-                                           subs["driver"])
-        self.create_subscription(CycleReference, TOPIC_REFERENCE, self._on_reference, qos, raw=True)
-        self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos, raw=True)
+        self.pub = self.gate.add_publisher(self.graph_publisher(DriverCommand, TOPIC_DRIVER), subs["driver"])
+        self.graph_subscription(CycleReference, TOPIC_REFERENCE, self._on_reference)
+        self.graph_subscription(PlantState, TOPIC_STATE, self._on_state)
         self._reference = SampleCodec(CycleReference, CycleReferenceSample)
         self._state = SampleCodec(PlantState, PlantStateSample)
         self._command = SampleCodec(DriverCommand, DriverCommandSample)

@@ -16,7 +16,6 @@ from hhbus_msgs.msg import HstCommand, PlantState
 
 from hhbus_node_shell.cdr import SampleCodec, cdr_stamp_ns, cdr_step
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node
-from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_HST, TOPIC_STATE
 from hhbus_common.signals import HstCommandSample, PlantStateSample
 from hhbus_hst_ctrl.contract import StrategyContractError
@@ -43,9 +42,8 @@ class HstCtrlNode(GraphNode):
         subs = expected_counts(self, "expected_subscribers", {"hst": 0})
         self.strategy = make_strategy(self.strategy_name, load_parameters(data), 1.0 / self.rate_hz,
                                       data=data, regeneration=regeneration, coast_policy=coast_policy or None)
-        qos = graph_qos()
-        self.pub = self.gate.add_publisher(self.create_publisher(HstCommand, TOPIC_HST, qos), subs["hst"])
-        self.create_subscription(PlantState, TOPIC_STATE, self._on_state, qos, raw=True)
+        self.pub = self.gate.add_publisher(self.graph_publisher(HstCommand, TOPIC_HST), subs["hst"])
+        self.graph_subscription(PlantState, TOPIC_STATE, self._on_state)
         self._state = SampleCodec(PlantState, PlantStateSample)
         self._command = SampleCodec(HstCommand, HstCommandSample)
         self.last_answered = -1

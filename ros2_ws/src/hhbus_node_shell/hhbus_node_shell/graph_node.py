@@ -20,7 +20,8 @@ from hhbus_common.files import write_json_atomic
 from hhbus_node_shell.conversions import time_of_ns
 from hhbus_node_shell.diagnostics import diagnostic_array
 from hhbus_node_shell.gate import DiscoveryGate
-from hhbus_node_shell.qos import graph_qos
+from hhbus_node_shell.qos import graph_qos, watchdog_qos
+from hhbus_node_shell.qos_watch import QosWatch
 from hhbus_node_shell.topics import TOPIC_DIAGNOSTICS
 
 
@@ -82,6 +83,10 @@ class GraphNode(LifecycleNode):
         # on a joined domain, participants from before the run must be discovered at the gate
         self.gate.discovery_window_s = float(declare(self, "discovery_window_s", 0.0))
         self.stats_file = str(declare(self, "stats_file", ""))
+        # the DDS deadline / liveliness events of the topics between the nodes (realtime: declare_rate)
+        self.qos_watch = QosWatch()
+        self.watchdog_periods = 0.0
+        self.topic_qos = graph_qos()
         self.executor_name = str(declare(self, "executor", "events"))
         self._diag_pub = self.gate.add_publisher(
             self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, graph_qos()),
@@ -92,11 +97,33 @@ class GraphNode(LifecycleNode):
         self.create_timer(1.0, self.report_diagnostics, clock=steady_clock())
 
     def declare_rate(self) -> float:
-        """The fixed step rate every node shares: parameter `rate_hz`, 10..MAX_RATE_HZ (2000) Hz (default 100)."""
+        """The fixed step rate every node shares: parameter `rate_hz`, 10..MAX_RATE_HZ (2000) Hz (default 100).
+
+        With it `qos_deadline_periods` (0 = off, the lockstep default; ./hhbus run sets it in realtime):
+        the topics between the nodes then carry the watchdog's DDS deadline and AUTOMATIC liveliness of
+        that many periods (hhbus_node_shell.qos.watchdog_qos), their events counted in ``qos_watch``."""
         rate = float(declare(self, "rate_hz", 100.0))
         if not 10.0 <= rate <= MAX_RATE_HZ:
             raise ValueError(f"parameter 'rate_hz': {rate} is outside 10..{MAX_RATE_HZ:g} Hz")
+        self.watchdog_periods = float(declare(self, "qos_deadline_periods", 0.0))
+        self.topic_qos = watchdog_qos(1.0 / rate, self.watchdog_periods)
         return rate
+
+    def graph_publisher(self, msg_type, topic: str):
+        """A publisher of a topic between the nodes: ``topic_qos``; with the watchdog on, its offered
+        deadline and incompatible-QoS events counted (``qos_watch``)."""
+        if self.watchdog_periods > 0:
+            return self.create_publisher(msg_type, topic, self.topic_qos,
+                                         event_callbacks=self.qos_watch.publisher(topic))
+        return self.create_publisher(msg_type, topic, self.topic_qos)
+
+    def graph_subscription(self, msg_type, topic: str, callback):
+        """A raw (CDR bytes) subscription of a topic between the nodes: ``topic_qos``; with the watchdog
+        on, its requested deadline, liveliness and incompatible-QoS events counted (``qos_watch``)."""
+        if self.watchdog_periods > 0:
+            return self.create_subscription(msg_type, topic, callback, self.topic_qos, raw=True,
+                                            event_callbacks=self.qos_watch.subscription(topic))
+        return self.create_subscription(msg_type, topic, callback, self.topic_qos, raw=True)
 
     def report_diagnostics(self) -> None:
         """The 1 Hz status; subclasses add their own values."""
@@ -108,7 +135,8 @@ class GraphNode(LifecycleNode):
         self.publish_diagnostic(level, message,
                                 {**{f"sent:{t}": n for t, n in self.gate.sent.items()},
                                  **({} if self.gate.open else {"missing": self.gate.missing()}),
-                                 **({"strangers": strangers} if strangers else {})})
+                                 **({"strangers": strangers} if strangers else {}),
+                                 **self.qos_watch.values()})
 
     def _on_set_parameters(self, parameters):
         """A runtime change: a runtime parameter (parameters.SPECS ``runtime``) is assigned to the

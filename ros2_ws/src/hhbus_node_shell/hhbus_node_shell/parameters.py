@@ -49,6 +49,9 @@ SPECS: dict[str, Spec] = {
     "executor": Spec("the rclpy executor", choices="events | single"),
     "use_sim_time": Spec("follow /clock (bool; no hhbus node does: lockstep time comes from message stamps)"),
     "mode": Spec("how time advances", choices="lockstep | realtime"),
+    "qos_deadline_periods": Spec("realtime: the DDS deadline and liveliness lease of the topics between the nodes, "
+                                 "periods (0 = none: lockstep); a missed deadline or lost liveliness of a command "
+                                 "puts the plant in its safe state", 0.0, 1.0e6),
     "maps_dir": Spec("the data directory (parameter YAMLs, .fis, optimal map); \"\" = the default"),
     # plant_node
     "plant_model": Spec("the HST plant; \"\" = the data directory's dynamics.yaml plant.model",

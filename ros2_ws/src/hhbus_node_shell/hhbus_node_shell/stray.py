@@ -3,7 +3,9 @@
 
     python -m hhbus_node_shell.stray [--topic T] [--node-name N] [--lifetime-s S]
 
-It creates its publisher on `ROS_DOMAIN_ID` with the graph's QoS, prints ``up`` once it exists,
+It creates its publisher on `ROS_DOMAIN_ID` with a QoS that matches every reader of the graph (the
+graph's, and a realtime run's DDS watchdog: the shortest deadline and lease any run requests, as a
+stranger that means harm would offer), prints ``up`` once it exists,
 spins for `lifetime_s` and exits (a stray left behind by a killed test ends by itself).
 """
 from __future__ import annotations
@@ -38,11 +40,12 @@ def main(argv=None) -> int:
 
     import rclpy
     from hhbus_msgs.msg import DriverCommand
-    from hhbus_node_shell.qos import graph_qos
+    from hhbus_node_shell.parameters import MAX_RATE_HZ
+    from hhbus_node_shell.qos import watchdog_qos
 
     rclpy.init()
     node = rclpy.create_node(args.node_name)
-    node.create_publisher(DriverCommand, args.topic, graph_qos())
+    node.create_publisher(DriverCommand, args.topic, watchdog_qos(1.0 / MAX_RATE_HZ, 1.0))
     print("up", flush=True)
     deadline = time.monotonic() + args.lifetime_s
     try:

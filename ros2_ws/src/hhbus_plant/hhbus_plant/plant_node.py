@@ -18,7 +18,10 @@ realtime
     command received (zero-order hold). A command older than ``stale_periods`` periods puts the plant in its safe
     state (accelerator 0, brake ``safe_brake_pedal``, displacements held), reported on
     /diagnostics; the fault is latched and the node exits with status 4 after
-    ``fault_exit_after_s``. Period error p50/p99/max, missed deadlines, late commands, overruns
+    ``fault_exit_after_s``. With ``qos_deadline_periods`` (./hhbus run sets it in realtime) the
+    command topics also carry a DDS deadline and AUTOMATIC liveliness of that many periods: a missed
+    deadline or a lost liveliness of a command stream that has not answered the current state is
+    the same safe state (``Realtime._check_qos``). Period error p50/p99/max, missed deadlines, late commands, overruns
     and the command latency (state k published -> each command answering it at the plant) are
     published on /diagnostics at 1 Hz.
 
@@ -57,6 +60,10 @@ EXIT_STALE = 4
 EXIT_INTRUDER = 5  # realtime: a stranger published on a command topic after the gates opened
 #: the topics whose publishers move the plant: a late stranger there is a fault in realtime (issue 30)
 COMMAND_TOPICS = (TOPIC_REFERENCE, TOPIC_DRIVER, TOPIC_HST)
+#: realtime, the DDS watchdog (qos_deadline_periods): each command stream and its topic
+COMMAND_STREAMS = (("reference", TOPIC_REFERENCE), ("driver", TOPIC_DRIVER), ("hst", TOPIC_HST))
+#: how the faults of the DDS watchdog begin (the others: a stale stream's name, "stranger on ...")
+QOS_FAULTS = ("deadline missed", "liveliness lost")
 RESEND_AFTER_S = 1.0  # wall s without a command before the current state is published again
 GIL_SWITCH_INTERVAL_S = 50e-6  # realtime: sys.setswitchinterval (docs/realtime.md)
 LATE_TICK_PERIODS = 0.5  # realtime: a tick later than this is a missed deadline, the step waits for the next period
@@ -110,17 +117,17 @@ class PlantNode(GraphNode):
         self.state = self.plant.initial_state()
         self.k = int(self.state.step)
 
-        qos = graph_qos()
+        # /clock (lockstep only) keeps the plain graph QoS: in realtime it is never published
         self.pub_clock = self.gate.add_publisher(
-            self.create_publisher(ClockMsg, TOPIC_CLOCK, qos), subs["clock"])
-        self.pub_state = self.gate.add_publisher(self.create_publisher(PlantState, TOPIC_STATE, qos), subs["state"])
+            self.create_publisher(ClockMsg, TOPIC_CLOCK, graph_qos()), subs["clock"])
+        self.pub_state = self.gate.add_publisher(self.graph_publisher(PlantState, TOPIC_STATE), subs["state"])
         self._state_codec = SampleCodec(PlantState, PlantStateSample)
         for kind, msg_type, sample_type, topic in (
                 ("reference", CycleReference, CycleReferenceSample, TOPIC_REFERENCE),
                 ("driver", DriverCommand, DriverCommandSample, TOPIC_DRIVER),
                 ("hst", HstCommand, HstCommandSample, TOPIC_HST)):
-            self.gate.add_subscription(self.create_subscription(
-                msg_type, topic, self._receiver(kind, SampleCodec(msg_type, sample_type)), qos, raw=True), pubs[kind])
+            self.gate.add_subscription(self.graph_subscription(
+                msg_type, topic, self._receiver(kind, SampleCodec(msg_type, sample_type))), pubs[kind])
 
         self.finished = False
         self.running = False
@@ -226,8 +233,8 @@ class PlantNode(GraphNode):
         sim = self.k * self.dt
         fault = self.fault
         level = "error" if fault else "ok"
-        message = ((f"safe state: {fault}" if fault.startswith("stranger") else f"stale command: safe state ({fault})")
-                   if fault else f"running, step {self.k}")
+        message = ((f"safe state: {fault}" if fault.startswith(("stranger",) + QOS_FAULTS)
+                    else f"stale command: safe state ({fault})") if fault else f"running, step {self.k}")
         self.publish_diagnostic(level, message, self._values(wall, sim))
 
     def stats(self) -> dict:
@@ -321,6 +328,10 @@ class Realtime:
         self.ticks = 0
         self.t0 = None
         self.armed = False
+        # the DDS watchdog: deadline totals already looked at, per topic; the plant's own last late tick
+        self.qos_seen: dict[str, int] = {}
+        self.qos_excused = 0
+        self.last_late_tick = -math.inf
         self.settings: dict[str, str] = {}
         self.executor_settings: dict[str, str] = {}
         self.thread: threading.Thread | None = None
@@ -384,6 +395,8 @@ class Realtime:
             answered = min(int(latest[n].step) for n in ("reference", "driver", "hst")) >= k
             if answered and k >= self.warmup_steps:
                 self.armed, self.t0, self.ticks = True, now, 0
+                # the deadlines missed during discovery and warm-up (the answers' pace) do not count
+                self.qos_seen = dict(node.qos_watch.deadline_missed)
             elif answered:
                 ref = latest["reference"]
                 node.step_plant(latest["driver"], latest["hst"], float(ref.road_grade))
@@ -418,6 +431,7 @@ class Realtime:
             # too) less than a period, and the tick after would count them stale.
             skipped = int(err // node.dt)
             self.missed_deadlines += skipped + 1
+            self.last_late_tick = now
             self.ticks += skipped
             self.t0 = now - self.ticks * node.dt
             self.period_errors.add(err - skipped * node.dt)
@@ -435,6 +449,8 @@ class Realtime:
             self.late_commands += 1
         if stale and node.fault is None:
             self._enter_safe_state(stale, k, now)
+        if node.watchdog_periods > 0 and node.fault is None:
+            self._check_qos(k, now)
         if node.gate.strangers and node.fault is None:
             self._check_intruders(k, now)
         if node.fault is not None:
@@ -452,9 +468,10 @@ class Realtime:
             node.finished = True
             node.report_diagnostics()
             intruder = node.fault.startswith("stranger")
+            named = intruder or node.fault.startswith(QOS_FAULTS)
             node.finish(EXIT_INTRUDER if intruder else EXIT_STALE,
                         f"safe state held {node.fault_exit_after_s:g} s after "
-                        f"{node.fault if intruder else 'stale ' + node.fault}")
+                        f"{node.fault if named else 'stale ' + node.fault}")
             return
         if node.fault is None and node.sim_done(bool(ref.finished)):
             node.finish_run()
@@ -467,6 +484,38 @@ class Realtime:
                 f"safe state from step {k} (accelerator 0, brake {node.safe_brake:g}, displacement held)")
         node.publish_diagnostic("error", text, {"step": k, "stale": stale, "last_step": last, "safe_state": True})
         node.get_logger().error(text)
+
+    def _check_qos(self, k: int, now: float) -> None:
+        """The DDS watchdog (qos_deadline_periods, hhbus_node_shell.qos.watchdog_qos): a command topic
+        whose requested deadline was missed since the last tick, or whose publishers all lost their
+        liveliness, puts the plant in the safe state (latched, as a stale command) when that stream
+        has not answered the current state either. A deadline is wall time: a freeze of the plant
+        itself (a late tick within the deadline) also starves its readers, and that one is excused
+        (counted in ``qos_excused``), as a late tick is not a stale command."""
+        node, watch = self.node, self.node.qos_watch
+        deadline_s = node.watchdog_periods * node.dt
+        for kind, topic in COMMAND_STREAMS:
+            total = watch.deadline_missed.get(topic, 0)
+            missed = total - self.qos_seen.get(topic, 0)
+            lost = watch.lost(topic)
+            if missed <= 0 and not lost:
+                continue
+            self.qos_seen[topic] = total
+            last = int(self.latest[kind].step)
+            if last >= k or now - self.last_late_tick < deadline_s + node.dt:
+                self.qos_excused += max(missed, 0)
+                continue
+            event = "liveliness lost" if lost else "deadline missed"
+            node.fault, node.fault_since, node.safe_since_step = f"{event} on {topic}", now, k
+            text = (f"{node.fault}: {total} missed deadlines of {deadline_s * 1e3:g} ms, liveliness lost "
+                    f"{watch.liveliness_lost.get(topic, 0)} times, the last {kind} command for step {last}; "
+                    f"safe state from step {k} (accelerator 0, brake {node.safe_brake:g}, displacement held)")
+            node.publish_diagnostic("error", text, {
+                "step": k, "safe_state": True, "last_step": last, "qos.event": event, "qos.topic": topic,
+                "qos.deadline_ms": deadline_s * 1e3, "qos.deadline_missed": total,
+                "qos.liveliness_lost": watch.liveliness_lost.get(topic, 0), "qos.alive": watch.alive.get(topic, -1)})
+            node.get_logger().error(text)
+            return
 
     def _check_intruders(self, k: int, now: float) -> None:
         """A publisher that matched a command topic after the gates opened (the gate's late
@@ -500,6 +549,8 @@ class Realtime:
             "missed_deadlines": self.missed_deadlines + self.overruns,
             "late_commands": self.late_commands, "overruns": self.overruns,
             "ticks": self.ticks, "warmup_steps": self.warmup_steps, "fault": self.node.fault or "",
+            "qos_deadline_ms": self.node.watchdog_periods * self.node.dt * 1e3, "qos_excused": self.qos_excused,
+            **self.node.qos_watch.values(),
             "safe_since_step": -1 if self.node.safe_since_step is None else self.node.safe_since_step,
             "realtime_settings": ", ".join(f"{k} {v}" for k, v in settings.items()),
         }

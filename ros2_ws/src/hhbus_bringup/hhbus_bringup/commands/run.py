@@ -60,6 +60,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="lockstep: seconds a command may take (default %(default)g)")
     p.add_argument("--stale-periods", type=float, default=d.stale_periods,
                    help="realtime: a command this many periods old puts the plant in its safe state (default %(default)g)")
+    p.add_argument("--qos-deadline-periods", type=float, default=d.qos_deadline_periods, metavar="N",
+                   help="realtime: the DDS deadline and liveliness lease of the topics between the nodes, in "
+                        "periods; a command topic that misses it puts the plant in its safe state (default "
+                        "%(default)g; 0 = off; docs/realtime.md)")
     p.add_argument("--executor", default=d.executor, help="events (default) | single")
     p.add_argument("--transmission", default="hst",
                    help="hst (default) | power_split (its own strategy, docs/power_split.md) | electric (future work 5)")
@@ -141,7 +145,8 @@ def run(args) -> int:
     cfg = RunConfig(cycle=args.cycle, strategy=strategy, driver_variant=args.driver, regeneration=args.regeneration,
                     coast_policy=args.coast_policy, mode=args.mode, rate_hz=rate, out=args.out,
                     without=tuple(args.without), duration_s=args.duration, step_timeout_s=args.step_timeout,
-                    stale_periods=args.stale_periods, executor=args.executor, plant_model=args.plant_model, maps_dir=str(data_directory(args)), progress=not args.quiet, plots=not args.no_plots,
+                    stale_periods=args.stale_periods, qos_deadline_periods=args.qos_deadline_periods,
+                    executor=args.executor, plant_model=args.plant_model, maps_dir=str(data_directory(args)), progress=not args.quiet, plots=not args.no_plots,
                     domain=args.domain, processes=args.processes, plant=args.plant, node_params=node_params,
                     network=args.network)
     result = launch(cfg)
