@@ -11,7 +11,8 @@ import sys
 
 import pytest
 
-from hhbus_analysis.compare import VariantResult, add_savings, compare, run_variant, table_text, variant_driver
+from hhbus_analysis.compare import VariantResult, add_savings, compare, run_variant, table_text
+from hhbus_analysis.variants import variant
 from hhbus_bringup.commands.results import BEGIN, END, QUASI_STATIC_BESIDE, summary_table
 from hhbus_common.errors import ArgumentError
 
@@ -56,10 +57,10 @@ def test_table_text_gains_the_quasi_static_columns_only_when_there_are_runs_besi
 
 
 def test_variant_driver_is_the_thesis_driver_for_thesis_only():
-    assert variant_driver("thesis") == "thesis"
-    assert {variant_driver(v) for v in ("fixed", "fuzzy", "fuzzy_thesis", "fuzzy+regen", "electric")} == {"ours"}
+    assert variant("thesis").driver == "thesis"
+    assert {variant(v).driver for v in ("fixed", "fuzzy", "fuzzy_thesis", "fuzzy+regen", "electric")} == {"ours"}
     with pytest.raises(ArgumentError, match="unknown variant"):
-        variant_driver("nonsense")
+        variant("nonsense")
 
 
 @pytest.fixture(scope="module")

@@ -23,6 +23,8 @@ import time
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
 from typing import Callable
 
+from hhbus_analysis.variants import variant as parse_variant
+from hhbus_analysis.study_pool import check_workers
 from hhbus_common.errors import HhbusError
 
 VARIANT_KERNEL = "variant"
@@ -95,7 +97,6 @@ def check_scenarios(scenarios, context: _Context | None = None) -> list[dict]:
     """Every scenario checked (kernel, cycle, variant, plant model, overrides, draw, seed, dt) before any
     run: BatchError naming the first bad one. Returns them as a list."""
     from hhbus_analysis import sweep
-    from hhbus_analysis.compare import variant_parts, variant_transmission
     from hhbus_analysis.mismatch import PlantDraw
     from hhbus_plant.params import PLANT_MODELS
 
@@ -126,10 +127,10 @@ def check_scenarios(scenarios, context: _Context | None = None) -> list[dict]:
             raise _err(i, s, "cycle", f"= {s.get('cycle')!r} is not a cycle: {exc}") from None
         variant = changes.get("strategy")
         try:
-            variant_parts(variant)
+            chosen = parse_variant(variant)
         except HhbusError as exc:
             raise _err(i, s, "changes.strategy", f"names an {exc}") from None
-        if variant_transmission(variant) != "hst":
+        if not chosen.drives_hst:
             raise _err(i, s, "changes.strategy", f"= {variant!r} is not an HST variant (the batch runs the HST; "
                                                  "the electric and power-split buses go through compare)")
         if changes.get("plant_model") not in PLANT_MODELS:
@@ -159,11 +160,10 @@ def _run_variant(s: dict, context: _Context) -> dict:
     its steps, wall time and CPU time (`wall_s`, `cpu_s`: the only keys that differ run to run)."""
     from dataclasses import replace
 
-    from hhbus_analysis.compare import variant_parts, with_plant_model
+    from hhbus_analysis.compare import with_plant_model
     from hhbus_analysis.mismatch import PlantDraw, perturbed
-    from hhbus_analysis.simulation import run_closed_loop
+    from hhbus_analysis.loop_choice import run_loop
     from hhbus_analysis.sweep import apply_changes
-    from hhbus_analysis.variants import variant as parse_variant
     from hhbus_driver.registry import make_named_driver
     from hhbus_hst_ctrl.strategies import make_strategy
     from hhbus_plant.dynamic_plant import make_plant
@@ -173,19 +173,21 @@ def _run_variant(s: dict, context: _Context) -> dict:
     variant = changes["strategy"]
     overrides = {k: v for k, v in changes.items() if k not in NOT_OVERRIDES}
     bus = apply_changes(context.params, context.catalogue, overrides) if overrides else context.params
-    strategy_name, regeneration, _electric = variant_parts(variant)
+    chosen = parse_variant(variant)
+    strategy_name, regeneration = chosen.strategy, chosen.regeneration
     model = with_plant_model(bus, changes["plant_model"]).plant.model
     cycle = context.cycle(s["cycle"], dt)
     data = context.data
     strategy = make_strategy(strategy_name, bus, dt, data=data, regeneration=regeneration)
-    driver = make_named_driver(parse_variant(variant).driver, bus, dt, data=data)
+    driver = make_named_driver(chosen.driver, bus, dt, data=data)
     plant_params = perturbed(bus, PlantDraw(**s["plant"])) if s.get("plant") is not None else bus
     if s.get("seed") is not None and plant_params.sensors is not None:
         plant_params = replace(plant_params, sensors=replace(plant_params.sensors, seed=int(s["seed"])))
     plant = make_plant(with_plant_model(plant_params, model), dt)
-    result = run_closed_loop(cycle, strategy_name, bus, dt, strategy=strategy, driver=driver, plant=plant)
+    result, used = run_loop(chosen, cycle, with_plant_model(bus, model), dt, strategy=strategy,
+                            driver=driver, plant=plant, data=data)
     summary = {k: v for k, v in result.summary().items() if k != "real_time_factor"}
-    return {"run_id": s.get("run_id"), **summary, "variant": variant, "plant_model": model,
+    return {"run_id": s.get("run_id"), **summary, "variant": variant, "plant_model": model, "loop": used,
             "plant": s["plant"]["index"] if s.get("plant") is not None else None,
             "steps": len(result.states) - 1, "wall_s": time.perf_counter() - started,
             "cpu_s": time.process_time() - cpu_started}
@@ -203,7 +205,8 @@ def run_scenario(s: dict, context: _Context | None = None) -> dict:
 _WORKER_CONTEXT: _Context | None = None
 
 
-def _init_worker(maps_dir, params, cycles, catalogue) -> None:
+def init_worker(maps_dir, params, cycles, catalogue) -> None:
+    """A pool worker's shared context (run_scenario_here reads it)."""
     global _WORKER_CONTEXT
     _WORKER_CONTEXT = _Context(maps_dir, params, cycles, catalogue)
 
@@ -212,16 +215,13 @@ def _run_in_worker(s: dict) -> dict:
     return run_scenario(s, _WORKER_CONTEXT)
 
 
-def check_workers(workers) -> int:
-    """`workers` as a positive int (None: one per core); ArgumentError otherwise."""
-    import os
-
-    from hhbus_common.errors import ArgumentError
-    if workers is None:
-        return os.cpu_count() or 1
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise ArgumentError(f"argument --workers: {workers!r} is not a positive number of processes")
-    return workers
+def run_scenario_here(s: dict) -> dict:
+    """run_scenario in this process's shared context (a pool worker's, `_init_worker`; else the
+    default data directory's): a study_pool job."""
+    global _WORKER_CONTEXT
+    if _WORKER_CONTEXT is None:
+        _WORKER_CONTEXT = _Context()
+    return run_scenario(s, _WORKER_CONTEXT)
 
 
 def run_batch(scenarios, workers: int | None = 1, maps_dir=None, params=None, cycles=None, catalogue=None,
@@ -243,7 +243,7 @@ def run_batch(scenarios, workers: int | None = 1, maps_dir=None, params=None, cy
     mp_context = multiprocessing.get_context(POOL_CONTEXT)
     mp_context.set_forkserver_preload(list(PRELOAD))  # each worker forks from a server that imported them
     pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp_context,
-                               initializer=_init_worker,
+                               initializer=init_worker,
                                initargs=(context.data, params, context.sweep_cycles, catalogue))
     try:
         index = {pool.submit(_run_in_worker, s): i for i, s in enumerate(todo)}
@@ -265,5 +265,5 @@ def steps_per_second(results: list[dict], wall_s: float) -> float:
     return steps / wall_s if wall_s > 0 else math.nan
 
 
-__all__ = ["BatchError", "scenario", "check_scenarios", "run_scenario", "run_batch", "check_workers",
+__all__ = ["BatchError", "scenario", "check_scenarios", "run_scenario", "run_scenario_here", "run_batch", "check_workers",
            "steps_per_second", "VARIANT_KERNEL"]

@@ -11,15 +11,22 @@ docs/power_split.md). Savings are against `fixed`, the HST without optimisation.
 from __future__ import annotations
 
 import math
-import os
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
+from hhbus_analysis import dp_bound
 from hhbus_analysis.control_quality import cruise_window
+from hhbus_analysis.loop_choice import OBJECTS, compiled_reason, requested, run_loop
 from hhbus_analysis.metrics import J_PER_KWH
-from hhbus_plant.transmissions import TRANSMISSIONS  # `--transmission` of run, compare and results
+from hhbus_analysis.study_pool import Job, run_jobs
+from hhbus_common.data_directory import DataDirectory
+from hhbus_common.errors import ArgumentError
+from hhbus_driver.cycles import load_cycle
+from hhbus_driver.driver import make_driver
+from hhbus_hst_ctrl.strategies import make_strategy
+from hhbus_plant.params import PLANT_MODELS, PlantModelParameters, load_parameters
+from hhbus_plant.transmissions import TRANSMISSIONS, make_transmission_plant  # `--transmission` of run, compare and results
 # the one registry of variants (issue 25): names and their parts (driver, strategy, transmission,
 # regeneration, coast policy); `thesis` is fuzzy_thesis with the thesis' driver; a plugin's name is a variant too
 from hhbus_analysis.variants import VARIANTS, variant as parse_variant
@@ -47,79 +54,45 @@ class VariantResult:
     run: object = None  # the ClosedLoopResult itself (run_variant(keep_run=True): the Python API); not in compare.json
 
 
-def variant_parts(variant: str):
-    """(strategy, regeneration, electric) of the variant (hhbus_analysis.variants.variant)."""
-    v = parse_variant(variant)
-    return v.strategy, v.regeneration, v.transmission == "electric"
-
-
-def variant_driver(variant: str) -> str:
-    """The driver a variant drives with (make_driver's and driver_node's ``variant``): ``thesis``, the
-    thesis' driver (fig 7.11 alone, eq. 7.1, no look-ahead), for `thesis`; ``ours`` for every other."""
-    return parse_variant(variant).driver  # an unknown variant is an ArgumentError
-
-
-def variant_transmission(variant: str) -> str:
-    """The transmission a variant runs on (one of TRANSMISSIONS)."""
-    return parse_variant(variant).transmission  # an unknown variant is an ArgumentError
-
-
 def select_transmissions(variants, transmissions: str | None):
     """The variants whose transmission is in the comma-separated `transmissions` (None or "": all);
     ArgumentError naming an unknown transmission or a selection that leaves nothing."""
     if not transmissions:
         return tuple(variants)
-    from hhbus_common.errors import ArgumentError
     chosen = [t.strip() for t in transmissions.split(",") if t.strip()]
     for t in chosen:
         if t not in TRANSMISSIONS:
             raise ArgumentError(f"argument --transmission: {t!r} is not one of {', '.join(TRANSMISSIONS)}")
-    kept = tuple(v for v in variants if variant_transmission(v) in chosen)
+    kept = tuple(v for v in variants if parse_variant(v).transmission in chosen)
     if not kept:
         raise ArgumentError(f"argument --transmission: no variant of {', '.join(chosen)} among {', '.join(variants)}")
     return kept
 
 
-def variant_coast_policy(variant: str, coast_policy: str | None) -> str | None:
-    """The coast policy a variant's strategy is given: `coast_policy` (one of
-    hhbus_hst_ctrl.strategies.COAST_POLICIES, None: the strategy's own) for a variant on the HST;
-    None (its own) for `electric` (its machine is the drive) and another transmission (its own plant)."""
-    return parse_variant(variant).with_coast_policy(coast_policy).coast_policy
-
-
 def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
                 plant_model: str | None = None, coast_policy: str | None = None,
-                duration_s: float = 0.0, keep_run: bool = False) -> VariantResult:
+                duration_s: float = 0.0, keep_run: bool = False, loop: str | None = None) -> VariantResult:
     """One variant on one cycle, in-process (no ROS); `maps_dir`: a DataDirectory or path (default maps/);
-    `plant_model`: dynamic | quasi_static (default: the parameters' plant.model); `coast_policy`: see
-    `variant_coast_policy`; `duration_s`: only the cycle's first seconds (0: the whole cycle)."""
-    from hhbus_analysis.simulation import run_closed_loop
-    from hhbus_common.data_directory import DataDirectory
-    from hhbus_driver.cycles import load_cycle
-    from hhbus_hst_ctrl.strategies import make_strategy
-    from hhbus_plant.params import load_parameters
-
+    `plant_model`: dynamic | quasi_static (default: the parameters' plant.model); `coast_policy`: the
+    strategy's on the HST (Variant.with_coast_policy; None: its own); `duration_s`: only the cycle's first
+    seconds (0: the whole cycle); `loop`: auto (the compiled loop where the variant compiles) | compiled |
+    objects (hhbus_analysis.loop_choice; the summary's `loop` says which ran); `keep_run`: the run itself
+    as `.run` (the Python API)."""
+    v = parse_variant(variant).with_coast_policy(coast_policy)
     data = DataDirectory.resolve(maps_dir)
     params = with_plant_model(load_parameters(data), plant_model)  # regeneration too (both models have it)
-    strategy_name, regeneration, electric = variant_parts(variant)
     cycle = load_cycle(cycle_name, dt=dt).head(duration_s)
-    strategy = make_strategy(strategy_name, params, dt, data=data, regeneration=regeneration,
-                             coast_policy=variant_coast_policy(variant, coast_policy))
-    plant = None
-    if electric:
-        from hhbus_plant.electric_drive import ElectricDrivePlant
-        plant = ElectricDrivePlant(params, dt)
-    elif variant_transmission(variant) != "hst":
-        from hhbus_plant.transmissions import make_transmission_plant
-        plant = make_transmission_plant(params, dt, variant_transmission(variant))
-    from hhbus_driver.driver import make_driver
-    driver = make_driver(params, dt, data=data, variant=variant_driver(variant))
-    result = run_closed_loop(cycle, strategy_name, params, dt, strategy=strategy, plant=plant, driver=driver)
+    strategy = make_strategy(v.strategy, params, dt, data=data, regeneration=v.regeneration,
+                             coast_policy=v.coast_policy)
+    plant = make_transmission_plant(params, dt, v.transmission)
+    driver = make_driver(params, dt, data=data, variant=v.driver)
+    result, used = run_loop(v, cycle, params, dt, driver=driver, strategy=strategy, plant=plant, data=data, loop=loop)
     summary = result.summary()
     summary["strategy"] = variant
-    summary["plant_model"] = "electric_drive" if electric else "power_split" if plant is not None else params.plant.model
-    summary["transmission"] = variant_transmission(variant)
-    if electric:
+    summary["loop"] = used
+    summary["plant_model"] = {"hst": params.plant.model, "electric": "electric_drive"}.get(v.transmission, v.transmission)
+    summary["transmission"] = v.transmission
+    if v.electric:
         summary["em_speed_error_pct"] = math.nan  # no transmission ratio to control: not defined
         summary["em_speed_tracking_error_pct"] = math.nan
     balance = result.plant.energy_balance()
@@ -130,10 +103,10 @@ def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
     # own loss, and the coast/brake policy that decides them (the electric bus's machine stays energised)
     summary["idle_coast_loss_kwh"] = balance.get("idle_coast", math.nan) / J_PER_KWH
     summary["battery_loss_kwh"] = balance.get("battery_loss", math.nan) / J_PER_KWH
-    summary["coast_policy"] = "hold" if electric else strategy.coast_policy
+    summary["coast_policy"] = "hold" if v.electric else strategy.coast_policy
     series = {name: result.series(name)[1:] for name in SERIES}
-    series["reference_speed"] = np.array([r.reference_speed for r in result.references])
-    series["reference_emotor_speed"] = np.array([c.reference_emotor_speed for c in result.hst_commands])
+    series["reference_speed"] = result.series("reference_speed", "references")
+    series["reference_emotor_speed"] = result.series("reference_emotor_speed", "hst_commands")
     return VariantResult(variant, summary, balance, series, run=result if keep_run else None)
 
 
@@ -141,53 +114,82 @@ def with_plant_model(params, plant_model: str | None):
     """`params` with plant.model set to `plant_model` (None or "": unchanged); ParameterError if unknown."""
     if not plant_model:
         return params
-    from dataclasses import replace
-
-    from hhbus_common.errors import ArgumentError
-    from hhbus_plant.params import PLANT_MODELS, PlantModelParameters
     if plant_model not in PLANT_MODELS:
         raise ArgumentError(f"argument --plant-model: {plant_model!r} is not one of {', '.join(PLANT_MODELS)}")
     return replace(params, plant=PlantModelParameters(plant_model))
 
 
-def _run_args(args):
-    return run_variant(*args)
+def variant_jobs(cycle_name: str, variants, dt: float = 0.01, maps_dir=None, plant_model: str | None = None,
+                 quasi_static=(), coast_policy: str | None = None, duration_s: float = 0.0,
+                 loop: str | None = None, bounds: bool = False) -> list[Job]:
+    """The runs of `compare` as study_pool jobs: every variant; those of `quasi_static` on the HST again on
+    the quasi-static plant (unless the rows run quasi-static already); with `bounds` the DP bounds."""
+    data = DataDirectory.resolve(maps_dir)
+    params = with_plant_model(load_parameters(data), plant_model)
+    seconds = duration_s or load_cycle(cycle_name).duration
+    also = ([v for v in variants if v in quasi_static and parse_variant(v).drives_hst]
+            if params.plant.model != "quasi_static" else [])
+    jobs = []
+    for v, model in [(v, plant_model) for v in variants] + [(v, "quasi_static") for v in also]:
+        chosen = parse_variant(v).with_coast_policy(coast_policy)
+        compiled = requested(loop) != OBJECTS and compiled_reason(chosen, with_plant_model(params, model)) is None
+        jobs.append(Job(run_variant, (v, cycle_name, dt, maps_dir, model, coast_policy, duration_s), {"loop": loop},
+                        f"{cycle_name} {v}" + (" (quasi_static)" if model == "quasi_static" else ""),
+                        seconds * (0.01 / dt) * (COMPILED_COST if compiled else 1.0)))
+    if bounds:
+        jobs += [Job(bound_result, (cycle_name, b, maps_dir), {}, f"{cycle_name} {b}", seconds * BOUND_COST)
+                 for b in BOUNDS]
+    return jobs
+
+
+COMPILED_COST, BOUND_COST = 0.08, 0.3  # a job's cost against the objects' loop (the order only; bench/studies.py)
+
+
+def collect(jobs: list[Job], results: list, variants) -> list[VariantResult]:
+    """`variant_jobs`' results as compare's rows: the variants in order, each with its run on the
+    quasi-static plant as `.quasi_static`, the bounds after them, the savings added."""
+    rows, beside, bounds = [], {}, []
+    for job, r in zip(jobs, results):
+        if job.fn is bound_result:
+            bounds.append(r)
+        elif job.args[4] == "quasi_static" and len(rows) >= len(variants):
+            beside[r.variant] = r
+        else:
+            rows.append(r)
+    for r in rows:
+        extra = beside.get(r.variant)
+        if extra is not None and r.summary.get("plant_model") != extra.summary.get("plant_model"):
+            r.quasi_static = extra
+    rows += bounds
+    add_savings(rows)
+    if bounds:
+        add_bound_shares(rows)
+    return rows
 
 
 def compare(cycle_name: str, variants=VARIANTS, dt: float = 0.01, maps_dir=None, workers: int | None = None,
             progress=None, plant_model: str | None = None, quasi_static=(),
-            coast_policy: str | None = None, duration_s: float = 0.0) -> list[VariantResult]:
-    """Run the variants (in parallel processes, one per core by default) and add the savings;
-    `duration_s`: only the cycle's first seconds (0: the whole cycle).
+            coast_policy: str | None = None, duration_s: float = 0.0, loop: str | None = None,
+            bounds: bool = False) -> list[VariantResult]:
+    """Run the variants (on one process pool, one worker per core by default: hhbus_analysis.study_pool)
+    and add the savings; `duration_s`: only the cycle's first seconds (0: the whole cycle); `loop`:
+    run_variant's; `bounds`: the DP bounds too, in the same pool, after the variants, with their shares.
 
     `quasi_static`: variants (of `variants`) also run on the quasi-static plant, in the same pool, each
     attached to its row as `.quasi_static` with its saving against the quasi-static `fixed` (issue 13);
     none for another transmission (its own plant) or where the row ran quasi-static (the same run twice).
-    `coast_policy`: every HST variant's (`variant_coast_policy`; None: each strategy's own)."""
-    also = ([v for v in variants if v in quasi_static and variant_transmission(v) == "hst"]
-            if plant_model != "quasi_static" else [])
-    jobs = [(v, cycle_name, dt, maps_dir, plant_model, coast_policy, duration_s) for v in variants]
-    jobs += [(v, cycle_name, dt, maps_dir, "quasi_static", coast_policy, duration_s) for v in also]
-    workers = workers or min(len(jobs), os.cpu_count() or 1)
-    if workers <= 1:
-        results = []
-        for job in jobs:
-            results.append(run_variant(*job))
-            if progress:
-                progress(len(results), len(jobs), job[0])
-    else:
-        results = []
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for result in pool.map(_run_args, jobs):
-                results.append(result)
-                if progress:
-                    progress(len(results), len(jobs), result.variant)
-    results, extra = results[:len(variants)], dict(zip(also, results[len(variants):]))
-    for r in results:
-        if r.variant in extra and r.summary.get("plant_model") != extra[r.variant].summary.get("plant_model"):
-            r.quasi_static = extra[r.variant]
-    add_savings(results)
-    return results
+    `coast_policy`: every HST variant's (Variant.with_coast_policy; None: each strategy's own).
+    `progress(done, total, label)` as each run finishes."""
+    jobs = variant_jobs(cycle_name, variants, dt, maps_dir, plant_model, quasi_static, coast_policy, duration_s,
+                        loop, bounds)
+    done = [0]
+
+    def step(job, _result, _seconds):
+        done[0] += 1
+        if progress:
+            progress(done[0], len(jobs), job.label)
+
+    return collect(jobs, run_jobs(jobs, workers, progress=step), variants)
 
 
 def add_savings(results: list[VariantResult]) -> None:
@@ -206,27 +208,28 @@ BOUNDS = ("dp_bound", "dp_bound_regen")  # issue 14: hhbus_analysis.dp_bound, no
 FOLLOWS_CYCLE_PCT = 5.0  # speed error (%) above which a run is not counted as driving the cycle
 
 
-def bound_results(cycle_name: str, maps_dir=None, dt: float | None = None) -> list[VariantResult]:
-    """The DP bounds of the cycle (drive only; with the accumulator) on the quasi-static plant, each
-    with its grid-halving convergence check, as VariantResults (no series) for the table and JSON."""
-    from hhbus_analysis import dp_bound
-    from hhbus_common.data_directory import DataDirectory
-    from hhbus_driver.cycles import load_cycle
-    from hhbus_plant.params import load_parameters
+BOUND_FUNCTIONS = {"dp_bound": dp_bound.drive_bound, "dp_bound_regen": dp_bound.regeneration_bound}
 
+
+def bound_result(cycle_name: str, bound: str, maps_dir=None, dt: float | None = None) -> VariantResult:
+    """One DP bound of the cycle (`dp_bound`: drive only; `dp_bound_regen`: with the accumulator) on the
+    quasi-static plant, with its grid-halving convergence check, as a VariantResult (no series) for the
+    table and JSON."""
     params = with_plant_model(load_parameters(DataDirectory.resolve(maps_dir)), "quasi_static")
     cycle = load_cycle(cycle_name)
-    out = []
-    for bound in (dp_bound.drive_bound, dp_bound.regeneration_bound):
-        b = dp_bound.converged(bound, params, cycle, dt)
-        summary = {"strategy": b.variant, "cycle": b.cycle, "energy_electric_kwh": b.energy_electric_kwh,
-                   "kwh_per_km": b.energy_electric_kwh / (cycle.distance / 1e3) if cycle.distance > 0 else math.nan,
-                   "speed_error_pct": 0.0, "em_speed_error_pct": math.nan, "limit_violations": 0,
-                   "plant_model": "quasi_static", "dp_dt_s": b.dt, "dp_grid": b.grid,
-                   "dp_energy_coarse_kwh": b.energy_coarse_kwh, "dp_convergence_pct": b.convergence_pct,
-                   "dp_uncarried_steps": b.uncarried_steps}
-        out.append(VariantResult(b.variant, summary, {}, {}))
-    return out
+    b = dp_bound.converged(BOUND_FUNCTIONS[bound], params, cycle, dt)
+    summary = {"strategy": b.variant, "cycle": b.cycle, "energy_electric_kwh": b.energy_electric_kwh,
+               "kwh_per_km": b.energy_electric_kwh / (cycle.distance / 1e3) if cycle.distance > 0 else math.nan,
+               "speed_error_pct": 0.0, "em_speed_error_pct": math.nan, "limit_violations": 0,
+               "plant_model": "quasi_static", "dp_dt_s": b.dt, "dp_grid": b.grid,
+               "dp_energy_coarse_kwh": b.energy_coarse_kwh, "dp_convergence_pct": b.convergence_pct,
+               "dp_uncarried_steps": b.uncarried_steps}
+    return VariantResult(b.variant, summary, {}, {})
+
+
+def bound_results(cycle_name: str, maps_dir=None, dt: float | None = None) -> list[VariantResult]:
+    """Both DP bounds of the cycle (`bound_result`), in BOUNDS order."""
+    return [bound_result(cycle_name, bound, maps_dir, dt) for bound in BOUNDS]
 
 
 def add_bound_shares(results: list[VariantResult]) -> None:

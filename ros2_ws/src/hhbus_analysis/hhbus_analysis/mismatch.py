@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from hhbus_analysis.variants import DRIVE_VARIANTS
+from hhbus_analysis.variants import DRIVE_VARIANTS, variant
 
 FACTOR_RANGE = (0.7, 1.3)
 SENSOR_RANGE = (0.5, 2.0)
@@ -82,11 +82,10 @@ def perturbed(params, draw: PlantDraw):
 def scenarios(cycle_name: str, draws, variants, dt: float, plant_model: str = "dynamic") -> list[dict]:
     """The batch scenarios of the study (hhbus_analysis.batch): every variant on every drawn plant."""
     from hhbus_analysis.batch import scenario
-    from hhbus_analysis.compare import variant_parts
     from hhbus_common.errors import ArgumentError
 
     for v in variants:
-        if variant_parts(v)[2]:
+        if variant(v).electric:
             raise ArgumentError("--mismatch: the electric bus has no HST to mismatch; leave it out of --variants")
     return [scenario(cycle_name, v, plant_model=plant_model, dt=dt, plant=d) for d in draws for v in variants]
 
@@ -100,7 +99,7 @@ def run_one(variant: str, cycle_name: str, draw: PlantDraw, dt: float, maps_dir=
 
 def _row(result: dict) -> dict:
     return {k: result[k] for k in ("variant", "plant", "plant_model", "energy_electric_kwh", "speed_error_pct",
-                                   "em_speed_error_pct", "limit_violations")}
+                                   "em_speed_error_pct", "limit_violations", "loop")}
 
 
 def mismatch(cycle_name: str, n: int, seed: int = 0, variants=DEFAULT_VARIANTS, dt: float = 0.01, maps_dir=None,
@@ -109,10 +108,7 @@ def mismatch(cycle_name: str, n: int, seed: int = 0, variants=DEFAULT_VARIANTS, 
     default one per core); returns {draws, runs, stats} (JSON-ready)."""
     from hhbus_analysis.batch import run_batch
 
-    draws = draw_plants(n, seed)
-    if "fixed" not in variants:
-        variants = ("fixed",) + tuple(variants)
-    jobs = scenarios(cycle_name, draws, variants, dt, plant_model)
+    draws, variants, jobs = study_scenarios(cycle_name, n, seed, variants, dt, plant_model)
     done = [0]
 
     def step(_index, _result):
@@ -120,7 +116,21 @@ def mismatch(cycle_name: str, n: int, seed: int = 0, variants=DEFAULT_VARIANTS, 
         if progress:
             progress(done[0], len(jobs))
 
-    runs = [_row(r) for r in run_batch(jobs, workers=workers, maps_dir=maps_dir, on_result=step)]
+    return study(cycle_name, n, seed, dt, plant_model, draws, variants,
+                 run_batch(jobs, workers=workers, maps_dir=maps_dir, on_result=step))
+
+
+def study_scenarios(cycle_name: str, n: int, seed: int, variants, dt: float, plant_model: str = "dynamic"):
+    """(draws, variants with `fixed` first where missing, the batch scenarios) of the study."""
+    draws = draw_plants(n, seed)
+    if "fixed" not in variants:
+        variants = ("fixed",) + tuple(variants)
+    return draws, tuple(variants), scenarios(cycle_name, draws, variants, dt, plant_model)
+
+
+def study(cycle_name: str, n: int, seed: int, dt: float, plant_model: str, draws, variants, results) -> dict:
+    """The study ({draws, runs, stats}, JSON-ready) from the batch results of `study_scenarios`."""
+    runs = [_row(r) for r in results]
     baseline = {r["plant"]: r["energy_electric_kwh"] for r in runs if r["variant"] == "fixed"}
     for r in runs:
         r["saving_pct"] = 100.0 * (1.0 - r["energy_electric_kwh"] / baseline[r["plant"]])

@@ -385,19 +385,14 @@ def run_one(run: dict, params, cycles: dict, catalogue) -> dict:
                            saving_pct=s.saving_percent, outside_envelope_samples=float(s.outside_envelope_samples),
                            limit_samples=float(sum(s.map_limit_counts.values())))
         else:
-            from hhbus_analysis.simulation import run_closed_loop
-
-            from hhbus_hst_ctrl.strategies import make_strategy
-
             chosen = variant(changes.get("strategy", "fuzzy"))
-            strategy, regeneration = chosen.strategy, chosen.regeneration
-            base = run_closed_loop(cycle, "fixed", p, settings["dt"], optimal_map=omap).summary()
-            if strategy == "fixed" and not regeneration:
-                res = base
+            base, base_loop = closed_loop_run(variant("fixed"), cycle, p, settings["dt"], omap)
+            if chosen.strategy == "fixed" and not chosen.regeneration:
+                res, used = base, base_loop
             else:
-                controller = make_strategy(strategy, p, settings["dt"], optimal_map=omap, regeneration=regeneration)
-                res = run_closed_loop(cycle, strategy, p, settings["dt"], optimal_map=omap, strategy=controller).summary()
+                res, used = closed_loop_run(chosen, cycle, p, settings["dt"], omap)
             row["plant_model"] = p.plant.model  # the model the strategy ran on
+            row["loop"], row["baseline_loop"] = used, base_loop  # hhbus_analysis.loop_choice
             e_b, e_s = base["energy_electric_kwh"], res["energy_electric_kwh"]
             metrics.update(energy_fixed_kwh=e_b, energy_kwh=e_s, saving_pct=100.0 * (e_b - e_s) / e_b if e_b else math.nan,
                            speed_error_pct=res["speed_error_pct"], em_speed_error_pct=res.get("em_speed_error_pct", math.nan),
@@ -407,6 +402,20 @@ def run_one(run: dict, params, cycles: dict, catalogue) -> dict:
         row.update(status="failed", error=f"{type(exc).__name__}: {exc}")
     row["wall_s"] = time.perf_counter() - started
     return row
+
+
+def closed_loop_run(chosen, cycle, params, dt: float, omap) -> tuple[dict, str]:
+    """The `closed_loop` kernel's loop of one variant (fuzzy driver, its strategy on `omap`, the
+    plant of `params`): (its summary, the loop it ran on: hhbus_analysis.loop_choice)."""
+    from hhbus_analysis.loop_choice import run_loop
+    from hhbus_driver.driver import make_driver
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.dynamic_plant import make_plant
+
+    strategy = make_strategy(chosen.strategy, params, dt, optimal_map=omap, regeneration=chosen.regeneration)
+    result, used = run_loop(chosen, cycle, params, dt, driver=make_driver(params, dt), strategy=strategy,
+                            plant=make_plant(params, dt))
+    return result.summary(), used
 
 
 PARTS_DIR = "results.parts"  # the append-only journal beside results.parquet: one part file per batch of rows

@@ -37,6 +37,11 @@ class Variant:
         """True when the HST is the powertrain (the DP bounds and the coast policies apply)."""
         return self.transmission == "hst"
 
+    @property
+    def electric(self) -> bool:
+        """True for the fully electric bus (future work 5: no transmission ratio to control)."""
+        return self.transmission == "electric"
+
     def with_coast_policy(self, coast_policy: str | None) -> "Variant":
         """This variant with `coast_policy` (None: the strategy's own); kept None for another
         powertrain (the electric bus's machine is the drive, the power split has its own plant)."""

@@ -2,7 +2,7 @@
 
 Each variant is a `hhbus run` (launcher.launch) into its own directory under the compare output;
 the summary and the plotted series are read back from each run's bag, so the table is the
-graph's own. driver_node's ``driver_variant`` is hhbus_analysis.compare.variant_driver's (``thesis``
+graph's own. driver_node's ``driver_variant`` is the Variant's driver (hhbus_analysis.variants; ``thesis``
 for `thesis`: the thesis' driver); `electric` has no graph plant and runs in-process.
 """
 from __future__ import annotations
@@ -12,10 +12,9 @@ import re
 import tempfile
 from pathlib import Path
 
-from hhbus_analysis.compare import (SERIES, VariantResult, add_savings, run_variant, variant_coast_policy,
-                                    variant_driver, variant_parts, variant_transmission)
+from hhbus_analysis.compare import SERIES, VariantResult, add_savings, run_variant
 from hhbus_analysis.metrics import J_PER_KWH
-from hhbus_analysis.variants import NAMED
+from hhbus_analysis.variants import NAMED, variant as parse_variant
 
 
 # no graph counterpart: the electric bus has no graph plant
@@ -29,11 +28,11 @@ def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: 
     from hhbus_bringup.run_summary import relief_pressure_of
     from hhbus_common.errors import HhbusError
 
-    strategy, regeneration, _ = variant_parts(variant)
-    coast_policy = variant_coast_policy(variant, coast_policy)
-    node_params = {"plant": {"transmission": variant_transmission(variant)}}
+    v = parse_variant(variant).with_coast_policy(coast_policy)
+    strategy, regeneration, coast_policy = v.strategy, v.regeneration, v.coast_policy
+    node_params = {"plant": {"transmission": v.transmission}}
     out = workdir / (re.sub(r"[^A-Za-z0-9_.-]+", "_", variant).strip("_") or "variant")  # a file spec too
-    result = launch(RunConfig(cycle=cycle, strategy=strategy, driver_variant=variant_driver(variant),
+    result = launch(RunConfig(cycle=cycle, strategy=strategy, driver_variant=v.driver,
                               regeneration=regeneration, coast_policy=coast_policy or "", rate_hz=rate_hz,
                               out=str(out), maps_dir=str(maps_dir or ""), plant_model=plant_model or "",
                               progress=False, plots=False,

@@ -64,6 +64,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the --mismatch draws (default 0)")
     p.add_argument("--no-bound", action="store_true",
                    help="skip the dynamic-programming bounds dp_bound and dp_bound_regen (issue 14)")
+    p.add_argument("--loop", default=None, metavar="LOOP",
+                   help="in-process: auto (default; the compiled loop wherever the variant compiles, the Python "
+                        "objects else: hhbus_analysis.loop_choice) | compiled | objects; the summary's `loop` says which ran")
     add_maps_argument(p)
     return p
 
@@ -115,9 +118,11 @@ def run(args: argparse.Namespace) -> int:
         results = compare_graph(args.cycle, variants, args.rate, data, progress=progress, plant_model=plant_model,
                                 coast_policy=args.coast_policy)
     else:
+        # the DP bounds on the quasi-static plant (hhbus_analysis.dp_bound) in the same pool as the variants
         results = cmp.compare(args.cycle, variants, dt=dt, maps_dir=data, workers=args.workers, progress=progress,
-                              plant_model=plant_model, coast_policy=args.coast_policy)
-    if not args.no_bound:  # the DP bounds on the quasi-static plant (hhbus_analysis.dp_bound)
+                              plant_model=plant_model, coast_policy=args.coast_policy, loop=args.loop,
+                              bounds=not args.no_bound)
+    if args.graph and not args.no_bound:  # the DP bounds on the quasi-static plant (hhbus_analysis.dp_bound)
         print("compare: the DP bounds (drive only, with the accumulator) ...", file=sys.stderr, flush=True)
         results += cmp.bound_results(args.cycle, maps_dir=data)
         cmp.add_savings(results)

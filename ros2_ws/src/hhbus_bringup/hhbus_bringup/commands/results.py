@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from hhbus_bringup.commands import add_maps_argument, data_directory
@@ -34,7 +35,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--strategy", action="append", default=[], metavar="NAME",
                    help="add a strategy plugin (or path/to/file.py:ClassName, NAME+regen) to the variants and "
                         "the mismatch study (docs/plugins.md); repeatable")
-    p.add_argument("--root", type=Path, default=None, help="repository root (default: this checkout)")
+    p.add_argument("--root", type=Path, default=None,
+                   help="repository root whose README.md and docs/ are rewritten (default: this checkout)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="processes of the one pool every run goes to (default: one per core)")
+    p.add_argument("--loop", default=None, metavar="LOOP",
+                   help="auto (default: the compiled loop wherever a variant compiles) | compiled | objects")
     add_maps_argument(p)
     return p
 
@@ -69,8 +75,13 @@ def summary_table(all_results: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # the studies import numba and the physics: not at the CLI's start
     from hhbus_analysis import compare as cmp
+    from hhbus_analysis import mismatch as mm
+    from hhbus_analysis.batch import init_worker as init_batch_worker, run_scenario_here
+    from hhbus_analysis.study_pool import Job, Progress, run_jobs
     from hhbus_bringup.cli import repo_root
+    from hhbus_driver.cycles import load_cycle
 
     root = args.root or repo_root()
     cycles = [c.strip() for c in args.cycles.split(",") if c.strip()]
@@ -78,14 +89,28 @@ def run(args: argparse.Namespace) -> int:
     for name in args.strategy:  # a plugin's variant (hhbus_analysis.variants), checked before any run
         cmp.parse_variant(name)
     variants = cmp.select_transmissions(cmp.VARIANTS + tuple(args.strategy), args.transmission)
-    all_results = {}
-    for cycle in cycles:
-        print(f"results: {cycle} ...", file=sys.stderr, flush=True)
-        results = cmp.compare(cycle, variants, dt=0.01, maps_dir=data, quasi_static=QUASI_STATIC_BESIDE)
-        results += cmp.bound_results(cycle, maps_dir=data)
-        cmp.add_savings(results)
-        cmp.add_bound_shares(results)
-        all_results[cycle] = results
+    # every run of every cycle, the DP bounds and the mismatch study's plants on one process pool
+    # (hhbus_analysis.study_pool), the costliest first, a line per run on stderr
+    per_cycle = {cycle: cmp.variant_jobs(cycle, variants, dt=0.01, maps_dir=data, quasi_static=QUASI_STATIC_BESIDE,
+                                         loop=args.loop, bounds=True) for cycle in cycles}
+    jobs = [job for cycle_jobs in per_cycle.values() for job in cycle_jobs]
+    if args.mismatch:
+        draws, mm_variants, scenarios = mm.study_scenarios(args.mismatch_cycle, args.mismatch, 0,
+                                                           mm.DEFAULT_VARIANTS + tuple(args.strategy), 0.01)
+        seconds = load_cycle(args.mismatch_cycle).duration
+        jobs += [Job(run_scenario_here, (s,), {}, f"mismatch {args.mismatch_cycle} {s['changes']['strategy']} "
+                     f"plant {s['plant']['index']}", seconds) for s in scenarios]
+    started = time.perf_counter()
+    print(f"results: {len(jobs)} runs ({', '.join(cycles)}"
+          f"{f'; mismatch {args.mismatch} plants on {args.mismatch_cycle}' if args.mismatch else ''})",
+          file=sys.stderr, flush=True)
+    done = run_jobs(jobs, args.workers, progress=Progress(len(jobs), "results"), initializer=init_batch_worker,
+                    initargs=(data, None, None, None))
+    print(f"results: {len(jobs)} runs in {time.perf_counter() - started:.1f} s", file=sys.stderr, flush=True)
+    all_results, at = {}, 0
+    for cycle, cycle_jobs in per_cycle.items():
+        all_results[cycle] = cmp.collect(cycle_jobs, done[at:at + len(cycle_jobs)], variants)
+        at += len(cycle_jobs)
     figures = cmp.plot_comparison(all_results[cycles[0]], root / "docs" / "figures" / "results", cycles[0])
     table = summary_table(all_results)
     doc = ["# Results: section 8 of the thesis, reproduced", "",
@@ -98,10 +123,7 @@ def run(args: argparse.Namespace) -> int:
                 "Control quality (issue 24; definitions in [controller.md](controller.md#control-quality)):", "",
                 cmp.table_text(results, markdown=True, columns=cmp.CONTROL_COLUMNS), ""]
     if args.mismatch:
-        from hhbus_analysis import mismatch as mm
-        print(f"results: mismatch, {args.mismatch} plants on {args.mismatch_cycle} ...", file=sys.stderr, flush=True)
-        study = mm.mismatch(args.mismatch_cycle, args.mismatch, seed=0, dt=0.01, maps_dir=data,
-                            variants=mm.DEFAULT_VARIANTS + tuple(args.strategy))
+        study = mm.study(args.mismatch_cycle, args.mismatch, 0, 0.01, "dynamic", draws, mm_variants, done[at:])
         figures += mm.plot_mismatch(study, root / "docs" / "figures" / "results")
         doc += [f"## Model mismatch ({args.mismatch_cycle}, {args.mismatch} plants, seed 0, {study['plant_model']} plant)", "",
                 "`./hhbus compare --cycle " + args.mismatch_cycle + f" --mismatch {args.mismatch} --seed 0`: viscosity, "
