@@ -13,7 +13,7 @@ from skfuzzy.fuzzymath.fuzzy_ops import _interp_universe_fast
 
 from hhbus_fuzzy.fis import read_fis
 from hhbus_fuzzy.engine import FuzzySystem, Rule, Term, Variable, MF_PARAM_COUNTS, sample_mf
-from hhbus_fuzzy.fast_path import TrapezoidCells
+from hhbus_fuzzy import kernels as K
 from hhbus_fuzzy.membership import FormulaTerms, TrapezoidTerms
 from hhbus_fuzzy.model import trapezoid_corners
 from hhbus_common.errors import FisError
@@ -299,10 +299,10 @@ def test_map_fis_files_match_skfuzzy(map_systems, name):
     _check_against_skfuzzy(system, rng, n=60)
 
 
-# --- the single-input fast path equals the general path ----------------------------
+# --- the kernels (whole and in parts) equal the general path ----------------------------
 
 def _fast_cases():
-    """Systems covering every branch of the fast path (name, system)."""
+    """Systems covering every branch of the kernels, whole and in parts (name, system)."""
     rng = np.random.default_rng(30)
     trap = ("trimf", "trapmf")
     cases = [
@@ -358,23 +358,24 @@ def _fast_points(rng, system, n):
 
 
 @pytest.mark.parametrize("name", sorted(MAP_FIS))
-def test_fast_path_equals_general_path_on_map_fis_files(map_systems, name):
-    # every .fis in maps/: the fast path applies whole (sparse firing, fast centroid) and
-    # equals the reference path, and the batch equals both, on 3,000 seeded random inputs
-    # and every breakpoint (tests/fuzzy_golden.py keeps these outputs bit for bit)
+def test_kernels_equal_general_path_on_map_fis_files(map_systems, name):
+    # every .fis in maps/: the kernels apply whole (sparse firing, centroid kernel) and
+    # equal the reference path, their parts equal the whole, and the batch equals both, on
+    # 3,000 seeded random inputs and every breakpoint (tests/fuzzy_golden.py keeps these
+    # outputs bit for bit)
     system = map_systems[name]
-    fast = system.fast_path
-    assert fast.sparse_rules is not None and all(c is not None for c in fast.centroids)
+    assert system.compiled is system.kernels and system.kernels.whole
     X = _fast_points(np.random.default_rng(31), system, 3000)
     single = np.array([system.evaluate(x, path="fast") for x in X])
     reference = np.array([system.evaluate(x, path="reference") for x in X])
     np.testing.assert_allclose(single, reference, atol=1e-12, rtol=0)
     np.testing.assert_array_equal(np.array([system.evaluate(x) for x in X]), single)
+    np.testing.assert_array_equal(np.array([system.evaluate(x, path="compiled") for x in X]), single)
     np.testing.assert_allclose(system.evaluate_batch(X), reference, atol=1e-10, rtol=0)
 
 
 @pytest.mark.parametrize("case", range(len(FAST_CASES)), ids=[c[0] for c in FAST_CASES])
-def test_fast_path_equals_general_path(case):
+def test_kernels_equal_general_path(case):
     name, system = FAST_CASES[case]
     rng = np.random.default_rng(32 + case)
     n_default = 0
@@ -385,61 +386,76 @@ def test_fast_path_equals_general_path(case):
     assert n_default < 600
 
 
-def test_fast_path_branches_are_exercised():
+def _overlap_masks(system):
+    """The sets (bit masks of level rows) of output 0 whose min the centroid kernel
+    precomputed; None when it sums the grid aggregate instead."""
+    I = system.kernels.ints
+    block = I[K.OUTPUT_BLOCKS]
+    if not I[block + K.O_HAS_OVERLAPS]:
+        return None
+    index = I[block + K.O_OVERLAP_INDEX]
+    return [m for m in range(2 ** I[block + K.O_N_LEVELS]) if I[index + m] >= 0]
+
+
+def test_kernel_branches_are_exercised():
     by_name = dict(FAST_CASES)
     gauss = by_name["gauss inputs, 100 rules (numpy firing, inclusion-exclusion, numpy grid)"]
-    assert gauss.fast_path.sparse_rules is None and gauss.fast_path.centroids[0] is not None
-    assert by_name["trap inputs, 3 inputs (sparse firing)"].fast_path.sparse_rules is not None
-    assert by_name["OR, NOT, weights (numpy firing)"].fast_path.sparse_rules is None
+    assert not gauss.kernels.sparse and gauss.kernels.centroids[0] and gauss.compiled is None
+    assert by_name["trap inputs, 3 inputs (sparse firing)"].kernels.sparse
+    assert not by_name["OR, NOT, weights (numpy firing)"].kernels.sparse
     for name in ("prod implication (general defuzzification)", "bisector (general defuzzification)",
                  "NOT consequents (non-unimodal rows: general defuzzification)"):
-        assert by_name[name].fast_path.centroids[0] is None, name
-    edges = by_name["vertical edges, point MF, shoulders, tiny output term"].fast_path
-    assert edges.sparse_rules is not None and None in edges.centroids[0].row_clips   # the tiny term
+        assert not by_name[name].kernels.centroids[0] and by_name[name].compiled is None, name
+    edges = by_name["vertical edges, point MF, shoulders, tiny output term"].kernels
+    I = edges.ints
+    block = I[K.OUTPUT_BLOCKS]
+    row_clip = I[block + K.O_ROW_CLIP]
+    assert edges.whole and min(I[row_clip:row_clip + I[block + K.O_N_LEVELS]]) == -1   # the tiny term
     # one active row, 2..4 (inclusion-exclusion, with a set of >= 3 overlapping rows) and
     # more than four (numpy grid window) all occur on the test points
     rng = np.random.default_rng(33)
     counts, triple = set(), False
     for _, system in FAST_CASES:
-        centroid = system.fast_path.centroids[0]
-        if centroid is None:
+        if system.kernels is None or not system.kernels.centroids[0]:
             continue
         seen = {int((system.clipping_levels(x)[0] > 0).sum()) for x in _points(rng, system, 200)}
         counts |= seen
-        triple |= (bool(centroid.overlap_sets) and max(seen) >= 3
-                   and any(len(k) >= 3 for k in centroid.overlap_sets))
+        masks = _overlap_masks(system)
+        triple |= bool(masks) and max(seen) >= 3 and any(bin(m).count("1") >= 3 for m in masks)
     assert {1, 2, 3, 4} <= counts and max(counts) > 4 and triple
 
 
-def test_no_fast_path_and_unknown_path():
+def test_no_kernel_and_unknown_path():
     rng = np.random.default_rng(35)
     system = _system(rng, (3, 3), agg_method="sum")
-    assert system.fast_path is None
+    assert system.kernels is None and system.compiled is None
     x = [0.1, 5.0]
     assert system.evaluate(x)[0] == system.evaluate(x, path="reference")[0]
-    with pytest.raises(FisError, match="no fast path applies"):
+    with pytest.raises(FisError, match="no part of the kernels applies"):
         system.evaluate(x, path="fast")
     with pytest.raises(FisError, match="unknown evaluation path 'quick'"):
         FAST_CASES[1][1].evaluate([0.0, 1.0, 0.0], path="quick")
 
 
-def test_sparse_memberships_equal_trapezoid_terms():
-    # the cell-wise pure-Python memberships are bit-identical to TrapezoidTerms (= skfuzzy)
+def test_kernel_memberships_equal_trapezoid_terms():
+    # the cell-wise memberships of the kernel are bit-identical to TrapezoidTerms (= skfuzzy)
     rng = np.random.default_rng(34)
     for _, system in FAST_CASES:
-        if system.fast_path.sparse_rules is None:
+        if system.kernels is None or not system.kernels.sparse:
             continue
-        for v in system.inputs:
+        I, F = system.kernels.ints, system.kernels.floats
+        term_start = I[I[K.TERM_START]:I[K.TERM_START] + len(system.inputs) + 1]
+        middle = np.array([0.5 * (v.lo + v.hi) for v in system.inputs])
+        for i, v in enumerate(system.inputs):
             corners = [trapezoid_corners(t) for t in v.terms]
             terms = TrapezoidTerms([0] * len(corners), corners, [v.lo], [v.hi])
-            cells = TrapezoidCells([v])
             bps = [p for q in corners for p in q]
             x = np.clip(np.concatenate([bps, np.nextafter(bps, np.inf), np.nextafter(bps, -np.inf),
                                         rng.uniform(v.lo, v.hi, 300), [v.lo, v.hi]]), v.lo, v.hi)
             for xk, ref in zip(x, terms(x[:, None])):
-                got = np.zeros(len(corners))
-                for (j,), m in cells.memberships([float(xk)])[0]:
-                    got[j] = m
+                values = middle.copy()
+                values[i] = xk
+                got = K.input_memberships(values, I, F)[term_start[i]:term_start[i + 1]]
                 np.testing.assert_array_equal(got, ref, err_msg=f"{v.name} at {xk!r}")
 
 

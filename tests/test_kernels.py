@@ -1,6 +1,6 @@
-"""The compiled kernels (issue 15) against their oracles: the fuzzy systems' kernel
-(hhbus_fuzzy.kernels) against the fast path it compiles (bit for bit) and the reference path
-(1e-12), the map lookup kernel (hhbus_plant.maps.kernels) against the Python bilinear path and the
+"""The compiled kernels (issues 15, 25) against their oracles: the fuzzy systems' whole-system
+kernel (hhbus_fuzzy.kernels) against the same kernels run one part at a time (bit for bit) and the
+reference path (1e-12; tests/test_fuzzy_oracle.py: and scikit-fuzzy), the map lookup kernel (hhbus_plant.maps.kernels) against the Python bilinear path and the
 scipy k-d tree (bit for bit); both against the same code run uncompiled (NUMBA_DISABLE_JIT=1, in a
 subprocess); and a closed loop with kernels against the loop on the oracles."""
 from __future__ import annotations
@@ -55,7 +55,7 @@ def test_every_map_fis_is_compiled(map_systems):
 
 
 @pytest.mark.parametrize("name", [p.name for p in MAP_FIS])
-def test_compiled_equals_fast_path_bit_for_bit(map_systems, name):
+def test_compiled_equals_its_parts_bit_for_bit(map_systems, name):
     system = map_systems[name]
     X = _inputs(system, 3000, 50)
     compiled = np.array([system.evaluate(x, path="compiled") for x in X])
@@ -69,7 +69,7 @@ def test_compiled_equals_fast_path_bit_for_bit(map_systems, name):
 
 def test_grid_sums_branch_is_exercised(map_systems):
     # more than four active output terms: the kernel hands the aggregate to numpy's dot
-    # product (as the fast path sums it) and runs again; the thesis controller gets there
+    # product and runs again; the thesis controller gets there
     system = map_systems["hst_controller_thesis.fis"]
     c = system.compiled
     statuses = [evaluate_kernel(x, c.ints, c.floats, c.no_sums)[0]
@@ -77,8 +77,8 @@ def test_grid_sums_branch_is_exercised(map_systems):
     assert statuses.count(NEEDS_GRID_SUMS) > 20 and statuses.count(OK) > 1000
 
 
-def test_compiled_equals_fast_path_on_every_fast_case():
-    import test_fuzzy_engine as te   # the systems covering every branch of the fast path
+def test_compiled_equals_its_parts_on_every_kernel_case():
+    import test_fuzzy_engine as te   # the systems covering every branch of the kernels
 
     covered = 0
     for k, (name, system) in enumerate(te.FAST_CASES):
@@ -215,6 +215,7 @@ out = {}
 for path, X in job["fuzzy"].items():
     system = read_fis(path)
     out[path] = [system.evaluate(x, path="compiled").tolist() for x in X]
+    out[path + "#parts"] = [system.evaluate(x, path="fast").tolist() for x in X]
 data = job["map"]
 I, F = np.array(data["I"], dtype=np.int64), np.array(data["F"])
 out["map"] = [[float(q) for q in lookup_kernel(t, v, I, F)] for t, v in data["queries"]]
@@ -238,6 +239,7 @@ def test_kernels_equal_the_same_code_uncompiled(map_systems, optimal_map):
         system = map_systems[Path(path).name]
         compiled = np.array([system.evaluate(x, path="compiled") for x in X])
         np.testing.assert_array_equal(compiled, np.array(uncompiled[path]), err_msg=path)
+        np.testing.assert_array_equal(compiled, np.array(uncompiled[path + "#parts"]), err_msg=path)
     compiled = np.array([optimal_map.lookup_values(t, v) for t, v in zip(T, V)], dtype=float)
     np.testing.assert_array_equal(compiled, np.array(uncompiled["map"], dtype=float))
 
@@ -262,7 +264,7 @@ def test_closed_loop_with_kernels_equals_the_oracle_loop(strategy_name):
         driver = make_driver(params, dt)
         strategy = make_strategy(strategy_name, params, dt)
         assert driver.system.compiled is not None and strategy.system.compiled is not None
-        if not kernels:                       # the oracles: the fast path, the Python lookup
+        if not kernels:                       # the fuzzy kernels one part at a time, the Python lookup
             driver.system.compiled = None
             strategy.system.compiled = None
             strategy.reference.map.use_kernels = False

@@ -8,8 +8,8 @@ and control apart (docs/fuzzy.md):
 - ``membership``: membership functions (skfuzzy primitives; crisp-point evaluation);
 - ``inference``: rule firing, implication, aggregation into a polyline;
 - ``defuzzify``: centroid, bisector, mom, som, lom of that polyline;
-- ``fast_path``: the single-input fast path (plain Python over the active terms and rules);
-- ``kernels``: that fast path compiled with numba (the 100 Hz call, issue 15).
+- ``kernels``: the single-input evaluation over the active terms and rules, compiled with numba
+  (the 100 Hz call of the nodes, the in-process loop and the compiled loop; issues 15, 25).
 
 Semantics: inputs are clipped to their ranges (as skfuzzy's ``clip_to_bounds``); input
 memberships are evaluated exactly at the crisp point; output terms are sampled on
@@ -17,11 +17,13 @@ memberships are evaluated exactly at the crisp point; output terms are sampled o
 inserted as skfuzzy's ControlSystem does; where no rule fires an output takes its
 ``default``, else the midpoint of its range.
 
-``evaluate(x, path=...)`` chooses the single-input path: "auto" (the compiled kernel where it
-applies, else the fast path where it applies, else the reference), "compiled" (an error where the
-kernel does not apply), "fast" (an error where no part of the fast path applies) or "reference"
-(numpy, any operators). The fast path and the reference agree to 1e-12
-(tests/test_fuzzy_engine.py); the kernel equals the fast path bit for bit (tests/test_kernels.py).
+``evaluate(x, path=...)`` chooses the single-input path: "auto" (the kernels where they apply,
+whole or in part, else the reference), "compiled" (the whole-system kernel; an error where it does
+not apply), "fast" (the kernels one part at a time, ``CompiledSystem.evaluate_parts``; an error
+where no part applies) or "reference" (numpy, any operators: the oracle). The kernels and the
+reference agree to 1e-12 and both equal scikit-fuzzy to 1e-9 (tests/test_fuzzy_engine.py); the
+whole-system kernel equals its parts and its own source run uncompiled bit for bit
+(tests/test_kernels.py).
 """
 from __future__ import annotations
 
@@ -32,8 +34,8 @@ import numpy as np
 from hhbus_common.errors import FisError
 
 from .defuzzify import crisp_output, crisp_rows
-from .fast_path import FastPath
 from .inference import (RuleFiring, clipping_levels, compile_output, evaluation_order)
+from .kernels import OK, CompiledSystem
 from .membership import InputMemberships, sample_mf
 from .model import (AGG_METHODS, AND_METHODS, DEFAULT_RESOLUTION, DEFUZZ_METHODS,
                     IMP_METHODS, MF_PARAM_COUNTS, OR_METHODS, Rule, Term, Variable,
@@ -53,9 +55,9 @@ class FuzzySystem:
     """A compiled Mamdani fuzzy system (see the module docstring for semantics).
 
     Compiled parts (read-only): ``memberships`` (input fuzzification), ``firing`` (rule
-    firing), ``output_terms`` (per output, the sampled terms), ``fast_path`` (the
-    single-input fast path, or None where no part of it applies), ``compiled`` (the fast path
-    as a numba kernel, compiled or loaded from its cache here, or None where it does not apply).
+    firing), ``output_terms`` (per output, the sampled terms), ``kernels`` (the packed tables
+    and the numba kernels, compiled or loaded from their cache here, or None where no part of
+    them applies), ``compiled`` (``kernels`` where they apply to the whole system, else None).
     """
 
     def __init__(self, name: str, inputs: Sequence[Variable], outputs: Sequence[Variable],
@@ -85,9 +87,16 @@ class FuzzySystem:
                                  self.and_method, self.or_method)
         self.output_terms = [compile_output(v, o, rules, self.agg_method, self.resolution)
                              for o, v in enumerate(self.outputs)]
-        self.fast_path = FastPath.build(self)
-        from .kernels import CompiledSystem   # imports numba (~1 s): only once a system is built
-        self.compiled = CompiledSystem.build(self)
+        self.kernels = CompiledSystem.build(
+            self.inputs, self.outputs, self.rules, self.output_terms,
+            (self.and_method, self.imp_method, self.agg_method, self.defuzz_method), self._levels)
+        self.compiled = self.kernels if self.kernels is not None and self.kernels.whole else None
+
+    def _levels(self, values: np.ndarray) -> list[np.ndarray]:
+        """Per output, the clipping levels of the reference firing at clipped inputs."""
+        firing = self.firing(self.memberships(values))
+        return [clipping_levels(firing, out, self.agg_method) if out.n_levels else np.zeros(0)
+                for out in self.output_terms]
 
     # --- introspection -----------------------------------------------------
     @property
@@ -133,34 +142,29 @@ class FuzzySystem:
     def evaluate(self, x: Sequence[float], path: str = "auto") -> np.ndarray:
         """Crisp outputs (n_outputs,) for one input vector (clipped to the ranges).
 
-        ``path``: "auto" (the compiled kernel, else the fast path, where they apply),
-        "compiled" (FisError if the kernel does not apply to this system), "fast" (FisError if
-        no part of the fast path applies) or "reference" (the numpy path, any operators)."""
-        if path == "auto" or path == "compiled":
-            compiled = self.compiled
-            if compiled is not None:
-                answer = compiled.evaluate(x)
-                if answer is not None:
-                    status, crisp = answer
-                    if not status:
-                        return crisp
-                    self.check_input(x)            # NON_FINITE: raises the error naming the inputs
-            elif path == "compiled":
+        ``path``: "auto" (the kernels where they apply, whole or in part), "compiled" (FisError
+        if the whole-system kernel does not apply), "fast" (the kernels one part at a time;
+        FisError if no part applies) or "reference" (the numpy path, any operators)."""
+        if path == "auto" or path == "compiled" or path == "fast":
+            if path == "compiled" and self.compiled is None:
                 raise FisError(f"system '{self.name}': the compiled kernel does not apply (it "
                                "needs max aggregation, min implication, centroid, unimodal "
                                "output terms and trimf/trapmf inputs with AND rules)")
-            path = "auto"
-        if path == "auto" or path == "fast":
-            fast = self.fast_path
-            if fast is not None:
-                if type(x) is not np.ndarray or x.ndim == 1:
-                    crisp = fast.evaluate(x)
-                    if crisp is not None:
-                        return crisp
-            elif path == "fast":
-                raise FisError(f"system '{self.name}': no fast path applies (it needs max "
-                               "aggregation and trimf/trapmf inputs with AND rules or min "
-                               "implication with centroid)")
+            if path == "fast" and self.kernels is None:
+                raise FisError(f"system '{self.name}': no part of the kernels applies (they "
+                               "need max aggregation and trimf/trapmf inputs with AND rules or "
+                               "min implication with centroid)")
+            if self.compiled is not None and path != "fast":
+                answer = self.compiled.evaluate(x)
+            elif self.kernels is not None:
+                answer = self.kernels.evaluate_parts(x)
+            else:
+                answer = None
+            if answer is not None:
+                status, crisp = answer
+                if status == OK:
+                    return crisp
+                self.check_input(x)                # NON_FINITE: raises the error naming the inputs
         elif path != "reference":
             raise FisError(f"system '{self.name}': unknown evaluation path '{path}' "
                            f"(known: {', '.join(EVALUATION_PATHS)})")
@@ -169,9 +173,8 @@ class FuzzySystem:
     def _clipped_firing(self, x) -> np.ndarray:
         """Rule firing (evaluation order) at the input vector x, checked and clipped."""
         x = np.asarray(x, dtype=float)
-        total = float(np.add.reduce(x)) if x.shape == self._input_shape else np.nan
-        if total - total != 0.0:                  # wrong shape, NaN or inf somewhere
-            x = self.check_input(x)
+        if x.shape != self._input_shape or not np.isfinite(x).all():
+            x = self.check_input(x)               # raises: wrong shape, NaN or inf somewhere
         x = np.minimum(np.maximum(x, self._lo), self._hi)
         return self.firing(self.memberships(x))
 

@@ -12,7 +12,7 @@ the aggregated set is piecewise linear between the points.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
@@ -113,7 +113,6 @@ class OutputTerms:
     rules_in_term_order: bool          # rules_by_term is 0..n_rules-1 (no gather needed)
     n_levels: int
     n_intervals: int                   # M - 1
-    fast_centroid: Any = None          # fast_path.FastCentroid or None
 
 
 def compile_output(v: Variable, index: int, rules: Sequence[Rule], agg_method: str,
