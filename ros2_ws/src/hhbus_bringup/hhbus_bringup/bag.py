@@ -17,6 +17,7 @@ metadata.yaml) into a complete rosbag2 directory again.
 """
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import struct
@@ -28,7 +29,13 @@ from io import BytesIO
 from pathlib import Path
 from typing import Iterable, Iterator
 
+import lz4.frame
 import numpy as np
+import zstandard
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from numpy.lib.stride_tricks import sliding_window_view
 from rosbags.highlevel import AnyReader
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionMode
@@ -36,6 +43,13 @@ from rosbags.rosbag2.storage_mcap import McapWriter
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from hhbus_common.errors import HhbusError
+from hhbus_bringup.bag_check import precheck, salvage
+from hhbus_bringup.bag_errors import BagError  # noqa: F401 (hhbus_bringup.bag.BagError stays)
+
+try:
+    from compression import zstd  # Python >= 3.14
+except ImportError:
+    from backports import zstd
 
 HHBUS_MSG_TYPES = ("CycleReference", "PlantState", "DriverCommand", "HstCommand")
 DEFAULT_CHUNK_BYTES = 64 * 1024
@@ -54,10 +68,6 @@ TOPIC_TYPES = {
     "/clock": "rosgraph_msgs/msg/Clock",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
 }
-
-
-class BagError(HhbusError):
-    """A bag directory is missing, unreadable or not an hhbus run."""
 
 
 def _msg_dirs() -> list[Path]:
@@ -112,13 +122,8 @@ def _compressor(name: str):
     """The chunk compressor of ``name`` (``none``, ``zstd`` at level 1, ``lz4`` frames) and its MCAP
     compression string."""
     if name == "zstd":
-        try:
-            from compression import zstd  # Python >= 3.14
-        except ImportError:
-            from backports import zstd
         return "zstd", lambda data: zstd.compress(data, 1)
     if name == "lz4":
-        import lz4.frame
         return "lz4", lz4.frame.compress
     if name == "none":
         return "", bytes
@@ -286,7 +291,6 @@ class BagWriter:
     def _io_failed(self, exc: OSError) -> None:
         """A write the OS refused (ENOSPC, EFBIG past RLIMIT_FSIZE, EIO): the file keeps the chunks
         closed before it; no summary and no metadata.yaml are written (``hhbus bag recover``)."""
-        import errno
         mcap = self.writer.storage.path
         try:
             size = mcap.stat().st_size
@@ -398,8 +402,6 @@ def reading(path):
     """The rosbag2 directory of ``path``, checked (hhbus_bringup.bag_check.precheck: metadata.yaml,
     the files' ends, the summary CRC) before it is read; an error of the readers inside the block
     (rosbags, mcap, numpy on a damaged file) becomes a BagError naming the directory."""
-    from hhbus_bringup.bag_check import precheck
-
     directory = bag_dir(path)
     precheck(directory)
     try:
@@ -522,10 +524,8 @@ def _chunk_records(f, chunk, name) -> bytes:
     payload = record[at:]
     try:
         if comp == "zstd":
-            import zstandard
             data = zstandard.decompress(payload, size)
         elif comp == "lz4":
-            import lz4.frame
             data = lz4.frame.decompress(payload)
         elif comp == "":
             data = payload
@@ -547,9 +547,6 @@ def _indexed_columns(mcap_path: Path, topics: set[str], store) -> dict[str, dict
     time besides the columns. A topic with no message is absent; one whose messages are not all of
     the graph's fixed layout (hhbus_node_shell.cdr) is None, and the whole answer None for a file
     without a summary: read those through rosbags."""
-    from mcap.reader import make_reader
-    from numpy.lib.stride_tricks import sliding_window_view
-
     with open(mcap_path, "rb") as f:
         summary = make_reader(f).get_summary()
         if summary is None:
@@ -740,9 +737,6 @@ def read_mcap_prefix(mcap_path: str | os.PathLike):
     Returns (schemas {id: Schema}, channels {id: Channel}, messages [Message], complete: bool);
     ``complete`` is False when the file ends inside a record (the open chunk of a killed recorder).
     """
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-
     schemas, channels, messages = {}, {}, []
     complete = True
     with open(mcap_path, "rb") as f:
@@ -777,7 +771,6 @@ def recover_bag(path: str | os.PathLike) -> dict:
         raise BagError(f"{p}: {len(mcaps)} .mcap files; recover one bag file at a time")
     source = mcaps[0]
     damaged = (p / "metadata.yaml").is_file()  # a bag that was complete once: keep its file
-    from hhbus_bringup.bag_check import salvage
 
     tmp = p.with_name(p.name + ".recovering")
     if tmp.exists():

@@ -9,7 +9,7 @@
   summary's (Footer) checked where the file has them (0: none written), and with ``decode`` every
   message deserialised by its schema. Memory: one chunk at a time.
 
-Every problem is a :class:`hhbus_bringup.bag.BagError` naming the file, what is wrong and where
+Every problem is a :class:`hhbus_bringup.bag_errors.BagError` (also ``hhbus_bringup.bag.BagError``) naming the file, what is wrong and where
 (byte offset, chunk, topic and log time).
 """
 from __future__ import annotations
@@ -18,6 +18,13 @@ import os
 import struct
 import zlib
 from pathlib import Path
+
+import lz4.frame
+import yaml
+import zstandard
+
+from hhbus_common.files import yaml_error_text
+from hhbus_bringup.bag_errors import BagError
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER = struct.Struct("<BQQQI")  # opcode 0x02, length 20, summary start, summary offset start, summary CRC
@@ -28,13 +35,11 @@ _MAX_RECORD = 1 << 31
 
 
 def _error(message: str):
-    from hhbus_bringup.bag import BagError
     return BagError(message)
 
 
 def check_metadata(directory: Path) -> dict:
     """metadata.yaml of ``directory`` parsed, or a BagError naming its line and column."""
-    import yaml
 
     path = directory / "metadata.yaml"
     try:
@@ -46,7 +51,6 @@ def check_metadata(directory: Path) -> dict:
     try:
         meta = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        from hhbus_common.files import yaml_error_text
         raise _error(f"{path}: not YAML: {yaml_error_text(exc)}") from None
     info = meta.get("rosbag2_bagfile_information") if isinstance(meta, dict) else None
     if not isinstance(info, dict):
@@ -109,10 +113,8 @@ def _decompress(compression: str, data: bytes, size: int) -> bytes:
     if compression == "":
         return data
     if compression == "zstd":
-        import zstandard
         return zstandard.decompress(data, size)
     if compression == "lz4":
-        import lz4.frame
         return lz4.frame.decompress(data)
     raise ValueError(f"unknown compression {compression!r}")
 
@@ -155,7 +157,6 @@ def verify_mcap(path: str | os.PathLike, decode: bool = False, store=None) -> di
                 else:
                     _record(op, body, schemas, channels)
             except Exception as exc:  # noqa: BLE001 - a damaged record: name where
-                from hhbus_bringup.bag import BagError
                 if isinstance(exc, BagError):
                     raise
                 raise _error(f"{path}: damaged record at byte {at} (opcode 0x{op:02x}): "
