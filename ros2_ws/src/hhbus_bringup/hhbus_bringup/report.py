@@ -164,42 +164,59 @@ def cruise_zoom(plt, series, window: slice, summary: dict, title: str, save) -> 
 
 
 def write_report(bag_path, out_dir, title: str | None = None, data: dict | None = None,
-                 relief_pressure: float | None = None, fmt: str = "png") -> dict:
+                 relief_pressure: float | None = None, fmt: str = "png", digest=None) -> dict:
     """Draw every figure of the run into `out_dir` (`fmt`: png | svg | pdf); returns {'figures': [...], 'summary': {...}}.
-    `data`: the bag's load_bag_series, when the caller has read it already; `relief_pressure` (Pa):
-    the run's relief cracking pressure, for the summary and the cruise zoom (None: not known)."""
+    `data`: the bag's load_bag_series, when the caller has read it already; `digest`: the bag's
+    hhbus_bringup.report_stream.digest_bag (written with `out_dir`), the same from one pass in
+    bounded memory; neither: the bag is streamed (read whole when it cannot be: steps twice or out
+    of order). `relief_pressure` (Pa): the run's relief cracking pressure, for the summary and the
+    cruise zoom (None: not known)."""
     from hhbus_common.figures import FigureWriter, pyplot
+    from hhbus_bringup.report_stream import LINES
 
     plt = pyplot()
-    if data is None:
-        data = load_bag_series(bag_path)
     out_dir = Path(out_dir)
+    if data is None and digest is None:
+        digest = streamed_digest(bag_path, out_dir, summary={"relief_pressure": relief_pressure})
+        if digest is None:
+            data = load_bag_series(bag_path)
     out_dir.mkdir(parents=True, exist_ok=True)
     if title is None:
         bag = Path(bag_path).resolve()
         title = bag.parent.name if bag.name == "bag" else bag.name  # a run directory's name
-    s = data["state"]
-    t = s["time"]
-    steps = s["step"]
-    series = {"time": t, "vehicle_speed": s["vehicle_speed"], "emotor_speed": s["emotor_speed"],
-              "reference_speed": aligned(data, "reference", "reference_speed", steps),
-              "reference_emotor_speed": aligned(data, "hst", "reference_emotor_speed", steps - 1),
-              "accelerator_pedal": aligned(data, "driver", "accelerator_pedal", steps - 1),
-              "brake_pedal": aligned(data, "driver", "brake_pedal", steps - 1),
-              "motor_displacement_fraction": s["motor_displacement_fraction"],
-              "commanded_motor_displacement": aligned(data, "hst", "motor_displacement_fraction", steps - 1),
-              "pump_displacement_fraction": s["pump_displacement_fraction"],
-              "emotor_electric_power": s["emotor_electric_power"], "pressure": s["pressure"],
-              "total_efficiency": s["total_efficiency"], "hst_efficiency": s["hst_efficiency"],
-              "emotor_efficiency": s["emotor_efficiency"], "accumulator_pressure": s["accumulator_pressure"],
-              "accumulator_state_of_charge": s["accumulator_state_of_charge"], "valve_mode": s["valve_mode"]}
+    if digest is None:
+        s = data["state"]
+        t = s["time"]
+        steps = s["step"]
+        series = {"time": t, "vehicle_speed": s["vehicle_speed"], "emotor_speed": s["emotor_speed"],
+                  "reference_speed": aligned(data, "reference", "reference_speed", steps),
+                  "reference_emotor_speed": aligned(data, "hst", "reference_emotor_speed", steps - 1),
+                  "accelerator_pedal": aligned(data, "driver", "accelerator_pedal", steps - 1),
+                  "brake_pedal": aligned(data, "driver", "brake_pedal", steps - 1),
+                  "motor_displacement_fraction": s["motor_displacement_fraction"],
+                  "commanded_motor_displacement": aligned(data, "hst", "motor_displacement_fraction", steps - 1),
+                  "pump_displacement_fraction": s["pump_displacement_fraction"],
+                  "emotor_electric_power": s["emotor_electric_power"], "pressure": s["pressure"],
+                  "total_efficiency": s["total_efficiency"], "hst_efficiency": s["hst_efficiency"],
+                  "emotor_efficiency": s["emotor_efficiency"], "accumulator_pressure": s["accumulator_pressure"],
+                  "accumulator_state_of_charge": s["accumulator_state_of_charge"], "valve_mode": s["valve_mode"]}
+        valve_used = bool(np.any(series["valve_mode"] != 0))
+    else:
+        valve_used = digest.valve_used
+    scales = {key: (name, scale) for key, name, scale in LINES}
     writer = FigureWriter(out_dir, fmt=fmt)
     figures = writer.paths
 
     full: list = []  # (line, y) of the open figure
 
-    def plot(ax, y, *style, **kw):
-        """ax.plot(t, y, ...), remembered to be thinned when the figure is saved."""
+    def plot(ax, key, *style, **kw):
+        """The report line `key` (report_stream.LINES): streamed, the points that draw it; else
+        ax.plot(t, y, ...) of the whole line, remembered to be thinned when the figure is saved."""
+        if digest is not None:
+            ax.plot(*digest.lines[key], *style, **kw)
+            return
+        name, scale = scales[key]
+        y = series[name] * RPM_PER_RAD_S if scale is None else scale(series[name])
         full.extend((line, y) for line in ax.plot(t, y, *style, **kw))
 
     def save(fig, name):
@@ -226,66 +243,83 @@ def write_report(bag_path, out_dir, title: str | None = None, data: dict | None 
         writer.save(fig, name)
 
     fig, ax = plt.subplots(figsize=(10, 4))
-    plot(ax, series["reference_speed"] * 3.6, "k--", lw=1.0, label="desired")
-    plot(ax, series["vehicle_speed"] * 3.6, lw=1.0, label="actual")
+    plot(ax, "speed.desired", "k--", lw=1.0, label="desired")
+    plot(ax, "speed.actual", lw=1.0, label="actual")
     ax.set(xlabel="time (s)", ylabel="speed (km/h)", title=f"{title}: desired vs actual velocity (figs 8.1/8.3)")
     ax.legend()
     save(fig, "report_speed.png")
 
     fig, ax = plt.subplots(figsize=(10, 3.5))
-    plot(ax, 100 * series["accelerator_pedal"], lw=0.9, label="accelerator")
-    plot(ax, -100 * series["brake_pedal"], lw=0.9, label="brake (negative)")
+    plot(ax, "pedals.accelerator", lw=0.9, label="accelerator")
+    plot(ax, "pedals.brake", lw=0.9, label="brake (negative)")
     ax.set(xlabel="time (s)", ylabel="pedal compression (%)", title="pedal compression (figs 8.2/8.4)")
     ax.legend()
     save(fig, "report_pedals.png")
 
     fig, ax = plt.subplots(figsize=(10, 4))
-    plot(ax, series["reference_emotor_speed"] * RPM_PER_RAD_S, "k--", lw=1.0, label="ideal (map)")
-    plot(ax, series["emotor_speed"] * RPM_PER_RAD_S, lw=0.9, label="actual")
+    plot(ax, "emotor.ideal", "k--", lw=1.0, label="ideal (map)")
+    plot(ax, "emotor.actual", lw=0.9, label="actual")
     ax.set(xlabel="time (s)", ylabel="e-motor speed (rpm)", title="ideal vs actual e-motor speed (figs 8.5/8.7)")
     ax.legend()
     save(fig, "report_emotor_speed.png")
 
     fig, ax = plt.subplots(figsize=(10, 3.5))
-    plot(ax, series["commanded_motor_displacement"], "k:", lw=1.0, label="commanded Dm")
-    plot(ax, series["motor_displacement_fraction"], lw=1.0, label="actual Dm (rate limited)")
-    plot(ax, series["pump_displacement_fraction"], lw=0.8, label="Dp")
+    plot(ax, "displacement.commanded", "k:", lw=1.0, label="commanded Dm")
+    plot(ax, "displacement.actual", lw=1.0, label="actual Dm (rate limited)")
+    plot(ax, "displacement.pump", lw=0.8, label="Dp")
     ax.set(xlabel="time (s)", ylabel="displacement fraction", title="hydraulic motor displacement (figs 8.6/8.8)")
     ax.legend()
     save(fig, "report_displacement.png")
 
     fig, ax = plt.subplots(figsize=(10, 3.5))
-    plot(ax, series["emotor_electric_power"] / 1e3, lw=0.8)
+    plot(ax, "power", lw=0.8)
     ax.set(xlabel="time (s)", ylabel="electric power (kW)", title="power consumption (figs 8.9/8.10)")
     save(fig, "report_power.png")
 
     fig, axes = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
-    plot(axes[0], series["pressure"] / 1e5, lw=0.8)
+    plot(axes[0], "pressure", lw=0.8)
     axes[0].set(ylabel="pressure (bar)", title="HST pressure and efficiencies")
-    for name, label in (("total_efficiency", "total"), ("hst_efficiency", "HST (pump x motor)"),
-                        ("emotor_efficiency", "e-motor")):
-        plot(axes[1], series[name], lw=0.7, label=label)
+    for key, label in (("efficiency.total", "total"), ("efficiency.hst", "HST (pump x motor)"),
+                       ("efficiency.emotor", "e-motor")):
+        plot(axes[1], key, lw=0.7, label=label)
     axes[1].set(xlabel="time (s)", ylabel="efficiency", ylim=(0, 1))
     axes[1].legend(fontsize=8)
     save(fig, "report_pressure_efficiency.png")
 
-    if np.any(series["valve_mode"] != 0):
+    if valve_used:
         fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
-        plot(axes[0], series["accumulator_pressure"] / 1e5, lw=0.9)
+        plot(axes[0], "accumulator.pressure", lw=0.9)
         axes[0].set(ylabel="accumulator pressure (bar)", title="accumulator")
-        plot(axes[1], series["accumulator_state_of_charge"], lw=0.9, label="state of charge")
-        plot(axes[1], series["valve_mode"] / 2, lw=0.6, label="valve mode / 2")
+        plot(axes[1], "accumulator.soc", lw=0.9, label="state of charge")
+        plot(axes[1], "accumulator.valve", lw=0.6, label="valve mode / 2")
         axes[1].set(xlabel="time (s)")
         axes[1].legend(fontsize=8)
         save(fig, "report_accumulator.png")
 
-    summary = bag_summary(data, relief_pressure=relief_pressure)
-    zoom = cruise_window(series["time"], series["reference_speed"])
-    if zoom is not None:
-        cruise_zoom(plt, series, zoom, summary, title, save)
-
-    # uncompressed: 12 MB for 82,000 steps in 0.05 s (zlib: 4 MB in 0.9 s)
-    np.savez(out_dir / "report_series.npz", **series)
+    if digest is None:
+        summary = bag_summary(data, relief_pressure=relief_pressure)
+        zoom = cruise_window(series["time"], series["reference_speed"])
+        if zoom is not None:
+            cruise_zoom(plt, series, zoom, summary, title, save)
+        # uncompressed: 12 MB for 82,000 steps in 0.05 s (zlib: 4 MB in 0.9 s)
+        np.savez(out_dir / "report_series.npz", **series)
+    else:  # report_series.npz written as the rows came (report_stream.digest_bag)
+        summary = {**digest.summary, "cycle": "", "strategy": "", "mode": "", "rate_hz": math.nan}
+        if digest.zoom:
+            cruise_zoom(plt, digest.zoom, slice(None), summary, title, save)
     summary = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in summary.items()}
     (out_dir / "report_summary.json").write_text(json.dumps(summary, indent=2))
     return {"figures": figures, "summary": summary}
+
+
+def streamed_digest(bag_path, out_dir=None, **options):
+    """report_stream.digest_bag(bag_path, out_dir, **options), or None when the bag cannot be
+    streamed (steps twice or out of order, a step that changes: the caller reads it whole)."""
+    from hhbus_analysis.metrics_stream import StreamMismatch
+    from hhbus_bringup.bag_stream import NotStreamable
+    from hhbus_bringup.report_stream import digest_bag
+
+    try:
+        return digest_bag(bag_path, out_dir, **options)
+    except (NotStreamable, StreamMismatch):
+        return None

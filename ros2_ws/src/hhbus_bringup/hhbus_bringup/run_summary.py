@@ -34,6 +34,7 @@ def plant_diagnostics(bag) -> dict:
                     last = values
                 if diagnostic_level(st.level) >= 2:
                     errors.append(st.message)
+                    del errors[:-100]  # the last ones (summary.json keeps 5): bounded memory
                 level_max = max(level_max, diagnostic_level(st.level))
     return {"values": last, "errors": errors, "max_level": level_max}
 
@@ -79,13 +80,23 @@ def relief_pressure_of(maps_dir) -> float | None:
 def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: str,
                   recovered, plots: bool = True, extra: dict | None = None) -> dict:
     from hhbus_bringup.bag import topic_counts
-    from hhbus_bringup.report import bag_summary, load_bag_series, write_report
+    from hhbus_bringup.report import bag_summary, load_bag_series, streamed_digest, write_report
     from hhbus_hst_ctrl.strategies import coast_policy_of
 
-    data = load_bag_series(bag)
     relief = relief_pressure_of(cfg.maps_dir)
-    summary = bag_summary(data, cycle=str(cfg.cycle), strategy=variant_name(cfg.strategy, cfg.regeneration), mode=cfg.mode,
-                          rate_hz=float(cfg.rate_hz), relief_pressure=relief)
+    head = {"cycle": str(cfg.cycle), "strategy": variant_name(cfg.strategy, cfg.regeneration), "mode": cfg.mode,
+            "rate_hz": float(cfg.rate_hz)}
+    # one pass over the bag in bounded memory (issue 30); a bag that cannot be streamed is read whole
+    digest = streamed_digest(bag, work if plots else None, summary={**head, "relief_pressure": relief}, plots=plots)
+    data = None
+    if digest is not None:
+        summary = dict(digest.summary)
+        last = digest.last
+    else:
+        data = load_bag_series(bag)
+        summary = bag_summary(data, **head, relief_pressure=relief)
+        state = data["state"]
+        last = {k: state[k][-1] for k in ("step", "rejected_commands", "plant_model")} if len(state["step"]) else {}
     counts = topic_counts(bag)
     diag = plant_diagnostics(bag)
     v = diag["values"]
@@ -93,9 +104,9 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
         "messages_recorded": int(sum(counts.values())),
         "messages_per_topic": counts,
         "real_time_factor": _num(v.get("real_time_factor"), float("nan")),
-        "steps": int(data["state"]["step"][-1]) if len(data["state"]["step"]) else 0,
-        "rejected_commands": int(data["state"]["rejected_commands"][-1]) if len(data["state"]["step"]) else 0,
-        "plant_model": plant_model_name(data["state"]),
+        "steps": int(last["step"]) if last else 0,
+        "rejected_commands": int(last["rejected_commands"]) if last else 0,
+        "plant_model": plant_model_name({"plant_model": [last["plant_model"]] if last else []}),
         # the driver_node's variant (ours | thesis); None when the run started no driver (--without driver)
         "driver_variant": None if "driver" in cfg.without else str(cfg.driver_variant),
         # what the hst_ctrl node's strategy did while coasting (--coast-policy, else the strategy's own)
@@ -120,7 +131,7 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
         # what the OS granted the plant's period thread (SCHED_FIFO, mlockall, ...; docs/realtime.md)
         summary["realtime_settings"] = str(v.get("realtime_settings", ""))
     if plots:
-        report = write_report(bag, work, title=run_name(work), data=data, relief_pressure=relief)
+        report = write_report(bag, work, title=run_name(work), data=data, relief_pressure=relief, digest=digest)
         summary["plots"] = [Path(p).name for p in report["figures"]]
     summary = {k: _finite(x) for k, x in summary.items()}
     from hhbus_common.files import atomic_write

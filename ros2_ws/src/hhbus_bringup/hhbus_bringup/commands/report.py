@@ -42,58 +42,71 @@ def _label(bag: Path) -> str:
     return bag.parent.name if bag.name == "bag" else bag.name
 
 
-def _run_figures(data: dict, bag: Path, writer) -> None:
-    """The run's operating points on the efficiency maps and its energy breakdown (issue 27)."""
+def _run_figures(states, bag: Path, writer, energy=None) -> None:
+    """The run's operating points on the efficiency maps and its energy breakdown (issue 27);
+    `states`: the run's state series or its streamed run_plots.OperatingPoints, `energy` its
+    energy breakdown when streamed."""
     from hhbus_analysis.run_plots import plot_energy_breakdown, plot_operating_points
     from hhbus_common.data_directory import DataDirectory
     from hhbus_plant.params import load_parameters
 
     params = load_parameters(DataDirectory.resolve(_run_maps_dir(bag) or None))
-    writer.save(plot_operating_points(data["state"], params, label=_label(bag)), "report_operating_points.png")
-    writer.save(plot_energy_breakdown({_label(bag): data["state"]}), "report_energy.png")
+    writer.save(plot_operating_points(states, params, label=_label(bag)), "report_operating_points.png")
+    writer.save(plot_energy_breakdown({_label(bag): energy if energy is not None else states}), "report_energy.png")
 
 
-def _overlay(bags: list, datas: list, out: Path, fmt: str) -> list:
-    """report_overlay and report_energy of several runs into `out`."""
+def _overlay(bags: list, runs_of: list, out: Path, fmt: str) -> list:
+    """report_overlay and report_energy of several runs into `out`; `runs_of`: per bag, (overlay
+    series, energy breakdown or the state series)."""
     from hhbus_analysis.run_plots import plot_energy_breakdown, plot_overlay
     from hhbus_common.figures import FigureWriter
 
-    runs = {}
-    for bag, data in zip(bags, datas):
+    runs, energies = {}, {}
+    for bag, (series, energy) in zip(bags, runs_of):
         label = _label(bag)
         while label in runs:
             label += "'"
-        runs[label] = data["state"]
+        runs[label], energies[label] = series, energy
     writer = FigureWriter(out, fmt=fmt)
     writer.save(plot_overlay(runs), "report_overlay.png")
-    writer.save(plot_energy_breakdown(runs), "report_energy.png")
+    writer.save(plot_energy_breakdown(energies), "report_energy.png")
     return writer.paths
 
 
 def run(args: argparse.Namespace) -> int:
+    """Each bag in one pass in bounded memory (hhbus_bringup.report_stream, issue 30); a bag that
+    cannot be streamed (steps twice or out of order) is read whole."""
     from hhbus_bringup.bag import bag_dir
-    from hhbus_bringup.report import load_bag_series
 
     bags = [bag_dir(b) for b in args.bag]  # every bag checked before anything is drawn
-    datas = [load_bag_series(b) for b in bags]
-    for bag, data in zip(bags, datas):
-        _report_one(bag, data, args.out if len(bags) == 1 else None, args.format)
+    runs_of = []
+    for bag in bags:
+        runs_of.append(_report_one(bag, args.out if len(bags) == 1 else None, args.format, overlay=len(bags) > 1))
     if len(bags) > 1:
-        for path in _overlay(bags, datas, args.out or Path("runs") / "report-overlay", args.format):
+        for path in _overlay(bags, runs_of, args.out or Path("runs") / "report-overlay", args.format):
             print(f"wrote {path}")
     return 0
 
 
-def _report_one(bag: Path, data: dict, out: Path | None, fmt: str) -> None:
-    from hhbus_bringup.report import write_report
+def _report_one(bag: Path, out: Path | None, fmt: str, overlay: bool = False):
+    """The report of one bag; returns what the overlay needs of it (its series, its energy)."""
+    from hhbus_bringup.report import load_bag_series, streamed_digest, write_report
     from hhbus_bringup.run_summary import relief_pressure_of
     from hhbus_common.figures import FigureWriter
 
     out = out or bag.parent / "report"
     relief = relief_pressure_of(_run_maps_dir(bag))
-    result = write_report(bag, out, title=_label(bag), data=data, relief_pressure=relief, fmt=fmt)
+    digest = streamed_digest(bag, out, summary={"relief_pressure": relief}, overlay=overlay)
+    data = None if digest is not None else load_bag_series(bag)
+    result = write_report(bag, out, title=_label(bag), data=data, relief_pressure=relief, fmt=fmt, digest=digest)
     writer = FigureWriter(out, fmt=fmt)
-    _run_figures(data, bag, writer)
+    if digest is not None:
+        _run_figures(digest.points, bag, writer, energy=digest.energy)
+        over = {"time": None, **digest.overlay}
+        kept = (over, digest.energy)
+    else:
+        _run_figures(data["state"], bag, writer)
+        kept = (data["state"], data["state"])
     result["figures"] = list(result["figures"]) + writer.paths
     s = result["summary"]
     fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
@@ -110,3 +123,4 @@ def _report_one(bag: Path, data: dict, out: Path | None, fmt: str) -> None:
           f"relief valve {fmt(s.get('relief_energy_j'), '.0f')} J")
     for path in result["figures"]:
         print(f"wrote {path}")
+    return kept
