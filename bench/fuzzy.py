@@ -9,8 +9,9 @@ and speedup (= skfuzzy_us / engine_us). Engine timings are the best of ``--repea
 
 The compiled kernels (issue 15), printed beside the issue's budget of 10 us for a whole 10 ms
 step (plant, driver, controller and map lookup together):
-- ``fuzzy_us_per_evaluation``: per .fis of maps/, CPU us per ``evaluate`` on the fast path (the
-  oracle, ``path="fast"``) and the numba kernel (``path="compiled"``), and their ratio;
+- ``fuzzy_us_per_evaluation``: per .fis of maps/, CPU us per ``evaluate`` by the kernels one part
+  at a time (``path="fast"``, what a system the whole kernel does not cover runs) and by the
+  whole-system kernel (``path="compiled"``), and their ratio;
 - ``map_lookup_us``: CPU us per scalar ``lookup_nearest_feasible`` of the optimal map, the Python
   path + scipy k-d tree (oracle) and the kernel (``MapLookup`` result; ``lookup_values``: the
   tuple the strategies use), and the ratio;
@@ -18,10 +19,16 @@ step (plant, driver, controller and map lookup together):
   kernels and with their oracles, and whether the two loops' energies are equal bit for bit;
 - ``kernel_compile_s`` / ``kernel_cache_load_s``: CPU s of a fresh process building the four
   systems and the map's lookup with an empty numba cache (a temporary NUMBA_CACHE_DIR), then
-  again with it.
+  again with it;
+- ``before_after`` (issue 25, ``--before COMMIT``, default 0104229: the engine with fast_path.py):
+  CPU us per ``evaluate(x)`` (the call the nodes and the in-process loop make; x a list and an
+  array) of the four .fis and of a Gaussian-input system (the kernels in parts; before, the fast
+  path), by COMMIT's hhbus_fuzzy (``git archive``) and by this tree's, each in fresh processes
+  run alternately (best of two), and the ratio after/before.
 
     .venv/bin/python bench/fuzzy.py [--fis PATH] [--single N] [--batch N] [--skfuzzy N] [--repeat R]
                                     [--no-compile-times] [--loop [CYCLE]] [--loop-strategy NAME]
+                                    [--before COMMIT | --no-before]
 """
 from __future__ import annotations
 
@@ -173,8 +180,8 @@ def kernel_figures(n_calls: int, repeat: int, seed: int) -> dict:
 
 def loop_figures(cycle_name: str, strategy_name: str, repeat: int) -> dict:
     """CPU us per step of the in-process closed loop (hhbus_analysis.simulation.run_closed_loop, the
-    default plant) and of its parts, with the kernels and with their oracles (the fast path, the
-    Python lookup): the whole loop's wall time, then driver.command and strategy.command over the
+    default plant) and of its parts, with the kernels and with their oracles (the fuzzy kernels
+    one part at a time, the Python lookup): the whole loop's wall time, then driver.command and strategy.command over the
     recorded references and states, and plant.step over the recorded commands (best of
     ``repeat`` passes each; the parts do not add up to the loop exactly: the loop also records)."""
     from hhbus_analysis.simulation import run_closed_loop
@@ -252,6 +259,90 @@ print((t2 - t1) + (t4 - t3), t1 - t0)
 """
 
 
+EVALUATION_PROBE = r"""
+import json, sys, time
+import numpy as np
+from hhbus_fuzzy.engine import FuzzySystem
+from hhbus_fuzzy.fis import read_fis
+maps, n_calls, repeat, seed, gauss = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
+systems = {name: read_fis(f"{maps}/{name}") for name in
+           ("driver.fis", "driver_thesis.fis", "hst_controller.fis", "hst_controller_thesis.fis")}
+systems["gaussian inputs (in parts)"] = FuzzySystem.from_spec(json.loads(gauss))
+
+
+def best_us(fn, rows):
+    for row in rows[:200]:
+        fn(row)
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.process_time()
+        for row in rows:
+            fn(row)
+        best = min(best, (time.process_time() - t0) / len(rows) * 1e6)
+    return best
+
+
+rng = np.random.default_rng(seed)
+out = {}
+for name, system in systems.items():
+    lo = np.array([v.lo for v in system.inputs])
+    hi = np.array([v.hi for v in system.inputs])
+    X = lo + (hi - lo) * rng.uniform(-0.05, 1.05, (n_calls, len(lo)))
+    out[name] = {"list_us": best_us(system.evaluate, [list(map(float, x)) for x in X]),
+                 "array_us": best_us(system.evaluate, list(X))}
+print(json.dumps(out))
+"""
+
+GAUSS_SPEC = {
+    "name": "gaussian inputs",
+    "inputs": [{"name": n, "range": [0.0, 1.0],
+                "terms": {f"g{k}": ["gaussmf", [0.12, k / 4]] for k in range(5)}} for n in ("a", "b")],
+    "outputs": [{"name": "y", "range": [0.0, 1.0],
+                 "terms": {f"t{k}": ["trimf", [k / 6 - 1 / 6, k / 6, k / 6 + 1 / 6]] for k in range(7)}}],
+    "rules": [{"if": {"a": f"g{i}", "b": f"g{j}"}, "then": {"y": f"t{min(6, i + j // 2)}"}}
+              for i in range(5) for j in range(5)]}
+"""A system the whole-system kernel does not cover (Gaussian inputs): the kernels in parts."""
+
+
+def before_after(commit: str, n_calls: int, repeat: int, seed: int) -> dict:
+    """CPU us per evaluate(x) of COMMIT's hhbus_fuzzy and of this tree's (EVALUATION_PROBE in
+    fresh processes, before and after alternately, twice; the best of each)."""
+    import os
+    import subprocess
+    import tarfile
+    import tempfile
+    import io
+
+    src = [p for p in sorted((ROOT / "ros2_ws" / "src").iterdir()) if p.is_dir()]
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", commit, "ros2_ws/src/hhbus_fuzzy"],
+                                 capture_output=True, check=True).stdout
+        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+            tar.extractall(tmp, filter="data")
+        old = Path(tmp) / "ros2_ws" / "src" / "hhbus_fuzzy"
+        paths = {"before": [old] + [p for p in src if p.name != "hhbus_fuzzy"], "after": src}
+        runs: dict[str, list] = {"before": [], "after": []}
+        for _ in range(2):
+            for which in ("before", "after"):
+                env = dict(os.environ, PYTHONPATH=os.pathsep.join(map(str, paths[which]))
+                           + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                           NUMBA_CACHE_DIR=str(Path(tmp) / f"cache_{which}"))
+                done = subprocess.run([sys.executable, "-c", EVALUATION_PROBE, str(ROOT / "maps"),
+                                       str(n_calls), str(repeat), str(seed), json.dumps(GAUSS_SPEC)],
+                                      env=env, capture_output=True, text=True, check=True)
+                runs[which].append(json.loads(done.stdout))
+    systems = {}
+    for name in runs["after"][0]:
+        f = {}
+        for which in ("before", "after"):
+            for form in ("list", "array"):
+                f[f"{which}_{form}_us"] = round(min(r[name][f"{form}_us"] for r in runs[which]), 3)
+        for form in ("list", "array"):
+            f[f"{form}_ratio"] = round(f[f"after_{form}_us"] / f[f"before_{form}_us"], 3)
+        systems[name] = f
+    return {"before": commit, "systems": systems}
+
+
 def compile_times() -> dict:
     """Kernel compile time (empty numba cache) and cache load time of a fresh process (CPU s:
     the machine is shared): the four systems' construction and the map's packing, imports
@@ -286,6 +377,10 @@ def main(argv=None) -> int:
                     help="also time the in-process closed loop on CYCLE (default sort1) and its parts, "
                          "kernels vs oracles (fuzzy strategy; --loop-strategy)")
     ap.add_argument("--loop-strategy", default="fuzzy")
+    ap.add_argument("--before", metavar="COMMIT", default="0104229",
+                    help="time evaluate() of COMMIT's hhbus_fuzzy against this tree's (default 0104229, "
+                         "the engine before issue 25)")
+    ap.add_argument("--no-before", action="store_true", help="skip the before/after timing")
     args = ap.parse_args(argv)
     if args.fis.exists():
         system, origin = read_fis(args.fis), str(args.fis)
@@ -344,20 +439,20 @@ def main(argv=None) -> int:
     dev = float(np.max(np.abs(Yb[:args.skfuzzy][ok] - ref[ok]))) if ok.any() else float("nan")
 
     print(f"engine, single input : {engine_us:10.2f} us/evaluation (best of {args.repeat} passes "
-          f"of {len(rows)} calls; fast path: {'yes' if system.fast_path is not None else 'no'})")
+          f"of {len(rows)} calls; whole-system kernel: {'yes' if system.compiled is not None else 'no'})")
     print(f"engine, general path : {general_us:10.2f} us/evaluation (path='reference', same rows)")
     print(f"engine, batched      : {engine_batch_us:10.2f} us/row (N={args.batch})")
     print(f"skfuzzy simulation   : {skfuzzy_us:10.2f} us/evaluation (mean of {args.skfuzzy} calls)")
     print(f"ratios: skfuzzy/engine = {skfuzzy_us / engine_us:.0f}, "
           f"skfuzzy/batched = {skfuzzy_us / engine_batch_us:.0f}, "
           f"single/batched = {engine_us / engine_batch_us:.1f}, "
-          f"general/fast = {general_us / engine_us:.1f}")
+          f"general/single = {general_us / engine_us:.1f}")
     print(f"max |engine - skfuzzy| over the skfuzzy inputs: {dev:.3g} "
           f"(skfuzzy fuzzifies by interpolation on a 201-point antecedent universe)")
     kernels = kernel_figures(max(2000, args.single // 2), args.repeat, args.seed)
     print(f"compiled kernels (issue 15; CPU us; budget {STEP_BUDGET_US:g} us for a whole 10 ms step):")
     for name, f in kernels["fuzzy_us_per_evaluation"].items():
-        print(f"  {name:26s} fast path {f['fast_us']:8.2f} us, compiled {f['compiled_us']:6.2f} us "
+        print(f"  {name:26s} in parts  {f['fast_us']:8.2f} us, compiled {f['compiled_us']:6.2f} us "
               f"(x{f['ratio']:.1f}) = {f['compiled_us'] / STEP_BUDGET_US:4.0%} of the step budget")
     m = kernels["map_lookup_us"]
     print(f"  {'map lookup (nearest)':26s} oracle    {m['oracle_us']:8.2f} us, compiled {m['compiled_us']:6.2f} us "
@@ -379,6 +474,14 @@ def main(argv=None) -> int:
                   f"{STEP_BUDGET_US:g} us): driver {g['driver_us_per_step']:.1f}, strategy "
                   f"{g['strategy_us_per_step']:.1f}, plant {g['plant_us_per_step']:.1f} us/step")
         print(f"  final electric energy of the two loops equal bit for bit: {f['energy_equal']}")
+    if not args.no_before:
+        kernels["before_after"] = before_after(args.before, max(2000, args.single // 2), args.repeat, args.seed)
+        b = kernels["before_after"]
+        print(f"evaluate(x), CPU us per call, {b['before']} (before) -> this tree (after):")
+        for name, f in b["systems"].items():
+            print(f"  {name:34s} list {f['before_list_us']:6.2f} -> {f['after_list_us']:6.2f} "
+                  f"(x{f['list_ratio']:.2f}), array {f['before_array_us']:6.2f} -> {f['after_array_us']:6.2f} "
+                  f"(x{f['array_ratio']:.2f})")
     print(json.dumps({"engine_us": round(engine_us, 3), "engine_general_us": round(general_us, 3),
                       "engine_batch_us": round(engine_batch_us, 3),
                       "skfuzzy_us": round(skfuzzy_us, 1),
