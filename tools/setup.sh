@@ -164,6 +164,7 @@ fi
 # itself, at the first use, whenever a module's source is newer than its cache).
 KERNELS=("$WS/src/hhbus_fuzzy/hhbus_fuzzy/kernels.py" "$WS/src/hhbus_plant/hhbus_plant/maps/kernels.py"
          "$WS/src/hhbus_plant/hhbus_plant/components/step_kernel.py"
+         "$WS/src/hhbus_plant/hhbus_plant/components/wilson.py" "$WS/src/hhbus_common/hhbus_common/kernels.py"
          "$WS/src/hhbus_common/hhbus_common/signals.py"  # the plant step's row: PlantStateSample's fields
          "$WS/src/hhbus_driver/hhbus_driver/kernels.py" "$WS/src/hhbus_hst_ctrl/hhbus_hst_ctrl/kernels.py"
          "$WS/src/hhbus_analysis/hhbus_analysis/compiled_loop.py")

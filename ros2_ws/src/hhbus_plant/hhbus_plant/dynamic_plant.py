@@ -237,8 +237,6 @@ class DynamicPlant:
                   "accumulator_max_pressure": acc.max_pressure, "full_volume": self.accumulator._full_volume}
         # the whole step's (step_kernel.plant_step_kernel), each as the Python step computes it
         v, motor, emotor, s = p.vehicle, p.motor, p.emotor, p.sensors
-        hu_viscous = motor.viscous_coefficient * motor.oil_viscosity * motor.displacement  # hst.max_tractive_torque's
-        hu_friction = motor.friction_coefficient * motor.displacement
         values.update({
             "dt": self.dt, "motor_min_fraction": motor.min_displacement_fraction,
             "pump_min_fraction": p.pump.min_displacement_fraction, "motor_max_speed": motor.max_speed,
@@ -250,8 +248,6 @@ class DynamicPlant:
             "pump_leakage_conductance": pu.leakage_conductance, "motor_torque_limit": self._motor_torque_limit,
             "emotor_base_speed": emotor.base_speed, "emotor_max_torque": emotor.max_torque,
             "emotor_max_power": emotor.max_power, "emotor_envelope_speed": emotor.max_speed * (1 + 1e-9),
-            "motor_viscous_loss": hu_viscous, "motor_friction_loss_at_max_pressure": hu_friction * p.max_pressure,
-            "motor_friction_loss": hu_friction, "motor_constant_loss": motor.constant_torque_loss,
             "motor_torque_at_max_pressure": motor.displacement * p.max_pressure,
             "min_regeneration_speed": acc.min_regeneration_speed,
             "regeneration_pressure_limit": acc.max_pressure * (1 - 1e-6),

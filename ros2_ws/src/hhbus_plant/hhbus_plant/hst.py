@@ -22,6 +22,7 @@ import numpy as np
 
 from hhbus_plant import emotor as em
 from hhbus_plant import hydraulic_units as hu
+from hhbus_plant.components import wilson
 from hhbus_plant.params import BusParameters
 from hhbus_plant.vehicle import motor_speed_from_vehicle, wheel_speed
 
@@ -166,8 +167,8 @@ def max_tractive_torque(params: BusParameters, vehicle_speed):
     if isinstance(vehicle_speed, float):  # the plant's scalar path
         w_w = vehicle_speed / vehicle.wheel_radius
         w_m = w_w * vehicle.differential_ratio
-        loss = (motor.viscous_coefficient * motor.oil_viscosity * motor.displacement * abs(w_m)
-                + motor.friction_coefficient * motor.displacement * params.max_pressure + motor.constant_torque_loss)
+        m = hu.unit_model(motor)
+        loss = wilson.torque_loss(m.viscous_per_speed, m.friction_per_pressure, m.constant, params.max_pressure, w_m)
         capacity = (min(motor.displacement * params.max_pressure - loss, params.motor_torque_limit)
                     * vehicle.differential_ratio * vehicle.differential_efficiency)
         return min(capacity, params.emotor.max_power / max(w_w, 1e-9))
@@ -249,8 +250,9 @@ def candidate_search_terms(params: BusParameters, tractive_torque, vehicle_speed
     a_num = (q_m + hu.leakage_flow(pump, finite_p)) / pump.displacement           # w_p = A / x
     abs_a = np.abs(a_num)
     a = pump.displacement * finite_p
-    b = pump.viscous_coefficient * pump.oil_viscosity * pump.displacement * abs_a
-    k = pump.friction_coefficient * pump.displacement * finite_p + pump.constant_torque_loss + params.charge.pump_torque
+    pm = hu.unit_model(pump)   # Wilson's coefficients (components.wilson): T_l = c_w |A| / x + c_p dp + T_c
+    b = pm.viscous_per_speed * abs_a
+    k = pm.friction_per_pressure * finite_p + pm.constant + params.charge.pump_torque
     g = 1.0 / (gear.gear_ratio * gear.gear_efficiency)
     n = gear.gear_ratio
     kcu = emotor.copper_loss_coefficient * g * g
@@ -299,32 +301,25 @@ def evaluate_hst_point(params: BusParameters, tractive_torque: float, vehicle_sp
     aw_m = abs(w_m)
     shaft_m = (t_t if driving else 0.0) / (vehicle.differential_ratio * vehicle.differential_efficiency)
     hydraulic_m = shaft_m + motor.inertia * motor_acceleration
+    mm, pm = hu.unit_model(motor), hu.unit_model(pump)   # Wilson's coefficients (components.wilson)
     if driving:
-        effective = motor.displacement * (x_m - motor.friction_coefficient)
-        numerator = hydraulic_m + motor.viscous_coefficient * motor.oil_viscosity * motor.displacement * aw_m + motor.constant_torque_loss
-        pressure = max(numerator / effective, 0.0) if effective > 0.0 else math.inf
+        pressure = max(wilson.motor_pressure_for_torque(mm.displacement, mm.viscous_per_speed, mm.friction_per_pressure,
+                                                        mm.constant, hydraulic_m, x_m, aw_m), 0.0)
     else:
         pressure = 0.0
     p = pressure if math.isfinite(pressure) else params.max_pressure
-    mu = motor.oil_viscosity
-    leak_m = motor.slip_coefficient * motor.displacement * p / mu
+    leak_m = wilson.leakage_flow(mm.leakage_conductance, p)
     ideal_q_m = w_m * x_m * motor.displacement
     q_m = ideal_q_m + leak_m
-    loss_m = motor.viscous_coefficient * mu * motor.displacement * aw_m + motor.friction_coefficient * motor.displacement * p + motor.constant_torque_loss
-    ideal_t_m = x_m * motor.displacement * p
-    vol_m = min(max(ideal_q_m / q_m, 0.0), 1.0) if ideal_q_m > 0 else 0.0
-    mech_m = min(max((ideal_t_m - loss_m) / ideal_t_m, 0.0), 1.0) if ideal_t_m > 0 else 0.0
+    vol_m, mech_m = wilson.efficiencies(*mm, p, x_m, w_m, False)
 
-    leak_p = pump.slip_coefficient * pump.displacement * p / pump.oil_viscosity
+    leak_p = wilson.leakage_flow(pm.leakage_conductance, p)
     w_p = (q_m + leak_p) / (x_p * pump.displacement)
-    loss_p = (pump.viscous_coefficient * pump.oil_viscosity * pump.displacement * abs(w_p)
-              + pump.friction_coefficient * pump.displacement * p + pump.constant_torque_loss)
+    loss_p = wilson.torque_loss(pm.viscous_per_speed, pm.friction_per_pressure, pm.constant, p, w_p)
     ideal_t_p = x_p * pump.displacement * p
     hydraulic_p = ideal_t_p + loss_p if driving else 0.0
     shaft_p = hydraulic_p + params.charge.pump_torque + pump.inertia * pump_acceleration if driving else 0.0
-    ideal_q_p = w_p * x_p * pump.displacement
-    vol_p = min(max((ideal_q_p - leak_p) / ideal_q_p, 0.0), 1.0) if ideal_q_p > 0 else 0.0
-    mech_p = min(max(ideal_t_p / (ideal_t_p + loss_p), 0.0), 1.0) if ideal_t_p > 0 else 0.0
+    vol_p, mech_p = wilson.efficiencies(*pm, p, x_p, w_p, True)
     w_em = gear.gear_ratio * w_p
     t_em = (shaft_p / (gear.gear_ratio * gear.gear_efficiency) + emotor.inertia * gear.gear_ratio * pump_acceleration) if driving else 0.0
     p_mech = t_em * w_em

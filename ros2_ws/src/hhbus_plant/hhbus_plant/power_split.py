@@ -273,7 +273,7 @@ def evaluate_split(params: BusParameters, ps: PowerSplitParameters, tractive_tor
     (`motor_`) and unit A's (`pump_`) displacement fractions. The e-motor speed follows from the
     flow balance Q_A = Q_B exactly (module docstring); eq. 5.4-5.7 at both units, eq. 5.1 at the e-motor."""
     v, a_unit, b_unit, gear = params.vehicle, params.pump, params.motor, params.transmission
-    k, mu = ps.ring_to_sun_teeth_ratio, b_unit.oil_viscosity
+    k = ps.ring_to_sun_teeth_ratio
     t = np.asarray(tractive_torque, dtype=float)
     x_b = np.asarray(motor_displacement_fraction, dtype=float)
     x_a = np.asarray(pump_displacement_fraction, dtype=float)
@@ -284,12 +284,13 @@ def evaluate_split(params: BusParameters, ps: PowerSplitParameters, tractive_tor
     t_s = -t_ring / (k * ps.basic_efficiency)  # the sun drives in the carrier frame on this side
     b_torque = np.abs(t_s) / (ps.sun_gear_ratio * ps.sun_gear_efficiency)  # unit B's shaft torque
     # exact e-motor speed: p = p0 + (kv/e) s, s = g (k w_R - (1 + k) w_C), x_B D_B s + lam p = x_A D_A w_C / N
-    kv = b_unit.viscous_coefficient * mu * b_unit.displacement
-    eff_d = b_unit.displacement * (x_b - b_unit.friction_coefficient)
-    lam = (a_unit.slip_coefficient * a_unit.displacement + b_unit.slip_coefficient * b_unit.displacement) / mu
+    am, bm = hu.unit_model(a_unit), hu.unit_model(b_unit)   # Wilson's coefficients (components.wilson)
+    kv = bm.viscous_per_speed
+    eff_d = x_b * bm.displacement - bm.friction_per_pressure   # wilson.motor_pressure_for_torque's x D - c_p
+    lam = am.leakage_conductance + bm.leakage_conductance
     with np.errstate(divide="ignore", invalid="ignore"):
         safe = np.where(eff_d > 0.0, eff_d, 1.0)
-        p0 = (b_torque + b_unit.constant_torque_loss) / safe
+        p0 = (b_torque + bm.constant) / safe
         alpha = x_b * b_unit.displacement + lam * kv / safe
         g = ps.sun_gear_ratio
         w_c = (alpha * g * k * w_r + lam * p0) / (x_a * a_unit.displacement / gear.gear_ratio + alpha * g * (1.0 + k))

@@ -22,7 +22,7 @@ and the components' docstrings say so:
   `load_torque`, `freewheel_loss_torque`, `electric_energy`;
 - `components.accumulator_branch.AccumulatorBranch`: `pressure`, `unit_flow`, `exchange` (with
   and without heat transfer; `relax`, once per step, is in `plant_step_kernel`);
-- `components.units.AffineUnit.motor_pressure_for_torque`;
+- `components.wilson` (the Wilson loss model: torque loss, leakage, eq. 5.5 inverted, efficiencies);
 - `hhbus_plant.emotor.power_loss` per substep and `emotor.scalar_efficiency`;
 - the vehicle's forces and every energy sum of the step.
 
@@ -50,7 +50,9 @@ from dataclasses import fields
 import numpy as np
 from numba import njit
 
+from hhbus_common.kernels import _max, _min   # Python's max/min tie rule (re-exported: old importers)
 from hhbus_common.signals import PlantStateSample
+from hhbus_plant.components.wilson import efficiencies, leakage_flow, motor_pressure_for_torque, torque_loss
 
 # -- the constants array: index names ---------------------------------------------------------------
 CONSTANT_NAMES = (
@@ -75,7 +77,6 @@ CONSTANT_NAMES = (
     "pump_speed_limit", "leakage_at_max_pressure", "max_braking_force", "hydraulic_ratio", "wheel_radius",
     "differential_ratio", "motor_inertia", "pump_leakage_conductance", "motor_torque_limit",
     "emotor_base_speed", "emotor_max_torque", "emotor_max_power", "emotor_envelope_speed",
-    "motor_viscous_loss", "motor_friction_loss_at_max_pressure", "motor_friction_loss", "motor_constant_loss",
     "motor_torque_at_max_pressure", "min_regeneration_speed", "regeneration_pressure_limit",
     "discharge_pressure_threshold", "rolling_weight", "weight", "drag_at_unit_speed", "wheel_inertia",
     "wheel_radius_squared", "relax_decay", "gas_heat_capacity", "accumulator_capacity", "battery_capacity",
@@ -94,7 +95,6 @@ CONSTANT_NAMES = (
  C_PUMP_SPEED_LIMIT, C_LEAK_AT_P_MAX, C_MAX_BRAKING_FORCE, C_HYDRAULIC_RATIO, C_WHEEL_RADIUS,
  C_DIFFERENTIAL_RATIO, C_MOTOR_INERTIA, C_G_P, C_MOTOR_TORQUE_LIMIT,
  C_EM_BASE_SPEED, C_EM_MAX_TORQUE, C_EM_MAX_POWER, C_EM_ENVELOPE_SPEED,
- C_HU_VISCOUS_M, C_HU_FRICTION_P_MAX_M, C_HU_FRICTION_M, C_HU_CONSTANT_M,
  C_MOTOR_TORQUE_P_MAX, C_MIN_REGENERATION_SPEED, C_REGENERATION_PRESSURE_LIMIT,
  C_DISCHARGE_PRESSURE_THRESHOLD, C_ROLLING_WEIGHT, C_WEIGHT, C_DRAG, C_WHEEL_INERTIA,
  C_WHEEL_RADIUS_SQUARED, C_RELAX_DECAY, C_GAS_HEAT_CAPACITY, C_ACC_CAPACITY, C_BATTERY_CAPACITY,
@@ -122,19 +122,7 @@ def pack_constants(values: dict) -> np.ndarray:
     return np.array([float(values[name]) for name in CONSTANT_NAMES], dtype=np.float64)
 
 
-# -- Python's scalar built-ins, exactly ----------------------------------------------------------------
-
-@njit(cache=True)
-def _max(a, b):
-    """Python's max(a, b): the first unless the second is larger."""
-    return b if b > a else a
-
-
-@njit(cache=True)
-def _min(a, b):
-    """Python's min(a, b): the first unless the second is smaller."""
-    return b if b < a else a
-
+# -- Python's scalar built-ins, exactly (max/min: hhbus_common.kernels) ---------------------------------
 
 @njit(cache=True)
 def _fsum(values, count):
@@ -276,11 +264,9 @@ def _line_advance(c, pressure, ideal_flow, h):
 
 @njit(cache=True)
 def _motor_pressure_for_torque(c, hydraulic_torque, displacement_fraction, speed):
-    """AffineUnit.motor_pressure_for_torque of the motor (eq. 5.5 inverted), Pa; inf where x <= C_f."""
-    effective = c[C_D_M] * displacement_fraction - c[C_CP_M]
-    if effective <= 0.0:
-        return math.inf
-    return (hydraulic_torque + c[C_CW_M] * abs(speed) + c[C_TC_M]) / effective
+    """The motor's `wilson.motor_pressure_for_torque` (eq. 5.5 inverted), Pa; inf where x D <= c_p."""
+    return motor_pressure_for_torque(c[C_D_M], c[C_CW_M], c[C_CP_M], c[C_TC_M], hydraulic_torque,
+                                     displacement_fraction, speed)
 
 
 @njit(cache=True)
@@ -487,7 +473,7 @@ def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_dem
                     p_ref, motor_torque_limited = p_rated, True
         else:
             p_ref = 0.0
-        loss_pump_ref = cw_p * w_p + cp_p * p_ref + tc_p
+        loss_pump_ref = torque_loss(cw_p, cp_p, tc_p, p_ref, w_p)
         t_ff = (x_p * d_p * p_ref + loss_pump_ref + t_charge) / (gear * eta_g)
         w_ref_prev = w_ref
         w_ref = gear * (x_m * d_m * w_m + (0.0 if open_valve else leak_g * pressure)) / (x_p * d_p)
@@ -501,11 +487,11 @@ def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_dem
         else:
             t_em = t_mean = 0.0
             t_spin = _freewheel_loss_torque(c, w_em)
-        loss_pump = cw_p * w_p + cp_p * p_pump + tc_p
+        loss_pump = torque_loss(cw_p, cp_p, tc_p, p_pump, w_p)
         pump_torque = x_p * d_p * p_pump + loss_pump + t_charge
         load = _load_torque(c, pump_torque)
         w_em_new = _advance_speed(c, w_em, t_mean, load + t_spin)
-        loss_motor = cw_m * w_m + cp_m * p_mean + tc_m
+        loss_motor = torque_loss(cw_m, cp_m, tc_m, p_mean, w_m)
         if regenerating:
             t_hm = -(x_m * d_m * p_mean + loss_motor)
         else:
@@ -693,35 +679,11 @@ def _held(value, last):
 
 
 @njit(cache=True)
-def _torque_loss(viscous, friction, constant, pressure, speed):
-    """AffineUnit.torque_loss, N*m."""
-    return viscous * abs(speed) + friction * _max(pressure, 0.0) + constant
-
-
-@njit(cache=True)
-def _efficiencies(displacement, conductance, viscous, friction, constant, pressure, fraction, speed, pumping):
-    """AffineUnit.efficiencies: (volumetric, mechanical)."""
-    ideal_flow = speed * fraction * displacement
-    ideal_torque = fraction * displacement * pressure
-    leak = conductance * pressure if pressure > 0.0 else 0.0
-    loss = _torque_loss(viscous, friction, constant, pressure, speed)
-    if pumping:
-        volumetric = (ideal_flow - leak) / ideal_flow if ideal_flow > 0.0 else 0.0
-        mechanical = ideal_torque / (ideal_torque + loss) if ideal_torque > 0.0 else 0.0
-    else:
-        volumetric = ideal_flow / (ideal_flow + leak) if ideal_flow > 0.0 else 0.0
-        mechanical = (ideal_torque - loss) / ideal_torque if ideal_torque > 0.0 else 0.0
-    volumetric = 0.0 if 0.0 > volumetric else volumetric
-    mechanical = 0.0 if 0.0 > mechanical else mechanical
-    return (1.0 if 1.0 < volumetric else volumetric), (1.0 if 1.0 < mechanical else mechanical)
-
-
-@njit(cache=True)
 def _max_tractive_torque(c, speed):
     """hhbus_plant.hst.max_tractive_torque's scalar path, N*m."""
     w_w = speed / c[C_WHEEL_RADIUS]
     w_m = w_w * c[C_DIFFERENTIAL_RATIO]
-    loss = c[C_HU_VISCOUS_M] * abs(w_m) + c[C_HU_FRICTION_P_MAX_M] + c[C_HU_CONSTANT_M]
+    loss = torque_loss(c[C_CW_M], c[C_CP_M], c[C_TC_M], c[C_P_MAX], w_m)
     capacity = _min(c[C_MOTOR_TORQUE_P_MAX] - loss, c[C_MOTOR_TORQUE_LIMIT]) * c[C_DIFFERENTIAL_RATIO] * c[C_ETA_D]
     return _min(capacity, c[C_EM_MAX_POWER] / _max(w_w, 1e-9))
 
@@ -736,8 +698,7 @@ def admissible_mode(c, requested, accelerator, brake, speed, demand, pressure):
     elif requested == 2:   # VALVE_MODE_DISCHARGE
         if accelerator > 0.0 and pressure > c[C_DISCHARGE_PRESSURE_THRESHOLD] and speed > c[C_STANDSTILL]:
             w_m = speed / c[C_WHEEL_RADIUS] * c[C_DIFFERENTIAL_RATIO]
-            loss = c[C_HU_VISCOUS_M] * abs(w_m) + c[C_HU_FRICTION_M] * (0.0 if pressure <= 0.0 else pressure) \
-                + c[C_HU_CONSTANT_M]
+            loss = torque_loss(c[C_CW_M], c[C_CP_M], c[C_TC_M], pressure, w_m)
             capacity = (c[C_D_M] * pressure - loss) * c[C_DIFFERENTIAL_RATIO] * c[C_ETA_D]
             if 0.0 < demand <= capacity:
                 return 2
@@ -850,7 +811,7 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
                 f_em_speed = True
     else:
         p_gas = _gas_pressure(c, gas_volume, gas_temperature)
-        unit_loss = _torque_loss(c[C_CW_M], c[C_CP_M], c[C_TC_M], p_gas, motor_speed)
+        unit_loss = torque_loss(c[C_CW_M], c[C_CP_M], c[C_TC_M], p_gas, motor_speed)
         if regenerating:
             wanted = brake_command * c[C_WHEEL_RADIUS] * c[C_ETA_D] / c[C_DIFFERENTIAL_RATIO]
         else:
@@ -981,10 +942,10 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
     tractive_force, t_hm = o[O_TRACTIVE_FORCE], o[O_T_HM]
     w_p = w_em / c[C_GEAR]
     d_m, d_p, g_m = c[C_D_M], c[C_D_P], c[C_G_M]
-    pump_volumetric, pump_mechanical = _efficiencies(d_p, c[C_G_P], c[C_CW_P], c[C_CP_P], c[C_TC_P],
-                                                     pump_pressure, x_p, w_p, True)
-    motor_volumetric, motor_mechanical = _efficiencies(d_m, g_m, c[C_CW_M], c[C_CP_M], c[C_TC_M],
-                                                       pressure, x_m, w_m, regenerating)
+    pump_volumetric, pump_mechanical = efficiencies(d_p, c[C_G_P], c[C_CW_P], c[C_CP_P], c[C_TC_P],
+                                                    pump_pressure, x_p, w_p, True)
+    motor_volumetric, motor_mechanical = efficiencies(d_m, g_m, c[C_CW_M], c[C_CP_M], c[C_TC_M],
+                                                      pressure, x_m, w_m, regenerating)
     driving = wheel_power > 0.0 and mode == 0
     heat_transfer = c[C_HEAT] != 0.0
     if heat_transfer:
@@ -996,8 +957,8 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
         stored = (acc_pressure * gas_volume - c[C_P_0_GAS] * c[C_V_0]) / (c[C_N_GAS] - 1.0)
     else:
         stored = _adiabatic_stored_energy(c, acc_pressure)
-    motor_leak = g_m * pressure if pressure > 0.0 else 0.0
-    pump_leak = c[C_G_P] * pump_pressure if pump_pressure > 0.0 else 0.0
+    motor_leak = leakage_flow(g_m, pressure)
+    pump_leak = leakage_flow(c[C_G_P], pump_pressure)
     step = state[S_STEP]
     row[R_STEP], row[R_TIME] = step, step * dt
     row[R_VEHICLE_SPEED], row[R_VEHICLE_ACCELERATION] = speed, acceleration
@@ -1013,7 +974,7 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
     row[R_MOTOR_FLOW] = x_m * d_m * w_m + (-motor_leak if regenerating else motor_leak)
     row[R_MOTOR_VOLUMETRIC_EFFICIENCY], row[R_MOTOR_MECHANICAL_EFFICIENCY] = motor_volumetric, motor_mechanical
     row[R_PUMP_SPEED] = w_p
-    row[R_PUMP_TORQUE] = (x_p * d_p * pump_pressure + _torque_loss(c[C_CW_P], c[C_CP_P], c[C_TC_P], pump_pressure, w_p)
+    row[R_PUMP_TORQUE] = (x_p * d_p * pump_pressure + torque_loss(c[C_CW_P], c[C_CP_P], c[C_TC_P], pump_pressure, w_p)
                           + c[C_T_CHARGE])
     row[R_PUMP_DISPLACEMENT_FRACTION] = x_p
     row[R_PUMP_FLOW] = x_p * d_p * w_p - pump_leak

@@ -2,7 +2,7 @@
 
 `CODE_MODULES` lists the modules that compute them: the search and the appendix tables (this
 package), the coupled HST evaluation (`hst`, steps 5-13 of section 5.3), the unit models
-(`hydraulic_units`, eq. 5.4-5.7), the e-motor and the vehicle (eq. 5.9-5.11). The parameters are
+(`hydraulic_units` and `components.wilson`, eq. 5.4-5.7), the e-motor and the vehicle (eq. 5.9-5.11). The parameters are
 hashed apart (`BusParameters.source_hash`, over the parameter files). Each module is hashed as its
 syntax tree, not its bytes: comments, docstrings, type annotations, formatting and the order of the
 top-level functions and classes do not count; the statements that compute do. The file format,
@@ -24,6 +24,7 @@ CODE_MODULES = (
     "hhbus_plant.maps.tables",
     "hhbus_plant.hst",
     "hhbus_plant.hydraulic_units",
+    "hhbus_plant.components.wilson",
     "hhbus_plant.emotor",
     "hhbus_plant.vehicle",
 )
