@@ -1,7 +1,11 @@
 """The compiled closed loop (hhbus_analysis.compiled_loop, issue 15) against the in-process loop.
 
-`run_compiled` on sort1's first 60 s at 10 ms equals `run_closed_loop(cycle, "fuzzy", params,
-dt=0.01)` on every PlantStateSample field of every step, and on the driver's and the strategy's
+Every HST variant of the registry (fixed, ideal, fuzzy, pi, fuzzy_thesis, thesis, fuzzy+regen) and the
+coast policies (hold, destroke, freewheel) in `run_compiled(..., variant=)` equal `run_closed_loop` of
+the objects compare.run_variant builds, bit for bit, on the first 60 s of sort1 and bogota_urban; the
+other variants say why they do not compile (`compiled_support`); the result's `closed_loop()`
+summarises as the in-process loop does. `run_compiled` on sort1's first 60 s at 10 ms equals
+`run_closed_loop(cycle, "fuzzy", params, dt=0.01)` on every PlantStateSample field of every step, and on the driver's and the strategy's
 commands, within 1e-12 relative plus 1e-12 of the field's scale over the run (it is bit for bit
 today: the same operations in the same order), with the default (noisy) sensors and with ideal
 ones; the kernel run by CPython (NUMBA_DISABLE_JIT=1, in a subprocess) equals the compiled one bit
@@ -98,6 +102,72 @@ def test_closed_loop_view_summarises_as_the_in_process_loop(params):
     assert compiled.plant.energy_balance() == oracle.plant.energy_balance()
 
 
+def _head(name: str, seconds: int) -> DrivingCycle:
+    full = load_cycle(name)
+    n = int(round(seconds / full.dt)) + 1
+    return DrivingCycle.from_speed(f"{name}_{seconds}s", f"first {seconds} s of {name}", full.speed[:n], full.dt)
+
+
+def _rows(samples, names) -> np.ndarray:
+    return np.array([[float(getattr(s, name)) for name in names] for s in samples])
+
+
+def _identical(expected: np.ndarray, actual: np.ndarray, names, what: str) -> None:
+    assert expected.shape == actual.shape, (what, expected.shape, actual.shape)
+    same = (expected == actual) | (np.isnan(expected) & np.isnan(actual))
+    bad = np.argwhere(~same)
+    assert not len(bad), [(what, int(k), names[j], expected[k, j], actual[k, j]) for k, j in bad[:5]]
+
+
+#: every HST variant of the registry (the compiled ones), and the coast policies on other strategies
+HST_VARIANTS = ("fixed", "ideal", "fuzzy", "pi", "fuzzy_thesis", "thesis", "fuzzy+regen")
+CASES = [(name, None) for name in HST_VARIANTS] + [("fuzzy", "freewheel"), ("fixed", "destroke"), ("pi", "hold"),
+                                                    ("ideal", "freewheel"), ("fuzzy+regen", "freewheel")]
+
+
+def test_every_hst_variant_compiles_and_the_others_say_why(params):
+    from hhbus_analysis.compiled_loop import compiled_support
+    from hhbus_analysis.variants import NAMED
+
+    assert {v.name for v in NAMED if v.drives_hst} == set(HST_VARIANTS)
+    for v in NAMED:
+        reason = compiled_support(v, params)
+        assert (reason is None) == v.drives_hst, (v.name, reason)
+        assert reason is None or v.transmission in reason
+    quasi_static = replace(params, plant=replace(params.plant, model="quasi_static"))
+    assert "quasi_static" in compiled_support("fuzzy", quasi_static)
+
+
+@pytest.mark.parametrize("cycle_name", ["sort1", "bogota_urban"])
+@pytest.mark.parametrize("name, coast_policy", CASES, ids=[f"{n}-{c or 'own'}" for n, c in CASES])
+def test_every_compiled_variant_equals_the_in_process_loop_bit_for_bit(params, name, coast_policy, cycle_name):
+    # the objects as compare.run_variant builds them, run by run_closed_loop: the oracle
+    from hhbus_analysis.variants import variant
+    from hhbus_driver.driver import make_driver
+    from hhbus_hst_ctrl.strategies import make_strategy
+
+    v = variant(name).with_coast_policy(coast_policy)
+    cycle = _head(cycle_name, 60)   # bogota_urban: the first regeneration after 40 s
+    compiled = run_compiled(cycle, params, DT, variant=v)
+    strategy = make_strategy(v.strategy, params, DT, regeneration=v.regeneration, coast_policy=v.coast_policy)
+    oracle = run_closed_loop(cycle, v.strategy, params, dt=DT, strategy=strategy,
+                             driver=make_driver(params, DT, variant=v.driver))
+    _identical(_rows(oracle.states, compiled.state_names), compiled.states, compiled.state_names, "states")
+    _identical(_rows(oracle.driver_commands, DRIVER_COMMAND_NAMES), compiled.driver_commands, DRIVER_COMMAND_NAMES,
+               "driver commands")
+    _identical(_rows(oracle.hst_commands, HST_COMMAND_NAMES), compiled.hst_commands, HST_COMMAND_NAMES, "hst commands")
+    assert compiled.plant.energy_balance() == oracle.plant.energy_balance()
+    assert compiled.coast_policy == strategy.coast_policy
+    # the branches of the variant were taken: it drove and braked; regeneration asked for its mode,
+    # freewheel switched the inverter off
+    assert (compiled.driver_commands[:, 0] > 0).any() and (compiled.driver_commands[:, 1] > 0).any()
+    assert compiled.series("vehicle_speed").max() > 3.0   # the thesis' driver: 5.3 m/s on sort1's first 60 s
+    modes = compiled.hst_commands[:, HST_COMMAND_NAMES.index("valve_mode")]
+    assert (modes != 0).any() == v.regeneration
+    enabled = compiled.hst_commands[:, HST_COMMAND_NAMES.index("emotor_enabled")]
+    assert (enabled == 0).any() == (strategy.coast_policy == "freewheel")
+
+
 def test_default_sensors_are_noisy(params):
     assert not params.sensors.ideal   # maps/dynamics.yaml: so the default run below has noise, lag, quantisation
 
@@ -143,6 +213,8 @@ def test_what_the_kernel_does_not_cover_is_refused(params):
     quasi_static = replace(params, plant=replace(params.plant, model="quasi_static"))
     with pytest.raises(ArgumentError, match="quasi_static"):
         run_compiled(_sort1(2), quasi_static, DT)
+    with pytest.raises(ArgumentError, match="electric"):
+        run_compiled(_sort1(2), params, DT, variant="electric")
 
 
 @pytest.mark.parametrize("name", ["driver.fis", "hst_controller.fis", "hst_controller_thesis.fis"])

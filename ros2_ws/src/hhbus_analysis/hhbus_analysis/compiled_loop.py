@@ -30,18 +30,24 @@ from numba import njit
 from hhbus_analysis.simulation import ClosedLoopResult
 from hhbus_analysis.variants import Variant, variant as find_variant
 from hhbus_common.errors import ArgumentError
-from hhbus_common.signals import (VALVE_MODE_DRIVE, CycleReferenceSample, DriverCommandSample, HstCommandSample,
+from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION, CycleReferenceSample, DriverCommandSample, HstCommandSample,
                                   PlantStateSample)
 from hhbus_driver.kernels import driver_inputs, driver_pedals
 from hhbus_fuzzy.kernels import NEEDS_GRID_SUMS, NON_FINITE, evaluate_kernel
-from hhbus_hst_ctrl.kernels import (fuzzy_motor_fraction, fuzzy_strategy_inputs, strategy_command,
-                                    strategy_constants, strategy_reference, torque_floor)
+from hhbus_hst_ctrl import kernels as hst_kernels
+from hhbus_hst_ctrl.kernels import (FIXED, FUZZY, IDEAL, N_STATE, PI, S_BLOCKED_DISCHARGE, S_BLOCKED_REGENERATION,
+                                    S_COAST_FOR, S_ESTIMATOR_ACCELERATION, S_ESTIMATOR_SPEED, S_MOTOR_FRACTION,
+                                    S_PREVIOUS_ERROR, S_PUMP_FRACTION, S_REQUESTED_MODE, S_SINCE_CHANGE,
+                                    STRATEGY_CODES, estimator_update, fuzzy_motor_fraction, fuzzy_strategy_inputs,
+                                    ideal_displacements, pi_motor_fraction, relative_error, strategy_command,
+                                    strategy_constants, strategy_reference, thesis_inputs, valve_mode_select)
 from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK
 from hhbus_plant.components.step_kernel import N_OUT, N_ROW, ROW_NAMES, WORK_ROWS, _plant_step
 
 # the row columns the driver and the strategy read (passed to the kernel: not compiled in)
 SENSED_COLUMNS = ("vehicle_speed", "sensed_vehicle_speed", "emotor_speed", "sensed_emotor_speed",
-                  "tractive_torque_demand")
+                  "tractive_torque_demand", "brake_pedal", "accelerator_pedal", "accumulator_state_of_charge",
+                  "accumulator_pressure", "valve_mode")
 DRIVER_COMMAND_NAMES = ("accelerator_pedal", "brake_pedal", "pedal_compression")
 HST_COMMAND_NAMES = ("motor_displacement_fraction", "pump_displacement_fraction", "reference_emotor_speed",
                      "emotor_enabled", "valve_mode")
@@ -55,7 +61,7 @@ REFERENCE_NAMES = ("reference_speed", "reference_acceleration", "road_grade")
 # (`_recompile_if_stale`), callees first.
 _DEPENDENCY_MODULES = ("hhbus_common.signals", "hhbus_fuzzy.defuzzify", "hhbus_fuzzy.kernels",
                        "hhbus_plant.maps.kernels", "hhbus_plant.components.sensors",
-                       "hhbus_plant.components.step_kernel", "hhbus_driver.kernels", "hhbus_hst_ctrl.kernels",
+                       "hhbus_plant.components.step_kernel", "hhbus_driver.kernels", "hhbus_hst_ctrl.constants", "hhbus_hst_ctrl.kernels",
                        __name__)
 DEPENDENCIES_KEY = zlib.crc32(b"".join(Path(sys.modules[name].__file__).read_bytes() for name in _DEPENDENCY_MODULES))
 _fresh = False
@@ -180,51 +186,86 @@ def _fuzzy_output(x, ints, floats, weights, no_sums):
 
 @njit(cache=True)
 def closed_loop_kernel(speed, acceleration, grade, columns, driver_ints, driver_floats, driver_weights, driver_sums,
-                       driver_constants, strategy_ints, strategy_floats, strategy_weights, strategy_sums,
-                       strategy_k, map_ints, map_floats, c, n, sensor_table, battery_table, noise, state, rows,
-                       driver_out, hst_out, scratch, valve_mode):
+                       driver_constants, strategy_code, strategy_ints, strategy_floats, strategy_weights, strategy_sums,
+                       strategy_k, strategy_state, regeneration, map_ints, map_floats, c, n, sensor_table,
+                       battery_table, noise, state, rows, driver_out, hst_out, scratch):
     """Steps k = 0..N-1 of the loop: rows[0] the initial state, step k's commands into driver_out[k]
-    and hst_out[k], its state into rows[k + 1]; `state` (step_kernel.STATE_NAMES) advanced in place.
-    driver_constants: lookahead, v_floor, error_actual (1/0), alpha, brake_gain, the pedal lag's
-    state, the error acceleration, pedal dwell, dt, the pedal side, the time both pedals are released,
-    gravity; strategy_k: hst_ctrl.kernels.strategy_constants, then Dm and Dp held, the previous error
-    and the time coasting so far."""
+    and hst_out[k], its state into rows[k + 1]; `state` (step_kernel.STATE_NAMES) and `strategy_state`
+    (hst_ctrl.kernels S_*) advanced in place. driver_constants: lookahead, v_floor, error_actual
+    (1/0), alpha, brake_gain, the pedal lag's state, the error acceleration, pedal dwell, dt, the
+    pedal side, the time both pedals are released, gravity; `strategy_code` one of
+    hst_ctrl.kernels.STRATEGY_CODES, `strategy_k` its strategy_constants; `regeneration`: the
+    valve-mode selector runs (else the valve mode is DRIVE)."""
     work = np.empty((WORK_ROWS, n + 1))
     x = np.empty(3)
     v_col, sv_col, w_col, sw_col, demand_col = columns[0], columns[1], columns[2], columns[3], columns[4]
+    brake_col, accelerator_col, soc_col, accumulator_col, mode_col = (columns[5], columns[6], columns[7], columns[8],
+                                                                      columns[9])
     lookahead, v_floor, error_actual = driver_constants[0], driver_constants[1], driver_constants[2] != 0.0
     alpha, brake_gain, lagged = driver_constants[3], driver_constants[4], driver_constants[5]
     error_acceleration, dwell, driver_dt = driver_constants[6], driver_constants[7], driver_constants[8]
     side, released_for, gravity = driver_constants[9], driver_constants[10], driver_constants[11]
-    motor_fraction, pump_fraction, previous_error = strategy_k[-4], strategy_k[-3], strategy_k[-2]
-    coast_for = strategy_k[-1]
+    st = strategy_state
+    motor_fraction, pump_fraction, previous_error = st[S_MOTOR_FRACTION], st[S_PUMP_FRACTION], st[S_PREVIOUS_ERROR]
+    coast_for, last_speed, estimated_acceleration = st[S_COAST_FOR], st[S_ESTIMATOR_SPEED], st[S_ESTIMATOR_ACCELERATION]
+    requested, since_change = int(st[S_REQUESTED_MODE]), st[S_SINCE_CHANGE]
+    blocked_regeneration, blocked_discharge = st[S_BLOCKED_REGENERATION], st[S_BLOCKED_DISCHARGE]
+    valve_mode = VALVE_MODE_DRIVE
     for k in range(speed.shape[0]):
         row = rows[k]
         v_measured = row[sv_col] if math.isfinite(row[sv_col]) else row[v_col]     # signals.measured
+        w_measured = row[sw_col] if math.isfinite(row[sw_col]) else row[w_col]
         # the driver (FuzzyDriver.command)
         x[0], x[1], x[2] = driver_inputs(speed[k], acceleration[k], v_measured, lookahead, v_floor, error_actual,
                                          error_acceleration, gravity, grade[k])
         accelerator, brake, compression, lagged, side, released_for = driver_pedals(
             _fuzzy_output(x, driver_ints, driver_floats, driver_weights, driver_sums), lagged, alpha, brake_gain,
             dwell, side, released_for, driver_dt)
-        # the strategy (Strategy.command, FuzzyStrategy._displacements)
+        # the strategy (Strategy.command: the map's optimum, the strategy's displacements, the coast policy)
         demand = row[demand_col]
         driving, optimal_speed, optimal_motor, optimal_pump = strategy_reference(demand, v_measured, map_ints,
                                                                                  map_floats)
-        if driving:
-            w_measured = row[sw_col] if math.isfinite(row[sw_col]) else row[w_col]
-            x[0], x[1], x[2] = fuzzy_strategy_inputs(strategy_k, demand, v_measured, w_measured, optimal_speed)
-            error = x[2]
-            rate = _fuzzy_output(x, strategy_ints, strategy_floats, strategy_weights, strategy_sums)
-            x_m = fuzzy_motor_fraction(strategy_k, rate, motor_fraction, demand, v_measured, optimal_motor, error,
-                                       previous_error)
-            previous_error = error
-            x_p = optimal_pump
-        else:
-            x_m, x_p = motor_fraction, pump_fraction
-            previous_error = math.nan
+        if strategy_code == FIXED:
+            x_m, x_p = 1.0, 1.0
+        elif strategy_code == IDEAL:
+            x_m, x_p = ideal_displacements(driving, optimal_motor, optimal_pump, motor_fraction, pump_fraction)
+        elif strategy_code == FUZZY:
+            if driving:
+                x[0], x[1], x[2] = fuzzy_strategy_inputs(strategy_k, demand, v_measured, w_measured, optimal_speed)
+                error = x[2]
+                rate = _fuzzy_output(x, strategy_ints, strategy_floats, strategy_weights, strategy_sums)
+                x_m = fuzzy_motor_fraction(strategy_k, rate, motor_fraction, demand, v_measured, optimal_motor, error,
+                                           previous_error)
+                previous_error = error
+                x_p = optimal_pump
+            else:
+                x_m, x_p = motor_fraction, pump_fraction
+                previous_error = math.nan
+        elif strategy_code == PI:
+            if driving:
+                error = relative_error(strategy_k, w_measured, optimal_speed)
+                x_m = pi_motor_fraction(strategy_k, error, previous_error, motor_fraction, demand, v_measured)
+                previous_error = error
+                x_p = optimal_pump
+            else:
+                x_m, x_p = motor_fraction, pump_fraction
+                previous_error = 0.0
+        else:   # FUZZY_THESIS
+            torque, last_speed, estimated_acceleration = estimator_update(strategy_k, v_measured, last_speed,
+                                                                          estimated_acceleration)
+            if driving:
+                x[0], x[1], x[2] = thesis_inputs(strategy_k, torque, v_measured, w_measured, map_ints, map_floats)
+                x_m = _fuzzy_output(x, strategy_ints, strategy_floats, strategy_weights, strategy_sums)
+            else:
+                x_m = motor_fraction
+            x_p = 1.0
         x_m, x_p, enabled, coast_for = strategy_command(strategy_k, x_m, x_p, demand, v_measured, coast_for)
         motor_fraction, pump_fraction = x_m, x_p
+        if regeneration:    # ValveModeSelector.select on the state the strategy saw
+            requested, since_change, blocked_regeneration, blocked_discharge = valve_mode_select(
+                strategy_k, requested, since_change, blocked_regeneration, blocked_discharge, row[mode_col],
+                row[brake_col], row[accelerator_col], row[soc_col], v_measured, demand, row[accumulator_col])
+            valve_mode = requested
         # the plant (DynamicPlant.step_row)
         _plant_step(c, n, sensor_table, battery_table, noise, state, rows[k + 1], scratch, work,
                     accelerator, brake, x_m, x_p, valve_mode, enabled, grade[k])
@@ -232,6 +273,10 @@ def closed_loop_kernel(speed, acceleration, grade, columns, driver_ints, driver_
         hst_out[k, 0], hst_out[k, 1], hst_out[k, 2] = x_m, x_p, optimal_speed
         hst_out[k, 3] = 1.0 if enabled else 0.0
         hst_out[k, 4] = valve_mode
+    st[S_MOTOR_FRACTION], st[S_PUMP_FRACTION], st[S_PREVIOUS_ERROR] = motor_fraction, pump_fraction, previous_error
+    st[S_COAST_FOR], st[S_ESTIMATOR_SPEED], st[S_ESTIMATOR_ACCELERATION] = coast_for, last_speed, estimated_acceleration
+    st[S_REQUESTED_MODE], st[S_SINCE_CHANGE] = requested, since_change
+    st[S_BLOCKED_REGENERATION], st[S_BLOCKED_DISCHARGE] = blocked_regeneration, blocked_discharge
 
 
 def _system_tables(system, what: str):
@@ -263,14 +308,32 @@ def _noise_ahead(plant, steps: int):
     return np.concatenate(blocks), blocks
 
 
+def _strategy_state(strategy) -> np.ndarray:
+    """The strategy object's state as the loop's strategy_state (hst_ctrl.kernels S_* slots)."""
+    state = np.zeros(N_STATE)
+    state[S_MOTOR_FRACTION], state[S_PUMP_FRACTION] = strategy.motor_fraction, strategy.pump_fraction
+    state[S_PREVIOUS_ERROR] = getattr(strategy, "previous_error", math.nan)
+    state[S_COAST_FOR] = strategy.coast_for
+    estimator = getattr(strategy, "estimator", None)
+    state[S_ESTIMATOR_SPEED] = estimator._speed if estimator is not None else math.nan
+    state[S_ESTIMATOR_ACCELERATION] = estimator.acceleration if estimator is not None else 0.0
+    modes = strategy.modes
+    state[S_REQUESTED_MODE] = modes.requested if modes is not None else VALVE_MODE_DRIVE
+    state[S_SINCE_CHANGE] = modes.since_change if modes is not None else math.inf
+    blocked = modes.blocked if modes is not None else {}
+    state[S_BLOCKED_REGENERATION] = blocked.get(VALVE_MODE_REGENERATION, 0.0)
+    state[S_BLOCKED_DISCHARGE] = blocked.get(VALVE_MODE_DISCHARGE, 0.0)
+    return state
+
+
 def _as_variant(variant) -> Variant:
     return variant if isinstance(variant, Variant) else find_variant(str(variant))
 
 
 #: the strategies, drivers and coast policies the kernel covers
-COMPILED_STRATEGIES = ("fuzzy",)
+COMPILED_STRATEGIES = tuple(STRATEGY_CODES)
 COMPILED_DRIVERS = ("ours", "thesis")
-COMPILED_COAST_POLICIES = ("hold", "destroke")
+COMPILED_COAST_POLICIES = ("hold", "destroke", "freewheel")
 
 
 def compiled_support(variant, params) -> str | None:
@@ -287,8 +350,6 @@ def compiled_support(variant, params) -> str | None:
         return f"strategy {v.strategy!r} has no compiled step"
     if v.driver not in COMPILED_DRIVERS:
         return f"driver {v.driver!r} has no compiled step"
-    if v.regeneration:
-        return "regeneration (the valve-mode selector) has no compiled step"
     if v.coast_policy is not None and v.coast_policy not in COMPILED_COAST_POLICIES:
         return f"coast policy {v.coast_policy!r} has no compiled step"
     return None
@@ -337,14 +398,15 @@ def run_compiled(cycle, params, dt: float, data=None, variant="fuzzy", loop=None
     speed, acceleration, grade = (np.array(values, dtype=np.float64) for values in cycle._samples)
     columns = np.array([ROW_NAMES.index(name) for name in SENSED_COLUMNS], dtype=np.int64)
     d_ints, d_floats, d_weights, d_sums = _system_tables(driver.system, "driver")
-    s_ints, s_floats, s_weights, s_sums = _system_tables(strategy.system, "HST controller")
+    system = getattr(strategy, "system", None)     # fuzzy, fuzzy_thesis (the others: the driver's, unread)
+    s_ints, s_floats, s_weights, s_sums = (_system_tables(system, "HST controller") if system is not None
+                                           else (d_ints, d_floats, d_weights, d_sums))
     driver_constants = np.array([driver.lookahead, driver.v_floor, driver.error_form == "actual",
                                  driver._alpha, driver.brake_gain, driver._u, driver.error_acceleration,
                                  driver.pedal_dwell, driver.dt, driver._side, driver._released_for,
                                  driver.gravity],
                                 dtype=np.float64)
-    strategy_k = np.concatenate((strategy_constants(strategy), [strategy.motor_fraction, strategy.pump_fraction,
-                                                                 strategy.previous_error, strategy.coast_for]))
+    strategy_k, strategy_state = strategy_constants(strategy), _strategy_state(strategy)
     packed = strategy.reference.map.packed()
     rows = np.empty((steps + 1, N_ROW))
     initial = plant.initial_state()
@@ -352,9 +414,10 @@ def run_compiled(cycle, params, dt: float, data=None, variant="fuzzy", loop=None
     driver_out, hst_out = np.empty((steps, len(DRIVER_COMMAND_NAMES))), np.empty((steps, len(HST_COMMAND_NAMES)))
     noise, blocks = _noise_ahead(plant, steps)
     arguments = [speed, acceleration, grade, columns, d_ints, d_floats, d_weights, d_sums, driver_constants,
-                 s_ints, s_floats, s_weights, s_sums, strategy_k, packed.ints, packed.floats,
+                 STRATEGY_CODES[strategy.name], s_ints, s_floats, s_weights, s_sums, strategy_k, strategy_state,
+                 strategy.modes is not None, packed.ints, packed.floats,
                  plant._constants, plant.substeps, plant._sensor_table, plant._battery_table, noise,
-                 plant._vector, rows, driver_out, hst_out, np.empty(N_OUT), VALVE_MODE_DRIVE]
+                 plant._vector, rows, driver_out, hst_out, np.empty(N_OUT)]
     if not _fresh:
         _recompile_if_stale(arguments)
     start = _time.perf_counter()
@@ -384,16 +447,26 @@ def _recompile_if_stale(arguments) -> None:
     empty = [a[:0] if i < 3 else (a.copy() if isinstance(a, np.ndarray) else a) for i, a in enumerate(arguments)]
     closed_loop_kernel(*empty)
     if hasattr(dependencies_key, "recompile") and dependencies_key() != DEPENDENCIES_KEY:
-        k = arguments[13]
+        hst = hst_kernels
+        k, map_ints, map_floats = arguments[14].copy(), arguments[17], arguments[18]
         driver_inputs(1.0, 0.1, 0.9, 0.3, 2.0, False, 10.0, 9.81, 0.0)  # loaded, to be recompiled
         driver_pedals(0.5, 0.0, 0.1, 1.0, 0.3, 0.0, 0.0, 0.01)
-        strategy_reference(1.0, 1.0, arguments[14], arguments[15]), torque_floor(k, 1.0, 1.0)
-        fuzzy_strategy_inputs(k, 1.0, 1.0, 1.0, 1.0), fuzzy_motor_fraction(k, 0.1, 1.0, 1.0, 1.0, 0.5, 0.0, 0.0)
-        strategy_command(k, 1.0, 1.0, 1.0, 1.0, 0.0)
+        hst.strategy_reference(1.0, 1.0, map_ints, map_floats), hst.torque_floor(k, 1.0, 1.0)
+        hst.relative_error(k, 1.0, 1.0), hst.motor_torque_loss(k, 1.0, 1.0), hst._limited(k, 0.5, 1.0, 1.0)
+        hst.fuzzy_strategy_inputs(k, 1.0, 1.0, 1.0, 1.0), hst.fuzzy_motor_fraction(k, 0.1, 1.0, 1.0, 1.0, 0.5, 0.0, 0.0)
+        hst.ideal_displacements(True, 0.5, 0.5, 1.0, 1.0), hst.pi_motor_fraction(k, 0.1, 0.0, 0.5, 1.0, 1.0)
+        hst.tractive_torque_estimate(k, 1.0, 0.1), hst.estimator_update(k, 1.0, 0.9, 0.1)
+        hst.thesis_inputs(k, 1.0, 1.0, 1.0, map_ints, map_floats), hst.strategy_command(k, 1.0, 1.0, 1.0, 1.0, 0.0)
+        hst.assist_capacity(k, 1e7, 1.0), hst.wanted_mode(k, 0, 0.0, 0.5, 0.5, 1.0, 1.0, 1e7)
+        hst._blocked_after(1.0, 0.01)
+        hst.valve_mode_select(k, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.5, 1.0, 1.0, 1e7)
         _fuzzy_output(np.zeros(3), arguments[4], arguments[5], arguments[6], arguments[7])
-        for kernel in (driver_inputs, driver_pedals, strategy_reference, torque_floor, fuzzy_strategy_inputs,
-                       fuzzy_motor_fraction, strategy_command, _fuzzy_output, closed_loop_kernel,
-                       dependencies_key):   # callees first
+        for kernel in (driver_inputs, driver_pedals, hst.strategy_reference, hst.motor_torque_loss, hst.torque_floor,
+                       hst.relative_error, hst._limited, hst.fuzzy_strategy_inputs, hst.fuzzy_motor_fraction,
+                       hst.ideal_displacements, hst.pi_motor_fraction, hst.tractive_torque_estimate,
+                       hst.estimator_update, hst.thesis_inputs, hst.strategy_command, hst.assist_capacity,
+                       hst.wanted_mode, hst._blocked_after, hst.valve_mode_select, _fuzzy_output,
+                       closed_loop_kernel, dependencies_key):   # callees first
             kernel.recompile()
     _fresh = True
 

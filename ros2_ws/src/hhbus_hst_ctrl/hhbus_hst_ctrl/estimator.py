@@ -21,8 +21,8 @@ from __future__ import annotations
 import math
 
 from hhbus_common.signals import PlantStateSample, measured
+from hhbus_hst_ctrl.kernels import estimator_update, strategy_constants
 from hhbus_plant.params import BusParameters
-from hhbus_plant.vehicle import tractive_torque
 
 NOMINAL_MECHANICAL_EFFICIENCY = 0.95  # 1, the motor's datasheet hydromechanical efficiency
 ACCELERATION_FILTER_TIME = 0.2  # s, first-order smoothing of the differentiated speed
@@ -42,29 +42,25 @@ def tractive_torque_from_pressure(params: BusParameters, state: PlantStateSample
 
 
 class AccelerationTorqueEstimator:
-    """T_T from the measured speed (eq. 5.9, 5.11): one call per controller step."""
+    """T_T from the measured speed (eq. 5.9, 5.11): one call per controller step
+    (hhbus_hst_ctrl.kernels.estimator_update, the compiled loop's too)."""
 
     def __init__(self, params: BusParameters, dt: float, filter_time: float = ACCELERATION_FILTER_TIME):
         if not (math.isfinite(dt) and dt > 0.0):
             raise ValueError(f"estimator step dt = {dt!r} s must be positive")
         self.params, self.dt = params, float(dt)
-        self._alpha = 1.0 if filter_time <= 0.0 else 1.0 - math.exp(-self.dt / filter_time)
+        self.alpha = 1.0 if filter_time <= 0.0 else 1.0 - math.exp(-self.dt / filter_time)
+        self._constants = strategy_constants(self)
         self.reset()
 
     def reset(self) -> None:
-        self._speed = None
+        self._speed = math.nan   # the last finite reading (NaN: none yet)
         self.acceleration = 0.0
 
     def update(self, state: PlantStateSample) -> float:
-        speed = measured(state, "vehicle_speed")
-        if not math.isfinite(speed):
-            return float(tractive_torque(self.params.vehicle, 0.0 if self._speed is None else self._speed,
-                                         self.acceleration))
-        if self._speed is not None:
-            raw = (speed - self._speed) / self.dt
-            self.acceleration += self._alpha * (raw - self.acceleration)
-        self._speed = speed
-        return float(tractive_torque(self.params.vehicle, speed, self.acceleration))
+        torque, self._speed, self.acceleration = estimator_update(self._constants, measured(state, "vehicle_speed"),
+                                                                  self._speed, self.acceleration)
+        return torque
 
 
 __all__ = ["NOMINAL_MECHANICAL_EFFICIENCY", "ACCELERATION_FILTER_TIME", "tractive_torque_from_pressure",

@@ -17,8 +17,6 @@ command) the displacement is held (coast policy `hold`: the thesis has no other)
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from hhbus_common.data_directory import DataDirectory
@@ -26,9 +24,9 @@ from hhbus_common.errors import ArgumentError
 from hhbus_common.signals import PlantStateSample, measured
 from hhbus_hst_ctrl.estimator import AccelerationTorqueEstimator
 from hhbus_hst_ctrl.registry import register_strategy
-from hhbus_hst_ctrl.strategies import EMOTOR_SPEED_FLOOR, Strategy
-
-CONTROLLER_FIS = "hst_controller_thesis.fis"  # beside hst_controller.fis in the data directory
+from hhbus_hst_ctrl.constants import THESIS_CONTROLLER_FIS as CONTROLLER_FIS  # beside hst_controller.fis
+from hhbus_hst_ctrl.kernels import thesis_inputs
+from hhbus_hst_ctrl.strategies import Strategy
 
 
 @register_strategy("fuzzy_thesis")
@@ -61,20 +59,11 @@ class FuzzyThesisStrategy(Strategy):
         torque = self.estimator.update(state)  # every step, so that the derivative is one step's
         if optimum is None:
             return self.motor_fraction, 1.0
-        speed = measured(state, "vehicle_speed")
-        reference = self._ideal_emotor_speed(torque, speed)
-        emotor_speed = measured(state, "emotor_speed")
-        self.error = ((emotor_speed - reference) / max(reference, EMOTOR_SPEED_FLOOR)
-                      if math.isfinite(reference) and math.isfinite(emotor_speed) else 0.0)
-        x_m = float(self.system.evaluate(np.array([max(torque, 0.0), speed * 3.6, self.error]))[0])
-        return x_m, 1.0
-
-    def _ideal_emotor_speed(self, torque: float, speed: float) -> float:
-        """The 2-D lookup of the optimisation's e-motor speed (section 7.4, fig 7.21)."""
-        omap = self.reference.map
-        if omap is None or not (torque > 0.0 and math.isfinite(speed)):
-            return math.nan
-        return float(omap.lookup_values(torque, speed)[0])
+        packed = self.reference.map.packed()
+        inputs = np.array(thesis_inputs(self._command_constants, torque, measured(state, "vehicle_speed"),
+                                        measured(state, "emotor_speed"), packed.ints, packed.floats))
+        self.error = float(inputs[2])
+        return float(self.system.evaluate(inputs)[0]), 1.0
 
 
 __all__ = ["FuzzyThesisStrategy", "CONTROLLER_FIS"]

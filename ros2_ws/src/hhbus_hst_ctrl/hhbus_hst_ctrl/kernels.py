@@ -1,15 +1,20 @@
-"""The fuzzy displacement strategy's per-step arithmetic as numba kernels (issue 15: the compiled
-closed loop).
+"""The displacement strategies' per-step arithmetic as numba kernels (issue 15, 26: the compiled
+closed loop), their one implementation: the Python classes (hhbus_hst_ctrl.strategies, .fuzzy_thesis,
+.estimator), the node and the compiled loop (hhbus_analysis.compiled_loop) call these very kernels.
 
-`Strategy.command` with `FuzzyStrategy._displacements` (hhbus_hst_ctrl.strategies, thesis section
-7.4; eq. 5.5 for the torque floor, eq. 5.13-5.15 for the motor speed) split around its one fuzzy
-evaluation, which the caller makes: `strategy_reference` (the map's optimum, `_Reference.at`, by
-the map's compiled `lookup_kernel`), `fuzzy_strategy_inputs` (the controller's input vector),
-`fuzzy_motor_fraction` (the rate integrated with the Dm_opt schedule and the proportional path,
-limited by the torque floor: FuzzyStrategy calls this very kernel, so it has one implementation) and `strategy_command`
-(the coast policy and the units' ranges). No regeneration (no ValveModeSelector: the valve mode is
-DRIVE). The same operations in the same order as the Python classes, Python's `max`/`min` kept, so
-they agree bit for bit; the classes stay the oracle (tests/test_compiled_loop.py).
+`Strategy.command` is split around its one fuzzy evaluation, which the caller makes:
+- `strategy_reference`: the map's optimum (`_Reference.at`, the map's compiled `lookup_kernel`);
+- the strategy's displacements (`_displacements`, thesis section 7.4; eq. 5.5 for the torque floor,
+  eq. 5.13-5.15 for the motor speed): `ideal_displacements`; `pi_motor_fraction`;
+  `fuzzy_strategy_inputs` then `fuzzy_motor_fraction` (the rate integrated with the Dm_opt schedule
+  and the proportional path, limited by the torque floor); `estimator_update` (eq. 5.9, 5.11) and
+  `thesis_inputs` (fuzzy_thesis: the fuzzy output is Dm itself);
+- `strategy_command`: the coast policy (hold, destroke, freewheel) and the units' ranges;
+- `valve_mode_select`: the ValveModeSelector (regeneration, launch assist; section 5.1).
+The compiled loop picks the strategy by `STRATEGY_CODES` (a code switch). One constants array
+(`strategy_constants`, slots K_*) holds every strategy's constants. The same operations in the same
+order as the classes did, Python's `max`/`min` kept, so every loop agrees bit for bit; the uncompiled
+oracle is `.py_func` (or NUMBA_DISABLE_JIT=1).
 """
 from __future__ import annotations
 
@@ -18,6 +23,8 @@ import math
 import numpy as np
 from numba import njit
 
+from hhbus_common.signals import VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION
+from hhbus_hst_ctrl import constants as C
 from hhbus_plant.maps.kernels import lookup_kernel
 from hhbus_plant.components.step_kernel import _max, _min   # Python's max/min tie rule
 
@@ -25,30 +32,53 @@ from hhbus_plant.components.step_kernel import _max, _min   # Python's max/min t
 (K_MOTOR_MIN_FRACTION, K_PUMP_MIN_FRACTION, K_RATE_LIMIT, K_DT, K_WHEEL_RADIUS, K_DIFFERENTIAL_RATIO,
  K_DIFFERENTIAL_EFFICIENCY, K_FLOOR_PRESSURE, K_MOTOR_DISPLACEMENT, K_VISCOUS_COEFFICIENT, K_OIL_VISCOSITY,
  K_FRICTION_COEFFICIENT, K_CONSTANT_TORQUE_LOSS, K_COAST_POLICY, K_DESTROKE_MIN_SPEED, K_EMOTOR_SPEED_FLOOR,
- K_SCHEDULE_FRACTION, K_PROPORTIONAL_GAIN, K_COAST_DELAY, N_CONSTANTS) = range(20)
-COAST_POLICY_CODES = {"hold": 0, "destroke": 1, "freewheel": 2}   # strategies.COAST_POLICIES
+ K_SCHEDULE_FRACTION, K_PROPORTIONAL_GAIN, K_COAST_DELAY, K_INTEGRAL_GAIN,
+ # the acceleration torque estimator (fuzzy_thesis): eq. 5.9, 5.11 with the nominal mass, flat road
+ K_MASS, K_GRAVITY, K_ROLLING_COEFFICIENT, K_AIR_DENSITY, K_DRAG_COEFFICIENT, K_FRONTAL_AREA, K_WHEEL_INERTIA,
+ K_ESTIMATOR_ALPHA,
+ # the valve-mode selector
+ K_MIN_REGENERATION_SPEED, K_LAUNCH_ASSIST_SPEED, K_ASSIST_MIN_SOC, K_ASSIST_START_SOC, K_ASSIST_ACCELERATOR_ON,
+ K_ASSIST_ACCELERATOR_OFF, K_ASSIST_MARGIN_ON, K_ASSIST_MARGIN_OFF, K_MODE_DWELL, K_REFUSED_HOLD,
+ K_REGENERATION_MAX_SOC, N_CONSTANTS) = range(40)
+COAST_POLICY_CODES = {name: code for code, name in enumerate(C.COAST_POLICIES)}   # hold 0, destroke 1, freewheel 2
+STRATEGY_CODES = {"fixed": 0, "ideal": 1, "fuzzy": 2, "pi": 3, "fuzzy_thesis": 4}   # the compiled loop's switch
+FIXED, IDEAL, FUZZY, PI, FUZZY_THESIS = range(5)
+
+# a strategy's state in the compiled loop (strategy_state's slots)
+(S_MOTOR_FRACTION, S_PUMP_FRACTION, S_PREVIOUS_ERROR, S_COAST_FOR, S_ESTIMATOR_SPEED, S_ESTIMATOR_ACCELERATION,
+ S_REQUESTED_MODE, S_SINCE_CHANGE, S_BLOCKED_REGENERATION, S_BLOCKED_DISCHARGE, N_STATE) = range(11)
 
 
 def strategy_constants(strategy) -> np.ndarray:
-    """The constants the kernels read off a `_SpeedTracker` strategy (its parameters, dt, policy)."""
-    from hhbus_hst_ctrl.strategies import (COAST_DELAY, DESTROKE_MIN_SPEED, EMOTOR_SPEED_FLOOR, PRESSURE_MARGIN,
-                                           FuzzyStrategy)
-
-    p = strategy.params
-    k = np.empty(N_CONSTANTS)
+    """The constants the kernels read off a strategy (its parameters, dt, coast policy, gains)."""
+    p, v = strategy.params, strategy.params.vehicle
+    k = np.zeros(N_CONSTANTS)
     k[K_MOTOR_MIN_FRACTION], k[K_PUMP_MIN_FRACTION] = p.motor.min_displacement_fraction, p.pump.min_displacement_fraction
     k[K_RATE_LIMIT], k[K_DT] = p.transmission.displacement_rate_limit, strategy.dt
-    k[K_WHEEL_RADIUS], k[K_DIFFERENTIAL_RATIO] = p.vehicle.wheel_radius, p.vehicle.differential_ratio
-    k[K_DIFFERENTIAL_EFFICIENCY] = p.vehicle.differential_efficiency
-    k[K_FLOOR_PRESSURE] = PRESSURE_MARGIN * p.max_pressure
+    k[K_WHEEL_RADIUS], k[K_DIFFERENTIAL_RATIO] = v.wheel_radius, v.differential_ratio
+    k[K_DIFFERENTIAL_EFFICIENCY] = v.differential_efficiency
+    k[K_FLOOR_PRESSURE] = C.PRESSURE_MARGIN * p.max_pressure
     k[K_MOTOR_DISPLACEMENT], k[K_VISCOUS_COEFFICIENT] = p.motor.displacement, p.motor.viscous_coefficient
     k[K_OIL_VISCOSITY], k[K_FRICTION_COEFFICIENT] = p.motor.oil_viscosity, p.motor.friction_coefficient
     k[K_CONSTANT_TORQUE_LOSS] = p.motor.constant_torque_loss
-    k[K_COAST_POLICY] = COAST_POLICY_CODES[strategy.coast_policy]
-    k[K_DESTROKE_MIN_SPEED], k[K_EMOTOR_SPEED_FLOOR] = DESTROKE_MIN_SPEED, EMOTOR_SPEED_FLOOR
-    k[K_SCHEDULE_FRACTION] = getattr(strategy, "schedule_fraction", FuzzyStrategy.schedule_fraction)
-    k[K_PROPORTIONAL_GAIN] = getattr(strategy, "proportional_gain", FuzzyStrategy.proportional_gain)
-    k[K_COAST_DELAY] = getattr(strategy, "coast_delay", COAST_DELAY)
+    k[K_COAST_POLICY] = COAST_POLICY_CODES[getattr(strategy, "coast_policy", "hold")]
+    k[K_DESTROKE_MIN_SPEED], k[K_EMOTOR_SPEED_FLOOR] = C.DESTROKE_MIN_SPEED, C.EMOTOR_SPEED_FLOOR
+    k[K_SCHEDULE_FRACTION] = getattr(strategy, "schedule_fraction", C.FUZZY_SCHEDULE_FRACTION)
+    k[K_PROPORTIONAL_GAIN] = getattr(strategy, "proportional_gain", C.FUZZY_PROPORTIONAL_GAIN)
+    k[K_INTEGRAL_GAIN] = getattr(strategy, "integral_gain", 0.0)
+    k[K_COAST_DELAY] = getattr(strategy, "coast_delay", C.COAST_DELAY)
+    k[K_MASS], k[K_GRAVITY], k[K_ROLLING_COEFFICIENT] = v.mass, v.gravity, v.rolling_resistance_coefficient
+    k[K_AIR_DENSITY], k[K_DRAG_COEFFICIENT], k[K_FRONTAL_AREA] = v.air_density, v.drag_coefficient, v.frontal_area
+    k[K_WHEEL_INERTIA] = v.wheel_inertia
+    estimator = getattr(strategy, "estimator", None)
+    k[K_ESTIMATOR_ALPHA] = estimator.alpha if estimator is not None else getattr(strategy, "alpha", 1.0)
+    k[K_MIN_REGENERATION_SPEED] = p.accumulator.min_regeneration_speed
+    k[K_LAUNCH_ASSIST_SPEED] = C.LAUNCH_ASSIST_SPEED
+    k[K_ASSIST_MIN_SOC], k[K_ASSIST_START_SOC] = C.ASSIST_MIN_STATE_OF_CHARGE, C.ASSIST_START_STATE_OF_CHARGE
+    k[K_ASSIST_ACCELERATOR_ON], k[K_ASSIST_ACCELERATOR_OFF] = C.ASSIST_ACCELERATOR
+    k[K_ASSIST_MARGIN_ON], k[K_ASSIST_MARGIN_OFF] = C.ASSIST_TORQUE_MARGIN
+    k[K_MODE_DWELL], k[K_REFUSED_HOLD] = C.MODE_DWELL, C.REFUSED_HOLD
+    k[K_REGENERATION_MAX_SOC] = C.REGENERATION_MAX_STATE_OF_CHARGE
     return k
 
 
@@ -65,39 +95,73 @@ def strategy_reference(demand, measured_speed, map_ints, map_floats):
 
 
 @njit(cache=True)
+def relative_error(k, measured_emotor_speed, optimal_emotor_speed):
+    """(w - w_opt) / max(w_opt, EMOTOR_SPEED_FLOOR): positive when the e-motor turns too fast; 0 for a
+    non-finite resolver reading or optimum (no reference, no valid measurement: no correction)."""
+    if not (math.isfinite(measured_emotor_speed) and math.isfinite(optimal_emotor_speed)):
+        return 0.0
+    return (measured_emotor_speed - optimal_emotor_speed) / _max(optimal_emotor_speed, k[K_EMOTOR_SPEED_FLOOR])
+
+
+@njit(cache=True)
 def fuzzy_strategy_inputs(k, demand, measured_speed, measured_emotor_speed, optimal_emotor_speed):
-    """The controller's inputs (tractive torque N*m, velocity km/h, relative e-motor speed error
-    (w - w_opt) / max(w_opt, EMOTOR_SPEED_FLOOR); 0 for a non-finite resolver reading)."""
-    if not math.isfinite(measured_emotor_speed):
-        error = 0.0
-    else:
-        error = (measured_emotor_speed - optimal_emotor_speed) / _max(optimal_emotor_speed, k[K_EMOTOR_SPEED_FLOOR])
-    return demand, measured_speed * 3.6, error
+    """The controller's inputs (tractive torque N*m, velocity km/h, relative e-motor speed error)."""
+    return demand, measured_speed * 3.6, relative_error(k, measured_emotor_speed, optimal_emotor_speed)
+
+
+@njit(cache=True)
+def motor_torque_loss(k, pressure, speed):
+    """The motor's Wilson torque loss at `pressure` and shaft `speed` (viscous + Coulomb + constant,
+    hydraulic_units.torque_loss with the controller's datasheet parameters), N*m."""
+    displacement = k[K_MOTOR_DISPLACEMENT]
+    return (k[K_VISCOUS_COEFFICIENT] * k[K_OIL_VISCOSITY] * displacement * abs(speed)
+            + k[K_FRICTION_COEFFICIENT] * displacement * (0.0 if pressure <= 0.0 else pressure)
+            + k[K_CONSTANT_TORQUE_LOSS])
 
 
 @njit(cache=True)
 def torque_floor(k, demand, measured_speed):
-    """_SpeedTracker.torque_floor: the smallest Dm carrying the demand at PRESSURE_MARGIN x the
-    pressure limit (eq. 5.5 solved for x), the motor's torque loss at that pressure."""
+    """The smallest Dm carrying the demand at PRESSURE_MARGIN x the pressure limit (eq. 5.5 solved
+    for x at that pressure, the motor's torque loss there). At standstill the e-motor speed does not
+    depend on Dm, so speed feedback alone cannot open the motor for a launch: this floor does."""
     if not demand > 0.0:
         return k[K_MOTOR_MIN_FRACTION]
     pressure = k[K_FLOOR_PRESSURE]
     w_m = measured_speed / k[K_WHEEL_RADIUS] * k[K_DIFFERENTIAL_RATIO]
     hydraulic = demand / (k[K_DIFFERENTIAL_RATIO] * k[K_DIFFERENTIAL_EFFICIENCY])
-    displacement = k[K_MOTOR_DISPLACEMENT]
-    loss = (k[K_VISCOUS_COEFFICIENT] * k[K_OIL_VISCOSITY] * displacement * abs(w_m)
-            + k[K_FRICTION_COEFFICIENT] * displacement * (0.0 if pressure <= 0.0 else pressure)
-            + k[K_CONSTANT_TORQUE_LOSS])
-    return (hydraulic + loss) / (displacement * pressure)
+    return (hydraulic + motor_torque_loss(k, pressure, w_m)) / (k[K_MOTOR_DISPLACEMENT] * pressure)
+
+
+@njit(cache=True)
+def _limited(k, x_m, demand, measured_speed):
+    """Dm within [max(min fraction, torque floor), 1]."""
+    low = _max(k[K_MOTOR_MIN_FRACTION], torque_floor(k, demand, measured_speed))
+    return _min(_max(x_m, low), 1.0)
+
+
+@njit(cache=True)
+def ideal_displacements(driving, optimal_motor_fraction, optimal_pump_fraction, motor_fraction, pump_fraction):
+    """`ideal`: the map's optimal (Dm, Dp) while driving, else the held ones."""
+    if not driving:
+        return motor_fraction, pump_fraction
+    return optimal_motor_fraction, optimal_pump_fraction
+
+
+@njit(cache=True)
+def pi_motor_fraction(k, error, previous_error, motor_fraction, demand, measured_speed):
+    """`pi`: the velocity-form PI on the relative e-motor speed error, dDm = -(Kp de + Ki e dt),
+    within [max(min fraction, torque floor), 1]."""
+    delta = -(k[K_PROPORTIONAL_GAIN] * (error - previous_error) + k[K_INTEGRAL_GAIN] * error * k[K_DT])
+    return _limited(k, motor_fraction + delta, demand, measured_speed)
 
 
 @njit(cache=True)
 def fuzzy_motor_fraction(k, rate, motor_fraction, demand, measured_speed, optimal_motor_fraction, error,
                          previous_error):
-    """FuzzyStrategy's Dm (the only implementation; the class calls it): the held Dm plus the fuzzy
-    rate x the rate limit x dt, minus a proportional path on the error's change, both scheduled by
-    Dm_opt (the loop's gain is d e / d Dm = 1 / Dm_opt, eq. 5.12, 5.19; docs/controller.md "Loop
-    analysis"), within [max(min fraction, torque floor), 1]:
+    """FuzzyStrategy's Dm: the held Dm plus the fuzzy rate x the rate limit x dt, minus a
+    proportional path on the error's change, both scheduled by Dm_opt (the loop's gain is
+    d e / d Dm = 1 / Dm_opt, eq. 5.12, 5.19; docs/controller.md "Loop analysis"), within
+    [max(min fraction, torque floor), 1]:
         dDm = (Dm_opt / SCHEDULE_FRACTION) rate R dt - Kp Dm_opt (e - e_prev)
     `previous_error` NaN (the first driving step) gives no proportional step; SCHEDULE_FRACTION 0 and
     Kp 0 are the controller before issue 24 (unscheduled, integral only: tests/test_control_loops.py)."""
@@ -106,17 +170,53 @@ def fuzzy_motor_fraction(k, rate, motor_fraction, demand, measured_speed, optima
     delta = rate * k[K_RATE_LIMIT] * k[K_DT] * (schedule / k[K_SCHEDULE_FRACTION] if scheduled else 1.0)
     if math.isfinite(previous_error):
         delta -= k[K_PROPORTIONAL_GAIN] * schedule * (error - previous_error)
-    low = _max(k[K_MOTOR_MIN_FRACTION], torque_floor(k, demand, measured_speed))
-    return _min(_max(motor_fraction + delta, low), 1.0)
+    return _limited(k, motor_fraction + delta, demand, measured_speed)
+
+
+@njit(cache=True)
+def tractive_torque_estimate(k, speed, acceleration):
+    """T_T = F_T R_w + I_w a / R_w (eq. 5.9, 5.11) on a flat road with the nominal mass (what the
+    controller knows; the plant's load and grade it does not), N*m at the wheels."""
+    weight = k[K_MASS] * k[K_GRAVITY]
+    rolling = k[K_ROLLING_COEFFICIENT] * weight * math.cos(0.0) if speed > 1e-3 else 0.0
+    aerodynamic = 0.5 * k[K_AIR_DENSITY] * k[K_DRAG_COEFFICIENT] * k[K_FRONTAL_AREA] * speed * speed
+    force = k[K_MASS] * acceleration + (rolling + aerodynamic + weight * math.sin(0.0))
+    return force * k[K_WHEEL_RADIUS] + k[K_WHEEL_INERTIA] * (acceleration / k[K_WHEEL_RADIUS])
+
+
+@njit(cache=True)
+def estimator_update(k, measured_speed, last_speed, acceleration):
+    """AccelerationTorqueEstimator.update: (T_T, the speed kept, the filtered acceleration) from the
+    measured speed differentiated over one step and smoothed by the first-order filter
+    (K_ESTIMATOR_ALPHA); `last_speed` NaN before the first finite reading. A non-finite reading keeps
+    the state and gives the torque at the last speed (0 before any)."""
+    if not math.isfinite(measured_speed):
+        return tractive_torque_estimate(k, 0.0 if math.isnan(last_speed) else last_speed, acceleration), \
+            last_speed, acceleration
+    if not math.isnan(last_speed):
+        raw = (measured_speed - last_speed) / k[K_DT]
+        acceleration += k[K_ESTIMATOR_ALPHA] * (raw - acceleration)
+    return tractive_torque_estimate(k, measured_speed, acceleration), measured_speed, acceleration
+
+
+@njit(cache=True)
+def thesis_inputs(k, torque, measured_speed, measured_emotor_speed, map_ints, map_floats):
+    """fuzzy_thesis' inputs (section 7.4 as published): (max(T_T estimate, 0), velocity km/h, e) with
+    e = (w - w_opt(T_T, v)) / max(w_opt, floor), w_opt the optimisation's e-motor speed map at the
+    ESTIMATED torque (fig 7.21; NaN reference, e = 0, where the estimate is not positive)."""
+    reference = math.nan
+    if torque > 0.0 and math.isfinite(measured_speed):
+        reference = lookup_kernel(torque, measured_speed, map_ints, map_floats)[0]
+    return _max(torque, 0.0), measured_speed * 3.6, relative_error(k, measured_emotor_speed, reference)
 
 
 @njit(cache=True)
 def strategy_command(k, x_m, x_p, demand, measured_speed, coast_for):
-    """Strategy.command after `_displacements` (the only implementation; the class calls it):
-    (Dm, Dp, e-motor enabled, the time coasting so far) with the coast policy and the units' ranges.
-    Coasting is no drive demand; the policy acts once it has lasted COAST_DELAY (a lift-off of the
-    pedal in cruise is not a coast: issue 24): destroke/freewheel take the motor to its minimum
-    above DESTROKE_MIN_SPEED and to 1 below it, freewheel also switches the inverter off."""
+    """Strategy.command after `_displacements`: (Dm, Dp, e-motor enabled, the time coasting so far)
+    with the coast policy and the units' ranges (an interpolated optimum can be 1 + 1 ulp). Coasting
+    is no drive demand; the policy acts once it has lasted COAST_DELAY (a lift-off of the pedal in
+    cruise is not a coast: issue 24): destroke/freewheel take the motor to its minimum above
+    DESTROKE_MIN_SPEED and to 1 below it, freewheel also switches the inverter off."""
     coasting = not demand > 0.0
     coast_for = coast_for + k[K_DT] if coasting else 0.0
     settled = coasting and coast_for >= k[K_COAST_DELAY]
@@ -129,5 +229,71 @@ def strategy_command(k, x_m, x_p, demand, measured_speed, coast_for):
     return x_m, x_p, not (settled and policy == 2.0), coast_for
 
 
-__all__ = ["strategy_constants", "strategy_reference", "fuzzy_strategy_inputs", "torque_floor",
-           "fuzzy_motor_fraction", "strategy_command", "COAST_POLICY_CODES"]
+@njit(cache=True)
+def assist_capacity(k, accumulator_pressure, measured_speed):
+    """Tractive torque the accumulator can give at its pressure, full motor displacement (eq. 5.5)."""
+    w_m = measured_speed / k[K_WHEEL_RADIUS] * k[K_DIFFERENTIAL_RATIO]
+    torque = 1.0 * k[K_MOTOR_DISPLACEMENT] * accumulator_pressure - motor_torque_loss(k, accumulator_pressure, w_m)
+    return torque * k[K_DIFFERENTIAL_RATIO] * k[K_DIFFERENTIAL_EFFICIENCY]
+
+
+@njit(cache=True)
+def wanted_mode(k, requested, brake_pedal, accelerator_pedal, state_of_charge, measured_speed, demand,
+                accumulator_pressure):
+    """The valve mode the rules ask for (docs/regeneration.md): braking above the minimum
+    regeneration speed with room in the accumulator -> REGENERATION; accelerating below the
+    launch-assist speed with energy in the accumulator and a demand it can carry -> DISCHARGE (with
+    hysteresis while discharging); otherwise DRIVE."""
+    if (brake_pedal > 0.0 and measured_speed >= k[K_MIN_REGENERATION_SPEED]
+            and state_of_charge < k[K_REGENERATION_MAX_SOC]):
+        return VALVE_MODE_REGENERATION
+    discharging = requested == VALVE_MODE_DISCHARGE
+    if (accelerator_pedal > (k[K_ASSIST_ACCELERATOR_OFF] if discharging else k[K_ASSIST_ACCELERATOR_ON])
+            and measured_speed < k[K_LAUNCH_ASSIST_SPEED]
+            and state_of_charge > (k[K_ASSIST_MIN_SOC] if discharging else k[K_ASSIST_START_SOC])
+            and demand < assist_capacity(k, accumulator_pressure, measured_speed) * (
+                k[K_ASSIST_MARGIN_OFF] if discharging else k[K_ASSIST_MARGIN_ON])):
+        return VALVE_MODE_DISCHARGE
+    return VALVE_MODE_DRIVE
+
+
+@njit(cache=True)
+def _blocked_after(time_left, dt):
+    """A refused mode's hold after one more step (0: no longer blocked)."""
+    if not time_left > 0.0:
+        return 0.0
+    left = time_left - dt
+    return left if left > 0.0 else 0.0
+
+
+@njit(cache=True)
+def valve_mode_select(k, requested, since_change, blocked_regeneration, blocked_discharge, state_mode, brake_pedal,
+                      accelerator_pedal, state_of_charge, measured_speed, demand, accumulator_pressure):
+    """ValveModeSelector.select: (the mode requested, the time since it changed, the time each of
+    REGENERATION and DISCHARGE stays blocked). A mode is held MODE_DWELL s (a change of the brake
+    pedal's regeneration aside); one the plant refused (`state_mode` not the mode requested a step
+    before) is not requested again for REFUSED_HOLD s."""
+    dt = k[K_DT]
+    since_change += dt
+    blocked_regeneration = _blocked_after(blocked_regeneration, dt)
+    blocked_discharge = _blocked_after(blocked_discharge, dt)
+    if requested != VALVE_MODE_DRIVE and state_mode != requested and since_change > dt:   # the plant refused it
+        if requested == VALVE_MODE_REGENERATION:
+            blocked_regeneration = k[K_REFUSED_HOLD]
+        else:
+            blocked_discharge = k[K_REFUSED_HOLD]
+    wanted = wanted_mode(k, requested, brake_pedal, accelerator_pedal, state_of_charge, measured_speed, demand,
+                         accumulator_pressure)
+    if ((wanted == VALVE_MODE_REGENERATION and blocked_regeneration > 0.0)
+            or (wanted == VALVE_MODE_DISCHARGE and blocked_discharge > 0.0)):
+        wanted = VALVE_MODE_DRIVE
+    pedal_changed = (wanted == VALVE_MODE_REGENERATION) != (requested == VALVE_MODE_REGENERATION)
+    if wanted != requested and (since_change >= k[K_MODE_DWELL] or pedal_changed):
+        requested, since_change = wanted, 0.0
+    return requested, since_change, blocked_regeneration, blocked_discharge
+
+
+__all__ = ["strategy_constants", "strategy_reference", "relative_error", "fuzzy_strategy_inputs",
+           "motor_torque_loss", "torque_floor", "ideal_displacements", "pi_motor_fraction", "fuzzy_motor_fraction",
+           "tractive_torque_estimate", "estimator_update", "thesis_inputs", "strategy_command", "assist_capacity",
+           "wanted_mode", "valve_mode_select", "COAST_POLICY_CODES", "STRATEGY_CODES"]

@@ -57,34 +57,22 @@ import numpy as np
 
 from hhbus_common.data_directory import DataDirectory
 from hhbus_common.errors import ArgumentError, HhbusError
-from hhbus_plant.hydraulic_units import motor_torque, torque_loss
 from hhbus_plant.params import BusParameters
-from hhbus_plant.vehicle import motor_speed_from_vehicle
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
-                                 HstCommandSample, PlantStateSample, measured)
+                                  HstCommandSample, PlantStateSample, measured)
 from hhbus_hst_ctrl import kernels as _kernels
+from hhbus_hst_ctrl.constants import (ASSIST_ACCELERATOR, ASSIST_MIN_STATE_OF_CHARGE,  # noqa: F401 (re-exported)
+                                      ASSIST_START_STATE_OF_CHARGE, ASSIST_TORQUE_MARGIN, COAST_DELAY,
+                                      COAST_POLICIES, DESTROKE_MIN_SPEED, EMOTOR_SPEED_FLOOR,
+                                      FUZZY_PROPORTIONAL_GAIN, FUZZY_SCHEDULE_FRACTION, LAUNCH_ASSIST_SPEED,
+                                      MODE_DWELL, PI_INTEGRAL_GAIN, PI_PROPORTIONAL_GAIN, PRESSURE_MARGIN,
+                                      REFUSED_HOLD, THESIS_CONTROLLER_FIS)
 from hhbus_hst_ctrl.contract import GuardedStrategy
 from hhbus_hst_ctrl.registry import builtin_strategy_names, find_strategy, register_strategy
 
 # STRATEGIES (the built-in names, from their @register_strategy decorators): module __getattr__ below;
 # every name a user can give, plugins included: hhbus_hst_ctrl.registry.strategy_names()
-COAST_POLICIES = ("hold", "destroke", "freewheel")
-DESTROKE_MIN_SPEED = 2.0  # m/s: below this `destroke` strokes the motor back to 1 (ready to launch)
-COAST_DELAY = 1.0  # s: no drive demand for this long is a coast (the coast policy acts); a shorter lift-off is not
-LAUNCH_ASSIST_SPEED = 50.0 / 3.6  # m/s: the accumulator drives the bus below this speed (launch assist)
-ASSIST_MIN_STATE_OF_CHARGE = 0.02  # 1: below this the accumulator is left alone (the plant also refuses)
-ASSIST_START_STATE_OF_CHARGE = 0.05  # 1: a discharge begins only above this (hysteresis: an emptied
-#   accumulator whose gas warms back past 0.02 no longer re-requests DISCHARGE every few seconds in cruise)
-ASSIST_ACCELERATOR = (0.15, 0.10)  # a discharge begins above 15 % accelerator and ends below 10 %: it
-#   assists launches and accelerations, not a cruise (issue 24: a discharge running out in cruise was a
-#   mode-switch transient of 14-30 % power ripple)
-
-
-EMOTOR_SPEED_FLOOR = 10.0  # rad/s: the relative speed error is normalised by at least this speed
-PRESSURE_MARGIN = 0.9  # the feedback strategies keep Dm large enough for the demand at 90 % of the pressure limit
-ASSIST_TORQUE_MARGIN = (0.8, 0.95)  # discharge begins below 80 % of what the accumulator can give, ends above 95 %
-MODE_DWELL = 0.5  # s: a valve mode is kept at least this long (no valve chatter)
-REFUSED_HOLD = 1.0  # s: a mode the plant refused is not asked for again before this
+# the constants (COAST_POLICIES, DESTROKE_MIN_SPEED, ...): hhbus_hst_ctrl.constants, re-exported here
 
 
 class ValveModeSelector:
@@ -93,45 +81,35 @@ class ValveModeSelector:
     (the plant blends the friction brakes); accelerating below the launch-assist speed with energy
     in the accumulator -> DISCHARGE (the plant falls back to DRIVE when the accumulator cannot
     carry the demand); otherwise DRIVE. A mode is held MODE_DWELL s, and one the plant refused is
-    not requested again for REFUSED_HOLD s, so the valves do not chatter."""
+    not requested again for REFUSED_HOLD s, so the valves do not chatter. The rules are
+    hhbus_hst_ctrl.kernels' `valve_mode_select` (the compiled loop's too)."""
 
     def __init__(self, params: BusParameters, dt: float):
         self.params, self.dt = params, float(dt)
+        self._constants = _kernels.strategy_constants(self)
         self.requested = VALVE_MODE_DRIVE
         self.since_change = math.inf
-        self.blocked: dict[int, float] = {}
+        self.blocked: dict[int, float] = {}   # a refused mode -> the time it stays blocked, s
 
     def wanted(self, state: PlantStateSample) -> int:
-        soc = state.accumulator_state_of_charge
-        speed = measured(state, "vehicle_speed")
-        if state.brake_pedal > 0.0 and speed >= self.params.accumulator.min_regeneration_speed and soc < 0.999:
-            return VALVE_MODE_REGENERATION
-        discharging = self.requested == VALVE_MODE_DISCHARGE
-        if (state.accelerator_pedal > ASSIST_ACCELERATOR[1 if discharging else 0] and speed < LAUNCH_ASSIST_SPEED
-                and soc > (ASSIST_MIN_STATE_OF_CHARGE if discharging else ASSIST_START_STATE_OF_CHARGE)
-                and state.tractive_torque_demand < self.assist_capacity(state) * (
-                    ASSIST_TORQUE_MARGIN[1] if self.requested == VALVE_MODE_DISCHARGE else ASSIST_TORQUE_MARGIN[0])):
-            return VALVE_MODE_DISCHARGE
-        return VALVE_MODE_DRIVE
+        return int(_kernels.wanted_mode(self._constants, self.requested, state.brake_pedal, state.accelerator_pedal,
+                                        state.accumulator_state_of_charge, measured(state, "vehicle_speed"),
+                                        state.tractive_torque_demand, state.accumulator_pressure))
 
     def assist_capacity(self, state: PlantStateSample) -> float:
         """Tractive torque the accumulator can give at its pressure, full motor displacement (eq. 5.5)."""
-        v = self.params.vehicle
-        w_m = motor_speed_from_vehicle(v, measured(state, "vehicle_speed"))
-        return float(motor_torque(self.params.motor, state.accumulator_pressure, 1.0, w_m)) * v.differential_ratio * v.differential_efficiency
+        return _kernels.assist_capacity(self._constants, state.accumulator_pressure, measured(state, "vehicle_speed"))
 
     def select(self, state: PlantStateSample) -> int:
-        self.since_change += self.dt
-        if self.blocked:
-            self.blocked = {m: t - self.dt for m, t in self.blocked.items() if t - self.dt > 0}
-        if self.requested != VALVE_MODE_DRIVE and state.valve_mode != self.requested and self.since_change > self.dt:
-            self.blocked[self.requested] = REFUSED_HOLD  # the plant refused it
-        wanted = self.wanted(state)
-        if wanted in self.blocked:
-            wanted = VALVE_MODE_DRIVE
-        pedal_changed = (wanted == VALVE_MODE_REGENERATION) != (self.requested == VALVE_MODE_REGENERATION)
-        if wanted != self.requested and (self.since_change >= MODE_DWELL or pedal_changed):
-            self.requested, self.since_change = wanted, 0.0
+        blocked = self.blocked
+        requested, self.since_change, regeneration, discharge = _kernels.valve_mode_select(
+            self._constants, self.requested, self.since_change, blocked.get(VALVE_MODE_REGENERATION, 0.0),
+            blocked.get(VALVE_MODE_DISCHARGE, 0.0), state.valve_mode, state.brake_pedal, state.accelerator_pedal,
+            state.accumulator_state_of_charge, measured(state, "vehicle_speed"), state.tractive_torque_demand,
+            state.accumulator_pressure)
+        self.blocked = {m: t for m, t in ((VALVE_MODE_REGENERATION, regeneration), (VALVE_MODE_DISCHARGE, discharge))
+                        if t > 0.0}
+        self.requested = int(requested)
         return self.requested
 
 
@@ -221,8 +199,8 @@ class IdealStrategy(Strategy):
 
     def _displacements(self, state, optimum):
         if optimum is None:
-            return self.motor_fraction, self.pump_fraction
-        return optimum[1], optimum[2]
+            return _kernels.ideal_displacements(False, math.nan, math.nan, self.motor_fraction, self.pump_fraction)
+        return _kernels.ideal_displacements(True, optimum[1], optimum[2], self.motor_fraction, self.pump_fraction)
 
 
 class _SpeedTracker(Strategy):
@@ -234,30 +212,18 @@ class _SpeedTracker(Strategy):
         self.previous_error = 0.0
 
     def relative_error(self, state, optimum) -> float:
-        """(w_EM - w_EM_opt) / max(w_EM_opt, floor): positive when the e-motor turns too fast."""
-        emotor_speed = measured(state, "emotor_speed")  # the resolver
-        if optimum is None or not math.isfinite(emotor_speed):
-            return 0.0  # no reference, or no valid measurement: no correction
-        return (emotor_speed - optimum[0]) / max(optimum[0], EMOTOR_SPEED_FLOOR)
+        """(w_EM - w_EM_opt) / max(w_EM_opt, floor): positive when the e-motor turns too fast
+        (hhbus_hst_ctrl.kernels.relative_error; 0 without a reference or a valid resolver reading)."""
+        if optimum is None:
+            return 0.0
+        return _kernels.relative_error(self._command_constants, measured(state, "emotor_speed"), optimum[0])
 
     def torque_floor(self, state) -> float:
         """Smallest Dm that carries the demanded torque at PRESSURE_MARGIN x the pressure limit
-        (eq. 5.5 solved for x at that pressure). At standstill the e-motor speed does not depend on
-        Dm, so speed feedback alone cannot open the motor for a launch: this floor does."""
-        p, v = self.params, self.params.vehicle
-        demand = state.tractive_torque_demand
-        if not demand > 0.0:
-            return p.motor.min_displacement_fraction
-        pressure = PRESSURE_MARGIN * p.max_pressure
-        w_m = motor_speed_from_vehicle(v, measured(state, "vehicle_speed"))
-        hydraulic = demand / (v.differential_ratio * v.differential_efficiency)
-        return float((hydraulic + torque_loss(p.motor, pressure, w_m)) / (p.motor.displacement * pressure))
-
-    def _limits(self, x_m, state=None):
-        low = self.params.motor.min_displacement_fraction
-        if state is not None:
-            low = max(low, self.torque_floor(state))
-        return min(max(x_m, low), 1.0)
+        (eq. 5.5 solved for x at that pressure; hhbus_hst_ctrl.kernels.torque_floor, the controller's
+        datasheet loss model)."""
+        return _kernels.torque_floor(self._command_constants, state.tractive_torque_demand,
+                                     measured(state, "vehicle_speed"))
 
     def _pump(self, optimum):
         return optimum[2] if optimum is not None else self.pump_fraction
@@ -267,17 +233,18 @@ class _SpeedTracker(Strategy):
 class PiStrategy(_SpeedTracker):
     """Velocity-form PI on the relative e-motor speed error: dDm = -(Kp de + Ki e dt)."""
     name = "pi"
-    proportional_gain = 0.15  # 1 per unit relative error
-    integral_gain = 8.0       # 1/s per unit relative error
+    proportional_gain = PI_PROPORTIONAL_GAIN  # 1 per unit relative error
+    integral_gain = PI_INTEGRAL_GAIN          # 1/s per unit relative error
 
     def _displacements(self, state, optimum):
         if optimum is None:
             self.previous_error = 0.0
             return self.motor_fraction, self.pump_fraction
         error = self.relative_error(state, optimum)
-        delta = -(self.proportional_gain * (error - self.previous_error) + self.integral_gain * error * self.dt)
+        x_m = _kernels.pi_motor_fraction(self._command_constants, error, self.previous_error, self.motor_fraction,
+                                         state.tractive_torque_demand, measured(state, "vehicle_speed"))
         self.previous_error = error
-        return self._limits(self.motor_fraction + delta, state), self._pump(optimum)
+        return x_m, self._pump(optimum)
 
 
 @register_strategy("fuzzy")
@@ -289,8 +256,8 @@ class FuzzyStrategy(_SpeedTracker):
     The arithmetic is hhbus_hst_ctrl.kernels' (inputs, Dm with the torque floor): one implementation
     that this class, the node and the compiled loop share."""
     name = "fuzzy"
-    schedule_fraction = 1.0   # 1: the surface's gain is the design's at Dm_opt = 1 (scaled by Dm_opt / 1)
-    proportional_gain = 0.45  # 1 per unit relative error, times Dm_opt: Kp of the loop (its phase lead)
+    schedule_fraction = FUZZY_SCHEDULE_FRACTION  # 1: the surface's gain is the design's at Dm_opt = 1
+    proportional_gain = FUZZY_PROPORTIONAL_GAIN  # 1 per unit relative error, times Dm_opt: Kp of the loop (its phase lead)
 
     def __init__(self, params, dt, optimal_map=None, fis_path=None, regeneration=False, coast_policy=None):
         """`fis_path`: the controller's .fis (default: hst_controller.fis of the parameters' data directory)."""
@@ -347,7 +314,6 @@ def make_strategy(name: str, params: BusParameters, dt: float, optimal_map=None,
     """The strategy called `name` (one of STRATEGIES). `ideal`, `fuzzy` and `pi` need the map;
     when `optimal_map` is None it is loaded from `data` (a DataDirectory or path; default: the
     directory `params` came from), refusing a stale one; `fuzzy` reads `data`'s hst_controller.fis."""
-    from hhbus_hst_ctrl.fuzzy_thesis import CONTROLLER_FIS as THESIS_FIS
     plugin = find_strategy(name)
     cls = plugin.obj
     data = DataDirectory.resolve(data if data is not None else params.source_directory, check=False)
@@ -362,7 +328,7 @@ def make_strategy(name: str, params: BusParameters, dt: float, optimal_map=None,
     if name == "fuzzy":
         options.setdefault("fis_path", data.controller_fis)
     if name == "fuzzy_thesis":
-        options.setdefault("fis_path", data.root / THESIS_FIS)
+        options.setdefault("fis_path", data.root / THESIS_CONTROLLER_FIS)
     if plugin.builtin:
         return cls(params, dt, optimal_map=optimal_map, **options)
     try:  # a plugin is held to docs/strategy_contract.md from its construction on

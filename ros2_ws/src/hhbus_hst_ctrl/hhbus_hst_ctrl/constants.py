@@ -1,0 +1,32 @@
+"""The displacement strategies' constants (issue 25/26): the one place the classes
+(hhbus_hst_ctrl.strategies, .fuzzy_thesis) and their kernels (hhbus_hst_ctrl.kernels) read them, so
+neither imports the other for a number (no import circle). strategies.py re-exports them.
+"""
+from __future__ import annotations
+
+COAST_POLICIES = ("hold", "destroke", "freewheel")
+DESTROKE_MIN_SPEED = 2.0  # m/s: below this `destroke` strokes the motor back to 1 (ready to launch)
+COAST_DELAY = 1.0  # s: no drive demand for this long is a coast (the coast policy acts); a shorter lift-off is not
+LAUNCH_ASSIST_SPEED = 50.0 / 3.6  # m/s: the accumulator drives the bus below this speed (launch assist)
+ASSIST_MIN_STATE_OF_CHARGE = 0.02  # 1: below this the accumulator is left alone (the plant also refuses)
+ASSIST_START_STATE_OF_CHARGE = 0.05  # 1: a discharge begins only above this (hysteresis: an emptied
+#   accumulator whose gas warms back past 0.02 no longer re-requests DISCHARGE every few seconds in cruise)
+ASSIST_ACCELERATOR = (0.15, 0.10)  # a discharge begins above 15 % accelerator and ends below 10 %: it
+#   assists launches and accelerations, not a cruise (issue 24: a discharge running out in cruise was a
+#   mode-switch transient of 14-30 % power ripple)
+EMOTOR_SPEED_FLOOR = 10.0  # rad/s: the relative speed error is normalised by at least this speed
+PRESSURE_MARGIN = 0.9  # the feedback strategies keep Dm large enough for the demand at 90 % of the pressure limit
+ASSIST_TORQUE_MARGIN = (0.8, 0.95)  # discharge begins below 80 % of what the accumulator can give, ends above 95 %
+MODE_DWELL = 0.5  # s: a valve mode is kept at least this long (no valve chatter)
+REFUSED_HOLD = 1.0  # s: a mode the plant refused is not asked for again before this
+REGENERATION_MAX_STATE_OF_CHARGE = 0.999  # 1: regeneration is asked for below this state of charge
+
+# the feedback strategies' gains (their classes' attributes; a subclass may set its own)
+FUZZY_SCHEDULE_FRACTION = 1.0   # 1: the surface's gain is the design's at Dm_opt = 1 (scaled by Dm_opt / 1)
+FUZZY_PROPORTIONAL_GAIN = 0.45  # 1 per unit relative error, times Dm_opt: Kp of the loop (its phase lead)
+PI_PROPORTIONAL_GAIN = 0.15     # 1 per unit relative error
+PI_INTEGRAL_GAIN = 8.0          # 1/s per unit relative error
+
+THESIS_CONTROLLER_FIS = "hst_controller_thesis.fis"  # fuzzy_thesis' system, beside hst_controller.fis
+
+__all__ = [name for name in dir() if name.isupper()]
