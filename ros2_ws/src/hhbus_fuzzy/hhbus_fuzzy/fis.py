@@ -12,6 +12,7 @@ import re
 from pathlib import Path
 
 from hhbus_common.errors import FisError
+from hhbus_common.files import atomic_write
 
 from .engine import FuzzySystem
 from .model import (AGG_METHODS, AND_METHODS, DEFAULT_RESOLUTION, DEFUZZ_METHODS,
@@ -279,6 +280,4 @@ def fis_text(system: FuzzySystem) -> str:
 
 def write_fis(system: FuzzySystem, path) -> Path:
     """Write ``system`` as a .fis file atomically (temp file, then os.replace)."""
-    from hhbus_common.files import atomic_write
-
     return atomic_write(Path(path).absolute(), fis_text(system))
