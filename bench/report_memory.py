@@ -1,19 +1,23 @@
-"""Peak memory of `hhbus report` on a long run's bag (issue 30: "the report in bounded memory").
+"""Peak memory of the report of a run, before and after the streamed report (issue 30).
 
-    tools/env.sh python bench/report_memory.py [--cycle vecto_urban_9m] [--seconds 0] [--bag DIR] [--out FILE.json]
+    tools/env.sh python bench/report_memory.py [--cycle vecto_urban_9m] [--runs 300,2000,0] [--bags DIR]
+                                               [--out FILE.json]
 
-1. The bag: the in-process closed loop (fuzzy driver and strategy, dynamic plant) over --cycle
-   (--seconds 0: the whole cycle; vecto_urban_9m is 8,071 s, 807,100 steps), written as the recorder
-   writes (hhbus_bringup.inprocess_bag.write_run_bag: zstd chunks of 64 KiB, CRCs) with the graph's
-   four /hhbus topics, 4 messages per step (a graph run adds /clock and /diagnostics: 5 per step).
-   --bag DIR reuses a bag made before (it is kept in DIR when given and absent).
+1. The bags: the in-process closed loop (fuzzy driver and strategy, dynamic plant) over the first
+   N s of --cycle for each N of --runs (0: the whole cycle; vecto_urban_9m is 8,071 s, 807,100
+   steps), written as the recorder writes (hhbus_bringup.inprocess_bag.write_run_bag: zstd chunks of
+   64 KiB, CRCs) with the graph's four /hhbus topics, 4 messages per step (a graph run adds /clock
+   and /diagnostics: 5 per step). --bags DIR keeps them there (<cycle>_<N>/, reused when present).
 2. Peak RSS (the child's ru_maxrss from wait4) of, each in a fresh Python:
-   `read`: load_bag_series + bag_summary (the report's reading and summary, no figure);
-   `report`: the whole `hhbus report BAG --out DIR` (summary and every figure);
-   `baseline`: the same report on the bag's first 20 s (the imports, matplotlib, the figures' own
-   memory), so that (peak - baseline) / messages is the memory a message costs.
-Printed: messages, the bag's size, each peak in MB, MB per million messages above the baseline and
-the projection to a 10x longer run. No test asserts a figure.
+   `read before`: load_bag_series + bag_summary (the whole bag in memory: the report until issue 30,
+   and still the path of a bag that cannot be streamed);
+   `read after`: the summary streamed (hhbus_bringup.report_stream.digest_bag, plots=False);
+   `report before`: the report read whole (write_report with the bag's load_bag_series, the
+   operating points and the energy breakdown from its states: what `hhbus report` did);
+   `report after`: `hhbus report BAG --out DIR` (one pass, bounded memory).
+Printed: per run its messages, the bag's size, each peak in MB and the ratio before/after, and the
+growth per million messages of each (the slope between the shortest and the longest run). No test
+asserts a figure.
 """
 from __future__ import annotations
 
@@ -37,12 +41,33 @@ s = bag_summary(data)
 print(len(data["state"]["step"]), s["energy_electric_kwh"])
 """
 
+STREAM = """
+import sys
+from hhbus_bringup.report_stream import digest_bag
+d = digest_bag(sys.argv[1], None, plots=False)
+print(d.rows, d.summary["energy_electric_kwh"])
+"""
+
+REPORT_WHOLE = """
+import sys
+from pathlib import Path
+from hhbus_bringup.commands.report import _run_figures
+from hhbus_bringup.report import load_bag_series, write_report
+from hhbus_common.figures import FigureWriter
+bag, out = Path(sys.argv[1]), Path(sys.argv[2])
+data = load_bag_series(bag)
+result = write_report(bag, out, data=data)
+_run_figures(data["state"], bag, FigureWriter(out))
+print(len(data["state"]["step"]), result["summary"]["energy_electric_kwh"])
+"""
+
 
 def make_bag(cycle_name: str, seconds: float, path: Path) -> float:
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_bringup.inprocess_bag import write_run_bag
     from hhbus_driver.cycles import load_cycle
     from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.maps import default_map_path, read_map
     from hhbus_plant.params import load_parameters
 
     start = time.monotonic()
@@ -52,7 +77,9 @@ def make_bag(cycle_name: str, seconds: float, path: Path) -> float:
         n = int(seconds / 0.01) + 1
         cycle = replace(cycle, time=cycle.time[:n], speed=cycle.speed[:n], acceleration=cycle.acceleration[:n],
                         grade=cycle.grade[:n])
-    result = run_closed_loop(cycle, "fuzzy", params, 0.01, strategy=make_strategy("fuzzy", params, 0.01))
+    # the map as stored: the bag is the report's input, whatever the map's provenance
+    strategy = make_strategy("fuzzy", params, 0.01, optimal_map=read_map(default_map_path()))
+    result = run_closed_loop(cycle, "fuzzy", params, 0.01, strategy=strategy)
     write_run_bag(result, path)
     return time.monotonic() - start
 
@@ -75,40 +102,47 @@ def child_peak(argv: list[str]) -> tuple[float, float, str]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cycle", default="vecto_urban_9m")
-    ap.add_argument("--seconds", type=float, default=0.0)
-    ap.add_argument("--bag", type=Path, default=None, help="the bag directory (made when absent, kept)")
+    ap.add_argument("--runs", default="300,2000,0", help="seconds of the cycle per run (0: all of it)")
+    ap.add_argument("--bags", type=Path, default=None, help="keep the bags in DIR (reused when present)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
-    tmp = Path(tempfile.mkdtemp(prefix="report_memory.", dir=ROOT / "runs" if (ROOT / "runs").is_dir() else None))
-    bag = args.bag or tmp / "bag"
-    made_s = None
-    if not (bag / "metadata.yaml").is_file():
-        made_s = make_bag(args.cycle, args.seconds, bag)
     from hhbus_bringup.bag import topic_counts
-    messages = sum(topic_counts(bag).values())
-    size = sum(f.stat().st_size for f in bag.glob("*.mcap"))
-    short = tmp / "short"
-    make_bag(args.cycle, 20.0, short)
-    short_messages = sum(topic_counts(short).values())
+
+    tmp = Path(tempfile.mkdtemp(prefix="report_memory.", dir=ROOT / "runs" if (ROOT / "runs").is_dir() else None))
     py = [sys.executable]
-    figures = {}
-    figures["read"] = child_peak(py + ["-c", READ, str(bag)])
-    figures["report"] = child_peak(py + ["-m", "hhbus_bringup.cli", "report", str(bag), "--out", str(tmp / "report")])
-    figures["baseline"] = child_peak(py + ["-m", "hhbus_bringup.cli", "report", str(short), "--out",
-                                           str(tmp / "report_short")])
-    per_million = (figures["report"][0] - figures["baseline"][0]) / ((messages - short_messages) / 1e6)
-    load = os.getloadavg()[0]
-    print(f"{args.cycle}{f' ({args.seconds:g} s)' if args.seconds else ''}: {messages} messages, "
-          f"bag {size / 2**20:.1f} MiB" + (f", made in {made_s:.0f} s" if made_s else "") + f"; load {load:.1f}")
-    for key, (rss, wall, last) in figures.items():
-        print(f"  {key:9s} peak RSS {rss:8.1f} MB  wall {wall:6.1f} s  {last[:80]}")
-    print(f"  above the baseline: {per_million:.1f} MB per million messages; a 10x longer run "
-          f"({10 * messages / 1e6:.1f} M messages): ~{figures['baseline'][0] + per_million * 10 * messages / 1e6:.0f} MB")
+    rows = []
+    for seconds in [float(x) for x in args.runs.split(",")]:
+        bag = (args.bags or tmp) / f"{args.cycle}_{seconds:g}"
+        made_s = None
+        if not (bag / "metadata.yaml").is_file():
+            made_s = make_bag(args.cycle, seconds, bag)
+        messages = sum(topic_counts(bag).values())
+        size = sum(f.stat().st_size for f in bag.glob("*.mcap"))
+        load = os.getloadavg()[0]
+        peaks = {"read before": child_peak(py + ["-c", READ, str(bag)]),
+                 "read after": child_peak(py + ["-c", STREAM, str(bag)]),
+                 "report before": child_peak(py + ["-c", REPORT_WHOLE, str(bag), str(tmp / "before")]),
+                 "report after": child_peak(py + ["-m", "hhbus_bringup.cli", "report", str(bag), "--out",
+                                                  str(tmp / "after")])}
+        row = {"seconds": seconds, "messages": messages, "bag_bytes": size, "made_s": made_s,
+               "load": (load + os.getloadavg()[0]) / 2,
+               "peaks_mb": {k: v[0] for k, v in peaks.items()}, "walls_s": {k: v[1] for k, v in peaks.items()}}
+        rows.append(row)
+        print(f"{args.cycle} {'all' if not seconds else f'{seconds:g} s'}: {messages} messages, bag "
+              f"{size / 2**20:.1f} MiB" + (f" (made in {made_s:.0f} s)" if made_s else "") + f"; load {row['load']:.1f}",
+              flush=True)
+        for what in ("read", "report"):
+            b, a = peaks[f"{what} before"], peaks[f"{what} after"]
+            print(f"  {what:6s} before {b[0]:7.1f} MB ({b[1]:5.1f} s)  after {a[0]:7.1f} MB ({a[1]:5.1f} s)  "
+                  f"ratio {b[0] / a[0]:5.2f}", flush=True)
+    if len(rows) > 1:
+        lo, hi = min(rows, key=lambda r: r["messages"]), max(rows, key=lambda r: r["messages"])
+        dm = (hi["messages"] - lo["messages"]) / 1e6
+        slopes = {k: (hi["peaks_mb"][k] - lo["peaks_mb"][k]) / dm for k in hi["peaks_mb"]} if dm > 0 else {}
+        print("growth per million messages: " + ", ".join(f"{k} {v:+.1f} MB" for k, v in slopes.items()))
     if args.out:
-        args.out.write_text(json.dumps({"cycle": args.cycle, "seconds": args.seconds, "messages": messages,
-                                        "bag_bytes": size, "load": load, "mb_per_million_messages": per_million,
-                                        "peaks_mb": {k: v[0] for k, v in figures.items()},
-                                        "walls_s": {k: v[1] for k, v in figures.items()}}, indent=2) + "\n")
+        from hhbus_common.files import write_json_atomic
+        write_json_atomic(args.out, {"cycle": args.cycle, "runs": rows})
     return 0
 
 
