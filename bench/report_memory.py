@@ -12,8 +12,8 @@
    `read before`: load_bag_series + bag_summary (the whole bag in memory: the report until issue 30,
    and still the path of a bag that cannot be streamed);
    `read after`: the summary streamed (hhbus_bringup.report_stream.digest_bag, plots=False);
-   `report before`: the report read whole (write_report with the bag's load_bag_series, the
-   operating points and the energy breakdown from its states: what `hhbus report` did);
+   `report before`: `hhbus report BAG` with every bag read whole (streamed_digest patched to
+   refuse: the path of a bag that cannot be streamed, what `hhbus report` did before);
    `report after`: `hhbus report BAG --out DIR` (one pass, bounded memory).
 Printed: per run its messages, the bag's size, each peak in MB and the ratio before/after, and the
 growth per million messages of each (the slope between the shortest and the longest run). No test
@@ -50,15 +50,10 @@ print(d.rows, d.summary["energy_electric_kwh"])
 
 REPORT_WHOLE = """
 import sys
-from pathlib import Path
-from hhbus_bringup.commands.report import _run_figures
-from hhbus_bringup.report import load_bag_series, write_report
-from hhbus_common.figures import FigureWriter
-bag, out = Path(sys.argv[1]), Path(sys.argv[2])
-data = load_bag_series(bag)
-result = write_report(bag, out, data=data)
-_run_figures(data["state"], bag, FigureWriter(out))
-print(len(data["state"]["step"]), result["summary"]["energy_electric_kwh"])
+import hhbus_bringup.report
+from hhbus_bringup.cli import main
+hhbus_bringup.report.streamed_digest = lambda *a, **k: None  # every bag read whole, as before issue 30's streaming
+sys.exit(main(["report", sys.argv[1], "--out", sys.argv[2]]))
 """
 
 

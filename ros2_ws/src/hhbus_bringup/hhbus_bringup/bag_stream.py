@@ -28,7 +28,7 @@ from hhbus_common.errors import HhbusError
 from hhbus_bringup.bag import (_MESSAGE_HEAD, _MESSAGE_HEAD_FIXED, _MESSAGE_RECORD, BagError, _as_decoded,
                                _chunk_records, _decode_columns, _fixed_layout)
 
-ROWS = 32768  # rows per batch (a few MB of columns for PlantState)
+ROWS = 4096  # rows per batch (~2.5 MB of PlantState columns; the batch's decoding holds a few times that)
 CACHE_CHUNKS = 64  # decompressed chunks the cursors share (64 KiB each in the recorder's bags)
 
 

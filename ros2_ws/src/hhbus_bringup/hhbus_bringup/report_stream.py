@@ -197,12 +197,13 @@ def report_series(b: dict) -> dict:
 
 
 def summary_rows(b: dict) -> dict:
-    """bag_summary's rows (step >= 1) of one aligned batch, by the names summarize takes."""
+    """bag_summary's rows (step >= 1) of one aligned batch, the columns summarize takes, by its names."""
+    from hhbus_analysis.metrics_stream import COLUMNS
+
     keep = b["step"] >= 1
-    rows = {k: v[keep] for k, v in b.items()}
-    rows["reference_speed"] = rows["reference.reference_speed"]
-    rows["optimal_emotor_speed"] = rows["hst.reference_emotor_speed"]
-    return rows
+    whole = bool(keep.all())
+    named = {"reference_speed": "reference.reference_speed", "optimal_emotor_speed": "hst.reference_emotor_speed"}
+    return {name: b[named.get(name, name)] if whole else b[named.get(name, name)][keep] for name in COLUMNS}
 
 
 class RunDigest:
@@ -226,8 +227,9 @@ def digest_bag(bag, out_dir=None, *, summary: dict | None = None, rpm_per_rad_s:
     relief_pressure); `out_dir`: where report_series.npz goes (None: not written, no zoom series).
     Raises NotStreamable / StreamMismatch for a bag to read whole."""
     from hhbus_analysis.metrics_stream import CruiseFinder, StreamingSummary, StreamMismatch
-    from hhbus_analysis.run_plots import OVERLAY, EnergyBreakdown, OperatingPoints
     from hhbus_bringup.bag_stream import aligned_batches, open_source
+    if plots:  # (the plant's models: 65 MB of imports)
+        from hhbus_analysis.run_plots import OVERLAY, EnergyBreakdown, OperatingPoints
 
     digest = RunDigest()
     stream = StreamingSummary(**(summary or {}))
@@ -235,13 +237,13 @@ def digest_bag(bag, out_dir=None, *, summary: dict | None = None, rpm_per_rad_s:
         n = int(source.counts.get("/hhbus/plant/state", 0))
         buckets = buckets_for(FIGURE_WIDTH_IN, dpi)
         lines = {key: LinePoints(n, buckets) for key, _name, _scale in LINES} if plots else {}
-        over = {name: LinePoints(n, buckets) for name, _s, _l in OVERLAY} if overlay else {}
+        over = {name: LinePoints(n, buckets) for name, _s, _l in OVERLAY} if overlay and plots else {}
         cruise = CruiseFinder()
         columns: dict[str, NpyColumn] = {}
         if out_dir is not None and plots:
             out_dir = Path(out_dir)
             out_dir.mkdir(parents=True, exist_ok=True)
-        points, energy = OperatingPoints(), EnergyBreakdown()
+        points, energy = (OperatingPoints(), EnergyBreakdown()) if plots else (None, None)
         valve_used, rows, last = False, 0, {}
         try:
             for b in aligned_batches(source):
