@@ -15,7 +15,6 @@ from hhbus_common.data_directory import DataDirectory
 from hhbus_plant.electric_kernel import (CONSTANT_NAMES, SOURCE_KEY, constants as electric_constants,
                                          electric_replay_kernel, electric_step_kernel, max_tractive_torque,
                                          source_key)
-from hhbus_plant.kernel_plant import KernelPlant
 from hhbus_plant.params import BusParameters
 from hhbus_plant.plant import Plant
 from hhbus_plant.plant_kernels import PLANT_ELECTRIC, pack_constants
@@ -49,7 +48,7 @@ def load_electric_drive(directory=None) -> ElectricDriveParameters:
     return ElectricDriveParameters(**values)
 
 
-class ElectricDrivePlant(KernelPlant, Plant):
+class ElectricDrivePlant(Plant):
     """Same vehicle, e-motor on the axle through a fixed reduction; regenerative braking first,
     friction brakes for the rest; the valve/displacement commands are ignored (no HST). Its step is
     `electric_kernel.electric_step_kernel` (`compiled=False`: that kernel's Python source)."""
@@ -62,11 +61,10 @@ class ElectricDrivePlant(KernelPlant, Plant):
     def __init__(self, params: BusParameters, dt: float, drive: ElectricDriveParameters | None = None,
                  initial_speed: float = 0.0, compiled: bool = True):
         self.drive = drive or load_electric_drive(params.source_directory)
-        self.params = params
-        self._kernel_arrays(compiled)
-        self._constants = pack_constants(electric_constants(params, float(dt), self.drive), CONSTANT_NAMES)
-        super().__init__(params, dt, initial_speed)
-        self._fresh()
+        super().__init__(params, dt, initial_speed, compiled)
+
+    def _kernel_constants(self):
+        return pack_constants(electric_constants(self.params, self.dt, self.drive), CONSTANT_NAMES)
 
     @property
     def overall_ratio(self) -> float:

@@ -183,9 +183,10 @@ class KernelPlant:
         KernelPlant._fresh_classes.add(cls)
 
     def reset(self, initial_speed: float = 0.0) -> None:
-        """Plant.reset into the state array (the battery's state of charge and its last step too)."""
+        """The plant at rest at `initial_speed` (m/s): the subclass's `_reset_state` (Plant's) into the
+        state array, the battery's state of charge and its last step too."""
         self._vector[:] = 0.0
-        super().reset(initial_speed)
+        self._reset_state(initial_speed)
         battery = self._battery
         v = self._vector
         v[_S_BATTERY_STATE_OF_CHARGE] = battery.state_of_charge

@@ -53,31 +53,21 @@ import math
 from operator import attrgetter
 from struct import Struct
 
-from scipy.optimize import brentq
-
 from hhbus_plant import accumulator as ac
-from hhbus_plant import emotor as em
 from hhbus_plant import hydraulic_units as hu
-from hhbus_plant import idle
+from hhbus_plant import quasi_static_kernel as qs
 from hhbus_plant.battery import Battery
-from hhbus_plant.hst import LIMIT_NAMES, evaluate_hst_point, max_tractive_torque
+from hhbus_plant.hst import LIMIT_NAMES, evaluate_hst_point
+from hhbus_plant.kernel_plant import KernelPlant
 from hhbus_plant.params import BusParameters
+from hhbus_plant.plant_kernels import ENERGY_TERMS, LOSS_TERMS, PLANT_QUASI_STATIC, STANDSTILL_SPEED, pack_constants
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
                                  VALVE_MODES, DriverCommandSample, HstCommandSample, PlantStateSample,
                                  check_fields, from_fields)
 from hhbus_plant.vehicle import motor_acceleration_from_vehicle, motor_speed_from_vehicle, road_load, wheel_speed
 
-STANDSTILL_SPEED = 1e-3  # m/s
-ENERGY_TERMS = ("electric", "wheel", "brake", "road_load", "emotor_loss", "gear_loss", "pump_loss",
-                "motor_loss", "differential_loss", "rotor_inertia", "accumulator_relief", "accumulator_in",
-                "accumulator_out",
-                # issue 13: each from its own model (charge pump, axle spin, valve A, gas heat, battery)
-                "charge_pump", "differential_spin", "valve_loss", "accumulator_heat", "battery_loss",
-                "battery_internal")
-# the sinks of the balance besides road load, brakes and kinetic energy (energy_balance)
-LOSS_TERMS = ("emotor_loss", "gear_loss", "pump_loss", "motor_loss", "differential_loss", "rotor_inertia",
-              "accumulator_relief", "charge_pump", "differential_spin", "valve_loss", "accumulator_heat",
-              "battery_loss")
+# ENERGY_TERMS (the energies booked, J) and LOSS_TERMS (the balance's sinks besides road load, brakes
+# and kinetic energy): plant_kernels', imported here for the plant's users
 
 
 # the state's fields read from the operating point: (state field or override key, point attribute)
@@ -105,10 +95,17 @@ def _clamped(value, low, high):
     return clamped, clamped != value
 
 
-class Plant:
-    """Vehicle and hydrostatic transmission; `step` advances one fixed step `dt` (s)."""
+class Plant(KernelPlant):
+    """Vehicle and hydrostatic transmission; `step` advances one fixed step `dt` (s): the compiled
+    `quasi_static_kernel.qs_step_kernel` (`compiled=False`: its Python source), through KernelPlant
+    (`step`, `step_row`, `replay`; the state one float64 array)."""
 
-    def __init__(self, params: BusParameters, dt: float, initial_speed: float = 0.0):
+    _step_kernel = staticmethod(qs.qs_step_kernel)
+    _replay_kernel = staticmethod(qs.qs_replay_kernel)
+    _source_key, SOURCE_KEY = staticmethod(qs.source_key), qs.SOURCE_KEY
+    plant_code = PLANT_QUASI_STATIC
+
+    def __init__(self, params: BusParameters, dt: float, initial_speed: float = 0.0, compiled: bool = True):
         if not (math.isfinite(dt) and 0.0 < dt <= 0.1):
             raise ValueError(f"plant step dt = {dt!r} s must be in (0, 0.1]")
         self.params = params
@@ -123,9 +120,17 @@ class Plant:
         self._pump_speed_bound = params.pump.max_speed <= params.emotor.max_speed / params.transmission.gear_ratio
         self._cap_leakage = float(hu.leakage_flow(params.motor, self._max_pressure)
                                   + hu.leakage_flow(params.pump, self._max_pressure))
+        self._kernel_arrays(compiled)
+        self._constants = self._kernel_constants()
         self.reset(initial_speed)
+        self._fresh()
 
-    def reset(self, initial_speed: float = 0.0) -> None:
+    def _kernel_constants(self):
+        """The step kernel's constants array (a subclass with another kernel: its own)."""
+        return pack_constants(qs.constants(self), qs.CONSTANT_NAMES)
+
+    def _reset_state(self, initial_speed: float) -> None:
+        """The state at rest (KernelPlant.reset: into the state array)."""
         self._step = 0
         self._speed = float(initial_speed)
         self._acceleration = 0.0
@@ -188,10 +193,6 @@ class Plant:
         e["residual"] = sources - sinks
         return e
 
-    @property
-    def state(self) -> PlantStateSample:
-        return self._state
-
     def initial_state(self) -> PlantStateSample:
         return self._state
 
@@ -224,24 +225,6 @@ class Plant:
         self._last_hst = (x_m, x_p)
         return accelerator, brk, x_m, x_p, grade, mode, rejected
 
-    def _rate_limited(self, current, target):
-        step = self.params.transmission.displacement_rate_limit * self.dt
-        return current + min(max(target - current, -step), step)
-
-    def _speed_limited_motor_displacement(self, x_m, x_p, motor_speed):
-        """Largest motor displacement keeping the pump and the e-motor within their speed limits."""
-        p = self.params
-        motor_flow_at_full = p.motor.displacement * motor_speed
-        if not motor_flow_at_full > 0.0:  # at rest (or a speed so small its product underflows)
-            return x_m, False, False
-        # leakage at the pressure limit (self._cap_leakage): the cap then holds at any pressure and
-        # does not depend on the state (a cap that moved with the pressure would chatter)
-        x_max = (self._pump_speed_limit * x_p * p.pump.displacement - self._cap_leakage) / motor_flow_at_full
-        if x_m <= x_max:
-            return x_m, False, False
-        pump_bound = self._pump_speed_bound
-        return max(self._x_min_m, x_max), pump_bound, not pump_bound
-
     # -- physics ----------------------------------------------------------------------------
     def _evaluate(self, torque, speed, x_m, x_p):
         """`evaluate_hst_point` at the state's accelerations; the last point again when its inputs are
@@ -255,45 +238,6 @@ class Plant:
                                    pump_acceleration=self._pump_acceleration)
         self._last_evaluation = (key, point)
         return point
-
-    def _torque_at_pressure_limit(self, speed, x_m):
-        p, vehicle = self.params, self.params.vehicle
-        w_m = motor_speed_from_vehicle(vehicle, speed)
-        motor_acc = motor_acceleration_from_vehicle(vehicle, self._acceleration)
-        hydraulic = float(hu.motor_torque(p.motor, p.max_pressure, x_m, w_m))
-        shaft = hydraulic - p.motor.inertia * motor_acc
-        return max(shaft * vehicle.differential_ratio * vehicle.differential_efficiency, 0.0)
-
-    def _emotor_excess(self, point) -> float:
-        """How far the e-motor torque is beyond its envelope (N*m, > 0 means beyond)."""
-        w = float(point.emotor_speed)
-        return float(point.emotor_torque) - float(em.max_torque(self.params.emotor, w))
-
-    def _deliverable(self, demand, speed, x_m, x_p, flags):
-        """Tractive torque the HST can deliver (<= demand) and its operating point."""
-        point = self._evaluate(demand, speed, x_m, x_p)
-        if demand <= 0.0:
-            return 0.0, point
-        if point.limit_motor_torque:  # the motor's rated shaft torque (eq. 5.17 at the rating)
-            flags["limit_motor_torque"] = True
-            vehicle = self.params.vehicle
-            demand = self.params.motor_torque_limit * vehicle.differential_ratio * vehicle.differential_efficiency
-            point = self._evaluate(demand, speed, x_m, x_p)
-        if point.limit_pressure_relief:
-            flags["limit_pressure_relief"] = True
-            demand = self._torque_at_pressure_limit(speed, x_m)
-            point = self._evaluate(demand, speed, x_m, x_p)
-        if demand > 0.0 and self._emotor_excess(point) > 1e-9:
-            low_point = self._evaluate(1e-9, speed, x_m, x_p)
-            if self._emotor_excess(low_point) >= 0.0:
-                demand = 0.0
-            else:
-                demand = brentq(lambda t: self._emotor_excess(self._evaluate(t, speed, x_m, x_p)),
-                                1e-9, demand, xtol=1e-6)
-            power_bound = float(point.emotor_speed) > self.params.emotor.base_speed
-            flags["limit_emotor_power" if power_bound else "limit_emotor_torque"] = True
-            point = self._evaluate(demand, speed, x_m, x_p)
-        return demand, point
 
     def _admissible_mode(self, requested, accelerator, brk, speed, demand):
         """The requested valve mode if the state admits it, else DRIVE (mode transitions that
@@ -311,281 +255,10 @@ class Plant:
                     return VALVE_MODE_DISCHARGE
         return VALVE_MODE_DRIVE
 
-    def _accumulator_exchange(self, flow_in: float, pressure: float, dt: float) -> tuple[float, float]:
-        """Move `flow_in` (m^3/s, negative = out) into the accumulator for dt; the relief valve
-        spills what would exceed the maximum pressure. Returns (accepted flow, relieved flow)."""
-        a = self.params.accumulator
-        if self._heat_transfer:  # adiabatic from the present state to the maximum pressure
-            v_full = min(self._accumulator_volume * (self.accumulator_pressure / a.max_pressure)
-                         ** (1.0 / a.polytropic_exponent), self._accumulator_volume)
-        else:
-            v_full = float(ac.gas_volume_at(a, a.max_pressure))
-        volume = self._accumulator_volume - flow_in * dt
-        relieved = 0.0
-        if volume < v_full:
-            relieved = (v_full - volume) / dt
-            volume = v_full
-        volume = min(volume, a.gas_volume)
-        accepted = (self._accumulator_volume - volume) / dt
-        if self._heat_transfer:  # the adiabatic part of the step; the heat exchange is in `step`
-            self._gas_temperature = ac.adiabatic_temperature(a, self._gas_temperature, self._accumulator_volume, volume)
-        self._accumulator_volume = volume
-        return accepted, relieved
-
     def max_tractive_torque(self, speed: float) -> float:
-        """Pedal scale of the linear accelerator model (section 7.3), N*m at the wheels."""
-        return float(max_tractive_torque(self.params, speed))
-
-    def _overspeed(self, speed: float) -> bool:
-        return motor_speed_from_vehicle(self.params.vehicle, speed) > self.params.motor.max_speed
-
-    def _free_rotor(self, enabled, target_speed, energy, overrides) -> None:
-        """An e-motor off (taken as stopped) or, inverter on again, spun up toward `target_speed`
-        (rad/s, flow-matched) at its envelope (idle.spin_up): energies booked, the state's e-motor
-        and pump fields overridden. The rotor follows the HST again once the target is reached."""
-        p = self.params
-        gear = p.transmission.gear_ratio
-        if not enabled:
-            self._free_rotor_speed = 0.0
-            overrides.update(emotor_speed=0.0, emotor_torque=0.0, electric_power=0.0, emotor_mechanical_power=0.0,
-                             emotor_efficiency=0.0, pump_speed=0.0, pump_flow=0.0, pump_shaft_torque=0.0)
-            return
-        spin = idle.spin_up(p, self._free_rotor_speed, target_speed, self.dt)
-        if spin.duration > 0.0:
-            mean_speed = 0.5 * (self._free_rotor_speed + spin.speed)
-            torque = spin.kinetic / (mean_speed * spin.duration) if mean_speed > 0.0 else 0.0
-            energy["electric"] += spin.electric / self.dt
-            energy["rotor_inertia"] += spin.kinetic / self.dt
-            energy["emotor_loss"] += spin.loss / self.dt
-            self._idle_power += spin.electric / self.dt
-            overrides.update(emotor_speed=spin.speed, emotor_torque=torque, electric_power=spin.electric / self.dt,
-                             emotor_mechanical_power=spin.kinetic / self.dt,
-                             emotor_efficiency=spin.kinetic / spin.electric, pump_speed=spin.speed / gear,
-                             pump_shaft_torque=0.0)
-        self._free_rotor_speed = None if spin.done else spin.speed
-
-    def _pump_side_idle(self, point, energy, overrides, free=None) -> None:
-        """The idle pump turned by the energised e-motor (hhbus_plant.idle): its losses booked; or,
-        with `free` = (enabled, target speed), the e-motor off or spinning up (`_free_rotor`)."""
-        if free is not None and self._free_rotor_speed is not None:
-            self._free_rotor(*free, energy, overrides)
-            return
-        pump = idle.pump_side(self.params, float(point.pump_speed))
-        if pump is idle.PUMP_SIDE_OFF:
-            return
-        energy["electric"] += pump.electric
-        energy["emotor_loss"] += pump.emotor_loss
-        energy["gear_loss"] += pump.gear_loss
-        energy["pump_loss"] += pump.pump_loss
-        energy["charge_pump"] += pump.charge_pump
-        self._idle_power += pump.total
-        t_em = pump.emotor_torque
-        overrides.update(emotor_torque=t_em, electric_power=pump.electric,
-                         emotor_mechanical_power=t_em * float(point.emotor_speed),
-                         pump_shaft_torque=pump.pump_shaft_torque)
-
-    def _free(self, speed, x_m, x_p):
-        """`_pump_side_idle`'s `free` argument: the inverter state, the flow-matched e-motor speed at
-        the step's displacements (eq. 5.12, 5.19, kinematic)."""
-        p = self.params
-        w_m = motor_speed_from_vehicle(p.vehicle, speed)
-        target = p.transmission.gear_ratio * w_m * x_m * p.motor.displacement / (x_p * p.pump.displacement)
-        return self._emotor_enabled, target
-
-    def _powertrain(self, accelerator, brk, demand, brake_command, x_m_cmd, x_p_cmd, requested_mode, speed, flags):
-        """The HST in the admissible valve mode: (tractive torque at the wheels, friction brake
-        force still to apply, operating point, state overrides, step powers by ENERGY_TERMS)."""
-        p, vehicle, dt = self.params, self.params.vehicle, self.dt
-        w_w = wheel_speed(vehicle, speed)
-        motor_speed = motor_speed_from_vehicle(vehicle, speed)
-        motor_acc = motor_acceleration_from_vehicle(vehicle, self._acceleration)
-        if self._overspeed(speed):
-            flags["limit_motor_speed"] = True
-        mode = self._admissible_mode(requested_mode, accelerator, brk, speed, demand)
-        x_p = self._rate_limited(self._x_p, x_p_cmd)
-        overrides: dict[str, float] = {}
-        energy = dict.fromkeys(ENERGY_TERMS, 0.0)
-
-        if mode == VALVE_MODE_DRIVE:
-            # overspeed protection: the motor displacement target is capped so that the pump and
-            # the e-motor stay within their speed limits; the actuator slews to the target at its
-            # rate limit and, should the slew lag, is held at the cap.
-            target, pump_limited, emotor_limited = self._speed_limited_motor_displacement(x_m_cmd, x_p, motor_speed)
-            x_m = self._rate_limited(self._x_m, target)
-            x_m, slew_pump, slew_emotor = self._speed_limited_motor_displacement(x_m, x_p, motor_speed)
-            if pump_limited or slew_pump:
-                flags["limit_pump_speed"] = True
-            if emotor_limited or slew_emotor:
-                flags["limit_emotor_speed"] = True
-            free = self._free_rotor_speed is not None  # no HST torque before the e-motor is spun up
-            torque, point = self._deliverable(0.0 if free else demand, speed, x_m, x_p, flags)
-            if torque > 0.0:
-                pressure = float(point.pressure)
-                w_p, w_em = float(point.pump_speed), float(point.emotor_speed)
-                pump_acc = self._pump_acceleration
-                t_em, p_e = float(point.emotor_torque), float(point.electric_power)
-                energy["electric"] = p_e
-                energy["emotor_loss"] = p_e - t_em * w_em
-                energy["rotor_inertia"] = (p.emotor.inertia * p.transmission.gear_ratio * pump_acc * w_em
-                                           + p.pump.inertia * pump_acc * w_p + p.motor.inertia * motor_acc * motor_speed)
-                pump_shaft_hydraulic = float(point.pump_hydraulic_torque) * w_p
-                charge_pump = p.charge.pump_torque * w_p  # on the pump shaft (evaluate_hst)
-                energy["gear_loss"] = pump_shaft_hydraulic * (1.0 / p.transmission.gear_efficiency - 1.0) \
-                    + p.pump.inertia * pump_acc * w_p * (1.0 / p.transmission.gear_efficiency - 1.0) \
-                    + charge_pump * (1.0 / p.transmission.gear_efficiency - 1.0)
-                energy["charge_pump"] = charge_pump
-                energy["pump_loss"] = float(hu.torque_loss(p.pump, pressure, w_p)) * w_p + pressure * float(hu.leakage_flow(p.pump, pressure))
-                energy["motor_loss"] = float(hu.torque_loss(p.motor, pressure, motor_speed)) * motor_speed + pressure * float(hu.leakage_flow(p.motor, pressure))
-                energy["differential_loss"] = torque * w_w * (1.0 / vehicle.differential_efficiency - 1.0)
-            else:  # coasting, braking or standing: the units idle at the charge pressure (idle.py)
-                self._pump_side_idle(point, energy, overrides, self._free(speed, x_m, x_p))
-                motor = idle.motor_side(p, motor_speed)
-                if motor is not idle.MOTOR_SIDE_OFF and speed > STANDSTILL_SPEED:
-                    torque = -motor.wheel_drag_torque
-                    brake_command = max(brake_command + torque / vehicle.wheel_radius, 0.0)  # blended
-                    energy["motor_loss"] = motor.motor_loss
-                    energy["differential_loss"] = motor.differential_loss
-                    self._idle_power += motor.total
-                    overrides.update(motor_torque=-motor.motor_torque_loss)
-        else:
-            a_pressure = self.accumulator_pressure
-            k_valve = p.accumulator.valve_loss_coefficient
-            point = self._evaluate(0.0, speed, self._x_m, x_p)  # pump and e-motor idle
-            unit = p.motor
-            losses = float(hu.torque_loss(unit, a_pressure, motor_speed))
-            if mode == VALVE_MODE_REGENERATION:
-                # brake blending: the unit (as a pump) takes what it can at the accumulator pressure
-                wanted = brake_command * vehicle.wheel_radius * vehicle.differential_efficiency / vehicle.differential_ratio
-                target = (wanted - losses) / (unit.displacement * a_pressure)
-                x_m = self._rate_limited(self._x_m, min(max(target, unit.min_displacement_fraction), 1.0))
-                # valve A's drop at the flow: the unit pumps against the accumulator pressure + k Q |Q|
-                estimate = float(hu.pump_flow(unit, a_pressure, x_m, motor_speed))
-                unit_pressure = a_pressure + k_valve * estimate * abs(estimate)
-                unit_torque = float(hu.pump_torque(unit, unit_pressure, x_m, motor_speed))  # absorbed at the unit shaft
-                flow = float(hu.pump_flow(unit, unit_pressure, x_m, motor_speed))
-                losses = float(hu.torque_loss(unit, unit_pressure, motor_speed))
-                accepted, relieved = self._accumulator_exchange(flow, a_pressure, dt)
-                if relieved > 0.0:
-                    flags["limit_pressure_relief"] = True
-                torque = -unit_torque * vehicle.differential_ratio / vehicle.differential_efficiency
-                brake_command = max(brake_command + torque / vehicle.wheel_radius, 0.0)
-                energy["motor_loss"] = losses * motor_speed + unit_pressure * float(hu.leakage_flow(unit, unit_pressure))
-                energy["differential_loss"] = -torque * w_w * (1.0 - vehicle.differential_efficiency)
-                energy["valve_loss"] = (unit_pressure - a_pressure) * flow
-                energy["accumulator_in"] = a_pressure * accepted
-                energy["accumulator_relief"] = a_pressure * relieved
-                overrides.update(motor_torque=-unit_torque, motor_flow=flow)
-            else:  # DISCHARGE: the motor's displacement sets the torque at the accumulator pressure
-                hydraulic = demand / (vehicle.differential_ratio * vehicle.differential_efficiency) + unit.inertia * motor_acc
-                target = (hydraulic + losses) / (unit.displacement * a_pressure)
-                x_m = self._rate_limited(self._x_m, min(max(target, unit.min_displacement_fraction), 1.0))
-                # valve A's drop at the flow: the motor sees the accumulator pressure - k Q |Q|
-                estimate = float(hu.motor_flow(unit, a_pressure, x_m, motor_speed))
-                unit_pressure = max(a_pressure - k_valve * estimate * abs(estimate), 0.0)
-                shaft = float(hu.motor_torque(unit, unit_pressure, x_m, motor_speed)) - unit.inertia * motor_acc
-                torque = max(shaft, 0.0) * vehicle.differential_ratio * vehicle.differential_efficiency
-                flow = float(hu.motor_flow(unit, unit_pressure, x_m, motor_speed))
-                losses = float(hu.torque_loss(unit, unit_pressure, motor_speed))
-                accepted, _ = self._accumulator_exchange(-flow, a_pressure, dt)
-                energy["valve_loss"] = (a_pressure - unit_pressure) * flow
-                energy["motor_loss"] = losses * motor_speed + unit_pressure * float(hu.leakage_flow(unit, unit_pressure))
-                energy["rotor_inertia"] = unit.inertia * motor_acc * motor_speed
-                energy["differential_loss"] = torque * w_w * (1.0 / vehicle.differential_efficiency - 1.0)
-                energy["accumulator_out"] = -a_pressure * accepted
-                overrides.update(motor_torque=max(shaft, 0.0), motor_flow=flow)
-            # the pump side idles behind valve B (or is off / spinning up)
-            self._pump_side_idle(point, energy, overrides, self._free(speed, x_m, x_p))
-            eff = (hu.pump_efficiency if mode == VALVE_MODE_REGENERATION else hu.motor_efficiency)(unit, unit_pressure, x_m, motor_speed)
-            overrides.update(pressure=a_pressure, motor_volumetric_efficiency=float(eff.volumetric),
-                             motor_mechanical_efficiency=float(eff.mechanical))
-
-        # eq. 5.18 on the kinematic pump speed (eq. 5.12 without leakage): the leakage part jumps
-        # with the pressure in a model without oil compressibility, and its derivative would
-        # make the explicit inertia term ring.
-        kinematic_pump_speed = motor_speed * x_m * p.motor.displacement / (x_p * p.pump.displacement)
-        if "emotor_speed" in overrides and "pump_speed" in overrides:  # off or spinning up: its own speed
-            self._pump_acceleration, self._pump_speed = 0.0, overrides["pump_speed"]
-            if self._free_rotor_speed is None:  # spun up: at the flow-matched speed from here on
-                self._pump_speed = kinematic_pump_speed
-        else:
-            self._pump_acceleration = (kinematic_pump_speed - self._pump_speed) / dt if self._step > 0 else 0.0
-            self._pump_speed = kinematic_pump_speed
-        if mode == VALVE_MODE_DRIVE:
-            self._pressure = float(point.pressure) if math.isfinite(float(point.pressure)) else p.max_pressure
-        self._mode = mode
-        self._x_m, self._x_p = x_m, x_p
-        return torque, brake_command, point, overrides, energy
-
-    def step(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float = 0.0) -> PlantStateSample:
-        """Advance one step: state k -> k+1 (see the module docstring)."""
-        vehicle, dt = self.params.vehicle, self.dt
-        accelerator, brk, x_m_cmd, x_p_cmd, grade, requested_mode, rejected = self._sanitize(driver, hst, road_grade)
-        self._idle_power = 0.0
-        if rejected:
-            self._rejected += 1
-        flags: dict[str, bool] = {}
-        speed = self._speed
-        demand = accelerator * self.max_tractive_torque(speed)
-        if self._overspeed(speed):
-            demand = 0.0  # governor: no tractive torque above the drive's speed limit
-        brake_command = brk * vehicle.max_braking_force
-        self._emotor_enabled = bool(hst.emotor_enabled)
-        if not self._emotor_enabled and self._free_rotor_speed is None:
-            self._free_rotor_speed = 0.0  # inverter off: the e-motor taken as stopped (module docstring)
-        torque, brake_command, point, overrides, energy = self._powertrain(
-            accelerator, brk, demand, brake_command, x_m_cmd, x_p_cmd, requested_mode, speed, flags)
-        loads = road_load(vehicle, speed, grade)
-        resisting = float(loads.total)
-        # the axle's spin loss: a drag while the wheels turn, blended with the friction brakes
-        spin = self.params.differential_spin_torque / vehicle.wheel_radius if speed > STANDSTILL_SPEED else 0.0
-        if spin > 0.0:
-            brake_command = max(brake_command - spin, 0.0)
-            resisting_total = resisting + spin
-        else:
-            resisting_total = resisting
-        drive_force = torque / vehicle.wheel_radius - resisting_total
-        m_eq = vehicle.equivalent_mass
-        if speed <= STANDSTILL_SPEED and drive_force <= brake_command:
-            # at rest and the drive does not overcome the brakes (or the grade: hill hold)
-            acceleration = 0.0
-            brake_force = max(drive_force, 0.0)
-        else:
-            acceleration = (drive_force - brake_command) / m_eq
-            brake_force = brake_command
-            if speed + acceleration * dt < 0.0:  # the brakes stop the bus within the step
-                acceleration = -speed / dt
-                brake_force = max(drive_force - m_eq * acceleration, 0.0)
-        new_speed = max(speed + acceleration * dt, 0.0)
-        mean_speed = 0.5 * (speed + new_speed)
-
-        # energies of the step (J): the powertrain at the operating point; the road side with the
-        # step's mean speed, so that road load + brakes + kinetic energy close exactly
-        energy["wheel"] = max(torque, 0.0) * mean_speed / vehicle.wheel_radius
-        energy["brake"] = brake_force * mean_speed
-        energy["road_load"] = resisting * mean_speed
-        energy["differential_spin"] = spin * mean_speed
-        if self._heat_transfer:  # the gas's heat exchange with the shell over the step
-            self._gas_temperature, heat = ac.relax(self.params.accumulator, self._gas_temperature, dt)
-            energy["accumulator_heat"] = heat / dt
-        cells = self._battery.step(energy["electric"], dt)  # the battery at its terminals
-        energy["battery_loss"] = cells.loss_power
-        energy["battery_internal"] = cells.internal_power
-        self._idle_coast += self._idle_power * dt
-        # the wheel power at the start-of-step speed feeds the powertrain side; the difference to
-        # the mean-speed work is the explicit step's own (first-order) error, kept in the balance
-        totals = self._energy
-        for name, power in energy.items():
-            totals[name] += power * dt
-        self._acceleration = acceleration
-        self._distance += mean_speed * dt
-        self._speed = new_speed
-        self._step += 1
-        if any(flags.values()):
-            self._violations += 1
-        self._state = self._make_state(point, torque, brake_force, flags, road_grade=grade,
-                                       resisting=resisting, demand=demand, overrides=overrides,
-                                       pedals=(accelerator, brk))
-        return self._state
+        """Pedal scale of the linear accelerator model (section 7.3), N*m at the wheels
+        (hst.max_tractive_torque, as the step kernel computes it)."""
+        return float(qs.max_tractive_torque(self._constants, float(speed)))
 
     def _make_state(self, point, torque, brake_force, flags, road_grade, resisting=0.0, demand=0.0,
                     overrides=None, pedals=(0.0, 0.0)) -> PlantStateSample:
@@ -631,4 +304,4 @@ class Plant:
             "energy_battery_internal": self._energy["battery_internal"], "energy_idle_coast_loss": self._idle_coast})
 
 
-__all__ = ["Plant", "STANDSTILL_SPEED"]
+__all__ = ["ENERGY_TERMS", "LOSS_TERMS", "Plant", "STANDSTILL_SPEED"]

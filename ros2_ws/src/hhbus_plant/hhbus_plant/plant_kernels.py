@@ -68,9 +68,11 @@ STATE_NAMES = (
 ) + tuple(f"energy_{term}" for term in ENERGY_TERMS)
 N_STATE = len(STATE_NAMES)
 
-# -- the scratch array: the step's operating point, its powers (W) by ENERGY_TERMS, its flags ---------
+# -- the scratch array: the step's operating point, its powers (W) by ENERGY_TERMS, its flags, and
+# WORK_SIZE slots a plant's kernel uses as it will (the quasi-static HST's operating point evaluations)
+WORK_SIZE = 32
 SCRATCH_NAMES = (tuple(f"point_{name}" for name in POINT_NAMES) + tuple(f"power_{t}" for t in ENERGY_TERMS)
-                 + LIMIT_NAMES + ("idle_power",))
+                 + LIMIT_NAMES + ("idle_power",) + tuple(f"work_{k}" for k in range(WORK_SIZE)))
 SCRATCH_SIZE = len(SCRATCH_NAMES)
 
 # -- the frame's constants (every plant's constants array starts with these) ----------------------------
@@ -84,6 +86,7 @@ for _prefix, _names in (("S_", STATE_NAMES), ("X_", SCRATCH_NAMES), ("R_", ROW_N
     globals().update({_prefix + _name.upper(): _k for _k, _name in enumerate(_names)})
 X_POINT, X_POWER = SCRATCH_NAMES.index("point_pressure"), SCRATCH_NAMES.index("power_electric")
 X_LIMIT, S_ENERGY = SCRATCH_NAMES.index(LIMIT_NAMES[0]), STATE_NAMES.index("energy_electric")
+X_WORK = SCRATCH_NAMES.index("work_0")
 N_ENERGY, N_LIMITS = len(ENERGY_TERMS), len(LIMIT_NAMES)
 R_LIMIT = tuple(ROW_NAMES.index(name) for name in LIMIT_NAMES)
 
@@ -178,7 +181,7 @@ def commands(c, state, accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, road_gr
 @njit(cache=True)
 def clear(scratch):
     """The step's scratch zeroed: no point, no power, no flag, no idle power."""
-    for k in range(SCRATCH_SIZE):
+    for k in range(X_WORK):
         scratch[k] = 0.0
 
 
