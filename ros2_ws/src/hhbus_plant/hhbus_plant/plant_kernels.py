@@ -214,6 +214,47 @@ def scalar_efficiency(mechanical, electric):
     return _min(_max(eta, 0.0), 1.0)
 
 
+BRENT_RTOL, BRENT_ITERATIONS = 8.881784197001252e-16, 100   # scipy.optimize.brentq's defaults (4 eps, 100)
+
+
+@njit(cache=True)
+def brent_step(xpre, xcur, xblk, fpre, fcur, fblk, spre, scur, xtol):
+    """One iteration of scipy.optimize.brentq (scipy's brentq.c loop body, step for step) up to its
+    next evaluation: returns (converged, xpre, xcur, xblk, fpre, fcur, fblk, spre, scur). Converged:
+    xcur is the root; else xcur is the next point, whose f the caller puts in fcur before the next
+    call. Start with xpre, xcur = a, b, their f values (neither zero, of opposite signs), the rest 0."""
+    if fpre != 0.0 and fcur != 0.0 and math.copysign(1.0, fpre) != math.copysign(1.0, fcur):
+        xblk, fblk = xpre, fpre
+        spre = scur = xcur - xpre
+    if abs(fblk) < abs(fcur):
+        xpre, xcur, xblk = xcur, xblk, xcur
+        fpre, fcur, fblk = fcur, fblk, fcur
+    delta = (xtol + BRENT_RTOL * abs(xcur)) / 2
+    sbis = (xblk - xcur) / 2
+    if fcur == 0.0 or abs(sbis) < delta:
+        return True, xpre, xcur, xblk, fpre, fcur, fblk, spre, scur
+    if abs(spre) > delta and abs(fcur) < abs(fpre):
+        if xpre == xblk:   # interpolate
+            stry = -fcur * (xcur - xpre) / (fcur - fpre)
+        else:   # extrapolate
+            dpre = (fpre - fcur) / (xpre - xcur)
+            dblk = (fblk - fcur) / (xblk - xcur)
+            stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
+        bound = 3 * abs(sbis) - delta
+        if 2 * abs(stry) < (abs(spre) if abs(spre) < bound else bound):   # good short step
+            spre, scur = scur, stry
+        else:
+            spre = scur = sbis
+    else:
+        spre = scur = sbis
+    xpre, fpre = xcur, fcur
+    if abs(scur) > delta:
+        xcur += scur
+    else:
+        xcur += delta if sbis > 0 else -delta
+    return False, xpre, xcur, xblk, fpre, fcur, fblk, spre, scur
+
+
 @njit(cache=True)
 def accumulator_pressure(c, volume, temperature):
     """Plant.accumulator_pressure: accumulator.gas_pressure with heat transfer, else pressure_at (Pa)."""
@@ -364,5 +405,5 @@ def finish(c, battery_table, state, row, scratch, torque, brake_command, demand,
 
 __all__ = ["ENERGY_TERMS", "FRAME_CONSTANTS", "LIMIT_NAMES", "LOSS_TERMS", "N_ROW", "N_STATE", "PLANT_CODES",
            "PLANT_DYNAMIC", "PLANT_ELECTRIC", "PLANT_POWER_SPLIT", "PLANT_QUASI_STATIC", "POINT_NAMES", "ROW_NAMES",
-           "SCRATCH_NAMES", "SCRATCH_SIZE", "STANDSTILL_SPEED", "STATE_NAMES", "battery_table", "commands",
+           "SCRATCH_NAMES", "SCRATCH_SIZE", "STANDSTILL_SPEED", "STATE_NAMES", "battery_table", "brent_step", "commands",
            "finish", "frame_constants", "pack_constants"]

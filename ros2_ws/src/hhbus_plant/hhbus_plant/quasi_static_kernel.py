@@ -9,7 +9,7 @@ motor displacement (pump and e-motor speed, flagged), the operating point (`eval
 the idle and coast losses of the spinning units (`hhbus_plant.idle`), the inverter off and the
 e-motor's spin-up (`idle.spin_up`); REGENERATION and DISCHARGE through valve A into the accumulator
 (eq. 5.8, its relief, valve A's k Q^2, the gas's adiabatic change: `Plant._accumulator_exchange`).
-`brentq` is scipy.optimize.brentq's algorithm (scipy's brentq.c) step for step, so the same root.
+`brentq_excess` is scipy.optimize.brentq's algorithm (plant_kernels.brent_step), so the same root.
 """
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from hhbus_plant.components import step_kernel, wilson
 from hhbus_plant.components.step_kernel import _max, _min
 from hhbus_plant.components.wilson import efficiencies, leakage_flow, motor_pressure_for_torque, torque_loss
 from hhbus_plant.hydraulic_units import unit_model
-from hhbus_plant.plant_kernels import (FRAME_CONSTANTS, STANDSTILL_SPEED, S_ACCELERATION, S_FREE_ROTOR_SPEED,
+from hhbus_plant.plant_kernels import (BRENT_ITERATIONS, FRAME_CONSTANTS, STANDSTILL_SPEED, S_ACCELERATION, S_FREE_ROTOR_SPEED,
                                        S_EMOTOR_ENABLED, S_GAS_TEMPERATURE, S_GAS_VOLUME, S_PRESSURE,
                                        S_PUMP_ACCELERATION, S_PUMP_SPEED, S_SPEED, S_STEP, S_X_M, S_X_P, X_IDLE_POWER,
                                        X_LIMIT_EMOTOR_POWER, X_LIMIT_EMOTOR_SPEED, X_LIMIT_EMOTOR_TORQUE,
@@ -35,7 +35,7 @@ from hhbus_plant.plant_kernels import (FRAME_CONSTANTS, STANDSTILL_SPEED, S_ACCE
                                        X_POWER_DIFFERENTIAL_LOSS, X_POWER_ELECTRIC, X_POWER_EMOTOR_LOSS,
                                        X_POWER_GEAR_LOSS, X_POWER_MOTOR_LOSS, X_POWER_PUMP_LOSS,
                                        X_POWER_ROTOR_INERTIA, X_POWER_VALVE_LOSS, X_WORK, accumulator_pressure,
-                                       clear, commands, emotor_max_torque, emotor_power_loss, finish, frame_constants,
+                                       brent_step, clear, commands, emotor_max_torque, emotor_power_loss, finish, frame_constants,
                                        scalar_efficiency, sources_key)
 
 CONSTANT_NAMES = FRAME_CONSTANTS + (
@@ -174,49 +174,23 @@ def _excess(c, ev, torque, speed, x_m, x_p, motor_acc, pump_acc):
 
 @njit(cache=True)
 def brentq_excess(c, ev, xa, xb, xtol, speed, x_m, x_p, motor_acc, pump_acc):
-    """scipy.optimize.brentq(excess, xa, xb, xtol) (rtol 4 eps, 100 iterations; scipy's brentq.c
-    step for step) for the root of `_excess` in torque; f(xa) and f(xb) of opposite signs."""
-    rtol, iterations = 8.881784197001252e-16, 100
+    """scipy.optimize.brentq(excess, xa, xb, xtol) (plant_kernels.brent_step) for the root of
+    `_excess` in torque; f(xa) and f(xb) of opposite signs (scipy raises otherwise)."""
     xpre, xcur = xa, xb
-    xblk = fblk = spre = scur = 0.0
     fpre = _excess(c, ev, xpre, speed, x_m, x_p, motor_acc, pump_acc)
     fcur = _excess(c, ev, xcur, speed, x_m, x_p, motor_acc, pump_acc)
     if fpre == 0.0:
         return xpre
     if fcur == 0.0:
         return xcur
-    for _ in range(iterations):
-        if fpre != 0.0 and fcur != 0.0 and (math.copysign(1.0, fpre) != math.copysign(1.0, fcur)):
-            xblk, fblk = xpre, fpre
-            spre = scur = xcur - xpre
-        if abs(fblk) < abs(fcur):
-            xpre, xcur, xblk = xcur, xblk, xcur
-            fpre, fcur, fblk = fcur, fblk, fcur
-        delta = (xtol + rtol * abs(xcur)) / 2
-        sbis = (xblk - xcur) / 2
-        if fcur == 0.0 or abs(sbis) < delta:
-            return xcur
-        if abs(spre) > delta and abs(fcur) < abs(fpre):
-            if xpre == xblk:   # interpolate
-                stry = -fcur * (xcur - xpre) / (fcur - fpre)
-            else:   # extrapolate
-                dpre = (fpre - fcur) / (xpre - xcur)
-                dblk = (fblk - fcur) / (xblk - xcur)
-                stry = -fcur * (fblk * dblk - fpre * dpre) / (dblk * dpre * (fblk - fpre))
-            bound = 3 * abs(sbis) - delta
-            if 2 * abs(stry) < (abs(spre) if abs(spre) < bound else bound):   # good short step
-                spre, scur = scur, stry
-            else:
-                spre = scur = sbis
-        else:
-            spre = scur = sbis
-        xpre, fpre = xcur, fcur
-        if abs(scur) > delta:
-            xcur += scur
-        else:
-            xcur += delta if sbis > 0 else -delta
+    xblk = fblk = spre = scur = 0.0
+    for _ in range(BRENT_ITERATIONS):
+        done, xpre, xcur, xblk, fpre, fcur, fblk, spre, scur = brent_step(xpre, xcur, xblk, fpre, fcur, fblk,
+                                                                          spre, scur, xtol)
+        if done:
+            break
         fcur = _excess(c, ev, xcur, speed, x_m, x_p, motor_acc, pump_acc)
-    return xcur   # not converged: scipy raises here (disp=True); the plant's bracket always converges
+    return xcur
 
 
 @njit(cache=True)
