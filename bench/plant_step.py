@@ -13,7 +13,7 @@
    --repeat times; each figure is the mean over that category's steps, min and median over the
    repeats (wall clock; the load average beside it: the machine is shared).
    `plant_step_parts_us`: each part of one compiled DRIVE step timed alone (timeit, min of the
-   repeats): the substep loop alone (`substeps_kernel`, H1's kernel, at that step's arguments),
+   repeats): (the substep loop alone: no longer timed, issue 25),
    the whole step's kernel alone (`plant_step_kernel`: the loop and everything around it), the
    kernel with its Python call (`step_row`), the row's tolist alone, the sample built from the
    row (`sample_from_row`, its tolist included), and the whole `step`: where the remaining
@@ -114,24 +114,14 @@ def step_parts(params, commands, repeat: int, number: int = 2000) -> dict:
     import timeit
 
     from hhbus_plant import dynamic_plant as dp
-    from hhbus_plant.components.step_kernel import S_NOISE_INDEX, plant_step_kernel, substeps_kernel
+    from hhbus_plant.components.step_kernel import S_NOISE_INDEX, plant_step_kernel
 
-    plant, oracle = dp.DynamicPlant(params, DT), dp.DynamicPlant(params, DT, compiled=False)
+    plant = dp.DynamicPlant(params, DT)
     k = max(range(len(commands)), key=lambda i: commands[i][0].accelerator_pedal
             if commands[i][1].valve_mode == 0 and commands[i][1].emotor_enabled else -1.0)
     for driver, hst, grade in commands[:k]:
         plant.step(driver, hst, grade)
-        oracle.step(driver, hst, grade)
     driver, hst, grade = commands[k]
-    captured = {}
-    python_loop = oracle._substeps
-
-    def recording(*args):
-        captured["args"] = args
-        return python_loop(*args)
-    oracle._substeps = recording
-    oracle.step(driver, hst, grade)
-    loop_args = (plant._constants, plant.substeps, *captured["args"], plant._out)
     numbers = (driver.accelerator_pedal, driver.brake_pedal, hst.motor_displacement_fraction,
                hst.pump_displacement_fraction, hst.valve_mode, hst.emotor_enabled, grade)
     plant.step_row(*numbers)   # the noise block drawn
@@ -144,8 +134,7 @@ def step_parts(params, commands, repeat: int, number: int = 2000) -> dict:
         vector[S_NOISE_INDEX] = index
         plant_step_kernel(*kernel_args)
     row = plant._row.copy()
-    parts = {
-        "substeps_kernel": lambda: substeps_kernel(*loop_args),
+    parts = {   # (the substep loop alone is no longer timed: the Python step that handed it its arguments is gone, issue 25)
         "plant_step_kernel": whole_kernel,
         "step_row": lambda: plant.step_row(*numbers),
         "row_tolist": lambda: plant._row.tolist(),

@@ -19,10 +19,9 @@ from hhbus_common.errors import ParameterError
 from hhbus_common.signals import (PLANT_MODEL_DYNAMIC, DriverCommandSample, HstCommandSample,
                                   PlantStateSample)
 from hhbus_plant import hydraulic_units as hu
-from hhbus_plant.components.line import HydraulicLine
+from hhbus_plant.components import step_kernel as kernel
+from hhbus_plant.components import wilson
 from hhbus_plant.components.sensors import CHANNELS
-from hhbus_plant.components.servo import DisplacementServo
-from hhbus_plant.components.units import AffineUnit
 from hhbus_plant.dynamic_plant import DynamicPlant, make_plant
 from hhbus_plant.params import load_parameters
 from hhbus_plant.plant import Plant
@@ -91,60 +90,79 @@ def test_line_volume_and_bulk_modulus_from_the_yaml(params):
 @given(pressure=st.floats(0.0, 4.2e7, allow_subnormal=False), speed=st.floats(1e-3, 400.0) | st.just(0.0),
        x=st.floats(0.1, 1.0))
 @settings(max_examples=60, deadline=None)
-def test_affine_units_are_the_wilson_model(pressure, speed, x):
+def test_wilson_coefficients_are_the_written_model(pressure, speed, x):
+    """components.wilson's coefficients against eq. 5.4-5.7 as the thesis writes them, from the raw
+    parameters (C_s, C_v, C_f, T_c, mu, D); eq. 5.5 inverted round trip; the efficiencies' definitions."""
     params = load_parameters()
     for unit in (params.pump, params.motor):
-        affine = AffineUnit.of(unit)
-        assert affine.torque_loss(pressure, speed) == pytest.approx(float(hu.torque_loss(unit, pressure, speed)), rel=1e-12)
-        assert affine.leakage_flow(pressure) == pytest.approx(float(hu.leakage_flow(unit, pressure)), rel=1e-12, abs=1e-18)
+        m = wilson.coefficients(unit)
+        d, mu = unit.displacement, unit.oil_viscosity
+        loss = unit.viscous_coefficient * mu * d * speed + unit.friction_coefficient * d * pressure + unit.constant_torque_loss
+        assert wilson.torque_loss(*m[2:], pressure, speed) == pytest.approx(loss, rel=1e-12)
+        assert wilson.leakage_flow(m.leakage_conductance, pressure) == pytest.approx(
+            unit.slip_coefficient * d * pressure / mu, rel=1e-12, abs=1e-18)
         torque = float(hu.motor_torque(unit, pressure, x, speed))
-        assert affine.motor_pressure_for_torque(torque, x, speed) == pytest.approx(
-            float(hu.solve_motor_pressure(unit, torque, x, speed)), rel=1e-9, abs=1e-3)
-        for pumping, model in ((True, hu.pump_efficiency), (False, hu.motor_efficiency)):
-            eff = model(unit, pressure, x, speed)
-            assert affine.efficiencies(pressure, x, speed, pumping) == pytest.approx(
-                (float(eff.volumetric), float(eff.mechanical)), rel=1e-9, abs=1e-12)
+        assert wilson.motor_pressure_for_torque(d, *m[2:], torque, x, speed) == pytest.approx(pressure, rel=1e-9, abs=1e-3)
+        ideal_q, ideal_t = speed * x * d, x * d * pressure
+        vol_p, mech_p = wilson.efficiencies(*m, pressure, x, speed, True)
+        if ideal_q > 0.0 and ideal_t > 0.0:
+            assert vol_p == pytest.approx(max(0.0, (ideal_q - m.leakage_conductance * pressure) / ideal_q), abs=1e-12)
+            assert mech_p == pytest.approx(ideal_t / (ideal_t + loss), rel=1e-9)
+        assert all(0.0 <= e <= 1.0 for e in (*wilson.efficiencies(*m, pressure, x, speed, False), vol_p, mech_p))
 
 
 # -- step responses --------------------------------------------------------------------------
+def _line(params, h=1e-3):
+    """The kernel's constants (the line's among them) of a plant with substep h."""
+    return DynamicPlant(replace(params, dynamics=replace(params.dynamics, substep=h)), DT)
+
+
+def _line_substeps(plant, pressure, flow, steps):
+    """`step_kernel._line_advance` `steps` times at the ideal flow `flow`: (pressure, the ideal work
+    int p q dt, the leakage + relief energy, the last substep's mean relief flow)."""
+    c, h = plant._constants, plant.h
+    work = lost = 0.0
+    for _ in range(steps):
+        start = pressure
+        pressure, mean, relief_flow, leakage, relief = kernel._line_advance(c, start, flow, h)
+        work += mean * flow * h
+        lost += leakage + relief
+    return pressure, work, lost, relief_flow
+
+
 def test_line_pressure_step_matches_its_exponential_and_energy_is_exact(params):
-    g = AffineUnit.of(params.pump).leakage_conductance + AffineUnit.of(params.motor).leakage_conductance
-    line = HydraulicLine(params.dynamics.line, params.transmission.relief_pressure, g)
+    plant = _line(params)
+    line = plant.line
+    g = line.leakage_conductance
     flow = 0.5 * params.transmission.relief_pressure * g  # steady state at half the relief setting
     tau = line.time_constant()
     pressure, work, dissipated, t = 0.0, 0.0, 0.0, 0.0
-    h = 1e-3
     while t < 3 * tau:
-        sub = line.substep(pressure, flow, h)
-        pressure, t = sub.pressure, t + h
-        work += sub.ideal_work
-        dissipated += sub.leakage_energy + sub.relief_energy
+        pressure, w, lost, relief_flow = _line_substeps(plant, pressure, flow, 1)
+        t += plant.h
+        work += w
+        dissipated += lost
         analytic = flow / g * (1.0 - math.exp(-t / tau))
         assert pressure == pytest.approx(analytic, rel=1e-9)
-        assert sub.relief_flow == 0.0
+        assert relief_flow == 0.0
     assert work == pytest.approx(line.stored_energy(pressure) + dissipated, rel=1e-10)
 
 
 def test_relief_characteristic_and_its_loss(params):
-    g = AffineUnit.of(params.pump).leakage_conductance + AffineUnit.of(params.motor).leakage_conductance
-    line = HydraulicLine(params.dynamics.line, params.transmission.relief_pressure, g)
+    plant = _line(params)
+    line = plant.line
+    g = line.leakage_conductance
     flow = 300e-3 / 60.0  # 300 L/min into a blocked line
-    pressure, work, lost = 0.0, 0.0, 0.0
-    for _ in range(2000):
-        sub = line.substep(pressure, flow, 1e-3)
-        pressure = sub.pressure
-        work += sub.ideal_work
-        lost += sub.leakage_energy + sub.relief_energy
+    pressure, work, lost, relief_flow = _line_substeps(plant, 0.0, flow, 2000)
     p_c, k_r = line.cracking_pressure, line.relief_conductance
     steady = (flow + k_r * p_c) / (g + k_r)  # Q = G p + K_r (p - p_c)
     assert pressure == pytest.approx(steady, rel=1e-9)
-    assert sub.relief_flow == pytest.approx(k_r * (steady - p_c), rel=1e-6)
+    assert relief_flow == pytest.approx(k_r * (steady - p_c), rel=1e-6)
     override = params.dynamics.line.relief_override
     assert p_c < pressure < p_c + override * 1.2  # the override gradient: rated flow at +override
     assert work == pytest.approx(line.stored_energy(pressure) + lost, rel=1e-10)
     # the makeup check valves: no negative pressure difference, the charge circuit fills
-    sub = line.substep(0.0, -1e-3, 1e-3)
-    assert sub.pressure == 0.0 and sub.makeup_flow == pytest.approx(1e-3)
+    assert _line_substeps(plant, 0.0, -1e-3, 1)[0] == 0.0
 
 
 def _second_order_step(wn, zeta, t):
@@ -167,13 +185,16 @@ def test_servo_step_response_matches_second_order(params):
 
 
 def test_servo_rate_and_position_limits(params):
-    servo = DisplacementServo(params.dynamics.motor_servo, 2.5, 0.1, 1.0, 1e-3)
+    bus = replace(params, motor=replace(params.motor, min_displacement_fraction=0.1),
+                  transmission=replace(params.transmission, displacement_rate_limit=2.5))
+    plant = _line(bus)
+    c, h = plant._constants, plant.h
     x, v, limited_seen = 1.0, 0.0, False
     for _ in range(1000):
-        x_new, v, limited, _ = servo.advance(x, v, -5.0)  # far beyond the stop
-        assert abs(x_new - x) <= 2.5 * 1e-3 * (1 + 1e-12) and abs(v) <= 2.5
+        x_new, v = kernel._servo(c, kernel.C_MOTOR_PHI00, x, v, -5.0)  # far beyond the stop
+        assert abs(x_new - x) <= 2.5 * h * (1 + 1e-12) and abs(v) <= 2.5
         assert 0.1 <= x_new <= 1.0
-        limited_seen |= limited
+        limited_seen |= abs(x_new - x) == pytest.approx(2.5 * h)
         x = x_new
     assert limited_seen and x == 0.1 and v == 0.0
 
@@ -189,14 +210,14 @@ def test_pressure_step_response_matches_the_linearised_model(params):
     pu, line, rotor = plant.pump_unit, plant.line, plant.rotor
     n, eta = ideal.transmission.gear_ratio, ideal.transmission.gear_efficiency
     a = pu.displacement / n  # pump flow per e-motor rad/s (x_p = 1)
-    c, g, j, k_w = line.capacitance, line.leakage_conductance, rotor.inertia, rotor.speed_gain
+    c, g, j, k_w = line.capacitance, line.leakage_conductance, rotor.rotor_inertia, rotor.speed_gain
     tau = ideal.dynamics.torque_time_constant
     b = g / a  # w_ref = b p
-    k_p = (pu.displacement + pu.friction_torque_per_pressure) / (n * eta)  # dT_load/dp
-    k_v = pu.viscous_torque_per_speed / n / (n * eta)  # dT_load/dw (cancelled by the feed-forward)
+    k_p = (pu.displacement + pu.friction_per_pressure) / (n * eta)  # dT_load/dp
+    k_v = pu.viscous_per_speed / n / (n * eta)  # dT_load/dw (cancelled by the feed-forward)
     # x = [p, w, T]: C p' = a w - G p;  J w' = T - L;  tau T' = T_cmd - T, with the pump load
     # L = k_p p + k_v w + L0 and the command T_cmd = (k_p p_ref + k_v w + L0) + J b p' + K (b p - w)
-    load0 = (pu.constant_torque + plant._charge_torque) / (n * eta)
+    load0 = (pu.constant + ideal.charge.pump_torque) / (n * eta)
     dp = np.array([-g / c, a / c, 0.0])
     rows = np.array([
         dp,

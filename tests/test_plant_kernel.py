@@ -1,6 +1,7 @@
 """The dynamic plant's compiled whole step (hhbus_plant.components.step_kernel.plant_step_kernel, with
-the substep loop `substeps_kernel` in it; issue 15) against its oracle, the plain-Python step of the
-components' own methods (`DynamicPlant(..., compiled=False)`).
+the substep loop in it; issues 15, 25) against its oracle, the same source run as Python
+(`DynamicPlant(..., compiled=False)`: every function of the kernel uncompiled,
+`hhbus_common.kernels.uncompiled`): numba's semantics against CPython's on the one source.
 
 Every PlantState field and every energy term of `energy_balance()`, and the plant's whole state
 (`state_vector()`, STATE_NAMES), step by step, over whole short runs: a closed loop of sort1 with
@@ -9,12 +10,11 @@ with the accumulator's heat transfer on and off, with the default (noisy) sensor
 scripted runs at the relief valve and at the speed limits; bad and non-float commands; random
 command sequences (hypothesis). `step_row`, `replay` and `step` against each other (bit for bit);
 the kernel's mode admission against `Plant._admissible_mode` over its input space; the row and
-state layouts and the stale-layout recompilation. Tolerance 1e-12 relative
-plus 1e-12 of the quantity's scale over the run: the kernel's e-motor loss |w|^1.5, |w|^3 is libm's
-pow, numpy's (the oracle's) a SIMD pow that may differ in the last bit; everything else is the
-same operations in the same order. Then the kernel run by CPython (NUMBA_DISABLE_JIT=1, in a
+state layouts and the stale-source recompilation. Tolerance 1e-12 relative
+plus 1e-12 of the quantity's scale over the run (numba's pow and CPython's may differ in the last
+bit); in practice the rows agree bit for bit. Then the kernel run with NUMBA_DISABLE_JIT=1 (in a
 subprocess) against the compiled kernel, bit for bit, and the scalar helpers the step uses
-against the vectorised functions they replace (bit for bit). No ROS.
+against the vectorised functions of the quasi-static plant (bit for bit). No ROS.
 """
 from __future__ import annotations
 
@@ -142,9 +142,8 @@ def test_closed_loop_commands_every_valve_mode_and_freewheel(params, loop_comman
     assert max(s.accumulator_state_of_charge for s in states) > 0.05
     assert worst < RTOL
     # one argument type set in every mode (one machine code, the one setup compiles): no run compiles
-    from hhbus_plant.components.step_kernel import plant_step_kernel, substeps_kernel
+    from hhbus_plant.components.step_kernel import plant_step_kernel
     _run(params, loop_commands[:50], True, initial_speed=3)              # an int speed, made a float
-    assert len(substeps_kernel.signatures) == 1, substeps_kernel.signatures
     assert len(plant_step_kernel.signatures) == 1, plant_step_kernel.signatures
     # the noise's block drawn again every NOISE_BLOCK steps (the run is longer than one)
     from hhbus_plant.components.sensors import NOISE_BLOCK
@@ -324,26 +323,32 @@ def test_constants_are_the_components_numbers(params):
     c = dict(zip(CONSTANT_NAMES, plant._constants.tolist()))
     assert len(CONSTANT_NAMES) == len(set(CONSTANT_NAMES)) and N_OUT == len(OUT_NAMES) == len(set(OUT_NAMES))
     assert c["h"] == plant.h and c["line_capacitance"] == plant.line.capacitance
-    assert c["pump_phi01"] == plant.pump_servo._phi[1] and c["motor_rate_limit"] == plant.motor_servo.rate_limit
-    assert c["rotor_inertia"] == plant.rotor.inertia and c["valve_coefficient"] == plant.accumulator.valve_coefficient
+    assert c["pump_phi01"] == plant.pump_servo.phi01 and c["motor_rate_limit"] == plant.motor_servo.rate_limit
+    assert c["rotor_inertia"] == plant.rotor.rotor_inertia and c["valve_coefficient"] == plant.accumulator.valve_coefficient
+    for name, unit in (("pump", plant.pump_unit), ("motor", plant.motor_unit)):   # wilson.WilsonUnit by field
+        assert all(c[f"{name}_{field}"] == value for field, value in unit._asdict().items())
     with pytest.raises(KeyError, match="missing"):
         pack_constants({name: 0.0 for name in CONSTANT_NAMES[1:]})
 
 
 def test_sensor_noise_drawn_in_blocks_is_the_per_step_stream(params):
-    from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK, SensorSet
+    """The plant draws the sensors' noise NOISE_BLOCK steps at a time: the generator's stream, as one
+    draw per step would give it; the noise reaches the sensed channels."""
+    from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK
 
-    sensors = SensorSet(params, DT)
-    assert not sensors.ideal
-    truth = (10.0, 50.0, 200.0, 1.5e7, 0.6, 0.8)   # held: the lagged values stay the true ones
-    sensors.reset(truth)
-    rng = np.random.Generator(np.random.PCG64(sensors.seed))
-    outputs = set()
-    for _ in range(2 * NOISE_BLOCK + 7):
-        out = sensors.sample(truth)
-        assert out == sensors._output(list(truth), rng.standard_normal(len(CHANNELS)).tolist())
-        outputs.add(out["sensed_pressure"])
-    assert len(outputs) > 10     # the noise reaches the channel
+    plant = DynamicPlant(params, DT)
+    assert not plant.sensors.ideal
+    rng = np.random.Generator(np.random.PCG64(plant.sensors.seed))
+    per_step = np.array([rng.standard_normal(len(CHANNELS)) for _ in range(2 * NOISE_BLOCK)])
+    blocks = []
+    pressures = set()
+    for k in range(2 * NOISE_BLOCK):
+        row = plant.step_row(0.0, 1.0, 1.0, 1.0, VALVE_MODE_DRIVE, True, 0.0)
+        pressures.add(float(row[ROW_NAMES.index("sensed_pressure")]))
+        if k % NOISE_BLOCK == 0:
+            blocks.append(plant._noise.copy())
+    np.testing.assert_array_equal(np.concatenate(blocks), per_step)
+    assert len(pressures) > 10     # the noise reaches the channel
 
 
 def test_state_sample_equals_the_constructors(params, loop_commands):
@@ -544,17 +549,28 @@ def assert_rows_close(got, want):
     np.testing.assert_array_less(np.abs(got - want)[finite], (RTOL * np.maximum(np.abs(want), scale) + 1e-300)[finite])
 
 
-def test_a_stale_row_layout_recompiles(params, monkeypatch):
-    """numba's cache follows step_kernel.py only: machine code compiled for another PlantStateSample
-    layout (its row_layout_key() not ROW_LAYOUT_KEY) is recompiled when a plant is built."""
-    from hhbus_plant import dynamic_plant as dp
+def test_stale_sources_recompile(params, monkeypatch):
+    """numba's cache follows step_kernel.py only: machine code compiled from other sources (the row's
+    layout in signals.py, the Wilson model, hhbus_common.kernels: its row_layout_key() not
+    ROW_LAYOUT_KEY) is dropped from the cache, every kernel of the module, and what the process has
+    compiled is recompiled, callees first; once per process."""
+    from numba.core.dispatcher import Dispatcher
 
-    recompiled = []
-    for kernel in (dp.row_layout_key, dp.kernels._plant_step, dp.plant_step_kernel, dp.replay_kernel):
+    from hhbus_plant.components import step_kernel as k
+
+    kernels = [v for v in vars(k).values() if isinstance(v, Dispatcher) and v.py_func.__module__ == k.__name__]
+    flushed, recompiled = [], []
+    for kernel in kernels:
         monkeypatch.setattr(kernel, "recompile", lambda kernel=kernel: recompiled.append(kernel))
+        monkeypatch.setattr(kernel._cache, "flush", lambda kernel=kernel: flushed.append(kernel))
+    monkeypatch.setattr(k, "_FRESH", False)
     DynamicPlant(params, DT)
-    assert recompiled == []
-    monkeypatch.setattr(dp, "ROW_LAYOUT_KEY", dp.ROW_LAYOUT_KEY + 1)
+    assert recompiled == flushed == []
+    monkeypatch.setattr(k, "_FRESH", False)
+    monkeypatch.setattr(k, "ROW_LAYOUT_KEY", k.ROW_LAYOUT_KEY + 1)
     DynamicPlant(params, DT)
-    assert recompiled == [dp.row_layout_key, dp.kernels._plant_step, dp.plant_step_kernel, dp.replay_kernel]
-    assert len(dp.replay_kernel.signatures) == 1
+    assert flushed == kernels and k._plant_step in kernels and k.wilson.torque_loss not in kernels
+    assert k.plant_step_kernel in recompiled and k.row_layout_key in recompiled
+    assert recompiled == [kernel for kernel in kernels if kernel in recompiled]   # callees first
+    DynamicPlant(params, DT)
+    assert flushed == kernels                                                  # once per process

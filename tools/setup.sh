@@ -177,7 +177,7 @@ else
     t0=$SECONDS
     PYTHONPATH="$WS/src/hhbus_common:$WS/src/hhbus_fuzzy:$WS/src/hhbus_plant:$WS/src/hhbus_driver:$WS/src/hhbus_hst_ctrl:$WS/src/hhbus_analysis" \
         "$VENV/bin/python" -c \
-        'import hhbus_fuzzy.kernels as f, hhbus_plant.maps.kernels as m, hhbus_plant.components.step_kernel as s
+        'import hhbus_fuzzy.kernels as f, hhbus_plant.maps.kernels as m, hhbus_plant.dynamic_plant as s
 f.warm_up(); m.warm_up(); s.warm_up()
 from hhbus_analysis.compiled_loop import run_compiled
 from hhbus_driver.cycles import load_cycle

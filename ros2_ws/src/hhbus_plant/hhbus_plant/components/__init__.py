@@ -13,7 +13,9 @@ its neighbours, the way Modelica/Simscape/Hopsan libraries do:
 | sensors | sensors | filter states | measured channels |
 
 The vehicle (road load, brakes, differential, wheels) is `hhbus_plant.vehicle`; the composition
-and the integration are `hhbus_plant.dynamic_plant.DynamicPlant`. The substep loop is plain float
-arithmetic on scalars (no numpy per substep), compiled by numba in `step_kernel` (issue 15), which
-mirrors the components' methods; `DynamicPlant(..., compiled=False)` runs them, the oracle.
+is `hhbus_plant.dynamic_plant.DynamicPlant`. Each component module holds its parameters as a
+record (NamedTuple) and documents its equations; the equations themselves are written once, in
+`step_kernel` (numba: the whole step, its substep loop) and `wilson` (the units' loss model, shared
+with the quasi-static plant, the maps and the power split), which `DynamicPlant(..., compiled=False)`
+runs as Python (issue 25).
 """

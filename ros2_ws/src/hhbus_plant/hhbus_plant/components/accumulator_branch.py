@@ -21,84 +21,42 @@ and the oil volume is conserved exactly. Energy: the valve's k |Q|^3 and backwar
 (the line's equalisation through the valve when a mode switch meets it at another pressure) are
 both throttling, booked as `valve_loss`; both are >= 0.
 
-`pressure`, `unit_flow` and `exchange` are mirrored by `components.step_kernel` (the compiled
-substep loop), `relax` and `stored_energy`/`state_of_charge` by its whole step (`plant_step_kernel`);
-tests/test_plant_kernel.py holds them together.
+The update is `components.step_kernel`'s (`_gas_pressure`, `_unit_flow`, `_exchange`, and the
+heat exchange once per step in `_plant_step`: the one source, compiled); this module gives the
+branch's parameters as the record the kernel's constants are packed from, and the gas's pressure
+and stored energy at a state for the plant's energy balance (`hhbus_plant.accumulator`).
 """
 from __future__ import annotations
 
-import math
+from typing import NamedTuple
 
 from hhbus_plant import accumulator as ac
 from hhbus_plant.params import AccumulatorParameters
 
 
-class AccumulatorBranch:
-    """States: gas volume (m^3) and gas temperature (K); starts empty (precharge, ambient)."""
+class BranchRecord(NamedTuple):
+    """Valve A and the accumulator's derived parameters (the kernel's constants)."""
 
-    def __init__(self, acc: AccumulatorParameters):
-        self.params = acc
-        self.heat_transfer = ac.has_heat_transfer(acc)
-        self.valve_coefficient = float(acc.valve_loss_coefficient)  # Pa/(m^3/s)^2
-        self._full_volume = float(ac.gas_volume_at(acc, acc.max_pressure))  # adiabatic model's
-        self.capacity = ac.capacity(acc)  # J, stored between precharge and the maximum pressure
-        self.reset()
+    heat_transfer: bool       # a finite thermal time constant (Pourmovahed-Otis), else adiabatic
+    valve_coefficient: float  # k of dp = k Q|Q|, Pa/(m^3/s)^2
+    full_volume: float        # m^3, the gas at the maximum pressure (the adiabatic model's)
+    capacity: float           # J, stored between precharge and the maximum pressure
 
-    def reset(self) -> None:
-        self.volume = self.params.gas_volume
-        self.temperature = self.params.ambient_temperature
 
-    def pressure(self) -> float:
-        """Gas pressure, Pa (as `Plant.accumulator_pressure`)."""
-        if self.heat_transfer:
-            return ac.gas_pressure(self.params, self.volume, self.temperature)
-        return float(ac.pressure_at(self.params, self.volume))
+def branch_record(acc: AccumulatorParameters) -> BranchRecord:
+    return BranchRecord(heat_transfer=ac.has_heat_transfer(acc), valve_coefficient=float(acc.valve_loss_coefficient),
+                        full_volume=float(ac.gas_volume_at(acc, acc.max_pressure)), capacity=ac.capacity(acc))
 
-    def stored_energy(self, pressure: float) -> float:
-        """Energy the gas stores above precharge at `pressure` and the present volume, J (as
-        `Plant.accumulator_energy`)."""
-        if self.heat_transfer:
-            return ac.internal_energy(self.params, pressure, self.volume)
-        return float(ac.stored_energy(self.params, pressure))
 
-    def state_of_charge(self, pressure: float) -> float:
-        """`accumulator.state_of_charge` at `pressure` (0..1)."""
-        return float(ac.state_of_charge(self.params, pressure, self.capacity))
+def gas_pressure(acc: AccumulatorParameters, volume: float, temperature: float) -> float:
+    """Gas pressure at the state (volume m^3, temperature K), Pa (as `Plant.accumulator_pressure`)."""
+    if ac.has_heat_transfer(acc):
+        return ac.gas_pressure(acc, volume, temperature)
+    return float(ac.pressure_at(acc, volume))
 
-    def unit_flow(self, c: float, conductance: float) -> float:
-        """The flow Q (m^3/s) through valve A that solves Q = c - G k Q |Q|: the flow the node gives
-        the valve when it falls by G per Pa of node pressure p_u = p_a +- k Q|Q| (G: the unit's
-        leakage plus the line's C / h; c: what it gives at p_u = p_a, dynamic_plant). The root of
-        the monotone quadratic, in its cancellation-free form."""
-        gk = conductance * self.valve_coefficient
-        return 2.0 * c / (1.0 + math.sqrt(1.0 + 4.0 * gk * abs(c)))
 
-    def exchange(self, volume_in: float, pressure: float) -> tuple[float, float]:
-        """Move `volume_in` (m^3, negative = out) into the gas at its present `pressure` (Pa,
-        `pressure()`), adiabatically; the relief valve spills what would exceed the maximum
-        pressure, and an empty accumulator (gas at its precharge volume) gives no more. Returns
-        (accepted, relieved) volumes, m^3."""
-        a = self.params
-        volume = self.volume
-        if self.heat_transfer:  # adiabatic from the present state to the maximum pressure
-            v_full = min(volume * (pressure / a.max_pressure) ** (1.0 / a.polytropic_exponent), volume)
-        else:
-            v_full = self._full_volume
-        new = volume - volume_in
-        relieved = 0.0
-        if new < v_full:
-            relieved = v_full - new
-            new = v_full
-        if new > a.gas_volume:
-            new = a.gas_volume
-        if self.heat_transfer:
-            self.temperature = ac.adiabatic_temperature(a, self.temperature, volume, new)
-        self.volume = new
-        return volume - new, relieved
-
-    def relax(self, dt: float) -> float:
-        """The gas's heat exchange with the shell over dt at constant volume: heat lost, J."""
-        if not self.heat_transfer:
-            return 0.0
-        self.temperature, heat = ac.relax(self.params, self.temperature, dt)
-        return heat
+def stored_energy(acc: AccumulatorParameters, pressure: float, volume: float) -> float:
+    """Energy the gas stores above precharge at `pressure` and `volume`, J (as `Plant.accumulator_energy`)."""
+    if ac.has_heat_transfer(acc):
+        return ac.internal_energy(acc, pressure, volume)
+    return float(ac.stored_energy(acc, pressure))

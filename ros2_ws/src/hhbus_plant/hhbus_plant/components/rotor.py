@@ -21,85 +21,31 @@ constant part P_0 stops with the switching); the PM machine's iron and windage l
 while it turns and brake the rotor, `freewheel_loss_torque`. On re-enable the torque loop starts
 from 0 and the speed loop spins the rotor up to the flow-matched speed (at the envelope, flagged).
 
-`torque_command`, `advance_torque`, `advance_speed`, `load_torque`, `freewheel_loss_torque` and
-`electric_energy` are mirrored by `components.step_kernel` (the compiled substep loop), which
-tests/test_plant_kernel.py holds to them.
+The equations are `components.step_kernel`'s (`_torque_command`, `_advance_speed`, `_load_torque`,
+`_freewheel_loss_torque`, `_power_loss`: the one source, compiled); this module gives the rotor's
+parameters as the record the kernel's constants are packed from.
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
-import numpy as np
-
-from hhbus_plant import emotor as em
 from hhbus_plant.params import BusParameters
 
 
-class EMotorRotor:
-    """E-motor + inverter + gear + pump inertia (see the module docstring)."""
+class RotorRecord(NamedTuple):
+    """The rotor's and the inverter's parameters over the substep h (the kernel's constants)."""
 
-    def __init__(self, params: BusParameters, h: float):
-        p = params
-        self.emotor = p.emotor
-        self.gear_ratio = p.transmission.gear_ratio
-        self.gear_efficiency = p.transmission.gear_efficiency
-        self.inertia = p.emotor.inertia + p.pump.inertia / self.gear_ratio**2  # kg*m^2 at the e-motor
-        self.speed_gain = self.inertia * p.dynamics.speed_loop_bandwidth  # N*m/(rad/s)
-        tau = p.dynamics.torque_time_constant
-        self.h = float(h)
-        self._torque_decay = math.exp(-h / tau) if tau > 0.0 else 0.0
-        # mean of the first-order response over a substep: T_cmd + (T0 - T_cmd) * _torque_mean_weight
-        self._torque_mean_weight = tau / h * (1.0 - self._torque_decay) if tau > 0.0 else 0.0
+    rotor_inertia: float        # J_eq = J_em + J_pump / N^2, kg*m^2 at the e-motor
+    speed_gain: float           # K = J_eq 2 pi f_speed, N*m/(rad/s)
+    torque_decay: float         # exp(-h / tau): the current loop's first-order response over h
+    torque_mean_weight: float   # its mean over h: T_cmd + (T0 - T_cmd) * weight
 
-    def envelope(self, speed: float) -> float:
-        """The largest torque magnitude at `speed` (N*m, eq. 5.1 limits; hhbus_plant.emotor)."""
-        return float(em.max_torque(self.emotor, speed))
 
-    def freewheel_loss_torque(self, speed: float) -> float:
-        """Drag (N*m) of the de-energised machine turning at `speed`: its iron and windage loss
-        k_fe w^1.5 + k_w w^3 over w (hhbus_plant.emotor.power_loss without copper and P_0)."""
-        if not speed > 0.0:
-            return 0.0
-        return self.emotor.iron_loss_coefficient * math.sqrt(speed) + self.emotor.windage_loss_coefficient * speed * speed
-
-    def load_torque(self, pump_torque: float) -> float:
-        """The pump shaft torque referred to the e-motor through the gear (N*m)."""
-        if pump_torque >= 0.0:
-            return pump_torque / (self.gear_ratio * self.gear_efficiency)
-        return pump_torque * self.gear_efficiency / self.gear_ratio
-
-    def torque_command(self, feedforward: float, speed_reference: float, speed: float,
-                       envelope: float) -> tuple[float, bool]:
-        """The inverter's torque command and whether the envelope held it (N*m, flag)."""
-        raw = feedforward + self.speed_gain * (speed_reference - speed)
-        if speed >= self.emotor.max_speed:
-            raw = min(raw, 0.0)  # the speed limiter: no drive torque at the limit
-        limited = min(max(raw, -envelope), envelope)
-        return limited, limited != raw
-
-    def advance_torque(self, torque: float, command: float) -> tuple[float, float]:
-        """The current loop over a substep: (torque at the end, mean torque), N*m."""
-        end = command + (torque - command) * self._torque_decay
-        mean = command + (torque - command) * self._torque_mean_weight
-        return end, mean
-
-    def advance_speed(self, speed: float, mean_torque: float, load: float) -> float:
-        """w after one substep (rad/s): the net torque on J_eq. `load` (referred pump torque)
-        includes the pump's friction, so at rest the rotor stays put until the drive overcomes it;
-        the rotor does not turn backwards (the pump's friction stops it)."""
-        if speed <= 0.0 and mean_torque <= load:
-            return 0.0
-        new = speed + self.h * (mean_torque - load) / self.inertia
-        return new if new > 0.0 else 0.0
-
-    def electric_energy(self, torques, speeds, h: float, end_torque: float, end_speed: float):
-        """(electric energy J, the substeps' e-motor loss powers W, efficiency at the end point) of
-        substeps with mean torques and mid speeds: one vectorised call of the e-motor loss model per
-        plant step (hhbus_plant.emotor.power_loss; the efficiency as emotor.efficiency defines it)."""
-        losses = em.power_loss(self.emotor, np.array(torques + [end_torque]), np.array(speeds + [end_speed])).tolist()
-        end_loss = losses.pop()
-        loss = math.fsum(losses) * h
-        shaft = math.fsum(t * w for t, w in zip(torques, speeds)) * h
-        mechanical = end_torque * end_speed
-        electric_end = mechanical + end_loss
-        return shaft + loss, losses, em.scalar_efficiency(mechanical, electric_end)
+def rotor_record(params: BusParameters, h: float) -> RotorRecord:
+    """The record of the bus's e-motor, gear and pump inertia and its inverter at the substep h."""
+    inertia = params.emotor.inertia + params.pump.inertia / params.transmission.gear_ratio**2
+    tau = params.dynamics.torque_time_constant
+    decay = math.exp(-h / tau) if tau > 0.0 else 0.0
+    return RotorRecord(rotor_inertia=inertia, speed_gain=inertia * params.dynamics.speed_loop_bandwidth,
+                       torque_decay=decay, torque_mean_weight=tau / h * (1.0 - decay) if tau > 0.0 else 0.0)

@@ -16,8 +16,8 @@ timeout they read 0.
 | sensed_*_displacement_fraction | swash-plate angle sensor | 1 / 2^bits |
 
 `ideal` passes the true values through unchanged (the limit the tests compare against).
-`sample` is mirrored by `components.step_kernel.plant_step_kernel` (the compiled step reads the
-channels from `kernel_table` and the same generator's noise in the same NOISE_BLOCK rows).
+The models are `components.step_kernel`'s (`_sense`, `_sensed`: the one source, compiled): it reads
+the channels from `kernel_table` and the generator's noise, drawn NOISE_BLOCK steps at a time.
 """
 from __future__ import annotations
 
@@ -44,7 +44,6 @@ class SensorSet:
         self.ideal = s.ideal
         self.seed = s.seed if seed is None else int(seed)
         self._rng = np.random.Generator(np.random.PCG64(self.seed))
-        self._noise_rows: list[list[float]] = []  # drawn ahead, NOISE_BLOCK steps at a time, last first
         r = params.vehicle.wheel_radius
         two_pi = 2.0 * math.pi
         lags = (s.speed_lag, s.speed_lag, s.speed_lag, s.pressure_lag, s.displacement_lag, s.displacement_lag)
@@ -63,7 +62,6 @@ class SensorSet:
                       _resolution(2.0**s.displacement_bits, 1.0) if s.displacement_bits > 0 else 0.0)
         self._range = ((0.0, math.inf), (0.0, math.inf), (0.0, math.inf), (0.0, s.pressure_full_scale),
                        (0.0, 1.0), (0.0, 1.0))
-        self._filtered: list[float] | None = None
         # per channel, in CHANNELS order: (name, noise sigma, encoder or None, quantum, low, high)
         self._channels = tuple((name, self._noise[i], self._encoders[i] if i < 2 else None, self._step[i])
                                + self._range[i] for i, name in enumerate(CHANNELS))
@@ -78,41 +76,6 @@ class SensorSet:
             rows.append((keep, sigma, 0.0 if encoder is None else 1.0, pulse, tick, slowest, step, low, high))
         return np.array(rows, dtype=np.float64)
 
-    def reset(self, true_values) -> dict[str, float]:
-        """Start every filter at the true values (a bus at rest, sensors settled)."""
+    def restart(self) -> None:
+        """The generator back at its seed (a plant's reset)."""
         self._rng = np.random.Generator(np.random.PCG64(self.seed))
-        self._noise_rows = []
-        self._filtered = [float(v) for v in true_values]
-        return self._output(self._filtered, (0.0,) * len(CHANNELS))
-
-    def sample(self, true_values) -> dict[str, float]:
-        """The channels (CHANNELS order) for the true values at the end of a step."""
-        if self.ideal:
-            return dict(zip(CHANNELS, (float(v) for v in true_values)))
-        if self._filtered is None:
-            return self.reset(true_values)
-        filtered = self._filtered = [value + (last - value) * keep
-                                     for value, last, keep in zip(true_values, self._filtered, self._keep)]
-        if not self._noise_rows:  # the generator's stream in blocks: the same numbers as one call per step
-            self._noise_rows = self._rng.standard_normal((NOISE_BLOCK, len(CHANNELS))).tolist()[::-1]
-        return self._output(filtered, self._noise_rows.pop())
-
-    def _output(self, filtered, noise) -> dict[str, float]:
-        if self.ideal:
-            return dict(zip(CHANNELS, filtered))
-        out = {}
-        for (name, sigma, encoder, step, low, high), value, z in zip(self._channels, filtered, noise):
-            value = value + sigma * z
-            if encoder is not None:
-                pulse, tick, slowest = encoder
-                if value < slowest:
-                    out[name] = 0.0
-                    continue
-                pulses = round(pulse / value / tick)
-                value = pulse / ((pulses if pulses > 1 else 1) * tick)
-            if step > 0.0:
-                value = round(value / step) * step
-            # min(max(value, low), high), as the built-ins keep ties (the first argument)
-            value = low if low > value else value
-            out[name] = high if high < value else value
-        return out

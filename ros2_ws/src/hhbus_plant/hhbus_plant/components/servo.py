@@ -6,12 +6,13 @@
 approximation). The linear part is advanced with its exact discretisation over the substep h
 (the 2x2 transition matrix, computed once), then the limits are applied: the velocity clipped to
 the rate limit, the position held at its stops with the velocity zeroed there. Limits reached are
-reported, never exceeded. `advance` is mirrored by `components.step_kernel` (`_servo`, the
-compiled substep loop; tests/test_plant_kernel.py).
+reported, never exceeded. The update is `components.step_kernel._servo` (the one source,
+compiled); this module gives the servo's parameters as the record the kernel's constants are packed
+from.
 """
 from __future__ import annotations
 
-import math
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import expm
@@ -19,34 +20,22 @@ from scipy.linalg import expm
 from hhbus_plant.params import ServoParameters
 
 
-class DisplacementServo:
-    """States: position x (displacement fraction, 1) and velocity v (1/s)."""
+class ServoRecord(NamedTuple):
+    """The servo's exact transition matrix over the substep h and its limits (the kernel's constants)."""
 
-    def __init__(self, servo: ServoParameters, rate_limit: float, position_min: float,
-                 position_max: float, h: float):
-        wn, zeta = servo.natural_frequency, servo.damping_ratio
-        self.natural_frequency, self.damping_ratio = wn, zeta
-        self.rate_limit = float(rate_limit)
-        self.position_min, self.position_max = float(position_min), float(position_max)
-        self.h = float(h)
-        # [x - x_cmd, v]' = A [x - x_cmd, v] for a held command: exact over h by its exponential
-        phi = expm(np.array([[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]]) * h)
-        self._phi = tuple(float(v) for v in (phi[0, 0], phi[0, 1], phi[1, 0], phi[1, 1]))
+    phi00: float
+    phi01: float
+    phi10: float
+    phi11: float
+    rate_limit: float     # 1/s
+    position_min: float   # displacement fraction
+    position_max: float
 
-    def advance(self, position: float, velocity: float, command: float) -> tuple[float, float, bool, bool]:
-        """One substep towards `command`: (position, velocity, rate limited, at a stop)."""
-        p00, p01, p10, p11 = self._phi
-        error = position - command
-        x = command + p00 * error + p01 * velocity
-        v = p10 * error + p11 * velocity
-        rate_limited = abs(v) > self.rate_limit or abs(x - position) > self.rate_limit * self.h
-        if rate_limited:
-            v = max(-self.rate_limit, min(self.rate_limit, v))
-            step = self.rate_limit * self.h
-            x = position + max(-step, min(step, x - position))
-        at_stop = False
-        if x < self.position_min:
-            x, v, at_stop = self.position_min, 0.0, True
-        elif x > self.position_max:
-            x, v, at_stop = self.position_max, 0.0, True
-        return x, v, rate_limited, at_stop
+
+def servo_record(servo: ServoParameters, rate_limit: float, position_min: float, position_max: float,
+                 h: float) -> ServoRecord:
+    """[x - x_cmd, v]' = A [x - x_cmd, v] for a held command, exact over h by its exponential."""
+    wn, zeta = servo.natural_frequency, servo.damping_ratio
+    phi = expm(np.array([[0.0, 1.0], [-wn * wn, -2.0 * zeta * wn]]) * h)
+    return ServoRecord(float(phi[0, 0]), float(phi[0, 1]), float(phi[1, 0]), float(phi[1, 1]), float(rate_limit),
+                       float(position_min), float(position_max))

@@ -1,45 +1,35 @@
-"""The dynamic plant's step compiled (numba, issue 15; docs/dynamic_plant.md "The compiled step").
+"""The dynamic plant's step, the one source of its physics (numba; issues 15, 25; docs/dynamic_plant.md).
 
-`plant_step_kernel` is the whole of `DynamicPlant.step` (its Python path, `_python_step`, the
-oracle): the command checks (`_sanitize`), the governor and the tractive limit
-(`hst.max_tractive_torque`'s scalar path), the valve mode's admission (`admissible_mode`, the
-quasi-static plant's rules, `Plant._admissible_mode`, pinned to it by a test over its input space),
-the displacement cap or the valve-open displacement, the substep loop (`substeps_kernel`, below),
-the flags, every energy term, the gas's heat exchange (`AccumulatorBranch.relax`), the battery
-(`battery.Battery.step`: the Rint circuit on the SoC tables, `battery.interpolate`), the sensors
-(`SensorSet.sample`: lag, the noise from the block the plant draws ahead, encoders, quantisation)
-and the step's PlantStateSample (`DynamicPlant._make_state`) written into one float64 row
-(ROW_NAMES, generated from `dataclasses.fields(PlantStateSample)`). The plant's state is one
-float64 array (STATE_NAMES). The same operations in the same order and grouping as the Python
-path, so the same numbers (tests/test_plant_kernel.py: within 1e-12, bit for bit but for pow).
+`plant_step_kernel` is the whole of `DynamicPlant.step`: the command checks (NaN/inf held, out of
+range clamped, counted: the quasi-static plant's `_sanitize` rules), the governor and the tractive
+limit (`hst.max_tractive_torque`), the valve mode's admission (`admissible_mode`, the quasi-static
+plant's rules, `Plant._admissible_mode`, pinned to it by a test over its input space), the
+displacement cap or the valve-open displacement, the substep loop (`_substeps`: the servos
+`_servo`, the line's exact exponential update `_line_advance`, valve A and the gas `_gas_pressure`
+`_unit_flow` `_exchange`, the inverter and rotor `_torque_command` `_load_torque` `_advance_speed`
+`_freewheel_loss_torque`, the e-motor's losses `_power_loss`, the units' Wilson losses
+`components.wilson`, the vehicle's forces, every energy of the substep), the flags, every energy
+term, the gas's heat exchange, the battery (the Rint circuit on the SoC tables), the sensors
+(`_sense`: lag, the noise from the block the plant draws ahead, encoders, quantisation) and the
+step's PlantStateSample (`_write_row`) written into one float64 row (ROW_NAMES, generated from
+`dataclasses.fields(PlantStateSample)`). The plant's state is one float64 array (STATE_NAMES).
+The parameters come from the components' records (`components.line`, `servo`, `rotor`,
+`accumulator_branch`, `wilson`), packed by name (`pack_constants`, `DynamicPlant._kernel_constants`).
+`DynamicPlant(compiled=False)` runs this very source as Python (`hhbus_common.kernels.uncompiled`).
 
-`substeps_kernel` is the `for i in range(n)` loop of the step with what it calls. It mirrors,
-and the components' docstrings say so:
-
-- `components.servo.DisplacementServo.advance` (both servos, `_servo`);
-- `components.line.HydraulicLine.advance` (the exact exponential update, `_line_advance`);
-- `components.rotor.EMotorRotor`: `torque_command`, `advance_torque`, `advance_speed`,
-  `load_torque`, `freewheel_loss_torque`, `electric_energy`;
-- `components.accumulator_branch.AccumulatorBranch`: `pressure`, `unit_flow`, `exchange` (with
-  and without heat transfer; `relax`, once per step, is in `plant_step_kernel`);
-- `components.wilson` (the Wilson loss model: torque loss, leakage, eq. 5.5 inverted, efficiencies);
-- `hhbus_plant.emotor.power_loss` per substep and `emotor.scalar_efficiency`;
-- the vehicle's forces and every energy sum of the step.
-
-Python's `max`/`min` keep the first argument on a tie (`_max`/`_min` here do the same, so a
-signed zero comes out as in Python), and `math.fsum` is `_fsum` (Shewchuk's exact partials with
-CPython's final rounding: a correctly rounded sum, so the same bits). Where numba's `**` and numpy's
-could round differently in the last bit (the e-motor loss `|w|^1.5`, `|w|^3`) the test bounds the
-difference at 1e-12 relative.
+Python's `max`/`min` keep the first argument on a tie (`_max`/`_min`, hhbus_common.kernels, do the
+same, so a signed zero comes out as in Python), and `math.fsum` is `_fsum` (Shewchuk's exact
+partials with CPython's final rounding: a correctly rounded sum, so the same bits uncompiled).
 
 Constants: one float64 array built once (`pack_constants`, `DynamicPlant.__init__`), indexed by
 the names below; the substep loop takes the states and the step's commands as scalars and fills a
 preallocated float64 array indexed by the `O_*` names (`OUT_NAMES` order). numba compiles at the
 first call (`DynamicPlant.__init__`, before any node's gate opens) and caches the machine code
-beside this file; tools/setup.sh compiles it at setup (`warm_up`). numba's cache follows this
-file only: the row's layout comes from signals.py, so `row_layout_key()` returns the layout the
-machine code was compiled with and `DynamicPlant` recompiles on a mismatch (and setup's kernel
-stamp covers signals.py). Every kernel is in this one file so that its cache stays whole.
+beside this file; tools/setup.sh compiles it at setup (`dynamic_plant.warm_up`). numba's cache
+follows this file only: the row's layout comes from signals.py and the Wilson model and the scalar
+helpers from their own files, so `row_layout_key()` returns the key of the sources the machine code
+was compiled from (ROW_LAYOUT_KEY) and `fresh()` (DynamicPlant's construction) recompiles this
+module's kernels on a mismatch (and setup's kernel stamp covers those files).
 """
 from __future__ import annotations
 
@@ -49,9 +39,12 @@ from dataclasses import fields
 
 import numpy as np
 from numba import njit
+from numba.core.dispatcher import Dispatcher
 
-from hhbus_common.kernels import _max, _min   # Python's max/min tie rule (re-exported: old importers)
+from hhbus_common import kernels as scalar_kernels, signals as _signals
+from hhbus_common.kernels import _max, _min, sources_key   # Python's max/min tie rule (re-exported: old importers)
 from hhbus_common.signals import PlantStateSample
+from hhbus_plant.components import wilson
 from hhbus_plant.components.wilson import efficiencies, leakage_flow, motor_pressure_for_torque, torque_loss
 
 # -- the constants array: index names ---------------------------------------------------------------
@@ -62,8 +55,8 @@ CONSTANT_NAMES = (
     "motor_phi00", "motor_phi01", "motor_phi10", "motor_phi11",
     "motor_rate_limit", "motor_position_min", "motor_position_max",
     "line_capacitance", "line_leakage_conductance", "relief_conductance", "cracking_pressure",
-    "pump_displacement", "pump_viscous", "pump_friction", "pump_constant",    # AffineUnit of the pump
-    "motor_displacement", "motor_viscous", "motor_friction", "motor_constant",
+    "pump_displacement", "pump_viscous_per_speed", "pump_friction_per_pressure", "pump_constant",  # wilson.WilsonUnit
+    "motor_displacement", "motor_viscous_per_speed", "motor_friction_per_pressure", "motor_constant",
     "motor_leakage_conductance",
     "gear_ratio", "gear_efficiency", "differential_efficiency", "motor_ratio", "motor_mass",
     "effective_mass", "max_pressure", "motor_inertia_ratio", "charge_torque", "spin_force",
@@ -180,11 +173,12 @@ def _fsum_into(values, count, partials):
     return hi
 
 
-# -- the components (each mirrors the Python method it names) ------------------------------------------
+# -- the components (their parameters: components.servo, line, accumulator_branch, rotor) -------------
 
 @njit(cache=True)
 def _servo(c, base, position, velocity, command):
-    """DisplacementServo.advance: (position, velocity); the servo's constants from `base`
+    """One substep of a displacement servo (components.servo: exact linear update, then the rate
+    limit and the stops): (position, velocity); the servo's constants from `base`
     (C_PUMP_PHI00 or C_MOTOR_PHI00: phi00, phi01, phi10, phi11, rate limit, min, max)."""
     p00, p01, p10, p11 = c[base], c[base + 1], c[base + 2], c[base + 3]
     rate, low, high, h = c[base + 4], c[base + 5], c[base + 6], c[C_H]
@@ -204,8 +198,9 @@ def _servo(c, base, position, velocity, command):
 
 @njit(cache=True)
 def _line_advance(c, pressure, ideal_flow, h):
-    """HydraulicLine.advance: (end pressure, mean pressure, mean relief flow, leakage energy,
-    relief energy)."""
+    """The line's exact update over h at the ideal flow q held (components.line: C dp/dt = q - G p
+    - Q_relief, p >= 0; exponential segments split at the relief's cracking pressure and at zero):
+    (end pressure, mean pressure, mean relief flow, leakage energy, relief energy)."""
     cap, g, k_r, p_c = c[C_LINE_C], c[C_LINE_G], c[C_RELIEF_K], c[C_CRACKING]
     p, left = pressure, h
     int_p = int_p2 = int_relief_p = int_relief_p2 = relief_time = 0.0
@@ -271,7 +266,8 @@ def _motor_pressure_for_torque(c, hydraulic_torque, displacement_fraction, speed
 
 @njit(cache=True)
 def _gas_pressure(c, volume, temperature):
-    """AccumulatorBranch.pressure: accumulator.gas_pressure or accumulator.pressure_at, Pa."""
+    """The gas pressure at (volume, temperature), Pa: p0 (T/T0)(V0/V) with heat transfer, else the
+    adiabat p0 (V0/V)^n (eq. 5.8; accumulator.gas_pressure, accumulator.pressure_at)."""
     if c[C_HEAT] != 0.0:
         return c[C_P_0_GAS] * (temperature / c[C_T_0]) * (c[C_V_0] / volume)
     return c[C_P_0_GAS] * (c[C_V_0] / volume) ** c[C_N_GAS]
@@ -279,14 +275,17 @@ def _gas_pressure(c, volume, temperature):
 
 @njit(cache=True)
 def _unit_flow(c, flow, conductance):
-    """AccumulatorBranch.unit_flow: the root of Q = c - G k Q|Q|, m^3/s."""
+    """Valve A's flow Q solving Q = c - G k Q|Q| (components.accumulator_branch: the node falls by G
+    per Pa of p_u = p_a +- k Q|Q|), the monotone quadratic's root in its cancellation-free form, m^3/s."""
     gk = conductance * c[C_K_VALVE]
     return 2.0 * flow / (1.0 + math.sqrt(1.0 + 4.0 * gk * abs(flow)))
 
 
 @njit(cache=True)
 def _exchange(c, volume, temperature, volume_in, pressure):
-    """AccumulatorBranch.exchange: (accepted, relieved, new volume, new temperature)."""
+    """`volume_in` (m^3, negative out) into the gas at `pressure`, adiabatically; the relief spills
+    what would exceed the maximum pressure, an empty accumulator gives no more: (accepted, relieved,
+    new volume, new temperature)."""
     n = c[C_N_GAS]
     heat = c[C_HEAT] != 0.0
     if heat:
@@ -307,7 +306,8 @@ def _exchange(c, volume, temperature, volume_in, pressure):
 
 @njit(cache=True)
 def _torque_command(c, feedforward, speed_reference, speed, envelope):
-    """EMotorRotor.torque_command: (command, held by the envelope)."""
+    """The inverter's torque command T_ff + K (w_ref - w), no drive torque at the speed limit, held to
+    the envelope (components.rotor): (command, held by the envelope)."""
     raw = feedforward + c[C_SPEED_GAIN] * (speed_reference - speed)
     if speed >= c[C_EM_MAX_SPEED]:
         raw = _min(raw, 0.0)
@@ -317,7 +317,7 @@ def _torque_command(c, feedforward, speed_reference, speed, envelope):
 
 @njit(cache=True)
 def _load_torque(c, pump_torque):
-    """EMotorRotor.load_torque: the pump shaft torque at the e-motor, N*m."""
+    """The pump shaft torque referred to the e-motor through the gear (eta_g against the flow of power), N*m."""
     if pump_torque >= 0.0:
         return pump_torque / (c[C_GEAR] * c[C_ETA_G])
     return pump_torque * c[C_ETA_G] / c[C_GEAR]
@@ -325,7 +325,8 @@ def _load_torque(c, pump_torque):
 
 @njit(cache=True)
 def _advance_speed(c, speed, mean_torque, load):
-    """EMotorRotor.advance_speed, rad/s."""
+    """w after one substep, rad/s: J_eq dw/dt = T - load (semi-implicit Euler); at rest the rotor
+    stays until the drive overcomes the load, and it does not turn backwards."""
     if speed <= 0.0 and mean_torque <= load:
         return 0.0
     new = speed + c[C_H] * (mean_torque - load) / c[C_J_ROTOR]
@@ -334,7 +335,7 @@ def _advance_speed(c, speed, mean_torque, load):
 
 @njit(cache=True)
 def _freewheel_loss_torque(c, speed):
-    """EMotorRotor.freewheel_loss_torque, N*m."""
+    """Drag of the de-energised machine: its iron and windage loss k_fe w^1.5 + k_w w^3 over w, N*m."""
     if not speed > 0.0:
         return 0.0
     return c[C_K_FE] * math.sqrt(speed) + c[C_K_W] * speed * speed
@@ -365,25 +366,13 @@ WORK_ROWS = 5   # the substeps' work array: mean torques, mid speeds, loss power
 
 
 @njit(cache=True)
-def substeps_kernel(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand,
-                    motor_torque_limit, envelope, brake_command, rolling, drag, grade_force,
-                    x_m, x_p, v_m, v_p, pressure, w_em, t_em, acceleration, speed, w_ref,
-                    gas_volume, gas_temperature, out):
-    """The n substeps of one plant step (DynamicPlant.step's loop; the names are its locals):
-    the constants `c`, the step's commands and the states at its start in; `out` (N_OUT) filled
-    with the states at its end, the flags (1.0/0.0), every energy of the step and its electric
-    energy (OUT_NAMES). `_substeps` with its own work array."""
-    _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand, motor_torque_limit, envelope,
-              brake_command, rolling, drag, grade_force, x_m, x_p, v_m, v_p, pressure, w_em, t_em, acceleration,
-              speed, w_ref, gas_volume, gas_temperature, out, np.empty((WORK_ROWS, n + 1)))
-
-
-@njit(cache=True)
 def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand, motor_torque_limit, envelope,
               brake_command, rolling, drag, grade_force, x_m, x_p, v_m, v_p, pressure, w_em, t_em, acceleration,
               speed, w_ref, gas_volume, gas_temperature, out, work):
-    """`substeps_kernel`'s loop with a (WORK_ROWS, >= n + 1) work array from the caller (no
-    allocation per step)."""
+    """The n substeps of one plant step: the constants `c`, the step's commands and the states at
+    its start in; `out` (N_OUT) filled with the states at its end, the flags (1.0/0.0), every energy
+    of the step and its electric energy (OUT_NAMES); `work` a (WORK_ROWS, >= n + 1) array from the
+    caller (no allocation per step)."""
     h = c[C_H]
     d_p, d_m = c[C_D_P], c[C_D_M]
     cw_p, cp_p, tc_p = c[C_CW_P], c[C_CP_P], c[C_TC_P]
@@ -482,7 +471,7 @@ def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_dem
             t_cmd, limited = _torque_command(c, t_ff, w_ref, w_em, envelope)
             if limited and t_cmd > 0.0:
                 emotor_limited = True
-            t_mean = t_cmd + (t_em - t_cmd) * mean_weight      # EMotorRotor.advance_torque
+            t_mean = t_cmd + (t_em - t_cmd) * mean_weight      # the current loop: first order, exact over h
             t_em = t_cmd + (t_em - t_cmd) * decay
         else:
             t_em = t_mean = 0.0
@@ -557,7 +546,8 @@ def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_dem
         pressure, w_em, speed = p_new, w_em_new, new_speed
         if w_em > peak_emotor_speed:
             peak_emotor_speed = w_em
-    # the electric energy (EMotorRotor.electric_energy; inverter off: nothing, the drag's losses)
+    # the electric energy: shaft power + emotor.power_loss at the substeps' mean torques and mid speeds
+    # (inverter off: nothing, the drag's losses)
     if enabled:
         for i in range(n):
             losses[i] = _power_loss(c, torques[i], speeds[i])
@@ -626,8 +616,9 @@ if ROW_NAMES[R_SENSED:R_SENSED + SENSOR_CHANNELS] != tuple(f"sensed_{n}" for n i
         "vehicle_speed", "motor_speed", "emotor_speed", "pressure", "motor_displacement_fraction",
         "pump_displacement_fraction")):
     raise ImportError("PlantStateSample's sensed_* fields are not together in components.sensors.CHANNELS order")
-# the layout the machine code was compiled with: numba's cache tracks this file, not signals.py
-ROW_LAYOUT_KEY = zlib.crc32(",".join(ROW_NAMES).encode())
+# the sources the machine code was compiled from: numba's cache tracks this file only, not the row's
+# layout (signals.py) nor the files it calls into (the Wilson model, the scalar helpers)
+ROW_LAYOUT_KEY = zlib.crc32(",".join(ROW_NAMES).encode(), sources_key(wilson, scalar_kernels, _signals))
 # the sensor table's columns (components.sensors.SensorSet.kernel_table), one row per channel
 SENSOR_COLUMNS = ("keep", "sigma", "encoder", "pulse", "tick", "slowest", "quantum", "low", "high")
 (T_KEEP, T_SIGMA, T_ENCODER, T_PULSE, T_TICK, T_SLOWEST, T_QUANTUM, T_LOW, T_HIGH) = range(len(SENSOR_COLUMNS))
@@ -635,8 +626,32 @@ SENSOR_COLUMNS = ("keep", "sigma", "encoder", "pulse", "tick", "slowest", "quant
 
 @njit(cache=True)
 def row_layout_key():
-    """ROW_LAYOUT_KEY as compiled (a stale cache after a change of PlantStateSample's fields differs)."""
+    """ROW_LAYOUT_KEY as compiled (a stale cache after a change of PlantStateSample's fields, of the
+    Wilson model or of hhbus_common.kernels differs: `fresh` recompiles)."""
     return ROW_LAYOUT_KEY
+
+
+def fresh() -> None:
+    """When this module's cached machine code was compiled from other sources than ROW_LAYOUT_KEY
+    names now: drop the on-disk cache of every kernel of the module (the callees a caller's cached
+    code was loaded with have no compiled signature in the process) and recompile those compiled in
+    this process, callees first (definition order). Once per process."""
+    global _FRESH
+    if _FRESH:
+        return
+    _FRESH = True
+    if not hasattr(row_layout_key, "recompile") or row_layout_key() == ROW_LAYOUT_KEY:
+        return
+    kernels = [value for value in list(globals().values())
+               if isinstance(value, Dispatcher) and value.py_func.__module__ == __name__]
+    for kernel in kernels:
+        kernel._cache.flush()
+    for kernel in kernels:
+        if kernel.signatures:
+            kernel.recompile()
+
+
+_FRESH = False
 
 
 @njit(cache=True)
@@ -748,9 +763,9 @@ def plant_step_kernel(c, n, sensor_table, battery_table, noise, state, row, scra
 @njit(cache=True)
 def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, work,
                 accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, enabled, road_grade):
-    """One whole DynamicPlant.step (its Python path, `compiled=False`, is the oracle): the
+    """One whole DynamicPlant.step (`compiled=False`: this source run as Python): the
     commands' checks, the governor and the tractive limit, the valve mode's admission, the
-    displacement cap or the valve-open displacement, the n substeps (`substeps_kernel`, into
+    displacement cap or the valve-open displacement, the n substeps (`_substeps`, into
     `scratch`), the flags, the energies, the gas's heat exchange, the battery, the sensors (the
     noise's row state[S_NOISE_INDEX] of `noise`; the caller draws the next block when it is
     used up) and the step's PlantStateSample into `row`. `state` (STATE_NAMES) is advanced in
@@ -864,7 +879,7 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
     state[S_ENERGY_ACCUMULATOR_OUT] += o[O_ACC_OUT]
     gas_volume, gas_temperature = o[O_GAS_VOLUME], o[O_GAS_TEMPERATURE]
     heat = 0.0
-    if c[C_HEAT] != 0.0:   # AccumulatorBranch.relax: the gas's heat to the shell over the step
+    if c[C_HEAT] != 0.0:   # accumulator.relax: the gas's heat to the shell over the step
         t_new = c[C_T_0] + (gas_temperature - c[C_T_0]) * c[C_RELAX_DECAY]
         heat = c[C_GAS_HEAT_CAPACITY] * (gas_temperature - t_new)
         gas_temperature = t_new
@@ -913,45 +928,82 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
     state[S_STEP] += 1.0
     if f_relief or f_motor_speed or f_pump_speed or f_em_torque or f_em_power or f_em_speed or f_motor_torque:
         state[S_VIOLATIONS] += 1.0
-    # the sensors (components.sensors.SensorSet.sample), the true channels at the end of the step
-    w_m = speed * c[C_RATIO]
-    truth = (speed, w_m, w_em, pressure, x_m, x_p)
+    # the sensors: the true channels at the end of the step through their models (`_sense`)
+    _sense(c, sensor_table, noise, state, row, False)
+    _write_row(c, state, row, demand, acc, brk, grade, o[O_TRACTIVE_FORCE], o[O_T_HM], o[O_BRAKE_FORCE],
+               o[O_RESISTING], (f_relief, f_motor_speed, f_pump_speed, f_em_torque, f_em_power, f_em_speed,
+                                f_motor_torque))
+
+
+@njit(cache=True)
+def _sensed(t, value):
+    """One channel's reading of `value` (lag and noise applied; t: its sensor_table row): the pulse
+    encoder's period timing (2 pi / (ppr T), T to the timer's tick; 0 below one pulse per timeout),
+    the quantisation (round to the step) and the range (components.sensors)."""
+    if t[T_ENCODER] != 0.0:
+        if value < t[T_SLOWEST]:
+            return 0.0
+        pulses = _rint(t[T_PULSE] / value / t[T_TICK])
+        value = t[T_PULSE] / ((pulses if pulses > 1.0 else 1.0) * t[T_TICK])
+    if t[T_QUANTUM] > 0.0:
+        value = _rint(value / t[T_QUANTUM]) * t[T_QUANTUM]
+    value = t[T_LOW] if t[T_LOW] > value else value   # min(max(value, low), high), ties to the first
+    return t[T_HIGH] if t[T_HIGH] < value else value
+
+
+@njit(cache=True)
+def _sense(c, sensor_table, noise, state, row, settled):
+    """The sensed_* columns of `row` from the true channels of `state`: first-order lag (exact at
+    dt), then the noise row state[S_NOISE_INDEX] of `noise` (advanced), then `_sensed`; ideal
+    sensors pass the truth. `settled`: every filter starts at the true value, no noise (reset)."""
+    speed, x_m, x_p = state[S_SPEED], state[S_X_M], state[S_X_P]
+    truth = (speed, speed * c[C_RATIO], state[S_EMOTOR_SPEED], state[S_PRESSURE], x_m, x_p)
+    if settled:
+        for k in range(SENSOR_CHANNELS):
+            state[S_FILTERED + k] = truth[k]
     if c[C_SENSORS_IDEAL] != 0.0:
         for k in range(SENSOR_CHANNELS):
             row[R_SENSED + k] = truth[k]
-    else:
-        z = int(state[S_NOISE_INDEX])
+        return
+    z = int(state[S_NOISE_INDEX])
+    if not settled:
         state[S_NOISE_INDEX] = z + 1
-        for k in range(SENSOR_CHANNELS):
-            t = sensor_table[k]
+    for k in range(SENSOR_CHANNELS):
+        t = sensor_table[k]
+        if settled:
+            filtered, z_k = truth[k], 0.0
+        else:
             last = state[S_FILTERED + k]
             filtered = truth[k] + (last - truth[k]) * t[T_KEEP]
             state[S_FILTERED + k] = filtered
-            value = filtered + t[T_SIGMA] * noise[z, k]
-            if t[T_ENCODER] != 0.0:
-                if value < t[T_SLOWEST]:
-                    row[R_SENSED + k] = 0.0
-                    continue
-                pulses = _rint(t[T_PULSE] / value / t[T_TICK])
-                value = t[T_PULSE] / ((pulses if pulses > 1.0 else 1.0) * t[T_TICK])
-            if t[T_QUANTUM] > 0.0:
-                value = _rint(value / t[T_QUANTUM]) * t[T_QUANTUM]
-            value = t[T_LOW] if t[T_LOW] > value else value
-            row[R_SENSED + k] = t[T_HIGH] if t[T_HIGH] < value else value
-    # the step's PlantStateSample (DynamicPlant._make_state)
-    tractive_force, t_hm = o[O_TRACTIVE_FORCE], o[O_T_HM]
+            z_k = noise[z, k]
+        row[R_SENSED + k] = _sensed(t, filtered + t[T_SIGMA] * z_k)
+
+
+@njit(cache=True)
+def _write_row(c, state, row, demand, acc, brk, grade, tractive_force, t_hm, brake_force, resisting, flags):
+    """The step's PlantStateSample but its sensed_* columns into `row`, from the state at the step's
+    end and the step's own values (the pedals, the demand, the forces, the limit flags: relief,
+    motor speed, pump speed, e-motor torque, power, speed, motor torque)."""
+    f_relief, f_motor_speed, f_pump_speed, f_em_torque, f_em_power, f_em_speed, f_motor_torque = flags
+    dt = c[C_DT]
+    speed, acceleration, pressure = state[S_SPEED], state[S_ACCELERATION], state[S_PRESSURE]
+    x_m, x_p, w_em, t_em = state[S_X_M], state[S_X_P], state[S_EMOTOR_SPEED], state[S_EMOTOR_TORQUE]
+    mode, pump_pressure = state[S_MODE], state[S_PUMP_PRESSURE]
+    gas_volume, gas_temperature = state[S_GAS_VOLUME], state[S_GAS_TEMPERATURE]
+    electric_power, wheel_power, pump_shaft_power = state[S_ELECTRIC_POWER], state[S_WHEEL_POWER], \
+        state[S_PUMP_SHAFT_POWER]
+    regenerating = mode == 1.0
+    w_m = speed * c[C_RATIO]
     w_p = w_em / c[C_GEAR]
     d_m, d_p, g_m = c[C_D_M], c[C_D_P], c[C_G_M]
     pump_volumetric, pump_mechanical = efficiencies(d_p, c[C_G_P], c[C_CW_P], c[C_CP_P], c[C_TC_P],
                                                     pump_pressure, x_p, w_p, True)
     motor_volumetric, motor_mechanical = efficiencies(d_m, g_m, c[C_CW_M], c[C_CP_M], c[C_TC_M],
                                                       pressure, x_m, w_m, regenerating)
-    driving = wheel_power > 0.0 and mode == 0
+    driving = wheel_power > 0.0 and mode == 0.0
     heat_transfer = c[C_HEAT] != 0.0
-    if heat_transfer:
-        acc_pressure = c[C_P_0_GAS] * (gas_temperature / c[C_T_0]) * (c[C_V_0] / gas_volume)
-    else:
-        acc_pressure = c[C_P_0_GAS] * (c[C_V_0] / gas_volume) ** c[C_N_GAS]
+    acc_pressure = _gas_pressure(c, gas_volume, gas_temperature)
     soc_fraction = _adiabatic_stored_energy(c, acc_pressure) / c[C_ACC_CAPACITY]
     if heat_transfer:
         stored = (acc_pressure * gas_volume - c[C_P_0_GAS] * c[C_V_0]) / (c[C_N_GAS] - 1.0)
@@ -967,7 +1019,7 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
     row[R_TRACTIVE_FORCE] = tractive_force - c[C_WHEEL_INERTIA] * acceleration / c[C_WHEEL_RADIUS_SQUARED]
     row[R_TRACTIVE_TORQUE] = tractive_force * c[C_WHEEL_RADIUS]
     row[R_TRACTIVE_TORQUE_DEMAND] = demand
-    row[R_FRICTION_BRAKE_FORCE], row[R_ROAD_LOAD_FORCE] = o[O_BRAKE_FORCE], o[O_RESISTING]
+    row[R_FRICTION_BRAKE_FORCE], row[R_ROAD_LOAD_FORCE] = brake_force, resisting
     row[R_MOTOR_SPEED] = w_m
     row[R_MOTOR_TORQUE] = t_hm - c[C_MOTOR_INERTIA] * acceleration * c[C_RATIO]
     row[R_MOTOR_DISPLACEMENT_FRACTION] = x_m
@@ -979,9 +1031,9 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
     row[R_PUMP_DISPLACEMENT_FRACTION] = x_p
     row[R_PUMP_FLOW] = x_p * d_p * w_p - pump_leak
     row[R_PUMP_VOLUMETRIC_EFFICIENCY], row[R_PUMP_MECHANICAL_EFFICIENCY] = pump_volumetric, pump_mechanical
-    row[R_PRESSURE], row[R_EMOTOR_SPEED], row[R_EMOTOR_TORQUE] = pressure, w_em, o[O_T_EM]
-    row[R_EMOTOR_EFFICIENCY] = o[O_EMOTOR_EFFICIENCY]
-    row[R_EMOTOR_ELECTRIC_POWER], row[R_EMOTOR_MECHANICAL_POWER] = electric_power, o[O_T_EM] * w_em
+    row[R_PRESSURE], row[R_EMOTOR_SPEED], row[R_EMOTOR_TORQUE] = pressure, w_em, t_em
+    row[R_EMOTOR_EFFICIENCY] = state[S_EMOTOR_EFFICIENCY]
+    row[R_EMOTOR_ELECTRIC_POWER], row[R_EMOTOR_MECHANICAL_POWER] = electric_power, t_em * w_em
     row[R_HST_EFFICIENCY] = wheel_power / pump_shaft_power if driving and pump_shaft_power > 0.0 else math.nan
     row[R_TOTAL_EFFICIENCY] = wheel_power / electric_power if driving and electric_power > 0.0 else math.nan
     row[R_VALVE_MODE], row[R_ACCUMULATOR_PRESSURE] = mode, acc_pressure
@@ -994,16 +1046,24 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
     row[R_LIMIT_VIOLATIONS], row[R_REJECTED_COMMANDS] = state[S_VIOLATIONS], state[S_REJECTED]
     row[R_LIMIT_MOTOR_TORQUE] = _flag(f_motor_torque)
     row[R_BATTERY_STATE_OF_CHARGE] = state[S_BATTERY_STATE_OF_CHARGE]
-    row[R_BATTERY_VOLTAGE], row[R_BATTERY_CURRENT] = state[S_BATTERY_VOLTAGE], current
+    row[R_BATTERY_VOLTAGE], row[R_BATTERY_CURRENT] = state[S_BATTERY_VOLTAGE], state[S_BATTERY_CURRENT]
     row[R_ACCUMULATOR_GAS_TEMPERATURE] = gas_temperature
     row[R_ENERGY_BATTERY_INTERNAL], row[R_ENERGY_IDLE_COAST_LOSS] = state[S_ENERGY_BATTERY_INTERNAL], state[S_ENERGY_IDLE_COAST]
     row[R_PLANT_MODEL] = 1.0   # PLANT_MODEL_DYNAMIC
-    row[R_PRESSURE_REFERENCE], row[R_RELIEF_FLOW] = o[O_P_REF], state[S_RELIEF_FLOW]
+    row[R_PRESSURE_REFERENCE], row[R_RELIEF_FLOW] = state[S_PRESSURE_REFERENCE], state[S_RELIEF_FLOW]
     row[R_LINE_STORED_ENERGY] = 0.5 * c[C_LINE_C] * pressure * pressure
     row[R_ENERGY_RELIEF] = state[S_ENERGY_RELIEF]
-    row[R_MOTOR_DISPLACEMENT_RATE], row[R_PUMP_DISPLACEMENT_RATE] = o[O_V_M], o[O_V_P]
-    row[R_EMOTOR_SPEED_REFERENCE] = o[O_W_REF]
+    row[R_MOTOR_DISPLACEMENT_RATE], row[R_PUMP_DISPLACEMENT_RATE] = state[S_V_M], state[S_V_P]
+    row[R_EMOTOR_SPEED_REFERENCE] = state[S_SPEED_REFERENCE]
 
+
+@njit(cache=True)
+def initial_row_kernel(c, sensor_table, state, row):
+    """The PlantStateSample of the state at rest (DynamicPlant.reset: no step yet, no pedal, no
+    force, no flag) into `row`; every sensor filter settled at its true value."""
+    _sense(c, sensor_table, np.zeros((1, SENSOR_CHANNELS)), state, row, True)
+    _write_row(c, state, row, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+               (False, False, False, False, False, False, False))
 
 
 COMMAND_NAMES = ("accelerator", "brake", "x_m_cmd", "x_p_cmd", "valve_mode", "enabled", "road_grade")
@@ -1020,19 +1080,6 @@ def replay_kernel(c, n, sensor_table, battery_table, noise, state, commands, row
         _plant_step(c, n, sensor_table, battery_table, noise, state, rows[k], scratch, work, cmd[0], cmd[1], cmd[2],
                     cmd[3], int(cmd[4]), cmd[5] != 0.0, cmd[6])
 
-def warm_up() -> None:
-    """Compile the kernel into numba's on-disk cache (tools/setup.sh, once per change of this
-    file): one DynamicPlant of the repository's parameters steps in DRIVE (its construction
-    compiles or loads the step's kernels) and replays one step (`replay_kernel`)."""
-    from hhbus_common.signals import VALVE_MODE_DRIVE, DriverCommandSample, HstCommandSample
-    from hhbus_plant.dynamic_plant import DynamicPlant
-    from hhbus_plant.params import load_parameters
-
-    plant = DynamicPlant(load_parameters(), 0.01)
-    plant.step(DriverCommandSample(0, 0.5, 0.0, 0.5), HstCommandSample(0, 1.0, 1.0, float("nan"), VALVE_MODE_DRIVE))
-    plant.replay(np.array([[0.5, 0.0, 1.0, 1.0, VALVE_MODE_DRIVE, 1.0, 0.0]]))
-
-
-__all__ = ["substeps_kernel", "plant_step_kernel", "replay_kernel", "COMMAND_NAMES", "admissible_mode", "pack_constants", "CONSTANT_NAMES",
+__all__ = ["plant_step_kernel", "replay_kernel", "COMMAND_NAMES", "admissible_mode", "pack_constants", "CONSTANT_NAMES",
            "OUT_NAMES", "N_OUT", "STATE_NAMES", "N_STATE", "ROW_NAMES", "N_ROW", "ENERGY_TERMS", "SENSOR_COLUMNS",
-           "ROW_LAYOUT_KEY", "row_layout_key", "warm_up"]
+           "ROW_LAYOUT_KEY", "row_layout_key", "fresh", "initial_row_kernel"]
