@@ -7,7 +7,8 @@ the energy and loss breakdown per component (report_energy), report_series.npz (
 and report_summary.json (the run metrics recomputed from the bag) into --out (default BAG/../report).
 With several BAGs: each run's report beside its bag as above, and the runs overlaid
 (report_overlay: speed, e-motor speed, Dm, power, pressure, energy; report_energy of every run) into
---out (default runs/report-overlay).
+--out (default runs/report-overlay). Each bag is read in one pass in bounded memory, whatever the
+run's length (a bag with steps recorded twice or out of order is read whole).
 """
 from __future__ import annotations
 
