@@ -10,6 +10,7 @@ cycle_node:
     duration_s: 0.0           # 0 = the whole cycle, else its first duration_s seconds
     lookahead: 1              # on state k publish references up to k + lookahead
     executor: events
+    lifecycle_managed: false  # ./hhbus run sets it: the launcher drives configure and activate (change_state)
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
     discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there
     stats_file: ""

@@ -8,6 +8,7 @@ driver_node:
     maps_dir: ""
     driver_variant: ours      # ours (driver.fis, look-ahead) | thesis (driver_thesis.fis: fig 7.11 alone, eq. 7.1)
     executor: events
+    lifecycle_managed: false  # ./hhbus run sets it: the launcher drives configure and activate (change_state)
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
     discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there
     stats_file: ""

@@ -10,6 +10,7 @@ hst_ctrl_node:
     coast_policy: ""          # hold | destroke | freewheel; "" = the strategy's own (hhbus_hst_ctrl/strategies.py)
     maps_dir: ""
     executor: events
+    lifecycle_managed: false  # ./hhbus run sets it: the launcher drives configure and activate (change_state)
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
     discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there
     stats_file: ""

@@ -22,6 +22,7 @@ plant_node:
     exit_on_finish: true      # exit 0 after the state that follows the `finished` reference
     max_steps: 0              # 0 = until the finished reference
     executor: events          # events (rclpy.experimental EventsExecutor) | single
+    lifecycle_managed: false  # ./hhbus run sets it: the launcher drives configure and activate (change_state)
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
     discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there
     stats_file: ""            # write messages-sent counts here at exit (JSON)

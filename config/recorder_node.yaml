@@ -11,6 +11,7 @@ recorder_node:
     drain_idle_s: 0.3         # on SIGINT/SIGTERM keep receiving until idle this long
     drain_max_s: 10.0
     executor: events
+    lifecycle_managed: false  # ./hhbus run sets it: the launcher drives configure and activate (change_state)
     live_port: -1             # ./hhbus run --live: serve the recorded topics to Foxglove on this port (-1 off, 0 any free)
     refuse_strangers: false   # ./hhbus run sets it: an endpoint its graph does not expect stops the node
     discovery_window_s: 0.0  # s; ./hhbus run sets 4 on a joined domain (--domain N): its gates wait for DDS to discover what is already there

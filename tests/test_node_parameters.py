@@ -74,6 +74,7 @@ def declared(tmp_path_factory):
         for node, cls in NODE_CLASSES.items():
             instance = getattr(importlib.import_module(gp.MODULES[node]), cls)()
             try:
+                instance.trigger_configure()  # as run_nodes or the launcher: the endpoints are made at configure
                 result[node] = {name: p.value for name, p in instance._parameters.items() if name not in builtin}
                 SUBSCRIBED[node] = {TOPIC_KEYS[sub.topic_name] for sub in instance.subscriptions}
             finally:

@@ -112,6 +112,8 @@ def node_parameters(cfg, node: str, workdir: Path, nodes: set[str]) -> dict:
                # DDS has discovered them (a leased domain was empty when it was leased)
                "discovery_window_s": DISCOVERY_WINDOW_S if cfg.domain is not None and not cfg.without else 0.0}
     p.update(gate_parameters(node, nodes, cfg.mode))
+    # the launcher drives configure and activate over change_state (hhbus_bringup.lifecycle)
+    p["lifecycle_managed"] = getattr(cfg, "lifecycle", "launcher") == "launcher"
     if node != "recorder":
         p["rate_hz"] = float(cfg.rate_hz)
     if node in ("plant", "driver", "hst_ctrl"):

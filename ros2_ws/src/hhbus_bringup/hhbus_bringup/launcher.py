@@ -30,6 +30,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import time
@@ -37,16 +38,29 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
 
+import yaml
+
+from hhbus_common.data_directory import DataDirectory
 from hhbus_common.errors import ArgumentError, HhbusError
+from hhbus_common.files import write_json_atomic
+from hhbus_common.realtime import loop_cpu, pin_process_threads, raise_process_threads
 
 from hhbus_bringup.graph_parameters import (COMPOSED_PLANTS, NODES, OPTIONAL_NODES, PLANT_MODULES, ROS_NAMES,
                                             node_module,
                                             node_parameters)
+from hhbus_bringup.domains import join_domain, lease_domain, validate_domain_id
+from hhbus_bringup.lifecycle import bring_up
+from hhbus_bringup.network import dds_environment, interface_address
+from hhbus_bringup.processes import REALTIME_NICE, Process, child_environment, raise_priority
 from hhbus_driver.registry import drivers
 from hhbus_hst_ctrl.registry import strategies
+from hhbus_hst_ctrl.power_split_strategy import PowerSplitStrategy
 from hhbus_hst_ctrl.strategies import COAST_POLICIES
+from hhbus_driver.cycles import load_cycle
+from hhbus_plant.params import PLANT_MODELS
 
 MODES = ("lockstep", "realtime")
+LIFECYCLES = ("launcher", "self")  # who drives the nodes' configure and activate (docs/ros_conventions.md)
 MAX_RATE_HZ = 2000.0  # the nodes' limit too (hhbus_node_shell.graph_node.MAX_RATE_HZ; issue 29: a HIL rig's 1-2 kHz)
 PROCESS_FORMS = ("composed", "separate")
 PUBLISHERS = ("plant", "cycle", "driver", "hst_ctrl")  # stopped before the recorder
@@ -82,6 +96,7 @@ class RunConfig:
     processes: str = ""              # composed | separate; "" = composed, separate with --without
     plant: str = "model"             # model (hhbus_plant.plant_node) | can (the bench over CAN, docs/can_bench.md)
     network: str = ""                # "" = every socket on 127.0.0.1; ADDR|SUBNET|IFACE: DDS on that interface too (hhbus_bringup.network)
+    lifecycle: str = "launcher"      # launcher: configure/activate over change_state (hhbus_bringup.lifecycle) | self
 
 
 class StrangerError(HhbusError):
@@ -117,7 +132,6 @@ def validate(cfg: RunConfig):
         raise ArgumentError(f"argument --coast-policy: unknown policy {cfg.coast_policy!r} "
                             f"(choose one of {', '.join(COAST_POLICIES)})")
     if cfg.strategy == "power_split":
-        from hhbus_hst_ctrl.power_split_strategy import PowerSplitStrategy
         try:
             PowerSplitStrategy.check_coast_policy(cfg.coast_policy)
         except ArgumentError as exc:
@@ -126,16 +140,16 @@ def validate(cfg: RunConfig):
         raise ArgumentError(f"argument --mode: {cfg.mode!r} is not one of {', '.join(MODES)}")
     if not (math.isfinite(float(cfg.qos_deadline_periods)) and 0.0 <= float(cfg.qos_deadline_periods) <= 1.0e6):
         raise ArgumentError(f"argument --qos-deadline-periods: {cfg.qos_deadline_periods:g} is outside 0..1e6")
+    if cfg.lifecycle not in LIFECYCLES:
+        raise ArgumentError(f"argument --lifecycle: {cfg.lifecycle!r} is not one of {', '.join(LIFECYCLES)}")
     for name in cfg.without:
         if name not in OPTIONAL_NODES:
             raise ArgumentError(f"argument --without: {name!r} is not one of {', '.join(OPTIONAL_NODES)}")
-    from hhbus_plant.params import PLANT_MODELS
     if cfg.plant_model not in ("",) + PLANT_MODELS:
         raise ArgumentError(f"argument --plant-model: {cfg.plant_model!r} is not one of {', '.join(PLANT_MODELS)}")
     if cfg.executor not in ("events", "single"):
         raise ArgumentError(f"executor {cfg.executor!r} is not 'events' or 'single'")
     if cfg.domain is not None:
-        from hhbus_bringup.domains import validate_domain_id
         validate_domain_id(cfg.domain)
     if cfg.processes not in ("",) + PROCESS_FORMS:
         raise ArgumentError(f"argument --processes: {cfg.processes!r} is not one of {', '.join(PROCESS_FORMS)}")
@@ -149,7 +163,7 @@ def validate(cfg: RunConfig):
     if cfg.plant == "can":
         # the bench link's limit (docs/can_bench.md): six frames per step fill CAN FD at 463 steps/s;
         # a faster rate is refused here, before anything starts, rather than by the gateway at start
-        from hhbus_can_bench.protocol import DEFAULT_DBC, BenchProtocol
+        from hhbus_can_bench.protocol import DEFAULT_DBC, BenchProtocol  # deferred: cantools (CLI startup)
         try:
             BenchProtocol(str((cfg.node_params.get("plant") or {}).get("can_dbc") or DEFAULT_DBC)).check_rate(rate)
         except HhbusError as exc:
@@ -157,14 +171,10 @@ def validate(cfg: RunConfig):
     if cfg.out is not None and Path(cfg.out).exists():
         raise ArgumentError(f"argument --out: {cfg.out} exists already (choose a new directory)")
     if cfg.network:
-        from hhbus_bringup.network import interface_address
         interface_address(cfg.network)  # raises ArgumentError naming what matched no interface
-    from hhbus_common.data_directory import DataDirectory
     DataDirectory.resolve(cfg.maps_dir)  # raises ParameterError naming a missing directory or file
-    from hhbus_driver.cycle_node import truncate_cycle
-    from hhbus_driver.cycles import load_cycle
     cycle = load_cycle(cfg.cycle, dt=1.0 / rate)  # raises CycleError naming file and line
-    return truncate_cycle(cycle, float(cfg.duration_s))
+    return cycle.head(float(cfg.duration_s))  # what the cycle node runs (cycle_node.truncate_cycle)
 
 
 def process_form(cfg: RunConfig) -> str:
@@ -187,7 +197,6 @@ def _read_json(path: Path):
 
 
 def _yaml(data) -> str:
-    import yaml
     return yaml.safe_dump(data, sort_keys=True)
 
 
@@ -198,9 +207,6 @@ def _start_nodes(cfg: RunConfig, nodes: set[str], work: Path, lease) -> dict:
     """Write each node's parameter file and start it (the recorder first, the plant last), each
     in its own process or all composed in one; every process in the run's domain, holding its
     lease (the domain stays taken while any of them lives)."""
-    from hhbus_bringup.processes import REALTIME_NICE, Process, child_environment, raise_priority
-    from hhbus_common.files import write_json_atomic
-
     env = child_environment({"ROS_DOMAIN_ID": str(lease.domain_id)})
     python = [sys.executable, *(["-O"] if cfg.optimize else [])]  # -O: no rosidl setter asserts
     ordered = [n for n in NODES if n in nodes]
@@ -241,7 +247,7 @@ def _process_label(p) -> str:
 
 def _refusal(p) -> str | None:
     """The stranger message of a process that ended with EXIT_STRANGER before the first step."""
-    from hhbus_node_shell.graph_node import EXIT_STRANGER
+    from hhbus_node_shell.graph_node import EXIT_STRANGER  # deferred: rclpy (CLI startup)
     if p.poll() != EXIT_STRANGER:
         return None
     lines = [ln for ln in p.tail(40).splitlines() if "unexpected endpoints" in ln]
@@ -257,7 +263,6 @@ def _raise_handshake_nodes(procs: dict) -> None:
     """Realtime with a process per node: the nodes that answer the plant get SCHED_FIFO once the run
     has started (after discovery, whose waits would compete with it), where the OS allows it
     (hhbus_common.realtime.raise_process_threads; docs/realtime.md)."""
-    from hhbus_common.realtime import loop_cpu, pin_process_threads, raise_process_threads
     for name in ("cycle", "driver", "hst_ctrl"):
         if name in procs and procs[name].poll() is None:
             raise_process_threads(HANDSHAKE_PRIORITY, procs[name].pid)
@@ -269,7 +274,7 @@ def _supervise(cfg: RunConfig, procs: dict, probe, n_steps: int, duration: float
                wall_start: float) -> tuple[int, str, bool, float]:
     """Follow the run until the plant is done, a node fails, discovery times out or a signal
     comes; returns (code, message, plant_done, wall seconds since the first state)."""
-    from hhbus_bringup.probe import Progress
+    from hhbus_bringup.probe import Progress  # deferred: rclpy in the probe (CLI startup)
 
     progress = Progress(duration, cfg.progress)
     code, message, plant_done = 0, "", False
@@ -330,7 +335,7 @@ def _supervise(cfg: RunConfig, procs: dict, probe, n_steps: int, duration: float
 def _recover(bag: Path) -> dict:
     """recover_bag of a bag its recorder did not finish; when that fails too (the disk is still full)
     the unfinished bag stays as it is, for `hhbus bag recover` once there is room (docs/faults.md)."""
-    from hhbus_bringup.bag import BagError, recover_bag
+    from hhbus_bringup.bag import BagError, recover_bag  # deferred: rosbags, mcap (CLI startup)
     try:
         return recover_bag(bag)
     except BagError as exc:
@@ -375,6 +380,7 @@ def _stop_and_collect(procs: dict, probe, work: Path) -> tuple[int, dict | None]
 
 
 def launch(cfg: RunConfig) -> RunResult:
+    # deferred (CLI startup): rclpy in the probe; matplotlib and the analysis in the summary
     from hhbus_bringup.probe import Probe
     from hhbus_bringup.run_summary import write_summary
 
@@ -397,12 +403,10 @@ def launch(cfg: RunConfig) -> RunResult:
     saved_env: dict = {}
     wall_start = time.monotonic()
     try:
-        from hhbus_bringup.domains import join_domain, lease_domain
         # a domain of the run's own (isolated), or the known one it joins (a bench, --without plant)
         lease = join_domain(cfg.domain) if cfg.domain is not None else lease_domain()
         os.environ["ROS_DOMAIN_ID"] = str(lease.domain_id)  # for messages; the probe is told directly
         # who can reach the graph (issue 30): the DDS profile of the launcher's probe and every node
-        from hhbus_bringup.network import dds_environment
         dds_env = dds_environment(work, cfg.network)
         saved_env = {k: os.environ.get(k) for k in dds_env}
         os.environ.update(dds_env)
@@ -410,6 +414,14 @@ def launch(cfg: RunConfig) -> RunResult:
         # following every state would add a callback per step to the lockstep critical path
         probe = Probe(follow_state="plant" not in nodes, domain_id=lease.domain_id)
         procs = _start_nodes(cfg, nodes, work, lease)
+        if cfg.lifecycle == "launcher":
+            # configure, then activate, every node over its change_state service (a node process that
+            # ends meanwhile, or a signal, is left to _supervise, which names it)
+            timings = bring_up(probe.node, probe.spin, [ROS_NAMES[n] for n in NODES if n in nodes],
+                               cfg.discovery_timeout_s, work / "logs",
+                               lambda: bool(stop_signal) or any(p.poll() is not None for p in procs.values()))
+            if timings is not None:
+                write_json_atomic(work / "logs" / "lifecycle.json", {"driven_by": "launcher", "seconds": timings})
         code, message, plant_done, wall = _supervise(cfg, procs, probe, len(cycle), cycle.duration,
                                                      stop_signal, wall_start)
         rec_rc, recovered = _stop_and_collect(procs, probe, work)
@@ -449,7 +461,6 @@ def launch(cfg: RunConfig) -> RunResult:
             if p.poll() is None:
                 p.stop(timeouts=(2.0, 2.0, 1.0))
         if not os.environ.get("HHBUS_KEEP_TMP"):
-            import shutil
             shutil.rmtree(work, ignore_errors=True)
         raise
     finally:

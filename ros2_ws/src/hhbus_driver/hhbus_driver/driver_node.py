@@ -16,35 +16,40 @@ from hhbus_msgs.msg import CycleReference, DriverCommand, PlantState
 from hhbus_node_shell.cdr import SampleCodec, cdr_stamp_ns, cdr_step
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node
 from hhbus_node_shell.topics import TOPIC_DRIVER, TOPIC_REFERENCE, TOPIC_STATE
+from hhbus_common.data_directory import DataDirectory
+from hhbus_common.errors import ParameterError
+from hhbus_common.plugins import PluginError
 from hhbus_common.signals import CycleReferenceSample, DriverCommandSample, PlantStateSample
+from hhbus_driver.registry import make_named_driver
+from hhbus_plant.params import load_parameters
 
 
 class DriverNode(GraphNode):
     def __init__(self):
         super().__init__("driver_node")
-        from hhbus_common.data_directory import DataDirectory
-        from hhbus_common.errors import ParameterError
-        from hhbus_common.plugins import PluginError
-        from hhbus_driver.registry import make_named_driver
-        from hhbus_plant.params import load_parameters
-
         self.rate_hz = self.declare_rate()
-        data = DataDirectory.resolve(str(declare(self, "maps_dir", "")))  # "" = the repository's maps/
-        variant = str(declare(self, "driver_variant", "ours"))
-        subs = expected_counts(self, "expected_subscribers", {"driver": 0})
-        try:  # a built-in (make_driver's variant), an hhbus.drivers entry point or path/to/file.py:Name
-            self.driver = make_named_driver(variant, load_parameters(data), 1.0 / self.rate_hz, data=data)
-        except PluginError as exc:
-            raise ParameterError(f"parameter 'driver_variant': {exc}") from None
-        self.pub = self.gate.add_publisher(self.graph_publisher(DriverCommand, TOPIC_DRIVER), subs["driver"])
-        self.graph_subscription(CycleReference, TOPIC_REFERENCE, self._on_reference)
-        self.graph_subscription(PlantState, TOPIC_STATE, self._on_state)
+        self.maps_dir = str(declare(self, "maps_dir", ""))  # "" = the repository's maps/
+        self.variant = str(declare(self, "driver_variant", "ours"))
+        self.subs = expected_counts(self, "expected_subscribers", {"driver": 0})
+        self.driver = None  # built at configure
         self._reference = SampleCodec(CycleReference, CycleReferenceSample)
         self._state = SampleCodec(PlantState, PlantStateSample)
         self._command = SampleCodec(DriverCommand, DriverCommandSample)
         self.refs: dict[int, CycleReferenceSample] = {}
         self.states: dict[int, bytes] = {}  # PlantState k as received (decoded when answered)
         self.last_answered = -1
+
+    def configure_node(self) -> None:
+        """configure: the driver (a built-in: make_driver's variant, an hhbus.drivers entry point or
+        path/to/file.py:Name) and the node's endpoints."""
+        data = DataDirectory.resolve(self.maps_dir)
+        try:
+            self.driver = make_named_driver(self.variant, load_parameters(data), 1.0 / self.rate_hz, data=data)
+        except PluginError as exc:
+            raise ParameterError(f"parameter 'driver_variant': {exc}") from None
+        self.pub = self.gate.add_publisher(self.graph_publisher(DriverCommand, TOPIC_DRIVER), self.subs["driver"])
+        self.graph_subscription(CycleReference, TOPIC_REFERENCE, self._on_reference)
+        self.graph_subscription(PlantState, TOPIC_STATE, self._on_state)
 
     def _on_reference(self, data: bytes):
         ref = self._reference.decode(data)

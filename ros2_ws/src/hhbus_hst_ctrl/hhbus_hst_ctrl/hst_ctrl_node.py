@@ -17,36 +17,41 @@ from hhbus_msgs.msg import HstCommand, PlantState
 from hhbus_node_shell.cdr import SampleCodec, cdr_stamp_ns, cdr_step
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node
 from hhbus_node_shell.topics import TOPIC_HST, TOPIC_STATE
+from hhbus_common.data_directory import DataDirectory
+from hhbus_common.plugins import PluginError
 from hhbus_common.signals import HstCommandSample, PlantStateSample
 from hhbus_hst_ctrl.contract import StrategyContractError
+from hhbus_hst_ctrl.registry import find_strategy
+from hhbus_hst_ctrl.strategies import make_strategy
+from hhbus_plant.params import load_parameters
 
 
 class HstCtrlNode(GraphNode):
     def __init__(self):
         super().__init__("hst_ctrl_node")
-        from hhbus_common.data_directory import DataDirectory
-        from hhbus_common.plugins import PluginError
-        from hhbus_hst_ctrl.registry import find_strategy
-        from hhbus_hst_ctrl.strategies import make_strategy
-        from hhbus_plant.params import load_parameters
-
         self.rate_hz = self.declare_rate()
         self.strategy_name = str(declare(self, "strategy", "fuzzy"))
         try:
             find_strategy(self.strategy_name)
         except PluginError as exc:
             raise ValueError(f"parameter 'strategy': {exc}") from None
-        regeneration = bool(declare(self, "regeneration", False))
-        coast_policy = str(declare(self, "coast_policy", ""))  # "" = the strategy's own (hhbus_hst_ctrl.strategies)
-        data = DataDirectory.resolve(str(declare(self, "maps_dir", "")))  # "" = the repository's maps/
-        subs = expected_counts(self, "expected_subscribers", {"hst": 0})
-        self.strategy = make_strategy(self.strategy_name, load_parameters(data), 1.0 / self.rate_hz,
-                                      data=data, regeneration=regeneration, coast_policy=coast_policy or None)
-        self.pub = self.gate.add_publisher(self.graph_publisher(HstCommand, TOPIC_HST), subs["hst"])
-        self.graph_subscription(PlantState, TOPIC_STATE, self._on_state)
+        self.regeneration = bool(declare(self, "regeneration", False))
+        self.coast_policy = str(declare(self, "coast_policy", ""))  # "" = the strategy's own (hhbus_hst_ctrl.strategies)
+        self.maps_dir = str(declare(self, "maps_dir", ""))  # "" = the repository's maps/
+        self.subs = expected_counts(self, "expected_subscribers", {"hst": 0})
+        self.strategy = None  # built at configure
         self._state = SampleCodec(PlantState, PlantStateSample)
         self._command = SampleCodec(HstCommand, HstCommandSample)
         self.last_answered = -1
+
+    def configure_node(self) -> None:
+        """configure: the strategy (its map and fuzzy system; a plugin that fails to construct fails the
+        transition, naming it) and the node's endpoints."""
+        data = DataDirectory.resolve(self.maps_dir)
+        self.strategy = make_strategy(self.strategy_name, load_parameters(data), 1.0 / self.rate_hz, data=data,
+                                      regeneration=self.regeneration, coast_policy=self.coast_policy or None)
+        self.pub = self.gate.add_publisher(self.graph_publisher(HstCommand, TOPIC_HST), self.subs["hst"])
+        self.graph_subscription(PlantState, TOPIC_STATE, self._on_state)
 
     def _on_state(self, data: bytes):
         k = cdr_step(data)

@@ -5,6 +5,7 @@ import time
 from typing import Callable
 
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 
 GATE_SETTLE_S = 0.25  # s the gate stays closed after every endpoint matched (see DiscoveryGate._poll)
@@ -55,6 +56,7 @@ class DiscoveryGate:
         self._known: dict[str, set[str]] = {}  # topic -> endpoint descriptions present at the gate
         self._refused = False
         self.discovery_window_s = 0.0  # s after start before the gate may open (a joined domain)
+        self.held = False  # a managed node's gate stays shut until the node is active (GraphNode)
         self._started_at = time.monotonic()
         self._excess_since: float | None = None
         self._timer = node.create_timer(0.01, self._poll, clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -75,6 +77,12 @@ class DiscoveryGate:
             callback()
         else:
             self._on_open.append(callback)
+
+    def release(self) -> None:
+        """A managed node became active: the gate may open, GATE_SETTLE_S after every expected endpoint
+        matched from now on (endpoints created at configure may have matched before any poll)."""
+        self.held = False
+        self._all_matched_at = None
 
     def on_stranger(self, callback: Callable[[str], None]) -> None:
         self._on_stranger.append(callback)
@@ -170,7 +178,8 @@ class DiscoveryGate:
         # and the cycle node's resend covers whatever is left.
         if self._all_matched_at is None:
             self._all_matched_at = now
-        if now - self._all_matched_at < GATE_SETTLE_S or now - self._started_at < self.discovery_window_s:
+        if (now - self._all_matched_at < GATE_SETTLE_S or now - self._started_at < self.discovery_window_s
+                or self.held):
             return
         self.open = True
         self.opened_at = time.monotonic()
@@ -198,7 +207,6 @@ class DiscoveryGate:
             self._queue.append((pub, msg))
 
     def wait_for_acks(self, timeout_s: float = 2.0) -> None:
-        from rclpy.duration import Duration
         for pub, _expected, _topic in self._pubs:
             try:
                 pub.wait_for_all_acked(Duration(seconds=timeout_s))

@@ -2,24 +2,30 @@
 rclpy init/shutdown, signals, executor choice, exit status, the stats file."""
 from __future__ import annotations
 
+import gc
 import signal
 import sys
 from typing import Callable
 
 import rclpy
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental.events_executor import EventsExecutor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.task import Future
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
+from rcl_interfaces.msg import SetParametersResult
 
 from hhbus_common.files import write_json_atomic
 from hhbus_node_shell.conversions import time_of_ns
 from hhbus_node_shell.diagnostics import diagnostic_array
 from hhbus_node_shell.gate import DiscoveryGate
+from hhbus_node_shell.parameters import MAX_RATE_HZ, check_runtime, descriptor, range_text, spec_of
 from hhbus_node_shell.qos import graph_qos, watchdog_qos
 from hhbus_node_shell.qos_watch import QosWatch
 from hhbus_node_shell.topics import TOPIC_DIAGNOSTICS
@@ -32,8 +38,6 @@ def steady_clock() -> Clock:
 def declare(node: Node, name: str, default):
     """declare_parameter + value in one call, with the parameter's descriptor (description with
     the unit, range, read-only: hhbus_node_shell.parameters); a value out of range is a ValueError."""
-    from rclpy.exceptions import InvalidParameterValueException
-    from hhbus_node_shell.parameters import range_text, spec_of, descriptor
     try:
         return node.declare_parameter(name, default, descriptor(name, default)).value
     except InvalidParameterValueException:
@@ -48,8 +52,8 @@ def expected_counts(node: Node, prefix: str, topics: dict[str, int]) -> dict[str
     return {key: int(declare(node, f"{prefix}.{key}", int(default))) for key, default in topics.items()}
 
 
-#: the highest step rate of the graph (issue 29: a HIL rig closes its loops at 1-2 kHz): parameters.py
-from hhbus_node_shell.parameters import MAX_RATE_HZ  # noqa: E402,F401 (graph_node.MAX_RATE_HZ stays)
+#: the highest step rate of the graph (issue 29: a HIL rig closes its loops at 1-2 kHz): parameters.MAX_RATE_HZ
+#: (imported above; graph_node.MAX_RATE_HZ stays)
 #: exit status of a node that refused to start because of unexpected endpoints (a usage error)
 EXIT_STRANGER = 2
 #: how long a node that ends with a fault waits for its /diagnostics to be acknowledged (before_exit)
@@ -59,12 +63,16 @@ FAULT_DIAGNOSTIC_ACK_S = 10.0
 class GraphNode(LifecycleNode):
     """Base of the hhbus nodes: a done future (exit code), a gate, stats and diagnostics.
 
-    A managed (lifecycle) node that moves itself through its states (docs/ros_conventions.md):
-    the constructor reads the parameters and builds the core, and ``run_nodes`` then triggers
-    *configure* (unconfigured -> inactive); the discovery gate opening is *activate* (inactive ->
-    active: the publications go out from then on); when the run is over ``run_nodes`` triggers
-    *deactivate* and *cleanup*. ``/<node>/get_state`` answers where it is; ``lifecycle`` (the
-    states passed) is in the stats file."""
+    A managed (lifecycle) node (docs/ros_conventions.md#lifecycle-managed-nodes): the constructor
+    reads the parameters, *configure* (unconfigured -> inactive) runs ``configure_node`` (what a node
+    builds there: its endpoints and its core, or a failure with the reason, which leaves it
+    unconfigured), *activate* (inactive -> active) lets its discovery gate open (the publications
+    go out once every expected endpoint matched). Who triggers them: with ``lifecycle_managed`` (set
+    by ./hhbus run) the launcher, over ``/<node>/change_state`` (what ``ros2 lifecycle set`` calls);
+    without it (a node started by hand, the launch file: the fallback) the node itself, configure
+    right after it is built (``run_nodes``) and activate when its gate opens. When the run is over
+    ``run_nodes`` triggers *deactivate* and *cleanup*. ``/<node>/get_state`` answers where it is;
+    ``lifecycle`` (the states passed) is in the stats file."""
 
     def __init__(self, name: str, **kwargs):
         super().__init__(name, **kwargs)
@@ -74,7 +82,11 @@ class GraphNode(LifecycleNode):
         # own: it takes time from the stamps it answers, issue 15); its diagnostics carry it
         self.last_input_stamp_ns: int | None = None
         self.gate = DiscoveryGate(self)
-        self.gate.on_open(self._activate)  # first of the gate's callbacks: activation is the gate opening
+        self.gate.on_open(self._activate)  # first of the gate's callbacks: self-driven, activation is the gate opening
+        # the launcher drives configure and activate (change_state); the gate opens only once active
+        self.lifecycle_managed = bool(declare(self, "lifecycle_managed", False))
+        self.gate.held = self.lifecycle_managed
+        self.configure_error: str | None = None
         # `ros2 param set` / set_parameters: applied where safe, else refused with a reason (parameters.py)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         # the launcher knows its graph exactly: more endpoints than expected is a stranger
@@ -142,8 +154,6 @@ class GraphNode(LifecycleNode):
         """A runtime change: a runtime parameter (parameters.SPECS ``runtime``) is assigned to the
         attribute the node reads where it uses it, anything else is refused with the reason. During
         declaration (the parameter not declared yet) every value is accepted: rclpy checks the range."""
-        from rcl_interfaces.msg import SetParametersResult
-        from hhbus_node_shell.parameters import check_runtime, spec_of
         changes = [p for p in parameters if self.has_parameter(p.name)]
         for p in changes:
             reason = check_runtime(p.name, p.value)
@@ -162,11 +172,22 @@ class GraphNode(LifecycleNode):
         self.lifecycle.append(state)
         return TransitionCallbackReturn.SUCCESS
 
+    def configure_node(self) -> None:
+        """What the node builds at *configure* (subclasses: endpoints and core); a ValueError (a
+        parameter, a plugin that fails to construct) or any other exception fails the transition."""
+
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self.configure_node()
+        except Exception as exc:  # noqa: BLE001 - the reason goes to the log and to whoever drives the node
+            self.configure_error = str(exc) if isinstance(exc, ValueError) else f"{type(exc).__name__}: {exc}"
+            self.get_logger().error(f"configure failed: {self.configure_error}")
+            return TransitionCallbackReturn.FAILURE
         return self._transition("inactive")
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         super().on_activate(state)
+        self.gate.release()  # managed: the gate may open now (once every expected endpoint matched)
         return self._transition("active")
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -177,7 +198,8 @@ class GraphNode(LifecycleNode):
         return self._transition("unconfigured")
 
     def _activate(self) -> None:
-        if self.lifecycle[-1] == "inactive":  # configured by run_nodes (a node built elsewhere stays as it is)
+        # self-driven: configured by run_nodes (a node built elsewhere stays as it is); managed: active already
+        if self.lifecycle[-1] == "inactive" and not self.lifecycle_managed:
             self.trigger_activate()
 
     def end_lifecycle(self) -> None:
@@ -209,7 +231,6 @@ class GraphNode(LifecycleNode):
         first, and a sample that is still unacknowledged when its writer leaves the graph can be
         lost (the bag then missed the lockstep timeout's ERROR under load)."""
         if self.done.done() and self.done.result():
-            from rclpy.duration import Duration
             try:
                 self._diag_pub.wait_for_all_acked(Duration(seconds=FAULT_DIAGNOSTIC_ACK_S))
             except Exception:  # noqa: BLE001 - best effort at shutdown, as gate.wait_for_acks
@@ -229,12 +250,12 @@ class GraphNode(LifecycleNode):
 
     def stats(self) -> dict:
         return {"node": self.get_name(), "sent": dict(self.gate.sent), "strangers": dict(self.gate.strangers),
-                "lifecycle": list(self.lifecycle)}
+                "lifecycle": list(self.lifecycle), "lifecycle_managed": self.lifecycle_managed,
+                **({"configure_error": self.configure_error} if self.configure_error else {})}
 
 
 def make_executor(name: str):
     if name == "events":
-        from rclpy.experimental.events_executor import EventsExecutor
         return EventsExecutor()
     if name == "single":
         return SingleThreadedExecutor()
@@ -271,7 +292,10 @@ def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None =
         try:
             for factory in factories:
                 nodes.append(factory())
-                nodes[-1].trigger_configure()  # parameters read and core built: unconfigured -> inactive
+                if not nodes[-1].lifecycle_managed:  # self-driven: unconfigured -> inactive now
+                    nodes[-1].trigger_configure()
+                    if nodes[-1].configure_error:
+                        raise ValueError(nodes[-1].configure_error)
         except ValueError as exc:  # HhbusError and parameter errors: one line, status 2
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -285,7 +309,6 @@ def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None =
         signal.signal(signal.SIGTERM, _stop)
         # everything built at start-up (maps, fuzzy systems, plant) is long-lived: move it out of
         # the collector's view so a full collection never pauses a step
-        import gc
         gc.collect()
         gc.freeze()
         executor = make_executor(lead.executor_name)

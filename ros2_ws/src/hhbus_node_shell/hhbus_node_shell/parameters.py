@@ -23,6 +23,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
 #: largest step rate of any node (Hz): the launcher's --rate check and the rate_hz descriptor
 MAX_RATE_HZ = 2000.0
 
@@ -47,6 +49,8 @@ SPECS: dict[str, Spec] = {
     "discovery_window_s": Spec("s the discovery gate stays shut after start (a joined domain: 4 s)", 0.0, 600.0),
     "stats_file": Spec("path of the JSON file of messages-sent counts written at exit (\"\" = none)"),
     "executor": Spec("the rclpy executor", choices="events | single"),
+    "lifecycle_managed": Spec("configure and activate come from a manager over change_state (./hhbus run sets it); "
+                              "false: the node moves itself (bool)"),
     "use_sim_time": Spec("follow /clock (bool; no hhbus node does: lockstep time comes from message stamps)"),
     "mode": Spec("how time advances", choices="lockstep | realtime"),
     "qos_deadline_periods": Spec("realtime: the DDS deadline and liveliness lease of the topics between the nodes, "
@@ -134,8 +138,6 @@ def range_text(spec: Spec) -> str:
 
 def descriptor(name: str, default):
     """The rcl_interfaces ParameterDescriptor of ``name`` (its default gives the type)."""
-    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
-
     spec = spec_of(name)
     if spec is None:  # a parameter added without a spec: read-only (tests/test_node_descriptors.py asks for one)
         return ParameterDescriptor(name=name, description="(no spec in hhbus_node_shell.parameters)", read_only=True)

@@ -19,12 +19,16 @@ import argparse
 import sys
 from pathlib import Path
 
+from hhbus_common.errors import ArgumentError
 from hhbus_bringup.commands import add_maps_argument, data_directory
+from hhbus_bringup.commands.can_bench import add_can_arguments, can_channel, can_log_path
+from hhbus_bringup.commands.fmu import plant_choice
 
 NAME = "run"
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    # deferred (./hhbus --help): the launcher and the registries import numpy and the numba kernels
     from hhbus_bringup.launcher import RunConfig
 
     d = RunConfig()  # the run's defaults (tests/test_node_parameters.py ties them to the nodes')
@@ -65,6 +69,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "periods; a command topic that misses it puts the plant in its safe state (default "
                         "%(default)g; 0 = off; docs/realtime.md)")
     p.add_argument("--executor", default=d.executor, help="events (default) | single")
+    p.add_argument("--lifecycle", default=d.lifecycle, metavar="launcher|self",
+                   help="who moves the nodes to active: launcher (default: configure, then activate, over each "
+                        "node's change_state service) | self (each node configures itself and activates when its "
+                        "discovery gate opens; docs/ros_conventions.md)")
     p.add_argument("--transmission", default="hst",
                    help="hst (default) | power_split (its own strategy, docs/power_split.md) | electric (future work 5)")
     p.add_argument("--plant-model", default=d.plant_model, metavar="MODEL",
@@ -74,7 +82,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "| fmu:FILE.fmu: an FMI 2.0 co-simulation FMU stepped in the plant's place (docs/fmu.md)")
     p.add_argument("--fmu-map", type=Path, default=None, metavar="MAP.yaml",
                    help="with --plant fmu:FILE.fmu: which FMU variables are the contract's (default: our export's names)")
-    from hhbus_bringup.commands.can_bench import add_can_arguments
     add_can_arguments(p, default_interface="virtual")
     p.add_argument("--live", action="store_true",
                    help="serve the graph's topics to Foxglove over its WebSocket protocol while running "
@@ -95,8 +102,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 def _strategy_for_transmission(args, default_strategy: str) -> str:
     """The hst_ctrl node's strategy for --transmission: the power split runs its own (power_split)."""
-    from hhbus_common.errors import ArgumentError
-    from hhbus_plant.transmissions import TRANSMISSIONS
+    from hhbus_plant.transmissions import TRANSMISSIONS  # deferred: numpy and the numba kernels (CLI startup)
 
     if args.transmission not in TRANSMISSIONS:
         raise ArgumentError(f"argument --transmission: {args.transmission!r} is not one of {', '.join(TRANSMISSIONS)}")
@@ -110,15 +116,13 @@ def _strategy_for_transmission(args, default_strategy: str) -> str:
 
 
 def run(args) -> int:
-    from hhbus_common.errors import ArgumentError
-    from hhbus_bringup.launcher import RunConfig, launch
+    from hhbus_bringup.launcher import RunConfig, launch  # deferred: numpy, numba, rclpy (CLI startup)
 
     try:
         rate = float(args.rate)
     except ValueError:
         raise ArgumentError(f"argument --rate: {args.rate!r} is not a number") from None
     node_params = {}
-    from hhbus_bringup.commands.fmu import plant_choice
     args.plant, fmu_parameters = plant_choice(args)  # fmu:FILE.fmu: the FMU and its map checked before any node starts
     if fmu_parameters:
         node_params["plant"] = fmu_parameters
@@ -128,10 +132,8 @@ def run(args) -> int:
             raise ArgumentError(f"argument --transmission {args.transmission}: the CAN bench is its own plant (leave out --plant can)")
         node_params["plant"] = {"transmission": args.transmission}
     if args.plant == "can":
-        from hhbus_bringup.commands.can_bench import can_channel
         node_params["plant"] = {"can_interface": args.can_interface, "can_channel": can_channel(args),
                                 "can_simulated_bench": args.can_interface == "virtual"}
-        from hhbus_bringup.commands.can_bench import can_log_path
         if args.can_log:
             node_params["plant"]["can_log"] = can_log_path(args)
     elif args.can_log:
@@ -148,7 +150,7 @@ def run(args) -> int:
                     stale_periods=args.stale_periods, qos_deadline_periods=args.qos_deadline_periods,
                     executor=args.executor, plant_model=args.plant_model, maps_dir=str(data_directory(args)), progress=not args.quiet, plots=not args.no_plots,
                     domain=args.domain, processes=args.processes, plant=args.plant, node_params=node_params,
-                    network=args.network)
+                    network=args.network, lifecycle=args.lifecycle)
     result = launch(cfg)
     s = result.summary or {}
     if result.code == 0:
