@@ -11,6 +11,11 @@ It binds to 127.0.0.1 unless told otherwise. A channel nobody subscribes to cost
 """
 from __future__ import annotations
 
+import foxglove
+from foxglove import Schema
+
+from hhbus_bringup.bag import typestore
+
 DEFAULT_LIVE_HOST = "127.0.0.1"
 DEFAULT_LIVE_PORT = 8765
 
@@ -18,11 +23,6 @@ DEFAULT_LIVE_PORT = 8765
 class LiveView:
     def __init__(self, topics: dict[str, str], host: str = DEFAULT_LIVE_HOST, port: int = DEFAULT_LIVE_PORT,
                  name: str = "hhbus"):
-        import foxglove
-        from foxglove import Schema
-
-        from hhbus_bringup.bag import typestore
-
         store = typestore()
         self.context = foxglove.Context()
         self.channels = {}

@@ -22,11 +22,15 @@ interface, with multicast discovery on it: the one explicit way to reach another
 """
 from __future__ import annotations
 
+import argparse
 import ipaddress
 import os
+import socket
+import sys
 from pathlib import Path
 from xml.sax.saxutils import escape
 
+from hhbus_common.data_directory import share_directory
 from hhbus_common.errors import ArgumentError
 from hhbus_common.files import atomic_write
 
@@ -91,9 +95,8 @@ def interface_address(spec: str) -> str:
     """The IPv4 address of this machine that ``--network`` names: an address of one of its
     interfaces (192.168.1.20), a subnet holding one (192.168.1.0/24) or an interface name (eth0).
     An ArgumentError names what matched nothing, with the interfaces there are."""
-    import psutil
+    import psutil  # deferred: psutil, only for --network (the launcher imports this module at CLI startup)
 
-    import socket
     addresses = {name: [a.address for a in addrs if a.family == socket.AF_INET]
                  for name, addrs in psutil.net_if_addrs().items()}
     known = ", ".join(f"{n} {'/'.join(a)}" for n, a in sorted(addresses.items()) if a) or "none"
@@ -117,7 +120,6 @@ def interface_address(spec: str) -> str:
 def loopback_profile_path() -> Path | None:
     """The shipped loopback profile: the repository's config/, else share/hhbus_bringup/config of
     an install tree (hhbus_common.data_directory.share_directory)."""
-    from hhbus_common.data_directory import share_directory
     here = Path(__file__).resolve()
     for parent in here.parents:
         if (parent / "config" / LOOPBACK_PROFILE_NAME).is_file():
@@ -154,8 +156,6 @@ def dds_environment(work: Path, network: str = "") -> dict:
 def main(argv=None) -> int:
     """``python -m hhbus_bringup.network [--network ADDR|SUBNET|IFACE]``: print the profile (for a
     node started by hand: ``export FASTRTPS_DEFAULT_PROFILES_FILE=`` the file it went to)."""
-    import argparse
-    import sys
     ap = argparse.ArgumentParser(prog="python -m hhbus_bringup.network", description=main.__doc__)
     ap.add_argument("--network", default="", metavar="ADDR|SUBNET|IFACE")
     args = ap.parse_args(argv)

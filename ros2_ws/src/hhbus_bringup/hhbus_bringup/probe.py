@@ -5,7 +5,15 @@ from __future__ import annotations
 import sys
 import time
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from hhbus_msgs.msg import PlantState
+from rclpy.executors import SingleThreadedExecutor
+
 from hhbus_bringup.run_summary import diagnostic_level
+from hhbus_node_shell.cdr import cdr_step_and_time
+from hhbus_node_shell.qos import graph_qos
+from hhbus_node_shell.topics import TOPIC_DIAGNOSTICS, TOPIC_STATE
 
 
 class Progress:
@@ -53,15 +61,6 @@ class Probe:
     """In-launcher rclpy node: follows the state (step, time) and collects /diagnostics."""
 
     def __init__(self, follow_state: bool = True, domain_id: int | None = None):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray
-        from hhbus_msgs.msg import PlantState
-        from rclpy.executors import SingleThreadedExecutor
-
-        from hhbus_node_shell.cdr import cdr_step_and_time
-        from hhbus_node_shell.qos import graph_qos
-        from hhbus_node_shell.topics import TOPIC_DIAGNOSTICS, TOPIC_STATE
-
         self._rclpy = rclpy
         self._peek = cdr_step_and_time
         rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO, domain_id=domain_id)

@@ -1,6 +1,7 @@
 """The node processes of a run: their environment, start (realtime: reniced), stop sequence and logs."""
 from __future__ import annotations
 
+import ctypes
 import os
 import signal
 import subprocess
@@ -41,7 +42,6 @@ def _end_with_parent():
     """In the child: SIGTERM when the launcher dies (even by SIGKILL), so no node of a killed run
     lives on in its domain (prctl PR_SET_PDEATHSIG; Linux)."""
     try:
-        import ctypes
         ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
     except (OSError, AttributeError):
         pass

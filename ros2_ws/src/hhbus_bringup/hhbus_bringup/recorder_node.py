@@ -71,7 +71,7 @@ class RecorderNode(GraphNode):
         live_port = int(declare(self, "live_port", -1))  # -1: off; 0: any free port
         self.live = None
         if live_port >= 0:
-            from hhbus_bringup.live_view import DEFAULT_LIVE_HOST, LiveView
+            from hhbus_bringup.live_view import DEFAULT_LIVE_HOST, LiveView  # deferred: foxglove-sdk, only with --live
             host = str(declare(self, "live_host", DEFAULT_LIVE_HOST))
             self.live = LiveView({t: TOPIC_TYPES[t] for t in topics}, host=host, port=live_port)
             self.get_logger().info(f"live view: ws://{self.live.host}:{self.live.port} (Foxglove)")

@@ -13,7 +13,15 @@ from __future__ import annotations
 
 import time
 
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import SingleThreadedExecutor
+
 from hhbus_common.errors import ArgumentError
+from hhbus_bringup.bag import TOPIC_TYPES, BagError, bag_dir, read_raw, topic_counts
+from hhbus_bringup.bag_check import verify_mcap
+from hhbus_bringup.recorder_node import message_class
+from hhbus_node_shell.qos import graph_qos
 
 
 REPLAY_SETTLE_S = 0.5  # s after the subscriptions matched before the first message
@@ -22,19 +30,10 @@ REPLAY_SETTLE_S = 0.5  # s after the subscriptions matched before the first mess
 def replay(bag, topics=None, rate: float = 1.0, wait_subscribers: int = 1, discovery_timeout_s: float = 30.0,
            progress=None, domain_id: int | None = None) -> dict[str, int]:
     """Republish ``bag``; returns the number of messages published per topic."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-
-    from hhbus_bringup.bag import BagError, TOPIC_TYPES, read_raw, topic_counts
-    from hhbus_bringup.recorder_node import message_class
-    from hhbus_node_shell.qos import graph_qos
-
     if not (rate > 0):
         raise ArgumentError(f"argument --rate: {rate!r} must be > 0 (1 = original timing)")
     available = topic_counts(bag)
     # all or nothing: a damaged chunk is found before the first message goes out, not half-way
-    from hhbus_bringup.bag import bag_dir
-    from hhbus_bringup.bag_check import verify_mcap
     for mcap in sorted(bag_dir(bag).glob("*.mcap")):
         verify_mcap(mcap)
     wanted = list(available) if not topics else list(topics)
@@ -82,7 +81,6 @@ def replay(bag, topics=None, rate: float = 1.0, wait_subscribers: int = 1, disco
             sent[topic] += 1
             if progress is not None:
                 progress(topic, ts)
-        from rclpy.duration import Duration
         for pub in pubs.values():
             pub.wait_for_all_acked(Duration(seconds=5.0))
     finally:

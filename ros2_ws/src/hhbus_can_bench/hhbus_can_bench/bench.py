@@ -24,13 +24,13 @@ import time
 import can
 
 from hhbus_common.signals import VALVE_MODE_DRIVE, DriverCommandSample, HstCommandSample
+from hhbus_plant.dynamic_plant import make_plant
 from hhbus_can_bench.protocol import COMMAND, CONTROL, REQUEST_RESET, STATUS, BenchProtocol, Endpoint
 
 
 class BenchSimulator:
     def __init__(self, bus: can.BusABC, params, rate_hz: float, protocol: BenchProtocol | None = None,
                  command_timeout_periods: float = 2.5, safe_brake_pedal: float = 1.0, plant_model: str | None = None):
-        from hhbus_plant.dynamic_plant import make_plant
 
         self.bus = bus
         self.params = params

@@ -19,9 +19,8 @@ import time
 
 import can
 
+from hhbus_can_bench.interfaces import INTERFACES
 from hhbus_can_bench.protocol import CanProtocolError
-
-INTERFACES = ("virtual", "socketcan", "tcp")
 DEFAULT_TCP_PORT = 29536
 _HEADER = struct.Struct("<dIBB")
 

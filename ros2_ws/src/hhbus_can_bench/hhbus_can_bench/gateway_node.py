@@ -18,8 +18,11 @@ from __future__ import annotations
 
 import time
 
+from hhbus_common.data_directory import DataDirectory
 from hhbus_node_shell.graph_node import declare, run_node
+from hhbus_plant.params import load_parameters
 from hhbus_plant.plant_node import EXIT_STALE, EXIT_TIMEOUT, PlantNode
+from hhbus_can_bench.bench import BenchSimulator
 from hhbus_can_bench.buses import open_bus
 from hhbus_can_bench.can_plant import BenchLate, BenchTimeout, CanPlant
 from hhbus_can_bench.protocol import DEFAULT_DBC, BenchProtocol
@@ -43,9 +46,6 @@ class CanGatewayNode(PlantNode):
             # self-contained `./hhbus run --plant can --can-interface virtual`
             if interface != "virtual":
                 raise ValueError("parameter 'can_simulated_bench': only with can_interface virtual")
-            from hhbus_common.data_directory import DataDirectory
-            from hhbus_plant.params import load_parameters
-            from hhbus_can_bench.bench import BenchSimulator
             params = load_parameters(DataDirectory.resolve(str(self.get_parameter("maps_dir").value)))
             self.bench = BenchSimulator(open_bus(interface, channel), params, self.rate_hz, BenchProtocol(dbc),
                                         plant_model=str(self.get_parameter("plant_model").value) or None)

@@ -18,6 +18,7 @@ from hhbus_node_shell.conversions import step_stamp_ns
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
 from hhbus_node_shell.topics import TOPIC_REFERENCE, TOPIC_STATE
 from hhbus_common.signals import CycleReferenceSample
+from hhbus_driver.cycles import load_cycle
 
 RESEND_AFTER_S = 1.0  # wall s without a new plant state before the pending references go out again
 
@@ -31,8 +32,6 @@ def truncate_cycle(cycle, duration_s: float):
 class CycleNode(GraphNode):
     def __init__(self):
         super().__init__("cycle_node")
-        from hhbus_driver.cycles import load_cycle
-
         self.rate_hz = self.declare_rate()
         self.dt = 1.0 / self.rate_hz
         self.mode = str(declare(self, "mode", "lockstep"))

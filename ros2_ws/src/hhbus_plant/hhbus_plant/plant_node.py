@@ -49,11 +49,14 @@ from hhbus_node_shell.conversions import stamp_of, step_stamp_ns, time_of_ns
 from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_CLOCK, TOPIC_DRIVER, TOPIC_HST, TOPIC_REFERENCE, TOPIC_STATE
+from hhbus_common.data_directory import DataDirectory
 from hhbus_common.realtime import (Histogram, apply_realtime_settings, loop_cpu, pin_process_threads,
                                    raise_process_threads, wait_until)
 from hhbus_common.signals import (
     VALVE_MODE_DRIVE, CycleReferenceSample, DriverCommandSample, HstCommandSample, PlantStateSample,
 )
+from hhbus_plant.params import load_parameters
+from hhbus_plant.transmissions import TRANSMISSIONS, make_transmission_plant
 
 EXIT_TIMEOUT = 3
 EXIT_STALE = 4
@@ -84,10 +87,6 @@ def safe_commands(step: int, held_displacement: tuple[float, float],
 class PlantNode(GraphNode):
     def __init__(self):
         super().__init__("plant_node")
-        from hhbus_common.data_directory import DataDirectory
-        from hhbus_plant.params import load_parameters
-        from hhbus_plant.transmissions import TRANSMISSIONS, make_transmission_plant
-
         self.rate_hz = self.declare_rate()
         self.mode = str(declare(self, "mode", "lockstep"))
         if self.mode not in POLICIES:
@@ -488,10 +487,14 @@ class Realtime:
     def _check_qos(self, k: int, now: float) -> None:
         """The DDS watchdog (qos_deadline_periods, hhbus_node_shell.qos.watchdog_qos): a command topic
         whose requested deadline was missed since the last tick, or whose publishers all lost their
-        liveliness, puts the plant in the safe state (latched, as a stale command) when that stream
-        has not answered the current state either. A deadline is wall time: a freeze of the plant
-        itself (a late tick within the deadline) also starves its readers, and that one is excused
-        (counted in ``qos_excused``), as a late tick is not a stale command."""
+        liveliness, puts the plant in the safe state (latched, as a stale command) when that stream is
+        also ``qos_deadline_periods`` steps behind the plant. A deadline is wall time: a freeze of the
+        plant itself also starves its readers (a late tick within the deadline: excused), and on a loaded
+        machine a 1 kHz deadline of 3 ms passes while the answer is one step late; the step count keeps
+        both from tripping it (counted in ``qos_excused``), as a late tick is not a stale command. With
+        the defaults (``stale_periods`` 2, 3 periods here) the step watchdog acts first on a dead node
+        and this one is the second line; a ``stale_periods`` above ``qos_deadline_periods`` lets DDS
+        act first."""
         node, watch = self.node, self.node.qos_watch
         deadline_s = node.watchdog_periods * node.dt
         for kind, topic in COMMAND_STREAMS:
@@ -502,7 +505,7 @@ class Realtime:
                 continue
             self.qos_seen[topic] = total
             last = int(self.latest[kind].step)
-            if last >= k or now - self.last_late_tick < deadline_s + node.dt:
+            if k - last < node.watchdog_periods or now - self.last_late_tick < deadline_s + node.dt:
                 self.qos_excused += max(missed, 0)
                 continue
             event = "liveliness lost" if lost else "deadline missed"

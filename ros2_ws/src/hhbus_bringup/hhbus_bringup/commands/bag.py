@@ -50,6 +50,7 @@ def bag_info(path, verify: bool = True, check: bool = False) -> dict:
     """The facts ``hhbus bag info`` prints, as a dict (rosbags' Reader over metadata.yaml); with
     ``verify`` every .mcap is read once and its CRCs checked (``integrity``: per file the chunks,
     how many carry a CRC, the data section's CRC), with ``check`` every message decoded too."""
+    # deferred (./hhbus --help): rosbags, numpy and mcap
     from rosbags.highlevel import AnyReader
     from rosbags.rosbag2 import Reader
 
@@ -118,8 +119,8 @@ def run_info(args) -> int:
 
 
 def run_recover(args) -> int:
+    # deferred (./hhbus --help): rosbags, numpy and mcap
     from hhbus_bringup.bag import BagError, recover_bag
-
     from hhbus_bringup.bag_check import precheck, verify_mcap
 
     directory = Path(args.dir)

@@ -16,15 +16,15 @@ import math
 import sys
 import time
 
+from hhbus_common.errors import ArgumentError
 from hhbus_bringup.commands import add_maps_argument, data_directory
+from hhbus_can_bench.interfaces import INTERFACES
 
 NAME = "can-bench"
 
 
 def add_can_arguments(parser, default_interface: str = "tcp") -> None:
     """--can-interface / --can-channel, shared with ``./hhbus run --plant can``."""
-    from hhbus_can_bench.buses import INTERFACES
-
     parser.add_argument("--can-interface", choices=INTERFACES, default=default_interface,
                         help=f"python-can interface of the bench link (default {default_interface}): virtual "
                              "(in-process), socketcan (a Linux CAN FD interface), tcp (loopback hub)")
@@ -38,7 +38,7 @@ def add_can_arguments(parser, default_interface: str = "tcp") -> None:
 
 def can_log_path(args) -> str:
     """--can-log as an absolute path ("" when not given), its suffix and directory checked."""
-    from hhbus_can_bench.trace import check_trace_path
+    from hhbus_can_bench.trace import check_trace_path  # deferred: python-can (its formats: asammdf) at CLI startup
 
     if not getattr(args, "can_log", None):
         return ""
@@ -67,17 +67,17 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _check_rate(rate: float) -> None:
-    from hhbus_common.errors import ArgumentError
-
     if not (10.0 <= rate <= 1000.0) or math.isnan(rate):
         raise ArgumentError(f"argument --rate: {rate:g} Hz is outside 10..1000 Hz")
 
 
 def run(args) -> int:
+    # deferred (./hhbus --help): python-can (asammdf through its formats), cantools, numpy, numba
     from hhbus_plant.params import load_parameters
     from hhbus_can_bench.bench import BenchSimulator
     from hhbus_can_bench.buses import CanTcpHub, open_bus, parse_tcp_channel
     from hhbus_can_bench.protocol import BenchProtocol
+    from hhbus_can_bench.trace import traced
 
     _check_rate(args.rate)
     can_log_path(args)  # a bad --can-log before anything runs
@@ -94,10 +94,8 @@ def run(args) -> int:
         try:
             hub = CanTcpHub(host, port)
         except OSError as exc:
-            from hhbus_common.errors import ArgumentError
             raise ArgumentError(f"argument --can-channel: cannot listen on {host}:{port}: {exc}") from None
         channel = hub.channel
-    from hhbus_can_bench.trace import traced
     bus = traced(open_bus(args.can_interface, channel), can_log_path(args))  # the bench's side of the link
     bench = BenchSimulator(bus, params, args.rate, protocol, plant_model=args.plant_model or None)
     print(f"can-bench: {args.can_interface} {channel}, {args.rate:g} Hz, DBC {protocol.path}; "
@@ -121,6 +119,7 @@ def run(args) -> int:
 
 def _virtual_run(args, params, data, protocol, channel) -> int:
     """The loop over python-can's virtual bus in this process, and its figures against the plant."""
+    # deferred (./hhbus --help): numpy, numba, python-can
     import numpy as np
 
     from hhbus_analysis.simulation import run_closed_loop
@@ -130,10 +129,10 @@ def _virtual_run(args, params, data, protocol, channel) -> int:
     from hhbus_can_bench.bench import BenchSimulator
     from hhbus_can_bench.buses import open_bus
     from hhbus_can_bench.can_plant import CanPlant, QuantisedPlant
+    from hhbus_can_bench.trace import traced
 
     dt = 1.0 / args.rate
     cycle = truncate_cycle(load_cycle(args.cycle, dt=dt), float(args.seconds or 0.0))
-    from hhbus_can_bench.trace import traced
     log = can_log_path(args)  # the gateway's side of the link
     bench_bus, gateway_bus = open_bus("virtual", channel), traced(open_bus("virtual", channel), log)
     bench = BenchSimulator(bench_bus, params, args.rate, protocol, plant_model=args.plant_model or None)

@@ -23,6 +23,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    # deferred (./hhbus --help): matplotlib, numpy
     from hhbus_analysis.efficiency_plots import calibration_figures, plot_efficiency_maps
     from hhbus_plant.params import load_parameters
 

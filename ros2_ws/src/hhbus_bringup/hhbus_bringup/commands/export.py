@@ -17,7 +17,7 @@ NAME = "export"
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    from hhbus_bringup.export import FORMATS
+    from hhbus_bringup.export import FORMATS  # deferred to the parser's build: numpy (no asammdf, pyarrow)
 
     p = subparsers.add_parser(NAME, help="export a run to MF4, Parquet or CSV (channels with units)",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -30,7 +30,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hhbus_bringup.export import export
+    from hhbus_bringup.export import export  # deferred: rosbags, numpy; asammdf and pyarrow in it per format
 
     t0 = time.perf_counter()
     target, tables = export(args.bag, args.format, args.out, args.topics)

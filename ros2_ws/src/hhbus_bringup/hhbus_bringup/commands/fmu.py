@@ -11,7 +11,10 @@ validation. Both print one line per result; a bad FMU is one ``hhbus: error:`` l
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
+
+from hhbus_common.errors import ArgumentError
 
 from hhbus_bringup.commands import add_maps_argument, data_directory
 
@@ -42,8 +45,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 def plant_choice(args) -> tuple[str, dict]:
     """``--plant`` of ``./hhbus run`` -> (RunConfig.plant, the plant node's FMU parameters). For
     ``fmu:FILE.fmu`` the FMU and ``--fmu-map`` are checked now, before any node starts (FmuError)."""
-    from hhbus_common.errors import ArgumentError
-
     plant = str(args.plant)
     fmu_map = getattr(args, "fmu_map", None)
     if not plant.startswith("fmu:"):
@@ -57,19 +58,15 @@ def plant_choice(args) -> tuple[str, dict]:
         raise ArgumentError("argument --plant fmu:FILE.fmu: no file given")
     if getattr(args, "transmission", "hst") != "hst" or getattr(args, "plant_model", ""):
         raise ArgumentError("argument --plant fmu: the FMU is its own plant (leave out --transmission and --plant-model)")
-    from hhbus_plant.fmu.fmu_plant import check_fmu, load_fmu_map
+    from hhbus_plant.fmu.fmu_plant import check_fmu, load_fmu_map  # deferred: fmpy, numpy (CLI startup)
 
     check_fmu(path, load_fmu_map(fmu_map))
     return "fmu", {"fmu_path": str(path.resolve()), "fmu_map": str(Path(fmu_map).resolve()) if fmu_map else ""}
 
 
 def run(args) -> int:
-    import math
-
-    from hhbus_common.errors import ArgumentError
-
     if args.fmu_command == "export":
-        from hhbus_plant.fmu.export import export_fmu
+        from hhbus_plant.fmu.export import export_fmu  # deferred: pythonfmu, numpy (CLI startup)
 
         if not (math.isfinite(args.rate) and 10.0 <= args.rate <= 1000.0):
             raise ArgumentError(f"argument --rate: {args.rate:g} Hz is outside 10..1000 Hz")
@@ -77,6 +74,7 @@ def run(args) -> int:
         path = export_fmu(out, args.plant_model, data_directory(args), dt=1.0 / args.rate)
         print(f"wrote {path} (FMI 2.0 co-simulation, {args.plant_model} plant, step {1.0 / args.rate:g} s)")
         return 0
+    # deferred (./hhbus --help): fmpy, numpy
     from fmpy.validation import validate_fmu
 
     from hhbus_plant.fmu.fmu_plant import FmuError, check_fmu, load_fmu_map

@@ -15,6 +15,7 @@ import os
 import platform
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 from importlib import metadata
 from pathlib import Path
 
@@ -73,8 +74,6 @@ def _version(dist: str) -> str | None:
 
 def _hhbus_package_versions() -> dict[str, str | None]:
     """Version of each hhbus colcon package from its installed package.xml (ament index)."""
-    import xml.etree.ElementTree as ET
-
     out: dict[str, str | None] = {}
     prefixes = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
     for pkg in HHBUS_PACKAGES:
@@ -101,7 +100,7 @@ def _git_describe(root: Path) -> str | None:
 
 
 def environment() -> dict:
-    from hhbus_bringup.cli import repo_root
+    from hhbus_bringup.cli import repo_root  # deferred: hhbus_bringup.cli imports this module (a circle at the top)
 
     root = repo_root()
     return {
@@ -118,7 +117,7 @@ def environment() -> dict:
 
 
 def parameters(directory) -> dict:
-    from hhbus_plant.params import load_parameters  # raises ParameterError (an HhbusError)
+    from hhbus_plant.params import load_parameters  # deferred: numpy (CLI startup); raises ParameterError
 
     return _plain(load_parameters(directory))
 

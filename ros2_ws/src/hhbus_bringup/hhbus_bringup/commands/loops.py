@@ -14,6 +14,8 @@ import math
 import sys
 from pathlib import Path
 
+from hhbus_common.errors import ArgumentError
+from hhbus_common.files import atomic_write
 from hhbus_bringup.commands import add_maps_argument, data_directory
 
 NAME = "loops"
@@ -38,7 +40,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _grid(text: str) -> tuple[int, int]:
-    from hhbus_common.errors import ArgumentError
     try:
         nt, nv = (int(x) for x in text.lower().split("x"))
     except ValueError:
@@ -73,10 +74,9 @@ HEADER = ("  T (N m) v km/h    Dm      GM  GM dB  PM deg   wc Hz  w180 Hz  over 
 
 
 def run(args: argparse.Namespace) -> int:
+    # deferred (./hhbus --help): python-control, scipy, numba, matplotlib
     from hhbus_analysis import loop_analysis as la
-    from hhbus_common.errors import ArgumentError
     from hhbus_common.figures import FigureWriter
-    from hhbus_common.files import atomic_write
     from hhbus_driver.driver import DRIVER_VARIANTS
     from hhbus_plant.params import load_parameters
 
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
     nt, nv = _grid(args.grid)
     cycles = {"all": la.CRUISE_CYCLES, "none": ()}.get(args.cycle, (args.cycle,))
     if cycles and args.cycle not in ("all", "none"):
-        from hhbus_driver.cycles import load_cycle
+        from hhbus_driver.cycles import load_cycle  # deferred: numpy (CLI startup)
         load_cycle(args.cycle)   # a bad name or CSV: the CycleError now, before the analysis
     data = data_directory(args)
     params = load_parameters(data)

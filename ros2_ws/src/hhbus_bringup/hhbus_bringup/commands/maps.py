@@ -18,6 +18,7 @@ import sys
 import time
 from pathlib import Path
 
+from hhbus_common.errors import ArgumentError
 from hhbus_bringup.commands import add_maps_argument, data_directory
 
 NAME = "maps"
@@ -25,7 +26,6 @@ DEFAULT_CYCLES = "bogota_urban,sort1,sort2,sort3"
 
 
 def _pair(text: str, what: str) -> tuple[int, int]:
-    from hhbus_common.errors import ArgumentError
 
     parts = text.lower().split("x")
     try:
@@ -82,6 +82,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _acceleration(args) -> int:
+    # deferred (./hhbus --help), as in every subcommand below: numpy, numba, matplotlib
     from hhbus_driver.cycles import load_cycle
     from hhbus_plant import maps
     from hhbus_analysis.acceleration_axis import acceleration_axis_study
@@ -194,7 +195,7 @@ def _plot(args) -> int:
     from hhbus_plant import maps
     from hhbus_analysis.maps_plots import plot_maps
 
-    from hhbus_bringup.cli import repo_root
+    from hhbus_bringup.cli import repo_root  # deferred: hhbus_bringup.cli imports this module (a circle at the top)
 
     omap = maps.read_map(_map_path(args, data_directory(args)))
     out = args.out or (repo_root() / "docs" / "figures")

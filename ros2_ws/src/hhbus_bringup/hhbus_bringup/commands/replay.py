@@ -9,6 +9,9 @@ test with that ROS_DOMAIN_ID), or joins a known one with --domain N.
 from __future__ import annotations
 
 import argparse
+import sys
+
+from hhbus_bringup.domains import join_domain, lease_domain
 
 NAME = "replay"
 
@@ -26,10 +29,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args) -> int:
-    import sys
-
-    from hhbus_bringup.domains import join_domain, lease_domain
-    from hhbus_bringup.replay import replay
+    from hhbus_bringup.replay import replay  # deferred: rclpy, rosbags (CLI startup)
 
     with (join_domain(args.domain) if args.domain is not None else lease_domain()) as lease:
         if not lease.joined:
