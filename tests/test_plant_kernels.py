@@ -27,7 +27,7 @@ record = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(record)
 FIXTURE = np.load(record.FIXTURE)
 # the compiled plants' stress cases (every limit, every valve mode, bad commands) and their first steps
-COMPILED_CASES = ("electric_stress", "hst_stress")
+COMPILED_CASES = ("electric_stress", "hst_stress", "power_split_stress")
 STEPS = 2600
 
 
@@ -52,7 +52,7 @@ def _plant(case, params, **kwargs):
 def test_kernel_signature_is_the_dynamic_plants(case, params):
     kernel = type(_plant(case, params))._step_kernel
     assert list(inspect.signature(kernel.py_func).parameters) == list(inspect.signature(plant_step_kernel.py_func).parameters)
-    assert PLANT_CODES[{"electric_stress": "electric", "hst_stress": "quasi_static"}[case]] == type(_plant(case, params)).plant_code
+    assert PLANT_CODES[{"electric_stress": "electric", "hst_stress": "quasi_static", "power_split_stress": "power_split"}[case]] == type(_plant(case, params)).plant_code
 
 
 @pytest.mark.parametrize("case", COMPILED_CASES)
