@@ -29,7 +29,8 @@ from hhbus_bringup.bag import (_MESSAGE_HEAD, _MESSAGE_HEAD_FIXED, _MESSAGE_RECO
                                _chunk_records, _decode_columns, _fixed_layout)
 
 ROWS = 4096  # rows per batch (~2.5 MB of PlantState columns; the batch's decoding holds a few times that)
-CACHE_CHUNKS = 64  # decompressed chunks the cursors share (64 KiB each in the recorder's bags)
+CACHE_CHUNKS = 160  # decompressed chunks the cursors share (64 KiB each in the recorder's bags: 10 MiB)
+AUX_ROWS = 1024  # rows per batch of the topics looked up by step (they stay close behind the states)
 
 
 class NotStreamable(HhbusError):
@@ -139,17 +140,16 @@ class BagSource:
         return None if layout is None else (set(cids), layout)
 
     def _indexed(self, topic, rows, cids, layout):
-        from numpy.lib.stride_tricks import sliding_window_view
-
+        """The topic's rows, chunk after chunk, decoded with numpy a batch of chunks at a time."""
         names = [n for n in layout.names if not n.startswith("__")]
-        pending: list = []  # (stamps, positions, rows) of the chunks not yet handed out
-        held = 0
+        batch: list[bytes] = []  # the records of the chunks of this batch
+        found: list = []  # (channel, log times, offsets in the batch, positions in the file)
+        held = count_held = 0
         for number, chunk in enumerate(self.summary.chunk_indexes):
             wanted = {cid: at for cid, at in chunk.message_index_offsets.items() if cid in cids}
             if not wanted:
                 continue
             records, indexes = self.cache.get(number, chunk)
-            data = np.frombuffer(records, dtype=np.uint8)
             index_start = chunk.chunk_start_offset + chunk.chunk_length
             for cid, at in wanted.items():
                 at -= index_start
@@ -157,34 +157,40 @@ class BagSource:
                 if not count:
                     continue
                 pairs = np.frombuffer(indexes, dtype="<u8", count=2 * count, offset=at + 15).reshape(-1, 2)
-                stamps, offsets = pairs[:, 0], pairs[:, 1].astype(np.int64)
-                if offsets.max() + _MESSAGE_HEAD.size + layout.itemsize > data.size:
-                    raise BagError(f"{self.mcap}: a chunk's message index points past the chunk (the file is "
-                                   "damaged; `hhbus bag info` checks it)")
-                head = sliding_window_view(data, _MESSAGE_HEAD.size)[offsets].reshape(-1).view(_MESSAGE_RECORD)
-                if np.any(head["op"] != 0x05) or np.any(head["channel"] != cid) or np.any(head["log_time"] != stamps):
-                    raise BagError(f"{self.mcap}: a chunk's message index does not match its records (the file "
-                                   "is damaged; `hhbus bag info` checks it)")
-                if np.any(head["length"] != _MESSAGE_HEAD_FIXED + layout.itemsize):
-                    raise NotStreamable(f"{self.mcap}: {topic} is not in the graph's fixed layout")
-                block = np.ascontiguousarray(sliding_window_view(data, layout.itemsize)[offsets + _MESSAGE_HEAD.size])
-                block = block.reshape(-1).view(layout)
-                if np.any(block["__encapsulation"] != 1) or np.any(block["__frame_id_length"] != 1):
-                    raise NotStreamable(f"{self.mcap}: {topic} is not in the graph's fixed layout")
-                pending.append((stamps.copy(), (number << 32) + offsets, block))
-                held += count
-            if held >= rows:
-                yield self._join(pending, names)
-                pending, held = [], 0
-        if pending:
-            yield self._join(pending, names)
+                offsets = pairs[:, 1].astype(np.int64)
+                found.append((cid, pairs[:, 0], held + offsets, (number << 32) + offsets))
+                count_held += count
+            batch.append(records)
+            held += len(records)
+            if count_held >= rows:
+                yield self._decode(topic, layout, names, batch, found)
+                batch, found, held, count_held = [], [], 0, 0
+        if found:
+            yield self._decode(topic, layout, names, batch, found)
 
-    @staticmethod
-    def _join(pending, names):
-        stamps = np.concatenate([p[0] for p in pending])
-        positions = np.concatenate([p[1] for p in pending])
-        cols = {n: np.concatenate([p[2][n] for p in pending]) for n in names}
-        return stamps, positions, cols
+    def _decode(self, topic, layout, names, batch, found):
+        """(log times, positions, {field: column}) of the messages `found` in the records `batch`."""
+        from numpy.lib.stride_tricks import sliding_window_view
+
+        data = np.frombuffer(b"".join(batch), dtype=np.uint8)
+        channel = np.concatenate([np.full(f[1].size, f[0], dtype=np.int64) for f in found])
+        stamps = np.concatenate([f[1] for f in found])
+        offsets = np.concatenate([f[2] for f in found])
+        positions = np.concatenate([f[3] for f in found])
+        if offsets.max() + _MESSAGE_HEAD.size + layout.itemsize > data.size:
+            raise BagError(f"{self.mcap}: a chunk's message index points past the chunk (the file is "
+                           "damaged; `hhbus bag info` checks it)")
+        head = sliding_window_view(data, _MESSAGE_HEAD.size)[offsets].reshape(-1).view(_MESSAGE_RECORD)
+        if np.any(head["op"] != 0x05) or np.any(head["channel"] != channel) or np.any(head["log_time"] != stamps):
+            raise BagError(f"{self.mcap}: a chunk's message index does not match its records (the file "
+                           "is damaged; `hhbus bag info` checks it)")
+        if np.any(head["length"] != _MESSAGE_HEAD_FIXED + layout.itemsize):
+            raise NotStreamable(f"{self.mcap}: {topic} is not in the graph's fixed layout")
+        block = np.ascontiguousarray(sliding_window_view(data, layout.itemsize)[offsets + _MESSAGE_HEAD.size])
+        block = block.reshape(-1).view(layout)
+        if np.any(block["__encapsulation"] != 1) or np.any(block["__frame_id_length"] != 1):
+            raise NotStreamable(f"{self.mcap}: {topic} is not in the graph's fixed layout")
+        return stamps, positions, {n: block[n] for n in names}
 
     def _through_rosbags(self, topic, rows):
         conns = [c for c in self.reader.connections if c.topic == topic]
@@ -279,7 +285,7 @@ def aligned_batches(source: BagSource, rows: int = ROWS) -> Iterator[dict[str, n
     if "/hhbus/plant/state" not in source.msgtypes or not source.counts.get("/hhbus/plant/state"):
         raise BagError(f"{source.directory}: the bag holds no /hhbus/plant/state message")
     states = source.cursor("/hhbus/plant/state", rows)
-    aux = [(key, offset, _Aux(source.cursor(topic, rows) if topic in source.msgtypes else None, names))
+    aux = [(key, offset, _Aux(source.cursor(topic, min(rows, AUX_ROWS)) if topic in source.msgtypes else None, names))
            for topic, key, offset, names in AUX]
     last = None
     while True:
