@@ -8,7 +8,7 @@ def pyplot():
     """matplotlib.pyplot, its backend left as the caller has it (issue 27): the CLI selects Agg
     (hhbus_bringup.cli sets MPLBACKEND), a notebook keeps its inline backend, and without a display
     matplotlib falls back to Agg by itself."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: matplotlib (~0.5 s), for whoever draws, not every importer
     return plt
 
 

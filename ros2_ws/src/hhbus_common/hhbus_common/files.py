@@ -1,9 +1,12 @@
 """Atomic file writes (a reader, or a crash, never sees a half-written file) and the YAML mapping reader."""
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
+
+import yaml
 
 
 def atomic_write(path, data: bytes | str) -> Path:
@@ -32,7 +35,6 @@ def atomic_write(path, data: bytes | str) -> Path:
 
 def write_json_atomic(path, data) -> Path:
     """JSON (indented, sorted keys) written atomically through :func:`atomic_write`."""
-    import json
     return atomic_write(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
@@ -48,7 +50,6 @@ def read_yaml_mapping(path, error, what: str = "file", top_level: str = "a mappi
     """A YAML file whose top level is a mapping, or `error` (an HhbusError subclass) naming the file:
     "<path>: <what> not found", "<path>: not valid YAML: line L, column C: ...", "<path>, line L,
     column C: not UTF-8 text" or "<path>: expected <top_level> at top level"."""
-    import yaml
     path = Path(path)
     if not path.is_file():
         raise error(f"{path}: {what} not found")

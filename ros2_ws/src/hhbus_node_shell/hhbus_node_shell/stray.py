@@ -15,6 +15,12 @@ import subprocess
 import sys
 import time
 
+import rclpy
+from hhbus_msgs.msg import DriverCommand
+
+from hhbus_node_shell.parameters import MAX_RATE_HZ
+from hhbus_node_shell.qos import watchdog_qos
+
 TOPIC = "/hhbus/driver/command"
 NODE_NAME = "stray_pedal"
 
@@ -37,11 +43,6 @@ def main(argv=None) -> int:
     ap.add_argument("--node-name", default=NODE_NAME)
     ap.add_argument("--lifetime-s", type=float, default=60.0)
     args = ap.parse_args(argv)
-
-    import rclpy
-    from hhbus_msgs.msg import DriverCommand
-    from hhbus_node_shell.parameters import MAX_RATE_HZ
-    from hhbus_node_shell.qos import watchdog_qos
 
     rclpy.init()
     node = rclpy.create_node(args.node_name)
