@@ -8,10 +8,12 @@ share/hhbus_bringup/config/fastdds_loopback.xml) unless ``fastdds_profile`` name
 plant exits (the cycle finished, or a fault) the launch shuts down, and the recorder closes the bag.
 
     ros2 launch hhbus_bringup hhbus.launch.py bag:=/tmp/run1/bag cycle:=sort2 strategy:=ideal
-    ros2 launch hhbus_bringup hhbus.launch.py mode:=realtime rate_hz:=100.0
+    ros2 launch hhbus_bringup hhbus.launch.py mode:=realtime rate_hz:=100.0 qos_deadline_periods:=3.0
 
 What ``./hhbus run`` adds and this file does not: a ROS domain of the run's own, the progress
-bar, summary.json and the figures (``./hhbus report BAG`` draws them from the bag afterwards).
+bar, summary.json and the figures (``./hhbus report BAG`` draws them from the bag afterwards), and
+the lifecycle transitions: these nodes configure and activate themselves (lifecycle_managed false,
+the parameter files' default; docs/ros_conventions.md).
 The wheels of this repository have no ``launch`` package, so this file is checked by
 tests/test_launch_file.py (it compiles; every executable, package and file it names exists).
 """
@@ -44,6 +46,8 @@ ARGUMENTS = {
     "duration_s": ("0.0", ("cycle_node",)),
     "strategy": ("fuzzy", ("hst_ctrl_node",)),
     "driver_variant": ("ours", ("driver_node",)),
+    # realtime: the DDS watchdog's deadline and liveliness lease in periods (0 = none; ./hhbus run sets 3)
+    "qos_deadline_periods": ("0.0", ("cycle_node", "driver_node", "hst_ctrl_node", "plant_node")),
 }
 
 
