@@ -197,6 +197,7 @@ class StreamingSummary:
         half_c, half_m, plateau, lmax, p2p = self.windows
         self.ahead = max(half_c, half_m, lmax + 1, p2p + 1) + 2
         self.behind = max(half_c, half_m) + 2
+        self.flip_gap_max = 2 * int(math.ceil(cq.FLIP_DWELL_S / dt)) + 2
 
     @staticmethod
     def _windows(dt: float):
@@ -274,7 +275,9 @@ class StreamingSummary:
                 at = np.concatenate(([self.alone[0]], at))
                 which = np.concatenate(([self.alone[1]], which))
             change = np.flatnonzero(which[1:] != which[:-1])
-            for gap, c in zip(*np.unique(at[change + 1] - at[change] - 1, return_counts=True)):
+            gaps = at[change + 1] - at[change] - 1
+            gaps = gaps[gaps <= self.flip_gap_max]  # (longer ones never count: no key per gap)
+            for gap, c in zip(*np.unique(gaps, return_counts=True)):
                 self.flip_gaps[int(gap)] += int(c)
             self.alone = (int(at[-1]), bool(which[-1]))
         self._launches(a, b, n_all, plateau_n, lmax, p2p_n)

@@ -161,6 +161,8 @@ class EnergyBreakdown:
                   "motor loss": p * np.asarray(states["motor_flow"]) - np.asarray(states["motor_torque"]) * np.asarray(states["motor_speed"])}
         for k, power in powers.items():
             self.parts[k].append(float(np.sum(np.nan_to_num(power) * dt)))
+            if len(self.parts[k]) > 256:  # bounded: the batches' sums so far, added exactly
+                self.parts[k] = [math.fsum(self.parts[k])]
         for name in self.GAINED:
             values = states.get(name) if hasattr(states, "get") else None
             if values is None or not len(values):
