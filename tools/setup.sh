@@ -167,7 +167,11 @@ KERNELS=("$WS/src/hhbus_fuzzy/hhbus_fuzzy/kernels.py" "$WS/src/hhbus_plant/hhbus
          "$WS/src/hhbus_plant/hhbus_plant/components/wilson.py" "$WS/src/hhbus_common/hhbus_common/kernels.py"
          "$WS/src/hhbus_common/hhbus_common/signals.py"  # the plant step's row: PlantStateSample's fields
          "$WS/src/hhbus_driver/hhbus_driver/kernels.py" "$WS/src/hhbus_hst_ctrl/hhbus_hst_ctrl/kernels.py"
-         "$WS/src/hhbus_analysis/hhbus_analysis/compiled_loop.py")
+         "$WS/src/hhbus_analysis/hhbus_analysis/compiled_loop.py"
+         # the quasi-static plants' steps (issue 26): the frame, each plant's kernel, their Python face
+         "$WS/src/hhbus_plant/hhbus_plant/plant_kernels.py" "$WS/src/hhbus_plant/hhbus_plant/kernel_plant.py"
+         "$WS/src/hhbus_plant/hhbus_plant/quasi_static_kernel.py" "$WS/src/hhbus_plant/hhbus_plant/electric_kernel.py"
+         "$WS/src/hhbus_plant/hhbus_plant/power_split_kernel.py")
 KERNEL_STAMP="$WS/install/.hhbus-kernels.sha256"
 k_key="$( { sha_of_files "${KERNELS[@]}"; cat "$REQ_STAMP"; } | sha256sum | cut -d' ' -f1)"
 if stamp_ok "$KERNEL_STAMP" "$k_key"; then
@@ -179,6 +183,7 @@ else
         "$VENV/bin/python" -c \
         'import hhbus_fuzzy.kernels as f, hhbus_plant.maps.kernels as m, hhbus_plant.dynamic_plant as s
 f.warm_up(); m.warm_up(); s.warm_up()
+import hhbus_plant.transmissions as t; t.warm_up()  # the quasi-static, electric and power-split steps
 from hhbus_analysis.compiled_loop import run_compiled
 from hhbus_driver.cycles import load_cycle
 from hhbus_plant.params import load_parameters

@@ -27,4 +27,15 @@ def make_transmission_plant(params, dt: float, transmission: str = "hst", plant_
     raise ArgumentError(f"transmission {transmission!r} is not one of {', '.join(TRANSMISSIONS)}")
 
 
-__all__ = ["TRANSMISSIONS", "make_transmission_plant"]
+def warm_up() -> None:
+    """Compile (or load) the quasi-static plants' step kernels into numba's cache (tools/setup.sh):
+    one quasi-static HST plant, one electric bus and one power split of the repository's parameters
+    (each construction loads, checks and, when stale, recompiles its kernels: KernelPlant._fresh)."""
+    from hhbus_plant.params import load_parameters  # deferred as the plants above
+
+    params = load_parameters()
+    for transmission in TRANSMISSIONS:
+        make_transmission_plant(params, 0.01, transmission, "quasi_static").step_row(0.5, 0.0, 1.0, 1.0, 0, True, 0.0)
+
+
+__all__ = ["TRANSMISSIONS", "make_transmission_plant", "warm_up"]
