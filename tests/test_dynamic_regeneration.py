@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
                                   DriverCommandSample, HstCommandSample, PlantStateSample)
 from hhbus_plant import accumulator as ac
-from hhbus_plant.components.accumulator_branch import AccumulatorBranch
+from hhbus_plant.components import step_kernel as kernel
 from hhbus_plant.dynamic_plant import DynamicPlant, make_plant
 from hhbus_plant.params import load_parameters
 from test_dynamic_plant import _stiff  # stiff oil, fast servos and inverter, ideal sensors
@@ -89,20 +89,27 @@ def test_valve_modes_are_admitted_as_the_quasi_static_plant_admits_them(params):
 
 
 def test_the_branch_solves_the_valve_and_keeps_the_gas_model(params):
+    """The kernel's valve A and gas (step_kernel._unit_flow, _exchange, _gas_pressure) against the
+    orifice law and hhbus_plant.accumulator's gas model."""
     acc = params.accumulator
-    branch = AccumulatorBranch(acc)
+    c = DynamicPlant(params, DT)._constants
     g, k = 2e-12, acc.valve_loss_coefficient
-    for c in (3e-3, -1e-4, 0.0):  # Q = c - G k Q |Q| exactly
-        q = branch.unit_flow(c, g)
-        assert q == pytest.approx(c - g * k * q * abs(q), rel=1e-12, abs=1e-18)
-    accepted, relieved = branch.exchange(0.01, branch.pressure())  # adiabatic compression by 10 L
+    for flow in (3e-3, -1e-4, 0.0):  # Q = c - G k Q |Q| exactly
+        q = kernel._unit_flow(c, flow, g)
+        assert q == pytest.approx(flow - g * k * q * abs(q), rel=1e-12, abs=1e-18)
+    volume, temperature = acc.gas_volume, acc.ambient_temperature
+    pressure = kernel._gas_pressure(c, volume, temperature)
+    assert pressure == pytest.approx(acc.precharge_pressure, rel=1e-12)
+    accepted, relieved, volume, temperature = kernel._exchange(c, volume, temperature, 0.01, pressure)  # 10 L in
     assert accepted == pytest.approx(0.01) and relieved == 0.0
-    assert branch.pressure() == pytest.approx(float(ac.pressure_at(acc, acc.gas_volume - 0.01)), rel=1e-12)
-    accepted, relieved = branch.exchange(1.0, branch.pressure())  # far beyond full: the relief spills the rest
-    assert branch.pressure() == pytest.approx(acc.max_pressure, rel=1e-9) and relieved > 0.0
-    hot = branch.temperature
-    heat = branch.relax(10.0)
-    assert heat > 0.0 and branch.temperature < hot
+    assert kernel._gas_pressure(c, volume, temperature) == pytest.approx(
+        float(ac.gas_pressure(acc, acc.gas_volume - 0.01, ac.adiabatic_temperature(
+            acc, acc.ambient_temperature, acc.gas_volume, acc.gas_volume - 0.01))), rel=1e-12)
+    pressure = kernel._gas_pressure(c, volume, temperature)
+    accepted, relieved, volume, temperature = kernel._exchange(c, volume, temperature, 1.0, pressure)  # far beyond full
+    assert kernel._gas_pressure(c, volume, temperature) == pytest.approx(acc.max_pressure, rel=1e-9) and relieved > 0.0
+    cooled, heat = ac.relax(acc, temperature, 10.0)   # the step's heat exchange (once per plant step)
+    assert heat > 0.0 and cooled < temperature
 
 
 # -- the stiff limit ----------------------------------------------------------------------------
