@@ -8,11 +8,10 @@ import datetime as _dt
 import time
 from typing import Callable
 
-from hhbus_plant.maps.lookup import OptimalMap
+from hhbus_plant.maps.lookup import FORMAT, FORMAT_VERSION, OptimalMap
 from hhbus_plant.maps.provenance import code_provenance
 from hhbus_plant.maps.search import (DEFAULT_CHUNK_BYTES, DEFAULT_GRID, DEFAULT_MESH, FIELDS, map_axes,
                                      optimum_fields, search_optimum)
-from hhbus_plant.maps.store import FORMAT, FORMAT_VERSION
 from hhbus_plant.maps.tables import TABLE_DOC, appendix_tables
 from hhbus_plant.params import BusParameters
 

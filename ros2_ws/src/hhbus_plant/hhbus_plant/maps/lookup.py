@@ -15,6 +15,10 @@ import numpy as np
 
 from hhbus_common.errors import MapError
 
+#: the map files' format and its version (written by `build`, checked by `store`)
+FORMAT = "hhbus-optimal-map"
+FORMAT_VERSION = 1
+
 LOOKUP_FIELDS = ("emotor_speed", "motor_displacement_fraction", "pump_displacement_fraction",
                  "total_efficiency")
 

@@ -15,13 +15,11 @@ import numpy as np
 
 from hhbus_common.errors import MapError
 from hhbus_common.files import atomic_write
-from hhbus_plant.maps.lookup import OptimalMap
+from hhbus_plant.maps.build import build_optimal_map
+from hhbus_plant.maps.lookup import FORMAT, FORMAT_VERSION, OptimalMap
 from hhbus_plant.maps.provenance import changed_modules
 from hhbus_plant.maps.search import DEFAULT_CHUNK_BYTES, DEFAULT_GRID, DEFAULT_MESH, FIELDS
-from hhbus_plant.params import BusParameters
-
-FORMAT = "hhbus-optimal-map"
-FORMAT_VERSION = 1
+from hhbus_plant.params import BusParameters, default_parameter_directory, load_parameters
 REBUILD_COMMAND = "./hhbus maps build"
 
 
@@ -32,8 +30,6 @@ def _paths(path) -> tuple[Path, Path]:
 
 
 def default_map_path() -> Path:
-    from hhbus_plant.params import default_parameter_directory
-
     return default_parameter_directory() / "optimal_map.npz"
 
 
@@ -126,9 +122,6 @@ def load_map(path=None, params: BusParameters | None = None, rebuild: bool = Fal
              progress: Callable[[int, int], None] | None = None) -> OptimalMap:
     """Read a map and refuse it (MapError) if its parameters or model code differ from the
     current ones; with `rebuild=True` build it again with the recorded settings and save it."""
-    from hhbus_plant.maps.build import build_optimal_map
-    from hhbus_plant.params import load_parameters
-
     params = params if params is not None else load_parameters()
     npz_path, _ = _paths(path if path is not None else default_map_path())
     try:
