@@ -83,7 +83,7 @@ from hhbus_plant.components.servo import servo_record
 from hhbus_plant.components.step_kernel import (COMMAND_NAMES, ENERGY_TERMS, N_OUT, N_ROW, N_STATE, STATE_NAMES,
                                                 initial_row_kernel, pack_constants, plant_step_kernel, replay_kernel)
 from hhbus_plant.kernel_plant import as_float, as_mode, sample_from_row
-from hhbus_plant.params import PLANT_MODELS, BusParameters
+from hhbus_plant.params import PLANT_MODELS, BusParameters, load_parameters
 from hhbus_plant.plant import STANDSTILL_SPEED, Plant
 from hhbus_plant.vehicle import road_load
 
@@ -341,8 +341,6 @@ def warm_up() -> None:
     """Compile the step's kernels into numba's on-disk cache (tools/setup.sh, once per change of
     their files): one DynamicPlant of the repository's parameters (its construction compiles or
     loads them) steps once and replays one step."""
-    from hhbus_plant.params import load_parameters   # the parameter files: read only here
-
     plant = DynamicPlant(load_parameters(), 0.01)
     plant.step(DriverCommandSample(0, 0.5, 0.0, 0.5), HstCommandSample(0, 1.0, 1.0, float("nan"), VALVE_MODE_DRIVE))
     plant.replay(np.array([[0.5, 0.0, 1.0, 1.0, VALVE_MODE_DRIVE, 1.0, 0.0]]))
