@@ -20,6 +20,9 @@ step (plant, driver, controller and map lookup together):
 - ``kernel_compile_s`` / ``kernel_cache_load_s``: CPU s of a fresh process building the four
   systems and the map's lookup with an empty numba cache (a temporary NUMBA_CACHE_DIR), then
   again with it;
+- ``loops_before_after`` (``--loops-before``): sort1 on the in-process loop (fuzzy, fuzzy_thesis with
+  both drivers) and on the compiled loop with COMMIT's hhbus_fuzzy and with this tree's: whether
+  every state is equal (a hash of the states) and the final electric energy;
 - ``before_after`` (issue 25, ``--before COMMIT``, default 0104229: the engine with fast_path.py):
   CPU us per ``evaluate(x)`` (the call the nodes and the in-process loop make; x a list and an
   array) of the four .fis and of a Gaussian-input system (the kernels in parts; before, the fast
@@ -28,7 +31,7 @@ step (plant, driver, controller and map lookup together):
 
     .venv/bin/python bench/fuzzy.py [--fis PATH] [--single N] [--batch N] [--skfuzzy N] [--repeat R]
                                     [--no-compile-times] [--loop [CYCLE]] [--loop-strategy NAME]
-                                    [--before COMMIT | --no-before]
+                                    [--before COMMIT | --no-before] [--loops-before]
 """
 from __future__ import annotations
 
@@ -304,32 +307,84 @@ GAUSS_SPEC = {
 """A system the whole-system kernel does not cover (Gaussian inputs): the kernels in parts."""
 
 
-def before_after(commit: str, n_calls: int, repeat: int, seed: int) -> dict:
-    """CPU us per evaluate(x) of COMMIT's hhbus_fuzzy and of this tree's (EVALUATION_PROBE in
-    fresh processes, before and after alternately, twice; the best of each)."""
+def _engine_environments(commit: str, tmp: Path) -> dict:
+    """{"before": env, "after": env}: COMMIT's hhbus_fuzzy (git archive into ``tmp``) or this tree's
+    first on PYTHONPATH, the other packages this tree's, a numba cache of their own."""
+    import io
     import os
     import subprocess
     import tarfile
-    import tempfile
-    import io
 
     src = [p for p in sorted((ROOT / "ros2_ws" / "src").iterdir()) if p.is_dir()]
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", commit, "ros2_ws/src/hhbus_fuzzy"],
+                             capture_output=True, check=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(tmp, filter="data")
+    old = tmp / "ros2_ws" / "src" / "hhbus_fuzzy"
+    paths = {"before": [old] + [p for p in src if p.name != "hhbus_fuzzy"], "after": src}
+    return {which: dict(os.environ, PYTHONPATH=os.pathsep.join(map(str, paths[which]))
+                        + os.pathsep + os.environ.get("PYTHONPATH", ""),
+                        NUMBA_CACHE_DIR=str(tmp / f"cache_{which}"))
+            for which in ("before", "after")}
+
+
+LOOP_PROBE = r"""
+import hashlib, json
+import hhbus_fuzzy.engine
+from hhbus_analysis.compiled_loop import run_compiled
+from hhbus_analysis.simulation import run_closed_loop
+from hhbus_common.data_directory import DataDirectory
+from hhbus_driver.cycles import load_cycle
+from hhbus_driver.driver import make_driver
+from hhbus_hst_ctrl.strategies import make_strategy
+from hhbus_plant.params import load_parameters
+
+params = load_parameters(DataDirectory.resolve(None))
+dt = 0.01
+cycle = load_cycle("sort1", dt=dt)
+out = {"engine": hhbus_fuzzy.engine.__file__}
+for strategy, driver in (("fuzzy", "ours"), ("fuzzy_thesis", "ours"), ("fuzzy_thesis", "thesis")):
+    r = run_closed_loop(cycle, strategy, params, dt, driver=make_driver(params, dt, variant=driver),
+                        strategy=make_strategy(strategy, params, dt))
+    out[f"in-process {strategy}, driver {driver}"] = [hashlib.sha256(repr(r.states).encode()).hexdigest()[:16],
+                                                      repr(r.states[-1].energy_electric)]
+c = run_compiled(cycle, params, dt)
+out["compiled loop"] = [hashlib.sha256(c.states.tobytes()).hexdigest()[:16], repr(float(c.series("energy_electric")[-1]))]
+print(json.dumps(out))
+"""
+
+
+def loops_before_after(commit: str) -> dict:
+    """The whole sort1 cycle on the in-process loop (fuzzy and fuzzy_thesis, both drivers) and on
+    the compiled loop, with COMMIT's hhbus_fuzzy and with this tree's: the hash of every state and
+    the final electric energy, J (LOOP_PROBE in fresh processes)."""
+    import subprocess
+    import tempfile
+
     with tempfile.TemporaryDirectory() as tmp:
-        archive = subprocess.run(["git", "-C", str(ROOT), "archive", commit, "ros2_ws/src/hhbus_fuzzy"],
-                                 capture_output=True, check=True).stdout
-        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
-            tar.extractall(tmp, filter="data")
-        old = Path(tmp) / "ros2_ws" / "src" / "hhbus_fuzzy"
-        paths = {"before": [old] + [p for p in src if p.name != "hhbus_fuzzy"], "after": src}
+        envs = _engine_environments(commit, Path(tmp))
+        runs = {which: json.loads(subprocess.run([sys.executable, "-c", LOOP_PROBE], env=env, capture_output=True,
+                                                 text=True, check=True).stdout)
+                for which, env in envs.items()}
+    keys = [k for k in runs["after"] if k != "engine"]
+    return {"before": commit, "runs": {k: {"before": runs["before"][k], "after": runs["after"][k],
+                                           "equal": runs["before"][k] == runs["after"][k]} for k in keys}}
+
+
+def before_after(commit: str, n_calls: int, repeat: int, seed: int) -> dict:
+    """CPU us per evaluate(x) of COMMIT's hhbus_fuzzy and of this tree's (EVALUATION_PROBE in
+    fresh processes, before and after alternately, twice; the best of each)."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        envs = _engine_environments(commit, Path(tmp))
         runs: dict[str, list] = {"before": [], "after": []}
         for _ in range(2):
             for which in ("before", "after"):
-                env = dict(os.environ, PYTHONPATH=os.pathsep.join(map(str, paths[which]))
-                           + os.pathsep + os.environ.get("PYTHONPATH", ""),
-                           NUMBA_CACHE_DIR=str(Path(tmp) / f"cache_{which}"))
                 done = subprocess.run([sys.executable, "-c", EVALUATION_PROBE, str(ROOT / "maps"),
                                        str(n_calls), str(repeat), str(seed), json.dumps(GAUSS_SPEC)],
-                                      env=env, capture_output=True, text=True, check=True)
+                                      env=envs[which], capture_output=True, text=True, check=True)
                 runs[which].append(json.loads(done.stdout))
     systems = {}
     for name in runs["after"][0]:
@@ -381,6 +436,9 @@ def main(argv=None) -> int:
                     help="time evaluate() of COMMIT's hhbus_fuzzy against this tree's (default 0104229, "
                          "the engine before issue 25)")
     ap.add_argument("--no-before", action="store_true", help="skip the before/after timing")
+    ap.add_argument("--loops-before", action="store_true",
+                    help="also run sort1 on the in-process and compiled loops with --before's engine and "
+                         "this tree's and compare every state (minutes: the old kernels compile)")
     args = ap.parse_args(argv)
     if args.fis.exists():
         system, origin = read_fis(args.fis), str(args.fis)
@@ -482,6 +540,12 @@ def main(argv=None) -> int:
             print(f"  {name:34s} list {f['before_list_us']:6.2f} -> {f['after_list_us']:6.2f} "
                   f"(x{f['list_ratio']:.2f}), array {f['before_array_us']:6.2f} -> {f['after_array_us']:6.2f} "
                   f"(x{f['array_ratio']:.2f})")
+    if args.loops_before:
+        kernels["loops_before_after"] = loops_before_after(args.before)
+        print(f"sort1, every state, {args.before}'s engine (before) and this tree's (after):")
+        for name, f in kernels["loops_before_after"]["runs"].items():
+            print(f"  {name:42s} {'equal' if f['equal'] else 'DIFFER'}: state hash {f['after'][0]}, "
+                  f"final electric energy {f['after'][1]} J" + ("" if f["equal"] else f" (before {f['before']})"))
     print(json.dumps({"engine_us": round(engine_us, 3), "engine_general_us": round(general_us, 3),
                       "engine_batch_us": round(engine_batch_us, 3),
                       "skfuzzy_us": round(skfuzzy_us, 1),

@@ -145,29 +145,34 @@ class FuzzySystem:
         ``path``: "auto" (the kernels where they apply, whole or in part), "compiled" (FisError
         if the whole-system kernel does not apply), "fast" (the kernels one part at a time;
         FisError if no part applies) or "reference" (the numpy path, any operators)."""
-        if path == "auto" or path == "compiled" or path == "fast":
-            if path == "compiled" and self.compiled is None:
+        if path == "auto" or path == "compiled":
+            compiled = self.compiled
+            if compiled is not None:
+                answer = compiled.evaluate(x)
+            elif path == "compiled":
                 raise FisError(f"system '{self.name}': the compiled kernel does not apply (it "
                                "needs max aggregation, min implication, centroid, unimodal "
                                "output terms and trimf/trapmf inputs with AND rules)")
-            if path == "fast" and self.kernels is None:
-                raise FisError(f"system '{self.name}': no part of the kernels applies (they "
-                               "need max aggregation and trimf/trapmf inputs with AND rules or "
-                               "min implication with centroid)")
-            if self.compiled is not None and path != "fast":
-                answer = self.compiled.evaluate(x)
             elif self.kernels is not None:
                 answer = self.kernels.evaluate_parts(x)
             else:
                 answer = None
-            if answer is not None:
-                status, crisp = answer
-                if status == OK:
-                    return crisp
-                self.check_input(x)                # NON_FINITE: raises the error naming the inputs
-        elif path != "reference":
+        elif path == "fast":
+            if self.kernels is None:
+                raise FisError(f"system '{self.name}': no part of the kernels applies (they "
+                               "need max aggregation and trimf/trapmf inputs with AND rules or "
+                               "min implication with centroid)")
+            answer = self.kernels.evaluate_parts(x)
+        elif path == "reference":
+            answer = None
+        else:
             raise FisError(f"system '{self.name}': unknown evaluation path '{path}' "
                            f"(known: {', '.join(EVALUATION_PATHS)})")
+        if answer is not None:
+            status, crisp = answer
+            if status == OK:
+                return crisp
+            self.check_input(x)                    # NON_FINITE: raises the error naming the inputs
         return self._evaluate_reference(x)
 
     def _clipped_firing(self, x) -> np.ndarray:

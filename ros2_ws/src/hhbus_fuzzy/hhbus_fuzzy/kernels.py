@@ -384,23 +384,20 @@ class CompiledSystem:
         sums[2 * o:2 * o + 2] = np.dot(self.point_weights[o][:, first_point:end_point], aggregate)
         return sums
 
-    def _vector(self, x):
+    def evaluate(self, x):
+        """(status, crisp outputs) for one input vector by ``evaluate_kernel`` (``whole`` systems
+        only), status OK or NON_FINITE; None where ``x`` is not one vector of ``n_inputs`` numbers
+        (the caller then raises the error)."""
         try:
             values = np.asarray(x, dtype=np.float64)
         except (TypeError, ValueError):
             return None
-        return values if values.shape == self.shape else None
-
-    def evaluate(self, x):
-        """(status, crisp outputs) for one input vector, status OK or NON_FINITE; None where
-        ``x`` is not one vector of ``n_inputs`` numbers (the caller then raises the error)."""
-        if not self.whole:
-            return self.evaluate_parts(x)
-        values = self._vector(x)
-        if values is None:
+        if values.shape != self.shape:
             return None
+        status, crisp = evaluate_kernel(values, self.ints, self.floats, self.no_sums)
+        if status != NEEDS_GRID_SUMS:
+            return status, crisp
         sums = self.no_sums
-        status, crisp = evaluate_kernel(values, self.ints, self.floats, sums)
         while status == NEEDS_GRID_SUMS:
             sums = self._grid_sums(sums, crisp)
             status, crisp = evaluate_kernel(values, self.ints, self.floats, sums)
@@ -410,8 +407,11 @@ class CompiledSystem:
         """``evaluate`` by the kernels one part at a time: the inputs clipped, the levels (the
         firing kernel, else ``clipped_levels``), each output's centroid kernel (else the
         reference defuzzification of its levels). Equal to ``evaluate_kernel`` where it applies."""
-        values = self._vector(x)
-        if values is None:
+        try:
+            values = np.asarray(x, dtype=np.float64)
+        except (TypeError, ValueError):
+            return None
+        if values.shape != self.shape:
             return None
         I, F = self.ints, self.floats
         finite, values = clip_inputs(values, I, F)
@@ -718,7 +718,7 @@ def _centroid(I, F, block, levels, sums, o):
     return OK, (six_moment / 6.0) / (EPS if EPS > half_area else half_area), no_aggregate  # max(., EPS)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def clip_inputs(x, I, F):
     """(finite, the inputs clipped to their ranges, as skfuzzy's ``clip_to_bounds``)."""
     n_inputs = I[N_INPUTS]
@@ -732,7 +732,7 @@ def clip_inputs(x, I, F):
     return True, values
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def input_memberships(values, I, F):
     """The memberships of every input term at the clipped inputs (zero outside its cell's
     entries; the arithmetic of ``membership.TrapezoidTerms``, bit for bit)."""
@@ -754,7 +754,7 @@ def input_memberships(values, I, F):
     return mu
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def firing_levels(mu, I, F):
     """Rule firing (AND: min or product in input order, times the weight) into every output's
     clipping levels (max aggregation), the outputs back to back (LEVEL_START)."""
@@ -787,7 +787,7 @@ def firing_levels(mu, I, F):
     return levels
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def output_centroid(levels, I, F, sums, o):
     """``_centroid`` of output ``o`` from the levels of every output (back to back)."""
     block = I[OUTPUT_BLOCKS] + o * O_BLOCK_SIZE
