@@ -18,17 +18,17 @@ import sys
 from numba import njit
 
 from hhbus_common import signals
+from hhbus_common.kernels import _max, _min, sources_key
 from hhbus_plant import plant_kernels
 from hhbus_plant.components import step_kernel
-from hhbus_plant.components.step_kernel import _max, _min
-from hhbus_plant.plant_kernels import (FRAME_CONSTANTS, N_ROW, SCRATCH_SIZE, X_IDLE_POWER,
+from hhbus_plant.plant_kernels import (FRAME_CONSTANTS, X_IDLE_POWER,
                                        X_LIMIT_EMOTOR_POWER, X_LIMIT_EMOTOR_SPEED, X_LIMIT_EMOTOR_TORQUE,
                                        X_POINT_ELECTRIC_POWER, X_POINT_EMOTOR_EFFICIENCY,
                                        X_POINT_EMOTOR_MECHANICAL_POWER, X_POINT_EMOTOR_SPEED, X_POINT_EMOTOR_TORQUE,
                                        X_POINT_HST_EFFICIENCY, X_POINT_TOTAL_EFFICIENCY, X_POWER_DIFFERENTIAL_LOSS,
                                        X_POWER_ELECTRIC, X_POWER_EMOTOR_LOSS, X_POWER_ROTOR_INERTIA, S_ACCELERATION,
-                                       S_MODE, S_SPEED, clear, commands, emotor_max_torque, emotor_power_loss, finish,
-                                       frame_constants, scalar_efficiency, sources_key)
+                                       S_SPEED, clear, commands, emotor_max_torque, emotor_power_loss, finish,
+                                       frame_constants, scalar_efficiency)
 
 CONSTANT_NAMES = FRAME_CONSTANTS + (
     "ratio", "efficiency", "min_regeneration_speed",    # the reduction x the differential
@@ -39,7 +39,7 @@ CONSTANT_NAMES = FRAME_CONSTANTS + (
  C_EM_MAX_SPEED, C_EM_BASE_SPEED, C_EM_INERTIA, C_K_CU, C_K_FE, C_K_W, C_P_0,
  C_WHOLE_CYCLE) = range(len(FRAME_CONSTANTS), len(CONSTANT_NAMES))
 F_WHEEL_RADIUS, F_MAX_BRAKING_FORCE = FRAME_CONSTANTS.index("wheel_radius"), FRAME_CONSTANTS.index("max_braking_force")
-# the sources this module's machine code embeds (plant_kernels.sources_key; the row's layout is signals')
+# the sources this module's machine code embeds (hhbus_common.kernels.sources_key; the row's layout is signals')
 SOURCE_KEY = sources_key(sys.modules[__name__], plant_kernels, step_kernel, signals, _max)
 
 

@@ -6,8 +6,8 @@ read (`_speed`, `_energy`, `_accumulator_volume`, ...) are views of that array, 
 `energy_balance`, `accumulator_pressure` and a test that sets `_accumulator_volume` work as on the
 Python plant. `Plant.reset` still builds the initial state (the operating point at rest) in Python;
 every step is the kernel's: `step` (a PlantStateSample), `step_row` (the row, no sample) and
-`replay` (many steps in one compiled call). `compiled=False` runs the kernel's Python source
-(`py_func`: the oracle; its callees stay compiled unless NUMBA_DISABLE_JIT=1).
+`replay` (many steps in one compiled call). `compiled=False` runs the kernel's Python source with
+every function it calls (`hhbus_common.kernels.uncompiled`: the oracle).
 """
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from dataclasses import fields
 
 import numpy as np
 
+from hhbus_common.kernels import uncompiled
 from hhbus_common.signals import VALVE_MODES, PlantStateSample, from_fields
 from hhbus_plant.plant_kernels import (ENERGY_TERMS, N_ROW, N_STATE, ROW_NAMES, S_ENERGY, SCRATCH_SIZE, STATE_NAMES,
                                        battery_table)
@@ -161,8 +162,8 @@ class KernelPlant:
         self._scratch = np.zeros(SCRATCH_SIZE)
         self._unused = np.zeros((1, 1))   # the dynamic plant's sensor table and noise: none here
         self._battery_table = battery_table(self.params)
-        if not self.compiled:   # the kernel's own source in Python (the oracle)
-            self._step_kernel = self._step_kernel.py_func
+        if not self.compiled:   # the kernel's own source in Python, every callee too (the oracle)
+            self._step_kernel = uncompiled(self._step_kernel)
 
     def _fresh(self) -> None:
         """Load (or compile) the step and replay kernels once per process and class; recompile them

@@ -64,7 +64,7 @@ from hhbus_plant.plant_kernels import ENERGY_TERMS, LOSS_TERMS, PLANT_QUASI_STAT
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
                                  VALVE_MODES, DriverCommandSample, HstCommandSample, PlantStateSample,
                                  check_fields, from_fields)
-from hhbus_plant.vehicle import motor_acceleration_from_vehicle, motor_speed_from_vehicle, road_load, wheel_speed
+from hhbus_plant.vehicle import motor_acceleration_from_vehicle, motor_speed_from_vehicle
 
 # ENERGY_TERMS (the energies booked, J) and LOSS_TERMS (the balance's sinks besides road load, brakes
 # and kinetic energy): plant_kernels', imported here for the plant's users

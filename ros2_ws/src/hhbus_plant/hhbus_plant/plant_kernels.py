@@ -23,14 +23,13 @@ they were compiled: tests/test_plant_rows.py), Python's max/min as `_max`/`_min`
 from __future__ import annotations
 
 import math
-import sys
-import zlib
 
 import numpy as np
 from numba import njit
 
 from hhbus_plant import accumulator as ac
-from hhbus_plant.components.step_kernel import N_ROW, ROW_NAMES, _clamped, _held, _interpolate, _max, _min
+from hhbus_common.kernels import _max, _min
+from hhbus_plant.components.step_kernel import N_ROW, ROW_NAMES, _clamped, _held, _interpolate
 
 # the plant codes a compiled loop dispatches on (row's plant_model stays PLANT_MODEL_QUASI_STATIC = 0
 # for the three quasi-static plants, as their samples say)
@@ -113,21 +112,6 @@ def frame_constants(params, dt: float, x_min_p: float | None = None) -> dict:
         "gas_heat_capacity": ac.heat_capacity(a) if heat else 0.0, "accumulator_capacity": ac.capacity(a),
         "battery_capacity": params.battery.capacity,
     }
-
-
-def sources_key(*functions) -> int:
-    """crc32 of the source files that define `functions` (njit dispatchers or modules): numba's cache
-    follows each function's own file only, so a kernel compiles this key in (its `source_key`) and
-    `kernel_plant.fresh` recompiles it when the files it calls into have changed since."""
-    files = set()
-    for f in functions:
-        module = sys.modules[getattr(getattr(f, "py_func", f), "__module__", None) or f.__name__]
-        files.add(module.__file__)
-    key = 0
-    for name in sorted(files):
-        with open(name, "rb") as source:
-            key = zlib.crc32(source.read(), key)
-    return key
 
 
 def pack_constants(values: dict, names: tuple) -> np.ndarray:

@@ -19,9 +19,9 @@ import sys
 from numba import njit
 
 from hhbus_common import signals
+from hhbus_common.kernels import _max, _min, sources_key
 from hhbus_plant import plant_kernels
 from hhbus_plant.components import step_kernel, wilson
-from hhbus_plant.components.step_kernel import _max, _min
 from hhbus_plant.components.wilson import efficiencies, leakage_flow, motor_pressure_for_torque, torque_loss
 from hhbus_plant.hydraulic_units import unit_model
 from hhbus_plant.plant_kernels import (BRENT_ITERATIONS, FRAME_CONSTANTS, S_ACCELERATION, S_MODE, S_PRESSURE,
@@ -31,7 +31,7 @@ from hhbus_plant.plant_kernels import (BRENT_ITERATIONS, FRAME_CONSTANTS, S_ACCE
                                        X_POWER_CHARGE_PUMP, X_POWER_DIFFERENTIAL_LOSS, X_POWER_ELECTRIC,
                                        X_POWER_EMOTOR_LOSS, X_POWER_GEAR_LOSS, X_POWER_MOTOR_LOSS, X_POWER_PUMP_LOSS,
                                        X_POWER_ROTOR_INERTIA, X_WORK, brent_step, clear, commands, emotor_max_torque,
-                                       finish, frame_constants, sources_key)
+                                       finish, frame_constants, scalar_efficiency)
 
 CONSTANT_NAMES = FRAME_CONSTANTS + (
     "k", "eta0", "output_ratio", "output_efficiency", "sun_ratio", "sun_efficiency", "lockup_below",
@@ -123,20 +123,6 @@ def _electric_power(c, torque, speed):
     """emotor.electric_power (numpy's grouping): T w + k_cu T^2 + k_fe |w|^1.5 + k_w |w|^3 + P_0."""
     w = abs(speed)
     return torque * speed + (c[C_K_CU] * (torque * torque) + c[C_K_FE] * w ** 1.5 + c[C_K_W] * w ** 3.0 + c[C_P_0])
-
-
-@njit(cache=True)
-def _efficiency(mechanical, electric):
-    """emotor.efficiency at one point from its powers (np.where and np.clip as there)."""
-    if mechanical > 0.0:
-        eta = mechanical / electric if electric > 0.0 else 0.0
-    elif mechanical < 0.0:
-        eta = electric / mechanical
-    else:
-        eta = 0.0
-    if eta < 0.0:
-        return 0.0
-    return 1.0 if eta > 1.0 else eta
 
 
 @njit(cache=True)
@@ -263,7 +249,7 @@ def split_point(c, ev, t, speed, x_b, x_a, em_acc):
     ev[E_PUMP_SPEED], ev[E_PUMP_SHAFT_TORQUE] = w_a, a_shaft
     ev[E_PUMP_VOLUMETRIC], ev[E_PUMP_MECHANICAL] = pump_volumetric, pump_mechanical
     ev[E_EMOTOR_SPEED], ev[E_EMOTOR_TORQUE] = w_c, t_em
-    ev[E_EMOTOR_EFFICIENCY] = _efficiency(p_mech, _electric_power(c, t_em, w_c))
+    ev[E_EMOTOR_EFFICIENCY] = scalar_efficiency(p_mech, _electric_power(c, t_em, w_c))
     ev[E_ELECTRIC_POWER], ev[E_EMOTOR_MECHANICAL_POWER] = p_elec, p_mech
     ev[E_HST_EFFICIENCY] = shaft_b * w_b / (a_shaft * w_a) if driving and a_shaft * w_a > 0 else math.nan
     ev[E_TOTAL_EFFICIENCY] = wheel_power / p_elec if driving and p_elec > 0 else math.nan

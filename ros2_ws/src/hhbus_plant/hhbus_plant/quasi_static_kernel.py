@@ -19,10 +19,10 @@ import sys
 from numba import njit
 
 from hhbus_common import signals
+from hhbus_common.kernels import _max, _min, sources_key
 from hhbus_plant import accumulator as ac
 from hhbus_plant import idle, plant_kernels
 from hhbus_plant.components import step_kernel, wilson
-from hhbus_plant.components.step_kernel import _max, _min
 from hhbus_plant.components.wilson import efficiencies, leakage_flow, motor_pressure_for_torque, torque_loss
 from hhbus_plant.hydraulic_units import unit_model
 from hhbus_plant.plant_kernels import (BRENT_ITERATIONS, FRAME_CONSTANTS, STANDSTILL_SPEED, S_ACCELERATION, S_FREE_ROTOR_SPEED,
@@ -36,7 +36,7 @@ from hhbus_plant.plant_kernels import (BRENT_ITERATIONS, FRAME_CONSTANTS, STANDS
                                        X_POWER_GEAR_LOSS, X_POWER_MOTOR_LOSS, X_POWER_PUMP_LOSS,
                                        X_POWER_ROTOR_INERTIA, X_POWER_VALVE_LOSS, X_WORK, accumulator_pressure,
                                        brent_step, clear, commands, emotor_max_torque, emotor_power_loss, finish, frame_constants,
-                                       scalar_efficiency, sources_key)
+                                       scalar_efficiency)
 
 CONSTANT_NAMES = FRAME_CONSTANTS + (
     "d_m", "g_m", "cw_m", "cp_m", "tc_m", "motor_max_speed", "motor_inertia",      # the motor (Wilson)
@@ -82,7 +82,7 @@ _POINT_FROM = (E_PRESSURE, E_MOTOR_SPEED, E_MOTOR_FLOW, E_MOTOR_VOLUMETRIC, E_MO
  P_PUMP_VOLUMETRIC, P_PUMP_MECHANICAL, P_EMOTOR_SPEED, P_EMOTOR_TORQUE, P_EMOTOR_EFFICIENCY, P_ELECTRIC_POWER,
  P_EMOTOR_MECHANICAL_POWER, P_HST_EFFICIENCY, P_TOTAL_EFFICIENCY, P_PUMP_SHAFT_TORQUE,
  P_MOTOR_TORQUE) = range(X_POINT, X_POINT + len(_POINT_FROM))
-# the sources this module's machine code embeds (plant_kernels.sources_key)
+# the sources this module's machine code embeds (hhbus_common.kernels.sources_key)
 SOURCE_KEY = sources_key(sys.modules[__name__], plant_kernels, step_kernel, wilson, signals, _max)
 
 
