@@ -2,9 +2,10 @@
 
 For each variant of the registry (hhbus_analysis.variants.NAMED, the coast policies of the HST on
 `fuzzy` and `ideal` besides): the compiled closed loop's wall time per step
-(hhbus_analysis.compiled_loop.run_compiled: its kernel alone, best of `--repeat` after a warm-up, on
-the whole cycle) and the in-process loop of Python objects (hhbus_analysis.simulation.run_closed_loop,
-the same driver, strategy and plant; wall time of its loop, on the cycle's first `--objects-seconds`),
+(hhbus_analysis.compiled_loop.run_compiled, CPU time of the call, objects built beforehand, best of
+`--repeat` after a warm-up, on the whole cycle; the kernel's wall time in the JSON) and the in-process
+loop of Python objects (hhbus_analysis.simulation.run_closed_loop, the same driver, strategy and plant;
+CPU time of the run, on the cycle's first `--objects-seconds`),
 with the target (<= 10 us per step in the compiled loop) beside each figure; a variant that does not
 compile says why (`compiled_support`).
 
@@ -17,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import time
 
 from hhbus_analysis.compiled_loop import build_loop, compiled_support, run_compiled
 from hhbus_analysis.simulation import run_closed_loop
@@ -41,16 +43,30 @@ def _cases():
 
 
 def _objects_us(v, cycle, params) -> float:
-    """run_closed_loop's wall us per step with the objects compare.run_variant builds."""
+    """run_closed_loop's CPU us per step with the objects compare.run_variant builds."""
     strategy = make_strategy(v.strategy, params, DT, regeneration=v.regeneration, coast_policy=v.coast_policy)
     plant = None
     if v.transmission == "electric":
         plant = ElectricDrivePlant(params, DT)
     elif v.transmission != "hst":
         plant = make_transmission_plant(params, DT, v.transmission)
-    result = run_closed_loop(cycle, v.strategy, params, DT, strategy=strategy, plant=plant,
-                             driver=make_driver(params, DT, variant=v.driver))
-    return 1e6 * result.wall_time / len(cycle)
+    driver = make_driver(params, DT, variant=v.driver)
+    start = time.process_time()
+    run_closed_loop(cycle, v.strategy, params, DT, strategy=strategy, plant=plant, driver=driver)
+    return 1e6 * (time.process_time() - start) / len(cycle)
+
+
+def _compiled_us(v, cycle, params, repeat: int) -> tuple[float, float]:
+    """run_compiled's (CPU, wall of its kernel) us per step, the best of `repeat` (the objects built
+    beforehand, `build_loop`)."""
+    cpu, wall = [], []
+    for _ in range(repeat):
+        loop = build_loop(cycle, params, DT, variant=v)
+        start = time.process_time()
+        run = run_compiled(cycle, params, DT, variant=v, loop=loop)
+        cpu.append(time.process_time() - start)
+        wall.append(run.wall_time)
+    return 1e6 * min(cpu) / len(cycle), 1e6 * min(wall) / len(cycle)
 
 
 def main() -> None:
@@ -64,7 +80,7 @@ def main() -> None:
     head = cycle.head(args.objects_seconds)
     print(f"{args.cycle}: {len(cycle)} steps compiled, {len(head)} steps as objects; dt {DT} s; "
           f"load {os.getloadavg()[0]:.1f}; target <= {TARGET_US:.0f} us/step compiled")
-    print(f"{'variant':24s} {'compiled us/step':>17s} {'target':>8s} {'objects us/step':>16s} {'speed-up':>9s}")
+    print(f"{'variant':24s} {'compiled CPU us/step':>17s} {'target':>8s} {'objects CPU us/step':>16s} {'speed-up':>9s}")
     out = {"cycle": args.cycle, "steps": len(cycle), "objects_steps": len(head), "target_us": TARGET_US,
            "load": round(os.getloadavg()[0], 2), "variants": {}}
     for v in _cases():
@@ -74,10 +90,9 @@ def main() -> None:
         row = {"objects_us": round(objects, 2)}
         if reason is None:
             run_compiled(head.head(2.0), params, DT, variant=v)   # warm (numba's cache)
-            walls = [run_compiled(cycle, params, DT, variant=v, loop=build_loop(cycle, params, DT, variant=v)).wall_time
-                     for _ in range(args.repeat)]
-            compiled = 1e6 * min(walls) / len(cycle)
-            row |= {"compiled_us": round(compiled, 2), "meets_target": compiled <= TARGET_US}
+            compiled, wall = _compiled_us(v, cycle, params, args.repeat)
+            row |= {"compiled_us": round(compiled, 2), "compiled_wall_us": round(wall, 2),
+                    "meets_target": compiled <= TARGET_US}
             print(f"{label:24s} {compiled:17.2f} {'<= 10 ' + ('ok' if compiled <= TARGET_US else 'NO'):>8s} "
                   f"{objects:16.1f} {objects / compiled:8.1f}x")
         else:

@@ -59,10 +59,10 @@ REFERENCE_NAMES = ("reference_speed", "reference_acceleration", "road_grade")
 # plant's and the map's) would keep an old plant step, fuzzy or map kernel after those files change. The
 # sources they are compiled from, hashed: a cached loop compiled from other sources is recompiled
 # (`_recompile_if_stale`), callees first.
-_DEPENDENCY_MODULES = ("hhbus_common.signals", "hhbus_fuzzy.defuzzify", "hhbus_fuzzy.kernels",
-                       "hhbus_plant.maps.kernels", "hhbus_plant.components.sensors",
-                       "hhbus_plant.components.step_kernel", "hhbus_driver.kernels", "hhbus_hst_ctrl.constants", "hhbus_hst_ctrl.kernels",
-                       __name__)
+_DEPENDENCY_MODULES = ("hhbus_common.kernels", "hhbus_common.signals", "hhbus_fuzzy.defuzzify", "hhbus_fuzzy.kernels",
+                       "hhbus_plant.maps.kernels", "hhbus_plant.components.sensors", "hhbus_plant.components.wilson",
+                       "hhbus_plant.components.step_kernel", "hhbus_driver.kernels", "hhbus_hst_ctrl.constants",
+                       "hhbus_hst_ctrl.kernels", __name__)
 DEPENDENCIES_KEY = zlib.crc32(b"".join(Path(sys.modules[name].__file__).read_bytes() for name in _DEPENDENCY_MODULES))
 _fresh = False
 
@@ -259,7 +259,8 @@ def closed_loop_kernel(speed, acceleration, grade, columns, driver_ints, driver_
             else:
                 x_m = motor_fraction
             x_p = 1.0
-        x_m, x_p, enabled, coast_for = strategy_command(strategy_k, x_m, x_p, demand, v_measured, coast_for)
+        x_m, x_p, enabled, coast_for = strategy_command(strategy_k, x_m, x_p, demand, v_measured, row[brake_col],
+                                                        coast_for)
         motor_fraction, pump_fraction = x_m, x_p
         if regeneration:    # ValveModeSelector.select on the state the strategy saw
             requested, since_change, blocked_regeneration, blocked_discharge = valve_mode_select(
@@ -456,7 +457,7 @@ def _recompile_if_stale(arguments) -> None:
         hst.fuzzy_strategy_inputs(k, 1.0, 1.0, 1.0, 1.0), hst.fuzzy_motor_fraction(k, 0.1, 1.0, 1.0, 1.0, 0.5, 0.0, 0.0)
         hst.ideal_displacements(True, 0.5, 0.5, 1.0, 1.0), hst.pi_motor_fraction(k, 0.1, 0.0, 0.5, 1.0, 1.0)
         hst.tractive_torque_estimate(k, 1.0, 0.1), hst.estimator_update(k, 1.0, 0.9, 0.1)
-        hst.thesis_inputs(k, 1.0, 1.0, 1.0, map_ints, map_floats), hst.strategy_command(k, 1.0, 1.0, 1.0, 1.0, 0.0)
+        hst.thesis_inputs(k, 1.0, 1.0, 1.0, map_ints, map_floats), hst.strategy_command(k, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
         hst.assist_capacity(k, 1e7, 1.0), hst.wanted_mode(k, 0, 0.0, 0.5, 0.5, 1.0, 1.0, 1e7)
         hst._blocked_after(1.0, 0.01)
         hst.valve_mode_select(k, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.5, 1.0, 1.0, 1e7)

@@ -14,7 +14,7 @@ import math
 
 from numba import njit
 
-from hhbus_plant.components.step_kernel import _max, _min   # Python's max/min tie rule
+from hhbus_common.kernels import _max, _min   # Python's max/min tie rule
 
 KMH_PER_MPS = 3.6
 

@@ -25,13 +25,14 @@ from numba import njit
 
 from hhbus_common.signals import VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION
 from hhbus_hst_ctrl import constants as C
+from hhbus_common.kernels import _max, _min   # Python's max/min tie rule
+from hhbus_plant.components.wilson import coefficients, torque_loss
 from hhbus_plant.maps.kernels import lookup_kernel
-from hhbus_plant.components.step_kernel import _max, _min   # Python's max/min tie rule
 
 # strategy_constants' slots
 (K_MOTOR_MIN_FRACTION, K_PUMP_MIN_FRACTION, K_RATE_LIMIT, K_DT, K_WHEEL_RADIUS, K_DIFFERENTIAL_RATIO,
- K_DIFFERENTIAL_EFFICIENCY, K_FLOOR_PRESSURE, K_MOTOR_DISPLACEMENT, K_VISCOUS_COEFFICIENT, K_OIL_VISCOSITY,
- K_FRICTION_COEFFICIENT, K_CONSTANT_TORQUE_LOSS, K_COAST_POLICY, K_DESTROKE_MIN_SPEED, K_EMOTOR_SPEED_FLOOR,
+ K_DIFFERENTIAL_EFFICIENCY, K_FLOOR_PRESSURE, K_MOTOR_DISPLACEMENT, K_VISCOUS_PER_SPEED,
+ K_FRICTION_PER_PRESSURE, K_CONSTANT_TORQUE_LOSS, K_COAST_POLICY, K_DESTROKE_MIN_SPEED, K_EMOTOR_SPEED_FLOOR,
  K_SCHEDULE_FRACTION, K_PROPORTIONAL_GAIN, K_COAST_DELAY, K_INTEGRAL_GAIN,
  # the acceleration torque estimator (fuzzy_thesis): eq. 5.9, 5.11 with the nominal mass, flat road
  K_MASS, K_GRAVITY, K_ROLLING_COEFFICIENT, K_AIR_DENSITY, K_DRAG_COEFFICIENT, K_FRONTAL_AREA, K_WHEEL_INERTIA,
@@ -39,7 +40,8 @@ from hhbus_plant.components.step_kernel import _max, _min   # Python's max/min t
  # the valve-mode selector
  K_MIN_REGENERATION_SPEED, K_LAUNCH_ASSIST_SPEED, K_ASSIST_MIN_SOC, K_ASSIST_START_SOC, K_ASSIST_ACCELERATOR_ON,
  K_ASSIST_ACCELERATOR_OFF, K_ASSIST_MARGIN_ON, K_ASSIST_MARGIN_OFF, K_MODE_DWELL, K_REFUSED_HOLD,
- K_REGENERATION_MAX_SOC, N_CONSTANTS) = range(40)
+ K_REGENERATION_MAX_SOC,
+ K_REENGAGE_SPEED, N_CONSTANTS) = range(40)
 COAST_POLICY_CODES = {name: code for code, name in enumerate(C.COAST_POLICIES)}   # hold 0, destroke 1, freewheel 2
 STRATEGY_CODES = {"fixed": 0, "ideal": 1, "fuzzy": 2, "pi": 3, "fuzzy_thesis": 4}   # the compiled loop's switch
 FIXED, IDEAL, FUZZY, PI, FUZZY_THESIS = range(5)
@@ -58,15 +60,16 @@ def strategy_constants(strategy) -> np.ndarray:
     k[K_WHEEL_RADIUS], k[K_DIFFERENTIAL_RATIO] = v.wheel_radius, v.differential_ratio
     k[K_DIFFERENTIAL_EFFICIENCY] = v.differential_efficiency
     k[K_FLOOR_PRESSURE] = C.PRESSURE_MARGIN * p.max_pressure
-    k[K_MOTOR_DISPLACEMENT], k[K_VISCOUS_COEFFICIENT] = p.motor.displacement, p.motor.viscous_coefficient
-    k[K_OIL_VISCOSITY], k[K_FRICTION_COEFFICIENT] = p.motor.oil_viscosity, p.motor.friction_coefficient
-    k[K_CONSTANT_TORQUE_LOSS] = p.motor.constant_torque_loss
+    wilson = coefficients(p.motor)   # the motor's Wilson coefficients (components.wilson: the model, once)
+    k[K_MOTOR_DISPLACEMENT], k[K_VISCOUS_PER_SPEED] = wilson.displacement, wilson.viscous_per_speed
+    k[K_FRICTION_PER_PRESSURE], k[K_CONSTANT_TORQUE_LOSS] = wilson.friction_per_pressure, wilson.constant
     k[K_COAST_POLICY] = COAST_POLICY_CODES[getattr(strategy, "coast_policy", "hold")]
     k[K_DESTROKE_MIN_SPEED], k[K_EMOTOR_SPEED_FLOOR] = C.DESTROKE_MIN_SPEED, C.EMOTOR_SPEED_FLOOR
     k[K_SCHEDULE_FRACTION] = getattr(strategy, "schedule_fraction", C.FUZZY_SCHEDULE_FRACTION)
     k[K_PROPORTIONAL_GAIN] = getattr(strategy, "proportional_gain", C.FUZZY_PROPORTIONAL_GAIN)
     k[K_INTEGRAL_GAIN] = getattr(strategy, "integral_gain", 0.0)
     k[K_COAST_DELAY] = getattr(strategy, "coast_delay", C.COAST_DELAY)
+    k[K_REENGAGE_SPEED] = getattr(strategy, "reengage_speed", C.REENGAGE_SPEED)
     k[K_MASS], k[K_GRAVITY], k[K_ROLLING_COEFFICIENT] = v.mass, v.gravity, v.rolling_resistance_coefficient
     k[K_AIR_DENSITY], k[K_DRAG_COEFFICIENT], k[K_FRONTAL_AREA] = v.air_density, v.drag_coefficient, v.frontal_area
     k[K_WHEEL_INERTIA] = v.wheel_inertia
@@ -111,12 +114,9 @@ def fuzzy_strategy_inputs(k, demand, measured_speed, measured_emotor_speed, opti
 
 @njit(cache=True)
 def motor_torque_loss(k, pressure, speed):
-    """The motor's Wilson torque loss at `pressure` and shaft `speed` (viscous + Coulomb + constant,
-    hydraulic_units.torque_loss with the controller's datasheet parameters), N*m."""
-    displacement = k[K_MOTOR_DISPLACEMENT]
-    return (k[K_VISCOUS_COEFFICIENT] * k[K_OIL_VISCOSITY] * displacement * abs(speed)
-            + k[K_FRICTION_COEFFICIENT] * displacement * (0.0 if pressure <= 0.0 else pressure)
-            + k[K_CONSTANT_TORQUE_LOSS])
+    """The motor's Wilson torque loss at `pressure` and shaft `speed` (components.wilson.torque_loss
+    with the controller's datasheet parameters), N*m."""
+    return torque_loss(k[K_VISCOUS_PER_SPEED], k[K_FRICTION_PER_PRESSURE], k[K_CONSTANT_TORQUE_LOSS], pressure, speed)
 
 
 @njit(cache=True)
@@ -211,19 +211,26 @@ def thesis_inputs(k, torque, measured_speed, measured_emotor_speed, map_ints, ma
 
 
 @njit(cache=True)
-def strategy_command(k, x_m, x_p, demand, measured_speed, coast_for):
+def strategy_command(k, x_m, x_p, demand, measured_speed, brake_pedal, coast_for):
     """Strategy.command after `_displacements`: (Dm, Dp, e-motor enabled, the time coasting so far)
     with the coast policy and the units' ranges (an interpolated optimum can be 1 + 1 ulp). Coasting
     is no drive demand; the policy acts once it has lasted COAST_DELAY (a lift-off of the pedal in
     cruise is not a coast: issue 24): destroke/freewheel take the motor to its minimum above
-    DESTROKE_MIN_SPEED and to 1 below it, freewheel also switches the inverter off."""
+    DESTROKE_MIN_SPEED and to 1 below it, freewheel also switches the inverter off. Re-engagement
+    (issue 26, destroke): below REENGAGE_SPEED with the brake pedal released the motor is stroked
+    back to 1 as well, so that the accelerator pressed after a braking (at least the driver's pedal
+    dwell later) meets a stroked motor, not Dm ~ 0.1 rate-limited against the demand (the pressure
+    spike to 330-341 bar on bogota_urban at 111, 477 and 708 s). Not under freewheel: there the
+    launch is the plant's spin-up of the de-energised e-motor, whose target speed a stroked motor
+    would raise ten-fold."""
     coasting = not demand > 0.0
     coast_for = coast_for + k[K_DT] if coasting else 0.0
     settled = coasting and coast_for >= k[K_COAST_DELAY]
     x_m_min = k[K_MOTOR_MIN_FRACTION]
     policy = k[K_COAST_POLICY]
     if policy != 0.0 and settled:
-        x_m = x_m_min if measured_speed > k[K_DESTROKE_MIN_SPEED] else 1.0
+        reengage = policy == 1.0 and not brake_pedal > 0.0 and not measured_speed > k[K_REENGAGE_SPEED]
+        x_m = x_m_min if measured_speed > k[K_DESTROKE_MIN_SPEED] and not reengage else 1.0
     x_m = _min(_max(x_m, x_m_min), 1.0)
     x_p = _min(_max(x_p, k[K_PUMP_MIN_FRACTION]), 1.0)
     return x_m, x_p, not (settled and policy == 2.0), coast_for

@@ -32,7 +32,10 @@ states what it does then, `coast_policy`, shown by `compare`:
   5.19) and lose less; at the next demand the strategy strokes it back (the feedback strategies
   from their torque floor, `fixed` to 1), again at the rate limit. Below DESTROKE_MIN_SPEED the
   motor is stroked back to 1 while the bus slows to a stop (at rest nothing turns, so that costs
-  nothing), so a launch never starts destroked against the relief valve.
+  nothing), so a launch never starts destroked against the relief valve. Re-engagement (issue 26,
+  `destroke` only): below REENGAGE_SPEED the motor is stroked back to 1 as soon as the brake pedal is released, so
+  the accelerator pressed after a braking (the driver's pedal dwell later) meets a stroked motor
+  rather than Dm ~ 0.1 rate-limited against the demand (a pressure spike to ~330 bar before).
 - `freewheel`: the displacements of `destroke`, and the e-motor's inverter de-energised
   (HstCommand.emotor_enabled false: zero torque, no switching losses) while there is no drive
   demand; the e-motor spins down on its own iron/windage and the pump's losses and the bus rolls.
@@ -63,7 +66,7 @@ from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_
 from hhbus_hst_ctrl import kernels as _kernels
 from hhbus_hst_ctrl.constants import (ASSIST_ACCELERATOR, ASSIST_MIN_STATE_OF_CHARGE,  # noqa: F401 (re-exported)
                                       ASSIST_START_STATE_OF_CHARGE, ASSIST_TORQUE_MARGIN, COAST_DELAY,
-                                      COAST_POLICIES, DESTROKE_MIN_SPEED, EMOTOR_SPEED_FLOOR,
+                                      COAST_POLICIES, DESTROKE_MIN_SPEED, EMOTOR_SPEED_FLOOR, REENGAGE_SPEED,
                                       FUZZY_PROPORTIONAL_GAIN, FUZZY_SCHEDULE_FRACTION, LAUNCH_ASSIST_SPEED,
                                       MODE_DWELL, PI_INTEGRAL_GAIN, PI_PROPORTIONAL_GAIN, PRESSURE_MARGIN,
                                       REFUSED_HOLD, THESIS_CONTROLLER_FIS)
@@ -174,7 +177,7 @@ class Strategy:
         # optimum can be 1 + 1 ulp): hhbus_hst_ctrl.kernels.strategy_command, its one implementation
         x_m, x_p, enabled, self.coast_for = _kernels.strategy_command(
             self._command_constants, x_m, x_p, state.tractive_torque_demand, measured(state, "vehicle_speed"),
-            self.coast_for)
+            state.brake_pedal, self.coast_for)
         self.motor_fraction, self.pump_fraction = x_m, x_p
         return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_m),
                                 pump_displacement_fraction=float(x_p),
