@@ -410,7 +410,7 @@ def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_dem
                 p_new = p_a + k_valve * q_valve * abs(q_valve)
                 if p_new < 0.0:
                     p_new, q_valve = 0.0, -math.sqrt(p_a / k_valve)
-                q = q_ideal - g_m * p_new
+                q = q_ideal - leakage_flow(g_m, p_new)   # the unit's flow (p_new >= 0)
                 node_work = p_new * q * h
                 asked = q_valve * h
             else:
@@ -418,7 +418,7 @@ def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_dem
                 p_new = p_a - k_valve * q_valve * abs(q_valve)
                 if p_new < 0.0:
                     p_new, q_valve = 0.0, math.sqrt(p_a / k_valve)
-                q = q_ideal + g_m * p_new
+                q = q_ideal + leakage_flow(g_m, p_new)
                 node_work = -p_new * q * h
                 asked = -q_valve * h
             accepted, relieved, gas_volume, gas_temperature = _exchange(c, gas_volume, gas_temperature, asked, p_a)
@@ -465,7 +465,7 @@ def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_dem
         loss_pump_ref = torque_loss(cw_p, cp_p, tc_p, p_ref, w_p)
         t_ff = (x_p * d_p * p_ref + loss_pump_ref + t_charge) / (gear * eta_g)
         w_ref_prev = w_ref
-        w_ref = gear * (x_m * d_m * w_m + (0.0 if open_valve else leak_g * pressure)) / (x_p * d_p)
+        w_ref = gear * (x_m * d_m * w_m + (0.0 if open_valve else leakage_flow(leak_g, pressure))) / (x_p * d_p)
         t_ff += j_rotor * (w_ref - w_ref_prev) / h
         if enabled:
             t_cmd, limited = _torque_command(c, t_ff, w_ref, w_em, envelope)
