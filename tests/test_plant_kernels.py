@@ -71,8 +71,27 @@ def test_replay_equals_step_row_and_step(case, params):
 
 
 @pytest.mark.parametrize("case", COMPILED_CASES)
+def test_kernel_inputs_step_the_plant(case, params):
+    """A loop of its own stepping the plant through kernel_inputs() (what a compiled loop does) gives
+    replay's rows, and leaves the plant's state where replay leaves it."""
+    commands = FIXTURE[f"{case}/commands"].astype(float)[:STEPS]
+    plant = _plant(case, params)
+    k = plant.kernel_inputs()
+    assert k.plant_code == type(plant).plant_code and k.state is plant._vector
+    unused, row, rows = np.zeros((1, 1)), np.empty(N_ROW), []
+    for c in commands.tolist():
+        k.step_kernel(k.constants, 0, unused, k.battery_table, unused, k.state, row, k.scratch, c[0], c[1], c[2], c[3],
+                      int(c[4]), c[5] != 0.0, c[6])
+        rows.append(row.copy())
+    other = _plant(case, params)
+    np.testing.assert_array_equal(np.array(rows), other.replay(commands))
+    np.testing.assert_array_equal(plant.state_vector(), other.state_vector())
+    assert plant.energy_balance() == other.energy_balance()
+
+
+@pytest.mark.parametrize("case", COMPILED_CASES)
 def test_kernel_equals_its_python_source(case, params):
-    """compiled=False: the step kernel's py_func (its callees compiled), within 1e-12 (numba's pow)."""
+    """compiled=False: the step kernel's source with every callee uncompiled, within 1e-12 (numba's pow)."""
     commands = FIXTURE[f"{case}/commands"].astype(float)[:STEPS]
     compiled = _plant(case, params).replay(commands)
     python = _plant(case, params, compiled=False).replay(commands)

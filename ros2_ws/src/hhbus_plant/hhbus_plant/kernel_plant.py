@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -65,6 +66,20 @@ def as_mode(value) -> int:
         return int(value) if value in VALVE_MODES else -1
     except TypeError:
         return -1
+
+
+class KernelInputs(NamedTuple):
+    """What a compiled loop needs to step a plant itself (docs/plant_kernels.md): the plant code
+    (plant_kernels.PLANT_CODES), its step and replay kernels, and the plant's own arrays (live: the
+    loop advances `state` in place, as `step_row` does)."""
+
+    plant_code: int
+    step_kernel: object
+    replay_kernel: object
+    constants: np.ndarray
+    battery_table: np.ndarray
+    state: np.ndarray
+    scratch: np.ndarray
 
 
 class _Slot:
@@ -239,6 +254,13 @@ class KernelPlant:
         self._row_only = True
         return rows
 
+    def kernel_inputs(self) -> KernelInputs:
+        """The kernels and the plant's live arrays, for a compiled loop (KernelInputs). After the loop
+        has advanced `state`, `state` (the sample) is stale until the next step: set the row with
+        `step_row`/`replay` or build the sample from the loop's last row (`sample_from_row`)."""
+        return KernelInputs(self.plant_code, type(self)._step_kernel, type(self)._replay_kernel, self._constants,
+                            self._battery_table, self._vector, self._scratch)
+
     def state_vector(self) -> np.ndarray:
         """The plant's whole state (plant_kernels.STATE_NAMES) as a float64 array, a copy."""
         return self._vector.copy()
@@ -249,4 +271,4 @@ class KernelPlant:
     "last_accelerator", "last_brake", "last_x_m", "last_x_p", "free_rotor_speed", "emotor_enabled",
     "battery_state_of_charge", "battery_current", "battery_voltage"))
 
-__all__ = ["KernelPlant", "as_float", "as_mode", "sample_from_row"]
+__all__ = ["KernelInputs", "KernelPlant", "as_float", "as_mode", "sample_from_row"]
