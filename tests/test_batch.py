@@ -83,16 +83,14 @@ def test_bad_workers(workers):
         batch.run_batch([], workers=workers)
 
 
-def test_sweep_runs_through_the_batch(monkeypatch, tmp_path):
-    """sweep.execute in-process goes through run_batch (the one way studies run in-process), and its
-    rows equal sweep.run_one's."""
+def test_sweep_in_process_equals_its_runs_one_by_one(tmp_path):
+    """sweep.execute in-process runs sweep.run_one for each run (issue 25: no longer through the batch,
+    which imports the sweep: no import circle), and its rows equal run_one's; the batch runs a sweep
+    scenario through the same run_one."""
     from hhbus_analysis import sweep
     from hhbus_analysis.catalogue import load_catalogue
     from hhbus_plant.params import load_parameters
 
-    calls = []
-    real = batch.run_batch
-    monkeypatch.setattr(batch, "run_batch", lambda *a, **k: calls.append(len(a[0])) or real(*a, **k))
     spec = sweep.SweepSpec(name="t", path="t", kernel="ideal", design="grid",
                            settings={"dt": 0.5, "mesh": [8, 8], "grid": [9, 9]}, cycles=["sort1"], base={},
                            parameters={"gear_ratio": [3.0, 4.0]})
@@ -100,5 +98,7 @@ def test_sweep_runs_through_the_batch(monkeypatch, tmp_path):
     runs = sweep.expand(spec, {"stamp": "test"})
     store = sweep.ResultStore(tmp_path)
     out = sweep.execute(runs, params, cycles, catalogue, store, progress=False)
-    assert calls == [2] and out.ran == 2 and out.failed == 0
-    assert _same([sweep.run_one(r, params, cycles, catalogue) for r in runs], [store.rows[r["run_id"]] for r in runs])
+    assert out.ran == 2 and out.failed == 0
+    one_by_one = [sweep.run_one(r, params, cycles, catalogue) for r in runs]
+    assert _same(one_by_one, [store.rows[r["run_id"]] for r in runs])
+    assert _same(one_by_one, batch.run_batch(runs, workers=1, params=params, cycles=cycles, catalogue=catalogue))

@@ -108,3 +108,24 @@ def test_hhbus_results_writes_the_quasi_static_columns(short_cycle, tmp_path):
         assert rows[name][5:7] == ["-", "-"], rows[name]
     doc = (tmp_path / "docs" / "results.md").read_text()
     assert "QS energy kWh" in doc and "QS saving %" in doc  # the per-cycle table too
+
+
+def test_the_band_section_comes_from_bench_band_json(tmp_path):
+    """docs/results.md's band of the headline savings (issue 26): bench/band.py's JSON, per cycle
+    ideal and fuzzy with their bands and the backward kernel's band beside; none without the file."""
+    import json
+
+    from hhbus_bringup.commands.results import BAND_FILE, band_section
+
+    assert band_section(tmp_path) == []
+    band = {"commit": "abc1234", "bands": {
+        "sort1": {"ideal": {"nominal_pct": 8.81, "min_pct": 7.04, "max_pct": 10.12},
+                  "fuzzy": {"nominal_pct": 8.52, "min_pct": 6.9, "max_pct": 9.8}},
+        "vecto_urban_9m": {"fuzzy": {"nominal_pct": 10.6, "min_pct": 9.0, "max_pct": 12.0}}},
+        "backward_before": {"sort1": {"nominal_pct": 5.7, "min_pct": 4.6, "max_pct": 7.0}}}
+    (tmp_path / BAND_FILE).parent.mkdir(parents=True)
+    (tmp_path / BAND_FILE).write_text(json.dumps(band))
+    text = "\n".join(band_section(tmp_path))
+    assert "abc1234" in text
+    assert "| sort1 | 8.8 % | 7.0 .. 10.1 % | 8.5 % | 6.9 .. 9.8 % | 5.7 % (4.6 .. 7.0 %) |" in text
+    assert "| vecto_urban_9m | - | - | 10.6 % | 9.0 .. 12.0 % | - |" in text

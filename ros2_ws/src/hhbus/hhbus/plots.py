@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from hhbus_analysis import run_plots
+from hhbus_analysis.variants import split_regeneration
 from hhbus_common.figures import pyplot
 from hhbus_hst_ctrl.registry import is_file_spec
 from hhbus.runs import Comparison, Run, parameters
@@ -12,7 +13,7 @@ from hhbus.runs import Comparison, Run, parameters
 
 def _label(run: Run) -> str:
     """A short label: a file spec's class name, else the run's name."""
-    return run.name.rpartition(":")[2] if is_file_spec(run.name.removesuffix("+regen")) else run.name
+    return run.name.rpartition(":")[2] if is_file_spec(split_regeneration(run.name)[0]) else run.name
 
 
 def _states(runs) -> dict:

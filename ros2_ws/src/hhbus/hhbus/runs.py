@@ -11,7 +11,7 @@ import numpy as np
 
 from hhbus_analysis import compare as _compare
 from hhbus_analysis import run_plots
-from hhbus_analysis.variants import NAMED, REGEN_SUFFIX, variant
+from hhbus_analysis.variants import NAMED, REGEN_SUFFIX, split_regeneration, variant
 from hhbus_bringup.bag import bag_dir
 from hhbus_bringup.inprocess_bag import write_run_bag
 from hhbus_bringup.report import load_bag_series
@@ -76,7 +76,7 @@ def _columns(samples, sample_type) -> dict:
 
 
 def _variant_name(strategy: str, regeneration: bool) -> str:
-    return strategy + REGEN_SUFFIX if regeneration and not strategy.endswith(REGEN_SUFFIX) else strategy
+    return strategy + REGEN_SUFFIX if regeneration and not split_regeneration(strategy)[1] else strategy
 
 
 def simulate(cycle="sort1", strategy: str = "fuzzy", *, regeneration: bool = False, coast_policy: str | None = None,

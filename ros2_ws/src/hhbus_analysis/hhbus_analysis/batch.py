@@ -21,11 +21,24 @@ import math
 import multiprocessing
 import time
 from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+from dataclasses import replace
 from typing import Callable
 
-from hhbus_analysis.variants import variant as parse_variant
+from hhbus_analysis import sweep
+from hhbus_analysis.compare import with_plant_model
+from hhbus_analysis.loop_choice import run_loop
+from hhbus_analysis.plant_draws import PlantDraw, perturbed
 from hhbus_analysis.study_pool import check_workers
+from hhbus_analysis.sweep import apply_changes, config_hash, run_one
+from hhbus_analysis.variants import variant as parse_variant
+from hhbus_analysis.catalogue import load_catalogue
+from hhbus_common.data_directory import DataDirectory
 from hhbus_common.errors import HhbusError
+from hhbus_driver.cycles import load_cycle
+from hhbus_driver.registry import make_named_driver
+from hhbus_hst_ctrl.strategies import make_strategy
+from hhbus_plant.dynamic_plant import make_plant
+from hhbus_plant.params import PLANT_MODELS, load_parameters
 
 VARIANT_KERNEL = "variant"
 TIMING_KEYS = ("wall_s", "cpu_s")  # a result's keys that are measured, not computed
@@ -43,7 +56,6 @@ def scenario(cycle: str, strategy: str = "fuzzy", overrides: dict | None = None,
              seed: int | None = None, dt: float = 0.01, plant=None) -> dict:
     """A `variant` scenario (module docstring); `plant`: a mismatch.PlantDraw or its dict. Not yet checked:
     `check_scenarios` (run_batch calls it) does that."""
-    from hhbus_analysis.sweep import config_hash
 
     for key in NOT_OVERRIDES:
         if key in (overrides or {}):
@@ -60,7 +72,6 @@ class _Context:
     catalogue and the cycles (by name and step)."""
 
     def __init__(self, maps_dir=None, params=None, cycles=None, catalogue=None):
-        from hhbus_common.data_directory import DataDirectory
 
         self.data = DataDirectory.resolve(maps_dir)
         self._params, self._catalogue = params, catalogue
@@ -70,20 +81,17 @@ class _Context:
     @property
     def params(self):
         if self._params is None:
-            from hhbus_plant.params import load_parameters
             self._params = load_parameters(self.data)
         return self._params
 
     @property
     def catalogue(self):
         if self._catalogue is None:
-            from hhbus_analysis.catalogue import load_catalogue
             self._catalogue = load_catalogue()
         return self._catalogue
 
     def cycle(self, name: str, dt: float):
         if (name, dt) not in self._cycles:
-            from hhbus_driver.cycles import load_cycle
             self._cycles[(name, dt)] = load_cycle(name, dt=dt)
         return self._cycles[(name, dt)]
 
@@ -96,9 +104,6 @@ def _err(index: int, s, key: str, what: str) -> BatchError:
 def check_scenarios(scenarios, context: _Context | None = None) -> list[dict]:
     """Every scenario checked (kernel, cycle, variant, plant model, overrides, draw, seed, dt) before any
     run: BatchError naming the first bad one. Returns them as a list."""
-    from hhbus_analysis import sweep
-    from hhbus_analysis.mismatch import PlantDraw
-    from hhbus_plant.params import PLANT_MODELS
 
     context = context or _Context()
     out = list(scenarios)
@@ -158,15 +163,7 @@ def check_scenarios(scenarios, context: _Context | None = None) -> list[dict]:
 def _run_variant(s: dict, context: _Context) -> dict:
     """One `variant` scenario: the closed loop's summary (without the wall-clock real-time factor),
     its steps, wall time and CPU time (`wall_s`, `cpu_s`: the only keys that differ run to run)."""
-    from dataclasses import replace
 
-    from hhbus_analysis.compare import with_plant_model
-    from hhbus_analysis.mismatch import PlantDraw, perturbed
-    from hhbus_analysis.loop_choice import run_loop
-    from hhbus_analysis.sweep import apply_changes
-    from hhbus_driver.registry import make_named_driver
-    from hhbus_hst_ctrl.strategies import make_strategy
-    from hhbus_plant.dynamic_plant import make_plant
 
     started, cpu_started = time.perf_counter(), time.process_time()
     changes, dt = s["changes"], float(s["settings"]["dt"])
@@ -198,7 +195,6 @@ def run_scenario(s: dict, context: _Context | None = None) -> dict:
     context = context or _Context()
     if s["kernel"] == VARIANT_KERNEL:
         return _run_variant(s, context)
-    from hhbus_analysis.sweep import run_one
     return run_one(s, context.params, context.sweep_cycles, context.catalogue)
 
 

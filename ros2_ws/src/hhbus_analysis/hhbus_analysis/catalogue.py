@@ -22,7 +22,7 @@ from pathlib import Path
 
 from hhbus_common.errors import HhbusError
 from hhbus_common.files import read_yaml_mapping
-from hhbus_plant.params import BAR, CC_PER_REV, RPM, BusParameters
+from hhbus_plant.params import BAR, CC_PER_REV, RPM, BusParameters, default_parameter_directory
 
 DERIVE = "derive"
 FILES = {"motor": "motors.yaml", "pump": "pumps.yaml", "emotor": "emotors.yaml"}
@@ -101,7 +101,6 @@ class Catalogue:
 
 
 def default_catalogue_directory() -> Path:
-    from hhbus_plant.params import default_parameter_directory
     return Path(default_parameter_directory()) / "catalogue"
 
 

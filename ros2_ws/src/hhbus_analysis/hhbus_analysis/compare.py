@@ -13,14 +13,16 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-import numpy as np
-
 from hhbus_analysis import dp_bound
-from hhbus_analysis.control_quality import cruise_window
+# the tables and the figures live in their own modules; their names are compare's too, as before the split
+from hhbus_analysis.compare_plots import plot_comparison
+from hhbus_analysis.compare_tables import (CONTROL_COLUMNS, QUASI_STATIC_COLUMNS, TABLE_COLUMNS, THESIS,
+                                           format_value, markdown_report, quasi_static_values, table_text,
+                                           thesis_text)
+from hhbus_analysis.dp_bound import BOUNDS
 from hhbus_analysis.loop_choice import OBJECTS, compiled_reason, requested, run_loop
 from hhbus_analysis.metrics import J_PER_KWH
 from hhbus_analysis.study_pool import Job, run_jobs
-from hhbus_common.data_directory import DataDirectory
 from hhbus_common.errors import ArgumentError
 from hhbus_driver.cycles import load_cycle
 from hhbus_driver.driver import make_driver
@@ -30,14 +32,8 @@ from hhbus_plant.transmissions import TRANSMISSIONS, make_transmission_plant  # 
 # the one registry of variants (issue 25): names and their parts (driver, strategy, transmission,
 # regeneration, coast policy); `thesis` is fuzzy_thesis with the thesis' driver; a plugin's name is a variant too
 from hhbus_analysis.variants import VARIANTS, variant as parse_variant
+from hhbus_common.data_directory import DataDirectory
 
-# the thesis' figures (sections 8.1-8.3, abstract), shown beside ours
-THESIS = {
-    "fixed": {"saving_pct": 0.0},
-    "ideal": {"saving_pct": 6.0, "saving_pct_abstract": 9.0},
-    "fuzzy": {"saving_pct": 4.5, "speed_error_pct": 7.0, "em_speed_error_pct": 11.0},
-}
-THESIS["fuzzy_thesis"] = THESIS["thesis"] = THESIS["fuzzy"]
 SERIES = ("time", "vehicle_speed", "emotor_speed", "motor_displacement_fraction", "pump_displacement_fraction",
           "emotor_electric_power", "pressure", "total_efficiency", "accumulator_pressure",
           "accumulator_state_of_charge", "valve_mode", "accelerator_pedal", "brake_pedal")
@@ -204,7 +200,6 @@ def add_savings(results: list[VariantResult]) -> None:
         add_savings(beside)  # against the quasi-static `fixed`
 
 
-BOUNDS = ("dp_bound", "dp_bound_regen")  # issue 14: hhbus_analysis.dp_bound, not closed-loop runs
 FOLLOWS_CYCLE_PCT = 5.0  # speed error (%) above which a run is not counted as driving the cycle
 
 
@@ -252,199 +247,7 @@ def add_bound_shares(results: list[VariantResult]) -> None:
         r.summary["saving_pct_of_bound"] = share
 
 
-TABLE_COLUMNS = (("energy_electric_kwh", "energy kWh", "{:.4f}"), ("kwh_per_km", "kWh/km", "{:.3f}"),
-                 ("saving_pct", "saving %", "{:+.2f}"), ("saving_pct_of_bound", "% of bound", "{:.0f}"), ("speed_error_pct", "speed err %", "{:.2f}"),
-                 ("em_speed_error_pct", "EM speed err %", "{:.2f}"), ("limit_violations", "limit hits", "{:d}"),
-                 ("friction_brake_kwh", "friction kWh", "{:.4f}"),
-                 ("balance_residual_pct", "balance %", "{:+.3f}"), ("coast_policy", "coast", "{}"),
-                 ("idle_coast_loss_kwh", "idle/coast kWh", "{:.4f}"))
-
-
-# issue 24 (hhbus_analysis.control_quality): the control-quality table beside the energy table
-CONTROL_COLUMNS = (("em_speed_ripple_pct", "EM speed ripple %", "{:.2f}"), ("power_ripple_pct", "power ripple %", "{:.2f}"),
-                   ("pressure_ripple_pct", "pressure ripple %", "{:.2f}"),
-                   ("em_speed_error_pct", "EM speed err %", "{:.2f}"),
-                   ("em_speed_tracking_error_pct", "EM tracking err %", "{:.2f}"),
-                   ("motor_displacement_travel_per_km", "Dm travel /km", "{:.1f}"),
-                   ("pump_displacement_travel_per_km", "Dp travel /km", "{:.1f}"),
-                   ("launches", "launches", "{:d}"), ("launch_accelerator_reversals_max", "launch reversals max", "{:.0f}"),
-                   ("launch_accelerator_overshoot_max", "launch overshoot max", "{:.2f}"),
-                   ("launch_pressure_p2p_bar_max", "launch p p-p max bar", "{:.0f}"),
-                   ("pedal_flips", "pedal flips", "{:d}"), ("max_pressure_of_relief_pct", "max p % of relief", "{:.1f}"),
-                   ("relief_energy_j", "relief J", "{:.0f}"))
-
-
-def format_value(fmt, value):
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "-"
-    return fmt.format(value)
-
-
-def thesis_text(variant: str) -> str:
-    t = THESIS.get(variant)
-    if not t:
-        return "-"
-    parts = []
-    if "saving_pct" in t and variant != "fixed":
-        parts.append(f"saving ~{t['saving_pct']:g} %" + (f" (abstract ~{t['saving_pct_abstract']:g} %)" if "saving_pct_abstract" in t else ""))
-    if "speed_error_pct" in t:
-        parts.append(f"speed err ~{t['speed_error_pct']:g} %")
-    if "em_speed_error_pct" in t:
-        parts.append(f"EM err ~{t['em_speed_error_pct']:g} %")
-    return ", ".join(parts) or "baseline"
-
-
-QUASI_STATIC_COLUMNS = (("energy_electric_kwh", "QS energy kWh", "{:.4f}"), ("saving_pct", "QS saving %", "{:+.2f}"))
-
-
-def quasi_static_values(result: VariantResult, columns=QUASI_STATIC_COLUMNS) -> list[str]:
-    """`columns` of the run beside `result` on the quasi-static plant; "-" where there is none."""
-    qs = result.quasi_static.summary if result.quasi_static is not None else {}
-    return [format_value(fmt, qs.get(key)) for key, _, fmt in columns]
-
-
-def table_text(results: list[VariantResult], markdown: bool = False, columns=TABLE_COLUMNS) -> str:
-    """The per-variant table; with the quasi-static columns where any row has a run beside it.
-    `columns=CONTROL_COLUMNS`: the control-quality table (no QS or thesis columns; the DP bounds,
-    which have no time series, left out)."""
-    energy = columns is TABLE_COLUMNS
-    if not energy:
-        results = [r for r in results if r.variant not in BOUNDS]
-    beside = energy and any(r.quasi_static is not None for r in results)
-    extra = [label for _, label, _ in QUASI_STATIC_COLUMNS] if beside else []
-    header = ["variant"] + [label for _, label, _ in columns] + extra + (["thesis"] if energy else [])
-    rows = [[r.variant] + [format_value(fmt, r.summary.get(key)) for key, _, fmt in columns]
-            + (quasi_static_values(r) if beside else []) + ([thesis_text(r.variant)] if energy else [])
-            for r in results]
-    if markdown:
-        lines = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
-        lines += ["| " + " | ".join(row) + " |" for row in rows]
-        return "\n".join(lines)
-    widths = [max(len(str(x)) for x in col) for col in zip(header, *rows)]
-    left = (0, len(header) - 1) if energy else (0,)  # the variant and the thesis' text
-    fmt_row = lambda row: "  ".join(str(x).ljust(w) if i in left else str(x).rjust(w)  # noqa: E731
-                                    for i, (x, w) in enumerate(zip(row, widths)))
-    return "\n".join([fmt_row(header)] + [fmt_row(row) for row in rows])
-
-
-def plot_comparison(results: list[VariantResult], directory, cycle_name: str) -> list:
-    """Figures 8.1, 8.5/8.6, 8.9 for every variant, and the accumulator."""
-    from hhbus_common.figures import FigureWriter, pyplot
-
-    plt = pyplot()
-    writer = FigureWriter(directory)
-    bounds = [r for r in results if not r.series]
-    results = [r for r in results if r.series]  # the DP bounds have no time series
-    save = writer.save
-    by = {r.variant: r for r in results}
-
-    first = results[0].series
-    fig, ax = plt.subplots(figsize=(10, 4))
-    ax.plot(first["time"], first["reference_speed"] * 3.6, "k--", lw=1.2, label="reference")
-    for r in results:
-        ax.plot(r.series["time"], r.series["vehicle_speed"] * 3.6, lw=0.9, label=r.variant)
-    ax.set(xlabel="time (s)", ylabel="speed (km/h)", title=f"{cycle_name}: desired vs actual velocity (fig 8.1)")
-    ax.legend(fontsize=8, ncol=4)
-    save(fig, "compare_speed.png")
-
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    for name in ("ideal", "fuzzy", "pi", "fixed"):
-        if name in by:
-            s = by[name].series
-            axes[0].plot(s["time"], s["emotor_speed"] * 60 / (2 * math.pi), lw=0.8, label=name)
-            axes[1].plot(s["time"], s["motor_displacement_fraction"], lw=0.8, label=name)
-    if "fuzzy" in by:
-        s = by["fuzzy"].series
-        axes[0].plot(s["time"], s["reference_emotor_speed"] * 60 / (2 * math.pi), "k:", lw=1.0, label="optimal (map)")
-    axes[0].set(ylabel="e-motor speed (rpm)", title="ideal vs actual e-motor speed (figs 8.5/8.7)")
-    axes[1].set(xlabel="time (s)", ylabel="Dm fraction", title="hydraulic motor displacement (figs 8.6/8.8)")
-    for ax in axes:
-        ax.legend(fontsize=8, ncol=5)
-    save(fig, "compare_emotor_displacement.png")
-
-    fig, ax = plt.subplots(figsize=(10, 4))
-    for r in results:
-        ax.plot(r.series["time"], r.series["emotor_electric_power"] / 1e3, lw=0.7, label=r.variant)
-    ax.set(xlabel="time (s)", ylabel="electric power (kW)", title=f"{cycle_name}: power consumption (figs 8.9/8.10)")
-    ax.legend(fontsize=8, ncol=3)
-    save(fig, "compare_power.png")
-
-    zoom_variants = [name for name in ("ideal", "pi", "fuzzy", "fuzzy_thesis") if name in by]
-    window = cruise_window(first["time"], first["reference_speed"]) if zoom_variants else None
-    if window is not None:  # issue 24: the cruise sample by sample, where a hunting controller shows
-        fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True)
-        for name in zoom_variants:
-            s, ripple = by[name].series, by[name].summary
-            t = s["time"][window]
-            axes[0].plot(t, s["emotor_speed"][window] * 60 / (2 * math.pi), lw=0.9,
-                         label=f"{name} ({format_value('{:.2f} %', ripple.get('em_speed_ripple_pct'))})")
-            axes[1].plot(t, s["motor_displacement_fraction"][window], lw=0.9, label=name)
-            axes[2].plot(t, s["emotor_electric_power"][window] / 1e3, lw=0.9,
-                         label=f"{name} ({format_value('{:.2f} %', ripple.get('power_ripple_pct'))})")
-        s = by[zoom_variants[0]].series
-        axes[0].plot(s["time"][window], s["reference_emotor_speed"][window] * 60 / (2 * math.pi), "k:", lw=1.0,
-                     label=f"optimal (map, {zoom_variants[0]})")
-        axes[0].set(ylabel="e-motor speed (rpm)",
-                    title=f"{cycle_name}: 10 s of the longest steady cruise (legend: the run's cruise ripple)")
-        axes[1].set(ylabel="Dm fraction")
-        axes[2].set(xlabel="time (s)", ylabel="electric power (kW)")
-        for ax in axes:
-            ax.legend(fontsize=8, ncol=5)
-        save(fig, "compare_cruise_zoom.png")
-
-    fig, ax = plt.subplots(figsize=(8, 4))
-    names = [r.variant for r in results]
-    ax.bar(names, [r.summary["energy_electric_kwh"] for r in results], color="tab:blue")
-    for i, r in enumerate(results):
-        ax.annotate(f"{r.summary['saving_pct']:+.1f} %", (i, r.summary["energy_electric_kwh"]), ha="center", va="bottom", fontsize=8)
-    for b, style in zip(bounds, ("--", ":")):
-        ax.axhline(b.summary["energy_electric_kwh"], color="k", ls=style, lw=1.0,
-                   label=f"{b.variant} {b.summary['energy_electric_kwh']:.3f} kWh")
-    if bounds:
-        ax.legend(fontsize=8, loc="lower right")
-    ax.set(ylabel="battery energy (kWh)", title=f"{cycle_name}: energy per variant (saving vs fixed)")
-    save(fig, "compare_energy.png")
-
-    if "fuzzy+regen" in by:
-        s = by["fuzzy+regen"].series
-        fig, axes = plt.subplots(2, 1, figsize=(10, 5), sharex=True)
-        axes[0].plot(s["time"], s["accumulator_pressure"] / 1e5, lw=0.9)
-        axes[0].set(ylabel="accumulator pressure (bar)", title="fuzzy+regen: accumulator")
-        axes[1].plot(s["time"], s["accumulator_state_of_charge"], lw=0.9, label="state of charge")
-        axes[1].plot(s["time"], s["valve_mode"] / 2, lw=0.6, alpha=0.6, label="valve mode / 2 (0 drive, .5 regen, 1 discharge)")
-        axes[1].set(xlabel="time (s)", ylabel="1")
-        axes[1].legend(fontsize=8)
-        save(fig, "compare_accumulator.png")
-    return writer.paths
-
-
-def markdown_report(results: list[VariantResult], cycle_name: str, figures, mode: str) -> str:
-    names = [getattr(p, "name", str(p)) for p in figures]
-    by = {r.variant: r.summary for r in results}
-    lines = [f"# Strategy comparison on `{cycle_name}` ({mode})", "",
-             "Battery energy of each variant over the cycle, its saving against `fixed` (Dm = Dp = 1, the HST",
-             "without optimisation), the driver's speed error (100 x mean|v - v_ref| / mean v_ref) and the",
-             "e-motor speed error against the map's optimum (while driving). The thesis column gives its",
-             "figures (sections 8.1-8.3).", "", table_text(results, markdown=True), "",
-             "Control quality (docs/controller.md, \"Control quality\"): ripple in steady cruise (RMS about the 2 s",
-             "moving mean, relative to the mean), the e-motor speed error of that moving mean, displacement travel per",
-             "km, the worst launch, pedal flips, the relief valve.", "",
-             table_text(results, markdown=True, columns=CONTROL_COLUMNS), ""]
-    if "fuzzy" in by and "ideal" in by and by["ideal"]["saving_pct"] > 0:
-        lines += [f"The fuzzy controller keeps {100 * by['fuzzy']['saving_pct'] / by['ideal']['saving_pct']:.0f} % "
-                  f"of the ideal saving (thesis: 4.5 of 6 = 75 %).", ""]
-    if "fuzzy+regen" in by:
-        s = by["fuzzy+regen"]
-        lines += [f"Regeneration: friction braking falls from {by.get('fuzzy', s)['friction_brake_kwh']:.3f} to "
-                  f"{s['friction_brake_kwh']:.3f} kWh; {s['accumulator_end_kwh']:.3f} kWh remain in the accumulator "
-                  f"at the end (not credited); the energy balance closes to {s['balance_residual_pct']:+.3f} % of the wheel energy.", ""]
-    for name in BOUNDS:
-        if name in by:
-            b = by[name]
-            lines += [f"`{name}`: the least battery energy on the quasi-static plant for this cycle "
-                      f"(hhbus_analysis.dp_bound, {'drive only, displacements within their rate limits' if name == 'dp_bound' else 'with the accumulator, its gas volume the state'}; "
-                      f"DP step {b['dp_dt_s']:g} s, grid {b['dp_grid']}; on the grid twice as coarse "
-                      f"{b['dp_energy_coarse_kwh']:.4f} kWh, {b['dp_convergence_pct']:+.3f} %; "
-                      f"{b['dp_uncarried_steps']} steps beyond the envelope not charged).", ""]
-    lines += [f"![{n}]({n})" for n in names]
-    return "\n".join(lines) + "\n"
+__all__ = ["VariantResult", "run_variant", "compare", "variant_jobs", "collect", "add_savings", "bound_result",
+           "bound_results", "add_bound_shares", "with_plant_model", "select_transmissions", "SERIES", "BOUNDS",
+           "THESIS", "VARIANTS", "parse_variant", "plot_comparison", "CONTROL_COLUMNS", "QUASI_STATIC_COLUMNS",
+           "TABLE_COLUMNS", "format_value", "markdown_report", "quasi_static_values", "table_text", "thesis_text"]

@@ -49,6 +49,7 @@ from hhbus_plant.hst import evaluate_hst
 from hhbus_plant.params import BusParameters
 from hhbus_plant.vehicle import motor_acceleration_from_vehicle, motor_speed_from_vehicle, tractive_torque, wheel_speed
 
+BOUNDS = ("dp_bound", "dp_bound_regen")  # the rows of the bounds in compare and results
 DEFAULT_DT = 0.1  # s: the rate limit (2.5 /s) then allows 0.25 per step
 DEFAULT_GRID = 21  # displacement points per axis (`converged` adds 41)
 DEFAULT_VOLUME_GRID = 101  # gas-volume points of the regeneration bound (`converged` adds 201)

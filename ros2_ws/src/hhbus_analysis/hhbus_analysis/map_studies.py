@@ -12,6 +12,7 @@ import numpy as np
 
 from hhbus_plant.maps import OptimalMap, optimum_fields, search_optimum
 from hhbus_plant.params import BusParameters
+from hhbus_plant.solver import solve_backward
 from hhbus_plant.vehicle import tractive_torque as _tractive_torque
 
 
@@ -60,7 +61,6 @@ def ideal_saving(cycle, params: BusParameters, omap: OptimalMap, include_inertia
     """The thesis' ideal energy saving (section 8.3): electric energy over the cycle with the map's
     displacement schedule vs the fixed full displacement baseline Dm = Dp = 1, both from
     `solver.solve_backward` (with the units' inertia unless include_inertia=False)."""
-    from hhbus_plant.solver import solve_backward
 
     base = solve_backward(cycle, params, 1.0, 1.0, include_inertia=include_inertia)
     dm, dp, inside = displacement_schedule(cycle, params, omap)

@@ -18,72 +18,22 @@ plant, the speed error and the e-motor speed error. The same seed gives the same
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
 
 import numpy as np
 
+from hhbus_analysis.batch import run_batch, scenario
+# the draws live in their own module (the batch builds a drawn plant without the study)
+from hhbus_analysis.plant_draws import (FACTOR_RANGE, LOAD_CAPACITY, SENSOR_RANGE, PlantDraw, draw_plants,  # noqa: F401
+                                        perturbed)
 from hhbus_analysis.variants import DRIVE_VARIANTS, variant
+from hhbus_common.errors import ArgumentError
 
-FACTOR_RANGE = (0.7, 1.3)
-SENSOR_RANGE = (0.5, 2.0)
-LOAD_CAPACITY = 3672.0  # kg, table 6.1
 METRICS = ("energy_electric_kwh", "saving_pct", "speed_error_pct", "em_speed_error_pct")
 DEFAULT_VARIANTS = DRIVE_VARIANTS  # the HST's drive-mode variants with our driver (hhbus_analysis.variants)
 
 
-@dataclass(frozen=True)
-class PlantDraw:
-    index: int
-    viscosity_factor: float
-    leakage_factor: float
-    iron_loss_factor: float
-    passenger_load_kg: float
-    sensor_factor: float
-    sensor_seed: int
-
-    def as_dict(self) -> dict:
-        return dict(self.__dict__)
-
-
-def draw_plants(n: int, seed: int) -> list[PlantDraw]:
-    """N plant perturbations from numpy PCG64(seed) (module docstring)."""
-    from hhbus_common.errors import ArgumentError
-    if not (isinstance(n, int) and 1 <= n <= 1000):
-        raise ArgumentError(f"argument --mismatch {n!r}: give a number of plants in 1..1000")
-    rng = np.random.Generator(np.random.PCG64(int(seed)))
-    draws = []
-    for i in range(n):
-        f = rng.uniform(*FACTOR_RANGE, size=3)
-        draws.append(PlantDraw(i, float(f[0]), float(f[1]), float(f[2]), float(rng.uniform(0.0, LOAD_CAPACITY)),
-                               float(rng.uniform(*SENSOR_RANGE)), int(rng.integers(0, 2**31 - 1))))
-    return draws
-
-
-def perturbed(params, draw: PlantDraw):
-    """The plant's parameters for one draw (the controllers keep `params`)."""
-    units = {}
-    for name in ("pump", "motor"):
-        unit = getattr(params, name)
-        units[name] = replace(unit, oil_viscosity=unit.oil_viscosity * draw.viscosity_factor,
-                              slip_coefficient=unit.slip_coefficient * draw.leakage_factor)
-    emotor = replace(params.emotor, iron_loss_coefficient=params.emotor.iron_loss_coefficient * draw.iron_loss_factor)
-    vehicle = replace(params.vehicle, mass=params.vehicle.mass - LOAD_CAPACITY + draw.passenger_load_kg)
-    out = replace(params, vehicle=vehicle, emotor=emotor, **units)
-    if params.sensors is not None:
-        s, k = params.sensors, draw.sensor_factor
-        out = replace(out, sensors=replace(s, seed=draw.sensor_seed, speed_lag=s.speed_lag * k,
-                                           pressure_noise_fraction=s.pressure_noise_fraction * k,
-                                           pressure_lag=s.pressure_lag * k,
-                                           displacement_noise_fraction=s.displacement_noise_fraction * k,
-                                           displacement_lag=s.displacement_lag * k))
-    return out
-
-
 def scenarios(cycle_name: str, draws, variants, dt: float, plant_model: str = "dynamic") -> list[dict]:
     """The batch scenarios of the study (hhbus_analysis.batch): every variant on every drawn plant."""
-    from hhbus_analysis.batch import scenario
-    from hhbus_common.errors import ArgumentError
-
     for v in variants:
         if variant(v).electric:
             raise ArgumentError("--mismatch: the electric bus has no HST to mismatch; leave it out of --variants")
@@ -93,7 +43,6 @@ def scenarios(cycle_name: str, draws, variants, dt: float, plant_model: str = "d
 def run_one(variant: str, cycle_name: str, draw: PlantDraw, dt: float, maps_dir=None,
             plant_model: str = "dynamic") -> dict:
     """One variant on one perturbed plant: its summary (energy, errors)."""
-    from hhbus_analysis.batch import run_batch
     return _row(run_batch(scenarios(cycle_name, [draw], [variant], dt, plant_model), workers=1, maps_dir=maps_dir)[0])
 
 
@@ -106,8 +55,6 @@ def mismatch(cycle_name: str, n: int, seed: int = 0, variants=DEFAULT_VARIANTS, 
              workers: int | None = None, plant_model: str = "dynamic", progress=None) -> dict:
     """Every variant on N perturbed plants, through hhbus_analysis.batch.run_batch (`workers` processes,
     default one per core); returns {draws, runs, stats} (JSON-ready)."""
-    from hhbus_analysis.batch import run_batch
-
     draws, variants, jobs = study_scenarios(cycle_name, n, seed, variants, dt, plant_model)
     done = [0]
 
@@ -171,7 +118,7 @@ def table_text(result: dict, markdown: bool = False) -> str:
 
 def plot_mismatch(result: dict, directory) -> list:
     """Energy and saving of every variant on every plant (points) with the mean (bar)."""
-    from hhbus_common.figures import FigureWriter, pyplot
+    from hhbus_common.figures import FigureWriter, pyplot  # deferred: matplotlib
 
     plt = pyplot()
     writer = FigureWriter(directory)

@@ -9,20 +9,24 @@ side with the difference to the HST; `regions` gives the figures docs/power_spli
 """
 from __future__ import annotations
 
+import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
+
+from hhbus_common.errors import HhbusError
+from hhbus_plant.maps import load_map
+from hhbus_plant.maps.power_split import build_power_split_map, load_power_split_map
+from hhbus_plant.params import load_parameters
+from hhbus_plant.power_split import evaluate_split, load_power_split
 
 LOW_TORQUE = 1000.0  # N*m at the wheels: "low tractive torque" of fig 7.4 (the HST below ~65 %)
 
 
 def maps_for_study(params):
     """(HST map, power split map, splitting-mode-alone map) of the parameters' data directory."""
-    from hhbus_plant.maps import load_map
-    from hhbus_plant.maps.power_split import build_power_split_map, load_power_split_map
-    from hhbus_plant.power_split import load_power_split
-
     split = load_power_split(params.source_directory)
     hst = load_map(Path(params.source_directory) / "optimal_map.npz", params)
     return hst, load_power_split_map(params, split), build_power_split_map(params, split, lockup=False)
@@ -58,8 +62,6 @@ def regions(hst, power_split, split_only) -> dict:
 
 def hydraulic_share(params, split_only) -> list[float]:
     """Range of the variator's share of the ring power (%) at the splitting mode's optimum."""
-    from hhbus_plant.power_split import evaluate_split, load_power_split
-
     xb, xa = split_only.fields["motor_displacement_fraction"], split_only.fields["pump_displacement_fraction"]
     ok = split_only.feasible
     tt, vv = np.meshgrid(split_only.torque, split_only.speed, indexing="ij")
@@ -71,7 +73,7 @@ def hydraulic_share(params, split_only) -> list[float]:
 def plot_efficiency_comparison(hst, power_split, split_only, out_dir) -> Path:
     """docs/figures/power_split_efficiency.png: fig 7.4 for the HST, the power split, the splitting
     mode alone, and the splitting mode's gain over the HST (percentage points)."""
-    from hhbus_common.figures import FigureWriter, pyplot
+    from hhbus_common.figures import FigureWriter, pyplot  # deferred: matplotlib
 
     plt = pyplot()
     kmh = hst.speed * 3.6
@@ -102,12 +104,6 @@ def plot_efficiency_comparison(hst, power_split, split_only, out_dir) -> Path:
 
 
 def main(argv=None) -> int:
-    import argparse
-    import sys
-
-    from hhbus_common.errors import HhbusError
-    from hhbus_plant.params import load_parameters
-
     parser = argparse.ArgumentParser(prog="python -m hhbus_analysis.power_split_study", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", default="docs/figures", help="figure directory (default %(default)s)")

@@ -15,7 +15,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from hhbus_analysis.catalogue import Catalogue, component_mass, with_components
+from hhbus_analysis.map_studies import ideal_saving
 from hhbus_analysis.sizing import Requirement, size_components
+from hhbus_plant import emotor as em
+from hhbus_plant.maps import build_optimal_map
 from hhbus_plant.params import RPM, BusParameters
 from hhbus_plant.solver import J_PER_KWH
 
@@ -87,8 +90,6 @@ def requirements_of(cycle, params: BusParameters, pump_fractions=(1.0, 0.9)) -> 
 def evaluate_combination(cycle, params: BusParameters, catalogue: Catalogue, combination: Combination,
                          mesh=DEFAULT_MESH, grid=DEFAULT_GRID, pump_fractions=(1.0, 0.9)) -> CombinationResult:
     """Size one combination; if it passes, its coarse optimal map and ideal cycle energy."""
-    from hhbus_analysis.map_studies import ideal_saving
-    from hhbus_plant.maps import build_optimal_map
 
     p = combination_parameters(params, catalogue, combination)
     reqs = requirements_of(cycle, p, pump_fractions)
@@ -197,8 +198,7 @@ def table_text(report: SelectionReport, top: int = 15) -> str:
 def plot_selection(report: SelectionReport, cycle, params: BusParameters, catalogue: Catalogue, directory) -> list:
     """Figs 6.3-6.6 for the whole catalogue: the cycle's requirement (thesis units, the parameter set's
     gear, Dm = 1 and each pump fraction) against every unit's limits; and the energy-mass scatter."""
-    from hhbus_common.figures import FigureWriter, pyplot
-    from hhbus_plant import emotor as em
+    from hhbus_common.figures import FigureWriter, pyplot  # deferred: matplotlib
 
     plt = pyplot()
     writer = FigureWriter(directory)

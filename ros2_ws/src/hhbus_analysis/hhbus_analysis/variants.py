@@ -69,12 +69,18 @@ DRIVE_VARIANTS = tuple(v.name for v in NAMED if v.drives_hst and not v.regenerat
 SWEEP_VARIANTS = tuple(v.name for v in NAMED if v.drives_hst and v.driver == "ours" and v.strategy != "fuzzy_thesis")
 
 
+def split_regeneration(name: str) -> tuple[str, bool]:
+    """(the strategy part, whether it regenerates) of a variant name ``STRATEGY[+regen]``, without
+    loading the strategy: the one place ``+regen`` is taken apart."""
+    return (name[:-len(REGEN_SUFFIX)], True) if name.endswith(REGEN_SUFFIX) else (name, False)
+
+
 def variant(name: str) -> Variant:
     """The Variant called `name`: a named one, else ``STRATEGY[+regen]`` of the strategy registry
     (a plugin or a file spec; the registry loads it, so a bad one fails here, naming it)."""
     if name in _BY_NAME:
         return _BY_NAME[name]
-    strategy, regeneration = (name[:-len(REGEN_SUFFIX)], True) if name.endswith(REGEN_SUFFIX) else (name, False)
+    strategy, regeneration = split_regeneration(name)
     try:
         plugin = strategies.get(strategy)
     except ArgumentError as exc:
@@ -104,5 +110,5 @@ def choices_text() -> str:
             + "; any strategy NAME or path/to/file.py:Class, +regen for regeneration")
 
 
-__all__ = ["Variant", "NAMED", "VARIANTS", "DRIVE_VARIANTS", "SWEEP_VARIANTS", "variant", "variant_name",
+__all__ = ["Variant", "NAMED", "VARIANTS", "DRIVE_VARIANTS", "SWEEP_VARIANTS", "variant", "variant_name", "split_regeneration",
            "check_driver", "choices_text", "TRANSMISSIONS", "REGEN_SUFFIX"]

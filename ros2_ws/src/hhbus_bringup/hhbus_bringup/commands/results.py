@@ -4,8 +4,10 @@ Runs `hhbus compare` (in-process, 100 Hz, every variant, and the DP bounds) on e
 drive variants of QUASI_STATIC_BESIDE once more on the quasi-static plant in the same process pool
 (issue 13: the QS columns), and the model-mismatch study on one cycle; writes docs/results.md with
 one table per cycle, the mismatch table and the figures of the default cycle into docs/figures/,
-and replaces the table between the results markers of README.md. The VECTO cycle (8,072 s) takes
-about 20 minutes of the whole.
+and replaces the table between the results markers of README.md. Every run (each cycle's variants,
+the QS runs, the DP bounds, the mismatch plants) goes to one process pool, the costliest first, a
+line per run on stderr; each variant on the compiled loop where it compiles (hhbus_analysis.loop_choice).
+docs/results.md also gets the band of the headline savings from bench/results/band.json (bench/band.py).
 """
 from __future__ import annotations
 
@@ -74,6 +76,39 @@ def summary_table(all_results: dict) -> str:
     return "\n".join(lines)
 
 
+BAND_FILE = Path("bench") / "results" / "band.json"  # bench/band.py (issue 26)
+
+
+def band_section(root: Path) -> list[str]:
+    """docs/results.md's section on the sensitivity band of the headline savings, from bench/band.py's
+    JSON under `root` (none where it is not there): per cycle the closed-loop saving of ideal and fuzzy
+    with its band, beside the backward kernel's band quoted before."""
+    import json
+
+    path = root / BAND_FILE
+    if not path.is_file():
+        return []
+    band = json.loads(path.read_text())
+    lines = ["## The band of the headline savings (issue 26)", "",
+             f"`tools/env.sh python bench/band.py` (commit {band.get('commit', '?')}): the saving against `fixed` in the "
+             "closed loop of the table above (fuzzy driver, the strategy, the dynamic plant with the whole-cycle "
+             "losses, 100 Hz, the map built at the committed size for each parameter point), one parameter at a time: "
+             "gear 3/5, e-motor iron loss x 0.5/1.5, oil viscosity x 0.6/1.5, leakage x 0.5/2, mass 4,600/6,600 kg "
+             "(maps/studies/band_ideal.yaml, band_fuzzy.yaml). The last column: the band quoted before, the backward "
+             "`ideal` kernel without the whole-cycle losses (maps/studies/sensitivity.yaml, commit 8baead3).", "",
+             "| cycle | ideal saving | ideal band | fuzzy saving | fuzzy band | before: backward ideal (band) |",
+             "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    for cycle, by in band.get("bands", {}).items():
+        cells = []
+        for strategy in ("ideal", "fuzzy"):
+            b = by.get(strategy)
+            cells += [f"{b['nominal_pct']:.1f} %", f"{b['min_pct']:.1f} .. {b['max_pct']:.1f} %"] if b else ["-", "-"]
+        old = band.get("backward_before", {}).get(cycle)
+        cells.append(f"{old['nominal_pct']:.1f} % ({old['min_pct']:.1f} .. {old['max_pct']:.1f} %)" if old else "-")
+        lines.append(f"| {cycle} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def run(args: argparse.Namespace) -> int:
     # the studies import numba and the physics: not at the CLI's start
     from hhbus_analysis import compare as cmp
@@ -130,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
                 "leakage and e-motor iron loss each x U(0.7, 1.3), passenger load U(0, 3,672 kg), sensor noise and lag "
                 "x U(0.5, 2); the controllers keep the nominal model. Mean +- sample standard deviation.", "",
                 mm.table_text(study, markdown=True), ""]
+    doc += band_section(root)
     doc += [f"![{p.name}](figures/results/{p.name})" for p in figures]
     _atomic_write(root / "docs" / "results.md", "\n".join(doc) + "\n")
     readme = root / "README.md"
