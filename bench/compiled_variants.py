@@ -85,6 +85,7 @@ def main() -> None:
            "load": round(os.getloadavg()[0], 2), "variants": {}}
     for v in _cases():
         label = v.name + (f" ({v.coast_policy})" if v.coast_policy else "")
+        _objects_us(v, head.head(2.0), params)   # warm (the kernels the classes call, numba's cache)
         objects = _objects_us(v, head, params)
         reason = compiled_support(v, params)
         row = {"objects_us": round(objects, 2)}
