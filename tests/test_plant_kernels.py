@@ -119,3 +119,17 @@ def test_kernels_uncompiled_throughout(params, tmp_path):
         expected = _plant(case, params).replay(FIXTURE[f"{case}/commands"].astype(float)[:STEPS])
         actual = np.array(uncompiled[case], dtype=float)
         assert _rows_close(actual, expected), case
+
+
+@pytest.mark.parametrize("case", COMPILED_CASES)
+def test_pedal_scale(case, params):
+    """The accelerator's full scale: 1 by default (section 7.3's), a positive finite number or refused;
+    doubled, the rows follow the classes' before with max_tractive_torque doubled (test_plant_rows'
+    `*_overdriven` cases: the motor's rated torque flagged)."""
+    plant = _plant(case, params)
+    assert plant.pedal_scale == 1.0
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError):
+            plant.pedal_scale = bad
+    plant.pedal_scale = 2.0
+    assert plant.pedal_scale == 2.0 and plant._constants is plant.kernel_inputs().constants

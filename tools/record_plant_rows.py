@@ -50,7 +50,11 @@ LOOP_CASES = (
 )
 # the open-loop cases that reach the limits: (case name, transmission, commands, initial speed m/s)
 STRESS_CASES = tuple((f"{t}_{kind}", t, kind, v0) for t in ("hst", "electric", "power_split")
-                     for kind, v0 in (("stress", 0.0), ("overspeed", 22.0)))
+                     for kind, v0 in (("stress", 0.0), ("overspeed", 22.0))) + (
+    # the pedal's scale doubled (KernelPlant.pedal_scale; before it, a subclass doubling
+    # max_tractive_torque): the motor's rated torque binds, unit B's in the split
+    ("hst_overdriven", "hst", "overdriven", 0.0), ("power_split_overdriven", "power_split", "overdriven", 0.0))
+OVERDRIVEN_SCALE = 2.0
 CASES = tuple(c[0] for c in LOOP_CASES + STRESS_CASES)
 # (step, command column, value): bad commands put into every case
 BAD_COMMANDS = ((700, 0, math.nan), (701, 1, 1.5), (702, 2, math.inf), (703, 3, -0.2), (704, 4, 7.0),
@@ -61,8 +65,9 @@ def stress_commands(kind: str) -> np.ndarray:
     """Open-loop commands (COMMAND_NAMES columns) that take a plant to its limits: `stress` a full-pedal
     launch at a pump displacement ramped up (the e-motor's torque, the pressure), at a small pump
     displacement (pump and e-motor speed), braking in REGENERATION, driving in DISCHARGE, the
-    inverter off and on again, braking to a stop; `overspeed` full pedal above top speed, then braking."""
-    if kind == "overspeed":
+    inverter off and on again, braking to a stop; `overspeed` full pedal above top speed, then braking;
+    `overdriven` full pedal at full displacements from rest (at OVERDRIVEN_SCALE), then braking."""
+    if kind in ("overspeed", "overdriven"):
         rows = [(1.0, 0.0, 1.0, 1.0, 0, 1.0, 0.0)] * 300 + [(0.0, 1.0, 1.0, 1.0, 0, 1.0, 0.0)] * 200
         return np.array(rows, dtype=float)
     rows = []
@@ -100,7 +105,17 @@ def case_plant(case: str, params, dt: float = DT):
         _, transmission, _, initial_speed = next(c for c in STRESS_CASES if c[0] == case)
     params = with_plant_model(params, "quasi_static")
     cls = {"hst": Plant, "electric": ElectricDrivePlant, "power_split": PowerSplitPlant}[transmission]
-    return cls(params, dt, initial_speed=initial_speed)
+    if not case.endswith("_overdriven"):
+        return cls(params, dt, initial_speed=initial_speed)
+    if hasattr(cls, "pedal_scale"):
+        plant = cls(params, dt, initial_speed=initial_speed)
+        plant.pedal_scale = OVERDRIVEN_SCALE
+        return plant
+
+    class Overdriven(cls):   # the classes before pedal_scale: their step called this method
+        def max_tractive_torque(self, speed):
+            return OVERDRIVEN_SCALE * super().max_tractive_torque(speed)
+    return Overdriven(params, dt, initial_speed=initial_speed)
 
 
 def kept_steps(count: int) -> np.ndarray:

@@ -38,7 +38,8 @@ CONSTANT_NAMES = FRAME_CONSTANTS + (
 (C_RATIO, C_EFFICIENCY, C_MIN_REGENERATION_SPEED, C_EM_MAX_POWER, C_EM_MAX_TORQUE, C_EM_ENVELOPE_SPEED,
  C_EM_MAX_SPEED, C_EM_BASE_SPEED, C_EM_INERTIA, C_K_CU, C_K_FE, C_K_W, C_P_0,
  C_WHOLE_CYCLE) = range(len(FRAME_CONSTANTS), len(CONSTANT_NAMES))
-F_WHEEL_RADIUS, F_MAX_BRAKING_FORCE = FRAME_CONSTANTS.index("wheel_radius"), FRAME_CONSTANTS.index("max_braking_force")
+F_WHEEL_RADIUS, F_MAX_BRAKING_FORCE, F_PEDAL_SCALE = (FRAME_CONSTANTS.index(n) for n in (
+    "wheel_radius", "max_braking_force", "pedal_scale"))
 # the sources this module's machine code embeds (hhbus_common.kernels.sources_key; the row's layout is signals')
 SOURCE_KEY = sources_key(sys.modules[__name__], plant_kernels, step_kernel, signals, _max)
 
@@ -85,7 +86,7 @@ def electric_step_kernel(c, n, sensor_table, battery_table, noise, state, row, s
     w_w = speed / r_w
     w_em = w_w * ratio
     overspeed = w_em > c[C_EM_MAX_SPEED]
-    demand = acc * max_tractive_torque(c, speed)
+    demand = acc * max_tractive_torque(c, speed) * c[F_PEDAL_SCALE]
     if overspeed:
         demand = 0.0   # governor
         scratch[X_LIMIT_EMOTOR_SPEED] = 1.0

@@ -19,8 +19,8 @@ import numpy as np
 
 from hhbus_common.kernels import uncompiled
 from hhbus_common.signals import VALVE_MODES, PlantStateSample, from_fields
-from hhbus_plant.plant_kernels import (ENERGY_TERMS, N_ROW, N_STATE, ROW_NAMES, S_ENERGY, SCRATCH_SIZE, STATE_NAMES,
-                                       battery_table)
+from hhbus_plant.plant_kernels import (ENERGY_TERMS, FRAME_CONSTANTS, N_ROW, N_STATE, ROW_NAMES, S_ENERGY,
+                                       SCRATCH_SIZE, STATE_NAMES, battery_table)
 from hhbus_plant.components.step_kernel import COMMAND_NAMES
 
 
@@ -254,6 +254,20 @@ class KernelPlant:
         self._row_only = True
         return rows
 
+    @property
+    def pedal_scale(self) -> float:
+        """The accelerator's full scale as a multiple of `max_tractive_torque` (1: the linear
+        accelerator model of section 7.3; a bench's pedal scale otherwise): demand = pedal x scale x
+        max_tractive_torque, every limit beyond it enforced and flagged as usual."""
+        return float(self._constants[_F_PEDAL_SCALE])
+
+    @pedal_scale.setter
+    def pedal_scale(self, value: float) -> None:
+        value = float(value)
+        if not (math.isfinite(value) and value > 0.0):
+            raise ValueError(f"pedal_scale = {value!r} must be a positive finite number")
+        self._constants[_F_PEDAL_SCALE] = value
+
     def kernel_inputs(self) -> KernelInputs:
         """The kernels and the plant's live arrays, for a compiled loop (KernelInputs). After the loop
         has advanced `state`, `state` (the sample) is stale until the next step: set the row with
@@ -270,5 +284,7 @@ class KernelPlant:
  _S_BATTERY_STATE_OF_CHARGE, _S_BATTERY_CURRENT, _S_BATTERY_VOLTAGE) = (STATE_NAMES.index(n) for n in (
     "last_accelerator", "last_brake", "last_x_m", "last_x_p", "free_rotor_speed", "emotor_enabled",
     "battery_state_of_charge", "battery_current", "battery_voltage"))
+
+_F_PEDAL_SCALE = FRAME_CONSTANTS.index("pedal_scale")
 
 __all__ = ["KernelInputs", "KernelPlant", "as_float", "as_mode", "sample_from_row"]

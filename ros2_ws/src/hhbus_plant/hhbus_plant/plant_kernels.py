@@ -80,6 +80,7 @@ FRAME_CONSTANTS = (
     "equivalent_mass", "rolling_weight", "weight", "drag", "spin_force", "max_pressure",
     "heat_transfer", "precharge_pressure", "gas_volume_full", "polytropic_exponent", "ambient_temperature",
     "relax_decay", "gas_heat_capacity", "accumulator_capacity", "battery_capacity",
+    "pedal_scale",   # the accelerator's full scale as a multiple of max_tractive_torque (1: section 7.3's)
 )
 for _prefix, _names in (("S_", STATE_NAMES), ("X_", SCRATCH_NAMES), ("R_", ROW_NAMES), ("F_", FRAME_CONSTANTS)):
     globals().update({_prefix + _name.upper(): _k for _k, _name in enumerate(_names)})
@@ -110,7 +111,7 @@ def frame_constants(params, dt: float, x_min_p: float | None = None) -> dict:
         "ambient_temperature": a.ambient_temperature,
         "relax_decay": math.exp(-dt / a.thermal_time_constant) if heat else 1.0,
         "gas_heat_capacity": ac.heat_capacity(a) if heat else 0.0, "accumulator_capacity": ac.capacity(a),
-        "battery_capacity": params.battery.capacity,
+        "battery_capacity": params.battery.capacity, "pedal_scale": 1.0,
     }
 
 

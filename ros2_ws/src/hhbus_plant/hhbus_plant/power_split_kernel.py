@@ -49,8 +49,8 @@ CONSTANT_NAMES = FRAME_CONSTANTS + (
  C_MOTOR_MAX_SPEED, C_GEAR, C_ETA_G, C_N_DIF, C_ETA_DIF, C_MOTOR_TORQUE_LIMIT, C_CHARGE_TORQUE,
  C_EM_MAX_POWER, C_EM_MAX_TORQUE, C_EM_ENVELOPE_SPEED, C_EM_MAX_SPEED, C_EM_INERTIA, C_K_CU, C_K_FE, C_K_W,
  C_P_0, C_WHOLE_CYCLE, C_RATE_STEP) = range(len(FRAME_CONSTANTS), len(CONSTANT_NAMES))
-F_DT, F_MAX_BRAKING_FORCE, F_WHEEL_RADIUS, F_MAX_PRESSURE = (FRAME_CONSTANTS.index(n) for n in (
-    "dt", "max_braking_force", "wheel_radius", "max_pressure"))
+F_DT, F_MAX_BRAKING_FORCE, F_WHEEL_RADIUS, F_MAX_PRESSURE, F_PEDAL_SCALE = (FRAME_CONSTANTS.index(n) for n in (
+    "dt", "max_braking_force", "wheel_radius", "max_pressure", "pedal_scale"))
 LIMIT_TOLERANCE = 1.0 + 1e-9   # hst.LIMIT_TOLERANCE
 
 # the point of `split_point` / `lockup_point` in the scratch's work slots
@@ -353,7 +353,7 @@ def ps_step_kernel(c, n, sensor_table, battery_table, noise, state, row, scratch
     clear(scratch)
     r_w = c[F_WHEEL_RADIUS]
     speed = state[S_SPEED]
-    demand = acc * max_tractive_torque(c, speed, False)
+    demand = acc * max_tractive_torque(c, speed, False) * c[F_PEDAL_SCALE]
     if speed / r_w * c[C_N_DIF] > c[C_MOTOR_MAX_SPEED]:
         demand = 0.0   # governor (Plant._overspeed: the HST motor's speed at the bus's speed)
     brake_command = brk * c[F_MAX_BRAKING_FORCE]

@@ -57,9 +57,9 @@ CONSTANT_NAMES = FRAME_CONSTANTS + (
  C_MIN_REGENERATION_SPEED, C_ACC_MAX_PRESSURE, C_K_VALVE, C_V_FULL_ADIABATIC,
  C_ROTOR_INERTIA) = range(len(FRAME_CONSTANTS), len(CONSTANT_NAMES))
 (F_DT, F_X_MIN_M, F_MAX_BRAKING_FORCE, F_WHEEL_RADIUS, F_MAX_PRESSURE, F_HEAT_TRANSFER, F_GAS_VOLUME_FULL,
- F_PRECHARGE_PRESSURE, F_POLYTROPIC_EXPONENT) = (FRAME_CONSTANTS.index(n) for n in (
+ F_PRECHARGE_PRESSURE, F_POLYTROPIC_EXPONENT, F_PEDAL_SCALE) = (FRAME_CONSTANTS.index(n) for n in (
     "dt", "x_min_m", "max_braking_force", "wheel_radius", "max_pressure", "heat_transfer", "gas_volume_full",
-    "precharge_pressure", "polytropic_exponent"))
+    "precharge_pressure", "polytropic_exponent", "pedal_scale"))
 LIMIT_TOLERANCE = 1.0 + 1e-9   # hst.LIMIT_TOLERANCE
 SPIN_UP_INTERVALS = idle.SPIN_UP_INTERVALS
 
@@ -401,7 +401,7 @@ def qs_step_kernel(c, n, sensor_table, battery_table, noise, state, row, scratch
     speed = state[S_SPEED]
     motor_speed = speed / r_w * n_dif
     overspeed = motor_speed > c[C_MOTOR_MAX_SPEED]
-    demand = acc * max_tractive_torque(c, speed)
+    demand = acc * max_tractive_torque(c, speed) * c[F_PEDAL_SCALE]
     if overspeed:
         demand = 0.0   # governor
     brake_command = brk * c[F_MAX_BRAKING_FORCE]
