@@ -3,7 +3,9 @@
 ratio to the Python objects' loop measured in this same process.
 
 1. per variant, microseconds per closed-loop step on the compiled loop where it compiles
-   (hhbus_analysis.loop_choice) and on the objects (`--cycle`, default sort1, `--seconds` of it);
+   (hhbus_analysis.loop_choice) and on the objects (`--cycle`, default sort1, `--seconds` of it): the
+   loop's own (the summary's real-time factor) and the whole compare.run_variant (parameters, map,
+   objects, the loop, the summary and series);
 2. `compare --cycle sort1` as the CLI runs it (every variant and both DP bounds, one process pool,
    `--workers`), on `auto` and on `objects` (`--no-objects`: skip the objects' run);
 3. with `--results`: `./hhbus results` at its defaults (or `--results-args`), into a copy of README.md
@@ -48,14 +50,17 @@ def _per_step(variants, cycle: str, seconds: float) -> dict:
             r = run_variant(v, cycle, duration_s=seconds, loop=loop)
             wall = time.perf_counter() - started
             steps = round(r.summary["duration_s"] / 0.01) + 1
-            row[loop] = {"loop": r.summary["loop"], "wall_s": wall, "us_per_step": 1e6 * wall / steps,
-                         "energy_kwh": r.summary["energy_electric_kwh"]}
+            rtf = r.summary["real_time_factor"]  # the loop's own time (the kernel's, or the objects' loop)
+            row[loop] = {"loop": r.summary["loop"], "wall_s": wall, "us_per_step": 1e6 * 0.01 / rtf,
+                         "run_us_per_step": 1e6 * wall / steps, "energy_kwh": r.summary["energy_electric_kwh"]}
         row["same_energy"] = row["auto"]["energy_kwh"] == row["objects"]["energy_kwh"]
         row["ratio"] = row["objects"]["wall_s"] / row["auto"]["wall_s"]
         out[v] = row
-        print(f"  {v:18s} {row['auto']['loop']:8s} {row['auto']['us_per_step']:7.1f} us/step (target <= "
-              f"{TARGETS['us_per_step']:g} compiled), objects {row['objects']['us_per_step']:6.1f} us/step, "
-              f"x{row['ratio']:.1f}, same energy: {row['same_energy']}", flush=True)
+        row["loop_ratio"] = row["objects"]["us_per_step"] / row["auto"]["us_per_step"]
+        print(f"  {v:18s} {row['auto']['loop']:8s} loop {row['auto']['us_per_step']:6.1f} us/step (target <= "
+              f"{TARGETS['us_per_step']:g} compiled), objects {row['objects']['us_per_step']:6.1f}, x{row['loop_ratio']:.1f}; "
+              f"the whole run_variant {row['auto']['run_us_per_step']:6.1f} vs {row['objects']['run_us_per_step']:6.1f} "
+              f"us/step, x{row['ratio']:.1f}; same energy: {row['same_energy']}", flush=True)
     return out
 
 
