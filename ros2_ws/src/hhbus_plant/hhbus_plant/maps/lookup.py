@@ -57,7 +57,7 @@ class OptimalMap:
     # -- interpolation ------------------------------------------------------------------------
     def _interpolators(self):
         if self._interp is None:
-            from scipy.interpolate import RegularGridInterpolator
+            from scipy.interpolate import RegularGridInterpolator   # deferred: scipy.interpolate (seconds to import on this machine)
 
             self._interp = {name: RegularGridInterpolator((self.torque, self.speed), self.fields[name],
                                                           method="linear", bounds_error=False,
@@ -68,7 +68,7 @@ class OptimalMap:
     def packed(self):
         """The map packed for the compiled scalar lookup (built and compiled at the first call)."""
         if self._packed is None:
-            from hhbus_plant.maps.kernels import PackedMap
+            from hhbus_plant.maps.kernels import PackedMap   # deferred: numba and the lookup kernels' machine code
 
             stack = np.stack([self.fields[n] for n in LOOKUP_FIELDS], axis=-1)
             self._packed = PackedMap(self.torque, self.speed, stack, self.feasible,
@@ -154,7 +154,7 @@ class OptimalMap:
 
     def _nearest_tree(self):
         if self._tree is None:
-            from scipy.spatial import cKDTree
+            from scipy.spatial import cKDTree   # deferred: scipy.spatial, only for the nearest-feasible lookup
 
             if not self.feasible.any():
                 raise MapError("the optimal map has no feasible point: no nearest-feasible fallback exists")
