@@ -130,12 +130,12 @@ def test_every_hst_variant_compiles_and_the_others_say_why(params):
     from hhbus_analysis.variants import NAMED
 
     assert {v.name for v in NAMED if v.drives_hst} == set(HST_VARIANTS)
-    for v in NAMED:
-        reason = compiled_support(v, params)
-        assert (reason is None) == v.drives_hst, (v.name, reason)
-        assert reason is None or v.transmission in reason
     quasi_static = replace(params, plant=replace(params.plant, model="quasi_static"))
-    assert "quasi_static" in compiled_support("fuzzy", quasi_static)
+    for v in NAMED:
+        for p in (params, quasi_static):
+            reason = compiled_support(v, p)
+            assert (reason is None) == (v.transmission in ("hst", "electric")), (v.name, reason)
+            assert reason is None or v.transmission in reason
 
 
 @pytest.mark.parametrize("cycle_name", ["sort1", "bogota_urban"])
@@ -166,6 +166,40 @@ def test_every_compiled_variant_equals_the_in_process_loop_bit_for_bit(params, n
     assert (modes != 0).any() == v.regeneration
     enabled = compiled.hst_commands[:, HST_COMMAND_NAMES.index("emotor_enabled")]
     assert (enabled == 0).any() == (strategy.coast_policy == "freewheel")
+
+
+QUASI_STATIC_CASES = [("fixed", None), ("ideal", None), ("fuzzy", None), ("pi", None), ("thesis", None),
+                      ("fuzzy+regen", None), ("fuzzy", "freewheel"), ("electric", None)]
+
+
+@pytest.mark.parametrize("cycle_name", ["sort1", "bogota_urban"])
+@pytest.mark.parametrize("name, coast_policy", QUASI_STATIC_CASES,
+                         ids=[f"{n}-{c or 'own'}" for n, c in QUASI_STATIC_CASES])
+def test_the_kernel_plants_in_the_loop_equal_the_in_process_loop_bit_for_bit(params, name, coast_policy, cycle_name):
+    # the quasi-static HST plant (--plant-model quasi_static) and the electric bus: their step kernels
+    # (hhbus_plant.kernel_plant) in kernel_plant_loop against run_closed_loop of the same classes
+    from hhbus_analysis.variants import variant
+    from hhbus_driver.driver import make_driver
+    from hhbus_hst_ctrl.strategies import make_strategy
+    from hhbus_plant.electric_drive import ElectricDrivePlant
+
+    v = variant(name).with_coast_policy(coast_policy)
+    quasi_static = replace(params, plant=replace(params.plant, model="quasi_static"))
+    cycle = _head(cycle_name, 60)
+    compiled = run_compiled(cycle, quasi_static, DT, variant=v)
+    strategy = make_strategy(v.strategy, quasi_static, DT, regeneration=v.regeneration, coast_policy=v.coast_policy)
+    plant = ElectricDrivePlant(quasi_static, DT) if v.transmission == "electric" else None
+    oracle = run_closed_loop(cycle, v.strategy, quasi_static, dt=DT, strategy=strategy, plant=plant,
+                             driver=make_driver(quasi_static, DT, variant=v.driver))
+    assert type(compiled.plant) is type(oracle.plant) and type(oracle.plant).__name__ != "DynamicPlant"
+    _identical(_rows(oracle.states, compiled.state_names), compiled.states, compiled.state_names, "states")
+    _identical(_rows(oracle.driver_commands, DRIVER_COMMAND_NAMES), compiled.driver_commands, DRIVER_COMMAND_NAMES,
+               "driver commands")
+    _identical(_rows(oracle.hst_commands, HST_COMMAND_NAMES), compiled.hst_commands, HST_COMMAND_NAMES, "hst commands")
+    assert compiled.plant.energy_balance() == oracle.plant.energy_balance()
+    assert (compiled.driver_commands[:, 1] > 0).any() and compiled.series("vehicle_speed").max() > 3.0
+    modes = compiled.hst_commands[:, HST_COMMAND_NAMES.index("valve_mode")]
+    assert (modes != 0).any() == v.regeneration
 
 
 def test_default_sensors_are_noisy(params):
@@ -210,11 +244,11 @@ def test_kernel_equals_the_same_code_uncompiled(params):
 
 
 def test_what_the_kernel_does_not_cover_is_refused(params):
-    quasi_static = replace(params, plant=replace(params.plant, model="quasi_static"))
-    with pytest.raises(ArgumentError, match="quasi_static"):
-        run_compiled(_sort1(2), quasi_static, DT)
-    with pytest.raises(ArgumentError, match="electric"):
-        run_compiled(_sort1(2), params, DT, variant="electric")
+    with pytest.raises(ArgumentError, match="power_split"):
+        run_compiled(_sort1(2), params, DT, variant="power_split")
+    with pytest.raises(ArgumentError, match="plugin"):
+        run_compiled(_sort1(2), params, DT, variant=str(ROOT / "examples" / "my_controller" / "my_controller.py")
+                     + ":MyController")
 
 
 @pytest.mark.parametrize("name", ["driver.fis", "hst_controller.fis", "hst_controller_thesis.fis"])

@@ -1,18 +1,19 @@
-"""The compiled closed loop (issue 15): cycle -> fuzzy driver -> fuzzy strategy -> dynamic plant in
-one numba kernel, arrays in and out.
+"""The compiled closed loop (issues 15, 26): cycle -> driver -> strategy -> plant in one numba
+kernel, arrays in and out (docs/compiled_loop.md).
 
-`run_compiled(cycle, params, dt)` runs what `hhbus_analysis.simulation.run_closed_loop(cycle,
-"fuzzy", params, dt)` runs, in its step order (docs/ARCHITECTURE.md), for the default variant
-only: the driver `ours` (FuzzyDriver, thesis section 7.3), the strategy `fuzzy` (section 7.4) with
-its coast policy `destroke` and no regeneration (valve mode DRIVE), the dynamic plant (its whole
-step, `step_kernel._plant_step`, H6's kernel, called as `replay_kernel` calls it). Per step: the
-cycle's reference from arrays, the driver's step (hhbus_driver.kernels around the driver system's
-compiled fuzzy kernel), the strategy's step (hhbus_hst_ctrl.kernels, the optimal map's
-`lookup_kernel`, the controller system's fuzzy kernel), the plant's step, the row stored. The
-Python objects are built as run_closed_loop builds them and give the kernels their tables, so the
-two loops agree to the last bit but for the fuzzy engine's grid-sum dot product (BLAS, numpy's
-vs numba's; not reached on sort1) and the sensors' noise, drawn ahead here as
-`DynamicPlant.replay` draws it (the same numbers). tests/test_compiled_loop.py holds them together.
+`run_compiled(cycle, params, dt, variant=...)` runs what `hhbus_analysis.simulation.run_closed_loop`
+runs for the objects `compare.run_variant` builds, in its step order (docs/ARCHITECTURE.md), for
+every variant `compiled_support` admits: the drivers `ours` and `thesis` (hhbus_driver.kernels
+around the driver system's compiled fuzzy kernel), the strategies fixed, ideal, fuzzy, pi and
+fuzzy_thesis by a code (hhbus_hst_ctrl.kernels, the kernels the classes call; the map's
+`lookup_kernel`, the controller's fuzzy kernel), regeneration (the valve-mode selector), the coast
+policies hold, destroke and freewheel; on the dynamic plant (`closed_loop_kernel`: its whole step,
+`step_kernel._plant_step`), the quasi-static HST plant or the electric bus (`kernel_plant_loop`:
+their step kernels, hhbus_plant.kernel_plant). Per step: the cycle's reference from arrays, the
+driver's step, the strategy's step (`_controllers_step`), the plant's step, the row stored. The
+Python objects give the kernels their tables and initial state, so the two loops agree to the last
+bit (tests/test_compiled_loop.py); the sensors' noise is drawn ahead as `DynamicPlant.replay` draws it
+(the same numbers). Not compiled: the power split (its strategy), plugin strategies.
 """
 from __future__ import annotations
 
@@ -43,6 +44,12 @@ from hhbus_hst_ctrl.kernels import (FIXED, FUZZY, IDEAL, N_STATE, PI, S_BLOCKED_
                                     strategy_constants, strategy_reference, thesis_inputs, valve_mode_select)
 from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK
 from hhbus_plant.components.step_kernel import N_OUT, N_ROW, ROW_NAMES, WORK_ROWS, _plant_step
+from hhbus_plant.electric_drive import ElectricDrivePlant
+from hhbus_plant.electric_kernel import electric_step_kernel
+from hhbus_plant.kernel_plant import KernelPlant
+from hhbus_plant.dynamic_plant import DynamicPlant
+from hhbus_plant.plant_kernels import PLANT_DYNAMIC, PLANT_ELECTRIC, PLANT_QUASI_STATIC
+from hhbus_plant.quasi_static_kernel import qs_step_kernel
 
 # the row columns the driver and the strategy read (passed to the kernel: not compiled in)
 SENSED_COLUMNS = ("vehicle_speed", "sensed_vehicle_speed", "emotor_speed", "sensed_emotor_speed",
@@ -61,10 +68,12 @@ REFERENCE_NAMES = ("reference_speed", "reference_acceleration", "road_grade")
 # (`_recompile_if_stale`), callees first.
 _DEPENDENCY_MODULES = ("hhbus_common.kernels", "hhbus_common.signals", "hhbus_fuzzy.defuzzify", "hhbus_fuzzy.kernels",
                        "hhbus_plant.maps.kernels", "hhbus_plant.components.sensors", "hhbus_plant.components.wilson",
-                       "hhbus_plant.components.step_kernel", "hhbus_driver.kernels", "hhbus_hst_ctrl.constants",
-                       "hhbus_hst_ctrl.kernels", __name__)
+                       "hhbus_plant.components.step_kernel", "hhbus_plant.plant_kernels",
+                       "hhbus_plant.quasi_static_kernel", "hhbus_plant.electric_kernel", "hhbus_plant.accumulator",
+                       "hhbus_plant.idle", "hhbus_driver.kernels", "hhbus_hst_ctrl.constants", "hhbus_hst_ctrl.kernels",
+                       __name__)
 DEPENDENCIES_KEY = zlib.crc32(b"".join(Path(sys.modules[name].__file__).read_bytes() for name in _DEPENDENCY_MODULES))
-_fresh = False
+_fresh: set = set()   # the loop kernels checked in this process (_recompile_if_stale)
 
 
 @njit(cache=True)
@@ -185,99 +194,137 @@ def _fuzzy_output(x, ints, floats, weights, no_sums):
 
 
 @njit(cache=True)
+def _controllers_step(row, columns, speed, acceleration, grade, x, driver_ints, driver_floats, driver_weights,
+                      driver_sums, driver_constants, ds, strategy_code, strategy_ints, strategy_floats,
+                      strategy_weights, strategy_sums, strategy_k, st, regeneration, map_ints, map_floats):
+    """One step of the driver and the strategy on the plant's row of step k (`row`): (accelerator,
+    brake, pedal compression, Dm, Dp, the map's optimal e-motor speed, e-motor enabled, valve mode);
+    the driver's state `ds` (the pedal lag, the pedal side, the time both pedals are released) and
+    the strategy's `st` (hst_ctrl.kernels S_*) advanced in place."""
+    v_col, sv_col, w_col, sw_col, demand_col = columns[0], columns[1], columns[2], columns[3], columns[4]
+    brake_col, accelerator_col, soc_col, accumulator_col, mode_col = (columns[5], columns[6], columns[7], columns[8],
+                                                                      columns[9])
+    v_measured = row[sv_col] if math.isfinite(row[sv_col]) else row[v_col]     # signals.measured
+    w_measured = row[sw_col] if math.isfinite(row[sw_col]) else row[w_col]
+    # the driver (FuzzyDriver.command)
+    x[0], x[1], x[2] = driver_inputs(speed, acceleration, v_measured, driver_constants[0], driver_constants[1],
+                                     driver_constants[2] != 0.0, driver_constants[6], driver_constants[11], grade)
+    accelerator, brake, compression, ds[0], ds[1], ds[2] = driver_pedals(
+        _fuzzy_output(x, driver_ints, driver_floats, driver_weights, driver_sums), ds[0], driver_constants[3],
+        driver_constants[4], driver_constants[7], ds[1], ds[2], driver_constants[8])
+    # the strategy (Strategy.command: the map's optimum, the strategy's displacements, the coast policy)
+    motor_fraction, pump_fraction = st[S_MOTOR_FRACTION], st[S_PUMP_FRACTION]
+    demand = row[demand_col]
+    driving, optimal_speed, optimal_motor, optimal_pump = strategy_reference(demand, v_measured, map_ints, map_floats)
+    if strategy_code == FIXED:
+        x_m, x_p = 1.0, 1.0
+    elif strategy_code == IDEAL:
+        x_m, x_p = ideal_displacements(driving, optimal_motor, optimal_pump, motor_fraction, pump_fraction)
+    elif strategy_code == FUZZY:
+        if driving:
+            x[0], x[1], x[2] = fuzzy_strategy_inputs(strategy_k, demand, v_measured, w_measured, optimal_speed)
+            error = x[2]
+            rate = _fuzzy_output(x, strategy_ints, strategy_floats, strategy_weights, strategy_sums)
+            x_m = fuzzy_motor_fraction(strategy_k, rate, motor_fraction, demand, v_measured, optimal_motor, error,
+                                       st[S_PREVIOUS_ERROR])
+            st[S_PREVIOUS_ERROR] = error
+            x_p = optimal_pump
+        else:
+            x_m, x_p = motor_fraction, pump_fraction
+            st[S_PREVIOUS_ERROR] = math.nan
+    elif strategy_code == PI:
+        if driving:
+            error = relative_error(strategy_k, w_measured, optimal_speed)
+            x_m = pi_motor_fraction(strategy_k, error, st[S_PREVIOUS_ERROR], motor_fraction, demand, v_measured)
+            st[S_PREVIOUS_ERROR] = error
+            x_p = optimal_pump
+        else:
+            x_m, x_p = motor_fraction, pump_fraction
+            st[S_PREVIOUS_ERROR] = 0.0
+    else:   # FUZZY_THESIS
+        torque, st[S_ESTIMATOR_SPEED], st[S_ESTIMATOR_ACCELERATION] = estimator_update(
+            strategy_k, v_measured, st[S_ESTIMATOR_SPEED], st[S_ESTIMATOR_ACCELERATION])
+        if driving:
+            x[0], x[1], x[2] = thesis_inputs(strategy_k, torque, v_measured, w_measured, map_ints, map_floats)
+            x_m = _fuzzy_output(x, strategy_ints, strategy_floats, strategy_weights, strategy_sums)
+        else:
+            x_m = motor_fraction
+        x_p = 1.0
+    x_m, x_p, enabled, st[S_COAST_FOR] = strategy_command(strategy_k, x_m, x_p, demand, v_measured, row[brake_col],
+                                                          st[S_COAST_FOR])
+    st[S_MOTOR_FRACTION], st[S_PUMP_FRACTION] = x_m, x_p
+    valve_mode = VALVE_MODE_DRIVE
+    if regeneration:    # ValveModeSelector.select on the state the strategy saw
+        requested, st[S_SINCE_CHANGE], st[S_BLOCKED_REGENERATION], st[S_BLOCKED_DISCHARGE] = valve_mode_select(
+            strategy_k, int(st[S_REQUESTED_MODE]), st[S_SINCE_CHANGE], st[S_BLOCKED_REGENERATION],
+            st[S_BLOCKED_DISCHARGE], row[mode_col], row[brake_col], row[accelerator_col], row[soc_col], v_measured,
+            demand, row[accumulator_col])
+        st[S_REQUESTED_MODE] = requested
+        valve_mode = requested
+    return accelerator, brake, compression, x_m, x_p, optimal_speed, enabled, valve_mode
+
+
+@njit(cache=True)
+def _store(driver_out, hst_out, k, accelerator, brake, compression, x_m, x_p, optimal_speed, enabled, valve_mode):
+    """Step k's commands into the output arrays (DRIVER_COMMAND_NAMES, HST_COMMAND_NAMES)."""
+    driver_out[k, 0], driver_out[k, 1], driver_out[k, 2] = accelerator, brake, compression
+    hst_out[k, 0], hst_out[k, 1], hst_out[k, 2] = x_m, x_p, optimal_speed
+    hst_out[k, 3] = 1.0 if enabled else 0.0
+    hst_out[k, 4] = valve_mode
+
+
+@njit(cache=True)
 def closed_loop_kernel(speed, acceleration, grade, columns, driver_ints, driver_floats, driver_weights, driver_sums,
                        driver_constants, strategy_code, strategy_ints, strategy_floats, strategy_weights, strategy_sums,
                        strategy_k, strategy_state, regeneration, map_ints, map_floats, c, n, sensor_table,
                        battery_table, noise, state, rows, driver_out, hst_out, scratch):
-    """Steps k = 0..N-1 of the loop: rows[0] the initial state, step k's commands into driver_out[k]
-    and hst_out[k], its state into rows[k + 1]; `state` (step_kernel.STATE_NAMES) and `strategy_state`
-    (hst_ctrl.kernels S_*) advanced in place. driver_constants: lookahead, v_floor, error_actual
-    (1/0), alpha, brake_gain, the pedal lag's state, the error acceleration, pedal dwell, dt, the
-    pedal side, the time both pedals are released, gravity; `strategy_code` one of
-    hst_ctrl.kernels.STRATEGY_CODES, `strategy_k` its strategy_constants; `regeneration`: the
-    valve-mode selector runs (else the valve mode is DRIVE)."""
+    """Steps k = 0..N-1 of the loop on the dynamic plant: rows[0] the initial state, step k's
+    commands into driver_out[k] and hst_out[k], its state into rows[k + 1]; `state`
+    (step_kernel.STATE_NAMES) and `strategy_state` (hst_ctrl.kernels S_*) advanced in place.
+    driver_constants: lookahead, v_floor, error_actual (1/0), alpha, brake_gain, the pedal lag's
+    state, the error acceleration, pedal dwell, dt, the pedal side, the time both pedals are released,
+    gravity; `strategy_code` one of hst_ctrl.kernels.STRATEGY_CODES, `strategy_k` its
+    strategy_constants; `regeneration`: the valve-mode selector runs (else the valve mode is DRIVE).
+    Returns DEPENDENCIES_KEY as compiled (a cache compiled from other sources differs)."""
     work = np.empty((WORK_ROWS, n + 1))
     x = np.empty(3)
-    v_col, sv_col, w_col, sw_col, demand_col = columns[0], columns[1], columns[2], columns[3], columns[4]
-    brake_col, accelerator_col, soc_col, accumulator_col, mode_col = (columns[5], columns[6], columns[7], columns[8],
-                                                                      columns[9])
-    lookahead, v_floor, error_actual = driver_constants[0], driver_constants[1], driver_constants[2] != 0.0
-    alpha, brake_gain, lagged = driver_constants[3], driver_constants[4], driver_constants[5]
-    error_acceleration, dwell, driver_dt = driver_constants[6], driver_constants[7], driver_constants[8]
-    side, released_for, gravity = driver_constants[9], driver_constants[10], driver_constants[11]
-    st = strategy_state
-    motor_fraction, pump_fraction, previous_error = st[S_MOTOR_FRACTION], st[S_PUMP_FRACTION], st[S_PREVIOUS_ERROR]
-    coast_for, last_speed, estimated_acceleration = st[S_COAST_FOR], st[S_ESTIMATOR_SPEED], st[S_ESTIMATOR_ACCELERATION]
-    requested, since_change = int(st[S_REQUESTED_MODE]), st[S_SINCE_CHANGE]
-    blocked_regeneration, blocked_discharge = st[S_BLOCKED_REGENERATION], st[S_BLOCKED_DISCHARGE]
-    valve_mode = VALVE_MODE_DRIVE
+    ds = np.array([driver_constants[5], driver_constants[9], driver_constants[10]])
     for k in range(speed.shape[0]):
-        row = rows[k]
-        v_measured = row[sv_col] if math.isfinite(row[sv_col]) else row[v_col]     # signals.measured
-        w_measured = row[sw_col] if math.isfinite(row[sw_col]) else row[w_col]
-        # the driver (FuzzyDriver.command)
-        x[0], x[1], x[2] = driver_inputs(speed[k], acceleration[k], v_measured, lookahead, v_floor, error_actual,
-                                         error_acceleration, gravity, grade[k])
-        accelerator, brake, compression, lagged, side, released_for = driver_pedals(
-            _fuzzy_output(x, driver_ints, driver_floats, driver_weights, driver_sums), lagged, alpha, brake_gain,
-            dwell, side, released_for, driver_dt)
-        # the strategy (Strategy.command: the map's optimum, the strategy's displacements, the coast policy)
-        demand = row[demand_col]
-        driving, optimal_speed, optimal_motor, optimal_pump = strategy_reference(demand, v_measured, map_ints,
-                                                                                 map_floats)
-        if strategy_code == FIXED:
-            x_m, x_p = 1.0, 1.0
-        elif strategy_code == IDEAL:
-            x_m, x_p = ideal_displacements(driving, optimal_motor, optimal_pump, motor_fraction, pump_fraction)
-        elif strategy_code == FUZZY:
-            if driving:
-                x[0], x[1], x[2] = fuzzy_strategy_inputs(strategy_k, demand, v_measured, w_measured, optimal_speed)
-                error = x[2]
-                rate = _fuzzy_output(x, strategy_ints, strategy_floats, strategy_weights, strategy_sums)
-                x_m = fuzzy_motor_fraction(strategy_k, rate, motor_fraction, demand, v_measured, optimal_motor, error,
-                                           previous_error)
-                previous_error = error
-                x_p = optimal_pump
-            else:
-                x_m, x_p = motor_fraction, pump_fraction
-                previous_error = math.nan
-        elif strategy_code == PI:
-            if driving:
-                error = relative_error(strategy_k, w_measured, optimal_speed)
-                x_m = pi_motor_fraction(strategy_k, error, previous_error, motor_fraction, demand, v_measured)
-                previous_error = error
-                x_p = optimal_pump
-            else:
-                x_m, x_p = motor_fraction, pump_fraction
-                previous_error = 0.0
-        else:   # FUZZY_THESIS
-            torque, last_speed, estimated_acceleration = estimator_update(strategy_k, v_measured, last_speed,
-                                                                          estimated_acceleration)
-            if driving:
-                x[0], x[1], x[2] = thesis_inputs(strategy_k, torque, v_measured, w_measured, map_ints, map_floats)
-                x_m = _fuzzy_output(x, strategy_ints, strategy_floats, strategy_weights, strategy_sums)
-            else:
-                x_m = motor_fraction
-            x_p = 1.0
-        x_m, x_p, enabled, coast_for = strategy_command(strategy_k, x_m, x_p, demand, v_measured, row[brake_col],
-                                                        coast_for)
-        motor_fraction, pump_fraction = x_m, x_p
-        if regeneration:    # ValveModeSelector.select on the state the strategy saw
-            requested, since_change, blocked_regeneration, blocked_discharge = valve_mode_select(
-                strategy_k, requested, since_change, blocked_regeneration, blocked_discharge, row[mode_col],
-                row[brake_col], row[accelerator_col], row[soc_col], v_measured, demand, row[accumulator_col])
-            valve_mode = requested
+        accelerator, brake, compression, x_m, x_p, optimal_speed, enabled, valve_mode = _controllers_step(
+            rows[k], columns, speed[k], acceleration[k], grade[k], x, driver_ints, driver_floats, driver_weights,
+            driver_sums, driver_constants, ds, strategy_code, strategy_ints, strategy_floats, strategy_weights,
+            strategy_sums, strategy_k, strategy_state, regeneration, map_ints, map_floats)
         # the plant (DynamicPlant.step_row)
         _plant_step(c, n, sensor_table, battery_table, noise, state, rows[k + 1], scratch, work,
                     accelerator, brake, x_m, x_p, valve_mode, enabled, grade[k])
-        driver_out[k, 0], driver_out[k, 1], driver_out[k, 2] = accelerator, brake, compression
-        hst_out[k, 0], hst_out[k, 1], hst_out[k, 2] = x_m, x_p, optimal_speed
-        hst_out[k, 3] = 1.0 if enabled else 0.0
-        hst_out[k, 4] = valve_mode
-    st[S_MOTOR_FRACTION], st[S_PUMP_FRACTION], st[S_PREVIOUS_ERROR] = motor_fraction, pump_fraction, previous_error
-    st[S_COAST_FOR], st[S_ESTIMATOR_SPEED], st[S_ESTIMATOR_ACCELERATION] = coast_for, last_speed, estimated_acceleration
-    st[S_REQUESTED_MODE], st[S_SINCE_CHANGE] = requested, since_change
-    st[S_BLOCKED_REGENERATION], st[S_BLOCKED_DISCHARGE] = blocked_regeneration, blocked_discharge
+        _store(driver_out, hst_out, k, accelerator, brake, compression, x_m, x_p, optimal_speed, enabled, valve_mode)
+    return DEPENDENCIES_KEY
+
+
+@njit(cache=True)
+def kernel_plant_loop(speed, acceleration, grade, columns, driver_ints, driver_floats, driver_weights, driver_sums,
+                      driver_constants, strategy_code, strategy_ints, strategy_floats, strategy_weights, strategy_sums,
+                      strategy_k, strategy_state, regeneration, map_ints, map_floats, c, n, sensor_table,
+                      battery_table, noise, state, rows, driver_out, hst_out, scratch, plant_code):
+    """closed_loop_kernel on a KernelPlant (hhbus_plant.kernel_plant: the quasi-static HST,
+    `plant_code` PLANT_QUASI_STATIC, or the electric bus, PLANT_ELECTRIC), its step kernel with the
+    dynamic plant's signature (plant_kernels; `state` its STATE_NAMES array, `scratch` its work array).
+    Returns DEPENDENCIES_KEY as compiled."""
+    x = np.empty(3)
+    ds = np.array([driver_constants[5], driver_constants[9], driver_constants[10]])
+    for k in range(speed.shape[0]):
+        accelerator, brake, compression, x_m, x_p, optimal_speed, enabled, valve_mode = _controllers_step(
+            rows[k], columns, speed[k], acceleration[k], grade[k], x, driver_ints, driver_floats, driver_weights,
+            driver_sums, driver_constants, ds, strategy_code, strategy_ints, strategy_floats, strategy_weights,
+            strategy_sums, strategy_k, strategy_state, regeneration, map_ints, map_floats)
+        if plant_code == PLANT_QUASI_STATIC:   # Plant.step_row
+            qs_step_kernel(c, n, sensor_table, battery_table, noise, state, rows[k + 1], scratch,
+                           accelerator, brake, x_m, x_p, valve_mode, enabled, grade[k])
+        else:                                   # ElectricDrivePlant.step_row
+            electric_step_kernel(c, n, sensor_table, battery_table, noise, state, rows[k + 1], scratch,
+                                 accelerator, brake, x_m, x_p, valve_mode, enabled, grade[k])
+        _store(driver_out, hst_out, k, accelerator, brake, compression, x_m, x_p, optimal_speed, enabled, valve_mode)
+    return DEPENDENCIES_KEY
 
 
 def _system_tables(system, what: str):
@@ -335,6 +382,8 @@ def _as_variant(variant) -> Variant:
 COMPILED_STRATEGIES = tuple(STRATEGY_CODES)
 COMPILED_DRIVERS = ("ours", "thesis")
 COMPILED_COAST_POLICIES = ("hold", "destroke", "freewheel")
+COMPILED_TRANSMISSIONS = ("hst", "electric")
+COMPILED_PLANT_MODELS = ("dynamic", "quasi_static")
 
 
 def compiled_support(variant, params) -> str | None:
@@ -343,10 +392,10 @@ def compiled_support(variant, params) -> str | None:
     v = _as_variant(variant)
     if not v.builtin:
         return f"strategy {v.strategy!r} is a plugin (Python objects only)"
-    if v.transmission != "hst":
-        return f"the {v.transmission} plant has no compiled step in the loop"
-    if params.plant.model != "dynamic":
-        return f"plant model {params.plant.model!r} is not the compiled dynamic plant"
+    if v.transmission not in COMPILED_TRANSMISSIONS:
+        return f"the {v.transmission} plant's strategy ({v.strategy}) has no compiled step in the loop"
+    if v.transmission == "hst" and params.plant.model not in COMPILED_PLANT_MODELS:
+        return f"plant model {params.plant.model!r} has no compiled step in the loop"
     if v.strategy not in COMPILED_STRATEGIES:
         return f"strategy {v.strategy!r} has no compiled step"
     if v.driver not in COMPILED_DRIVERS:
@@ -356,13 +405,21 @@ def compiled_support(variant, params) -> str | None:
     return None
 
 
+def _plant_code(plant) -> int | None:
+    """plant_kernels.PLANT_CODES entry of the plant the loop steps (None: not one it steps)."""
+    if isinstance(plant, DynamicPlant):
+        return PLANT_DYNAMIC
+    code = getattr(plant, "plant_code", None) if isinstance(plant, KernelPlant) else None
+    return code if code in (PLANT_QUASI_STATIC, PLANT_ELECTRIC) else None
+
+
 def build_loop(cycle, params, dt: float, data=None, variant="fuzzy"):
     """The driver, strategy and plant run_closed_loop runs for `variant` (a Variant or its name; as
     compare.run_variant builds them), checked to be what the kernel covers (ArgumentError naming
     what is not: `compiled_support`); `cycle` resampled to dt."""
     from hhbus_driver.driver import make_driver
     from hhbus_hst_ctrl.strategies import make_strategy
-    from hhbus_plant.dynamic_plant import DynamicPlant, make_plant
+    from hhbus_plant.dynamic_plant import make_plant
 
     v = _as_variant(variant)
     reason = compiled_support(v, params)
@@ -374,9 +431,10 @@ def build_loop(cycle, params, dt: float, data=None, variant="fuzzy"):
     driver = make_driver(params, dt, data=data, variant=v.driver)
     strategy = make_strategy(v.strategy, params, dt, data=data, regeneration=v.regeneration,
                              coast_policy=v.coast_policy)
-    plant = make_plant(params, dt)
-    if not isinstance(plant, DynamicPlant) or not plant.compiled:
-        raise ArgumentError(f"compiled loop: plant model {params.plant.model!r} is not the compiled dynamic plant")
+    plant = ElectricDrivePlant(params, dt) if v.transmission == "electric" else make_plant(params, dt)
+    if not plant.compiled or _plant_code(plant) is None:
+        raise ArgumentError(f"compiled loop: variant {v.name!r}: the plant {type(plant).__name__} has no compiled step "
+                            "in the loop")
     if strategy.coast_policy not in COMPILED_COAST_POLICIES:
         raise ArgumentError(f"compiled loop: variant {v.name!r}: coast policy {strategy.coast_policy!r} has no "
                             "compiled step")
@@ -413,41 +471,50 @@ def run_compiled(cycle, params, dt: float, data=None, variant="fuzzy", loop=None
     initial = plant.initial_state()
     rows[0] = [float(getattr(initial, name)) for name in ROW_NAMES]
     driver_out, hst_out = np.empty((steps, len(DRIVER_COMMAND_NAMES))), np.empty((steps, len(HST_COMMAND_NAMES)))
-    noise, blocks = _noise_ahead(plant, steps)
-    arguments = [speed, acceleration, grade, columns, d_ints, d_floats, d_weights, d_sums, driver_constants,
-                 STRATEGY_CODES[strategy.name], s_ints, s_floats, s_weights, s_sums, strategy_k, strategy_state,
-                 strategy.modes is not None, packed.ints, packed.floats,
-                 plant._constants, plant.substeps, plant._sensor_table, plant._battery_table, noise,
-                 plant._vector, rows, driver_out, hst_out, np.empty(N_OUT)]
-    if not _fresh:
-        _recompile_if_stale(arguments)
+    controllers = [speed, acceleration, grade, columns, d_ints, d_floats, d_weights, d_sums, driver_constants,
+                   STRATEGY_CODES[strategy.name], s_ints, s_floats, s_weights, s_sums, strategy_k, strategy_state,
+                   strategy.modes is not None, packed.ints, packed.floats]
+    code = _plant_code(plant)
+    if code == PLANT_DYNAMIC:
+        noise, blocks = _noise_ahead(plant, steps)
+        kernel, arguments = closed_loop_kernel, controllers + [
+            plant._constants, plant.substeps, plant._sensor_table, plant._battery_table, noise, plant._vector, rows,
+            driver_out, hst_out, np.empty(N_OUT)]
+    else:   # a KernelPlant: no substeps, sensors or noise
+        kernel, arguments = kernel_plant_loop, controllers + [
+            plant._constants, 0, plant._unused, plant._battery_table, plant._unused, plant._vector, rows, driver_out,
+            hst_out, plant._scratch, code]
+    if kernel not in _fresh:
+        _recompile_if_stale(kernel, arguments)
     start = _time.perf_counter()
-    closed_loop_kernel(*arguments)
+    kernel(*arguments)
     wall_time = _time.perf_counter() - start
-    # the plant as after `steps` step_rows (as DynamicPlant.replay leaves it): its energy balance
-    # and state can be read; the driver's and the strategy's objects are not advanced
-    from hhbus_plant.dynamic_plant import sample_from_row
-    if blocks:  # the last noise block, and the row reached in it
-        from hhbus_plant.components.step_kernel import STATE_NAMES
-        plant._noise = blocks[-1] if len(blocks) > 1 else plant._noise
-        plant._vector[STATE_NAMES.index("noise_index")] = NOISE_BLOCK - (len(noise) - steps)
-    plant._row[:] = rows[-1]
-    plant._state = sample_from_row(rows[-1])
-    plant._stale = True
+    # the plant as after `steps` step_rows (as its replay leaves it): its energy balance and state can
+    # be read; the driver's and the strategy's objects are not advanced
+    if code == PLANT_DYNAMIC:
+        from hhbus_plant.dynamic_plant import sample_from_row
+        if blocks:  # the last noise block, and the row reached in it
+            from hhbus_plant.components.step_kernel import STATE_NAMES
+            plant._noise = blocks[-1] if len(blocks) > 1 else plant._noise
+            plant._vector[STATE_NAMES.index("noise_index")] = NOISE_BLOCK - (len(noise) - steps)
+        plant._row[:] = rows[-1]
+        plant._state = sample_from_row(rows[-1])
+        plant._stale = True
+    else:
+        plant._row[:] = rows[-1]
+        plant._row_only = True
     return CompiledLoopResult(cycle_name=cycle.name, dt=float(dt), states=rows, driver_commands=driver_out,
                               hst_commands=hst_out, wall_time=wall_time, plant=plant, variant=v,
                               references=np.column_stack((speed, acceleration, grade)),
                               coast_policy=strategy.coast_policy)
 
 
-def _recompile_if_stale(arguments) -> None:
-    """Once per process: load the kernels (a run of no steps on copies), and recompile them, callees
-    first, when the cache's DEPENDENCIES_KEY is not the sources' now."""
-    global _fresh
-
+def _recompile_if_stale(kernel, arguments) -> None:
+    """Once per process and loop kernel: load it (a run of no steps on copies), and recompile it and
+    its callees, callees first, when the DEPENDENCIES_KEY it was compiled with (its return value) is
+    not the sources' now (numba's cache follows a function's own file only)."""
     empty = [a[:0] if i < 3 else (a.copy() if isinstance(a, np.ndarray) else a) for i, a in enumerate(arguments)]
-    closed_loop_kernel(*empty)
-    if hasattr(dependencies_key, "recompile") and dependencies_key() != DEPENDENCIES_KEY:
+    if kernel(*empty) != DEPENDENCIES_KEY:
         hst = hst_kernels
         k, map_ints, map_floats = arguments[14].copy(), arguments[17], arguments[18]
         driver_inputs(1.0, 0.1, 0.9, 0.3, 2.0, False, 10.0, 9.81, 0.0)  # loaded, to be recompiled
@@ -462,15 +529,20 @@ def _recompile_if_stale(arguments) -> None:
         hst._blocked_after(1.0, 0.01)
         hst.valve_mode_select(k, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.5, 1.0, 1.0, 1e7)
         _fuzzy_output(np.zeros(3), arguments[4], arguments[5], arguments[6], arguments[7])
-        for kernel in (driver_inputs, driver_pedals, hst.strategy_reference, hst.motor_torque_loss, hst.torque_floor,
+        rows = arguments[25]
+        _controllers_step(rows[0].copy(), arguments[3], 0.0, 0.0, 0.0, np.empty(3), *arguments[4:9], np.zeros(3),
+                          arguments[9], *arguments[10:15], arguments[15].copy(), *arguments[16:19])
+        _store(np.empty((1, 3)), np.empty((1, 5)), 0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, True, 0)
+        for callee in (driver_inputs, driver_pedals, hst.strategy_reference, hst.motor_torque_loss, hst.torque_floor,
                        hst.relative_error, hst._limited, hst.fuzzy_strategy_inputs, hst.fuzzy_motor_fraction,
                        hst.ideal_displacements, hst.pi_motor_fraction, hst.tractive_torque_estimate,
                        hst.estimator_update, hst.thesis_inputs, hst.strategy_command, hst.assist_capacity,
-                       hst.wanted_mode, hst._blocked_after, hst.valve_mode_select, _fuzzy_output,
-                       closed_loop_kernel, dependencies_key):   # callees first
-            kernel.recompile()
-    _fresh = True
+                       hst.wanted_mode, hst._blocked_after, hst.valve_mode_select, _fuzzy_output, _controllers_step,
+                       _store, kernel, dependencies_key):   # callees first
+            if hasattr(callee, "recompile"):
+                callee.recompile()
+    _fresh.add(kernel)
 
 
-__all__ = ["run_compiled", "compiled_support", "build_loop", "closed_loop_kernel", "CompiledLoopResult",
+__all__ = ["run_compiled", "compiled_support", "build_loop", "closed_loop_kernel", "kernel_plant_loop", "CompiledLoopResult",
            "CompiledClosedLoopResult", "DRIVER_COMMAND_NAMES", "HST_COMMAND_NAMES", "REFERENCE_NAMES"]
