@@ -24,6 +24,9 @@ from hhbus_common.errors import HhbusError
 BRING_UP = ((Transition.TRANSITION_CONFIGURE, "configure", "inactive"),
             (Transition.TRANSITION_ACTIVATE, "activate", "active"))
 LEAD = "plant_node"  # activated last, once every other node is active
+#: s a node may take to answer a transition once asked: configure builds its core (maps, fuzzy systems,
+#: the numba kernels, which compile when their cache is stale: a minute and more on a loaded 2-core machine)
+ANSWER_TIMEOUT_S = 300.0
 
 
 class LifecycleError(HhbusError):
@@ -67,17 +70,21 @@ def bring_up(node, spin: Callable[[float], None], names: list[str], timeout_s: f
 
 
 def _transition(clients, wave, transition, verb, spin, timeout_s, logs, stop, timings, t0) -> bool:
+    """One transition of every node of ``wave``: asked as soon as its service is there (within
+    ``timeout_s``), answered within ANSWER_TIMEOUT_S of the asking."""
     pending: dict = {}
-    deadline = time.monotonic() + timeout_s
-    while len(timings_done := [n for n in wave if verb in timings[n]]) < len(wave):
+    asked: dict[str, float] = {}
+    started = time.monotonic()
+    while any(verb not in timings[n] for n in wave):
         spin(0.02)
         if stop():
             return False
+        now = time.monotonic()
         for name in wave:
             if name not in pending and clients[name].service_is_ready():
                 request = ChangeState.Request()
                 request.transition.id = transition
-                pending[name] = clients[name].call_async(request)
+                pending[name], asked[name] = clients[name].call_async(request), now
         for name, future in pending.items():
             if verb in timings[name] or not future.done():
                 continue
@@ -85,9 +92,13 @@ def _transition(clients, wave, transition, verb, spin, timeout_s, logs, stop, ti
                 raise LifecycleError(f"node {name} failed to {verb}: {logged_reason(logs, name, verb)} "
                                      "(nothing was recorded)")
             timings[name][verb] = time.monotonic() - t0
-        if time.monotonic() > deadline:
-            late = [n for n in wave if n not in timings_done]
-            raise LifecycleError(f"node {', '.join(late)}: no answer to {verb} on /{late[0]}/change_state within "
-                                 f"{timeout_s:g} s (still starting on a loaded machine, or not a managed node: "
-                                 "`./hhbus run --lifecycle self` lets the nodes move themselves)")
+        absent = [n for n in wave if n not in pending]
+        if absent and now - started > timeout_s:
+            raise LifecycleError(f"node {', '.join(absent)}: no lifecycle service /{absent[0]}/change_state within "
+                                 f"{timeout_s:g} s (not a managed node? `./hhbus run --lifecycle self` lets the "
+                                 "nodes move themselves)")
+        silent = [n for n in pending if verb not in timings[n] and now - asked[n] > ANSWER_TIMEOUT_S]
+        if silent:
+            raise LifecycleError(f"node {', '.join(silent)}: no answer to {verb} within {ANSWER_TIMEOUT_S:g} s "
+                                 "of the request")
     return True
