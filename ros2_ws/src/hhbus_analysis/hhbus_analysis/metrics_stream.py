@@ -28,7 +28,7 @@ from collections import Counter
 import numpy as np
 
 from hhbus_analysis import control_quality as cq
-from hhbus_analysis.metrics import BAR, DRIVING_SPEED, J_PER_KWH
+from hhbus_analysis.metrics import BAR, J_PER_KWH
 
 FOLD_ROWS = 65536  # accelerator history since the press kept as values up to this, then folded
 
@@ -42,6 +42,24 @@ COLUMNS = ("time", "vehicle_speed", "reference_speed", "distance", "energy_elect
            "emotor_speed", "optimal_emotor_speed", "tractive_torque", "pressure", "limit_violations", "valve_mode",
            *cq.STATE_COLUMNS)
 MEANS = ("emotor_speed", "emotor_electric_power", "pressure", "optimal_emotor_speed")  # 2 s moving means
+
+
+def cruise_rows(ref: np.ndarray, base: int, avail: int, a: int, b: int, half: int, final: bool) -> np.ndarray:
+    """control_quality.cruise_mask(reference_speed, dt)[a:b] from the rows [base, avail) held in `ref`
+    (rows a - half .. b + half among them; `final`: avail is the run's last row): the same extremes
+    over the same windows."""
+    lo, hi = max(a - half, base), min(b + half, avail)
+    window = ref[lo - base:hi - base]
+    finite = np.isfinite(window)
+    high, low = cq._window_extremes(np.where(finite, window, -1e9), half)
+    _, low_finite = cq._window_extremes(finite.astype(float), half)
+    k = slice(a - lo, b - lo)
+    idx = np.arange(a, b)
+    mask = finite[k] & (window[k] > cq.CRUISE_MIN_SPEED) & (high[k] - window[k] <= cq.CRUISE_BAND) \
+        & (window[k] - low[k] <= cq.CRUISE_BAND) & (low_finite[k] > 0.5) & (idx >= half)
+    if final:
+        mask &= idx < avail - half
+    return mask
 
 
 class _Sum:
@@ -236,20 +254,9 @@ class StreamingSummary:
         col = self.buf
         half_c, half_m, plateau_n, lmax, p2p_n = self.windows
         sl = slice(a - base, b - base)
-        idx = np.arange(a, b)
         ref = col["reference_speed"]
         # steady cruise: the window's extremes over [k - half_c, k + half_c], inside the run
-        lo, hi = max(a - half_c, base), min(b + half_c, self.avail)
-        window = ref[lo - base:hi - base]
-        finite = np.isfinite(window)
-        high, low = cq._window_extremes(np.where(finite, window, -1e9), half_c)
-        _, low_finite = cq._window_extremes(finite.astype(float), half_c)
-        k = slice(a - lo, b - lo)
-        cruise = finite[k] & (window[k] > cq.CRUISE_MIN_SPEED) & (high[k] - window[k] <= cq.CRUISE_BAND) \
-            & (window[k] - low[k] <= cq.CRUISE_BAND) & (low_finite[k] > 0.5)
-        cruise &= idx >= half_c
-        if final:
-            cruise &= idx < n_all - half_c
+        cruise = cruise_rows(ref, base, self.avail, a, b, half_c, final)
         self.counts["cruise"] += int(np.count_nonzero(cruise))
         means = {name: self._moving_mean(name, a, b, half_m, n_all) for name in MEANS}
         for name in MEANS[:3]:
@@ -451,17 +458,7 @@ class CruiseFinder:
 
     def _process(self, a, b, final):
         half, base = self.half, self.base
-        lo, hi = max(a - half, base), min(b + half, self.avail)
-        window = self.ref[lo - base:hi - base]
-        finite = np.isfinite(window)
-        high, low = cq._window_extremes(np.where(finite, window, -1e9), half)
-        _, low_finite = cq._window_extremes(finite.astype(float), half)
-        k = slice(a - lo, b - lo)
-        idx = np.arange(a, b)
-        mask = finite[k] & (window[k] > cq.CRUISE_MIN_SPEED) & (high[k] - window[k] <= cq.CRUISE_BAND) \
-            & (window[k] - low[k] <= cq.CRUISE_BAND) & (low_finite[k] > 0.5) & (idx >= half)
-        if final:
-            mask &= idx < self.avail - half
+        mask = cruise_rows(self.ref, base, self.avail, a, b, half, final)
         prev = 1 if self.run_start is not None else 0
         d = np.diff(np.concatenate(([prev], mask.astype(np.int8))))
         events = sorted([(i, 1) for i in (np.flatnonzero(d == 1) + a).tolist()]

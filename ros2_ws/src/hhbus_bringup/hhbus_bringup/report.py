@@ -6,7 +6,9 @@ pedal compression (8.2/8.4), ideal vs actual e-motor speed (8.5/8.7), motor disp
 (8.6/8.8), electric power (8.9/8.10), pressure and efficiencies, the accumulator when a run
 used it, and a 10 s zoom into the longest steady cruise (report_cruise_zoom.png, issue 24). The
 plotted arrays are saved beside the figures (report_series.npz) so they can be
-checked against the bag.
+checked against the bag. A run's bag is read in one pass in bounded memory
+(hhbus_bringup.report_stream, issue 30); one that cannot be streamed (steps twice or out of
+order) is read whole by load_bag_series, the reference the streamed report is tested against.
 """
 from __future__ import annotations
 
