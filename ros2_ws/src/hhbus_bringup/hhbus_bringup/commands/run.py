@@ -23,20 +23,20 @@ from hhbus_common.errors import ArgumentError
 from hhbus_bringup.commands import add_maps_argument, data_directory
 from hhbus_bringup.commands.can_bench import add_can_arguments, can_channel, can_log_path
 from hhbus_bringup.commands.fmu import plant_choice
+# numpy and the numba kernels through the registries: every CLI start builds this parser (its
+# defaults and choices come from them), so they are imported here rather than in add_parser
+from hhbus_bringup.launcher import RunConfig, launch
+from hhbus_driver.registry import drivers
+from hhbus_hst_ctrl.registry import strategies
 
 NAME = "run"
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    # deferred (./hhbus --help): the launcher and the registries import numpy and the numba kernels
-    from hhbus_bringup.launcher import RunConfig
-
     d = RunConfig()  # the run's defaults (tests/test_node_parameters.py ties them to the nodes')
     p = subparsers.add_parser(NAME, help="run a scenario on the node graph and record it",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cycle", default=d.cycle, help="built-in cycle name or a CSV file (default %(default)s)")
-    from hhbus_driver.registry import drivers
-    from hhbus_hst_ctrl.registry import strategies
     p.add_argument("--strategy", default=d.strategy, metavar="NAME",
                    help=f"the displacement strategy: {strategies.choices_text()} (docs/plugins.md; default %(default)s)")
     p.add_argument("--driver", default=d.driver_variant, metavar="VARIANT",
@@ -116,7 +116,6 @@ def _strategy_for_transmission(args, default_strategy: str) -> str:
 
 
 def run(args) -> int:
-    from hhbus_bringup.launcher import RunConfig, launch  # deferred: numpy, numba, rclpy (CLI startup)
 
     try:
         rate = float(args.rate)
