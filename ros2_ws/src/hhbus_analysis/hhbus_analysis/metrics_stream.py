@@ -29,12 +29,14 @@ import numpy as np
 
 from hhbus_analysis import control_quality as cq
 from hhbus_analysis.metrics import BAR, J_PER_KWH
+from hhbus_common.errors import HhbusError
 
 FOLD_ROWS = 65536  # accelerator history since the press kept as values up to this, then folded
 
 
-class StreamMismatch(Exception):
-    """The streamed windows do not fit the run's step: compute the summary in memory."""
+class StreamMismatch(HhbusError):
+    """The streamed windows do not fit the run's step: compute the summary in memory (an HhbusError,
+    so that hhbus_bringup.bag.reading hands it on as it is)."""
 
 
 #: the columns summarize / control_quality read (bag_summary's names)

@@ -240,9 +240,11 @@ def digest_bag(bag, out_dir=None, *, summary: dict | None = None, rpm_per_rad_s:
         over = {name: LinePoints(n, buckets) for name, _s, _l in OVERLAY} if overlay and plots else {}
         cruise = CruiseFinder()
         columns: dict[str, NpyColumn] = {}
-        if out_dir is not None and plots:
+        scratch = None  # the series' .npy files until the pass is over (out_dir made only then: a
+        if out_dir is not None and plots:  # bag found damaged half way leaves nothing behind)
+            import tempfile
             out_dir = Path(out_dir)
-            out_dir.mkdir(parents=True, exist_ok=True)
+            scratch = Path(tempfile.mkdtemp(prefix="hhbus-report-series."))
         points, energy = (OperatingPoints(), EnergyBreakdown()) if plots else (None, None)
         valve_used, rows, last = False, 0, {}
         try:
@@ -267,7 +269,7 @@ def digest_bag(bag, out_dir=None, *, summary: dict | None = None, rpm_per_rad_s:
                 if out_dir is not None:
                     for name, values in series.items():
                         if name not in columns:
-                            columns[name] = NpyColumn(out_dir / f".report_series.{name}.{os.getpid()}.npy", n)
+                            columns[name] = NpyColumn(scratch / f"{name}.npy", n)
                         columns[name].add(values)
             if rows != n:
                 raise StreamMismatch(f"{bag}: {rows} states streamed, the bag's index counts {n}")
@@ -285,6 +287,7 @@ def digest_bag(bag, out_dir=None, *, summary: dict | None = None, rpm_per_rad_s:
                     if window is not None:
                         digest.zoom = {name: np.load(col.path, mmap_mode="r")[window].copy()
                                        for name, col in columns.items()}
+                    out_dir.mkdir(parents=True, exist_ok=True)
                     digest.series_npz = out_dir / "report_series.npz"
                     write_npz(digest.series_npz, columns)
                 elif window is not None:
@@ -293,4 +296,6 @@ def digest_bag(bag, out_dir=None, *, summary: dict | None = None, rpm_per_rad_s:
             for col in columns.values():
                 col.close()
                 col.path.unlink(missing_ok=True)
+            if scratch is not None:
+                scratch.rmdir()
     return digest
