@@ -35,7 +35,7 @@ from hhbus_common.errors import FisError
 
 from .defuzzify import crisp_output, crisp_rows
 from .inference import (RuleFiring, clipping_levels, compile_output, evaluation_order)
-from .kernels import OK, CompiledSystem
+from .kernels import CompiledSystem
 from .membership import InputMemberships, sample_mf
 from .model import (AGG_METHODS, AND_METHODS, DEFAULT_RESOLUTION, DEFUZZ_METHODS,
                     IMP_METHODS, MF_PARAM_COUNTS, OR_METHODS, Rule, Term, Variable,
@@ -170,7 +170,7 @@ class FuzzySystem:
                            f"(known: {', '.join(EVALUATION_PATHS)})")
         if answer is not None:
             status, crisp = answer
-            if status == OK:
+            if not status:                         # OK
                 return crisp
             self.check_input(x)                    # NON_FINITE: raises the error naming the inputs
         return self._evaluate_reference(x)
