@@ -510,7 +510,7 @@ class Realtime:
                 continue
             event = "liveliness lost" if lost else "deadline missed"
             node.fault, node.fault_since, node.safe_since_step = f"{event} on {topic}", now, k
-            text = (f"{node.fault}: {total} missed deadlines of {deadline_s * 1e3:g} ms, liveliness lost "
+            text = (f"{node.fault}: {total} missed deadlines of {deadline_s * 1e3:g} ms since the start, liveliness lost "
                     f"{watch.liveliness_lost.get(topic, 0)} times, the last {kind} command for step {last}; "
                     f"safe state from step {k} (accelerator 0, brake {node.safe_brake:g}, displacement held)")
             node.publish_diagnostic("error", text, {
