@@ -5,6 +5,7 @@ numpy polylines over the whole universe, 1e-12) and against scikit-fuzzy's Contr
 the whole-system kernel against its parts (bit for bit), and the clipping of the inputs."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ["driver.fis", "driver_thesis.fis", "hst_controller.fis", "hst_controller_thesis.fis"]
 GRID_POINTS = 401
 SETTINGS = dict(deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+SCALE = float(os.environ.get("HHBUS_FUZZ_SCALE", "1"))   # more examples: HHBUS_FUZZ_SCALE=10
 
 
 def _grids(system):
@@ -47,7 +49,7 @@ def shipped():
     return out
 
 
-@settings(max_examples=60, **SETTINGS)
+@settings(max_examples=max(1, int(60 * SCALE)), **SETTINGS)
 @given(data=st.data())
 def test_kernels_equal_reference_and_skfuzzy(shipped, data):
     name = data.draw(st.sampled_from(SHIPPED), label="system")
@@ -75,7 +77,7 @@ def _finite_inputs(system):
     return st.tuples(*[one(v) for v in system.inputs])
 
 
-@settings(max_examples=300, **SETTINGS)
+@settings(max_examples=max(1, int(300 * SCALE)), **SETTINGS)
 @given(data=st.data())
 def test_kernels_whole_equal_parts_and_clip_the_inputs(shipped, data):
     name = data.draw(st.sampled_from(SHIPPED), label="system")
