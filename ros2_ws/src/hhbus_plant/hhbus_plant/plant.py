@@ -46,6 +46,10 @@ Explicit (forward Euler) step: the HST is evaluated at the state at the start of
 returned state k+1 carries the speed at the end of the step and the powertrain variables (and
 energies) of the step. Commands that are NaN/inf are rejected (the last valid one is held),
 out-of-range ones clamped; both are counted in `rejected_commands`.
+
+The step is compiled: `quasi_static_kernel.qs_step_kernel` on `plant_kernels`' frame, through
+`kernel_plant.KernelPlant` (docs/plant_kernels.md). This class keeps the parameters' constants, the
+initial state (the operating point at rest), the energy balance and the accumulator's readings.
 """
 from __future__ import annotations
 
@@ -61,10 +65,8 @@ from hhbus_plant.hst import LIMIT_NAMES, evaluate_hst_point
 from hhbus_plant.kernel_plant import KernelPlant
 from hhbus_plant.params import BusParameters
 from hhbus_plant.plant_kernels import ENERGY_TERMS, LOSS_TERMS, PLANT_QUASI_STATIC, STANDSTILL_SPEED, pack_constants
-from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
-                                 VALVE_MODES, DriverCommandSample, HstCommandSample, PlantStateSample,
-                                 check_fields, from_fields)
-from hhbus_plant.vehicle import motor_acceleration_from_vehicle, motor_speed_from_vehicle
+from hhbus_common.signals import VALVE_MODE_DRIVE, PlantStateSample, check_fields, from_fields
+from hhbus_plant.vehicle import motor_acceleration_from_vehicle
 
 # ENERGY_TERMS (the energies booked, J) and LOSS_TERMS (the balance's sinks besides road load, brakes
 # and kinetic energy): plant_kernels', imported here for the plant's users
@@ -80,19 +82,6 @@ _POINT_NAMES = tuple(name for name, _ in _POINT_FIELDS)
 _point_values = attrgetter(*(attribute for _, attribute in _POINT_FIELDS))  # one call: the tuple of them
 _NO_LIMITS = dict.fromkeys(LIMIT_NAMES, False)  # the state's limit flags of a step that reached none
 _EVALUATION_KEY = Struct("6d")  # _evaluate's inputs as their IEEE bytes (signed zeros apart, NaN its bits)
-
-
-def _finite_or(value, fallback):
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        return fallback, True
-    return (value, False) if math.isfinite(value) else (fallback, True)
-
-
-def _clamped(value, low, high):
-    clamped = min(max(value, low), high)
-    return clamped, clamped != value
 
 
 class Plant(KernelPlant):
@@ -196,35 +185,6 @@ class Plant(KernelPlant):
     def initial_state(self) -> PlantStateSample:
         return self._state
 
-    # -- commands ---------------------------------------------------------------------------
-    def _sanitize(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade):
-        accelerator, brk = driver.accelerator_pedal, driver.brake_pedal
-        x_m, x_p = hst.motor_displacement_fraction, hst.pump_displacement_fraction
-        if (type(accelerator) is float and type(brk) is float and type(x_m) is float and type(x_p) is float
-                and type(road_grade) is float and 0.0 <= accelerator <= 1.0 and 0.0 <= brk <= 1.0
-                and self._x_min_m <= x_m <= 1.0 and self._x_min_p <= x_p <= 1.0 and -0.3 <= road_grade <= 0.3
-                and hst.valve_mode in VALVE_MODES):
-            # every command finite and in range: what the checks below return for it, unchanged
-            self._last_driver = (accelerator, brk)
-            self._last_hst = (x_m, x_p)
-            return accelerator, brk, x_m, x_p, road_grade, hst.valve_mode, False
-        accelerator, bad_a = _finite_or(driver.accelerator_pedal, self._last_driver[0])
-        brk, bad_b = _finite_or(driver.brake_pedal, self._last_driver[1])
-        accelerator, clip_a = _clamped(accelerator, 0.0, 1.0)
-        brk, clip_b = _clamped(brk, 0.0, 1.0)
-        x_m, bad_m = _finite_or(hst.motor_displacement_fraction, self._last_hst[0])
-        x_p, bad_p = _finite_or(hst.pump_displacement_fraction, self._last_hst[1])
-        x_m, clip_m = _clamped(x_m, self._x_min_m, 1.0)
-        x_p, clip_p = _clamped(x_p, self._x_min_p, 1.0)
-        mode = hst.valve_mode if hst.valve_mode in VALVE_MODES else VALVE_MODE_DRIVE
-        bad_v = hst.valve_mode not in VALVE_MODES
-        grade, bad_g = _finite_or(road_grade, 0.0)
-        grade, clip_g = _clamped(grade, -0.3, 0.3)
-        rejected = any((bad_a, bad_b, clip_a, clip_b, bad_m, bad_p, clip_m, clip_p, bad_g, clip_g, bad_v))
-        self._last_driver = (accelerator, brk)
-        self._last_hst = (x_m, x_p)
-        return accelerator, brk, x_m, x_p, grade, mode, rejected
-
     # -- physics ----------------------------------------------------------------------------
     def _evaluate(self, torque, speed, x_m, x_p):
         """`evaluate_hst_point` at the state's accelerations; the last point again when its inputs are
@@ -238,22 +198,6 @@ class Plant(KernelPlant):
                                    pump_acceleration=self._pump_acceleration)
         self._last_evaluation = (key, point)
         return point
-
-    def _admissible_mode(self, requested, accelerator, brk, speed, demand):
-        """The requested valve mode if the state admits it, else DRIVE (mode transitions that
-        respect the accumulator's pressure limits and the speed)."""
-        a, p = self.params.accumulator, self.accumulator_pressure
-        motor, vehicle = self.params.motor, self.params.vehicle
-        if requested == VALVE_MODE_REGENERATION:
-            if brk > 0.0 and speed >= a.min_regeneration_speed and p < a.max_pressure * (1 - 1e-6):
-                return VALVE_MODE_REGENERATION
-        elif requested == VALVE_MODE_DISCHARGE:
-            if accelerator > 0.0 and p > a.precharge_pressure * 1.02 and speed > STANDSTILL_SPEED:
-                w_m = motor_speed_from_vehicle(vehicle, speed)
-                capacity = float(hu.motor_torque(motor, p, 1.0, w_m)) * vehicle.differential_ratio * vehicle.differential_efficiency
-                if 0.0 < demand <= capacity:
-                    return VALVE_MODE_DISCHARGE
-        return VALVE_MODE_DRIVE
 
     def max_tractive_torque(self, speed: float) -> float:
         """Pedal scale of the linear accelerator model (section 7.3), N*m at the wheels
