@@ -10,6 +10,7 @@ with the target (<= 10 us per step in the compiled loop) beside each figure; a v
 compile says why (`compiled_support`).
 
     tools/env.sh python bench/compiled_variants.py [--cycle bogota_urban] [--repeat 3] [--objects-seconds 120]
+                                                   [--plant-model dynamic|quasi_static]
 
 Last line: the figures as one JSON object.
 """
@@ -19,6 +20,7 @@ import argparse
 import json
 import os
 import time
+from dataclasses import replace
 
 from hhbus_analysis.compiled_loop import build_loop, compiled_support, run_compiled
 from hhbus_analysis.simulation import run_closed_loop
@@ -74,14 +76,16 @@ def main() -> None:
     parser.add_argument("--cycle", default="bogota_urban")
     parser.add_argument("--repeat", type=int, default=3)
     parser.add_argument("--objects-seconds", type=float, default=120.0)
+    parser.add_argument("--plant-model", default="dynamic", choices=("dynamic", "quasi_static"))
     args = parser.parse_args()
     params = load_parameters()
+    params = replace(params, plant=replace(params.plant, model=args.plant_model))
     cycle = load_cycle(args.cycle, dt=DT)
     head = cycle.head(args.objects_seconds)
-    print(f"{args.cycle}: {len(cycle)} steps compiled, {len(head)} steps as objects; dt {DT} s; "
+    print(f"{args.cycle}, {args.plant_model} plant: {len(cycle)} steps compiled, {len(head)} steps as objects; dt {DT} s; "
           f"load {os.getloadavg()[0]:.1f}; target <= {TARGET_US:.0f} us/step compiled")
     print(f"{'variant':24s} {'compiled CPU us/step':>17s} {'target':>8s} {'objects CPU us/step':>16s} {'speed-up':>9s}")
-    out = {"cycle": args.cycle, "steps": len(cycle), "objects_steps": len(head), "target_us": TARGET_US,
+    out = {"cycle": args.cycle, "plant_model": args.plant_model, "steps": len(cycle), "objects_steps": len(head), "target_us": TARGET_US,
            "load": round(os.getloadavg()[0], 2), "variants": {}}
     for v in _cases():
         label = v.name + (f" ({v.coast_policy})" if v.coast_policy else "")

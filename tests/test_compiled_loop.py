@@ -133,9 +133,9 @@ def test_every_hst_variant_compiles_and_the_others_say_why(params):
     quasi_static = replace(params, plant=replace(params.plant, model="quasi_static"))
     for v in NAMED:
         for p in (params, quasi_static):
-            reason = compiled_support(v, p)
-            assert (reason is None) == (v.transmission in ("hst", "electric")), (v.name, reason)
-            assert reason is None or v.transmission in reason
+            assert compiled_support(v, p) is None, (v.name, compiled_support(v, p))
+    plugin = str(ROOT / "examples" / "my_controller" / "my_controller.py") + ":MyController"
+    assert "plugin" in compiled_support(plugin, params)
 
 
 @pytest.mark.parametrize("cycle_name", ["sort1", "bogota_urban"])
@@ -169,26 +169,30 @@ def test_every_compiled_variant_equals_the_in_process_loop_bit_for_bit(params, n
 
 
 QUASI_STATIC_CASES = [("fixed", None), ("ideal", None), ("fuzzy", None), ("pi", None), ("thesis", None),
-                      ("fuzzy+regen", None), ("fuzzy", "freewheel"), ("electric", None)]
+                      ("fuzzy+regen", None), ("fuzzy", "freewheel"), ("electric", None), ("power_split", None),
+                      ("power_split+regen", None)]
 
 
 @pytest.mark.parametrize("cycle_name", ["sort1", "bogota_urban"])
 @pytest.mark.parametrize("name, coast_policy", QUASI_STATIC_CASES,
                          ids=[f"{n}-{c or 'own'}" for n, c in QUASI_STATIC_CASES])
 def test_the_kernel_plants_in_the_loop_equal_the_in_process_loop_bit_for_bit(params, name, coast_policy, cycle_name):
-    # the quasi-static HST plant (--plant-model quasi_static) and the electric bus: their step kernels
+    # the quasi-static HST plant (--plant-model quasi_static), the electric bus and the power split
+    # (its strategy's kernel, hhbus_hst_ctrl.kernels.power_split_displacements): their step kernels
     # (hhbus_plant.kernel_plant) in kernel_plant_loop against run_closed_loop of the same classes
     from hhbus_analysis.variants import variant
     from hhbus_driver.driver import make_driver
     from hhbus_hst_ctrl.strategies import make_strategy
     from hhbus_plant.electric_drive import ElectricDrivePlant
+    from hhbus_plant.transmissions import make_transmission_plant
 
     v = variant(name).with_coast_policy(coast_policy)
     quasi_static = replace(params, plant=replace(params.plant, model="quasi_static"))
     cycle = _head(cycle_name, 60)
     compiled = run_compiled(cycle, quasi_static, DT, variant=v)
     strategy = make_strategy(v.strategy, quasi_static, DT, regeneration=v.regeneration, coast_policy=v.coast_policy)
-    plant = ElectricDrivePlant(quasi_static, DT) if v.transmission == "electric" else None
+    plant = (ElectricDrivePlant(quasi_static, DT) if v.transmission == "electric"
+             else make_transmission_plant(quasi_static, DT, v.transmission) if v.transmission == "power_split" else None)
     oracle = run_closed_loop(cycle, v.strategy, quasi_static, dt=DT, strategy=strategy, plant=plant,
                              driver=make_driver(quasi_static, DT, variant=v.driver))
     assert type(compiled.plant) is type(oracle.plant) and type(oracle.plant).__name__ != "DynamicPlant"
@@ -244,8 +248,6 @@ def test_kernel_equals_the_same_code_uncompiled(params):
 
 
 def test_what_the_kernel_does_not_cover_is_refused(params):
-    with pytest.raises(ArgumentError, match="power_split"):
-        run_compiled(_sort1(2), params, DT, variant="power_split")
     with pytest.raises(ArgumentError, match="plugin"):
         run_compiled(_sort1(2), params, DT, variant=str(ROOT / "examples" / "my_controller" / "my_controller.py")
                      + ":MyController")

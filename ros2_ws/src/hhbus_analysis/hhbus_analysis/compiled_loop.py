@@ -36,7 +36,8 @@ from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_
 from hhbus_driver.kernels import driver_inputs, driver_pedals
 from hhbus_fuzzy.kernels import NEEDS_GRID_SUMS, NON_FINITE, evaluate_kernel
 from hhbus_hst_ctrl import kernels as hst_kernels
-from hhbus_hst_ctrl.kernels import (FIXED, FUZZY, IDEAL, N_STATE, PI, S_BLOCKED_DISCHARGE, S_BLOCKED_REGENERATION,
+from hhbus_hst_ctrl.kernels import (FIXED, FUZZY, IDEAL, N_STATE, PI, POWER_SPLIT, S_BLOCKED_DISCHARGE, S_BLOCKED_REGENERATION,
+                                    S_LOCK_SINCE, S_LOCKED, power_split_displacements, power_split_valve_mode,
                                     S_COAST_FOR, S_ESTIMATOR_ACCELERATION, S_ESTIMATOR_SPEED, S_MOTOR_FRACTION,
                                     S_PREVIOUS_ERROR, S_PUMP_FRACTION, S_REQUESTED_MODE, S_SINCE_CHANGE,
                                     STRATEGY_CODES, estimator_update, fuzzy_motor_fraction, fuzzy_strategy_inputs,
@@ -48,7 +49,9 @@ from hhbus_plant.electric_drive import ElectricDrivePlant
 from hhbus_plant.electric_kernel import electric_step_kernel
 from hhbus_plant.kernel_plant import KernelPlant
 from hhbus_plant.dynamic_plant import DynamicPlant
-from hhbus_plant.plant_kernels import PLANT_DYNAMIC, PLANT_ELECTRIC, PLANT_QUASI_STATIC
+from hhbus_plant.plant_kernels import PLANT_DYNAMIC, PLANT_ELECTRIC, PLANT_POWER_SPLIT, PLANT_QUASI_STATIC
+from hhbus_plant.power_split_kernel import ps_step_kernel
+from hhbus_plant.transmissions import make_transmission_plant
 from hhbus_plant.quasi_static_kernel import qs_step_kernel
 
 # the row columns the driver and the strategy read (passed to the kernel: not compiled in)
@@ -69,7 +72,8 @@ REFERENCE_NAMES = ("reference_speed", "reference_acceleration", "road_grade")
 _DEPENDENCY_MODULES = ("hhbus_common.kernels", "hhbus_common.signals", "hhbus_fuzzy.defuzzify", "hhbus_fuzzy.kernels",
                        "hhbus_plant.maps.kernels", "hhbus_plant.components.sensors", "hhbus_plant.components.wilson",
                        "hhbus_plant.components.step_kernel", "hhbus_plant.plant_kernels",
-                       "hhbus_plant.quasi_static_kernel", "hhbus_plant.electric_kernel", "hhbus_plant.accumulator",
+                       "hhbus_plant.quasi_static_kernel", "hhbus_plant.electric_kernel",
+                       "hhbus_plant.power_split_kernel", "hhbus_plant.accumulator",
                        "hhbus_plant.idle", "hhbus_driver.kernels", "hhbus_hst_ctrl.constants", "hhbus_hst_ctrl.kernels",
                        __name__)
 DEPENDENCIES_KEY = zlib.crc32(b"".join(Path(sys.modules[name].__file__).read_bytes() for name in _DEPENDENCY_MODULES))
@@ -232,6 +236,14 @@ def _controllers_step(row, columns, speed, acceleration, grade, x, driver_ints, 
         else:
             x_m, x_p = motor_fraction, pump_fraction
             st[S_PREVIOUS_ERROR] = math.nan
+    elif strategy_code == POWER_SPLIT:   # PowerSplitStrategy.command: no coast policy, its own valve mode
+        x_m, x_p, locked, st[S_LOCK_SINCE] = power_split_displacements(
+            strategy_k, driving, optimal_motor, optimal_pump, demand, motor_fraction, pump_fraction,
+            st[S_LOCKED] != 0.0, st[S_LOCK_SINCE])
+        st[S_LOCKED] = 1.0 if locked else 0.0
+        st[S_MOTOR_FRACTION], st[S_PUMP_FRACTION] = x_m, x_p
+        return (accelerator, brake, compression, x_m, x_p, optimal_speed, True,
+                power_split_valve_mode(strategy_k, row[brake_col]))
     elif strategy_code == PI:
         if driving:
             error = relative_error(strategy_k, w_measured, optimal_speed)
@@ -307,7 +319,8 @@ def kernel_plant_loop(speed, acceleration, grade, columns, driver_ints, driver_f
                       strategy_k, strategy_state, regeneration, map_ints, map_floats, c, n, sensor_table,
                       battery_table, noise, state, rows, driver_out, hst_out, scratch, plant_code):
     """closed_loop_kernel on a KernelPlant (hhbus_plant.kernel_plant: the quasi-static HST,
-    `plant_code` PLANT_QUASI_STATIC, or the electric bus, PLANT_ELECTRIC), its step kernel with the
+    `plant_code` PLANT_QUASI_STATIC, the power split, PLANT_POWER_SPLIT, or the electric bus,
+    PLANT_ELECTRIC), its step kernel with the
     dynamic plant's signature (plant_kernels; `state` its STATE_NAMES array, `scratch` its work array).
     Returns DEPENDENCIES_KEY as compiled."""
     x = np.empty(3)
@@ -319,6 +332,9 @@ def kernel_plant_loop(speed, acceleration, grade, columns, driver_ints, driver_f
             strategy_sums, strategy_k, strategy_state, regeneration, map_ints, map_floats)
         if plant_code == PLANT_QUASI_STATIC:   # Plant.step_row
             qs_step_kernel(c, n, sensor_table, battery_table, noise, state, rows[k + 1], scratch,
+                           accelerator, brake, x_m, x_p, valve_mode, enabled, grade[k])
+        elif plant_code == PLANT_POWER_SPLIT:  # PowerSplitPlant.step_row
+            ps_step_kernel(c, n, sensor_table, battery_table, noise, state, rows[k + 1], scratch,
                            accelerator, brake, x_m, x_p, valve_mode, enabled, grade[k])
         else:                                   # ElectricDrivePlant.step_row
             electric_step_kernel(c, n, sensor_table, battery_table, noise, state, rows[k + 1], scratch,
@@ -361,7 +377,7 @@ def _strategy_state(strategy) -> np.ndarray:
     state = np.zeros(N_STATE)
     state[S_MOTOR_FRACTION], state[S_PUMP_FRACTION] = strategy.motor_fraction, strategy.pump_fraction
     state[S_PREVIOUS_ERROR] = getattr(strategy, "previous_error", math.nan)
-    state[S_COAST_FOR] = strategy.coast_for
+    state[S_COAST_FOR] = getattr(strategy, "coast_for", 0.0)   # (the power split has no coast policy of its own)
     estimator = getattr(strategy, "estimator", None)
     state[S_ESTIMATOR_SPEED] = estimator._speed if estimator is not None else math.nan
     state[S_ESTIMATOR_ACCELERATION] = estimator.acceleration if estimator is not None else 0.0
@@ -371,6 +387,8 @@ def _strategy_state(strategy) -> np.ndarray:
     blocked = modes.blocked if modes is not None else {}
     state[S_BLOCKED_REGENERATION] = blocked.get(VALVE_MODE_REGENERATION, 0.0)
     state[S_BLOCKED_DISCHARGE] = blocked.get(VALVE_MODE_DISCHARGE, 0.0)
+    state[S_LOCKED] = 1.0 if getattr(strategy, "locked", True) else 0.0   # the power split's
+    state[S_LOCK_SINCE] = getattr(strategy, "since_change", math.inf)
     return state
 
 
@@ -382,7 +400,7 @@ def _as_variant(variant) -> Variant:
 COMPILED_STRATEGIES = tuple(STRATEGY_CODES)
 COMPILED_DRIVERS = ("ours", "thesis")
 COMPILED_COAST_POLICIES = ("hold", "destroke", "freewheel")
-COMPILED_TRANSMISSIONS = ("hst", "electric")
+COMPILED_TRANSMISSIONS = ("hst", "electric", "power_split")
 COMPILED_PLANT_MODELS = ("dynamic", "quasi_static")
 
 
@@ -410,7 +428,7 @@ def _plant_code(plant) -> int | None:
     if isinstance(plant, DynamicPlant):
         return PLANT_DYNAMIC
     code = getattr(plant, "plant_code", None) if isinstance(plant, KernelPlant) else None
-    return code if code in (PLANT_QUASI_STATIC, PLANT_ELECTRIC) else None
+    return code if code in (PLANT_QUASI_STATIC, PLANT_ELECTRIC, PLANT_POWER_SPLIT) else None
 
 
 def build_loop(cycle, params, dt: float, data=None, variant="fuzzy"):
@@ -431,7 +449,12 @@ def build_loop(cycle, params, dt: float, data=None, variant="fuzzy"):
     driver = make_driver(params, dt, data=data, variant=v.driver)
     strategy = make_strategy(v.strategy, params, dt, data=data, regeneration=v.regeneration,
                              coast_policy=v.coast_policy)
-    plant = ElectricDrivePlant(params, dt) if v.transmission == "electric" else make_plant(params, dt)
+    if v.transmission == "electric":
+        plant = ElectricDrivePlant(params, dt)
+    elif v.transmission == "hst":
+        plant = make_plant(params, dt)
+    else:
+        plant = make_transmission_plant(params, dt, v.transmission)
     if not plant.compiled or _plant_code(plant) is None:
         raise ArgumentError(f"compiled loop: variant {v.name!r}: the plant {type(plant).__name__} has no compiled step "
                             "in the loop")
@@ -526,7 +549,8 @@ def _recompile_if_stale(kernel, arguments) -> None:
         hst.tractive_torque_estimate(k, 1.0, 0.1), hst.estimator_update(k, 1.0, 0.9, 0.1)
         hst.thesis_inputs(k, 1.0, 1.0, 1.0, map_ints, map_floats), hst.strategy_command(k, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
         hst.assist_capacity(k, 1e7, 1.0), hst.wanted_mode(k, 0, 0.0, 0.5, 0.5, 1.0, 1.0, 1e7)
-        hst._blocked_after(1.0, 0.01)
+        hst._blocked_after(1.0, 0.01), hst.power_split_valve_mode(k, 0.0)
+        hst.power_split_displacements(k, True, 0.5, 0.5, 1.0, 1.0, 0.0, True, 1.0)
         hst.valve_mode_select(k, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.5, 1.0, 1.0, 1e7)
         _fuzzy_output(np.zeros(3), arguments[4], arguments[5], arguments[6], arguments[7])
         rows = arguments[25]
@@ -537,7 +561,8 @@ def _recompile_if_stale(kernel, arguments) -> None:
                        hst.relative_error, hst._limited, hst.fuzzy_strategy_inputs, hst.fuzzy_motor_fraction,
                        hst.ideal_displacements, hst.pi_motor_fraction, hst.tractive_torque_estimate,
                        hst.estimator_update, hst.thesis_inputs, hst.strategy_command, hst.assist_capacity,
-                       hst.wanted_mode, hst._blocked_after, hst.valve_mode_select, _fuzzy_output, _controllers_step,
+                       hst.wanted_mode, hst._blocked_after, hst.valve_mode_select, hst.power_split_displacements,
+                       hst.power_split_valve_mode, _fuzzy_output, _controllers_step,
                        _store, kernel, dependencies_key):   # callees first
             if hasattr(callee, "recompile"):
                 callee.recompile()

@@ -41,14 +41,18 @@ from hhbus_plant.maps.kernels import lookup_kernel
  K_MIN_REGENERATION_SPEED, K_LAUNCH_ASSIST_SPEED, K_ASSIST_MIN_SOC, K_ASSIST_START_SOC, K_ASSIST_ACCELERATOR_ON,
  K_ASSIST_ACCELERATOR_OFF, K_ASSIST_MARGIN_ON, K_ASSIST_MARGIN_OFF, K_MODE_DWELL, K_REFUSED_HOLD,
  K_REGENERATION_MAX_SOC,
- K_REENGAGE_SPEED, N_CONSTANTS) = range(40)
+ K_REENGAGE_SPEED,
+ # the power split's strategy
+ K_MAP_MAX_TORQUE, K_REGENERATE, N_CONSTANTS) = range(42)
 COAST_POLICY_CODES = {name: code for code, name in enumerate(C.COAST_POLICIES)}   # hold 0, destroke 1, freewheel 2
-STRATEGY_CODES = {"fixed": 0, "ideal": 1, "fuzzy": 2, "pi": 3, "fuzzy_thesis": 4}   # the compiled loop's switch
-FIXED, IDEAL, FUZZY, PI, FUZZY_THESIS = range(5)
+STRATEGY_CODES = {"fixed": 0, "ideal": 1, "fuzzy": 2, "pi": 3, "fuzzy_thesis": 4,   # the compiled loop's switch
+                  "power_split": 5}
+FIXED, IDEAL, FUZZY, PI, FUZZY_THESIS, POWER_SPLIT = range(6)
 
 # a strategy's state in the compiled loop (strategy_state's slots)
 (S_MOTOR_FRACTION, S_PUMP_FRACTION, S_PREVIOUS_ERROR, S_COAST_FOR, S_ESTIMATOR_SPEED, S_ESTIMATOR_ACCELERATION,
- S_REQUESTED_MODE, S_SINCE_CHANGE, S_BLOCKED_REGENERATION, S_BLOCKED_DISCHARGE, N_STATE) = range(11)
+ S_REQUESTED_MODE, S_SINCE_CHANGE, S_BLOCKED_REGENERATION, S_BLOCKED_DISCHARGE, S_LOCKED, S_LOCK_SINCE,
+ N_STATE) = range(13)
 
 
 def strategy_constants(strategy) -> np.ndarray:
@@ -82,6 +86,10 @@ def strategy_constants(strategy) -> np.ndarray:
     k[K_ASSIST_MARGIN_ON], k[K_ASSIST_MARGIN_OFF] = C.ASSIST_TORQUE_MARGIN
     k[K_MODE_DWELL], k[K_REFUSED_HOLD] = C.MODE_DWELL, C.REFUSED_HOLD
     k[K_REGENERATION_MAX_SOC] = C.REGENERATION_MAX_STATE_OF_CHARGE
+    reference = getattr(strategy, "reference", None)
+    k[K_MAP_MAX_TORQUE] = (float(reference.map.torque[-1]) if reference is not None and reference.map is not None
+                           else math.inf)
+    k[K_REGENERATE] = 1.0 if getattr(strategy, "regenerate", False) else 0.0
     return k
 
 
@@ -300,7 +308,35 @@ def valve_mode_select(k, requested, since_change, blocked_regeneration, blocked_
     return requested, since_change, blocked_regeneration, blocked_discharge
 
 
-__all__ = ["strategy_constants", "strategy_reference", "relative_error", "fuzzy_strategy_inputs",
+@njit(cache=True)
+def power_split_displacements(k, driving, optimal_b, optimal_a, demand, fraction_b, fraction_a, locked, since_change):
+    """PowerSplitStrategy._displacements: (unit B, unit A, locked up, time since the mode changed).
+    The lock-up is wanted without an optimum, above the map's torque range or where the optimum's
+    unit A is below its minimum; a change of mode is held MODE_DWELL s; locked up: B held, A = 0;
+    split: the optimum within the units' ranges (B held, A held without an optimum)."""
+    since_change += k[K_DT]
+    if not driving or demand > k[K_MAP_MAX_TORQUE]:
+        wanted = True
+    else:
+        wanted = optimal_a < k[K_PUMP_MIN_FRACTION]
+    if wanted != locked and since_change >= k[K_MODE_DWELL]:
+        locked, since_change = wanted, 0.0
+    if locked:
+        return fraction_b, 0.0, locked, since_change
+    if not driving:
+        return fraction_b, fraction_a, locked, since_change
+    return (_min(_max(optimal_b, k[K_MOTOR_MIN_FRACTION]), 1.0), _min(_max(optimal_a, k[K_PUMP_MIN_FRACTION]), 1.0),
+            locked, since_change)
+
+
+@njit(cache=True)
+def power_split_valve_mode(k, brake_pedal):
+    """PowerSplitStrategy's valve mode: REGENERATION through the locked-up train while the brake
+    pedal is pressed (with regeneration), else DRIVE."""
+    return VALVE_MODE_REGENERATION if k[K_REGENERATE] != 0.0 and brake_pedal > 0.0 else VALVE_MODE_DRIVE
+
+
+__all__ = ["power_split_displacements", "power_split_valve_mode", "strategy_constants", "strategy_reference", "relative_error", "fuzzy_strategy_inputs",
            "motor_torque_loss", "torque_floor", "ideal_displacements", "pi_motor_fraction", "fuzzy_motor_fraction",
            "tractive_torque_estimate", "estimator_update", "thesis_inputs", "strategy_command", "assist_capacity",
            "wanted_mode", "valve_mode_select", "COAST_POLICY_CODES", "STRATEGY_CODES"]

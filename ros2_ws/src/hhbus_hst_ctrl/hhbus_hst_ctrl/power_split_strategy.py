@@ -20,9 +20,10 @@ from __future__ import annotations
 import math
 
 from hhbus_common.errors import ArgumentError
-from hhbus_common.signals import VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION, HstCommandSample, PlantStateSample
+from hhbus_common.signals import HstCommandSample, PlantStateSample
+from hhbus_hst_ctrl import kernels as _kernels
 from hhbus_hst_ctrl.registry import register_strategy
-from hhbus_hst_ctrl.strategies import MODE_DWELL, Strategy
+from hhbus_hst_ctrl.strategies import Strategy
 
 
 @register_strategy("power_split")
@@ -42,6 +43,7 @@ class PowerSplitStrategy(Strategy):
             optimal_map = load_power_split_map(params, self.split)
         super().__init__(params, dt, optimal_map, regeneration=False, coast_policy=coast_policy)
         self.regenerate = bool(regeneration)
+        self._constants = _kernels.strategy_constants(self)   # with the map's torque range and `regenerate`
 
     @classmethod
     def check_coast_policy(cls, coast_policy) -> None:
@@ -56,32 +58,22 @@ class PowerSplitStrategy(Strategy):
         self.locked = True
         self.since_change = math.inf
 
-    def _wants_lockup(self, state: PlantStateSample, optimum) -> bool:
-        if optimum is None or state.tractive_torque_demand > float(self.reference.map.torque[-1]):
-            return True
-        return optimum[2] < self.params.pump.min_displacement_fraction
-
     def _displacements(self, state, optimum):
-        self.since_change += self.dt
-        wanted = self._wants_lockup(state, optimum)
-        if wanted != self.locked and self.since_change >= MODE_DWELL:
-            self.locked, self.since_change = wanted, 0.0
-        if self.locked:
-            return self.motor_fraction, 0.0
-        if optimum is None:
-            return self.motor_fraction, self.pump_fraction
-        low_b, low_a = self.params.motor.min_displacement_fraction, self.params.pump.min_displacement_fraction
-        return min(max(optimum[1], low_b), 1.0), min(max(optimum[2], low_a), 1.0)
+        """hhbus_hst_ctrl.kernels.power_split_displacements (the compiled loop's too)."""
+        driving = optimum is not None
+        x_b, x_a, self.locked, self.since_change = _kernels.power_split_displacements(
+            self._constants, driving, optimum[1] if driving else math.nan, optimum[2] if driving else math.nan,
+            state.tractive_torque_demand, self.motor_fraction, self.pump_fraction, self.locked, self.since_change)
+        return x_b, x_a
 
     def command(self, state: PlantStateSample) -> HstCommandSample:
         optimum = self.reference.at(state)
         x_b, x_a = self._displacements(state, optimum)
         self.motor_fraction, self.pump_fraction = x_b, x_a
-        braking = self.regenerate and state.brake_pedal > 0.0
         return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_b),
                                 pump_displacement_fraction=float(x_a),
                                 reference_emotor_speed=optimum[0] if optimum else math.nan,
-                                valve_mode=VALVE_MODE_REGENERATION if braking else VALVE_MODE_DRIVE)
+                                valve_mode=int(_kernels.power_split_valve_mode(self._constants, state.brake_pedal)))
 
 
 __all__ = ["PowerSplitStrategy"]
