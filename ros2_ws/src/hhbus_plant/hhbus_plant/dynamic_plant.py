@@ -80,6 +80,7 @@ from hhbus_plant.components.line import line_record
 from hhbus_plant.components.rotor import rotor_record
 from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK, SensorSet
 from hhbus_plant.components.servo import servo_record
+from hhbus_plant.components.wilson import linear_conductance
 from hhbus_plant.components.step_kernel import (COMMAND_NAMES, ENERGY_TERMS, N_OUT, N_ROW, N_STATE, STATE_NAMES,
                                                 initial_row_kernel, pack_constants, plant_step_kernel, replay_kernel)
 from hhbus_plant.kernel_plant import as_float, as_mode, sample_from_row
@@ -117,8 +118,10 @@ class DynamicPlant:
         self.h = self.dt / self.substeps
         # the components' parameter records (components.*), what the kernel's constants are packed from
         self.pump_unit, self.motor_unit = hu.unit_model(params.pump), hu.unit_model(params.motor)
+        # the line's leakage, linear in its pressure (step_kernel._line_advance: exact for a linear one)
         self.line = line_record(dyn.line, params.transmission.relief_pressure,
-                                self.pump_unit.leakage_conductance + self.motor_unit.leakage_conductance)
+                                linear_conductance(self.pump_unit.leakage_conductance)
+                                + linear_conductance(self.motor_unit.leakage_conductance))
         rate = params.transmission.displacement_rate_limit
         self.pump_servo = servo_record(dyn.pump_servo, rate, params.pump.min_displacement_fraction, 1.0, self.h)
         self.motor_servo = servo_record(dyn.motor_servo, rate, params.motor.min_displacement_fraction, 1.0, self.h)
@@ -174,7 +177,7 @@ class DynamicPlant:
             "motor_inertia_ratio": motor.inertia * self._motor_ratio,
             "charge_torque": getattr(getattr(p, "charge", None), "pump_torque", 0.0),   # N*m, the charge pump
             "spin_force": getattr(p, "differential_spin_torque", 0.0) / v.wheel_radius,   # N, the axle's spin
-            "pump_leakage_share": self.pump_unit.leakage_conductance / self.line.leakage_conductance,
+            "pump_leakage_share": linear_conductance(self.pump_unit.leakage_conductance) / self.line.leakage_conductance,
             "standstill_speed": STANDSTILL_SPEED, "emotor_max_speed": emotor.max_speed,
             "copper_loss": emotor.copper_loss_coefficient, "iron_loss": emotor.iron_loss_coefficient,
             "windage_loss": emotor.windage_loss_coefficient, "constant_loss": emotor.constant_loss,

@@ -33,6 +33,7 @@ from hhbus_common.data_directory import DataDirectory
 from hhbus_common.errors import ParameterError
 from hhbus_plant import emotor as em
 from hhbus_plant import hydraulic_units as hu
+from hhbus_plant.components import wilson
 from hhbus_plant.hst import LIMIT_TOLERANCE, HstOperatingPoint
 from hhbus_plant.params import BusParameters, _read_yaml, _section, _values
 
@@ -287,7 +288,7 @@ def evaluate_split(params: BusParameters, ps: PowerSplitParameters, tractive_tor
     am, bm = hu.unit_model(a_unit), hu.unit_model(b_unit)   # Wilson's coefficients (components.wilson)
     kv = bm.viscous_per_speed
     eff_d = x_b * bm.displacement - bm.friction_per_pressure   # wilson.motor_pressure_for_torque's x D - c_p
-    lam = am.leakage_conductance + bm.leakage_conductance
+    lam = wilson.linear_conductance(am.leakage_conductance) + wilson.linear_conductance(bm.leakage_conductance)
     with np.errstate(divide="ignore", invalid="ignore"):
         safe = np.where(eff_d > 0.0, eff_d, 1.0)
         p0 = (b_torque + bm.constant) / safe

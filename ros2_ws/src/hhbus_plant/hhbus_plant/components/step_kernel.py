@@ -404,7 +404,7 @@ def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_dem
         if open_valve:
             p_a = _gas_pressure(c, gas_volume, gas_temperature)
             q_ideal = x_m * d_m * w_m
-            g_node = g_m + fill
+            g_node = leakage_flow(g_m, 1.0) + fill   # the unit's leakage per Pa (linear: wilson.linear_conductance)
             if regenerating:
                 q_valve = _unit_flow(c, q_ideal + fill * pressure - g_node * p_a, g_node)
                 p_new = p_a + k_valve * q_valve * abs(q_valve)
@@ -439,7 +439,7 @@ def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_dem
             else:
                 acc_out -= p_a * accepted
             q_relief = sub_relief = 0.0
-            sub_leakage = g_m * p_mean * p_mean * h
+            sub_leakage = leakage_flow(g_m, p_mean) * p_mean * h
             pump_leak_share = 0.0
             p_pump = 0.0
         else:
@@ -465,7 +465,7 @@ def _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_dem
         loss_pump_ref = torque_loss(cw_p, cp_p, tc_p, p_ref, w_p)
         t_ff = (x_p * d_p * p_ref + loss_pump_ref + t_charge) / (gear * eta_g)
         w_ref_prev = w_ref
-        w_ref = gear * (x_m * d_m * w_m + (0.0 if open_valve else leakage_flow(leak_g, pressure))) / (x_p * d_p)
+        w_ref = gear * (x_m * d_m * w_m + (0.0 if open_valve else leak_g * pressure)) / (x_p * d_p)   # the line's G p
         t_ff += j_rotor * (w_ref - w_ref_prev) / h
         if enabled:
             t_cmd, limited = _torque_command(c, t_ff, w_ref, w_em, envelope)

@@ -84,6 +84,23 @@ def efficiencies(displacement, conductance, viscous_per_speed, friction_per_pres
     return (1.0 if 1.0 < volumetric else volumetric), (1.0 if 1.0 < mechanical else mechanical)
 
 
+_LINEARITY_POINTS = (1.0e5, 1.0e7, 4.0e7)   # Pa
+
+
+def linear_conductance(conductance: float) -> float:
+    """The leakage per Pa of `leakage_flow` (its value at 1 Pa: the coefficient itself for the
+    model as written), m^3/(s*Pa), for the solvers that use the leakage's linearity in dp (the
+    dynamic plant's line and valve-A node, the power split's closed-form e-motor speed). A
+    `leakage_flow` that is not linear in dp is refused (ValueError), not approximated."""
+    g = float(leakage_flow(conductance, 1.0))
+    for p in _LINEARITY_POINTS:
+        if not math.isclose(float(leakage_flow(conductance, p)), g * p, rel_tol=1e-12, abs_tol=0.0):
+            raise ValueError("components.wilson.leakage_flow is not linear in the pressure: the dynamic plant's "
+                             "line update (step_kernel._line_advance) and the power split's closed-form speed "
+                             "need a solver for the new model")
+    return g
+
+
 # -- the scalar functions over numpy arrays (the vectorised API, hhbus_plant.hydraulic_units) ----------
 
 @njit(cache=True)
@@ -150,5 +167,5 @@ def efficiencies_array(unit: WilsonUnit, pressure, displacement_fraction, speed,
     return volumetric.reshape(shape), mechanical.reshape(shape)
 
 
-__all__ = ["WilsonUnit", "coefficients", "leakage_flow", "torque_loss", "motor_pressure_for_torque", "efficiencies",
+__all__ = ["WilsonUnit", "coefficients", "linear_conductance", "leakage_flow", "torque_loss", "motor_pressure_for_torque", "efficiencies",
            "leakage_flow_array", "torque_loss_array", "motor_pressure_for_torque_array", "efficiencies_array"]
