@@ -45,7 +45,8 @@ TIMING_KEYS = ("wall_s", "cpu_s")  # a result's keys that are measured, not comp
 NOT_OVERRIDES = ("strategy", "plant_model")  # keys of `changes` that are not parameter overrides
 POOL_CONTEXT = "forkserver"  # no fork of a process with threads (ROS, Dask); the server imports once
 PRELOAD = ("hhbus_analysis.simulation", "hhbus_analysis.sweep", "hhbus_analysis.compare", "hhbus_driver.driver",
-           "hhbus_hst_ctrl.strategies", "hhbus_plant.dynamic_plant")
+           "hhbus_hst_ctrl.strategies", "hhbus_plant.dynamic_plant",
+           "hhbus_analysis.pool_warmup")  # the compiled loop's kernels loaded in the server, once for every worker
 
 
 class BatchError(HhbusError):

@@ -6,7 +6,8 @@ plants, batch.run_scenario_here). `run_jobs` puts all of them, of every cycle, o
 costliest first (so the VECTO cycle does not start last), a progress line per job on stderr
 (`Progress`), and returns the results in the jobs' order. One pool for the whole study: each worker
 imports the modules once (the forkserver preloads them) and loads the numba kernels and the data
-once, where a pool per cycle paid that at every cycle. Each job is deterministic, its result the
+once (hhbus_analysis.pool_warmup: in the forkserver, before any worker is forked), where a pool per
+cycle paid that at every cycle. Each job is deterministic, its result the
 same on any worker and in this process.
 """
 from __future__ import annotations
@@ -20,9 +21,11 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 POOL_CONTEXT = "forkserver"  # no fork of a process with threads; the server imports PRELOAD once
+# the modules the forkserver imports once for every worker; pool_warmup loads the compiled loop's kernels
+# in the server, so a worker forked from it does not load (or compile) them again
 PRELOAD = ("hhbus_analysis.simulation", "hhbus_analysis.compiled_loop", "hhbus_analysis.compare",
            "hhbus_analysis.batch", "hhbus_analysis.sweep", "hhbus_driver.driver", "hhbus_hst_ctrl.strategies",
-           "hhbus_plant.dynamic_plant")
+           "hhbus_plant.dynamic_plant", "hhbus_analysis.pool_warmup")
 
 
 @dataclass(frozen=True)
