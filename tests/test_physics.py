@@ -209,10 +209,8 @@ def test_plant_enforces_and_flags_limits(params):
     assert "limit_pressure_relief" in flags
 
     # a demand beyond the rating (a bench's pedal scale, say) is held at the rating and flagged
-    class Overdriven(Plant):
-        def max_tractive_torque(self, speed):
-            return 2.0 * super().max_tractive_torque(speed)
-    plant = Overdriven(params, 0.01)
+    plant = Plant(params, 0.01)
+    plant.pedal_scale = 2.0   # the pedal asks twice the envelope's tractive torque
     for k in range(50):
         state = plant.step(DriverCommandSample(k, 1.0, 0.0, 1.0), HstCommandSample(k, 1.0, 1.0, math.nan), 0.0)
         assert state.limit_motor_torque and state.motor_torque <= params.motor.rated_torque * (1 + 1e-9)
