@@ -125,6 +125,58 @@ def step_costs(params: BusParameters, demand: CycleDemand, k: int, xm: np.ndarra
     return idle_table(pump_speed) + 0.0 * XP
 
 
+CHUNK_STEPS = 256  # steps whose costs are evaluated at once (numpy over steps x Dm x Dp; ~30 MB at 41 x 41)
+
+
+def chunk_costs(params: BusParameters, demand: CycleDemand, ks: np.ndarray, xm: np.ndarray, xp: np.ndarray,
+                idle_table: _IdleTable) -> np.ndarray:
+    """`step_costs` of the steps `ks` at once, (len(ks), n_m, n_p): the same numbers, element by element
+    (evaluate_hst over the steps' axis too: 1.6x faster than step by step on sort1)."""
+    t, v = demand.torque[ks], demand.speed[ks]
+    XM, XP = xm[None, :, None], xp[None, None, :]
+    w_m = np.asarray(motor_speed_from_vehicle(params.vehicle, v), dtype=float)[:, None, None]
+    pump_speed = w_m * XM * params.motor.displacement / (XP * params.pump.displacement)
+    out = idle_table(pump_speed) + 0.0 * XP
+    driving = t > 0.0
+    if driving.any():
+        point = evaluate_hst(params, t[driving][:, None, None], v[driving][:, None, None], XM, XP,
+                             motor_acceleration=demand.motor_acceleration[ks][driving][:, None, None])
+        power = np.where(point.feasible, np.asarray(point.electric_power, dtype=float), np.inf)
+        out[driving] = np.where(np.isfinite(power), power, np.inf)
+    return out
+
+
+def costs_backwards(params: BusParameters, demand: CycleDemand, xm: np.ndarray, xp: np.ndarray,
+                    idle_table: _IdleTable):
+    """(k, step_costs of k) for k = N-1 .. 0, evaluated CHUNK_STEPS at a time."""
+    for end in range(len(demand.torque), 0, -CHUNK_STEPS):
+        ks = np.arange(max(0, end - CHUNK_STEPS), end)
+        block = chunk_costs(params, demand, ks, xm, xp, idle_table)
+        for j in range(len(ks) - 1, -1, -1):
+            yield int(ks[j]), block[j]
+
+
+_BEST_DRIVES: dict = {}
+
+
+def best_drives(params: BusParameters, demand: CycleDemand, xm: np.ndarray, xp: np.ndarray,
+                idle_table: _IdleTable) -> tuple[np.ndarray, np.ndarray]:
+    """Per step the least cost over the (Dm, Dp) grid and whether any pair carries it (`_best_drive`
+    of every step), kept per process for the grid and the demand: `converged` runs the regeneration
+    bound on two volume grids over the same displacement grid."""
+    key = (id(params), demand.dt, demand.torque.tobytes(), xm.tobytes(), xp.tobytes())
+    if key not in _BEST_DRIVES:
+        n = len(demand.torque)
+        best, carried = np.zeros(n), np.zeros(n, dtype=bool)
+        for k, cost in costs_backwards(params, demand, xm, xp, idle_table):
+            finite = np.isfinite(cost)
+            if finite.any():
+                best[k], carried[k] = float(cost[finite].min()), True
+        _BEST_DRIVES.clear()  # one demand and grid at a time
+        _BEST_DRIVES[key] = (params, best, carried)
+    return _BEST_DRIVES[key][1], _BEST_DRIVES[key][2]
+
+
 def drive_bound(params: BusParameters, cycle, dt: float | None = None, grid: int = DEFAULT_GRID) -> BoundResult:
     """Least electric energy in drive mode, displacements within their rate limits (module docstring)."""
     demand = demand_for(params, cycle, dt)
@@ -135,8 +187,7 @@ def drive_bound(params: BusParameters, cycle, dt: float | None = None, grid: int
     hp = int(math.floor(reach / (xp[1] - xp[0]) + 1e-9))
     cost_to_go = np.zeros((grid, grid))
     uncarried = 0
-    for k in range(len(demand.torque) - 1, -1, -1):
-        cost = step_costs(params, demand, k, xm, xp, idle_table)
+    for k, cost in costs_backwards(params, demand, xm, xp, idle_table):
         if not np.isfinite(cost).any():
             cost = np.zeros_like(cost)  # no pair carries the demand: counted, not charged
             uncarried += 1
@@ -168,10 +219,11 @@ def regeneration_bound(params: BusParameters, cycle, dt: float | None = None, vo
     cost_to_go = np.zeros(volume_grid)
     uncarried = 0
     step = demand.dt
+    drives, carries = best_drives(params, demand, xm, xp, idle_table)
     for k in range(len(demand.torque) - 1, -1, -1):
         t, v = float(demand.torque[k]), float(demand.speed[k])
         w_m = float(motor_speed_from_vehicle(vehicle, v))
-        drive, carried = _best_drive(params, demand, k, xm, xp, idle_table)
+        drive, carried = float(drives[k]), bool(carries[k])
         if t > 0.0 and not carried:
             uncarried += 1
         idle_power = float(idle_table(w_m * motor.min_displacement_fraction * motor.displacement / params.pump.displacement))
