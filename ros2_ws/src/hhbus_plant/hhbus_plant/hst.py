@@ -1,9 +1,8 @@
 """The coupled quasi-static HST evaluation: steps 3-13 of thesis section 5.3 (eq. 5.1-5.7, 5.12-5.20).
 
-One function, `evaluate_hst`, shared by the backward solver, the optimisation maps and the
-forward plant. All inputs broadcast (numpy), so a whole cycle, or a (torque x speed x Dm x Dp)
-mesh, is one call. Quantities that do not depend on Dp (pressure, motor side) are computed on
-their own, smaller, broadcast shape before the pump side is broadcast against Dp.
+One evaluation, `quasi_static_kernel.evaluate_point` (compiled, the plant's step), shared by the
+backward solver, the optimisation maps and the forward plant: `evaluate_hst` runs it over broadcast
+inputs (a whole cycle, or a (torque x speed x Dm x Dp) mesh, is one call), `evaluate_hst_point` at one.
 
 Drive mode only (valve A closed, B up): a tractive torque <= 0 is not carried by the HST (the
 friction brakes take it); this evaluation then gives zero pressure, torque and electric power at
@@ -15,13 +14,13 @@ enforces it, `BusParameters.motor_torque_limit`) is flagged `limit_motor_torque`
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from hhbus_plant import emotor as em
 from hhbus_plant import hydraulic_units as hu
+from hhbus_plant import plant_kernels
+from hhbus_plant import quasi_static_kernel as qs
 from hhbus_plant.components import wilson
 from hhbus_plant.params import BusParameters
 from hhbus_plant.vehicle import motor_speed_from_vehicle, wheel_speed
@@ -89,73 +88,52 @@ def evaluate_hst(params: BusParameters, tractive_torque, vehicle_speed,
     dp from eq. 5.5 (`solve_motor_pressure`); Q_m (5.7) = Q_p (assumption 1) gives w_p (5.12);
     M_p (5.4); T_p = M_p + I_p dw_p/dt (5.2); w_EM = N w_p (5.19); T_EM = T_p / (N eta_g) +
     I_EM dw_EM/dt (5.1, 5.20). `motor_acceleration` and `pump_acceleration` (rad/s^2) carry the
-    inertia terms; zero gives the quasi-static point of the optimisation (section 7.1).
+    inertia terms; zero gives the quasi-static point of the optimisation (section 7.1). The inputs
+    broadcast; every point is the plant's step's own compiled `quasi_static_kernel.evaluate_point`
+    (`evaluate_points`), so the maps, the backward solver and the plant evaluate the HST once.
     """
-    vehicle, motor, pump, emotor = params.vehicle, params.motor, params.pump, params.emotor
-    gear = params.transmission
-    tractive_torque = np.asarray(tractive_torque, dtype=float)
-    vehicle_speed = np.asarray(vehicle_speed, dtype=float)
-    x_m = np.asarray(motor_displacement_fraction, dtype=float)
-    x_p = np.asarray(pump_displacement_fraction, dtype=float)
+    inputs = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (
+        tractive_torque, vehicle_speed, motor_displacement_fraction, pump_displacement_fraction,
+        motor_acceleration, pump_acceleration)))
+    shape = inputs[0].shape
+    flat = [np.ascontiguousarray(a).ravel() for a in inputs]
+    out = np.empty((qs.N_EVAL, flat[0].size))
+    qs.evaluate_points(point_constants(params), *flat, out)
+    column = dict(zip(qs.EVAL_NAMES, (row.reshape(shape) for row in out)))
+    fields = {name: column[source] for name, source in _FIELD_SOURCES}
+    for name in ("driving",) + LIMIT_NAMES:
+        fields[name] = fields[name] != 0.0
+    return HstOperatingPoint(tractive_torque=inputs[0].copy(), **fields)
 
-    driving = tractive_torque > 0.0
-    w_w = wheel_speed(vehicle, vehicle_speed)
-    w_m = motor_speed_from_vehicle(vehicle, vehicle_speed)
-    shaft_m = np.where(driving, tractive_torque, 0.0) / (vehicle.differential_ratio * vehicle.differential_efficiency)
-    hydraulic_m = shaft_m + motor.inertia * motor_acceleration
-    pressure = np.where(driving, hu.solve_motor_pressure(motor, hydraulic_m, x_m, w_m), 0.0)
-    pressure = np.maximum(pressure, 0.0)
-    finite_p = np.where(np.isfinite(pressure), pressure, params.max_pressure)
-    q_m = hu.motor_flow(motor, finite_p, x_m, w_m)
-    eff_m = hu.motor_efficiency(motor, finite_p, x_m, w_m)
 
-    # pump side: broadcast against Dp
-    w_p = hu.pump_speed_for_flow(pump, q_m, finite_p, x_p)
-    hydraulic_p = np.where(driving, hu.pump_torque(pump, finite_p, x_p, w_p), 0.0)
-    shaft_p = np.where(driving, hydraulic_p + params.charge.pump_torque + pump.inertia * pump_acceleration, 0.0)
-    q_p = q_m + 0.0 * w_p
-    eff_p = hu.pump_efficiency(pump, finite_p, x_p, w_p)
-    w_em = gear.gear_ratio * w_p
-    t_em = np.where(driving, shaft_p / (gear.gear_ratio * gear.gear_efficiency)
-                    + emotor.inertia * gear.gear_ratio * pump_acceleration, 0.0)
-    p_mech_em = t_em * w_em
-    p_elec = np.where(driving, em.electric_power(emotor, t_em, w_em), 0.0)
-    eta_em = em.efficiency(emotor, t_em, w_em)
-    wheel_power = np.where(driving, tractive_torque * w_w, 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        hst_eff = np.where(driving & (shaft_p * w_p > 0), shaft_m * w_m / (shaft_p * w_p), np.nan)
-        total_eff = np.where(driving & (p_elec > 0), wheel_power / p_elec, np.nan)
+def evaluate_hst_point(params: BusParameters, tractive_torque: float, vehicle_speed: float,
+                       motor_displacement_fraction: float, pump_displacement_fraction: float,
+                       motor_acceleration: float = 0.0, pump_acceleration: float = 0.0) -> HstOperatingPoint:
+    """`evaluate_hst` at ONE operating point in plain floats (flags bools): the same compiled
+    `quasi_static_kernel.evaluate_point`."""
+    ev = np.zeros(plant_kernels.X_WORK + qs.N_EVAL)
+    t_t = float(tractive_torque)
+    qs.evaluate_point(point_constants(params), ev, t_t, float(vehicle_speed), float(motor_displacement_fraction),
+                      float(pump_displacement_fraction), float(motor_acceleration), float(pump_acceleration))
+    column = dict(zip(qs.EVAL_NAMES, ev[plant_kernels.X_WORK:].tolist()))
+    fields = {name: column[source] for name, source in _FIELD_SOURCES}
+    for name in ("driving",) + LIMIT_NAMES:
+        fields[name] = fields[name] != 0.0
+    return HstOperatingPoint(tractive_torque=t_t, **fields)
 
-    tol = 1.0 + LIMIT_TOLERANCE
-    limit_pressure = driving & ~(pressure <= params.max_pressure * tol)
-    limit_motor_speed = np.abs(w_m) > motor.max_speed * tol
-    limit_pump_speed = driving & (np.abs(w_p) > pump.max_speed * tol)
-    limit_em_speed = driving & (np.abs(w_em) > emotor.max_speed * tol)
-    limit_em_torque = driving & (np.abs(t_em) > emotor.max_torque * tol)
-    limit_em_power = driving & (np.abs(p_mech_em) > emotor.max_power * tol)
-    limit_motor_torque = driving & (shaft_m > params.motor_torque_limit * tol)
 
-    shape = np.broadcast(tractive_torque, vehicle_speed, x_m, x_p).shape
+def point_constants(params: BusParameters) -> np.ndarray:
+    """`quasi_static_kernel`'s constants array of `params` (the point reads no step: dt nominal)."""
+    return plant_kernels.pack_constants(qs.constants(params, _NOMINAL_DT), qs.CONSTANT_NAMES)
 
-    def full(a):
-        # a single operating point (the plant's step) needs no broadcast: 0-d arrays as they are
-        return np.broadcast_to(a, shape) if shape else a
 
-    return HstOperatingPoint(
-        driving=full(driving), tractive_torque=full(tractive_torque), wheel_speed=full(w_w),
-        pressure=full(pressure), motor_speed=full(w_m), motor_shaft_torque=full(shaft_m),
-        motor_hydraulic_torque=full(hydraulic_m), motor_flow=full(q_m),
-        motor_volumetric_efficiency=full(eff_m.volumetric), motor_mechanical_efficiency=full(eff_m.mechanical),
-        pump_speed=full(w_p), pump_hydraulic_torque=full(hydraulic_p), pump_shaft_torque=full(shaft_p),
-        pump_flow=full(q_p), pump_volumetric_efficiency=full(eff_p.volumetric),
-        pump_mechanical_efficiency=full(eff_p.mechanical), emotor_speed=full(w_em),
-        emotor_torque=full(t_em), emotor_efficiency=full(eta_em), electric_power=full(p_elec),
-        emotor_mechanical_power=full(p_mech_em), wheel_power=full(wheel_power),
-        hst_efficiency=full(hst_eff), total_efficiency=full(total_eff),
-        limit_pressure_relief=full(limit_pressure), limit_motor_speed=full(limit_motor_speed),
-        limit_pump_speed=full(limit_pump_speed), limit_emotor_torque=full(limit_em_torque),
-        limit_emotor_power=full(limit_em_power), limit_emotor_speed=full(limit_em_speed),
-        limit_motor_torque=full(limit_motor_torque))
+_NOMINAL_DT = 0.01
+# HstOperatingPoint's fields (tractive_torque aside) from quasi_static_kernel.EVAL_NAMES
+_FIELD_SOURCES = tuple((name, {"motor_volumetric_efficiency": "motor_volumetric",
+                               "motor_mechanical_efficiency": "motor_mechanical",
+                               "pump_volumetric_efficiency": "pump_volumetric",
+                               "pump_mechanical_efficiency": "pump_mechanical", "pump_flow": "motor_flow"}.get(name, name))
+                       for name in HstOperatingPoint.__dataclass_fields__ if name != "tractive_torque")
 
 
 def max_tractive_torque(params: BusParameters, vehicle_speed):
@@ -285,66 +263,3 @@ def candidate_pump_limits(params: BusParameters, pump_speed_numerator, emotor_to
     ok &= np.abs(emotor_torque) <= params.emotor.max_torque * tol
     ok &= np.abs(mechanical_power) <= params.emotor.max_power * tol
     return ok
-
-
-def evaluate_hst_point(params: BusParameters, tractive_torque: float, vehicle_speed: float,
-                       motor_displacement_fraction: float, pump_displacement_fraction: float,
-                       motor_acceleration: float = 0.0, pump_acceleration: float = 0.0) -> HstOperatingPoint:
-    """`evaluate_hst` for ONE operating point in plain floats (the plant's step, ~20x faster than
-    numpy on 0-d arrays). Same equations, same results: tests/test_physics.py checks it against
-    `evaluate_hst` on random points, limits included."""
-    vehicle, motor, pump, emotor, gear = params.vehicle, params.motor, params.pump, params.emotor, params.transmission
-    t_t, x_m, x_p = float(tractive_torque), float(motor_displacement_fraction), float(pump_displacement_fraction)
-    driving = t_t > 0.0
-    w_w = float(vehicle_speed) / vehicle.wheel_radius
-    w_m = w_w * vehicle.differential_ratio
-    aw_m = abs(w_m)
-    shaft_m = (t_t if driving else 0.0) / (vehicle.differential_ratio * vehicle.differential_efficiency)
-    hydraulic_m = shaft_m + motor.inertia * motor_acceleration
-    mm, pm = hu.unit_model(motor), hu.unit_model(pump)   # Wilson's coefficients (components.wilson)
-    if driving:
-        pressure = max(wilson.motor_pressure_for_torque(mm.displacement, mm.viscous_per_speed, mm.friction_per_pressure,
-                                                        mm.constant, hydraulic_m, x_m, aw_m), 0.0)
-    else:
-        pressure = 0.0
-    p = pressure if math.isfinite(pressure) else params.max_pressure
-    leak_m = wilson.leakage_flow(mm.leakage_conductance, p)
-    ideal_q_m = w_m * x_m * motor.displacement
-    q_m = ideal_q_m + leak_m
-    vol_m, mech_m = wilson.efficiencies(*mm, p, x_m, w_m, False)
-
-    leak_p = wilson.leakage_flow(pm.leakage_conductance, p)
-    w_p = (q_m + leak_p) / (x_p * pump.displacement)
-    loss_p = wilson.torque_loss(pm.viscous_per_speed, pm.friction_per_pressure, pm.constant, p, w_p)
-    ideal_t_p = x_p * pump.displacement * p
-    hydraulic_p = ideal_t_p + loss_p if driving else 0.0
-    shaft_p = hydraulic_p + params.charge.pump_torque + pump.inertia * pump_acceleration if driving else 0.0
-    vol_p, mech_p = wilson.efficiencies(*pm, p, x_p, w_p, True)
-    w_em = gear.gear_ratio * w_p
-    t_em = (shaft_p / (gear.gear_ratio * gear.gear_efficiency) + emotor.inertia * gear.gear_ratio * pump_acceleration) if driving else 0.0
-    p_mech = t_em * w_em
-    aw_em = abs(w_em)
-    em_loss = (emotor.copper_loss_coefficient * t_em * t_em + emotor.iron_loss_coefficient * aw_em**1.5
-               + emotor.windage_loss_coefficient * aw_em**3 + emotor.constant_loss)
-    electric_all = p_mech + em_loss
-    p_elec = electric_all if driving else 0.0
-    eta_em = em.scalar_efficiency(p_mech, electric_all)
-    wheel_power = t_t * w_w if driving else 0.0
-    hst_eff = shaft_m * w_m / (shaft_p * w_p) if driving and shaft_p * w_p > 0 else math.nan
-    total_eff = wheel_power / p_elec if driving and p_elec > 0 else math.nan
-    tol = 1.0 + LIMIT_TOLERANCE
-    return HstOperatingPoint(
-        driving=driving, tractive_torque=t_t, wheel_speed=w_w, pressure=pressure, motor_speed=w_m,
-        motor_shaft_torque=shaft_m, motor_hydraulic_torque=hydraulic_m, motor_flow=q_m,
-        motor_volumetric_efficiency=vol_m, motor_mechanical_efficiency=mech_m, pump_speed=w_p,
-        pump_hydraulic_torque=hydraulic_p, pump_shaft_torque=shaft_p, pump_flow=q_m,
-        pump_volumetric_efficiency=vol_p, pump_mechanical_efficiency=mech_p, emotor_speed=w_em,
-        emotor_torque=t_em, emotor_efficiency=eta_em, electric_power=p_elec, emotor_mechanical_power=p_mech,
-        wheel_power=wheel_power, hst_efficiency=hst_eff, total_efficiency=total_eff,
-        limit_pressure_relief=driving and not pressure <= params.max_pressure * tol,
-        limit_motor_speed=aw_m > motor.max_speed * tol,
-        limit_pump_speed=driving and abs(w_p) > pump.max_speed * tol,
-        limit_emotor_torque=driving and abs(t_em) > emotor.max_torque * tol,
-        limit_emotor_power=driving and abs(p_mech) > emotor.max_power * tol,
-        limit_emotor_speed=driving and aw_em > emotor.max_speed * tol,
-        limit_motor_torque=driving and shaft_m > params.motor_torque_limit * tol)

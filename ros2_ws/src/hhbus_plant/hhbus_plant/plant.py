@@ -58,7 +58,6 @@ from operator import attrgetter
 from struct import Struct
 
 from hhbus_plant import accumulator as ac
-from hhbus_plant import hydraulic_units as hu
 from hhbus_plant import quasi_static_kernel as qs
 from hhbus_plant.battery import Battery
 from hhbus_plant.hst import LIMIT_NAMES, evaluate_hst_point
@@ -103,12 +102,6 @@ class Plant(KernelPlant):
         self._x_min_p = params.pump.min_displacement_fraction
         self._heat_transfer = ac.has_heat_transfer(params.accumulator)
         self._max_pressure = params.max_pressure  # a property of the parameters: read once
-        # the speed-limiting cap's constants (_speed_limited_motor_displacement): the pump's speed
-        # limit and the leakage at the pressure limit do not depend on the state
-        self._pump_speed_limit = min(params.pump.max_speed, params.emotor.max_speed / params.transmission.gear_ratio)
-        self._pump_speed_bound = params.pump.max_speed <= params.emotor.max_speed / params.transmission.gear_ratio
-        self._cap_leakage = float(hu.leakage_flow(params.motor, self._max_pressure)
-                                  + hu.leakage_flow(params.pump, self._max_pressure))
         self._kernel_arrays(compiled)
         self._constants = self._kernel_constants()
         self.reset(initial_speed)
@@ -116,7 +109,7 @@ class Plant(KernelPlant):
 
     def _kernel_constants(self):
         """The step kernel's constants array (a subclass with another kernel: its own)."""
-        return pack_constants(qs.constants(self), qs.CONSTANT_NAMES)
+        return pack_constants(qs.constants(self.params, self.dt), qs.CONSTANT_NAMES)
 
     def _reset_state(self, initial_speed: float) -> None:
         """The state at rest (KernelPlant.reset: into the state array)."""

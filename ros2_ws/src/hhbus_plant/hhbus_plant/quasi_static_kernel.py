@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
 from numba import njit
 
 from hhbus_common import signals
@@ -68,11 +69,17 @@ EVAL_NAMES = ("driving", "pressure", "motor_speed", "motor_shaft_torque", "motor
               "motor_mechanical", "pump_speed", "pump_hydraulic_torque", "pump_shaft_torque", "pump_volumetric",
               "pump_mechanical", "emotor_speed", "emotor_torque", "emotor_efficiency", "electric_power",
               "emotor_mechanical_power", "hst_efficiency", "total_efficiency", "limit_pressure_relief",
-              "limit_motor_torque")
+              "limit_motor_torque", "wheel_speed", "motor_hydraulic_torque", "wheel_power", "limit_motor_speed",
+              "limit_pump_speed", "limit_emotor_torque", "limit_emotor_power", "limit_emotor_speed")
 (E_DRIVING, E_PRESSURE, E_MOTOR_SPEED, E_MOTOR_SHAFT_TORQUE, E_MOTOR_FLOW, E_MOTOR_VOLUMETRIC, E_MOTOR_MECHANICAL,
  E_PUMP_SPEED, E_PUMP_HYDRAULIC_TORQUE, E_PUMP_SHAFT_TORQUE, E_PUMP_VOLUMETRIC, E_PUMP_MECHANICAL, E_EMOTOR_SPEED,
  E_EMOTOR_TORQUE, E_EMOTOR_EFFICIENCY, E_ELECTRIC_POWER, E_EMOTOR_MECHANICAL_POWER, E_HST_EFFICIENCY,
- E_TOTAL_EFFICIENCY, E_LIMIT_PRESSURE_RELIEF, E_LIMIT_MOTOR_TORQUE) = range(X_WORK, X_WORK + len(EVAL_NAMES))
+ E_TOTAL_EFFICIENCY, E_LIMIT_PRESSURE_RELIEF, E_LIMIT_MOTOR_TORQUE, E_WHEEL_SPEED, E_MOTOR_HYDRAULIC_TORQUE,
+ E_WHEEL_POWER, E_LIMIT_MOTOR_SPEED, E_LIMIT_PUMP_SPEED, E_LIMIT_EMOTOR_TORQUE, E_LIMIT_EMOTOR_POWER,
+ E_LIMIT_EMOTOR_SPEED) = range(X_WORK, X_WORK + len(EVAL_NAMES))
+N_EVAL = len(EVAL_NAMES)
+if N_EVAL > plant_kernels.WORK_SIZE:
+    raise ImportError("quasi_static_kernel: EVAL_NAMES exceed plant_kernels.WORK_SIZE")
 # the row's point fields (plant_kernels.POINT_NAMES order) from the evaluation (Plant._POINT_FIELDS)
 _POINT_FROM = (E_PRESSURE, E_MOTOR_SPEED, E_MOTOR_FLOW, E_MOTOR_VOLUMETRIC, E_MOTOR_MECHANICAL, E_PUMP_SPEED,
                E_MOTOR_FLOW, E_PUMP_VOLUMETRIC, E_PUMP_MECHANICAL, E_EMOTOR_SPEED, E_EMOTOR_TORQUE,
@@ -92,11 +99,14 @@ def source_key():
     return SOURCE_KEY
 
 
-def constants(plant) -> dict:
-    """The constants of a quasi-static `Plant` by CONSTANT_NAMES (its parameters, its dt, the speed
-    cap's constants Plant.__init__ reads once)."""
-    params, dt = plant.params, plant.dt
+def constants(params, dt: float) -> dict:
+    """The constants of a quasi-static `Plant` by CONSTANT_NAMES: its parameters (BusParameters), its
+    step `dt` (s), the speed cap's constants (the pump's speed limit, the leakage at the pressure limit)."""
     m, p = unit_model(params.motor), unit_model(params.pump)
+    pump_speed_limit = min(params.pump.max_speed, params.emotor.max_speed / params.transmission.gear_ratio)
+    pump_speed_bound = params.pump.max_speed <= params.emotor.max_speed / params.transmission.gear_ratio
+    cap_leakage = leakage_flow(m.leakage_conductance, params.max_pressure) + leakage_flow(p.leakage_conductance,
+                                                                                          params.max_pressure)
     e, v, gear, a = params.emotor, params.vehicle, params.transmission, params.accumulator
     values = frame_constants(params, dt)
     values.update(
@@ -111,8 +121,8 @@ def constants(plant) -> dict:
         em_inertia=e.inertia, k_cu=e.copper_loss_coefficient, k_fe=e.iron_loss_coefficient,
         k_w=e.windage_loss_coefficient, p_0=e.constant_loss, charge_pressure=params.charge.pressure,
         charge_torque=params.charge.pump_torque, whole_cycle=1.0 if params.losses.whole_cycle else 0.0,
-        pump_speed_limit=plant._pump_speed_limit, pump_speed_bound=1.0 if plant._pump_speed_bound else 0.0,
-        cap_leakage=plant._cap_leakage, rate_step=gear.displacement_rate_limit * dt,
+        pump_speed_limit=pump_speed_limit, pump_speed_bound=1.0 if pump_speed_bound else 0.0,
+        cap_leakage=cap_leakage, rate_step=gear.displacement_rate_limit * dt,
         min_regeneration_speed=a.min_regeneration_speed, accumulator_max_pressure=a.max_pressure,
         valve_coefficient=a.valve_loss_coefficient, full_volume_adiabatic=float(ac.gas_volume_at(a, a.max_pressure)),
         rotor_inertia=idle.rotor_inertia(params))
@@ -121,7 +131,10 @@ def constants(plant) -> dict:
 
 @njit(cache=True)
 def evaluate_point(c, ev, t_t, speed, x_m, x_p, motor_acc, pump_acc):
-    """hst.evaluate_hst_point at one point (the same operations), into the work slots `ev` (EVAL_NAMES)."""
+    """The HST's quasi-static operating point (thesis section 5.3, eq. 5.1-5.7, 5.12-5.20, Wilson's losses
+    of components.wilson) at tractive torque `t_t` (N*m, > 0 driving), vehicle `speed` (m/s),
+    displacements and shaft accelerations (rad/s^2), into the work slots `ev` (EVAL_NAMES): the plant's
+    step, and over arrays (`evaluate_points`) hst.evaluate_hst, the maps and the backward solver."""
     driving = t_t > 0.0
     w_w = speed / c[F_WHEEL_RADIUS]
     w_m = w_w * c[C_N_DIF]
@@ -162,6 +175,22 @@ def evaluate_point(c, ev, t_t, speed, x_m, x_p, motor_acc, pump_acc):
     ev[E_TOTAL_EFFICIENCY] = wheel_power / p_elec if driving and p_elec > 0 else math.nan
     ev[E_LIMIT_PRESSURE_RELIEF] = 1.0 if driving and not pressure <= c[F_MAX_PRESSURE] * LIMIT_TOLERANCE else 0.0
     ev[E_LIMIT_MOTOR_TORQUE] = 1.0 if driving and shaft_m > c[C_MOTOR_TORQUE_LIMIT] * LIMIT_TOLERANCE else 0.0
+    ev[E_WHEEL_SPEED], ev[E_MOTOR_HYDRAULIC_TORQUE], ev[E_WHEEL_POWER] = w_w, hydraulic_m, wheel_power
+    ev[E_LIMIT_MOTOR_SPEED] = 1.0 if aw_m > c[C_MOTOR_MAX_SPEED] * LIMIT_TOLERANCE else 0.0
+    ev[E_LIMIT_PUMP_SPEED] = 1.0 if driving and abs(w_p) > c[C_PUMP_MAX_SPEED] * LIMIT_TOLERANCE else 0.0
+    ev[E_LIMIT_EMOTOR_TORQUE] = 1.0 if driving and abs(t_em) > c[C_EM_MAX_TORQUE] * LIMIT_TOLERANCE else 0.0
+    ev[E_LIMIT_EMOTOR_POWER] = 1.0 if driving and abs(p_mech) > c[C_EM_MAX_POWER] * LIMIT_TOLERANCE else 0.0
+    ev[E_LIMIT_EMOTOR_SPEED] = 1.0 if driving and aw_em > c[C_EM_MAX_SPEED] * LIMIT_TOLERANCE else 0.0
+
+
+@njit(cache=True)
+def evaluate_points(c, torque, speed, x_m, x_p, motor_acc, pump_acc, out):
+    """`evaluate_point` at every k of the 1-D inputs: out[j, k] the j-th of EVAL_NAMES."""
+    ev = np.zeros(X_WORK + N_EVAL)
+    for k in range(torque.size):
+        evaluate_point(c, ev, torque[k], speed[k], x_m[k], x_p[k], motor_acc[k], pump_acc[k])
+        for j in range(N_EVAL):
+            out[j, k] = ev[X_WORK + j]
 
 
 @njit(cache=True)
@@ -545,4 +574,4 @@ def qs_replay_kernel(c, n, sensor_table, battery_table, noise, state, commands_,
 
 
 __all__ = ["CONSTANT_NAMES", "SOURCE_KEY", "admissible_mode", "brentq_excess", "constants", "evaluate_point",
-           "max_tractive_torque", "qs_replay_kernel", "qs_step_kernel", "source_key"]
+           "evaluate_points", "max_tractive_torque", "qs_replay_kernel", "qs_step_kernel", "source_key"]
