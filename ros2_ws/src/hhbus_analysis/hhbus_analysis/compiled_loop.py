@@ -44,11 +44,13 @@ from hhbus_hst_ctrl.kernels import (FIXED, FUZZY, IDEAL, N_STATE, PI, POWER_SPLI
                                     ideal_displacements, pi_motor_fraction, relative_error, strategy_command,
                                     strategy_constants, strategy_reference, thesis_inputs, valve_mode_select)
 from hhbus_plant.components.sensors import CHANNELS, NOISE_BLOCK
-from hhbus_plant.components.step_kernel import N_OUT, N_ROW, ROW_NAMES, WORK_ROWS, _plant_step
+from hhbus_driver.driver import make_driver
+from hhbus_hst_ctrl.strategies import make_strategy
+from hhbus_plant.components.step_kernel import N_OUT, N_ROW, ROW_NAMES, STATE_NAMES, WORK_ROWS, _plant_step
 from hhbus_plant.electric_drive import ElectricDrivePlant
 from hhbus_plant.electric_kernel import electric_step_kernel
 from hhbus_plant.kernel_plant import KernelPlant
-from hhbus_plant.dynamic_plant import DynamicPlant
+from hhbus_plant.dynamic_plant import DynamicPlant, make_plant, sample_from_row
 from hhbus_plant.plant_kernels import PLANT_DYNAMIC, PLANT_ELECTRIC, PLANT_POWER_SPLIT, PLANT_QUASI_STATIC
 from hhbus_plant.power_split_kernel import ps_step_kernel
 from hhbus_plant.transmissions import make_transmission_plant
@@ -147,7 +149,6 @@ class _Samples(Sequence):
             return [self[i] for i in range(*k.indices(len(self)))]
         k = range(len(self))[k]
         if self.sample_type is PlantStateSample:
-            from hhbus_plant.dynamic_plant import sample_from_row
             return sample_from_row(self.array[k])
         row = self.array[k]
         values = {}
@@ -357,7 +358,6 @@ def _system_tables(system, what: str):
 def _noise_ahead(plant, steps: int):
     """The sensors' noise for `steps` steps from the plant's current row, drawn in the blocks
     `DynamicPlant.step_row` draws (as `DynamicPlant.replay`): (noise, blocks drawn)."""
-    from hhbus_plant.components.step_kernel import STATE_NAMES
     vector, noise = plant._vector, plant._noise
     if not plant._noisy:
         return noise, []
@@ -435,10 +435,6 @@ def build_loop(cycle, params, dt: float, data=None, variant="fuzzy"):
     """The driver, strategy and plant run_closed_loop runs for `variant` (a Variant or its name; as
     compare.run_variant builds them), checked to be what the kernel covers (ArgumentError naming
     what is not: `compiled_support`); `cycle` resampled to dt."""
-    from hhbus_driver.driver import make_driver
-    from hhbus_hst_ctrl.strategies import make_strategy
-    from hhbus_plant.dynamic_plant import make_plant
-
     v = _as_variant(variant)
     reason = compiled_support(v, params)
     if reason is not None:
@@ -515,9 +511,7 @@ def run_compiled(cycle, params, dt: float, data=None, variant="fuzzy", loop=None
     # the plant as after `steps` step_rows (as its replay leaves it): its energy balance and state can
     # be read; the driver's and the strategy's objects are not advanced
     if code == PLANT_DYNAMIC:
-        from hhbus_plant.dynamic_plant import sample_from_row
         if blocks:  # the last noise block, and the row reached in it
-            from hhbus_plant.components.step_kernel import STATE_NAMES
             plant._noise = blocks[-1] if len(blocks) > 1 else plant._noise
             plant._vector[STATE_NAMES.index("noise_index")] = NOISE_BLOCK - (len(noise) - steps)
         plant._row[:] = rows[-1]
