@@ -499,10 +499,11 @@ def run_compiled(cycle, params, dt: float, data=None, variant="fuzzy", loop=None
         kernel, arguments = closed_loop_kernel, controllers + [
             plant._constants, plant.substeps, plant._sensor_table, plant._battery_table, noise, plant._vector, rows,
             driver_out, hst_out, np.empty(N_OUT)]
-    else:   # a KernelPlant: no substeps, sensors or noise
+    else:   # a KernelPlant (its kernel_inputs: live arrays): no substeps, sensors or noise
+        inputs, unused = plant.kernel_inputs(), np.zeros((1, 1))
         kernel, arguments = kernel_plant_loop, controllers + [
-            plant._constants, 0, plant._unused, plant._battery_table, plant._unused, plant._vector, rows, driver_out,
-            hst_out, plant._scratch, code]
+            inputs.constants, 0, unused, inputs.battery_table, unused, inputs.state, rows, driver_out, hst_out,
+            inputs.scratch, inputs.plant_code]
     if kernel not in _fresh:
         _recompile_if_stale(kernel, arguments)
     start = _time.perf_counter()
