@@ -406,19 +406,30 @@ def _numbers(driver, hst, grade):
 
 
 def test_mode_admission_is_the_quasi_static_plants(params):
-    """step_kernel.admissible_mode against Plant._admissible_mode over its whole input space: every
-    requested mode, pedals at and around 0, speeds at the standstill and regeneration thresholds,
-    gas pressures at precharge x 1.02 and the maximum x (1 - 1e-6), demands at the accumulator's
-    torque capacity (each at the boundary and one ulp either side), and a random sample."""
-    from types import SimpleNamespace
-
+    """The dynamic plant's and the quasi-static plant's valve-mode admission (both step_kernel.admitted_mode)
+    against the rule of section 5.1 written out here, over the whole input space: every requested
+    mode, pedals at and around 0, speeds at the standstill and regeneration thresholds, gas pressures
+    at precharge x 1.02 and the maximum x (1 - 1e-6), demands at the accumulator's torque capacity
+    (hydraulic_units.motor_torque at full displacement; each at the boundary and one ulp either side),
+    and a random sample."""
     from hhbus_plant import hydraulic_units as hu
+    from hhbus_plant import quasi_static_kernel as qs
     from hhbus_plant.components.step_kernel import admissible_mode
     from hhbus_plant.plant import STANDSTILL_SPEED, Plant
     from hhbus_plant.vehicle import motor_speed_from_vehicle
 
     plant = DynamicPlant(params, DT)
     c, a, v = plant._constants, params.accumulator, params.vehicle
+    c_qs = Plant(params, DT)._constants
+
+    def rule(requested, acc, brk, speed, demand, p):
+        if requested == VALVE_MODE_REGENERATION and brk > 0.0 and speed >= a.min_regeneration_speed \
+                and p < a.max_pressure * (1 - 1e-6):
+            return VALVE_MODE_REGENERATION
+        if requested == VALVE_MODE_DISCHARGE and acc > 0.0 and p > a.precharge_pressure * 1.02 \
+                and speed > STANDSTILL_SPEED and 0.0 < demand <= capacity(p, speed):
+            return VALVE_MODE_DISCHARGE
+        return VALVE_MODE_DRIVE
 
     def around(x):
         return (np.nextafter(x, -np.inf), x, np.nextafter(x, np.inf))
@@ -447,10 +458,10 @@ def test_mode_admission_is_the_quasi_static_plants(params):
     counts = {}
     for requested, acc, brk, speed, demand, p in cases:
         acc, brk, speed, demand, p = float(acc), float(brk), float(speed), float(demand), float(p)
-        want = Plant._admissible_mode(SimpleNamespace(params=params, accumulator_pressure=p), requested, acc, brk,
-                                      speed, demand)
+        want = rule(requested, acc, brk, speed, demand, p)
         got = admissible_mode(c, requested, acc, brk, speed, demand, p)
-        assert got == want, (requested, acc, brk, speed, demand, p)
+        assert got == want == qs.admissible_mode(c_qs, requested, acc, brk, speed, demand, p), \
+            (requested, acc, brk, speed, demand, p)
         counts[(requested, want)] = counts.get((requested, want), 0) + 1
     for requested in (VALVE_MODE_REGENERATION, VALVE_MODE_DISCHARGE):   # admitted and refused, both
         assert counts[(requested, requested)] > 100 and counts[(requested, VALVE_MODE_DRIVE)] > 100

@@ -29,7 +29,8 @@ from numba import njit
 
 from hhbus_plant import accumulator as ac
 from hhbus_common.kernels import _max, _min
-from hhbus_plant.components.step_kernel import N_ROW, ROW_NAMES, _clamped, _held, _interpolate
+from hhbus_plant.components.step_kernel import (N_ROW, ROW_NAMES, _interpolate, checked_commands,
+                                                pack_constants)
 
 # the plant codes a compiled loop dispatches on (row's plant_model stays PLANT_MODEL_QUASI_STATIC = 0
 # for the three quasi-static plants, as their samples say)
@@ -115,15 +116,6 @@ def frame_constants(params, dt: float, x_min_p: float | None = None) -> dict:
     }
 
 
-def pack_constants(values: dict, names: tuple) -> np.ndarray:
-    """The constants array from {name: value} over exactly `names` (a missing or extra name is a
-    programming error, raised)."""
-    if set(values) != set(names):
-        raise KeyError(f"plant kernel constants: missing {sorted(set(names) - set(values))}, "
-                       f"unknown {sorted(set(values) - set(names))}")
-    return np.array([float(values[name]) for name in names], dtype=np.float64)
-
-
 def battery_table(params) -> np.ndarray:
     """The battery's (3, k) table: state-of-charge points, V_oc, R (the dynamic plant's)."""
     b = params.battery
@@ -137,25 +129,9 @@ def commands(c, state, accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, road_gr
     """Plant._sanitize: the commands in range as they are; NaN/inf held at the last valid one,
     out of range clamped, a valve mode outside VALVE_MODES (0, 1, 2; -1 says so) DRIVE; each such
     step counted in state[S_REJECTED]. Returns (accelerator, brake, x_m_cmd, x_p_cmd, grade, mode)."""
-    x_m_min, x_p_min = c[F_X_MIN_M], c[F_X_MIN_P]
-    if (0.0 <= accelerator <= 1.0 and 0.0 <= brake <= 1.0 and x_m_min <= x_m_cmd <= 1.0
-            and x_p_min <= x_p_cmd <= 1.0 and -0.3 <= road_grade <= 0.3 and 0 <= valve_mode <= 2):
-        acc, brk, grade, requested, rejected = accelerator, brake, road_grade, valve_mode, False
-    else:
-        acc, bad_a = _held(accelerator, state[S_LAST_ACCELERATOR])
-        brk, bad_b = _held(brake, state[S_LAST_BRAKE])
-        acc, clip_a = _clamped(acc, 0.0, 1.0)
-        brk, clip_b = _clamped(brk, 0.0, 1.0)
-        x_m_cmd, bad_m = _held(x_m_cmd, state[S_LAST_X_M])
-        x_p_cmd, bad_p = _held(x_p_cmd, state[S_LAST_X_P])
-        x_m_cmd, clip_m = _clamped(x_m_cmd, x_m_min, 1.0)
-        x_p_cmd, clip_p = _clamped(x_p_cmd, x_p_min, 1.0)
-        bad_v = not 0 <= valve_mode <= 2
-        requested = 0 if bad_v else valve_mode
-        grade, bad_g = _held(road_grade, 0.0)
-        grade, clip_g = _clamped(grade, -0.3, 0.3)
-        rejected = (bad_a or bad_b or clip_a or clip_b or bad_m or bad_p or clip_m or clip_p or bad_g or clip_g
-                    or bad_v)
+    acc, brk, x_m_cmd, x_p_cmd, grade, requested, rejected = checked_commands(
+        accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, road_grade, c[F_X_MIN_M], c[F_X_MIN_P],
+        state[S_LAST_ACCELERATOR], state[S_LAST_BRAKE], state[S_LAST_X_M], state[S_LAST_X_P])
     state[S_LAST_ACCELERATOR], state[S_LAST_BRAKE] = acc, brk
     state[S_LAST_X_M], state[S_LAST_X_P] = x_m_cmd, x_p_cmd
     if rejected:

@@ -392,19 +392,13 @@ def _exchange(c, state, flow_in, pressure, dt):
 
 @njit(cache=True)
 def admissible_mode(c, requested, accelerator, brake, speed, demand, pressure):
-    """Plant._admissible_mode at the gas pressure `pressure`: the requested valve mode if the state
-    admits it, else DRIVE."""
-    if requested == 1:
-        if brake > 0.0 and speed >= c[C_MIN_REGENERATION_SPEED] and pressure < c[C_ACC_MAX_PRESSURE] * (1 - 1e-6):
-            return 1
-    elif requested == 2:
-        if accelerator > 0.0 and pressure > c[F_PRECHARGE_PRESSURE] * 1.02 and speed > STANDSTILL_SPEED:
-            w_m = speed / c[F_WHEEL_RADIUS] * c[C_N_DIF]
-            capacity = (1.0 * c[C_D_M] * pressure - torque_loss(c[C_CW_M], c[C_CP_M], c[C_TC_M], pressure, w_m)) \
-                * c[C_N_DIF] * c[C_ETA_DIF]
-            if 0.0 < demand <= capacity:
-                return 2
-    return 0
+    """Plant._admissible_mode at the gas pressure `pressure`: step_kernel.admitted_mode with the
+    quasi-static plant's constants (the regeneration limit just below the accumulator's maximum,
+    the discharge threshold 2 % above its precharge)."""
+    return step_kernel.admitted_mode(requested, accelerator, brake, speed, demand, pressure,
+                                     c[C_MIN_REGENERATION_SPEED], c[C_ACC_MAX_PRESSURE] * (1 - 1e-6),
+                                     c[F_PRECHARGE_PRESSURE] * 1.02, STANDSTILL_SPEED, c[F_WHEEL_RADIUS], c[C_N_DIF],
+                                     c[C_ETA_DIF], 1.0 * c[C_D_M], c[C_CW_M], c[C_CP_M], c[C_TC_M])
 
 
 @njit(cache=True)

@@ -42,7 +42,7 @@ from numba import njit
 from numba.core.dispatcher import Dispatcher
 
 from hhbus_common import kernels as scalar_kernels, signals as _signals
-from hhbus_common.kernels import _max, _min, sources_key   # Python's max/min tie rule (re-exported: old importers)
+from hhbus_common.kernels import _max, _min, sources_key   # Python's max/min tie rule
 from hhbus_common.signals import PlantStateSample
 from hhbus_plant.components import wilson
 from hhbus_plant.components.wilson import efficiencies, leakage_flow, motor_pressure_for_torque, torque_loss
@@ -106,13 +106,14 @@ OUT_NAMES = (
 N_OUT = len(OUT_NAMES)
 
 
-def pack_constants(values: dict) -> np.ndarray:
-    """The constants array from {name: value} over exactly CONSTANT_NAMES (a missing or extra name
-    is a programming error, raised)."""
-    if set(values) != set(CONSTANT_NAMES):
-        raise KeyError(f"step kernel constants: missing {sorted(set(CONSTANT_NAMES) - set(values))}, "
-                       f"unknown {sorted(set(values) - set(CONSTANT_NAMES))}")
-    return np.array([float(values[name]) for name in CONSTANT_NAMES], dtype=np.float64)
+def pack_constants(values: dict, names: tuple = CONSTANT_NAMES) -> np.ndarray:
+    """A kernel's constants array from {name: value} over exactly `names` (default this kernel's
+    CONSTANT_NAMES; every plant's kernel packs through this one; a missing or extra name is a
+    programming error, raised)."""
+    if set(values) != set(names):
+        raise KeyError(f"plant kernel constants: missing {sorted(set(names) - set(values))}, "
+                       f"unknown {sorted(set(values) - set(names))}")
+    return np.array([float(values[name]) for name in names], dtype=np.float64)
 
 
 # -- Python's scalar built-ins, exactly (max/min: hhbus_common.kernels) ---------------------------------
@@ -694,6 +695,32 @@ def _held(value, last):
 
 
 @njit(cache=True)
+def checked_commands(accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, road_grade, x_m_min, x_p_min,
+                     last_accelerator, last_brake, last_x_m, last_x_p):
+    """Every plant's command check (Plant/DynamicPlant._sanitize): the commands in range as they are;
+    NaN/inf held at the last valid one (the grade at 0), out of range clamped, a valve mode outside
+    VALVE_MODES (0, 1, 2; the callers pass -1) DRIVE. Returns (accelerator, brake, x_m_cmd, x_p_cmd,
+    grade, mode, rejected)."""
+    if (0.0 <= accelerator <= 1.0 and 0.0 <= brake <= 1.0 and x_m_min <= x_m_cmd <= 1.0
+            and x_p_min <= x_p_cmd <= 1.0 and -0.3 <= road_grade <= 0.3 and 0 <= valve_mode <= 2):
+        return accelerator, brake, x_m_cmd, x_p_cmd, road_grade, valve_mode, False
+    acc, bad_a = _held(accelerator, last_accelerator)
+    brk, bad_b = _held(brake, last_brake)
+    acc, clip_a = _clamped(acc, 0.0, 1.0)
+    brk, clip_b = _clamped(brk, 0.0, 1.0)
+    x_m_cmd, bad_m = _held(x_m_cmd, last_x_m)
+    x_p_cmd, bad_p = _held(x_p_cmd, last_x_p)
+    x_m_cmd, clip_m = _clamped(x_m_cmd, x_m_min, 1.0)
+    x_p_cmd, clip_p = _clamped(x_p_cmd, x_p_min, 1.0)
+    bad_v = not 0 <= valve_mode <= 2
+    requested = 0 if bad_v else valve_mode
+    grade, bad_g = _held(road_grade, 0.0)
+    grade, clip_g = _clamped(grade, -0.3, 0.3)
+    rejected = bad_a or bad_b or clip_a or clip_b or bad_m or bad_p or clip_m or clip_p or bad_g or clip_g or bad_v
+    return acc, brk, x_m_cmd, x_p_cmd, grade, requested, rejected
+
+
+@njit(cache=True)
 def _max_tractive_torque(c, speed):
     """hhbus_plant.hst.max_tractive_torque's scalar path, N*m."""
     w_w = speed / c[C_WHEEL_RADIUS]
@@ -704,20 +731,33 @@ def _max_tractive_torque(c, speed):
 
 
 @njit(cache=True)
-def admissible_mode(c, requested, accelerator, brake, speed, demand, pressure):
-    """hhbus_plant.plant.Plant._admissible_mode at the gas pressure `pressure` (Pa): the requested
-    valve mode if the state admits it, else DRIVE (tests/test_plant_kernel.py pins the two)."""
+def admitted_mode(requested, accelerator, brake, speed, demand, pressure, min_regeneration_speed,
+                  regeneration_pressure_limit, discharge_pressure_threshold, standstill, wheel_radius,
+                  differential_ratio, differential_efficiency, d_m, cw_m, cp_m, tc_m):
+    """Every HST plant's valve-mode admission (Plant._admissible_mode) at the gas pressure `pressure`
+    (Pa): REGENERATION while braking above the minimum speed below the accumulator's limit, DISCHARGE
+    while driving above the threshold and standstill when the motor at full displacement carries the
+    demand (eq. 5.5); the requested mode if admitted, else DRIVE (0)."""
     if requested == 1:   # VALVE_MODE_REGENERATION
-        if brake > 0.0 and speed >= c[C_MIN_REGENERATION_SPEED] and pressure < c[C_REGENERATION_PRESSURE_LIMIT]:
+        if brake > 0.0 and speed >= min_regeneration_speed and pressure < regeneration_pressure_limit:
             return 1
     elif requested == 2:   # VALVE_MODE_DISCHARGE
-        if accelerator > 0.0 and pressure > c[C_DISCHARGE_PRESSURE_THRESHOLD] and speed > c[C_STANDSTILL]:
-            w_m = speed / c[C_WHEEL_RADIUS] * c[C_DIFFERENTIAL_RATIO]
-            loss = torque_loss(c[C_CW_M], c[C_CP_M], c[C_TC_M], pressure, w_m)
-            capacity = (c[C_D_M] * pressure - loss) * c[C_DIFFERENTIAL_RATIO] * c[C_ETA_D]
+        if accelerator > 0.0 and pressure > discharge_pressure_threshold and speed > standstill:
+            w_m = speed / wheel_radius * differential_ratio
+            loss = torque_loss(cw_m, cp_m, tc_m, pressure, w_m)
+            capacity = (d_m * pressure - loss) * differential_ratio * differential_efficiency
             if 0.0 < demand <= capacity:
                 return 2
     return 0
+
+
+@njit(cache=True)
+def admissible_mode(c, requested, accelerator, brake, speed, demand, pressure):
+    """`admitted_mode` with the dynamic plant's constants."""
+    return admitted_mode(requested, accelerator, brake, speed, demand, pressure, c[C_MIN_REGENERATION_SPEED],
+                         c[C_REGENERATION_PRESSURE_LIMIT], c[C_DISCHARGE_PRESSURE_THRESHOLD], c[C_STANDSTILL],
+                         c[C_WHEEL_RADIUS], c[C_DIFFERENTIAL_RATIO], c[C_ETA_D], c[C_D_M], c[C_CW_M], c[C_CP_M],
+                         c[C_TC_M])
 
 
 @njit(cache=True)
@@ -772,25 +812,10 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
     place. `valve_mode` is -1 for a mode outside VALVE_MODES; `work` the substeps' (WORK_ROWS,
     >= n + 1) work array."""
     # -- the commands (DynamicPlant._sanitize: NaN/inf held, out of range clamped, counted)
-    x_m_min, x_p_min = c[C_MOTOR_MIN_FRACTION], c[C_PUMP_MIN_FRACTION]
-    if (0.0 <= accelerator <= 1.0 and 0.0 <= brake <= 1.0 and x_m_min <= x_m_cmd <= 1.0
-            and x_p_min <= x_p_cmd <= 1.0 and -0.3 <= road_grade <= 0.3 and valve_mode >= 0):
-        acc, brk, grade, requested, rejected = accelerator, brake, road_grade, valve_mode, False
-    else:
-        acc, bad_a = _held(accelerator, state[S_LAST_ACCELERATOR])
-        brk, bad_b = _held(brake, state[S_LAST_BRAKE])
-        acc, clip_a = _clamped(acc, 0.0, 1.0)
-        brk, clip_b = _clamped(brk, 0.0, 1.0)
-        x_m_cmd, bad_m = _held(x_m_cmd, state[S_LAST_X_M])
-        x_p_cmd, bad_p = _held(x_p_cmd, state[S_LAST_X_P])
-        x_m_cmd, clip_m = _clamped(x_m_cmd, x_m_min, 1.0)
-        x_p_cmd, clip_p = _clamped(x_p_cmd, x_p_min, 1.0)
-        bad_v = valve_mode < 0
-        requested = 0 if bad_v else valve_mode
-        grade, bad_g = _held(road_grade, 0.0)
-        grade, clip_g = _clamped(grade, -0.3, 0.3)
-        rejected = (bad_a or bad_b or clip_a or clip_b or bad_m or bad_p or clip_m or clip_p or bad_g or clip_g
-                    or bad_v)
+    x_m_min = c[C_MOTOR_MIN_FRACTION]
+    acc, brk, x_m_cmd, x_p_cmd, grade, requested, rejected = checked_commands(
+        accelerator, brake, x_m_cmd, x_p_cmd, valve_mode, road_grade, x_m_min,
+        c[C_PUMP_MIN_FRACTION], state[S_LAST_ACCELERATOR], state[S_LAST_BRAKE], state[S_LAST_X_M], state[S_LAST_X_P])
     state[S_LAST_ACCELERATOR], state[S_LAST_BRAKE] = acc, brk
     state[S_LAST_X_M], state[S_LAST_X_P] = x_m_cmd, x_p_cmd
     if rejected:
@@ -1080,6 +1105,7 @@ def replay_kernel(c, n, sensor_table, battery_table, noise, state, commands, row
         _plant_step(c, n, sensor_table, battery_table, noise, state, rows[k], scratch, work, cmd[0], cmd[1], cmd[2],
                     cmd[3], int(cmd[4]), cmd[5] != 0.0, cmd[6])
 
-__all__ = ["plant_step_kernel", "replay_kernel", "COMMAND_NAMES", "admissible_mode", "pack_constants", "CONSTANT_NAMES",
+__all__ = ["plant_step_kernel", "replay_kernel", "COMMAND_NAMES", "admissible_mode", "admitted_mode",
+           "checked_commands", "pack_constants", "CONSTANT_NAMES",
            "OUT_NAMES", "N_OUT", "STATE_NAMES", "N_STATE", "ROW_NAMES", "N_ROW", "ENERGY_TERMS", "SENSOR_COLUMNS",
            "ROW_LAYOUT_KEY", "row_layout_key", "fresh", "initial_row_kernel"]
