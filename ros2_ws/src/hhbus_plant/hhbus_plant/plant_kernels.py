@@ -70,7 +70,7 @@ N_STATE = len(STATE_NAMES)
 
 # -- the scratch array: the step's operating point, its powers (W) by ENERGY_TERMS, its flags, and
 # WORK_SIZE slots a plant's kernel uses as it will (the quasi-static HST's operating point evaluations)
-WORK_SIZE = 32
+WORK_SIZE = 48
 SCRATCH_NAMES = (tuple(f"point_{name}" for name in POINT_NAMES) + tuple(f"power_{t}" for t in ENERGY_TERMS)
                  + LIMIT_NAMES + ("idle_power",) + tuple(f"work_{k}" for k in range(WORK_SIZE)))
 SCRATCH_SIZE = len(SCRATCH_NAMES)

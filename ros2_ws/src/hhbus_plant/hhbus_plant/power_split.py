@@ -32,10 +32,10 @@ import numpy as np
 from hhbus_common.data_directory import DataDirectory
 from hhbus_common.errors import ParameterError
 from hhbus_plant import emotor as em
-from hhbus_plant import hydraulic_units as hu
-from hhbus_plant.components import wilson
-from hhbus_plant.hst import LIMIT_TOLERANCE, HstOperatingPoint
+from hhbus_plant import power_split_kernel as psk
+from hhbus_plant.hst import HstOperatingPoint
 from hhbus_plant.params import BusParameters, _read_yaml, _section, _values
+from hhbus_plant.plant_kernels import pack_constants
 
 POWER_SPLIT_FILE = "power_split.yaml"
 COUPLINGS = ("input",)
@@ -126,208 +126,60 @@ def hydraulic_power_fraction(ps: PowerSplitParameters, speed_ratio):
     return 1.0 - ps.mechanical_point / np.asarray(speed_ratio, dtype=float)
 
 
-def planetary_torques(ps: PowerSplitParameters, ring_torque, sun_speed, carrier_speed):
-    """(T_S, T_R, T_C) applied to the set for the ring delivering `ring_torque` (N*m), Mueller's method."""
-    k, eta0 = ps.ring_to_sun_teeth_ratio, ps.basic_efficiency
-    t_r = -np.asarray(ring_torque, dtype=float)
-    sun_drives = (t_r / k) * (np.asarray(sun_speed, dtype=float) - carrier_speed) >= 0.0
-    t_s = t_r / (k * np.where(sun_drives, eta0, 1.0 / eta0))
-    return t_s, t_r, -(t_s + t_r)
+def _evaluate(params, ps, locked, tractive_torque, vehicle_speed, x_b, x_a, emotor_acceleration) -> PowerSplitPoint:
+    """`power_split_kernel.evaluate_points` (the plant step's own point functions) over the broadcast
+    inputs, as a PowerSplitPoint of arrays."""
+    inputs = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (
+        tractive_torque, vehicle_speed, x_b, x_a, emotor_acceleration)))
+    shape = inputs[0].shape
+    flat = [np.ascontiguousarray(a).ravel() for a in inputs]
+    out = np.empty((psk.N_EVAL, flat[0].size))
+    psk.evaluate_points(_constants(params, ps), locked, *flat, out)
+    column = dict(zip(psk.EVAL_NAMES, (row.reshape(shape) for row in out)))
+    fields = {name: column[source] for name, source in _FIELD_SOURCES}
+    for name in _FLAGS:
+        fields[name] = fields[name] != 0.0
+    return PowerSplitPoint(tractive_torque=inputs[0].copy(), **fields)
 
 
-def _ring_torque(ps: PowerSplitParameters, params: BusParameters, tractive_torque):
-    """Torque the ring delivers for `tractive_torque` at the wheels (eq. 5.17 through the reduction;
-    braking: the wheels drive it back, the efficiencies inverted)."""
-    v = params.vehicle
-    t = np.asarray(tractive_torque, dtype=float)
-    eta = v.differential_efficiency * ps.output_efficiency
-    return np.where(t >= 0.0, t / eta, t * eta) / (v.differential_ratio * ps.output_ratio)
+def _constants(params, ps):
+    """power_split_kernel's constants array (the point reads no step: dt nominal)."""
+    return pack_constants(psk.split_constants(params, ps, 0.01, mechanical_ratio(ps, params)), psk.CONSTANT_NAMES)
 
 
-def _point(ps, params, *, driving, active=None, tractive_torque, wheel_speed, emotor_speed, emotor_torque,
-           emotor_acceleration, t_s, t_r, t_c, w_s, w_r, pressure=0.0, motor_speed=0.0, motor_shaft_torque=0.0,
-           motor_hydraulic_torque=0.0, motor_flow=0.0, motor_eff=None, pump_speed=0.0, pump_hydraulic_torque=0.0,
-           pump_shaft_torque=0.0, pump_flow=0.0, pump_eff=None, pump_loss=0.0, motor_loss=0.0, charge_pump=0.0,
-           unit_gear_loss=0.0, limits=None, lockup=True):
-    """Assemble a `PowerSplitPoint`: e-motor power and losses, efficiencies, limit flags."""
-    e, v = params.emotor, params.vehicle
-    motor_shaft_torque, pump_shaft_torque = np.asarray(motor_shaft_torque, float), np.asarray(pump_shaft_torque, float)
-    active = driving if active is None else active
-    t_em = emotor_torque + e.inertia * emotor_acceleration
-    p_elec = np.where(active, em.electric_power(e, t_em, emotor_speed), 0.0)
-    p_mech = t_em * emotor_speed
-    wheel_power = np.where(driving, tractive_torque * wheel_speed, 0.0)
-    ring_power = -t_r * w_r
-    planetary_loss = t_s * w_s + t_r * w_r + t_c * emotor_speed
-    forward = np.asarray(tractive_torque) >= 0.0  # power to the wheels; braking: from them, the losses on the way back
-    output_loss = np.abs(ring_power) * np.where(forward, 1.0 - ps.output_efficiency, 1.0 / ps.output_efficiency - 1.0)
-    differential_loss = np.abs(tractive_torque * wheel_speed) * np.where(
-        forward, 1.0 / v.differential_efficiency - 1.0, 1.0 - v.differential_efficiency)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        fraction = np.where(ring_power != 0.0, t_s * w_s / ring_power, 0.0)
-        variator = np.where(driving & ~np.asarray(lockup) & (pump_shaft_torque * pump_speed > 0),
-                            motor_shaft_torque * motor_speed / (pump_shaft_torque * pump_speed), np.nan)
-        total = np.where(driving & (p_elec > 0), wheel_power / p_elec, np.nan)
-    tol = 1.0 + LIMIT_TOLERANCE
-    flags = dict(limit_pressure_relief=False, limit_motor_speed=False, limit_pump_speed=False,
-                 limit_motor_torque=False, limit_circulating=False)
-    flags.update(limits or {})
-    flags.update(limit_emotor_speed=driving & (np.abs(emotor_speed) > e.max_speed * tol),
-                 limit_emotor_torque=driving & (np.abs(t_em) > e.max_torque * tol),
-                 limit_emotor_power=driving & (np.abs(p_mech) > e.max_power * tol))
-    zero = 0.0 * np.asarray(wheel_speed)
-    motor_eff = motor_eff or hu.UnitEfficiency(zero, zero, zero)
-    pump_eff = pump_eff or hu.UnitEfficiency(zero, zero, zero)
-    shape = np.broadcast(tractive_torque, wheel_speed, emotor_speed, pressure).shape
-    full = (lambda a: np.broadcast_to(a, shape)) if shape else (lambda a: np.asarray(a))
-    return PowerSplitPoint(
-        driving=full(driving), tractive_torque=full(tractive_torque), wheel_speed=full(wheel_speed),
-        pressure=full(pressure), motor_speed=full(motor_speed), motor_shaft_torque=full(motor_shaft_torque),
-        motor_hydraulic_torque=full(motor_hydraulic_torque), motor_flow=full(motor_flow),
-        motor_volumetric_efficiency=full(motor_eff.volumetric), motor_mechanical_efficiency=full(motor_eff.mechanical),
-        pump_speed=full(pump_speed), pump_hydraulic_torque=full(pump_hydraulic_torque),
-        pump_shaft_torque=full(pump_shaft_torque), pump_flow=full(pump_flow),
-        pump_volumetric_efficiency=full(pump_eff.volumetric), pump_mechanical_efficiency=full(pump_eff.mechanical),
-        emotor_speed=full(emotor_speed), emotor_torque=full(t_em), emotor_efficiency=full(em.efficiency(e, t_em, emotor_speed)),
-        electric_power=full(p_elec), emotor_mechanical_power=full(p_mech), wheel_power=full(wheel_power),
-        hst_efficiency=full(variator), total_efficiency=full(total),
-        **{name: full(value) for name, value in flags.items()},
-        lockup=full(lockup), sun_speed=full(w_s), ring_torque=full(-t_r), hydraulic_power=full(t_s * w_s),
-        hydraulic_power_fraction=full(fraction), planetary_loss=full(planetary_loss),
-        gear_loss=full(planetary_loss + output_loss + unit_gear_loss), pump_loss=full(pump_loss),
-        motor_loss=full(motor_loss), charge_pump=full(charge_pump), differential_loss=full(differential_loss))
+# PowerSplitPoint's fields (tractive_torque aside) from power_split_kernel.EVAL_NAMES; its flags
+_FIELD_SOURCES = tuple((name, {"motor_volumetric_efficiency": "motor_volumetric",
+                               "motor_mechanical_efficiency": "motor_mechanical",
+                               "pump_volumetric_efficiency": "pump_volumetric",
+                               "pump_mechanical_efficiency": "pump_mechanical"}.get(name, name))
+                       for name in PowerSplitPoint.__dataclass_fields__ if name != "tractive_torque")
+_FLAGS = ("driving", "lockup") + tuple(name for name in PowerSplitPoint.__dataclass_fields__ if name.startswith("limit_"))
 
 
 def evaluate_lockup(params: BusParameters, ps: PowerSplitParameters, tractive_torque, vehicle_speed,
                     emotor_acceleration=0.0) -> PowerSplitPoint:
     """The mechanical mode: sun braked, unit A declutched; the e-motor drives (or, for a negative
-    tractive torque, brakes) the wheels through planetary, reduction and differential alone."""
-    v = params.vehicle
-    t = np.asarray(tractive_torque, dtype=float)
-    w_w = np.asarray(vehicle_speed, dtype=float) / v.wheel_radius
-    w_r = w_w * v.differential_ratio * ps.output_ratio
-    w_c = w_r / ps.mechanical_point
-    t_s, t_r, t_c = planetary_torques(ps, _ring_torque(ps, params, t), 0.0, w_c)
-    return _point(ps, params, driving=t > 0.0, active=t != 0.0, tractive_torque=t, wheel_speed=w_w, emotor_speed=w_c,
-                  emotor_torque=t_c, emotor_acceleration=emotor_acceleration, t_s=t_s, t_r=t_r, t_c=t_c,
-                  w_s=0.0 * w_c, w_r=w_r, lockup=True)
+    tractive torque, brakes) the wheels through planetary, reduction and differential alone
+    (`power_split_kernel.lockup_point` at every point of the broadcast inputs)."""
+    return _evaluate(params, ps, True, tractive_torque, vehicle_speed, 1.0, 1.0, emotor_acceleration)
 
 
 def evaluate_lockup_point(params: BusParameters, ps: PowerSplitParameters, tractive_torque: float,
                           vehicle_speed: float, emotor_acceleration: float = 0.0) -> PowerSplitPoint:
-    """`evaluate_lockup` for ONE operating point in plain floats (the plant's step, several times
-    faster than numpy on 0-d arrays). Same equations, same results: tests/test_power_split.py checks
-    it against `evaluate_lockup`, limits included."""
-    v, e = params.vehicle, params.emotor
-    t, k, eta0 = float(tractive_torque), ps.ring_to_sun_teeth_ratio, ps.basic_efficiency
-    w_w = float(vehicle_speed) / v.wheel_radius
-    w_r = w_w * v.differential_ratio * ps.output_ratio
-    w_c = w_r / ps.mechanical_point
-    forward = t >= 0.0
-    eta = v.differential_efficiency * ps.output_efficiency
-    t_ring = (t / eta if forward else t * eta) / (v.differential_ratio * ps.output_ratio)
-    t_r = -t_ring
-    t_s = t_r / (k * (eta0 if (t_r / k) * (0.0 - w_c) >= 0.0 else 1.0 / eta0))
-    t_c = -(t_s + t_r)
-    driving, active = t > 0.0, t != 0.0
-    t_em = t_c + e.inertia * emotor_acceleration
-    a_w = abs(w_c)
-    p_loss = e.copper_loss_coefficient * t_em * t_em + e.iron_loss_coefficient * a_w**1.5 \
-        + e.windage_loss_coefficient * a_w**3 + e.constant_loss  # emotor.power_loss
-    p_mech = t_em * w_c
-    electric = p_mech + p_loss  # emotor.electric_power
-    p_elec = electric if active else 0.0
-    if p_mech > 0:  # emotor.efficiency
-        eta_em = min(max(p_mech / electric, 0.0), 1.0) if electric > 0 else 0.0
-    elif p_mech < 0:
-        eta_em = min(max(electric / p_mech, 0.0), 1.0)
-    else:
-        eta_em = 0.0
-    wheel_power = t * w_w if driving else 0.0
-    ring_power = -t_r * w_r
-    planetary_loss = t_r * w_r + t_c * w_c
-    output_loss = abs(ring_power) * ((1.0 - ps.output_efficiency) if forward else (1.0 / ps.output_efficiency - 1.0))
-    differential_loss = abs(t * w_w) * ((1.0 / v.differential_efficiency - 1.0) if forward
-                                        else (1.0 - v.differential_efficiency))
-    tol = 1.0 + LIMIT_TOLERANCE
-    zero = 0.0
-    return PowerSplitPoint(
-        driving=driving, tractive_torque=t, wheel_speed=w_w, pressure=zero, motor_speed=zero,
-        motor_shaft_torque=zero, motor_hydraulic_torque=zero, motor_flow=zero, motor_volumetric_efficiency=zero,
-        motor_mechanical_efficiency=zero, pump_speed=zero, pump_hydraulic_torque=zero, pump_shaft_torque=zero,
-        pump_flow=zero, pump_volumetric_efficiency=zero, pump_mechanical_efficiency=zero, emotor_speed=w_c,
-        emotor_torque=t_em, emotor_efficiency=eta_em, electric_power=p_elec, emotor_mechanical_power=p_mech,
-        wheel_power=wheel_power, hst_efficiency=math.nan,
-        total_efficiency=wheel_power / p_elec if driving and p_elec > 0 else math.nan,
-        limit_pressure_relief=False, limit_motor_speed=False, limit_pump_speed=False,
-        limit_emotor_torque=driving and abs(t_em) > e.max_torque * tol,
-        limit_emotor_power=driving and abs(p_mech) > e.max_power * tol,
-        limit_emotor_speed=driving and a_w > e.max_speed * tol, limit_motor_torque=False, limit_circulating=False,
-        lockup=True, sun_speed=zero, ring_torque=t_ring, hydraulic_power=zero,
-        hydraulic_power_fraction=zero, planetary_loss=planetary_loss, gear_loss=planetary_loss + output_loss,
-        pump_loss=zero, motor_loss=zero, charge_pump=zero, differential_loss=differential_loss)
+    """`evaluate_lockup` at ONE operating point in plain floats (flags bools)."""
+    point = evaluate_lockup(params, ps, float(tractive_torque), float(vehicle_speed), float(emotor_acceleration))
+    return PowerSplitPoint(**{name: (bool(value) if name in _FLAGS else float(value))
+                              for name, value in vars(point).items()})
 
 
 def evaluate_split(params: BusParameters, ps: PowerSplitParameters, tractive_torque, vehicle_speed,
                    motor_displacement_fraction, pump_displacement_fraction, emotor_acceleration=0.0) -> PowerSplitPoint:
     """The power-splitting mode for a driving tractive torque (N*m at the wheels, > 0) at unit B's
     (`motor_`) and unit A's (`pump_`) displacement fractions. The e-motor speed follows from the
-    flow balance Q_A = Q_B exactly (module docstring); eq. 5.4-5.7 at both units, eq. 5.1 at the e-motor."""
-    v, a_unit, b_unit, gear = params.vehicle, params.pump, params.motor, params.transmission
-    k = ps.ring_to_sun_teeth_ratio
-    t = np.asarray(tractive_torque, dtype=float)
-    x_b = np.asarray(motor_displacement_fraction, dtype=float)
-    x_a = np.asarray(pump_displacement_fraction, dtype=float)
-    driving = t > 0.0
-    w_w = np.asarray(vehicle_speed, dtype=float) / v.wheel_radius
-    w_r = w_w * v.differential_ratio * ps.output_ratio
-    t_ring = _ring_torque(ps, params, np.where(driving, t, 0.0))
-    t_s = -t_ring / (k * ps.basic_efficiency)  # the sun drives in the carrier frame on this side
-    b_torque = np.abs(t_s) / (ps.sun_gear_ratio * ps.sun_gear_efficiency)  # unit B's shaft torque
-    # exact e-motor speed: p = p0 + (kv/e) s, s = g (k w_R - (1 + k) w_C), x_B D_B s + lam p = x_A D_A w_C / N
-    am, bm = hu.unit_model(a_unit), hu.unit_model(b_unit)   # Wilson's coefficients (components.wilson)
-    kv = bm.viscous_per_speed
-    eff_d = x_b * bm.displacement - bm.friction_per_pressure   # wilson.motor_pressure_for_torque's x D - c_p
-    lam = wilson.linear_conductance(am.leakage_conductance) + wilson.linear_conductance(bm.leakage_conductance)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        safe = np.where(eff_d > 0.0, eff_d, 1.0)
-        p0 = (b_torque + bm.constant) / safe
-        alpha = x_b * b_unit.displacement + lam * kv / safe
-        g = ps.sun_gear_ratio
-        w_c = (alpha * g * k * w_r + lam * p0) / (x_a * a_unit.displacement / gear.gear_ratio + alpha * g * (1.0 + k))
-    w_b_signed = g * (k * w_r - (1.0 + k) * w_c)  # unit B speed, positive on the splitting side
-    circulating = driving & ~(w_b_signed >= 0.0)
-    w_b = np.maximum(w_b_signed, 0.0)
-    pressure = np.where(driving, hu.solve_motor_pressure(b_unit, b_torque, x_b, w_b), 0.0)
-    finite_p = np.where(np.isfinite(pressure), np.maximum(pressure, 0.0), params.max_pressure)
-    q_b = hu.motor_flow(b_unit, finite_p, x_b, w_b)
-    w_a = np.where(driving, hu.pump_speed_for_flow(a_unit, q_b, finite_p, x_a), 0.0)
-    w_c = np.where(driving, w_a * gear.gear_ratio, w_c)
-    w_s = -w_b / g
-    a_hydraulic = np.where(driving, hu.pump_torque(a_unit, finite_p, x_a, w_a), 0.0)
-    charge = np.where(driving, params.charge.pump_torque, 0.0)
-    a_shaft = a_hydraulic + charge
-    t_a_em = a_shaft / (gear.gear_ratio * gear.gear_efficiency)
-    # the planetary with the solved speeds (same side: t_s as above), T_C from the torque balance
-    t_s, t_r, t_c = planetary_torques(ps, t_ring, w_s, w_c)
-    pump_loss = np.where(driving, hu.torque_loss(a_unit, finite_p, w_a) * w_a + finite_p * hu.leakage_flow(a_unit, finite_p), 0.0)
-    motor_loss = np.where(driving, hu.torque_loss(b_unit, finite_p, w_b) * w_b + finite_p * hu.leakage_flow(b_unit, finite_p), 0.0)
-    unit_gear_loss = a_shaft * w_a * (1.0 / gear.gear_efficiency - 1.0) + b_torque * w_b * (1.0 - ps.sun_gear_efficiency)
-    tol = 1.0 + LIMIT_TOLERANCE
-    limits = dict(limit_pressure_relief=driving & ~(pressure <= params.max_pressure * tol),
-                  limit_motor_speed=driving & (w_b > b_unit.max_speed * tol),
-                  limit_pump_speed=driving & (w_a > a_unit.max_speed * tol),
-                  limit_motor_torque=driving & (b_torque > params.motor_torque_limit * tol),
-                  limit_circulating=circulating)
-    return _point(ps, params, driving=driving, tractive_torque=t, wheel_speed=w_w, emotor_speed=w_c,
-                  emotor_torque=np.where(driving, t_c + t_a_em, 0.0), emotor_acceleration=emotor_acceleration,
-                  t_s=t_s, t_r=t_r, t_c=t_c, w_s=w_s, w_r=w_r, pressure=pressure, motor_speed=w_b,
-                  motor_shaft_torque=np.where(driving, b_torque, 0.0), motor_hydraulic_torque=np.where(driving, b_torque, 0.0),
-                  motor_flow=np.where(driving, q_b, 0.0), motor_eff=hu.motor_efficiency(b_unit, finite_p, x_b, w_b),
-                  pump_speed=w_a, pump_hydraulic_torque=a_hydraulic, pump_shaft_torque=a_shaft,
-                  pump_flow=np.where(driving, q_b, 0.0), pump_eff=hu.pump_efficiency(a_unit, finite_p, x_a, w_a),
-                  pump_loss=pump_loss, motor_loss=motor_loss, charge_pump=charge * w_a,
-                  unit_gear_loss=unit_gear_loss, limits=limits, lockup=False)
+    flow balance Q_A = Q_B exactly (module docstring); eq. 5.4-5.7 at both units, eq. 5.1 at the
+    e-motor (`power_split_kernel.split_point`, the plant step's, at every point of the broadcast inputs)."""
+    return _evaluate(params, ps, False, tractive_torque, vehicle_speed, motor_displacement_fraction,
+                     pump_displacement_fraction, emotor_acceleration)
 
 
 def lockup_tractive_capacity(params: BusParameters, ps: PowerSplitParameters, vehicle_speed: float,
@@ -346,4 +198,4 @@ def lockup_tractive_capacity(params: BusParameters, ps: PowerSplitParameters, ve
 __all__ = ["COUPLINGS", "POWER_SPLIT_FILE", "PowerSplitParameters", "PowerSplitPoint", "evaluate_lockup",
            "evaluate_lockup_point",
            "evaluate_split", "gear_train_efficiency", "hydraulic_power_fraction", "load_power_split",
-           "lockup_tractive_capacity", "mechanical_ratio", "planetary_torques"]
+           "lockup_tractive_capacity", "mechanical_ratio"]

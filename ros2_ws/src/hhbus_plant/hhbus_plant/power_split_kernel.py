@@ -4,9 +4,9 @@
 input-coupled power split of `hhbus_plant.power_split` (its docstring: Willis kinematics, Mueller's
 basic-efficiency torques, the exact flow balance Q_A = Q_B, eq. 5.4-5.7 over `components.wilson`,
 eq. 5.1 at the e-motor): unit B's and unit A's fractions through the actuators' rate limit; the
-split at those fractions (`split_point`, power_split.evaluate_split at one point) unless unit A is
+split at those fractions (`split_point`; power_split.evaluate_split runs it over arrays) unless unit A is
 below the lock-up fraction, a speed limit (flagged) or circulating power lock the train up
-(`lockup_point`, evaluate_lockup_point); the largest torque within pressure, unit B's rating and the
+(`lockup_point`, power_split.evaluate_lockup); the largest torque within pressure, unit B's rating and the
 e-motor's envelope (PowerSplitPlant._largest: flagged, scipy's brentq by plant_kernels.brent_step);
 braking in REGENERATION through the locked train; coasting locked up, the e-motor energised.
 numpy's semantics where the Python path is vectorised: `np.maximum` as `_np_maximum` (NaN first).
@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
 from numba import njit
 
 from hhbus_common import signals
@@ -60,13 +61,18 @@ EVAL_NAMES = ("lockup", "pressure", "motor_speed", "motor_shaft_torque", "motor_
               "hst_efficiency", "total_efficiency", "gear_loss", "pump_loss", "motor_loss", "charge_pump",
               "differential_loss", "limit_pressure_relief", "limit_motor_speed", "limit_pump_speed",
               "limit_motor_torque", "limit_emotor_torque", "limit_emotor_power", "limit_emotor_speed",
-              "limit_circulating")
+              "limit_circulating", "driving", "wheel_speed", "motor_hydraulic_torque", "pump_hydraulic_torque",
+              "wheel_power", "sun_speed", "ring_torque", "hydraulic_power", "hydraulic_power_fraction",
+              "planetary_loss")
 (E_LOCKUP, E_PRESSURE, E_MOTOR_SPEED, E_MOTOR_SHAFT_TORQUE, E_MOTOR_FLOW, E_MOTOR_VOLUMETRIC, E_MOTOR_MECHANICAL,
  E_PUMP_SPEED, E_PUMP_SHAFT_TORQUE, E_PUMP_FLOW, E_PUMP_VOLUMETRIC, E_PUMP_MECHANICAL, E_EMOTOR_SPEED,
  E_EMOTOR_TORQUE, E_EMOTOR_EFFICIENCY, E_ELECTRIC_POWER, E_EMOTOR_MECHANICAL_POWER, E_HST_EFFICIENCY,
  E_TOTAL_EFFICIENCY, E_GEAR_LOSS, E_PUMP_LOSS, E_MOTOR_LOSS, E_CHARGE_PUMP, E_DIFFERENTIAL_LOSS,
  E_LIMIT_PRESSURE_RELIEF, E_LIMIT_MOTOR_SPEED, E_LIMIT_PUMP_SPEED, E_LIMIT_MOTOR_TORQUE, E_LIMIT_EMOTOR_TORQUE,
- E_LIMIT_EMOTOR_POWER, E_LIMIT_EMOTOR_SPEED, E_LIMIT_CIRCULATING) = range(X_WORK, X_WORK + len(EVAL_NAMES))
+ E_LIMIT_EMOTOR_POWER, E_LIMIT_EMOTOR_SPEED, E_LIMIT_CIRCULATING, E_DRIVING, E_WHEEL_SPEED, E_MOTOR_HYDRAULIC_TORQUE,
+ E_PUMP_HYDRAULIC_TORQUE, E_WHEEL_POWER, E_SUN_SPEED, E_RING_TORQUE, E_HYDRAULIC_POWER, E_HYDRAULIC_POWER_FRACTION,
+ E_PLANETARY_LOSS) = range(X_WORK, X_WORK + len(EVAL_NAMES))
+N_EVAL = len(EVAL_NAMES)
 if len(EVAL_NAMES) > plant_kernels.WORK_SIZE:
     raise ImportError("power_split_kernel: the point needs more work slots than plant_kernels.WORK_SIZE")
 # the row's point fields (plant_kernels.POINT_NAMES order) from the point (Plant._POINT_FIELDS)
@@ -86,7 +92,12 @@ def source_key():
 
 def constants(plant) -> dict:
     """The constants of a PowerSplitPlant by CONSTANT_NAMES (its parameters, its split, its dt)."""
-    params, ps, dt = plant.params, plant.split, plant.dt
+    return split_constants(plant.params, plant.split, plant.dt, plant._mechanical_ratio)
+
+
+def split_constants(params, ps, dt: float, mechanical_ratio: float) -> dict:
+    """The constants by CONSTANT_NAMES of BusParameters `params`, PowerSplitParameters `ps`, the step
+    `dt` and the e-motor/wheel speed ratio at the mechanical point (power_split.mechanical_ratio)."""
     a, b = unit_model(params.pump), unit_model(params.motor)
     e, v, gear = params.emotor, params.vehicle, params.transmission
     k, eta0 = ps.ring_to_sun_teeth_ratio, ps.basic_efficiency
@@ -97,7 +108,7 @@ def constants(plant) -> dict:
         k=k, eta0=eta0, output_ratio=ps.output_ratio, output_efficiency=ps.output_efficiency,
         sun_ratio=ps.sun_gear_ratio, sun_efficiency=ps.sun_gear_efficiency, lockup_below=ps.lockup_below_fraction,
         min_regeneration_speed=ps.min_regeneration_speed, mechanical_point=ps.mechanical_point,
-        mechanical_ratio=plant._mechanical_ratio,
+        mechanical_ratio=mechanical_ratio,
         drive_factor=(1.0 + 1.0 / (k * eta0)) / (eta * base), brake_factor=(1.0 + eta0 / k) * eta / base,
         d_a=params.pump.displacement, g_a=a.leakage_conductance, cw_a=a.viscous_per_speed, cp_a=a.friction_per_pressure,
         tc_a=a.constant, a_max_speed=params.pump.max_speed, d_b=params.motor.displacement, g_b=b.leakage_conductance,
@@ -127,7 +138,9 @@ def _electric_power(c, torque, speed):
 
 @njit(cache=True)
 def lockup_point(c, ev, t, speed, em_acc):
-    """power_split.evaluate_lockup_point at one point, into the work slots `ev` (EVAL_NAMES)."""
+    """The locked-up train (sun braked, unit A declutched) at tractive torque `t` (N*m), vehicle `speed`
+    (m/s) and e-motor acceleration (rad/s^2), into the work slots `ev` (EVAL_NAMES): the plant's step
+    and power_split.evaluate_lockup / evaluate_lockup_point."""
     k, eta0 = c[C_K], c[C_ETA0]
     w_w = speed / c[F_WHEEL_RADIUS]
     w_r = w_w * c[C_N_DIF] * c[C_OUT_RATIO]
@@ -164,6 +177,12 @@ def lockup_point(c, ev, t, speed, em_acc):
     ev[E_HST_EFFICIENCY] = math.nan
     ev[E_TOTAL_EFFICIENCY] = wheel_power / p_elec if driving and p_elec > 0 else math.nan
     ev[E_GEAR_LOSS], ev[E_DIFFERENTIAL_LOSS] = planetary_loss + output_loss, differential_loss
+    w_s = 0.0 * w_c
+    hydraulic = t_s * w_s
+    ev[E_DRIVING], ev[E_WHEEL_SPEED], ev[E_WHEEL_POWER] = 1.0 if driving else 0.0, w_w, wheel_power
+    ev[E_SUN_SPEED], ev[E_RING_TORQUE], ev[E_HYDRAULIC_POWER] = w_s, -t_r, hydraulic
+    ev[E_HYDRAULIC_POWER_FRACTION] = hydraulic / ring_power if ring_power != 0.0 else 0.0
+    ev[E_PLANETARY_LOSS] = hydraulic + planetary_loss
     tol = LIMIT_TOLERANCE
     ev[E_LIMIT_EMOTOR_TORQUE] = 1.0 if driving and abs(t_em) > c[C_EM_MAX_TORQUE] * tol else 0.0
     ev[E_LIMIT_EMOTOR_POWER] = 1.0 if driving and abs(p_mech) > c[C_EM_MAX_POWER] * tol else 0.0
@@ -172,7 +191,7 @@ def lockup_point(c, ev, t, speed, em_acc):
 
 @njit(cache=True)
 def _planetary(c, ring_torque, sun_speed, carrier_speed):
-    """power_split.planetary_torques at one point: (T_S, T_R, T_C)."""
+    """(T_S, T_R, T_C) applied to the set for the ring delivering `ring_torque` (N*m), Mueller's method."""
     k, eta0 = c[C_K], c[C_ETA0]
     t_r = -ring_torque
     sun_drives = (t_r / k) * (sun_speed - carrier_speed) >= 0.0
@@ -182,8 +201,9 @@ def _planetary(c, ring_torque, sun_speed, carrier_speed):
 
 @njit(cache=True)
 def split_point(c, ev, t, speed, x_b, x_a, em_acc):
-    """power_split.evaluate_split at one point (numpy's operations on 0-d arrays, the same bits),
-    into the work slots `ev` (EVAL_NAMES)."""
+    """The power-splitting mode at tractive torque `t`, unit B's and unit A's fractions (the module
+    docstring's exact flow balance, eq. 5.4-5.7, 5.1), into the work slots `ev` (EVAL_NAMES): the
+    plant's step and power_split.evaluate_split."""
     k, eta0, g = c[C_K], c[C_ETA0], c[C_SUN_RATIO]
     gear = c[C_GEAR]
     driving = t > 0.0
@@ -256,6 +276,11 @@ def split_point(c, ev, t, speed, x_b, x_a, em_acc):
     ev[E_GEAR_LOSS] = planetary_loss + output_loss + unit_gear_loss
     ev[E_PUMP_LOSS], ev[E_MOTOR_LOSS], ev[E_CHARGE_PUMP] = pump_loss, motor_loss, charge * w_a
     ev[E_DIFFERENTIAL_LOSS] = differential_loss
+    ev[E_DRIVING], ev[E_WHEEL_SPEED], ev[E_WHEEL_POWER] = 1.0 if driving else 0.0, w_w, wheel_power
+    ev[E_MOTOR_HYDRAULIC_TORQUE], ev[E_PUMP_HYDRAULIC_TORQUE] = shaft_b, a_hydraulic
+    ev[E_SUN_SPEED], ev[E_RING_TORQUE], ev[E_HYDRAULIC_POWER] = w_s, -t_r, t_s * w_s
+    ev[E_HYDRAULIC_POWER_FRACTION] = t_s * w_s / ring_power if ring_power != 0.0 else 0.0
+    ev[E_PLANETARY_LOSS] = planetary_loss
     ev[E_LIMIT_PRESSURE_RELIEF] = 1.0 if driving and not pressure <= c[F_MAX_PRESSURE] * tol else 0.0
     ev[E_LIMIT_MOTOR_SPEED] = 1.0 if driving and w_b > c[C_B_MAX_SPEED] * tol else 0.0
     ev[E_LIMIT_PUMP_SPEED] = 1.0 if driving and w_a > c[C_A_MAX_SPEED] * tol else 0.0
@@ -264,6 +289,20 @@ def split_point(c, ev, t, speed, x_b, x_a, em_acc):
     ev[E_LIMIT_EMOTOR_SPEED] = 1.0 if driving and abs(w_c) > c[C_EM_MAX_SPEED] * tol else 0.0
     ev[E_LIMIT_EMOTOR_TORQUE] = 1.0 if driving and abs(t_em) > c[C_EM_MAX_TORQUE] * tol else 0.0
     ev[E_LIMIT_EMOTOR_POWER] = 1.0 if driving and abs(p_mech) > c[C_EM_MAX_POWER] * tol else 0.0
+
+
+@njit(cache=True)
+def evaluate_points(c, locked, torque, speed, x_b, x_a, em_acc, out):
+    """`lockup_point` (`locked`) or `split_point` at every k of the 1-D inputs: out[j, k] the j-th of
+    EVAL_NAMES (power_split.evaluate_split / evaluate_lockup over arrays)."""
+    ev = np.zeros(X_WORK + N_EVAL)
+    for k in range(torque.size):
+        if locked:
+            lockup_point(c, ev, torque[k], speed[k], em_acc[k])
+        else:
+            split_point(c, ev, torque[k], speed[k], x_b[k], x_a[k], em_acc[k])
+        for j in range(N_EVAL):
+            out[j, k] = ev[X_WORK + j]
 
 
 @njit(cache=True)
