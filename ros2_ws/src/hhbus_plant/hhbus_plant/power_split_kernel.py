@@ -209,7 +209,7 @@ def split_point(c, ev, t, speed, x_b, x_a, em_acc):
     driving = t > 0.0
     w_w = speed / c[F_WHEEL_RADIUS]
     w_r = w_w * c[C_N_DIF] * c[C_OUT_RATIO]
-    tt = t if driving else 0.0   # power_split._ring_torque
+    tt = t if driving else 0.0   # the ring torque of a driving torque only
     eta = c[C_ETA_DIF] * c[C_OUT_EFF]
     t_ring = (tt / eta if tt >= 0.0 else tt * eta) / (c[C_N_DIF] * c[C_OUT_RATIO])
     t_s = -t_ring / (k * eta0)
