@@ -381,7 +381,7 @@ def _current_meta(params):
 def test_provenance_lists_the_computing_modules_only():
     assert set(maps.CODE_MODULES) == {"hhbus_plant.maps.search", "hhbus_plant.maps.tables", "hhbus_plant.hst",
                                       "hhbus_plant.hydraulic_units", "hhbus_plant.components.wilson",
-                                      "hhbus_plant.emotor", "hhbus_plant.vehicle", "hhbus_plant.quasi_static_kernel",
+                                      "hhbus_plant.emotor", "hhbus_plant.vehicle", "hhbus_plant.hst_point",
                                       "hhbus_plant.plant_kernels"}
     assert "missing" not in maps.code_hashes().values()
 

@@ -1,6 +1,6 @@
 """The coupled quasi-static HST evaluation: steps 3-13 of thesis section 5.3 (eq. 5.1-5.7, 5.12-5.20).
 
-One evaluation, `quasi_static_kernel.evaluate_point` (compiled, the plant's step), shared by the
+One evaluation, `hst_point.evaluate_point` (compiled, the plant's step), shared by the
 backward solver, the optimisation maps and the forward plant: `evaluate_hst` runs it over broadcast
 inputs (a whole cycle, or a (torque x speed x Dm x Dp) mesh, is one call), `evaluate_hst_point` at one.
 
@@ -20,7 +20,7 @@ import numpy as np
 
 from hhbus_plant import hydraulic_units as hu
 from hhbus_plant import plant_kernels
-from hhbus_plant import quasi_static_kernel as qs
+from hhbus_plant import hst_point as qs   # the quasi-static plant step's own point
 from hhbus_plant.components import wilson
 from hhbus_plant.params import BusParameters
 from hhbus_plant.vehicle import motor_speed_from_vehicle, wheel_speed
@@ -89,7 +89,7 @@ def evaluate_hst(params: BusParameters, tractive_torque, vehicle_speed,
     M_p (5.4); T_p = M_p + I_p dw_p/dt (5.2); w_EM = N w_p (5.19); T_EM = T_p / (N eta_g) +
     I_EM dw_EM/dt (5.1, 5.20). `motor_acceleration` and `pump_acceleration` (rad/s^2) carry the
     inertia terms; zero gives the quasi-static point of the optimisation (section 7.1). The inputs
-    broadcast; every point is the plant's step's own compiled `quasi_static_kernel.evaluate_point`
+    broadcast; every point is the plant's step's own compiled `hst_point.evaluate_point`
     (`evaluate_points`), so the maps, the backward solver and the plant evaluate the HST once.
     """
     inputs = np.broadcast_arrays(*(np.asarray(a, dtype=np.float64) for a in (
@@ -110,7 +110,7 @@ def evaluate_hst_point(params: BusParameters, tractive_torque: float, vehicle_sp
                        motor_displacement_fraction: float, pump_displacement_fraction: float,
                        motor_acceleration: float = 0.0, pump_acceleration: float = 0.0) -> HstOperatingPoint:
     """`evaluate_hst` at ONE operating point in plain floats (flags bools): the same compiled
-    `quasi_static_kernel.evaluate_point`."""
+    `hst_point.evaluate_point`."""
     ev = np.zeros(plant_kernels.X_WORK + qs.N_EVAL)
     t_t = float(tractive_torque)
     qs.evaluate_point(point_constants(params), ev, t_t, float(vehicle_speed), float(motor_displacement_fraction),

@@ -38,7 +38,7 @@ DEFAULT_SPLIT_GRID = (46, 46)  # unit B x unit A (the lock-up is added to unit A
 REBUILD_COMMAND = "tools/env.sh python -m hhbus_plant.maps.power_split [--maps DIR]"
 POWER_SPLIT_MODULES = ("hhbus_plant.power_split", "hhbus_plant.maps.power_split", "hhbus_plant.hydraulic_units",
                        "hhbus_plant.components.wilson", "hhbus_plant.emotor", "hhbus_plant.maps.search", "hhbus_plant.hst",
-                       "hhbus_plant.quasi_static_kernel", "hhbus_plant.plant_kernels",
+                       "hhbus_plant.hst_point", "hhbus_plant.plant_kernels",
                        "hhbus_plant.power_split_kernel")
 
 

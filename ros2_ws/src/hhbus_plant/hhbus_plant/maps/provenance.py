@@ -27,7 +27,7 @@ CODE_MODULES = (
     "hhbus_plant.components.wilson",
     "hhbus_plant.emotor",
     "hhbus_plant.vehicle",
-    "hhbus_plant.quasi_static_kernel",   # evaluate_point: hst.evaluate_hst's one evaluation
+    "hhbus_plant.hst_point",             # evaluate_point: hst.evaluate_hst's one evaluation
     "hhbus_plant.plant_kernels",         # the constants' frame
 )
 #: version of the normalisation below; part of every hash, so changing it makes maps stale once
