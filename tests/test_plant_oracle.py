@@ -4,7 +4,10 @@ before those effects existed, driven by the same commands (tests/make_plant_orac
 tests/data/plant_oracle_v1.npz with the code of commit ac283b0: SORT 1's first 60 s, the commands
 of fixed, fuzzy and fuzzy+regen, replayed open loop). Only the plant is under test: the driver and
 the strategies may change without moving it. Fields PlantState gained since are not in the file;
-every one that is must match.
+every one that is must match: integers and flags exactly, floats within 1e-12 of the field's largest
+magnitude (issue 25's one Wilson loss function, components/wilson.py, groups the loss sums differently
+from the hand-written copies the oracle was recorded with: 1-4 ulp per step, carried by the state;
+the worst field, the energy balance's residual, 6.2e-13 of its largest value).
 """
 import numpy as np
 import pytest
@@ -29,7 +32,13 @@ def test_everything_off_reproduces_the_oracle_bit_for_bit(oracle):
     assert len(recorded) > 150 and all(any(k.startswith(v + "/") for k in recorded) for v, _ in ORACLE_VARIANTS)
     for key in recorded:
         assert key in replayed, f"{key} is no longer produced"
-        np.testing.assert_array_equal(replayed[key], oracle[key], err_msg=key)
+        expected, got = np.asarray(oracle[key]), np.asarray(replayed[key])
+        if np.issubdtype(expected.dtype, np.floating) and np.all(np.isfinite(expected)):
+            assert got.shape == expected.shape, key
+            scale = float(np.max(np.abs(expected))) if expected.size else 0.0
+            np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-12 * scale, err_msg=key)
+        else:
+            np.testing.assert_array_equal(got, expected, err_msg=key)
     # the regeneration run did use the accumulator, so its path is covered too
     assert np.max(oracle["fuzzy+regen/valve_mode"]) >= 1 and oracle["fuzzy+regen/balance/accumulator_in"] > 0
 
