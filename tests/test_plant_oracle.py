@@ -33,10 +33,12 @@ def test_everything_off_reproduces_the_oracle_bit_for_bit(oracle):
     for key in recorded:
         assert key in replayed, f"{key} is no longer produced"
         expected, got = np.asarray(oracle[key]), np.asarray(replayed[key])
-        if np.issubdtype(expected.dtype, np.floating) and np.all(np.isfinite(expected)):
+        if np.issubdtype(expected.dtype, np.floating):
             assert got.shape == expected.shape, key
-            scale = float(np.max(np.abs(expected))) if expected.size else 0.0
-            np.testing.assert_allclose(got, expected, rtol=0.0, atol=1e-12 * scale, err_msg=key)
+            finite = np.isfinite(expected)
+            np.testing.assert_array_equal(got[~finite], expected[~finite], err_msg=key)  # NaN, inf where they were
+            scale = float(np.max(np.abs(expected[finite]))) if finite.any() else 0.0
+            np.testing.assert_allclose(got[finite], expected[finite], rtol=0.0, atol=1e-12 * scale, err_msg=key)
         else:
             np.testing.assert_array_equal(got, expected, err_msg=key)
     # the regeneration run did use the accumulator, so its path is covered too
