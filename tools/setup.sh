@@ -187,8 +187,20 @@ import hhbus_plant.transmissions as t; t.warm_up()  # the quasi-static, electric
 from hhbus_analysis.compiled_loop import run_compiled
 from hhbus_driver.cycles import load_cycle
 from hhbus_plant.params import load_parameters
-run_compiled(load_cycle("sort1", dt=0.01), load_parameters(), 0.01)  # the compiled loop (sort1: 0.1 s)' \
-        || die "compiling the numba kernels failed"
-    echo "$k_key" > "$KERNEL_STAMP"
-    say "kernels compiled in $((SECONDS - t0)) s"
+from hhbus_common.errors import MapError
+import sys
+try:
+    run_compiled(load_cycle("sort1", dt=0.01), load_parameters(), 0.01)  # the compiled loop (sort1: 0.1 s)
+except MapError as exc:  # a stale map (model code edited): leave the loop to its first use, let maps build run
+    print(f"[setup] the compiled loop is left to its first use: {exc}", file=sys.stderr)
+    sys.exit(3)' \
+        && k_rc=0 || k_rc=$?
+    if [[ $k_rc -eq 3 ]]; then
+        say "kernels compiled in $((SECONDS - t0)) s, but not the closed loop (the map is stale): not stamped"
+    elif [[ $k_rc -ne 0 ]]; then
+        die "compiling the numba kernels failed"
+    else
+        echo "$k_key" > "$KERNEL_STAMP"
+        say "kernels compiled in $((SECONDS - t0)) s"
+    fi
 fi
