@@ -78,14 +78,15 @@ def test_driver_node_refuses_an_unknown_variant():
 
 def test_a_run_whose_driver_node_refuses_its_variant_names_the_parameter(tmp_path):
     """Past the CLI's check (a parameter override), the composed graph's driver_node refuses the
-    variant at start: the run fails with the node's own message, not with the empty bag's."""
+    variant when the launcher configures it (issue 28's lifecycle): launch() raises the LifecycleError
+    that names the node and its own message, not the empty bag's, and leaves no run directory."""
     out = tmp_path / "run"
     proc = launch_run_config(f"cycle='square', duration_s=1.0, out={str(out)!r}, progress=False, plots=False, "
                              "node_params={'driver': {'driver_variant': 'tesis'}}", timeout=120)
-    assert proc.returncode == 0, proc.stderr
-    code, message = proc.stdout.split("\n", 1)
-    assert code == "1" and "composed graph (exit status 2)" in message
-    assert "parameter 'driver_variant': unknown driver 'tesis' (choose one of ours, thesis" in message
+    assert proc.returncode != 0, proc.stdout
+    assert "LifecycleError: node driver_node failed to configure: parameter 'driver_variant': unknown driver " \
+           "'tesis' (choose one of ours, thesis" in proc.stderr
+    assert not out.exists()
 
 
 def test_compare_graph_runs_the_thesis_variant_on_the_graph(tmp_path):
