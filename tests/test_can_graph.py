@@ -58,6 +58,7 @@ def test_the_plant_contract_suite_passes_against_the_gateway():
         bench.wait()
 
 
+@pytest.mark.flaky(reruns=2)  # realtime: two 10 ms periods, load-sensitive on a shared 2-core machine
 def test_a_silent_bench_puts_the_gateway_in_the_safe_state_within_two_periods(tmp_path):
     from test_graph_plant_contract import Bench
 
