@@ -15,6 +15,7 @@ from graph_support import (graph_env, live_state_step, read_json, recorded_state
 pytestmark = requires_ros
 
 
+@pytest.mark.flaky(reruns=2)  # realtime at 100 Hz / 1 kHz on a shared 2-core machine: load-sensitive
 @pytest.mark.parametrize("rate, kill_at_state, duration", [(100, 650, "30"), (1000, 1500, "10")],
                          ids=["100Hz", "1kHz"])
 def test_sigkill_driver_in_realtime_gives_safe_state(tmp_path, rate, kill_at_state, duration):

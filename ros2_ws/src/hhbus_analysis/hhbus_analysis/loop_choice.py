@@ -62,6 +62,8 @@ def run_loop(v: Variant, cycle, params, dt: float, *, driver, strategy, plant, d
     `loop`: see `requested`; "compiled" for a variant that does not compile is an ArgumentError."""
     chosen = requested(loop)
     reason = compiled_reason(v, params, plant) if chosen != OBJECTS else "the objects were asked for"
+    if reason is None and getattr(getattr(strategy, "reference", None), "map", False) is None:
+        reason = "the strategy runs without an optimal map (the compiled loop reads its tables)"
     if reason is not None:
         if chosen == COMPILED:
             raise ArgumentError(f"--loop compiled: variant {v.name!r}: {reason}")
