@@ -29,7 +29,7 @@ from numba import njit
 
 from hhbus_plant import accumulator as ac
 from hhbus_common.kernels import _max, _min
-from hhbus_plant.components.step_kernel import (N_ROW, ROW_NAMES, _interpolate, checked_commands,
+from hhbus_plant.components.step_kernel import (N_ROW, ROW_NAMES, _interpolate, _scalar_efficiency, checked_commands,
                                                 pack_constants)
 
 # the plant codes a compiled loop dispatches on (row's plant_model stays PLANT_MODEL_QUASI_STATIC = 0
@@ -163,16 +163,7 @@ def emotor_max_torque(max_power, max_torque, envelope_speed, speed):
     return torque if speed <= envelope_speed else 0.0
 
 
-@njit(cache=True)
-def scalar_efficiency(mechanical, electric):
-    """hhbus_plant.emotor.scalar_efficiency (= emotor.efficiency at one point)."""
-    if mechanical > 0.0:
-        eta = mechanical / electric if electric > 0.0 else 0.0
-    elif mechanical < 0.0:
-        eta = electric / mechanical
-    else:
-        eta = 0.0
-    return _min(_max(eta, 0.0), 1.0)
+scalar_efficiency = _scalar_efficiency   # the dynamic plant's (emotor.scalar_efficiency at one point): one source
 
 
 BRENT_RTOL, BRENT_ITERATIONS = 8.881784197001252e-16, 100   # scipy.optimize.brentq's defaults (4 eps, 100)
