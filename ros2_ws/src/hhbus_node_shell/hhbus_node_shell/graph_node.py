@@ -218,6 +218,10 @@ class GraphNode(LifecycleNode):
         if not self.done.done():
             self.done.set_result(int(code))
 
+    def stop_threads(self) -> None:
+        """Called once the run is over, before the node leaves the executor: stop and join any thread of
+        the node's own (the plant's realtime period thread)."""
+
     def drain(self, executor) -> None:
         """Called after spinning ends, context alive, with the executor (the recorder drains here)."""
 
@@ -275,6 +279,30 @@ def _result(node: GraphNode) -> int | None:
     return node.done.result() if node.done.done() else None
 
 
+def _release(executor, nodes: list[GraphNode]) -> None:
+    """Before any node is destroyed: every node's own threads stopped (the plant's period thread), then
+    every node taken off the executor and the executor shut down, so that no DDS listener thread
+    hands the executor an event (a QoS event of the watchdog, a message) of an entity being freed
+    (rclpy's EventsExecutor with event callbacks: ros2/rclpy#1644; a 10-min realtime soak ended in
+    glibc's "corrupted double-linked list" when the nodes were destroyed while still on it)."""
+    for node in nodes:
+        try:
+            node.stop_threads()
+        except Exception:  # noqa: BLE001 - best effort at shutdown
+            pass
+    if executor is None:
+        return
+    for node in nodes:
+        try:
+            executor.remove_node(node)
+        except Exception:  # noqa: BLE001
+            pass
+    try:
+        executor.shutdown()
+    except Exception:  # noqa: BLE001
+        pass
+
+
 def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None = None) -> int:
     """Several nodes in one process on one executor (a composed graph, as ROS 2 component
     containers run them), or one node (``run_node``). The nodes stay separate nodes talking over
@@ -288,6 +316,7 @@ def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None =
     rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     nodes: list[GraphNode] = []
     code = 0
+    executor = None
     try:
         try:
             for factory in factories:
@@ -355,6 +384,7 @@ def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None =
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:
+        _release(executor, nodes)
         for node in nodes:
             node.end_lifecycle()
             if node.stats_file:

@@ -175,6 +175,13 @@ class PlantNode(GraphNode):
         """Realtime: one period of the wall-clock timer."""
         self.policy.tick()
 
+    def stop_threads(self) -> None:
+        """The realtime period thread ends (the run is over) and is joined before the node goes down."""
+        self.finished = True
+        thread = getattr(self.policy, "thread", None)
+        if thread is not None and thread.is_alive() and thread is not threading.current_thread():
+            thread.join(timeout=2.0)
+
     def step_plant(self, driver: DriverCommandSample, hst: HstCommandSample, road_grade: float) -> None:
         """state k -> k+1 with these commands, then publish it."""
         self.state = self.plant.step(driver, hst, road_grade)
