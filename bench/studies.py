@@ -11,7 +11,9 @@ ratio to the Python objects' loop measured in this same process.
 3. with `--results`: `./hhbus results` at its defaults (or `--results-args`), into a copy of README.md
    and docs/ under a temporary --root (the checkout's files are not touched), its wall time; the
    objects' figure for it is the sum of its jobs' times scaled by the per-step ratio of 1 (estimated,
-   as the objects' run takes 12-40 min).
+   as the objects' run takes 12-40 min);
+4. with `--make`: `make test` (the whole suite, its pytest time from the summary line) and a warm
+   `make run` (the default scenario, the build up to date), their wall times.
 Last line: a JSON object with every figure.
 
     tools/env.sh python bench/studies.py [--cycle sort1] [--seconds 0] [--workers 2] [--results]
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import shutil
@@ -91,6 +94,25 @@ def _results(workers: int, extra: list[str]) -> tuple[float, float]:
     return wall, jobs
 
 
+WARM_MAKE_RUN_BEFORE_S = 37.0   # a warm `make run` before issue 26 at a load of 1 (the README)
+
+
+def _make() -> dict:
+    """Wall times of `make test` (with pytest's own from its summary line) and of a warm `make run`."""
+    out = {}
+    for target in ("test", "run"):
+        started = time.perf_counter()
+        done = subprocess.run(["make", target], capture_output=True, text=True, cwd=ROOT)
+        out[f"make_{target}_s"] = time.perf_counter() - started
+        if done.returncode != 0:
+            raise SystemExit(f"bench/studies.py: make {target} failed: {(done.stdout + done.stderr)[-2000:]}")
+        if target == "test":
+            summary = re.findall(r"=+ (.*\d+ passed.*) in ([0-9.]+)s", done.stdout)
+            out["make_test_summary"], out["make_test_pytest_s"] = (summary[-1][0], float(summary[-1][1])) \
+                if summary else ("no summary line", math.nan)
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--cycle", default="sort1")
@@ -100,6 +122,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-objects", action="store_true", help="skip compare on the objects")
     ap.add_argument("--results", action="store_true", help="also time ./hhbus results (minutes)")
     ap.add_argument("--results-args", default="", help="arguments of results (default: its defaults)")
+    ap.add_argument("--make", action="store_true", help="also time `make test` and a warm `make run` (minutes)")
     args = ap.parse_args(argv)
 
     from hhbus_analysis.variants import VARIANTS
@@ -128,7 +151,15 @@ def main(argv=None) -> int:
         print(f"  {wall:.0f} s (target <= {TARGETS['results_s']:g} s, moonshot {TARGETS['results_moonshot_s']:g} s; "
               f"12 min 18 s before issue 26 on a quiet machine); the jobs' own time {jobs:.0f} s; on the objects "
               f"~{wall * ratio:.0f} s (estimated: x{ratio:.1f}, the per-step ratio of 1)", flush=True)
-    print("  make test (target <= 180 s) and warm make run: not measured here (time `make test`, `make run`)")
+    if args.make:
+        print("4. make test, and a warm make run:", flush=True)
+        out.update(_make())
+        print(f"  make test {out['make_test_s']:.0f} s wall, pytest {out['make_test_pytest_s']:.0f} s "
+              f"({out['make_test_summary']}; target <= {TARGETS['make_test_s']:g} s; 4 min 10 s before issue 26 on a "
+              f"quiet machine); warm make run {out['make_run_s']:.0f} s (target: no slower than before issue 26, "
+              f"{WARM_MAKE_RUN_BEFORE_S:g} s)", flush=True)
+    else:
+        print("  make test (target <= 180 s) and warm make run: --make times them")
     out["load_average_1min_after"] = round(os.getloadavg()[0], 2)
     print(json.dumps(out))
     return 0

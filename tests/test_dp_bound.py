@@ -96,3 +96,41 @@ def test_regeneration_bound_never_above_the_drive_bound_without_regeneration(par
     regen = dp.converged(dp.regeneration_bound, params, cycle)
     assert regen.energy_electric_kwh <= drive.energy_electric_kwh
     assert regen.energy_electric_kwh == pytest.approx(drive.energy_electric_kwh, rel=1e-3)
+
+
+def test_step_costs_equal_the_hst_evaluation_over_the_grid(params):
+    """The compiled grid costs (with their motor-side early exit) equal `hst.evaluate_hst` over the whole
+    grid, the feasibility flags applied, at every step of the first 60 s of sort1; the idle steps equal
+    the idle table at the kinematic pump speed."""
+    from hhbus_plant.hst import evaluate_hst
+    cycle = load_cycle("sort1")
+    demand = dp.demand_for(params, cycle)
+    xm, xp = dp.displacement_grid(params, 9)
+    table = dp._IdleTable(params)
+    driving = 0
+    for k in range(0, 600, 3):
+        cost = dp.step_costs(params, demand, k, xm, xp, table)
+        t, v = demand.torque[k], demand.speed[k]
+        if t > 0.0:
+            driving += 1
+            point = evaluate_hst(params, t, v, xm[:, None], xp[None, :], motor_acceleration=demand.motor_acceleration[k])
+            expected = np.where(point.feasible, point.electric_power, np.inf)
+        else:
+            w_m = v / params.vehicle.wheel_radius * params.vehicle.differential_ratio
+            expected = table(w_m * xm[:, None] * params.motor.displacement / (xp[None, :] * params.pump.displacement))
+        np.testing.assert_array_equal(cost, expected, err_msg=f"step {k}")
+    assert driving > 50
+
+
+def test_compiled_bounds_equal_their_uncompiled_source(params, tmp_path):
+    """The compiled DP kernels against the same source run as Python (hhbus_common.kernels.uncompiled),
+    bit for bit, on the first 20 s of bogota_urban (its launches and a braking) on a 5 x 5 grid."""
+    from hhbus_common.kernels import uncompiled
+    cycle = load_cycle(str(_head("bogota_urban", 20.0, tmp_path)))
+    compiled = dp.drive_bound(params, cycle, grid=5)
+    oracle = dp.drive_bound(params, cycle, grid=5, kernel=uncompiled(dp.drive_bound_kernel))
+    assert compiled == oracle and compiled.energy_electric_kwh > 0.0
+    regen = dp.regeneration_bound(params, cycle, volume_grid=21, displacement_points=5)
+    regen_oracle = dp.regeneration_bound(params, cycle, volume_grid=21, displacement_points=5,
+                                         kernel=uncompiled(dp.regeneration_bound_kernel))
+    assert regen == regen_oracle and regen.energy_electric_kwh <= compiled.energy_electric_kwh

@@ -133,8 +133,8 @@ def variant_jobs(cycle_name: str, variants, dt: float = 0.01, maps_dir=None, pla
                         f"{cycle_name} {v}" + (" (quasi_static)" if model == "quasi_static" else ""),
                         seconds * (0.01 / dt) * (COMPILED_COST if compiled else 1.0)))
     if bounds:
-        jobs += [Job(bound_result, (cycle_name, b, maps_dir), {}, f"{cycle_name} {b}", seconds * BOUND_COST)
-                 for b in BOUNDS]
+        jobs.append(Job(bound_results, (cycle_name, maps_dir), {}, f"{cycle_name} {' and '.join(BOUNDS)}",
+                        seconds * BOUND_COST))
     return jobs
 
 
@@ -146,8 +146,8 @@ def collect(jobs: list[Job], results: list, variants) -> list[VariantResult]:
     quasi-static plant as `.quasi_static`, the bounds after them, the savings added."""
     rows, beside, bounds = [], {}, []
     for job, r in zip(jobs, results):
-        if job.fn is bound_result:
-            bounds.append(r)
+        if job.fn is bound_results:
+            bounds += r
         elif job.args[4] == "quasi_static" and len(rows) >= len(variants):
             beside[r.variant] = r
         else:
@@ -203,28 +203,22 @@ def add_savings(results: list[VariantResult]) -> None:
 FOLLOWS_CYCLE_PCT = 5.0  # speed error (%) above which a run is not counted as driving the cycle
 
 
-BOUND_FUNCTIONS = {"dp_bound": dp_bound.drive_bound, "dp_bound_regen": dp_bound.regeneration_bound}
-
-
-def bound_result(cycle_name: str, bound: str, maps_dir=None, dt: float | None = None) -> VariantResult:
-    """One DP bound of the cycle (`dp_bound`: drive only; `dp_bound_regen`: with the accumulator) on the
-    quasi-static plant, with its grid-halving convergence check, as a VariantResult (no series) for the
-    table and JSON."""
+def bound_results(cycle_name: str, maps_dir=None, dt: float | None = None) -> list[VariantResult]:
+    """Both DP bounds of the cycle (`dp_bound`: drive only; `dp_bound_regen`: with the accumulator; in
+    BOUNDS order) on the quasi-static plant, with their grid-halving convergence checks
+    (`dp_bound.bounds`), as VariantResults (no series) for the table and JSON."""
     params = with_plant_model(load_parameters(DataDirectory.resolve(maps_dir)), "quasi_static")
     cycle = load_cycle(cycle_name)
-    b = dp_bound.converged(BOUND_FUNCTIONS[bound], params, cycle, dt)
-    summary = {"strategy": b.variant, "cycle": b.cycle, "energy_electric_kwh": b.energy_electric_kwh,
-               "kwh_per_km": b.energy_electric_kwh / (cycle.distance / 1e3) if cycle.distance > 0 else math.nan,
-               "speed_error_pct": 0.0, "em_speed_error_pct": math.nan, "limit_violations": 0,
-               "plant_model": "quasi_static", "dp_dt_s": b.dt, "dp_grid": b.grid,
-               "dp_energy_coarse_kwh": b.energy_coarse_kwh, "dp_convergence_pct": b.convergence_pct,
-               "dp_uncarried_steps": b.uncarried_steps}
-    return VariantResult(b.variant, summary, {}, {})
-
-
-def bound_results(cycle_name: str, maps_dir=None, dt: float | None = None) -> list[VariantResult]:
-    """Both DP bounds of the cycle (`bound_result`), in BOUNDS order."""
-    return [bound_result(cycle_name, bound, maps_dir, dt) for bound in BOUNDS]
+    rows = []
+    for b in dp_bound.bounds(params, cycle, dt):
+        summary = {"strategy": b.variant, "cycle": b.cycle, "energy_electric_kwh": b.energy_electric_kwh,
+                   "kwh_per_km": b.energy_electric_kwh / (cycle.distance / 1e3) if cycle.distance > 0 else math.nan,
+                   "speed_error_pct": 0.0, "em_speed_error_pct": math.nan, "limit_violations": 0,
+                   "plant_model": "quasi_static", "dp_dt_s": b.dt, "dp_grid": b.grid,
+                   "dp_energy_coarse_kwh": b.energy_coarse_kwh, "dp_convergence_pct": b.convergence_pct,
+                   "dp_uncarried_steps": b.uncarried_steps}
+        rows.append(VariantResult(b.variant, summary, {}, {}))
+    return rows
 
 
 def add_bound_shares(results: list[VariantResult]) -> None:
@@ -247,7 +241,7 @@ def add_bound_shares(results: list[VariantResult]) -> None:
         r.summary["saving_pct_of_bound"] = share
 
 
-__all__ = ["VariantResult", "run_variant", "compare", "variant_jobs", "collect", "add_savings", "bound_result",
+__all__ = ["VariantResult", "run_variant", "compare", "variant_jobs", "collect", "add_savings",
            "bound_results", "add_bound_shares", "with_plant_model", "select_transmissions", "SERIES", "BOUNDS",
            "THESIS", "VARIANTS", "parse_variant", "plot_comparison", "CONTROL_COLUMNS", "QUASI_STATIC_COLUMNS",
            "TABLE_COLUMNS", "format_value", "markdown_report", "quasi_static_values", "table_text", "thesis_text"]

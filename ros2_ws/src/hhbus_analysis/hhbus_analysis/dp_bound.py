@@ -5,7 +5,7 @@ Demand: at every step k of the cycle (resampled to the DP step `dt`), the tracti
 eq. 5.9 and 5.11 at the cycle's speed, acceleration and grade (`hhbus_plant.vehicle`), as the thesis'
 backward solution (section 5.3) has it. Cost of a step: the electric power at the battery terminals
 times dt, from the plant's own physics:
-- driving (T_T > 0): `hhbus_plant.hst.evaluate_hst` at (Dm, Dp), with the motor's inertia term
+- driving (T_T > 0): the plant's HST point `hhbus_plant.hst_point.evaluate_point` at (Dm, Dp), with the motor's inertia term
   (eq. 5.3) at the cycle's acceleration; a point beyond any limit is infeasible (infinite cost);
 - not driving: the idle pump turned by the energised e-motor at the kinematic pump speed of
   (Dm, Dp) (`hhbus_plant.idle.pump_side`, tabulated over the pump speed), as the plant books it.
@@ -15,7 +15,8 @@ A step no displacement pair can carry (the demand beyond the envelope) costs not
 `drive_bound`: the state is (Dm, Dp) on an n x n grid; a decision moves each by at most the actuators'
 rate limit x dt (`transmission.displacement_rate_limit`), so the cost-to-go recursion is
 J_k(x) = c_k(x) dt + min_{|x' - x| <= r dt} J_{k+1}(x'): a box minimum, separable along the two axes
-(`scipy.ndimage.minimum_filter1d`), the whole grid at once. The initial displacements are free.
+(`drive_bound_kernel`, compiled: the grid's costs and the box minimum in one pass per step). The initial
+displacements are free.
 
 `regeneration_bound`: with the accumulator (section 5.1.2), its gas volume the state (eq. 5.8), the
 valve mode the decision at each step, as in the hydraulic-hybrid DP literature (Filipi, Kim et al.):
@@ -36,18 +37,23 @@ using the accumulator is always among its paths and `dp_bound_regen` <= `dp_boun
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy.ndimage import minimum_filter1d
+from numba import njit
 
+from hhbus_common.kernels import _max, _min, sources_key
 from hhbus_analysis.metrics import J_PER_KWH
 from hhbus_plant import accumulator as ac
-from hhbus_plant import hydraulic_units as hu
-from hhbus_plant import idle
-from hhbus_plant.hst import evaluate_hst
+from hhbus_plant import hst_point, idle, plant_kernels
+from hhbus_plant import hst_point as qs
+from hhbus_plant.components import wilson
+from hhbus_plant.components.wilson import leakage_flow, torque_loss
+from hhbus_plant.hst import point_constants
+from hhbus_plant.hst_point import evaluate_point
 from hhbus_plant.params import BusParameters
-from hhbus_plant.vehicle import motor_acceleration_from_vehicle, motor_speed_from_vehicle, tractive_torque, wheel_speed
+from hhbus_plant.vehicle import motor_acceleration_from_vehicle, tractive_torque
 
 BOUNDS = ("dp_bound", "dp_bound_regen")  # the rows of the bounds in compare and results
 DEFAULT_DT = 0.1  # s: the rate limit (2.5 /s) then allows 0.25 per step
@@ -111,49 +117,125 @@ class _IdleTable:
         return np.interp(np.abs(pump_speed), self.speed, self.power)
 
 
+# the sources the kernels' machine code embeds (hhbus_common.kernels.sources_key): the HST point
+SOURCE_KEY = sources_key(sys.modules[__name__], hst_point, plant_kernels, wilson, _max)
+_LIMITS = (qs.E_LIMIT_PRESSURE_RELIEF, qs.E_LIMIT_MOTOR_SPEED, qs.E_LIMIT_PUMP_SPEED, qs.E_LIMIT_EMOTOR_TORQUE,
+           qs.E_LIMIT_EMOTOR_POWER, qs.E_LIMIT_EMOTOR_SPEED, qs.E_LIMIT_MOTOR_TORQUE)   # hst.LIMIT_NAMES
+(L_RELIEF, L_MOTOR_SPEED, L_PUMP_SPEED, L_EM_TORQUE, L_EM_POWER, L_EM_SPEED, L_MOTOR_TORQUE) = _LIMITS
+
+
+@njit(cache=True)
+def source_key():
+    """SOURCE_KEY as compiled."""
+    return SOURCE_KEY
+
+
+@njit(cache=True)
+def grid_costs(c, torque, speed, motor_acc, xm, xp, idle_speed, idle_power, ev, cost):
+    """Electric power (W) of one step at every (Dm, Dp) of the grid into `cost` (n_m, n_p), inf where a
+    limit binds (hst.HstOperatingPoint.feasible); returns whether any pair carries the step. Driving:
+    the HST point (`hst_point.evaluate_point`, the plant's own) with the motor's inertia term; not
+    driving: the idle pump side at the kinematic pump speed of (Dm, Dp) (`_IdleTable`)."""
+    carried = False
+    if torque > 0.0:
+        for i in range(xm.size):
+            for j in range(xp.size):
+                evaluate_point(c, ev, torque, speed, xm[i], xp[j], motor_acc, 0.0)
+                if ev[L_RELIEF] + ev[L_MOTOR_SPEED] + ev[L_MOTOR_TORQUE] != 0.0:
+                    cost[i, :] = math.inf   # a motor-side limit (pressure, speed, torque: Dm's alone) binds
+                    break
+                power = ev[qs.E_ELECTRIC_POWER]
+                if ev[L_PUMP_SPEED] + ev[L_EM_TORQUE] + ev[L_EM_POWER] + ev[L_EM_SPEED] == 0.0 \
+                        and math.isfinite(power):
+                    cost[i, j] = power
+                    carried = True
+                else:
+                    cost[i, j] = math.inf
+        return carried
+    w_m = speed / c[qs.F_WHEEL_RADIUS] * c[qs.C_N_DIF]
+    for i in range(xm.size):
+        for j in range(xp.size):
+            pump_speed = w_m * xm[i] * c[qs.C_D_M] / (xp[j] * c[qs.C_D_P])
+            cost[i, j] = np.interp(abs(pump_speed), idle_speed, idle_power)
+            carried = carried or math.isfinite(cost[i, j])
+    return carried
+
+
+@njit(cache=True)
+def drive_bound_kernel(c, torque, speed, motor_acc, xm, xp, reach_m, reach_p, idle_speed, idle_power, dt,
+                       best_step, carried_step):
+    """The drive bound's backward recursion J_k = c_k dt + min over the rate-limit box of J_{k+1}
+    (module docstring): returns (min J_0, the steps no pair carries, charged nothing). Per step, the
+    least cost over the grid into `best_step` and whether a pair carries it into `carried_step`
+    (`best_drive_kernel`'s, for the regeneration bound on the same grid)."""
+    nm, npp = xm.size, xp.size
+    cost_to_go = np.zeros((nm, npp))
+    along_m = np.empty((nm, npp))
+    cost = np.empty((nm, npp))
+    ev = np.zeros(plant_kernels.X_WORK + qs.N_EVAL)
+    uncarried = 0
+    for k in range(torque.size - 1, -1, -1):
+        carried_step[k] = grid_costs(c, torque[k], speed[k], motor_acc[k], xm, xp, idle_speed, idle_power, ev, cost)
+        if carried_step[k]:
+            best_step[k] = cost.min()
+        else:
+            cost[:, :] = 0.0   # no pair carries the demand: counted, not charged
+            best_step[k] = 0.0
+            uncarried += 1
+        for i in range(nm):    # the box minimum, Dm axis then Dp axis (scipy's minimum_filter1d, "nearest")
+            lo, hi = max(0, i - reach_m), min(nm, i + reach_m + 1)
+            for j in range(npp):
+                best = cost_to_go[lo, j]
+                for r in range(lo + 1, hi):
+                    best = _min(best, cost_to_go[r, j])
+                along_m[i, j] = best
+        for i in range(nm):
+            for j in range(npp):
+                lo, hi = max(0, j - reach_p), min(npp, j + reach_p + 1)
+                best = along_m[i, lo]
+                for r in range(lo + 1, hi):
+                    best = _min(best, along_m[i, r])
+                cost_to_go[i, j] = cost[i, j] * dt + best
+    return cost_to_go.min(), uncarried
+
+
+@njit(cache=True)
+def best_drive_kernel(c, torque, speed, motor_acc, xm, xp, idle_speed, idle_power, best, carried):
+    """Per step the least cost over the (Dm, Dp) grid into `best` and whether any pair carries it into
+    `carried` (the rate limit relaxed: the regeneration bound's DRIVE option)."""
+    cost = np.empty((xm.size, xp.size))
+    ev = np.zeros(plant_kernels.X_WORK + qs.N_EVAL)
+    for k in range(torque.size):
+        carried[k] = grid_costs(c, torque[k], speed[k], motor_acc[k], xm, xp, idle_speed, idle_power, ev, cost)
+        best[k] = cost.min() if carried[k] else 0.0
+
+
+_FRESH = []
+
+
+def _kernel_inputs(params: BusParameters, demand: CycleDemand, idle_table: _IdleTable):
+    """The compiled kernels' leading inputs; recompiles them once per process when their machine code
+    embeds other sources than the files they call into hold now (numba's cache follows a function's
+    own file only)."""
+    if not _FRESH:
+        if source_key() != SOURCE_KEY:
+            for kernel in (source_key, grid_costs, drive_bound_kernel, best_drive_kernel,
+                           regeneration_bound_kernel):
+                kernel.recompile()
+        _FRESH.append(True)
+    return (point_constants(params), np.ascontiguousarray(demand.torque, dtype=float),
+            np.ascontiguousarray(demand.speed, dtype=float),
+            np.ascontiguousarray(demand.motor_acceleration, dtype=float))
+
+
 def step_costs(params: BusParameters, demand: CycleDemand, k: int, xm: np.ndarray, xp: np.ndarray,
                idle_table: _IdleTable) -> np.ndarray:
     """Electric power (W) of step k at every (Dm, Dp) of the grid (n_m, n_p); inf where infeasible."""
-    t, v = demand.torque[k], demand.speed[k]
-    XM, XP = xm[:, None], xp[None, :]
-    if t > 0.0:
-        point = evaluate_hst(params, t, v, XM, XP, motor_acceleration=demand.motor_acceleration[k])
-        power = np.where(point.feasible, np.asarray(point.electric_power, dtype=float), np.inf)
-        return np.where(np.isfinite(power), power, np.inf)
-    w_m = float(motor_speed_from_vehicle(params.vehicle, v))
-    pump_speed = w_m * XM * params.motor.displacement / (XP * params.pump.displacement)
-    return idle_table(pump_speed) + 0.0 * XP
-
-
-CHUNK_STEPS = 256  # steps whose costs are evaluated at once (numpy over steps x Dm x Dp; ~30 MB at 41 x 41)
-
-
-def chunk_costs(params: BusParameters, demand: CycleDemand, ks: np.ndarray, xm: np.ndarray, xp: np.ndarray,
-                idle_table: _IdleTable) -> np.ndarray:
-    """`step_costs` of the steps `ks` at once, (len(ks), n_m, n_p): the same numbers, element by element
-    (evaluate_hst over the steps' axis too: 1.6x faster than step by step on sort1)."""
-    t, v = demand.torque[ks], demand.speed[ks]
-    XM, XP = xm[None, :, None], xp[None, None, :]
-    w_m = np.asarray(motor_speed_from_vehicle(params.vehicle, v), dtype=float)[:, None, None]
-    pump_speed = w_m * XM * params.motor.displacement / (XP * params.pump.displacement)
-    out = idle_table(pump_speed) + 0.0 * XP
-    driving = t > 0.0
-    if driving.any():
-        point = evaluate_hst(params, t[driving][:, None, None], v[driving][:, None, None], XM, XP,
-                             motor_acceleration=demand.motor_acceleration[ks][driving][:, None, None])
-        power = np.where(point.feasible, np.asarray(point.electric_power, dtype=float), np.inf)
-        out[driving] = np.where(np.isfinite(power), power, np.inf)
-    return out
-
-
-def costs_backwards(params: BusParameters, demand: CycleDemand, xm: np.ndarray, xp: np.ndarray,
-                    idle_table: _IdleTable):
-    """(k, step_costs of k) for k = N-1 .. 0, evaluated CHUNK_STEPS at a time."""
-    for end in range(len(demand.torque), 0, -CHUNK_STEPS):
-        ks = np.arange(max(0, end - CHUNK_STEPS), end)
-        block = chunk_costs(params, demand, ks, xm, xp, idle_table)
-        for j in range(len(ks) - 1, -1, -1):
-            yield int(ks[j]), block[j]
+    c, torque, speed, motor_acc = _kernel_inputs(params, demand, idle_table)
+    cost = np.empty((len(xm), len(xp)))
+    grid_costs(c, torque[k], speed[k], motor_acc[k], np.asarray(xm, dtype=float), np.asarray(xp, dtype=float),
+               idle_table.speed, idle_table.power, np.zeros(plant_kernels.X_WORK + qs.N_EVAL), cost)
+    return cost
 
 
 _BEST_DRIVES: dict = {}
@@ -161,96 +243,113 @@ _BEST_DRIVES: dict = {}
 
 def best_drives(params: BusParameters, demand: CycleDemand, xm: np.ndarray, xp: np.ndarray,
                 idle_table: _IdleTable) -> tuple[np.ndarray, np.ndarray]:
-    """Per step the least cost over the (Dm, Dp) grid and whether any pair carries it (`_best_drive`
-    of every step), kept per process for the grid and the demand: `converged` runs the regeneration
-    bound on two volume grids over the same displacement grid."""
-    key = (id(params), demand.dt, demand.torque.tobytes(), xm.tobytes(), xp.tobytes())
+    """Per step the least cost over the (Dm, Dp) grid and whether any pair carries it
+    (`best_drive_kernel`), kept per process for the grid and the demand: `converged` runs the
+    regeneration bound on two volume grids over the same displacement grid."""
+    key = _best_drives_key(params, demand, xm, xp)
     if key not in _BEST_DRIVES:
         n = len(demand.torque)
-        best, carried = np.zeros(n), np.zeros(n, dtype=bool)
-        for k, cost in costs_backwards(params, demand, xm, xp, idle_table):
-            finite = np.isfinite(cost)
-            if finite.any():
-                best[k], carried[k] = float(cost[finite].min()), True
-        _BEST_DRIVES.clear()  # one demand and grid at a time
-        _BEST_DRIVES[key] = (params, best, carried)
+        best, carried = np.zeros(n), np.zeros(n, dtype=np.bool_)
+        best_drive_kernel(*_kernel_inputs(params, demand, idle_table), xm, xp, idle_table.speed, idle_table.power,
+                          best, carried)
+        _keep_best_drives(params, demand, xm, xp, best, carried)
     return _BEST_DRIVES[key][1], _BEST_DRIVES[key][2]
 
 
-def drive_bound(params: BusParameters, cycle, dt: float | None = None, grid: int = DEFAULT_GRID) -> BoundResult:
-    """Least electric energy in drive mode, displacements within their rate limits (module docstring)."""
+def _best_drives_key(params, demand, xm, xp):
+    return (id(params), demand.dt, demand.torque.tobytes(), xm.tobytes(), xp.tobytes())
+
+
+def _keep_best_drives(params, demand, xm, xp, best, carried) -> None:
+    """One demand and grid at a time: the drive bound on the fine grid leaves its per-step minima to the
+    regeneration bound (`bounds`), which then evaluates no grid of its own."""
+    _BEST_DRIVES.clear()
+    _BEST_DRIVES[_best_drives_key(params, demand, xm, xp)] = (params, best, carried)
+
+
+def drive_bound(params: BusParameters, cycle, dt: float | None = None, grid: int = DEFAULT_GRID,
+                kernel=None) -> BoundResult:
+    """Least electric energy in drive mode, displacements within their rate limits (module docstring).
+    `kernel`: drive_bound_kernel by default; `hhbus_common.kernels.uncompiled(drive_bound_kernel)`
+    runs the same source as Python (the oracle)."""
     demand = demand_for(params, cycle, dt)
     xm, xp = displacement_grid(params, grid)
     idle_table = _IdleTable(params)
     reach = params.transmission.displacement_rate_limit * demand.dt
     hm = int(math.floor(reach / (xm[1] - xm[0]) + 1e-9))
     hp = int(math.floor(reach / (xp[1] - xp[0]) + 1e-9))
-    cost_to_go = np.zeros((grid, grid))
-    uncarried = 0
-    for k, cost in costs_backwards(params, demand, xm, xp, idle_table):
-        if not np.isfinite(cost).any():
-            cost = np.zeros_like(cost)  # no pair carries the demand: counted, not charged
-            uncarried += 1
-        best_next = minimum_filter1d(minimum_filter1d(cost_to_go, 2 * hm + 1, axis=0, mode="nearest"),
-                                     2 * hp + 1, axis=1, mode="nearest")
-        cost_to_go = cost * demand.dt + best_next
-    energy = float(np.min(cost_to_go))
-    return BoundResult("dp_bound", demand.name, energy / J_PER_KWH, demand.dt, grid, len(demand.torque), uncarried)
-
-
-def _best_drive(params, demand, k, xm, xp, idle_table) -> tuple[float, bool]:
-    cost = step_costs(params, demand, k, xm, xp, idle_table)
-    finite = np.isfinite(cost)
-    return (float(cost[finite].min()), True) if finite.any() else (0.0, False)
+    n = len(demand.torque)
+    best, carried = np.zeros(n), np.zeros(n, dtype=np.bool_)
+    energy, uncarried = (kernel or drive_bound_kernel)(*_kernel_inputs(params, demand, idle_table), xm, xp, hm, hp,
+                                                       idle_table.speed, idle_table.power, demand.dt, best, carried)
+    _keep_best_drives(params, demand, xm, xp, best, carried)
+    return BoundResult("dp_bound", demand.name, float(energy) / J_PER_KWH, demand.dt, grid, len(demand.torque),
+                       int(uncarried))
 
 
 def regeneration_bound(params: BusParameters, cycle, dt: float | None = None, volume_grid: int = DEFAULT_VOLUME_GRID,
-                       displacement_points: int = 2 * DEFAULT_GRID - 1) -> BoundResult:
+                       displacement_points: int = 2 * DEFAULT_GRID - 1, kernel=None) -> BoundResult:
     """Least electric energy with the accumulator, its gas volume the DP state (module docstring).
     DRIVE's (Dm, Dp) are searched on `displacement_points` per axis, by default the drive bound's
-    fine grid (`converged`): a coarser one could leave an all-DRIVE path above `dp_bound`."""
+    fine grid (`converged`): a coarser one could leave an all-DRIVE path above `dp_bound`. `kernel`:
+    regeneration_bound_kernel by default (`uncompiled(...)` for the oracle)."""
     demand = demand_for(params, cycle, dt)
-    a, motor, vehicle = params.accumulator, params.motor, params.vehicle
+    a = params.accumulator
     xm, xp = displacement_grid(params, displacement_points)
     idle_table = _IdleTable(params)
     v_full = float(ac.gas_volume_at(a, a.max_pressure))
     volumes = np.linspace(v_full, a.gas_volume, volume_grid)  # index -1: precharge (empty)
     pressure = np.asarray(ac.pressure_at(a, volumes), dtype=float)
-    cost_to_go = np.zeros(volume_grid)
-    uncarried = 0
-    step = demand.dt
     drives, carries = best_drives(params, demand, xm, xp, idle_table)
-    for k in range(len(demand.torque) - 1, -1, -1):
-        t, v = float(demand.torque[k]), float(demand.speed[k])
-        w_m = float(motor_speed_from_vehicle(vehicle, v))
-        drive, carried = float(drives[k]), bool(carries[k])
-        if t > 0.0 and not carried:
+    c, torque, speed, motor_acc = _kernel_inputs(params, demand, idle_table)
+    energy, uncarried = (kernel or regeneration_bound_kernel)(c, torque, speed, motor_acc, drives, carries, volumes,
+                                                              pressure, idle_table.speed, idle_table.power, demand.dt)
+    return BoundResult("dp_bound_regen", demand.name, float(energy) / J_PER_KWH, demand.dt, volume_grid,
+                       len(demand.torque), int(uncarried))
+
+
+@njit(cache=True)
+def regeneration_bound_kernel(c, torque, speed, motor_acc, drives, carries, volumes, pressure, idle_speed,
+                              idle_power, dt):
+    """The regeneration bound's backward recursion over the gas volume (module docstring): per step the
+    least of DRIVE (`drives`, the volume unchanged), DISCHARGE (eq. 5.5/5.7 at the gas pressure) and
+    REGENERATION (eq. 5.4/5.6; the relief spills above the full volume), the cost-to-go linearly
+    interpolated between the grid's volumes; returns (J_0 from the precharge, the uncarried steps)."""
+    n_v = volumes.size
+    d_m, g_m, cw_m, cp_m, tc_m = c[qs.C_D_M], c[qs.C_G_M], c[qs.C_CW_M], c[qs.C_CP_M], c[qs.C_TC_M]
+    x_min, gas_volume, v_full = c[qs.F_X_MIN_M], c[qs.F_GAS_VOLUME_FULL], volumes[0]
+    n_dif, eta_dif = c[qs.C_N_DIF], c[qs.C_ETA_DIF]
+    cost_to_go = np.zeros(n_v)
+    options = np.empty(n_v)
+    uncarried = 0
+    for k in range(torque.size - 1, -1, -1):
+        t, v = torque[k], speed[k]
+        w_m = v / c[qs.F_WHEEL_RADIUS] * n_dif
+        if t > 0.0 and not carries[k]:
             uncarried += 1
-        idle_power = float(idle_table(w_m * motor.min_displacement_fraction * motor.displacement / params.pump.displacement))
-        options = [np.full(volume_grid, drive * step) + cost_to_go]  # DRIVE, the volume unchanged
-        if t > 0.0 and v > 0.0:  # DISCHARGE: the motor at the gas pressure carries the torque
-            hydraulic = t / (vehicle.differential_ratio * vehicle.differential_efficiency) \
-                + motor.inertia * demand.motor_acceleration[k]
-            x_m = (hydraulic + hu.torque_loss(motor, pressure, w_m)) / (motor.displacement * pressure)
-            ok = (x_m <= 1.0) & (pressure > a.precharge_pressure * 1.02)
-            x_m = np.clip(x_m, motor.min_displacement_fraction, 1.0)
-            flow = hu.motor_flow(motor, pressure, x_m, w_m)
-            new_volume = volumes + flow * step
-            ok &= new_volume <= a.gas_volume
-            go = np.interp(np.minimum(new_volume, a.gas_volume), volumes, cost_to_go)
-            options.append(np.where(ok, idle_power * step + go, np.inf))
-        elif t < 0.0 and v >= a.min_regeneration_speed:  # REGENERATION: the motor pumps into the gas
-            wanted = -t * vehicle.differential_efficiency / vehicle.differential_ratio
-            x_m = np.clip((wanted - hu.torque_loss(motor, pressure, w_m)) / (motor.displacement * pressure),
-                          motor.min_displacement_fraction, 1.0)
-            flow = np.maximum(hu.pump_flow(motor, pressure, x_m, w_m), 0.0)
-            new_volume = np.maximum(volumes - flow * step, v_full)  # the relief spills the rest
-            go = np.interp(new_volume, volumes, cost_to_go)
-            options.append(idle_power * step + go)
-        cost_to_go = np.min(options, axis=0)
-    energy = float(cost_to_go[-1])  # from the precharge
-    return BoundResult("dp_bound_regen", demand.name, energy / J_PER_KWH, demand.dt, volume_grid,
-                       len(demand.torque), uncarried)
+        idle = np.interp(abs(w_m * x_min * d_m / c[qs.C_D_P]), idle_speed, idle_power)
+        for i in range(n_v):
+            options[i] = drives[k] * dt + cost_to_go[i]   # DRIVE, the volume unchanged
+        if t > 0.0 and v > 0.0:   # DISCHARGE: the motor at the gas pressure carries the torque
+            hydraulic = t / (n_dif * eta_dif) + c[qs.C_MOTOR_INERTIA] * motor_acc[k]
+            for i in range(n_v):
+                p = pressure[i]
+                x_m = (hydraulic + torque_loss(cw_m, cp_m, tc_m, p, w_m)) / (d_m * p)
+                ok = x_m <= 1.0 and p > c[qs.F_PRECHARGE_PRESSURE] * 1.02
+                x_m = _min(_max(x_m, x_min), 1.0)
+                new_volume = volumes[i] + (w_m * x_m * d_m + leakage_flow(g_m, p)) * dt
+                if ok and new_volume <= gas_volume:
+                    options[i] = _min(options[i], idle * dt + np.interp(new_volume, volumes, cost_to_go))
+        elif t < 0.0 and v >= c[qs.C_MIN_REGENERATION_SPEED]:   # REGENERATION: the motor pumps into the gas
+            wanted = -t * eta_dif / n_dif
+            for i in range(n_v):
+                p = pressure[i]
+                x_m = _min(_max((wanted - torque_loss(cw_m, cp_m, tc_m, p, w_m)) / (d_m * p), x_min), 1.0)
+                flow = _max(w_m * x_m * d_m - leakage_flow(g_m, p), 0.0)
+                new_volume = _max(volumes[i] - flow * dt, v_full)   # the relief spills the rest
+                options[i] = _min(options[i], idle * dt + np.interp(new_volume, volumes, cost_to_go))
+        cost_to_go[:] = options
+    return cost_to_go[-1], uncarried
 
 
 def converged(bound, params: BusParameters, cycle, dt: float | None = None, grid: int | None = None) -> BoundResult:
@@ -266,5 +365,12 @@ def converged(bound, params: BusParameters, cycle, dt: float | None = None, grid
                        fine.uncarried_steps, energy_coarse_kwh=coarse.energy_electric_kwh, convergence_pct=change)
 
 
-__all__ = ["BoundResult", "CycleDemand", "demand_for", "drive_bound", "regeneration_bound", "converged",
+def bounds(params: BusParameters, cycle, dt: float | None = None) -> tuple[BoundResult, BoundResult]:
+    """Both bounds with their convergence check (`converged`): the drive bound first, so that the
+    regeneration bound's DRIVE option reads the drive bound's fine-grid minima instead of evaluating
+    the grid again (half the cost of the pair)."""
+    return converged(drive_bound, params, cycle, dt), converged(regeneration_bound, params, cycle, dt)
+
+
+__all__ = ["BoundResult", "bounds", "CycleDemand", "demand_for", "drive_bound", "regeneration_bound", "converged",
            "step_costs", "displacement_grid", "DEFAULT_DT", "DEFAULT_GRID", "DEFAULT_VOLUME_GRID"]

@@ -1,7 +1,7 @@
 """The independent runs of a study on one process pool (issue 26).
 
 `compare`, `results` and the mismatch study are many runs that share nothing: a variant on a cycle
-(compare.run_variant), a DP bound (compare.bound_result), a batch scenario (the mismatch study's
+(compare.run_variant), the DP bounds of a cycle (compare.bound_results), a batch scenario (the mismatch study's
 plants, batch.run_scenario_here). `run_jobs` puts all of them, of every cycle, on one pool, the
 costliest first (so the VECTO cycle does not start last), a progress line per job on stderr
 (`Progress`), and returns the results in the jobs' order. One pool for the whole study: each worker
