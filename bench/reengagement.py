@@ -1,11 +1,22 @@
-"""Re-engagement before and after (issue 26, the issue-24 leftover), on the compiled loop.
+"""The `destroke` re-engagement (issue 26, the issue-24 leftover), three ways, on the compiled loop.
 
-`destroke` strokes the motor back to 1 below REENGAGE_SPEED once the brake pedal is released
-(hhbus_hst_ctrl.kernels.strategy_command); before, the accelerator pressed after a braking met
-Dm ~ 0.1. For each cycle and variant: the summary's energy, pressure and control-quality figures
-with the re-engagement off (`reengage_speed` 0: the behaviour before) and on, whole cycles.
+Under `destroke` a braking destrokes the motor (Dm 0.1); a released brake strokes it back
+(hhbus_hst_ctrl.kernels.strategy_command, ready_motor_fraction) so that the accelerator pressed
+next meets a stroked motor. The strategy's `reengage_power` (W at the wheels) says how far:
+- `none`  (0): no re-engagement, the motor stays at its minimum (before a4ab80b: the pressure
+  spike to 331-348 bar when the accelerator follows a braking);
+- `full`  (inf): to 1, the policy of 476290b (the spike gone, but a brake released in cruise spins
+  the e-motor up ~10-fold with no drive demand: w ~ Dm / Dp, eq. 5.12, 5.19);
+- `ready` (REENGAGE_POWER, the default): to the Dm that carries REENGAGE_POWER at the pressure
+  margin, which keeps the e-motor at 140-195 rad/s from 18 to 72 km/h (40 kW) whatever Dm it left.
+For each cycle and variant: the summary's energy, pressure and control-quality figures, whole
+cycles, and the brake releases' transient: every release above DESTROKE_MIN_SPEED with no drive
+demand, until the next demand, the next braking or 2 s: the e-motor's peak electric power (kW),
+the e-motor speed's largest rise over its speed at the release (rad/s) and the electric energy
+drawn (kJ, the sum over the releases).
 
-    tools/env.sh python bench/reengagement.py [--cycles bogota_urban,sort1,sort2] [--variants fuzzy,ideal,pi,fuzzy+regen]
+    tools/env.sh python bench/reengagement.py [--cycles bogota_urban,sort3,vecto_urban_9m]
+        [--variants fuzzy,ideal,pi,fuzzy+regen] [--policies none,full,ready]
 
 Last line: the figures as one JSON object.
 """
@@ -13,39 +24,74 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
+
+import numpy as np
 
 from hhbus_analysis.compiled_loop import build_loop, run_compiled
 from hhbus_analysis.variants import variant
 from hhbus_driver.cycles import load_cycle
+from hhbus_hst_ctrl.constants import DESTROKE_MIN_SPEED, REENGAGE_POWER
 from hhbus_plant.params import load_parameters
 
 DT = 0.01
+WINDOW = 2.0   # s after a brake release at most
+POLICIES = {"none": 0.0, "full": math.inf, "ready": REENGAGE_POWER}   # reengage_power, W
 KEYS = ("kwh_per_km", "max_pressure_bar", "speed_error_pct", "em_speed_error_pct", "em_speed_ripple_pct",
         "power_ripple_pct", "motor_displacement_travel_per_km", "launch_pressure_p2p_bar_max", "relief_energy_j")
+RELEASE_KEYS = ("releases", "release_emotor_peak_kw", "release_emotor_rise_rad_s", "release_emotor_kj")
+
+
+def release_transients(run, dt: float = DT) -> dict:
+    """The brake releases' e-motor transient of a compiled run (see the module docstring)."""
+    speed, brake = run.series("vehicle_speed"), run.series("brake_pedal")
+    demand, power, w = run.series("tractive_torque_demand"), run.series("emotor_electric_power"), run.series("emotor_speed")
+    window = int(round(WINDOW / dt))
+    peak_kw = rise = energy_j = 0.0
+    count = 0
+    for k in np.flatnonzero((brake[:-1] > 0.0) & ~(brake[1:] > 0.0)) + 1:   # the first step released
+        if not (speed[k] > DESTROKE_MIN_SPEED and not demand[k] > 0.0):
+            continue
+        end = k
+        while end < min(k + window, len(speed) - 1) and not demand[end] > 0.0 and not brake[end] > 0.0:
+            end += 1
+        count += 1
+        peak_kw = max(peak_kw, float(power[k:end + 1].max()) / 1e3)
+        rise = max(rise, float(w[k:end + 1].max() - w[k]))
+        energy_j += float(np.clip(power[k:end], 0.0, None).sum()) * dt
+    return {"releases": count, "release_emotor_peak_kw": peak_kw, "release_emotor_rise_rad_s": rise,
+            "release_emotor_kj": energy_j / 1e3}
+
+
+def measure(cycle, params, name: str, reengage_power: float) -> dict:
+    """The figures of one variant on one cycle with the strategy's `reengage_power`."""
+    v = variant(name)
+    loop = build_loop(cycle, params, DT, variant=v)
+    loop[2].reengage_power = reengage_power   # read by strategy_constants in run_compiled
+    run = run_compiled(cycle, params, DT, variant=v, loop=loop)
+    summary = run.closed_loop().summary()
+    return {**{key: summary[key] for key in KEYS}, **release_transients(run)}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--cycles", default="bogota_urban,sort1,sort2")
+    parser.add_argument("--cycles", default="bogota_urban,sort3,vecto_urban_9m")
     parser.add_argument("--variants", default="fuzzy,ideal,pi,fuzzy+regen")
+    parser.add_argument("--policies", default="none,full,ready", help="of none (0 W), full (inf), ready (REENGAGE_POWER)")
     args = parser.parse_args()
+    policies = args.policies.split(",")
     params = load_parameters()
     out = {}
     for cycle_name in args.cycles.split(","):
         cycle = load_cycle(cycle_name, dt=DT)
         for name in args.variants.split(","):
-            v = variant(name)
-            figures = {}
-            for label, speed in (("before", 0.0), ("after", None)):
-                loop = build_loop(cycle, params, DT, variant=v)
-                if speed is not None:
-                    loop[2].reengage_speed = speed   # read by strategy_constants in run_compiled
-                summary = run_compiled(cycle, params, DT, variant=v, loop=loop).closed_loop().summary()
-                figures[label] = {key: summary[key] for key in KEYS}
+            figures = {label: measure(cycle, params, name, POLICIES[label]) for label in policies}
             out[f"{cycle_name}:{name}"] = figures
-            print(f"{cycle_name:13s} {name:12s} " + "  ".join(
-                f"{key}={figures['before'][key]:.4g}->{figures['after'][key]:.4g}" for key in KEYS))
-    print(json.dumps(out))
+            print(f"{cycle_name:14s} {name:12s} " + "  ".join(
+                f"{key}=" + "->".join(f"{figures[label][key]:.4g}" for label in policies)
+                for key in KEYS + RELEASE_KEYS), flush=True)
+    print(json.dumps({"reengage_power_w": {label: POLICIES[label] if math.isfinite(POLICIES[label]) else "inf"
+                                          for label in policies}, "figures": out}))
 
 
 if __name__ == "__main__":

@@ -6,7 +6,10 @@ from __future__ import annotations
 
 COAST_POLICIES = ("hold", "destroke", "freewheel")
 DESTROKE_MIN_SPEED = 2.0  # m/s: below this `destroke` strokes the motor back to 1 (ready to launch)
-REENGAGE_SPEED = 25.0  # m/s: below this a released brake strokes the motor back to 1 (the next press; issue 26): above every urban cycle's top speed (68 km/h)
+REENGAGE_SPEED = 25.0  # m/s: below this a released brake strokes the motor back (the next press; issue 26): above every urban cycle's top speed (68 km/h)
+REENGAGE_POWER = 40e3  # W at the wheels: a released brake strokes the motor back to the Dm that carries this at
+#   the pressure margin (kernels.ready_motor_fraction): ~140-195 rad/s of e-motor, not a full stroke's ~10x (30 kW left
+#   vecto_urban_9m at 281 bar, 40 kW gives the full stroke's 239 bar; bench/reengagement.py)
 COAST_DELAY = 1.0  # s: no drive demand for this long is a coast (the coast policy acts); a shorter lift-off is not
 LAUNCH_ASSIST_SPEED = 50.0 / 3.6  # m/s: the accumulator drives the bus below this speed (launch assist)
 ASSIST_MIN_STATE_OF_CHARGE = 0.02  # 1: below this the accumulator is left alone (the plant also refuses)

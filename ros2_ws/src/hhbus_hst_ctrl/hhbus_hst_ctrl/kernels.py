@@ -41,9 +41,9 @@ from hhbus_plant.maps.kernels import lookup_kernel
  K_MIN_REGENERATION_SPEED, K_LAUNCH_ASSIST_SPEED, K_ASSIST_MIN_SOC, K_ASSIST_START_SOC, K_ASSIST_ACCELERATOR_ON,
  K_ASSIST_ACCELERATOR_OFF, K_ASSIST_MARGIN_ON, K_ASSIST_MARGIN_OFF, K_MODE_DWELL, K_REFUSED_HOLD,
  K_REGENERATION_MAX_SOC,
- K_REENGAGE_SPEED,
+ K_REENGAGE_SPEED, K_REENGAGE_POWER,
  # the power split's strategy
- K_MAP_MAX_TORQUE, K_REGENERATE, N_CONSTANTS) = range(42)
+ K_MAP_MAX_TORQUE, K_REGENERATE, N_CONSTANTS) = range(43)
 COAST_POLICY_CODES = {name: code for code, name in enumerate(C.COAST_POLICIES)}   # hold 0, destroke 1, freewheel 2
 STRATEGY_CODES = {"fixed": 0, "ideal": 1, "fuzzy": 2, "pi": 3, "fuzzy_thesis": 4,   # the compiled loop's switch
                   "power_split": 5}
@@ -74,6 +74,7 @@ def strategy_constants(strategy) -> np.ndarray:
     k[K_INTEGRAL_GAIN] = getattr(strategy, "integral_gain", 0.0)
     k[K_COAST_DELAY] = getattr(strategy, "coast_delay", C.COAST_DELAY)
     k[K_REENGAGE_SPEED] = getattr(strategy, "reengage_speed", C.REENGAGE_SPEED)
+    k[K_REENGAGE_POWER] = getattr(strategy, "reengage_power", C.REENGAGE_POWER)
     k[K_MASS], k[K_GRAVITY], k[K_ROLLING_COEFFICIENT] = v.mass, v.gravity, v.rolling_resistance_coefficient
     k[K_AIR_DENSITY], k[K_DRAG_COEFFICIENT], k[K_FRONTAL_AREA] = v.air_density, v.drag_coefficient, v.frontal_area
     k[K_WHEEL_INERTIA] = v.wheel_inertia
@@ -219,6 +220,20 @@ def thesis_inputs(k, torque, measured_speed, measured_emotor_speed, map_ints, ma
 
 
 @njit(cache=True)
+def ready_motor_fraction(k, measured_speed):
+    """The Dm a released brake strokes the motor back to (`destroke`'s re-engagement): the torque
+    floor of REENGAGE_POWER at the present speed (T = P R_w / v), the smallest Dm whose flow
+    carries that wheel power at PRESSURE_MARGIN x the pressure limit (p Q = P / eta, eq. 5.5, 5.12),
+    within [min fraction, 1]. With the pump at full stroke the e-motor then turns at about
+    g P / (eta p D_p) whatever the speed (w_p = w_m Dm D_m / (Dp D_p), eq. 5.12, 5.19; a little more
+    as the motor's loss grows with its speed): 140-195 rad/s from 18 to 72 km/h for 40 kW, where a
+    full stroke's kinematic speed grows with the bus' (~320 rad/s at 30 km/h). REENGAGE_POWER
+    0: no re-engagement (the motor stays at its minimum); inf: full stroke (1)."""
+    demand = k[K_REENGAGE_POWER] * k[K_WHEEL_RADIUS] / measured_speed
+    return _min(_max(torque_floor(k, demand, measured_speed), k[K_MOTOR_MIN_FRACTION]), 1.0)
+
+
+@njit(cache=True)
 def strategy_command(k, x_m, x_p, demand, measured_speed, brake_pedal, coast_for):
     """Strategy.command after `_displacements`: (Dm, Dp, e-motor enabled, the time coasting so far)
     with the coast policy and the units' ranges (an interpolated optimum can be 1 + 1 ulp). Coasting
@@ -226,11 +241,12 @@ def strategy_command(k, x_m, x_p, demand, measured_speed, brake_pedal, coast_for
     cruise is not a coast: issue 24): destroke/freewheel take the motor to its minimum above
     DESTROKE_MIN_SPEED and to 1 below it, freewheel also switches the inverter off. Re-engagement
     (issue 26, destroke): below REENGAGE_SPEED with the brake pedal released the motor is stroked
-    back to 1 as well, so that the accelerator pressed after a braking (at least the driver's pedal
-    dwell later) meets a stroked motor, not Dm ~ 0.1 rate-limited against the demand (the pressure
-    spike to 330-341 bar on bogota_urban at 111, 477 and 708 s). Not under freewheel: there the
-    launch is the plant's spin-up of the de-energised e-motor, whose target speed a stroked motor
-    would raise ten-fold."""
+    back to `ready_motor_fraction` (REENGAGE_POWER's torque floor), so that the accelerator pressed
+    after a braking (at least the driver's pedal dwell later) meets a motor stroked for the next
+    demand, not Dm ~ 0.1 rate-limited against it (the pressure spike to 330-341 bar on bogota_urban
+    at 111, 477 and 708 s); not to 1, which spun the e-motor up ten-fold in cruise with no demand
+    (34 -> 324 rad/s, 26 kW, at 797 s). Not under freewheel: there the launch is the plant's spin-up
+    of the de-energised e-motor, whose target speed a stroked motor would raise ten-fold."""
     coasting = not demand > 0.0
     coast_for = coast_for + k[K_DT] if coasting else 0.0
     settled = coasting and coast_for >= k[K_COAST_DELAY]
@@ -238,7 +254,12 @@ def strategy_command(k, x_m, x_p, demand, measured_speed, brake_pedal, coast_for
     policy = k[K_COAST_POLICY]
     if policy != 0.0 and settled:
         reengage = policy == 1.0 and not brake_pedal > 0.0 and not measured_speed > k[K_REENGAGE_SPEED]
-        x_m = x_m_min if measured_speed > k[K_DESTROKE_MIN_SPEED] and not reengage else 1.0
+        if not measured_speed > k[K_DESTROKE_MIN_SPEED]:
+            x_m = 1.0
+        elif reengage:
+            x_m = ready_motor_fraction(k, measured_speed)
+        else:
+            x_m = x_m_min
     x_m = _min(_max(x_m, x_m_min), 1.0)
     x_p = _min(_max(x_p, k[K_PUMP_MIN_FRACTION]), 1.0)
     return x_m, x_p, not (settled and policy == 2.0), coast_for
@@ -338,5 +359,5 @@ def power_split_valve_mode(k, brake_pedal):
 
 __all__ = ["power_split_displacements", "power_split_valve_mode", "strategy_constants", "strategy_reference", "relative_error", "fuzzy_strategy_inputs",
            "motor_torque_loss", "torque_floor", "ideal_displacements", "pi_motor_fraction", "fuzzy_motor_fraction",
-           "tractive_torque_estimate", "estimator_update", "thesis_inputs", "strategy_command", "assist_capacity",
+           "tractive_torque_estimate", "estimator_update", "thesis_inputs", "ready_motor_fraction", "strategy_command", "assist_capacity",
            "wanted_mode", "valve_mode_select", "COAST_POLICY_CODES", "STRATEGY_CODES"]

@@ -33,9 +33,12 @@ states what it does then, `coast_policy`, shown by `compare`:
   from their torque floor, `fixed` to 1), again at the rate limit. Below DESTROKE_MIN_SPEED the
   motor is stroked back to 1 while the bus slows to a stop (at rest nothing turns, so that costs
   nothing), so a launch never starts destroked against the relief valve. Re-engagement (issue 26,
-  `destroke` only): below REENGAGE_SPEED the motor is stroked back to 1 as soon as the brake pedal is released, so
+  `destroke` only): below REENGAGE_SPEED the motor is stroked back as soon as the brake pedal is released, so
   the accelerator pressed after a braking (the driver's pedal dwell later) meets a stroked motor
-  rather than Dm ~ 0.1 rate-limited against the demand (a pressure spike to ~330 bar before).
+  rather than Dm ~ 0.1 rate-limited against the demand (a pressure spike to ~330 bar before); as far
+  as the Dm that carries REENGAGE_POWER at the pressure margin (kernels.ready_motor_fraction; the
+  class attribute `reengage_power`), not to 1, whose kinematic e-motor speed (w ~ Dm / Dp) spun the
+  e-motor up ten-fold with no demand in cruise.
 - `freewheel`: the displacements of `destroke`, and the e-motor's inverter de-energised
   (HstCommand.emotor_enabled false: zero torque, no switching losses) while there is no drive
   demand; the e-motor spins down on its own iron/windage and the pump's losses and the bus rolls.
@@ -67,7 +70,7 @@ from hhbus_hst_ctrl import kernels as _kernels
 from hhbus_hst_ctrl.constants import (ASSIST_ACCELERATOR, ASSIST_MIN_STATE_OF_CHARGE,  # noqa: F401 (re-exported)
                                       ASSIST_START_STATE_OF_CHARGE, ASSIST_TORQUE_MARGIN, COAST_DELAY,
                                       COAST_POLICIES, DESTROKE_MIN_SPEED, EMOTOR_SPEED_FLOOR, REENGAGE_SPEED,
-                                      FUZZY_PROPORTIONAL_GAIN, FUZZY_SCHEDULE_FRACTION, LAUNCH_ASSIST_SPEED,
+                                      REENGAGE_POWER, FUZZY_PROPORTIONAL_GAIN, FUZZY_SCHEDULE_FRACTION, LAUNCH_ASSIST_SPEED,
                                       MODE_DWELL, PI_INTEGRAL_GAIN, PI_PROPORTIONAL_GAIN, PRESSURE_MARGIN,
                                       REFUSED_HOLD, THESIS_CONTROLLER_FIS)
 from hhbus_hst_ctrl.contract import GuardedStrategy
@@ -145,6 +148,7 @@ class Strategy:
     name = "base"
     default_coast_policy = "hold"
     coast_delay = COAST_DELAY  # s without drive demand before the coast policy acts
+    reengage_power = REENGAGE_POWER  # W: how far a released brake strokes the motor back (kernels.ready_motor_fraction)
 
     def __init__(self, params: BusParameters, dt: float, optimal_map=None, regeneration: bool = False,
                  coast_policy: str | None = None):
