@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from hhbus_analysis import dp_bound
+from hhbus_analysis import dp_bound, study_cache
 # the tables and the figures live in their own modules; their names are compare's too, as before the split
 from hhbus_analysis.compare_plots import plot_comparison
 from hhbus_analysis.compare_tables import (CONTROL_COLUMNS, QUASI_STATIC_COLUMNS, TABLE_COLUMNS, THESIS,
@@ -76,9 +76,11 @@ def run_variant(variant: str, cycle_name: str, dt: float = 0.01, maps_dir=None,
     as `.run` (the Python API)."""
     v = parse_variant(variant).with_coast_policy(coast_policy)
     data = DataDirectory.resolve(maps_dir)
-    params = with_plant_model(load_parameters(data), plant_model)  # regeneration too (both models have it)
+    # the parameters and the map read once per process while their files are unchanged (study_cache)
+    params = with_plant_model(study_cache.parameters(data), plant_model)  # regeneration too (both models have it)
     cycle = load_cycle(cycle_name, dt=dt).head(duration_s)
-    strategy = make_strategy(v.strategy, params, dt, data=data, regeneration=v.regeneration,
+    omap = study_cache.optimal_map(data, params) if v.strategy != "power_split" else None
+    strategy = make_strategy(v.strategy, params, dt, optimal_map=omap, data=data, regeneration=v.regeneration,
                              coast_policy=v.coast_policy)
     plant = make_transmission_plant(params, dt, v.transmission)
     driver = make_driver(params, dt, data=data, variant=v.driver)
@@ -207,7 +209,7 @@ def bound_results(cycle_name: str, maps_dir=None, dt: float | None = None) -> li
     """Both DP bounds of the cycle (`dp_bound`: drive only; `dp_bound_regen`: with the accumulator; in
     BOUNDS order) on the quasi-static plant, with their grid-halving convergence checks
     (`dp_bound.bounds`), as VariantResults (no series) for the table and JSON."""
-    params = with_plant_model(load_parameters(DataDirectory.resolve(maps_dir)), "quasi_static")
+    params = with_plant_model(study_cache.parameters(DataDirectory.resolve(maps_dir)), "quasi_static")
     cycle = load_cycle(cycle_name)
     rows = []
     for b in dp_bound.bounds(params, cycle, dt):

@@ -9,14 +9,19 @@ imports the modules once (the forkserver preloads them) and loads the numba kern
 once (hhbus_analysis.pool_warmup: in the forkserver, before any worker is forked), where a pool per
 cycle paid that at every cycle. Each job is deterministic, its result the
 same on any worker and in this process.
+
+`prestart()` starts the forkserver (its imports and the warm-up) at once, so that it runs while the
+caller still imports and builds its jobs (`./hhbus compare` calls it before the CLI builds its parser);
+`StudyPool` keeps one pool open for several rounds of jobs (compare's runs, then its figures).
 """
 from __future__ import annotations
 
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import sys
 import time
-from concurrent.futures import FIRST_EXCEPTION, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -26,6 +31,18 @@ POOL_CONTEXT = "forkserver"  # no fork of a process with threads; the server imp
 PRELOAD = ("hhbus_analysis.simulation", "hhbus_analysis.compiled_loop", "hhbus_analysis.compare",
            "hhbus_analysis.batch", "hhbus_analysis.sweep", "hhbus_driver.driver", "hhbus_hst_ctrl.strategies",
            "hhbus_plant.dynamic_plant", "hhbus_analysis.pool_warmup")
+# with figures drawn in the workers too (`prestart(figures=True)`): pyplot imported once, in the server
+FIGURE_PRELOAD = ("hhbus_analysis.compare_plots", "matplotlib.pyplot")
+
+
+def prestart(figures: bool = False) -> None:
+    """Start the pool's forkserver now (PRELOAD, and FIGURE_PRELOAD with `figures`, imported and the
+    kernels warmed in it while this process goes on); the pools of this process then fork from it. The
+    preload is fixed when the server starts: call this before any pool of the process. matplotlib takes
+    its backend from $MPLBACKEND as the server starts (the CLI sets Agg)."""
+    multiprocessing.get_context(POOL_CONTEXT).set_forkserver_preload(
+        list(PRELOAD + (FIGURE_PRELOAD if figures else ())))
+    multiprocessing.forkserver.ensure_running()
 
 
 @dataclass(frozen=True)
@@ -76,40 +93,76 @@ def check_workers(workers) -> int:
     return workers
 
 
+class StudyPool:
+    """`workers` processes (None: one per core; 1: none, the jobs run in this process) forked from the
+    forkserver, kept for several `run`s; `initializer(*initargs)` once in each worker (here, with one
+    worker). Started at its first `run`, with no more workers than that run has jobs. A context manager:
+    `close()` (shutdown, pending jobs cancelled) at the end."""
+
+    def __init__(self, workers: int | None = None, initializer: Callable | None = None, initargs: tuple = ()):
+        self.workers = check_workers(workers)
+        self.initializer, self.initargs = initializer, initargs
+        self._pool = None
+        self._initialized = False
+
+    def run(self, jobs, progress: Callable | None = None) -> list:
+        """Every job's result in the jobs' order, the costliest first; `progress(job, result, seconds)` as
+        each finishes. A failed job raises here, and the rest of this run is cancelled."""
+        jobs = list(jobs)
+        order = sorted(range(len(jobs)), key=lambda i: -jobs[i].cost)
+        results: list = [None] * len(jobs)
+        if self._pool is None and (self.workers == 1 or len(jobs) <= 1):
+            if self.initializer is not None and not self._initialized:
+                self.initializer(*self.initargs)
+                self._initialized = True
+            for i in order:
+                results[i], seconds = _timed(jobs[i])
+                if progress is not None:
+                    progress(jobs[i], results[i], seconds)
+            return results
+        if self._pool is None:
+            context = multiprocessing.get_context(POOL_CONTEXT)
+            context.set_forkserver_preload(list(PRELOAD))  # no effect once prestart() started the server
+            self._pool = ProcessPoolExecutor(max_workers=min(self.workers, len(jobs)), mp_context=context,
+                                             initializer=self.initializer, initargs=self.initargs)
+        index = {self._pool.submit(_timed, jobs[i]): i for i in order}
+        rank = {i: r for r, i in enumerate(order)}
+        pending = set(index)
+        try:
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in sorted(done, key=lambda f: rank[index[f]]):
+                    i = index[future]
+                    results[i], seconds = future.result()
+                    if progress is not None:
+                        progress(jobs[i], results[i], seconds)
+        except BaseException:
+            for future in pending:
+                future.cancel()
+            raise
+        return results
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> "StudyPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def run_jobs(jobs, workers: int | None = None, progress: Callable | None = None,
              initializer: Callable | None = None, initargs: tuple = ()) -> list:
     """Every job's result in the jobs' order, `workers` processes at once (None: one per core; 1: in
     this process), the costliest first; `progress(job, result, seconds)` as each finishes;
     `initializer(*initargs)` once in each worker (and here, with one worker). A failed job raises
-    here, and the rest is cancelled."""
-    jobs = list(jobs)
-    workers = min(check_workers(workers), max(1, len(jobs)))
-    order = sorted(range(len(jobs)), key=lambda i: -jobs[i].cost)
-    results: list = [None] * len(jobs)
-    if workers == 1:
-        if initializer is not None:
-            initializer(*initargs)
-        for i in order:
-            results[i], seconds = _timed(jobs[i])
-            if progress is not None:
-                progress(jobs[i], results[i], seconds)
-        return results
-    context = multiprocessing.get_context(POOL_CONTEXT)
-    context.set_forkserver_preload(list(PRELOAD))
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=initializer, initargs=initargs)
-    try:
-        index = {pool.submit(_timed, jobs[i]): i for i in order}
-        pending = set(index)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_EXCEPTION)
-            for future in done:
-                i = index[future]
-                results[i], seconds = future.result()
-                if progress is not None:
-                    progress(jobs[i], results[i], seconds)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
-    return results
+    here, and the rest is cancelled. (One StudyPool for one round of jobs.)"""
+    with StudyPool(workers, initializer, initargs) as pool:
+        return pool.run(jobs, progress)
 
 
-__all__ = ["Job", "run_jobs", "Progress", "check_workers", "POOL_CONTEXT", "PRELOAD"]
+__all__ = ["Job", "run_jobs", "StudyPool", "prestart", "Progress", "check_workers", "POOL_CONTEXT", "PRELOAD",
+           "FIGURE_PRELOAD"]

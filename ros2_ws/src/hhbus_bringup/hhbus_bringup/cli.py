@@ -105,9 +105,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _prestart(argv: list[str]) -> None:
+    """The invoked command's `prestart(argv)`, if its module has one, before the parser is built (which
+    imports every command module: ~1.5 s): compare starts its process pool's forkserver there (issue 26)."""
+    name = argv[0] if argv else None
+    for command, module_name, _ in COMMANDS:
+        if command == name:
+            module, _error = _load_command(module_name)
+            hook = getattr(module, "prestart", None)
+            if callable(hook):
+                hook(list(argv[1:]))
+
+
 def main(argv: list[str] | None = None) -> int:
     # the CLI draws into files: the Agg backend, chosen here and nowhere in the library (issue 27)
     os.environ.setdefault("MPLBACKEND", "Agg")
+    _prestart(list(sys.argv[1:] if argv is None else argv))
     parser = build_parser()
     args = parser.parse_args(argv)
     run = getattr(args, "_run", None)

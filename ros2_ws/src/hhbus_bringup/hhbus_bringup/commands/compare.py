@@ -23,6 +23,22 @@ from hhbus_bringup.commands import add_maps_argument, data_directory
 NAME = "compare"
 
 
+def prestart(argv: list[str]) -> None:
+    """Before the CLI builds its parser (hhbus_bringup.cli): start the process pool's forkserver, so its
+    imports, the kernels' warm-up and matplotlib's import run while this process imports the rest (issue
+    26). Not for --help, --graph, --mismatch (its own pool) or --workers 1 (no pool)."""
+    if {"-h", "--help", "--graph"} & set(argv) or any(a == "--mismatch" or a.startswith("--mismatch=") for a in argv):
+        return
+    for i, a in enumerate(argv):
+        value = a.split("=", 1)[1] if a.startswith("--workers=") else argv[i + 1] if a == "--workers" and i + 1 < len(argv) else None
+        if value is not None and value.strip() == "1":
+            return
+    if (os.cpu_count() or 1) == 1:
+        return
+    from hhbus_analysis.study_pool import prestart as start_forkserver
+    start_forkserver(figures=True)
+
+
 def _workers(text: str) -> int:
     """--workers: a positive number of processes (hhbus_analysis.batch.check_workers)."""
     from hhbus_analysis.batch import check_workers
@@ -118,15 +134,31 @@ def run(args: argparse.Namespace) -> int:
         results = compare_graph(args.cycle, variants, args.rate, data, progress=progress, plant_model=plant_model,
                                 coast_policy=args.coast_policy)
     else:
-        # the DP bounds on the quasi-static plant (hhbus_analysis.dp_bound) in the same pool as the variants
-        results = cmp.compare(args.cycle, variants, dt=dt, maps_dir=data, workers=args.workers, progress=progress,
-                              plant_model=plant_model, coast_policy=args.coast_policy, loop=args.loop,
-                              bounds=not args.no_bound)
+        # the runs and the DP bounds on the quasi-static plant (hhbus_analysis.dp_bound) on one pool, which
+        # then draws the figures too (one per job)
+        from hhbus_analysis.study_pool import Progress, StudyPool
+        pool = StudyPool(args.workers)
+        jobs = cmp.variant_jobs(args.cycle, variants, dt, data, plant_model, (), args.coast_policy, 0.0, args.loop,
+                                not args.no_bound)
+        try:
+            results = cmp.collect(jobs, pool.run(jobs, progress=Progress(len(jobs), NAME)), variants)
+            return _report(args, cycle, results, plant_model, out, pool)
+        finally:
+            pool.close()
     if args.graph and not args.no_bound:  # the DP bounds on the quasi-static plant (hhbus_analysis.dp_bound)
         print("compare: the DP bounds (drive only, with the accumulator) ...", file=sys.stderr, flush=True)
         results += cmp.bound_results(args.cycle, maps_dir=data)
         cmp.add_savings(results)
         cmp.add_bound_shares(results)
+    return _report(args, cycle, results, plant_model, out)
+
+
+def _report(args, cycle, results, plant_model: str, out: Path, pool=None) -> int:
+    """The tables on stdout; compare.json, compare.md and the figures (drawn on `pool`, a StudyPool, one
+    figure per job; here without one) into `out`, all at once (a temporary directory renamed)."""
+    from hhbus_analysis import compare as cmp
+    from hhbus_analysis.compare_plots import figure_jobs
+
     mode = "ROS 2 graph, lockstep" if args.graph else "in-process"
     print(f"\n{cycle.name} ({cycle.duration:.0f} s, {cycle.distance / 1e3:.2f} km), {mode}, {args.rate:g} Hz\n")
     print(cmp.table_text(results))
@@ -136,7 +168,10 @@ def run(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}-"))
     try:
-        figures = cmp.plot_comparison(results, tmp, cycle.name)
+        if pool is not None:
+            figures = pool.run(figure_jobs(results, tmp, cycle.name))
+        else:
+            figures = cmp.plot_comparison(results, tmp, cycle.name)
         data = {"cycle": cycle.name, "mode": mode, "rate_hz": args.rate, "plant_model": plant_model,
                 "variants": {r.variant: _json_safe(r.summary) for r in results}}
         (tmp / "compare.json").write_text(json.dumps(data, indent=2))

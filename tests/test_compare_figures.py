@@ -1,0 +1,30 @@
+"""compare's figures one job each (issue 26, hhbus_analysis.compare_plots): drawn on a study pool from
+the slimmed results, they are the very files plot_comparison draws here, byte for byte; each job is sent
+only the series its figure reads. No ROS.
+"""
+from __future__ import annotations
+
+from hhbus_analysis.compare import compare
+from hhbus_analysis.compare_plots import FIGURE_SERIES, figure_jobs, figure_names, plot_comparison, slim
+from hhbus_analysis.study_pool import StudyPool
+
+VARIANTS = ("fixed", "fuzzy", "fuzzy+regen")
+
+
+def test_the_figures_on_the_pool_are_the_figures_drawn_here(tmp_path):
+    results = compare("sort1", VARIANTS, workers=1, duration_s=40.0, bounds=False)
+    here = plot_comparison(results, tmp_path / "here", "sort1")
+    with StudyPool(2) as pool:
+        there = pool.run(figure_jobs(results, tmp_path / "pool", "sort1"))
+    assert [p.name for p in here] == [p.name for p in there] == figure_names(results)
+    assert "compare_accumulator.png" in figure_names(results)
+    for a, b in zip(here, there):
+        assert a.read_bytes() == b.read_bytes(), a.name
+
+
+def test_a_figure_job_carries_only_its_series():
+    results = compare("sort1", VARIANTS, workers=1, duration_s=5.0, bounds=False)
+    for name in figure_names(results):
+        kept = {k for r in slim(results, name) for k in r.series}
+        assert kept <= {"time", "reference_speed", *FIGURE_SERIES[name]}
+        assert all(r.run is None and r.quasi_static is None for r in slim(results, name))
