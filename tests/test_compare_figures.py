@@ -28,3 +28,31 @@ def test_a_figure_job_carries_only_its_series():
         kept = {k for r in slim(results, name) for k in r.series}
         assert kept <= {"time", "reference_speed", *FIGURE_SERIES[name]}
         assert all(r.run is None and r.quasi_static is None for r in slim(results, name))
+
+
+def test_the_writer_saves_the_pixels_of_matplotlibs_own_pass(tmp_path):
+    """FigureWriter.save drops the layout engine tight_layout leaves (savefig's second layout pass):
+    the file is the one savefig writes with that pass, byte for byte."""
+    import numpy as np
+
+    from hhbus_common.figures import FigureWriter, pyplot
+
+    plt = pyplot()
+    t = np.linspace(0.0, 100.0, 5001)
+    files = []
+    for second_pass in (True, False):
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        for k in range(4):
+            axes[0].plot(t, np.sin(t / (k + 1)), lw=0.8, label=f"line {k}")
+            axes[1].plot(t, np.cos(t / (k + 2)) * 1e3, lw=0.8, label=f"line {k}")
+        for ax in axes:
+            ax.legend(fontsize=8, ncol=2)  # loc "best": placed at draw time
+        axes[1].set(xlabel="time (s)", ylabel="power (kW)")
+        if second_pass:
+            fig.tight_layout()
+            fig.savefig(tmp_path / "pass.png", dpi=110)
+            plt.close(fig)
+            files.append(tmp_path / "pass.png")
+        else:
+            files.append(FigureWriter(tmp_path / "writer").save(fig, "pass.png"))
+    assert files[0].read_bytes() == files[1].read_bytes()

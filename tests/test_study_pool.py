@@ -69,3 +69,16 @@ def test_a_changed_file_is_read_again(tmp_path):
     assert second is not first and second.source_hash != first.source_hash
     assert second.vehicle == first.vehicle
     assert study_cache.optimal_map(copy, second) is None  # the map is stale against the edited parameters
+
+
+def _then(i, result):
+    """A follow-up of each even job: its result negated (module level: pickled by name)."""
+    return [Job(operator.neg, (result,), {}, f"neg {i}")] if i % 2 == 0 else []
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_follow_up_jobs_run_as_their_job_is_in(workers):
+    with StudyPool(workers) as pool:
+        out = pool.run(JOBS, follow=_then)
+    assert out[:len(JOBS)] == [k ** 3 for k in range(7)]
+    assert sorted(out[len(JOBS):]) == sorted(-(k ** 3) for k in range(0, 7, 2))

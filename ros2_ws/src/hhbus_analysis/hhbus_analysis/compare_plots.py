@@ -46,23 +46,38 @@ def figure_names(results) -> list[str]:
     return names
 
 
+def figure_needs(variants) -> dict:
+    """The runs each figure reads, by variant name, of a comparison of `variants` (in their order): a
+    figure can be drawn as soon as these are in (`./hhbus compare` starts it then, while other runs go
+    on); None: every run, the bounds and the savings (the energy bars, drawn from compare.collect's rows).
+    The first variant is always among them: its time axis and its cruise window are the figures'."""
+    runs = list(variants)
+    first = set(runs[:1])
+    return {"compare_speed.png": set(runs), "compare_power.png": set(runs),
+            "compare_emotor_displacement.png": first | (set(EMOTOR_VARIANTS) & set(runs)),
+            "compare_cruise_zoom.png": first | (set(ZOOM_VARIANTS) & set(runs)),
+            "compare_accumulator.png": first | ({"fuzzy+regen"} & set(runs)),
+            "compare_energy.png": None}
+
+
 def slim(results, name: str) -> list:
     """`results` with only the series figure `name` reads (what a figure job is sent: a few MB, not all)."""
     from dataclasses import replace
 
     keep = ("time", "reference_speed") + FIGURE_SERIES[name]
-    return [replace(r, series={k: r.series[k] for k in keep if k in r.series}, quasi_static=None, run=None)
-            if r.series else replace(r, quasi_static=None, run=None) for r in results]
+    return [replace(r, summary=dict(r.summary), series={k: r.series[k] for k in keep if k in r.series},
+                    quasi_static=None, run=None) if r.series else
+            replace(r, summary=dict(r.summary), quasi_static=None, run=None) for r in results]
 
 
-def figure_jobs(results, directory, cycle_name: str) -> list:
-    """The figures of `results` as study_pool jobs (`draw_figure`, each with its slimmed results), in
-    FIGURES order; each job's result is the figure's path."""
+def figure_jobs(results, directory, cycle_name: str, names=None) -> list:
+    """The figures of `results` (`names`: those of them; default all) as study_pool jobs (`draw_figure`,
+    each with its slimmed results), in FIGURES order; each job's result is the figure's path."""
     from hhbus_analysis.study_pool import Job
 
     cost = {"compare_energy.png": 0.2, "compare_cruise_zoom.png": 0.6, "compare_accumulator.png": 0.5}
     return [Job(draw_figure, (name, slim(results, name), str(directory), cycle_name), {}, name.split(".")[0],
-                cost.get(name, 1.0)) for name in figure_names(results)]
+                cost.get(name, 1.0)) for name in figure_names(results) if names is None or name in names]
 
 
 def plot_comparison(results: list[VariantResult], directory, cycle_name: str) -> list:
@@ -166,4 +181,5 @@ def draw_figure(figure: str, results: list[VariantResult], directory, cycle_name
     raise ValueError(f"unknown comparison figure {figure!r} (one of {', '.join(FIGURES)})")
 
 
-__all__ = ["plot_comparison", "draw_figure", "figure_jobs", "figure_names", "slim", "FIGURES", "FIGURE_SERIES"]
+__all__ = ["plot_comparison", "draw_figure", "figure_jobs", "figure_names", "figure_needs", "slim", "FIGURES",
+           "FIGURE_SERIES"]

@@ -13,15 +13,19 @@ from hhbus_analysis.compare import run_variant
 from hhbus_common.errors import HhbusError
 from hhbus_plant import transmissions
 
-WARM_CYCLE, WARM_SECONDS = "sort1", 1.0  # one second of sort1 runs every kernel of the loop
+WARM_CYCLE, WARM_SECONDS = "sort1", 1.0  # one second of sort1 runs every kernel of a loop
 
 
 def warm() -> bool:
     """The kernels loaded in this process: the compiled loop (one run of `fuzzy`, whose kernel every
-    compiled variant shares) and the plants' own steps; False where it could not."""
+    compiled variant shares; it also reads the parameters and the map into hhbus_analysis.study_cache,
+    which the workers inherit), the plants' own steps and the loop of the plants with a kernel of their own
+    (one run of `electric`: every compare runs it and the power split, on both workers, where each
+    compiled it after a kernel's source changed); False where it could not."""
     try:
-        transmissions.warm_up()
         run_variant("fuzzy", WARM_CYCLE, duration_s=WARM_SECONDS)
+        transmissions.warm_up()
+        run_variant("electric", WARM_CYCLE, duration_s=WARM_SECONDS)
     except (HhbusError, OSError, ValueError, AttributeError):
         return False
     return True

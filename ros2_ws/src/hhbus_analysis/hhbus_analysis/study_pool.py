@@ -105,12 +105,16 @@ class StudyPool:
         self._pool = None
         self._initialized = False
 
-    def run(self, jobs, progress: Callable | None = None) -> list:
+    def run(self, jobs, progress: Callable | None = None, follow: Callable | None = None) -> list:
         """Every job's result in the jobs' order, the costliest first; `progress(job, result, seconds)` as
-        each finishes. A failed job raises here, and the rest of this run is cancelled."""
+        each finishes. `follow(i, result)`, as job i's result is in: more jobs (or none) for the same pool,
+        started at once behind those waiting (compare's figures, each as soon as the runs it draws are in);
+        their results follow the jobs' in the returned list, in the order they were given. A failed job
+        raises here, and the rest of this run is cancelled."""
         jobs = list(jobs)
         order = sorted(range(len(jobs)), key=lambda i: -jobs[i].cost)
         results: list = [None] * len(jobs)
+        extra: list = []  # the follow-up jobs, then their results
         if self._pool is None and (self.workers == 1 or len(jobs) <= 1):
             if self.initializer is not None and not self._initialized:
                 self.initializer(*self.initargs)
@@ -119,7 +123,14 @@ class StudyPool:
                 results[i], seconds = _timed(jobs[i])
                 if progress is not None:
                     progress(jobs[i], results[i], seconds)
-            return results
+                extra += list(follow(i, results[i]) or ()) if follow is not None else []
+            extra_results = []
+            for job in extra:
+                result, seconds = _timed(job)
+                extra_results.append(result)
+                if progress is not None:
+                    progress(job, result, seconds)
+            return results + extra_results
         if self._pool is None:
             context = multiprocessing.get_context(POOL_CONTEXT)
             context.set_forkserver_preload(list(PRELOAD))  # no effect once prestart() started the server
@@ -128,19 +139,32 @@ class StudyPool:
         index = {self._pool.submit(_timed, jobs[i]): i for i in order}
         rank = {i: r for r, i in enumerate(order)}
         pending = set(index)
+        extra_index: dict = {}
+        extra_results: dict = {}
         try:
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for future in sorted(done, key=lambda f: rank[index[f]]):
+                for future in sorted(done, key=lambda f: rank.get(index.get(f), len(order) + extra_index.get(f, 0))):
+                    if future in extra_index:
+                        k = extra_index[future]
+                        extra_results[k], seconds = future.result()
+                        if progress is not None:
+                            progress(extra[k], extra_results[k], seconds)
+                        continue
                     i = index[future]
                     results[i], seconds = future.result()
                     if progress is not None:
                         progress(jobs[i], results[i], seconds)
+                    for job in (follow(i, results[i]) or ()) if follow is not None else ():
+                        f = self._pool.submit(_timed, job)
+                        extra_index[f] = len(extra)
+                        extra.append(job)
+                        pending.add(f)
         except BaseException:
             for future in pending:
                 future.cancel()
             raise
-        return results
+        return results + [extra_results[k] for k in range(len(extra))]
 
     def close(self) -> None:
         if self._pool is not None:

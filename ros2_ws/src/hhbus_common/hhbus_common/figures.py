@@ -28,6 +28,9 @@ class FigureWriter:
 
     def save(self, fig, name: str) -> Path:
         fig.tight_layout()
+        # tight_layout leaves a placeholder layout engine, for which savefig lays out and draws the whole
+        # figure once more before it renders (~25 % of a figure's time); the same pixels without it (issue 26)
+        fig.set_layout_engine(None)
         path = (self.directory / name).with_suffix("." + self.fmt)
         fig.savefig(path, dpi=self.dpi)
         pyplot().close(fig)

@@ -135,29 +135,77 @@ def run(args: argparse.Namespace) -> int:
                                 coast_policy=args.coast_policy)
     else:
         # the runs and the DP bounds on the quasi-static plant (hhbus_analysis.dp_bound) on one pool, which
-        # then draws the figures too (one per job)
+        # draws the figures too, one per job, each as soon as the runs it plots are in (_Figures)
+        from hhbus_analysis.compare_plots import FIGURES, draw_figure
         from hhbus_analysis.study_pool import Progress, StudyPool
-        pool = StudyPool(args.workers)
         jobs = cmp.variant_jobs(args.cycle, variants, dt, data, plant_model, (), args.coast_policy, 0.0, args.loop,
                                 not args.no_bound)
+        tmp = _temporary(out)
         try:
-            results = cmp.collect(jobs, pool.run(jobs, progress=Progress(len(jobs), NAME)), variants)
-            return _report(args, cycle, results, plant_model, out, pool)
-        finally:
-            pool.close()
+            figures = _Figures(jobs, variants, tmp, cycle.name)
+            runs, drawn = Progress(len(jobs), NAME), Progress(len(FIGURES), f"{NAME} figures")
+            with StudyPool(args.workers) as pool:
+                paths = pool.run(jobs, progress=lambda job, r, seconds: (drawn if job.fn is draw_figure else runs)(
+                    job, r, seconds), follow=figures)[len(jobs):]
+            paths = sorted(paths, key=lambda p: FIGURES.index(p.name))
+            return _report(args, cycle, figures.rows, plant_model, out, tmp, paths)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
     if args.graph and not args.no_bound:  # the DP bounds on the quasi-static plant (hhbus_analysis.dp_bound)
         print("compare: the DP bounds (drive only, with the accumulator) ...", file=sys.stderr, flush=True)
         results += cmp.bound_results(args.cycle, maps_dir=data)
         cmp.add_savings(results)
         cmp.add_bound_shares(results)
-    return _report(args, cycle, results, plant_model, out)
+    return _report(args, cycle, results, plant_model, out, _temporary(out))
 
 
-def _report(args, cycle, results, plant_model: str, out: Path, pool=None) -> int:
-    """The tables on stdout; compare.json, compare.md and the figures (drawn on `pool`, a StudyPool, one
-    figure per job; here without one) into `out`, all at once (a temporary directory renamed)."""
+def _temporary(out: Path) -> Path:
+    """The directory the outputs are written into before it becomes `out` (renamed at the end)."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    return Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}-"))
+
+
+class _Figures:
+    """compare's figures as follow-up jobs of its runs (StudyPool.run's `follow`, issue 26): each figure
+    as soon as the runs it draws are in (compare_plots.figure_needs), while the other runs go on; the
+    energy bars (and any figure left) once every result is in, from compare.collect's rows (`.rows`)."""
+
+    def __init__(self, jobs, variants, directory: Path, cycle_name: str):
+        from hhbus_analysis.compare_plots import figure_needs
+
+        self.jobs, self.variants, self.directory, self.cycle_name = jobs, variants, directory, cycle_name
+        self.results: list = [None] * len(jobs)
+        self.done: set = set()
+        unique = len(set(variants)) == len(variants)  # a variant named twice: every figure at the end
+        self.needs = figure_needs(variants)
+        self.waiting = {name: (need if unique else None) for name, need in self.needs.items()}
+        self.rows = None
+
+    def __call__(self, i: int, result) -> list:
+        from hhbus_analysis import compare as cmp
+        from hhbus_analysis.compare_plots import figure_jobs
+
+        self.results[i] = result
+        runs = [(job, r) for job, r in zip(self.jobs, self.results) if r is not None and job.fn is cmp.run_variant]
+        self.done = {r.variant for _, r in runs}
+        if all(r is not None for r in self.results):
+            self.rows = cmp.collect(self.jobs, self.results, self.variants)
+            names, self.waiting = list(self.waiting), {}
+            return figure_jobs(self.rows, self.directory, self.cycle_name, names)
+        ready = [name for name, need in self.waiting.items() if need is not None and need <= self.done]
+        out = []
+        for name in ready:
+            del self.waiting[name]
+            partial = [r for _, r in runs if r.variant in self.needs[name]]
+            out += figure_jobs(partial, self.directory, self.cycle_name, [name])
+        return out
+
+
+def _report(args, cycle, results, plant_model: str, out: Path, tmp: Path, figures=None) -> int:
+    """The tables on stdout; compare.json, compare.md and the figures (`figures`: already drawn into
+    `tmp`; None: drawn here) into `tmp`, which then becomes `out` (all at once)."""
     from hhbus_analysis import compare as cmp
-    from hhbus_analysis.compare_plots import figure_jobs
 
     mode = "ROS 2 graph, lockstep" if args.graph else "in-process"
     print(f"\n{cycle.name} ({cycle.duration:.0f} s, {cycle.distance / 1e3:.2f} km), {mode}, {args.rate:g} Hz\n")
@@ -165,12 +213,8 @@ def _report(args, cycle, results, plant_model: str, out: Path, pool=None) -> int
     print("\ncontrol quality (docs/controller.md):\n")
     print(cmp.table_text(results, columns=cmp.CONTROL_COLUMNS))
 
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}-"))
     try:
-        if pool is not None:
-            figures = pool.run(figure_jobs(results, tmp, cycle.name))
-        else:
+        if figures is None:
             figures = cmp.plot_comparison(results, tmp, cycle.name)
         data = {"cycle": cycle.name, "mode": mode, "rate_hz": args.rate, "plant_model": plant_model,
                 "variants": {r.variant: _json_safe(r.summary) for r in results}}
