@@ -8,7 +8,7 @@ summarises as the in-process loop does. `run_compiled` on sort1's first 60 s at 
 `run_closed_loop(cycle, "fuzzy", params, dt=0.01)` on every PlantStateSample field of every step, and on the driver's and the strategy's
 commands, within 1e-12 relative plus 1e-12 of the field's scale over the run (it is bit for bit
 today: the same operations in the same order), with the default (noisy) sensors and with ideal
-ones; the kernel run by CPython (NUMBA_DISABLE_JIT=1, in a subprocess) equals the compiled one bit
+ones (that run's oracle shared with the bit-for-bit case of the same variant); the kernel run by CPython (NUMBA_DISABLE_JIT=1, in a subprocess) equals the compiled one bit
 for bit; what the kernel does not cover is refused. No ROS.
 """
 from __future__ import annotations
@@ -26,6 +26,7 @@ import pytest
 
 from hhbus_analysis.compiled_loop import DRIVER_COMMAND_NAMES, HST_COMMAND_NAMES, run_compiled
 from hhbus_analysis.simulation import run_closed_loop
+from hhbus_analysis.variants import variant
 from hhbus_common.errors import ArgumentError
 from hhbus_driver.cycles import load_cycle
 from hhbus_driver.cycles.cycle import DrivingCycle
@@ -60,7 +61,7 @@ def _assert_close(expected: np.ndarray, actual: np.ndarray, names, what: str) ->
 def _compare(params, seconds: int) -> None:
     cycle = _sort1(seconds)
     compiled = run_compiled(cycle, params, DT)
-    oracle = run_closed_loop(cycle, "fuzzy", params, dt=DT)
+    oracle = _oracle(cycle, params, variant("fuzzy"))[1]   # run_closed_loop(cycle, "fuzzy", params, dt=DT)
     names = compiled.state_names
     expected = np.array([[float(getattr(s, name)) for name in names] for s in oracle.states])
     assert len(expected) == int(round(seconds / DT)) + 2    # the initial state and N+1 steps of the cycle
@@ -124,6 +125,51 @@ HST_VARIANTS = ("fixed", "ideal", "fuzzy", "pi", "fuzzy_thesis", "thesis", "fuzz
 CASES = [(name, None) for name in HST_VARIANTS] + [("fuzzy", "freewheel"), ("fixed", "destroke"), ("pi", "hold"),
                                                     ("ideal", "freewheel"), ("fuzzy+regen", "freewheel")]
 
+# Every case runs on sort1's first 60 s: a launch to 5.6 m/s, a braking, 20 s at rest and the next
+# launch to 8.3 m/s; regeneration charges in the braking and releases into the next launch (valve
+# modes 1 and 2), freewheel's inverter goes off and back on, the relief and the limits where a
+# variant reaches them. bogota_urban's first 60 s (a 0.1 s reference, 12 s at rest, a launch to
+# 8.9 m/s, the start of a braking) runs the same code of each variant: in no case did its run take
+# a branch sort1's did not (bench/branch_signatures.py: the valve modes commanded and applied, the
+# inverter, the pedals, each limit flag, the signs of the e-motor and motor torques, the
+# displacements at 0, 1 and between, which energies rise and fall), except the power split's
+# e-motor generating. It stays for that case, for the case with the most branches on each plant
+# (fuzzy+regen with freewheel; fuzzy+regen) and for the default variant (the cycle's other input).
+BOGOTA_CASES = {("fuzzy", None), ("fuzzy+regen", "freewheel")}
+BOGOTA_QUASI_STATIC_CASES = {("fuzzy+regen", None), ("power_split", None)}
+
+
+def _with_cycles(cases, on_bogota):
+    return [(name, coast, cycle) for name, coast in cases
+            for cycle in ("sort1", "bogota_urban") if cycle == "sort1" or (name, coast) in on_bogota]
+
+
+def _ids(triples):
+    return [f"{n}-{c or 'own'}-{cycle}" for n, c, cycle in triples]
+
+
+#: the oracle runs two tests share (kept for the module; any other is run for its test alone): the
+#: default variant on sort1's first 60 s with the default sensors, which _compare checks again
+SHARED_ORACLES = {("sort1_60s", "dynamic", False, "fuzzy", None)}
+_ORACLES = {}
+
+
+def _oracle(cycle: DrivingCycle, params, v):
+    """(strategy, run_closed_loop result) of the objects compare.run_variant builds for `v` on the
+    dynamic plant: the oracle; a run of SHARED_ORACLES once per module."""
+    from hhbus_driver.driver import make_driver
+    from hhbus_hst_ctrl.strategies import make_strategy
+
+    key = (cycle.name, params.plant.model, params.sensors.ideal, v.name, v.coast_policy)
+    if key in _ORACLES:
+        return _ORACLES[key]
+    strategy = make_strategy(v.strategy, params, DT, regeneration=v.regeneration, coast_policy=v.coast_policy)
+    run = (strategy, run_closed_loop(cycle, v.strategy, params, dt=DT, strategy=strategy,
+                                     driver=make_driver(params, DT, variant=v.driver)))
+    if key in SHARED_ORACLES:
+        _ORACLES[key] = run
+    return run
+
 
 def test_every_hst_variant_compiles_and_the_others_say_why(params):
     from hhbus_analysis.compiled_loop import compiled_support
@@ -138,20 +184,16 @@ def test_every_hst_variant_compiles_and_the_others_say_why(params):
     assert "plugin" in compiled_support(plugin, params)
 
 
-@pytest.mark.parametrize("cycle_name", ["sort1", "bogota_urban"])
-@pytest.mark.parametrize("name, coast_policy", CASES, ids=[f"{n}-{c or 'own'}" for n, c in CASES])
+HST_TRIPLES = _with_cycles(CASES, BOGOTA_CASES)
+
+
+@pytest.mark.parametrize("name, coast_policy, cycle_name", HST_TRIPLES, ids=_ids(HST_TRIPLES))
 def test_every_compiled_variant_equals_the_in_process_loop_bit_for_bit(params, name, coast_policy, cycle_name):
     # the objects as compare.run_variant builds them, run by run_closed_loop: the oracle
-    from hhbus_analysis.variants import variant
-    from hhbus_driver.driver import make_driver
-    from hhbus_hst_ctrl.strategies import make_strategy
-
     v = variant(name).with_coast_policy(coast_policy)
-    cycle = _head(cycle_name, 60)   # bogota_urban: the first regeneration after 40 s
+    cycle = _head(cycle_name, 60)   # bogota_urban: its first braking from 54 s
     compiled = run_compiled(cycle, params, DT, variant=v)
-    strategy = make_strategy(v.strategy, params, DT, regeneration=v.regeneration, coast_policy=v.coast_policy)
-    oracle = run_closed_loop(cycle, v.strategy, params, dt=DT, strategy=strategy,
-                             driver=make_driver(params, DT, variant=v.driver))
+    strategy, oracle = _oracle(cycle, params, v)
     _identical(_rows(oracle.states, compiled.state_names), compiled.states, compiled.state_names, "states")
     _identical(_rows(oracle.driver_commands, DRIVER_COMMAND_NAMES), compiled.driver_commands, DRIVER_COMMAND_NAMES,
                "driver commands")
@@ -173,14 +215,14 @@ QUASI_STATIC_CASES = [("fixed", None), ("ideal", None), ("fuzzy", None), ("pi", 
                       ("power_split+regen", None)]
 
 
-@pytest.mark.parametrize("cycle_name", ["sort1", "bogota_urban"])
-@pytest.mark.parametrize("name, coast_policy", QUASI_STATIC_CASES,
-                         ids=[f"{n}-{c or 'own'}" for n, c in QUASI_STATIC_CASES])
+QUASI_STATIC_TRIPLES = _with_cycles(QUASI_STATIC_CASES, BOGOTA_QUASI_STATIC_CASES)
+
+
+@pytest.mark.parametrize("name, coast_policy, cycle_name", QUASI_STATIC_TRIPLES, ids=_ids(QUASI_STATIC_TRIPLES))
 def test_the_kernel_plants_in_the_loop_equal_the_in_process_loop_bit_for_bit(params, name, coast_policy, cycle_name):
     # the quasi-static HST plant (--plant-model quasi_static), the electric bus and the power split
     # (its strategy's kernel, hhbus_hst_ctrl.kernels.power_split_displacements): their step kernels
     # (hhbus_plant.kernel_plant) in kernel_plant_loop against run_closed_loop of the same classes
-    from hhbus_analysis.variants import variant
     from hhbus_driver.driver import make_driver
     from hhbus_hst_ctrl.strategies import make_strategy
     from hhbus_plant.electric_drive import ElectricDrivePlant
