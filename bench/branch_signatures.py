@@ -75,7 +75,7 @@ def main() -> int:
             sort1 = signature(run_compiled(head("sort1", seconds), p, 0.01, variant=v))
             bogota = signature(run_compiled(head("bogota_urban", seconds), p, 0.01, variant=v))
             tested = "both" if (name, coast) in kept else "sort1 only"
-            print(f"{plant:13s} {name + "-" + (coast or "own"):22s} ({tested:10s}) markers {len(sort1 | bogota):2d}; "
+            print(f"{plant:13s} {name + '-' + (coast or 'own'):22s} ({tested:10s}) markers {len(sort1 | bogota):2d}; "
                   f"bogota_urban only: {sorted(bogota - sort1) or '-'}; sort1 only: {len(sort1 - bogota)}", flush=True)
     return 0
 
