@@ -40,10 +40,10 @@ from hhbus_plant.maps.kernels import lookup_kernel
  # the valve-mode selector
  K_MIN_REGENERATION_SPEED, K_LAUNCH_ASSIST_SPEED, K_ASSIST_MIN_SOC, K_ASSIST_START_SOC, K_ASSIST_ACCELERATOR_ON,
  K_ASSIST_ACCELERATOR_OFF, K_ASSIST_MARGIN_ON, K_ASSIST_MARGIN_OFF, K_MODE_DWELL, K_REFUSED_HOLD,
- K_REGENERATION_MAX_SOC,
+ K_REGENERATION_MAX_SOC, K_REGENERATION_RESUME_SOC, K_BRAKE_DEADBAND, K_REGENERATION_BRAKE_ON,
  K_REENGAGE_SPEED, K_REENGAGE_POWER,
  # the power split's strategy
- K_MAP_MAX_TORQUE, K_REGENERATE, N_CONSTANTS) = range(43)
+ K_MAP_MAX_TORQUE, K_REGENERATE, N_CONSTANTS) = range(46)
 COAST_POLICY_CODES = {name: code for code, name in enumerate(C.COAST_POLICIES)}   # hold 0, destroke 1, freewheel 2
 STRATEGY_CODES = {"fixed": 0, "ideal": 1, "fuzzy": 2, "pi": 3, "fuzzy_thesis": 4,   # the compiled loop's switch
                   "power_split": 5}
@@ -87,6 +87,10 @@ def strategy_constants(strategy) -> np.ndarray:
     k[K_ASSIST_MARGIN_ON], k[K_ASSIST_MARGIN_OFF] = C.ASSIST_TORQUE_MARGIN
     k[K_MODE_DWELL], k[K_REFUSED_HOLD] = C.MODE_DWELL, C.REFUSED_HOLD
     k[K_REGENERATION_MAX_SOC] = C.REGENERATION_MAX_STATE_OF_CHARGE
+    # the pedal's and the state of charge's hysteresis (0, 0 and REGENERATION_MAX_STATE_OF_CHARGE: none)
+    k[K_BRAKE_DEADBAND] = getattr(strategy, "brake_deadband", C.BRAKE_PEDAL_DEADBAND)
+    k[K_REGENERATION_BRAKE_ON] = getattr(strategy, "regeneration_brake_on", C.REGENERATION_BRAKE_ON)
+    k[K_REGENERATION_RESUME_SOC] = getattr(strategy, "regeneration_resume_soc", C.REGENERATION_RESUME_STATE_OF_CHARGE)
     reference = getattr(strategy, "reference", None)
     k[K_MAP_MAX_TORQUE] = (float(reference.map.torque[-1]) if reference is not None and reference.map is not None
                            else math.inf)
@@ -253,7 +257,8 @@ def strategy_command(k, x_m, x_p, demand, measured_speed, brake_pedal, coast_for
     x_m_min = k[K_MOTOR_MIN_FRACTION]
     policy = k[K_COAST_POLICY]
     if policy != 0.0 and settled:
-        reengage = policy == 1.0 and not brake_pedal > 0.0 and not measured_speed > k[K_REENGAGE_SPEED]
+        reengage = (policy == 1.0 and not brake_pedal > k[K_BRAKE_DEADBAND]
+                    and not measured_speed > k[K_REENGAGE_SPEED])
         if not measured_speed > k[K_DESTROKE_MIN_SPEED]:
             x_m = 1.0
         elif reengage:
@@ -277,11 +282,16 @@ def assist_capacity(k, accumulator_pressure, measured_speed):
 def wanted_mode(k, requested, brake_pedal, accelerator_pedal, state_of_charge, measured_speed, demand,
                 accumulator_pressure):
     """The valve mode the rules ask for (docs/regeneration.md): braking above the minimum
-    regeneration speed with room in the accumulator -> REGENERATION; accelerating below the
-    launch-assist speed with energy in the accumulator and a demand it can carry -> DISCHARGE (with
-    hysteresis while discharging); otherwise DRIVE."""
-    if (brake_pedal > 0.0 and measured_speed >= k[K_MIN_REGENERATION_SPEED]
-            and state_of_charge < k[K_REGENERATION_MAX_SOC]):
+    regeneration speed with room in the accumulator -> REGENERATION, with hysteresis on the pedal
+    (it begins past REGENERATION_BRAKE_ON, ends at BRAKE_PEDAL_DEADBAND) and on the state of charge
+    (once full, REGENERATION_MAX_STATE_OF_CHARGE, it resumes below
+    REGENERATION_RESUME_STATE_OF_CHARGE); accelerating below the launch-assist speed with energy in
+    the accumulator and a demand it can carry -> DISCHARGE (with hysteresis while discharging);
+    otherwise DRIVE."""
+    regenerating = requested == VALVE_MODE_REGENERATION
+    if (brake_pedal > (k[K_BRAKE_DEADBAND] if regenerating else k[K_REGENERATION_BRAKE_ON])
+            and measured_speed >= k[K_MIN_REGENERATION_SPEED]
+            and state_of_charge < (k[K_REGENERATION_MAX_SOC] if regenerating else k[K_REGENERATION_RESUME_SOC])):
         return VALVE_MODE_REGENERATION
     discharging = requested == VALVE_MODE_DISCHARGE
     if (accelerator_pedal > (k[K_ASSIST_ACCELERATOR_OFF] if discharging else k[K_ASSIST_ACCELERATOR_ON])
