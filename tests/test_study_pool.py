@@ -82,3 +82,21 @@ def test_follow_up_jobs_run_as_their_job_is_in(workers):
         out = pool.run(JOBS, follow=_then)
     assert out[:len(JOBS)] == [k ** 3 for k in range(7)]
     assert sorted(out[len(JOBS):]) == sorted(-(k ** 3) for k in range(0, 7, 2))
+
+
+def test_jobs_run_here_while_the_workers_start():
+    """`here`: the jobs this process runs itself, while the others go to the workers; the results in the
+    jobs' order all the same, and their follow-ups on the pool."""
+    pids = [Job(os.getpid, (), {}, f"pid {k}", cost=float(k)) for k in range(4)]
+    with StudyPool(2) as pool:
+        out = pool.run(pids + JOBS, here=lambda job: job.label in ("pid 0", "cube 2"), follow=_then)
+    got = out[:len(pids)]
+    assert got[0] == os.getpid() and all(pid != os.getpid() for pid in got[1:])
+    assert out[len(pids):len(pids) + len(JOBS)] == [k ** 3 for k in range(7)]
+    assert len(out) == len(pids) + len(JOBS) + 2 + 4  # the follow-ups of jobs 0 and 2 and of the even cubes
+
+
+def test_a_failed_job_here_is_raised_and_the_rest_cancelled():
+    with StudyPool(2) as pool, pytest.raises(ZeroDivisionError):
+        pool.run([Job(operator.truediv, (1, 0), {}, "fails"), Job(operator.pow, (2, 2))],
+                 here=lambda job: job.label == "fails")

@@ -20,6 +20,7 @@ import multiprocessing
 import multiprocessing.forkserver
 import os
 import sys
+import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -105,12 +106,15 @@ class StudyPool:
         self._pool = None
         self._initialized = False
 
-    def run(self, jobs, progress: Callable | None = None, follow: Callable | None = None) -> list:
+    def run(self, jobs, progress: Callable | None = None, follow: Callable | None = None,
+            here: Callable | None = None) -> list:
         """Every job's result in the jobs' order, the costliest first; `progress(job, result, seconds)` as
         each finishes. `follow(i, result)`, as job i's result is in: more jobs (or none) for the same pool,
         started at once behind those waiting (compare's figures, each as soon as the runs it draws are in);
-        their results follow the jobs' in the returned list, in the order they were given. A failed job
-        raises here, and the rest of this run is cancelled."""
+        their results follow the jobs' in the returned list, in the order they were given. `here(job)`:
+        True for a job this process runs itself once the others are on their way (compare's DP bounds,
+        which need none of the loop's kernels, while the workers still start). A failed job raises here,
+        and the rest of this run is cancelled."""
         jobs = list(jobs)
         order = sorted(range(len(jobs)), key=lambda i: -jobs[i].cost)
         results: list = [None] * len(jobs)
@@ -136,12 +140,45 @@ class StudyPool:
             context.set_forkserver_preload(list(PRELOAD))  # no effect once prestart() started the server
             self._pool = ProcessPoolExecutor(max_workers=min(self.workers, len(jobs)), mp_context=context,
                                              initializer=self.initializer, initargs=self.initargs)
-        index = {self._pool.submit(_timed, jobs[i]): i for i in order}
+        mine = [i for i in order if here is not None and here(jobs[i])]
+        index: dict = {}
+
+        def submit_all():  # the first submits wait for the forkserver to fork the workers
+            for i in order:
+                if i not in mine:
+                    index[self._pool.submit(_timed, jobs[i])] = i
+
+        submitting = threading.Thread(target=submit_all, name="study-pool-submit", daemon=True)
+        submitting.start()
+        mine_results, mine_error = [], None
+        try:  # this process's own jobs meanwhile (their follow-ups once every job is submitted)
+            for i in mine:
+                results[i], seconds = _timed(jobs[i])
+                mine_results.append(i)
+                if progress is not None:
+                    progress(jobs[i], results[i], seconds)
+        except BaseException as exc:  # noqa: BLE001 - raised below, once the submitting thread is done
+            mine_error = exc
+        submitting.join()
         rank = {i: r for r, i in enumerate(order)}
         pending = set(index)
         extra_index: dict = {}
         extra_results: dict = {}
+        if mine_error is not None:
+            for future in pending:
+                future.cancel()
+            raise mine_error
+
+        def followed(i):
+            for job in (follow(i, results[i]) or ()) if follow is not None else ():
+                f = self._pool.submit(_timed, job)
+                extra_index[f] = len(extra)
+                extra.append(job)
+                pending.add(f)
+
         try:
+            for i in mine_results:
+                followed(i)
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in sorted(done, key=lambda f: rank.get(index.get(f), len(order) + extra_index.get(f, 0))):
@@ -155,11 +192,7 @@ class StudyPool:
                     results[i], seconds = future.result()
                     if progress is not None:
                         progress(jobs[i], results[i], seconds)
-                    for job in (follow(i, results[i]) or ()) if follow is not None else ():
-                        f = self._pool.submit(_timed, job)
-                        extra_index[f] = len(extra)
-                        extra.append(job)
-                        pending.add(f)
+                    followed(i)
         except BaseException:
             for future in pending:
                 future.cancel()

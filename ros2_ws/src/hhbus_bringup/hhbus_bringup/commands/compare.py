@@ -145,8 +145,9 @@ def run(args: argparse.Namespace) -> int:
             figures = _Figures(jobs, variants, tmp, cycle.name)
             runs, drawn = Progress(len(jobs), NAME), Progress(len(FIGURES), f"{NAME} figures")
             with StudyPool(args.workers) as pool:
+                # the DP bounds here, while the workers start (their kernels are not the loop's)
                 paths = pool.run(jobs, progress=lambda job, r, seconds: (drawn if job.fn is draw_figure else runs)(
-                    job, r, seconds), follow=figures)[len(jobs):]
+                    job, r, seconds), follow=figures, here=lambda job: job.fn is cmp.bound_results)[len(jobs):]
             paths = sorted(paths, key=lambda p: FIGURES.index(p.name))
             return _report(args, cycle, figures.rows, plant_model, out, tmp, paths)
         except BaseException:
