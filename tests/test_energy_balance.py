@@ -5,17 +5,22 @@ kinetic energy and every loss term of `Plant.energy_balance`, each from its own 
 pump, idle/coast losses, axle spin, valve A, accumulator heat, battery) within 0.5 % of the wheel
 energy. In-process, the first BALANCE_SECONDS of each cycle, for both plant models and every HST
 variant, the accumulator's (fuzzy+regen) included: each model has the valve modes (the electric bus
-has one model).
+has one model). The runs are the compiled loop's (`run_compiled`, what the studies run): its plant is
+the objects' plant, stepped by the kernel the objects' step calls, left as after the same steps, and
+tests/test_compiled_loop.py shows its every state and energy balance equal to run_closed_loop's bit
+for bit for each variant; the balance is the plant's books, not the loop's (issue 26: the suite's
+time, 176 s -> 30 s of the suite's total at a load of 6-9).
 """
 import pytest
 
 from hhbus_analysis.compare import with_plant_model
-from hhbus_analysis.simulation import run_closed_loop
+from hhbus_analysis.compiled_loop import run_compiled
+from hhbus_analysis.variants import variant as find_variant
 from hhbus_driver.cycles import DrivingCycle, list_cycles, load_cycle
-from hhbus_hst_ctrl.strategies import make_strategy
 from hhbus_plant.electric_drive import ElectricDrivePlant
-from hhbus_plant.dynamic_plant import make_plant
+from hhbus_plant.dynamic_plant import DynamicPlant
 from hhbus_plant.params import PLANT_MODELS, load_parameters
+from hhbus_plant.plant import Plant
 
 BALANCE_SECONDS = 60.0  # every cycle's first launch, cruise and stop; whole cycles: test_dynamic_plant, test_regeneration
 DT = 0.01
@@ -41,16 +46,15 @@ def test_balance_closes_within_half_a_percent_of_wheel_energy(params, cycle_name
     cycle = _short(cycle_name)
     params = with_plant_model(params, model)
     for variant in VARIANTS:
-        name = "fixed" if variant == "electric" else variant.partition("+")[0]
         regeneration = variant.endswith("+regen")
-        if variant == "electric":
-            if model != "quasi_static":
-                continue  # one model of the electric bus
-            plant = ElectricDrivePlant(params, DT)
-        else:
-            plant = make_plant(params, DT, model)
-        strategy = make_strategy(name, params, DT, regeneration=regeneration)
-        result = run_closed_loop(cycle, name, params, DT, strategy=strategy, plant=plant)
+        if variant == "electric" and model != "quasi_static":
+            continue  # one model of the electric bus
+        result = run_compiled(cycle, params, DT, variant=variant).closed_loop()
+        v = find_variant(variant)  # the strategy and regeneration the objects' runs of this test had
+        assert v.regeneration == regeneration
+        assert v.strategy == ("fixed" if variant == "electric" else variant.partition("+")[0])
+        plant = ElectricDrivePlant if variant == "electric" else DynamicPlant if model == "dynamic" else Plant
+        assert type(result.plant) is plant, (variant, model, type(result.plant))  # the plant model asked for
         e = result.plant.energy_balance()
         assert e["wheel"] > 0.0
         assert abs(e["residual"]) <= 0.005 * e["wheel"], (variant, 100 * e["residual"] / e["wheel"])
