@@ -56,3 +56,34 @@ def test_the_writer_saves_the_pixels_of_matplotlibs_own_pass(tmp_path):
         else:
             files.append(FigureWriter(tmp_path / "writer").save(fig, "pass.png"))
     assert files[0].read_bytes() == files[1].read_bytes()
+
+
+RAISES = '''
+from hhbus_hst_ctrl.strategies import Strategy
+
+
+class RaisesAt(Strategy):
+    def _displacements(self, state, optimum):
+        if state.step == 120:
+            raise RuntimeError("my bug")
+        return 1.0, 1.0
+'''
+
+
+def test_a_run_that_fails_on_the_pool_leaves_nothing_written(tmp_path):
+    """`./hhbus compare` on its pool (the figures drawn as their runs come in): a plugin that breaks its
+    contract is one error line, exit 2, and neither the output directory nor its temporary one is left."""
+    import subprocess
+    import sys
+
+    plugin = tmp_path / "raises.py"
+    plugin.write_text(RAISES)
+    cycle = tmp_path / "short.csv"
+    cycle.write_text("time_s,speed_kmh\n0,0\n10,40\n18,40\n26,0\n30,0\n")
+    out = tmp_path / "runs" / "cmp"
+    done = subprocess.run([sys.executable, "-m", "hhbus_bringup.cli", "compare", "--cycle", str(cycle), "--variants",
+                           f"fixed,fuzzy,fuzzy+regen,{plugin}:RaisesAt", "--no-bound", "--workers", "2",
+                           "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert done.stderr.strip().splitlines()[-1].startswith("hhbus: error: ") and "RaisesAt" in done.stderr
+    assert not out.exists() and list((tmp_path / "runs").iterdir()) == []
