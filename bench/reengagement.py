@@ -10,10 +10,10 @@ next meets a stroked motor. The strategy's `reengage_power` (W at the wheels) sa
 - `ready` (REENGAGE_POWER, the default): to the Dm that carries REENGAGE_POWER at the pressure
   margin, which keeps the e-motor at 140-195 rad/s from 18 to 72 km/h (40 kW) whatever Dm it left.
 For each cycle and variant: the summary's energy, pressure and control-quality figures, whole
-cycles, and the brake releases' transient: every release (the pedal down to BRAKE_PEDAL_DEADBAND)
-above DESTROKE_MIN_SPEED with no drive demand, until the next demand, the next braking or 2 s:
-the e-motor's peak electric power (kW), the e-motor speed's largest rise over its speed at the
-release (rad/s) and the electric energy drawn (kJ, the sum over the releases).
+cycles, and the brake releases' transient: every release (the pedal back to 0) above
+DESTROKE_MIN_SPEED with no drive demand, until the next demand, the next braking or 2 s: the
+e-motor's peak electric power (kW), the e-motor speed's largest rise over its speed at the release
+(rad/s) and the electric energy drawn (kJ, the sum over the releases).
 
     tools/env.sh python bench/reengagement.py [--cycles bogota_urban,sort3,vecto_urban_9m]
         [--variants fuzzy,ideal,pi,fuzzy+regen] [--policies none,full,ready]
@@ -31,7 +31,7 @@ import numpy as np
 from hhbus_analysis.compiled_loop import build_loop, run_compiled
 from hhbus_analysis.variants import variant
 from hhbus_driver.cycles import load_cycle
-from hhbus_hst_ctrl.constants import BRAKE_PEDAL_DEADBAND, DESTROKE_MIN_SPEED, REENGAGE_POWER
+from hhbus_hst_ctrl.constants import DESTROKE_MIN_SPEED, REENGAGE_POWER
 from hhbus_plant.params import load_parameters
 
 DT = 0.01
@@ -49,7 +49,7 @@ def release_transients(run, dt: float = DT) -> dict:
     window = int(round(WINDOW / dt))
     peak_kw = rise = energy_j = 0.0
     count = 0
-    pressed = brake > BRAKE_PEDAL_DEADBAND   # as the strategy reads the pedal
+    pressed = brake > 0.0   # as strategy_command reads the pedal
     for k in np.flatnonzero(pressed[:-1] & ~pressed[1:]) + 1:   # the first step released
         if not (speed[k] > DESTROKE_MIN_SPEED and not demand[k] > 0.0):
             continue

@@ -19,7 +19,7 @@ import pytest
 from hhbus_analysis.compiled_loop import build_loop, run_compiled
 from hhbus_driver.cycles import load_cycle
 from hhbus_hst_ctrl import kernels
-from hhbus_hst_ctrl.constants import (BRAKE_PEDAL_DEADBAND, COAST_DELAY, DESTROKE_MIN_SPEED, PRESSURE_MARGIN,
+from hhbus_hst_ctrl.constants import (COAST_DELAY, DESTROKE_MIN_SPEED, PRESSURE_MARGIN,
                                       REENGAGE_POWER, REENGAGE_SPEED)
 from hhbus_hst_ctrl.strategies import make_strategy
 from hhbus_plant.params import load_parameters
@@ -118,7 +118,7 @@ def _release_in_cruise(params, reengage_power=None):
     brake, demand = run.series("brake_pedal"), run.series("tractive_torque_demand")
     w, power = run.series("emotor_speed"), run.series("emotor_electric_power")
     start = int(round(790.0 / DT))
-    pressed = brake > BRAKE_PEDAL_DEADBAND
+    pressed = brake > 0.0
     release = start + int(np.flatnonzero(pressed[start:-1] & ~pressed[start + 1:])[0]) + 1
     end = release + int(np.flatnonzero(demand[release:] > 0.0)[0])
     assert 796.0 < release * DT < 798.0 and end > release + 10, (release * DT, end * DT)

@@ -542,7 +542,8 @@ def _recompile_if_stale(kernel, arguments) -> None:
         hst.fuzzy_strategy_inputs(k, 1.0, 1.0, 1.0, 1.0), hst.fuzzy_motor_fraction(k, 0.1, 1.0, 1.0, 1.0, 0.5, 0.0, 0.0)
         hst.ideal_displacements(True, 0.5, 0.5, 1.0, 1.0), hst.pi_motor_fraction(k, 0.1, 0.0, 0.5, 1.0, 1.0)
         hst.tractive_torque_estimate(k, 1.0, 0.1), hst.estimator_update(k, 1.0, 0.9, 0.1)
-        hst.thesis_inputs(k, 1.0, 1.0, 1.0, map_ints, map_floats), hst.strategy_command(k, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
+        hst.thesis_inputs(k, 1.0, 1.0, 1.0, map_ints, map_floats), hst.ready_motor_fraction(k, 1.0)
+        hst.strategy_command(k, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
         hst.assist_capacity(k, 1e7, 1.0), hst.wanted_mode(k, 0, 0.0, 0.5, 0.5, 1.0, 1.0, 1e7)
         hst._blocked_after(1.0, 0.01), hst.power_split_valve_mode(k, 0.0)
         hst.power_split_displacements(k, True, 0.5, 0.5, 1.0, 1.0, 0.0, True, 1.0)
@@ -555,7 +556,8 @@ def _recompile_if_stale(kernel, arguments) -> None:
         for callee in (driver_inputs, driver_pedals, hst.strategy_reference, hst.motor_torque_loss, hst.torque_floor,
                        hst.relative_error, hst._limited, hst.fuzzy_strategy_inputs, hst.fuzzy_motor_fraction,
                        hst.ideal_displacements, hst.pi_motor_fraction, hst.tractive_torque_estimate,
-                       hst.estimator_update, hst.thesis_inputs, hst.strategy_command, hst.assist_capacity,
+                       hst.estimator_update, hst.thesis_inputs, hst.ready_motor_fraction, hst.strategy_command,
+                       hst.assist_capacity,
                        hst.wanted_mode, hst._blocked_after, hst.valve_mode_select, hst.power_split_displacements,
                        hst.power_split_valve_mode, _fuzzy_output, _controllers_step,
                        _store, kernel, dependencies_key):   # callees first

@@ -26,9 +26,9 @@ REFUSED_HOLD = 1.0  # s: a mode the plant refused is not asked for again before 
 REGENERATION_MAX_STATE_OF_CHARGE = 0.999  # 1: regeneration is asked for below this state of charge
 REGENERATION_RESUME_STATE_OF_CHARGE = 0.98  # 1: once full, regeneration resumes only below this (hysteresis: a
 #   full accumulator flipped REGENERATION/DRIVE every 0.1-0.25 s in a braking, bogota_urban 358-362 and 652-655 s)
-BRAKE_PEDAL_DEADBAND = 1e-3  # 1: a brake pedal at or below this is released (the driver's pedal rests at ~1e-18,
-#   not 0, in cruise: it asked for REGENERATION every 1.4 s at 547-575 s of bogota_urban and kept `destroke` from
-#   re-engaging)
+BRAKE_PEDAL_DEADBAND = 1e-3  # 1: the valve-mode selector takes a brake pedal at or below this as released (the
+#   driver's pedal decays towards 0 and rests at ~1e-18 in cruise: it asked for REGENERATION every 1.4 s at 547-575 s
+#   of bogota_urban). `destroke` re-engages at 0 (the deadband there cost 1e-4 kWh/km: stroked while the foot is on)
 REGENERATION_BRAKE_ON = 0.03  # 1: regeneration begins past this brake pedal, ends at BRAKE_PEDAL_DEADBAND (hysteresis:
 #   the driver's speed-holding brake of 0.1-2 % in cruise met the accumulator's braking, far more than it asked, and
 #   flipped REGENERATION/DRIVE every 0.06-1.4 s, bogota_urban 547-575 s)

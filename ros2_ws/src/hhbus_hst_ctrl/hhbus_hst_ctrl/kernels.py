@@ -257,8 +257,7 @@ def strategy_command(k, x_m, x_p, demand, measured_speed, brake_pedal, coast_for
     x_m_min = k[K_MOTOR_MIN_FRACTION]
     policy = k[K_COAST_POLICY]
     if policy != 0.0 and settled:
-        reengage = (policy == 1.0 and not brake_pedal > k[K_BRAKE_DEADBAND]
-                    and not measured_speed > k[K_REENGAGE_SPEED])
+        reengage = policy == 1.0 and not brake_pedal > 0.0 and not measured_speed > k[K_REENGAGE_SPEED]
         if not measured_speed > k[K_DESTROKE_MIN_SPEED]:
             x_m = 1.0
         elif reengage:
