@@ -108,12 +108,15 @@ def test_a_copied_maps_directory_is_used_by_build_compare_run_and_size(tmp_path)
     r = _cli("compare", "--maps", copy, "--cycle", cycle, "--variants", "fixed,fuzzy", "--out", tmp_path / "c0")
     assert r.returncode == 2 and "stale" in r.stderr and str(copy) in r.stderr, r.stderr
 
-    r = _cli("maps", "build", "--maps", copy)
+    # a coarse map (the copy's, what it is built from is the question here, not its resolution: the
+    # default 100x100 x 101x101 search: tests/test_maps.py); compare below finds it current
+    r = _cli("maps", "build", "--maps", copy, "--mesh", "20x20", "--grid", "17x17")
     assert r.returncode == 0, r.stderr
     assert str(copy / "optimal_map.npz") in r.stdout
     assert _digest(*repo_map) == before, "maps build --maps COPY overwrote the repository's map"
     meta = json.loads((copy / "optimal_map.json").read_text())
     assert meta["parameter_directory"] == str(copy)
+    assert "mesh [20, 20], grid [17, 17]" in r.stdout
 
     energies = {}
     for name, maps_args in (("default", []), ("copy", ["--maps", copy])):
