@@ -126,12 +126,18 @@ def _run(params, cycle, regeneration, dt=0.01):
 @pytest.mark.parametrize("name", list_cycles())
 def test_energy_balance_closes_on_every_built_in_cycle(params, name):
     """Residual within 0.5 % of the wheel energy, regenerating (the harder case), at 100 Hz; the
-    first 300 s of each built-in cycle (the whole cycles: docs/power_split.md's table)."""
+    first 300 s of each built-in cycle (the whole cycles: docs/power_split.md's table). On the
+    compiled loop (the PowerSplitPlant and PowerSplitStrategy _run builds, stepped by their kernels:
+    equal to run_closed_loop of them bit for bit, tests/test_compiled_loop.py; 5-7x faster)."""
+    from hhbus_analysis.compiled_loop import run_compiled
+
     cycle = load_cycle(name, dt=0.01)
     n = min(len(cycle), 30001)
     cycle = replace(cycle, time=cycle.time[:n], speed=cycle.speed[:n], acceleration=cycle.acceleration[:n],
                     grade=cycle.grade[:n])
-    result, balance = _run(params, cycle, regeneration=True)
+    result = run_compiled(cycle, params, 0.01, variant="power_split+regen").closed_loop()
+    assert type(result.plant) is PowerSplitPlant
+    balance = result.plant.energy_balance()
     assert balance["wheel"] > 0.0
     assert abs(balance["residual"]) <= 0.005 * balance["wheel"], (name, balance["residual"] / balance["wheel"])
     assert balance["electric"] < balance["wheel"] + sum(balance[k] for k in ("gear_loss", "emotor_loss", "differential_loss",
