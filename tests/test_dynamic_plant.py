@@ -247,12 +247,16 @@ def _stiff(params):
 
 
 def _closed_loop(params, model, cycle_name, strategy="fixed"):
-    from hhbus_analysis.simulation import run_closed_loop
+    """The closed loop of `strategy` on the `model` plant of `params` (make_plant's), the whole cycle,
+    on the compiled loop: the plant stepped by its kernel, its states and energy balance equal to
+    run_closed_loop's bit for bit (tests/test_compiled_loop.py; 5-10x faster)."""
+    from hhbus_analysis.compare import with_plant_model
+    from hhbus_analysis.compiled_loop import run_compiled
     from hhbus_driver.cycles import load_cycle
 
-    plant = make_plant(params, DT, model)
-    result = run_closed_loop(load_cycle(cycle_name), strategy, params, DT, plant=plant)
-    return result, plant.energy_balance()
+    result = run_compiled(load_cycle(cycle_name), with_plant_model(params, model), DT, variant=strategy).closed_loop()
+    assert type(result.plant) is type(make_plant(params, DT, model))
+    return result, result.plant.energy_balance()
 
 
 def test_stiff_limit_cycle_energy_equals_the_quasi_static_plant(params):
