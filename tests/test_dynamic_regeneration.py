@@ -122,14 +122,17 @@ def _light(params, factor=0.05):
 
 
 def _run(params, model, regeneration, cycle_name="sort1"):
-    from hhbus_analysis.simulation import run_closed_loop
+    """fixed (+regen) on the `model` plant of `params`, on the compiled loop: make_plant's plant and
+    make_strategy's strategy stepped by their kernels, equal to run_closed_loop of them bit for bit
+    (tests/test_compiled_loop.py; the four runs below checked equal, 5-10x faster)."""
+    from hhbus_analysis.compare import with_plant_model
+    from hhbus_analysis.compiled_loop import run_compiled
     from hhbus_driver.cycles import load_cycle
-    from hhbus_hst_ctrl.strategies import make_strategy
 
-    plant = make_plant(params, DT, model)
-    strategy = make_strategy("fixed", params, DT, regeneration=regeneration)
-    result = run_closed_loop(load_cycle(cycle_name, dt=DT), "fixed", params, DT, strategy=strategy, plant=plant)
-    return result.summary()["energy_electric_kwh"], plant.energy_balance()
+    result = run_compiled(load_cycle(cycle_name, dt=DT), with_plant_model(params, model), DT,
+                          variant="fixed+regen" if regeneration else "fixed").closed_loop()
+    assert type(result.plant) is type(make_plant(params, DT, model))
+    return result.summary()["energy_electric_kwh"], result.plant.energy_balance()
 
 
 def test_stiff_limit_of_a_regenerating_run_equals_the_quasi_static_plant(params):
