@@ -68,18 +68,23 @@ def release_transients(run, dt: float = DT) -> dict:
             "release_emotor_kj": energy_j / 1e3}
 
 
-def measure(cycle, params, name: str, policy: str) -> dict:
-    """The figures of one variant on one cycle with the strategy's `reengage_power` of `policy`."""
+def measure(cycle, params, name: str, policy: str, brake_on: float | None = None) -> dict:
+    """The figures of one variant on one cycle with the strategy's `reengage_power` of `policy`
+    (and `brake_on` as its `regeneration_brake_on`, if given)."""
     v = variant(name)
     loop = build_loop(cycle, params, DT, variant=v)
     strategy = loop[2]
+    if brake_on is not None:
+        strategy.regeneration_brake_on = brake_on
     strategy.reengage_power = POLICIES[policy]   # read by strategy_constants in run_compiled
     if policy == "476290b":   # the selector without its hysteresis (kernels.wanted_mode)
         strategy.brake_deadband = strategy.regeneration_brake_on = 0.0
         strategy.regeneration_resume_soc = REGENERATION_MAX_STATE_OF_CHARGE
     run = run_compiled(cycle, params, DT, variant=v, loop=loop)
     summary = run.closed_loop().summary()
-    return {**{key: summary[key] for key in KEYS}, **release_transients(run)}
+    stored = {"accumulator_kwh": float(run.series("energy_accumulator")[-1]) / 3.6e6,   # net into it, at the end
+              "friction_brake_kwh": float(run.series("energy_friction_brake")[-1]) / 3.6e6}
+    return {**{key: summary[key] for key in KEYS}, **release_transients(run), **stored}
 
 
 def figure(params, directory) -> None:
@@ -115,6 +120,7 @@ def main() -> None:
     parser.add_argument("--policies", default="476290b,none,full,ready",
                         help="of none (0 W), full (inf), ready (REENGAGE_POWER), 476290b (full, the selector of then)")
     parser.add_argument("--figure", metavar="DIR", help="also draw the 797 s release into DIR")
+    parser.add_argument("--brake-on", type=float, help="the selector's REGENERATION_BRAKE_ON (pedal fraction) instead")
     args = parser.parse_args()
     policies = args.policies.split(",")
     params = load_parameters()
@@ -124,11 +130,11 @@ def main() -> None:
     for cycle_name in args.cycles.split(","):
         cycle = load_cycle(cycle_name, dt=DT)
         for name in args.variants.split(","):
-            figures = {label: measure(cycle, params, name, label) for label in policies}
+            figures = {label: measure(cycle, params, name, label, args.brake_on) for label in policies}
             out[f"{cycle_name}:{name}"] = figures
             print(f"{cycle_name:14s} {name:12s} " + "  ".join(
                 f"{key}=" + "->".join(f"{figures[label][key]:.4g}" for label in policies)
-                for key in KEYS + RELEASE_KEYS), flush=True)
+                for key in KEYS + RELEASE_KEYS + ("accumulator_kwh", "friction_brake_kwh")), flush=True)
     print(json.dumps({"reengage_power_w": {label: POLICIES[label] if math.isfinite(POLICIES[label]) else "inf"
                                           for label in policies}, "figures": out}))
 
