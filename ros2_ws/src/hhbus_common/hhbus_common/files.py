@@ -46,6 +46,11 @@ def yaml_error_text(exc) -> str:
     return f"{where}{problem}"
 
 
+# libyaml's parser with PyYAML's safe constructors (the same objects as yaml.safe_load, ~10x faster: a
+# parameter set is read at every study run); the pure-Python one where libyaml is not built in
+_FAST_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
 def read_yaml_mapping(path, error, what: str = "file", top_level: str = "a mapping") -> dict:
     """A YAML file whose top level is a mapping, or `error` (an HhbusError subclass) naming the file:
     "<path>: <what> not found", "<path>: not valid YAML: line L, column C: ...", "<path>, line L,
@@ -61,9 +66,13 @@ def read_yaml_mapping(path, error, what: str = "file", top_level: str = "a mappi
         column = exc.start - (raw.rfind(b"\n", 0, exc.start) + 1) + 1
         raise error(f"{path}, line {line}, column {column}: not UTF-8 text ({exc.reason})") from None
     try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise error(f"{path}: not valid YAML: {yaml_error_text(exc)}") from None
+        data = yaml.load(text, Loader=_FAST_LOADER)
+    except yaml.YAMLError:
+        try:   # the error as the pure-Python parser words it (libyaml's texts differ), the same mark
+            yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise error(f"{path}: not valid YAML: {yaml_error_text(exc)}") from None
+        raise
     if not isinstance(data, dict):
         raise error(f"{path}: expected {top_level} at top level")
     return data

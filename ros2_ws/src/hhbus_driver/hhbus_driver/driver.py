@@ -119,7 +119,7 @@ def make_driver(params: BusParameters, dt: float, data=None, fis_path=None, vari
     error, no look-ahead) of `data` (a DataDirectory or path; default: the directory `params` came
     from), or `fis_path`; options: see FuzzyDriver."""
     from hhbus_common.data_directory import DataDirectory
-    from hhbus_fuzzy.fis import read_fis
+    from hhbus_fuzzy.fis import read_fis_warm
 
     if variant not in DRIVER_VARIANTS:
         raise ArgumentError(f"unknown driver {variant!r} (choose from {', '.join(DRIVER_VARIANTS)})")
@@ -133,10 +133,9 @@ def make_driver(params: BusParameters, dt: float, data=None, fis_path=None, vari
         options.setdefault("error_acceleration", 0.0)
         options.setdefault("gravity", 0.0)
         options.setdefault("pedal_dwell", 0.0)
-    system = read_fis(Path(fis_path))
-    # warm-up: the engine's first evaluation builds its caches; do it now, not in the first
-    # realtime period
-    system.evaluate([0.5 * (v.lo + v.hi) for v in system.inputs])
+    # warm (the engine's first evaluation builds its caches: now, not in the first realtime period),
+    # and read once per process while the file is unchanged
+    system = read_fis_warm(Path(fis_path))
     return FuzzyDriver(dt, system, **options)
 
 

@@ -8,6 +8,7 @@ no rule fires, default the range midpoint).
 """
 from __future__ import annotations
 
+import copy
 import re
 from pathlib import Path
 
@@ -46,6 +47,29 @@ def _vector(path, line, key, text):
         if not re.fullmatch(_NUM, p):
             raise _err(path, line, f"{key}: '{p}' is not a number")
     return tuple(float(p) for p in parts)
+
+
+_WARM: dict = {}
+
+
+def read_fis_warm(path) -> FuzzySystem:
+    """`read_fis(path)` evaluated once (its compiled tables and caches built), kept per process while the
+    file's size and modification time are unchanged; each call returns its own shallow copy (the tables
+    shared, the attributes its own). A study builds a driver and a strategy at every run: the parse
+    and the tables once instead (~0.1 s a file)."""
+    path = Path(path)
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = None
+    system = _WARM.get(key) if key is not None else None
+    if system is None:
+        system = read_fis(path)
+        system.evaluate([0.5 * (v.lo + v.hi) for v in system.inputs])  # warm-up: the engine's caches
+        if key is not None:
+            _WARM[key] = system
+    return copy.copy(system)
 
 
 def read_fis(path, resolution: int | None = None) -> FuzzySystem:

@@ -37,12 +37,11 @@ class FuzzyThesisStrategy(Strategy):
     default_coast_policy = "hold"
 
     def __init__(self, params, dt, optimal_map=None, fis_path=None, regeneration=False, coast_policy=None):
-        from hhbus_fuzzy.fis import read_fis
+        from hhbus_fuzzy.fis import read_fis_warm
 
         if fis_path is None:
             fis_path = DataDirectory.resolve(params.source_directory, check=False).root / CONTROLLER_FIS
-        self.system = read_fis(fis_path)
-        self.system.evaluate([0.5 * (v.lo + v.hi) for v in self.system.inputs])  # warm-up (caches)
+        self.system = read_fis_warm(fis_path)   # warm (caches), read once per process while unchanged
         if len(self.system.input_names) != 3 or len(self.system.output_names) != 1:
             raise ArgumentError(f"{self.system.source}: the thesis controller needs 3 inputs (tractive torque, "
                                 f"velocity, e-motor speed error) and 1 output, got {self.system.input_names}")

@@ -268,10 +268,10 @@ class FuzzyStrategy(_SpeedTracker):
 
     def __init__(self, params, dt, optimal_map=None, fis_path=None, regeneration=False, coast_policy=None):
         """`fis_path`: the controller's .fis (default: hst_controller.fis of the parameters' data directory)."""
-        from hhbus_fuzzy.fis import read_fis
+        from hhbus_fuzzy.fis import read_fis_warm
 
-        self.system = read_fis(fis_path or DataDirectory.resolve(params.source_directory, check=False).controller_fis)
-        self.system.evaluate([0.5 * (v.lo + v.hi) for v in self.system.inputs])  # warm-up (caches)
+        # warm (caches built), read once per process while the file is unchanged
+        self.system = read_fis_warm(fis_path or DataDirectory.resolve(params.source_directory, check=False).controller_fis)
         names = tuple(self.system.input_names)
         if len(names) != 3 or len(self.system.output_names) != 1:
             raise ArgumentError(f"{self.system.source}: the HST controller needs 3 inputs (tractive torque, "
