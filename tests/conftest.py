@@ -18,28 +18,20 @@ for _pkg in sorted(_SRC.iterdir()) if _SRC.is_dir() else []:
 # order. The ROS graph files are units like any other: each run leases a ROS domain of its own
 # (hhbus_bringup.domains), so graph tests on several workers at once are isolated. The order only
 # decides when a file runs, never what it proves; a stale table costs wall time, not results.
-# `pytest tests -n 3 --dist loadfile --durations=0` at a30a4f6, load 5-10 (30 min, kernels recompiled as other
-# engineers edited them), each file's setup + call + teardown summed; the files issue 26 made cheaper at
-# that run's figure times their measured ratio alone (compiled_loop, energy_balance, data_directory, fmu,
-# power_split, dynamic_plant, dynamic_regeneration)
+# `pytest tests -n 3 --dist loadfile --durations=0 -p no:cacheprovider` at e66c58f (issue 26's test time),
+# load 1.6-5.7, 11 min 28 s: each file's setup + call + teardown summed, the files of 8 s or more
 _FILE_SECONDS = {
-    "test_sweep.py": 401, "test_results_table.py": 302, "test_freewheel.py": 208, "test_graph_thesis.py": 201,
-    "test_plugins.py": 191, "test_report.py": 168, "test_plant_kernel.py": 151, "test_graph_faults.py": 146,
-    "test_can_graph.py": 145, "test_graph_lockstep.py": 142, "test_graph_isolation.py": 117, "test_api.py": 116,
-    "test_strategies.py": 107, "test_sizing.py": 102, "test_can_trace.py": 94, "test_data_directory.py": 90,
-    "test_fuzzy_engine.py": 86, "test_graph_network.py": 86, "test_fuzz_parsers.py": 75, "test_compiled_loop.py": 75,
-    "test_graph_regeneration.py": 72, "test_mismatch.py": 67, "test_graph_replay.py": 66, "test_cycles.py": 64,
-    "test_selection.py": 60, "test_report_stream.py": 54, "test_graph_run_args.py": 50,
-    "test_graph_lifecycle.py": 50, "test_can_faults.py": 49, "test_graph_power_split.py": 42,
-    "test_live_view.py": 40, "test_bag_disk_full.py": 39, "test_dp_bound.py": 35, "test_fmu.py": 35,
-    "test_kernels.py": 33, "test_graph_fmu.py": 30, "test_energy_balance.py": 30, "test_graph_qos_watchdog.py": 30,
-    "test_plant_kernels.py": 29, "test_export.py": 29, "test_graph_realtime.py": 27, "test_dynamic_plant.py": 25,
-    "test_workspace_cli.py": 23, "test_install_tree.py": 21, "test_graph_plant_contract.py": 20,
-    "test_driver.py": 19, "test_bag_writer.py": 19, "test_regeneration.py": 18, "test_can_tcp.py": 18,
-    "test_batch.py": 17, "test_loop_analysis.py": 16, "test_bag_faults.py": 15, "test_power_split.py": 15,
-    "test_control_loops.py": 14, "test_report_reading.py": 13, "test_diagnostics_flat.py": 12,
-    "test_cdr_codec.py": 11, "test_plant_oracle.py": 11, "test_fuzzy_oracle.py": 10, "test_compare_loop.py": 10,
-    "test_architecture.py": 8,
+    "test_plugins.py": 177, "test_graph_network.py": 112, "test_sweep.py": 112, "test_data_directory.py": 93,
+    "test_graph_thesis.py": 88, "test_graph_lockstep.py": 83, "test_graph_faults.py": 81, "test_can_graph.py": 64,
+    "test_api.py": 64, "test_graph_isolation.py": 64, "test_freewheel.py": 63, "test_plant_kernel.py": 60,
+    "test_compiled_loop.py": 55, "test_fuzz_parsers.py": 53, "test_strategies.py": 51, "test_can_trace.py": 47,
+    "test_report.py": 45, "test_graph_replay.py": 38, "test_results_table.py": 36, "test_graph_regeneration.py": 33,
+    "test_sizing.py": 28, "test_cycles.py": 27, "test_fuzzy_engine.py": 26, "test_report_stream.py": 25,
+    "test_graph_qos_watchdog.py": 24, "test_graph_lifecycle.py": 21, "test_selection.py": 20, "test_mismatch.py": 20,
+    "test_bag_disk_full.py": 20, "test_can_faults.py": 19, "test_compare_figures.py": 17,
+    "test_graph_run_args.py": 15, "test_graph_power_split.py": 14, "test_live_view.py": 14,
+    "test_graph_realtime.py": 12, "test_install_tree.py": 12, "test_export.py": 11, "test_loop_analysis.py": 11,
+    "test_graph_fmu.py": 10, "test_plant_kernels.py": 9, "test_workspace_cli.py": 8,
 }
 
 
