@@ -118,31 +118,33 @@ def test_a_copied_maps_directory_is_used_by_build_compare_run_and_size(tmp_path)
     assert meta["parameter_directory"] == str(copy)
     assert "mesh [20, 20], grid [17, 17]" in r.stdout
 
-    energies = {}
-    for name, maps_args in (("default", []), ("copy", ["--maps", copy])):
-        out = tmp_path / f"compare-{name}"
-        r = _cli("compare", *maps_args, "--cycle", cycle, "--variants", "fixed,fuzzy", "--rate", "20", "--workers", "1",
-                 "--out", out)  # 20 Hz: the copy's heavier bus shows at any rate
-        assert r.returncode == 0, r.stderr
-        variants = json.loads((out / "compare.json").read_text())["variants"]
-        energies[name] = {v: s["energy_electric_kwh"] for v, s in variants.items()}
+    # the copy through the CLI; the default maps' figures beside it in-process (what the CLI runs without
+    # --maps: compare's run_variant, size's size_components; the CLI's default path is every other test's)
+    from hhbus_analysis.compare import run_variant
+    from hhbus_analysis.sizing import size_components
+    from hhbus_driver.cycles import load_cycle
+    from hhbus_plant.params import load_parameters
+
+    out = tmp_path / "compare-copy"
+    r = _cli("compare", "--maps", copy, "--cycle", cycle, "--variants", "fixed,fuzzy", "--rate", "20", "--workers", "1",
+             "--out", out)  # 20 Hz: the copy's heavier bus shows at any rate
+    assert r.returncode == 0, r.stderr
+    variants = json.loads((out / "compare.json").read_text())["variants"]
+    energies = {"copy": {v: s["energy_electric_kwh"] for v, s in variants.items()},
+                "default": {v: run_variant(v, str(cycle), 0.05).summary["energy_electric_kwh"] for v in ("fixed", "fuzzy")}}
     for variant in ("fixed", "fuzzy"):
         assert energies["copy"][variant] > 1.1 * energies["default"][variant], energies
 
-    size = {}
-    for name, maps_args in (("default", []), ("copy", ["--maps", copy])):
-        r = _cli("size", *maps_args, "--cycle", cycle, "--out", tmp_path / f"size-{name}",
-                 "--json", tmp_path / f"size-{name}.json")
-        assert r.returncode == 0, r.stderr
-        size[name] = json.loads((tmp_path / f"size-{name}.json").read_text())
+    r = _cli("size", "--maps", copy, "--cycle", cycle, "--out", tmp_path / "size-copy", "--json", tmp_path / "size-copy.json")
+    assert r.returncode == 0, r.stderr
+    size = {"copy": json.loads((tmp_path / "size-copy.json").read_text()),
+            "default": size_components(load_cycle(str(cycle), dt=0.1), load_parameters()).as_dict()}  # size's --dt 0.1
     assert size["copy"]["energy_wheel_kwh"]["positive"] > 1.1 * size["default"]["energy_wheel_kwh"]["positive"]
 
     # the graph: every node gets the copy (its parameter files say so) and the energy is the
     # in-process loop's on the copy, not the default's
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_driver.cycle_node import truncate_cycle
-    from hhbus_driver.cycles import load_cycle
-    from hhbus_plant.params import load_parameters
 
     out = tmp_path / "run"
     r = _cli("run", "--maps", copy, "--cycle", cycle, "--duration", "3", "--out", out, "--no-plots", "--quiet")
