@@ -18,7 +18,7 @@ for _pkg in sorted(_SRC.iterdir()) if _SRC.is_dir() else []:
 # order. The ROS graph files are units like any other: each run leases a ROS domain of its own
 # (hhbus_bringup.domains), so graph tests on several workers at once are isolated. The order only
 # decides when a file runs, never what it proves; a stale table costs wall time, not results.
-# `pytest tests -n 3 --dist loadfile --durations=0 -p no:cacheprovider` at e66c58f (issue 26's test time),
+# `pytest tests -n 3 --dist loadfile --durations=0 -p no:cacheprovider` at 007a342 (issue 26's test time),
 # load 1.6-5.7, 11 min 28 s: each file's setup + call + teardown summed, the files of 8 s or more
 _FILE_SECONDS = {
     "test_plugins.py": 177, "test_graph_network.py": 112, "test_sweep.py": 112, "test_data_directory.py": 93,
