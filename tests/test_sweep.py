@@ -125,10 +125,13 @@ design: grid
 settings: {dt: 0.2, mesh: [20, 20], grid: [17, 17]}
 cycles: [sort3]
 parameters:
-  gear_ratio: [3.0, 3.25, 3.5, 3.75, 4.0, 4.25, 4.5, 4.75, 5.0, 5.25]
-  oil_viscosity_scale: [0.6, 1.0, 1.5, 2.0, 2.5, 3.0]
-""")  # 60 runs: Ctrl-C after the fourth row leaves most of them to the resume (with 20, a fresh
-# clone's run finished them all before the signal)
+  gear_ratio: [3.0, 3.125, 3.25, 3.375, 3.5, 3.625, 3.75, 3.875, 4.0, 4.125, 4.25, 4.375, 4.5, 4.625, 4.75,
+               4.875, 5.0, 5.125, 5.25, 5.375]
+  oil_viscosity_scale: [0.6, 0.8, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 2.75, 3.0]
+""")  # 200 runs: Ctrl-C at the first part file leaves most of them to the resume. A run takes ~30 ms on
+# one worker and the rows are written once a second, so the first part holds one row and the next ~35:
+# with 60 runs (Ctrl-C after the fourth row) every run was done before the signal
+    total = 200
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "hhbus_bringup.cli", "sweep", str(spec), "--out", str(out),
                              "--workers", "1", "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE,
@@ -136,7 +139,7 @@ parameters:
     results = out / "results.parquet"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        if sw.read_results(out).num_rows >= 4:  # the part files appended while it runs
+        if sw.read_results(out).num_rows >= 1:  # the part files appended while it runs
             break
         time.sleep(0.2)
     else:
@@ -146,13 +149,13 @@ parameters:
     stdout, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, (stdout, stderr)
     first = {r["run_id"]: r for r in pq.read_table(results).to_pylist()}
-    assert 4 <= len(first) < 60
+    assert 1 <= len(first) < total
     r = _cli("sweep", str(spec), "--out", str(out), "--serial", "--no-progress")  # resumed in-process: same rows
     assert r.returncode == 0, r.stderr
-    assert f"{len(first)} already in" in r.stdout and f"ran {60 - len(first)} runs" in r.stdout
+    assert f"{len(first)} already in" in r.stdout and f"ran {total - len(first)} runs" in r.stdout
     final = pq.read_table(results).to_pylist()
     ids = [row["run_id"] for row in final]
-    assert len(ids) == len(set(ids)) == 60
+    assert len(ids) == len(set(ids)) == total
     for row in final:  # the rows of the first run are kept as they were
         if row["run_id"] in first:
             assert row["energy_kwh"] == first[row["run_id"]]["energy_kwh"]
