@@ -51,15 +51,3 @@ def efficiency(emotor: EMotorParameters, torque, speed):
         generating = np.where(mechanical < 0, electric / mechanical, 0.0)
     eta = np.where(mechanical > 0, motoring, np.where(mechanical < 0, generating, 0.0))
     return np.clip(eta, 0.0, 1.0)
-
-
-def scalar_efficiency(mechanical: float, electric: float) -> float:
-    """`efficiency` for one point given its powers (W): T w / P_e motoring, P_e / (T w) generating,
-    0 where no mechanical power flows; held to 0..1. Plain floats, for the plants' scalar paths."""
-    if mechanical > 0.0:
-        eta = mechanical / electric if electric > 0.0 else 0.0
-    elif mechanical < 0.0:
-        eta = electric / mechanical
-    else:
-        eta = 0.0
-    return min(max(eta, 0.0), 1.0)

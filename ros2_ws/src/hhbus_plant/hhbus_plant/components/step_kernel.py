@@ -351,7 +351,8 @@ def _power_loss(c, torque, speed):
 
 @njit(cache=True)
 def _scalar_efficiency(mechanical, electric):
-    """hhbus_plant.emotor.scalar_efficiency."""
+    """The e-motor's efficiency at one point from its powers (W): T w / P_e motoring, P_e / (T w)
+    generating, 0 where no mechanical power flows; held to 0..1 (`hhbus_plant.emotor.efficiency` at a point)."""
     if mechanical > 0.0:
         eta = mechanical / electric if electric > 0.0 else 0.0
     elif mechanical < 0.0:
