@@ -140,6 +140,14 @@ def test_a_recorded_blf_replays_against_the_gateway(trace):
         assert a == b or all(x == y or (x != x and y != y) for x, y in zip(vars(a).values(), vars(b).values()))
 
 
+def terminal_sigint() -> None:
+    """preexec_fn: SIGINT as a terminal's process has it (default action, not blocked), whatever the
+    test process inherited: in the full suite can.logger ran on through the SIGINT below (passed alone)."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 # realtime replay over TCP: under a load of 10+ a late frame trips the gateway's window (passes alone; pytest-rerunfailures)
 @pytest.mark.flaky(reruns=2)
 def test_can_player_and_can_logger_open_the_tcp_segment(trace, tmp_path):
@@ -149,7 +157,8 @@ def test_can_player_and_can_logger_open_the_tcp_segment(trace, tmp_path):
     listener = can.Bus(interface="hhbus_tcp", channel=hub.channel)
     asc = tmp_path / "copy.asc"
     logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "hhbus_tcp", "-c", hub.channel,
-                               "-f", str(asc)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               "-f", str(asc)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              preexec_fn=terminal_sigint)
     try:
         import time
         deadline = time.monotonic() + 30

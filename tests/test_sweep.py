@@ -118,6 +118,20 @@ def _cli(*args, **kw):
                           cwd=ROOT, timeout=240, **kw)
 
 
+def terminal_sigint() -> None:
+    """preexec_fn: SIGINT as a terminal's process has it (default action, not blocked), whatever the
+    test process inherited: in the full suite the sweep (and can.logger, tests/test_can_trace.py) ran
+    to its end through the Ctrl-C, and passed alone."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def sigint_state() -> str:
+    """This process's SIGINT disposition, blocked signals and scheduling (for a failure's message)."""
+    return (f"SIGINT {signal.getsignal(signal.SIGINT)!r}, blocked {signal.pthread_sigmask(signal.SIG_BLOCK, [])}, "
+            f"scheduler {os.sched_getscheduler(0)}, affinity {sorted(os.sched_getaffinity(0))}")
+
+
 def test_ctrl_c_then_resume_adds_only_the_missing_rows(tmp_path):
     spec = write_spec(tmp_path / "resume.yaml", """
 name: resume
@@ -135,7 +149,7 @@ parameters:
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "hhbus_bringup.cli", "sweep", str(spec), "--out", str(out),
                              "--workers", "1", "--no-progress"], cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=terminal_sigint)
     results = out / "results.parquet"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
@@ -147,7 +161,7 @@ parameters:
         pytest.fail("no rows appeared")
     os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
     stdout, stderr = proc.communicate(timeout=60)
-    assert proc.returncode == 130, (stdout, stderr)
+    assert proc.returncode == 130, (stdout, stderr, sigint_state())
     first = {r["run_id"]: r for r in pq.read_table(results).to_pylist()}
     assert 1 <= len(first) < total
     r = _cli("sweep", str(spec), "--out", str(out), "--serial", "--no-progress")  # resumed in-process: same rows
