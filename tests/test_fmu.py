@@ -110,17 +110,14 @@ def test_fmpy_simulation_with_the_loops_commands_equals_the_plant(fmus, loops, m
     assert fmu_states[-1, state_names().index("distance")] > 1.0  # the bus moved: not a trivial run
 
 
-# once in the full suite (three workers, load ~5) the foreign Python ended in glibc's "corrupted double-linked
-# list" (SIGABRT) after fmpy's run; not reproduced alone nor three at once (18 runs): an open defect of the
-# fmpy + pythonfmu teardown, see the closing note; a rerun still fails on a systematic failure
-@pytest.mark.flaky(reruns=2)
+@pytest.mark.flaky(reruns=1)   # the kernels' compile under a loaded suite
 def test_a_python_without_hhbus_runs_the_bundled_sources(fmus, loops, tmp_path):
     """The FMU carries the plant: a Python that has no hhbus of its own (only the venv's numpy, PyYAML,
     numba, fmpy on its path) runs it from resources/python and resources/maps, and fmpy's
-    states equal the host's plant. The kernels run uncompiled there (NUMBA_DISABLE_JIT=1: the
-    quasi-static plant was chosen as the one without kernels; since issue 25 it has them too, and a
-    fresh extraction compiled them all, 25-120 s); the host's states here are the compiled plant's,
-    equal to the last bit over these 150 steps (the kernels uncompiled: tests/test_plant_kernels.py)."""
+    states equal the host's plant. Its kernels compile there from the bundled sources (25 s alone, up
+    to 120 s in the loaded suite): run uncompiled (NUMBA_DISABLE_JIT=1) the foreign Python ended in
+    glibc's "corrupted double-linked list" at exit in two full suites of two (the JSON already
+    printed; never alone), so the test keeps the configuration a user runs."""
     import os
     from hhbus_plant.fmu.fmu_plant import input_signals
     loop = loops["quasi_static"]
@@ -138,8 +135,7 @@ def test_a_python_without_hhbus_runs_the_bundled_sources(fmus, loops, tmp_path):
     import sysconfig
     env = {k: os.environ[k] for k in ("PATH", "HOME", "LANG", "TMPDIR") if k in os.environ}
     env["PYTHONPATH"] = sysconfig.get_paths()["purelib"]
-    env["NUMBA_DISABLE_JIT"] = "1"
-    proc = subprocess.run([sys.executable, "-S", "-c", code], env=env, capture_output=True, text=True, timeout=120,
+    proc = subprocess.run([sys.executable, "-S", "-c", code], env=env, capture_output=True, text=True, timeout=300,
                           cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-2000:]
     import json
