@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -18,6 +19,19 @@ def recorded(tmp_path_factory):
     proc = hhbus_run(out, "--cycle", "square", "--duration", "7", "--strategy", "pi", "--no-plots")
     assert proc.returncode == 0, proc.stderr
     return out
+
+
+def _wait_until_settled(bag_dir: Path, quiet_s: float = 2.0, timeout_s: float = 30.0) -> None:
+    """Until the size of the bag being written in `bag_dir` has not changed for `quiet_s`."""
+    import time
+    last, since, deadline = None, time.monotonic(), time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        size = sum(f.stat().st_size for f in Path(bag_dir).glob("*.mcap")) if Path(bag_dir).is_dir() else 0
+        if size != last:
+            last, since = size, time.monotonic()
+        elif time.monotonic() - since >= quiet_s:
+            return
+        time.sleep(0.1)
 
 
 def test_replayed_states_into_controller_reproduce_its_commands(recorded, tmp_path):
@@ -42,6 +56,9 @@ def test_replayed_states_into_controller_reproduce_its_commands(recorded, tmp_pa
         assert rp.returncode == 0, rp.stderr
         n_states = sum(1 for _ in read_messages(recorded / "bag", ["/hhbus/plant/state"]))
         assert f"/hhbus/plant/state" in rp.stdout and str(n_states) in rp.stdout
+        # the controller may still be answering the last states (a loaded machine: the last 61 commands
+        # were lost to an early SIGINT once): wait until the recorder's bag stops growing for 2 s
+        _wait_until_settled(bag2)
         ctrl.send_signal(2)
         assert ctrl.wait(30) == 0
         rec.send_signal(2)
