@@ -68,11 +68,10 @@ def read_yaml_mapping(path, error, what: str = "file", top_level: str = "a mappi
     try:
         data = yaml.load(text, Loader=_FAST_LOADER)
     except yaml.YAMLError:
-        try:   # the error as the pure-Python parser words it (libyaml's texts differ), the same mark
-            yaml.safe_load(text)
+        try:   # the pure-Python parser decides: its result, or its error text (libyaml's texts differ)
+            data = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             raise error(f"{path}: not valid YAML: {yaml_error_text(exc)}") from None
-        raise
     if not isinstance(data, dict):
         raise error(f"{path}: expected {top_level} at top level")
     return data
