@@ -46,8 +46,8 @@ from numba import njit
 from hhbus_common.kernels import _max, _min, sources_key
 from hhbus_analysis.metrics import J_PER_KWH
 from hhbus_plant import accumulator as ac
-from hhbus_plant import hst_point, idle, plant_kernels
 from hhbus_plant import hst_point as qs
+from hhbus_plant import idle, plant_kernels
 from hhbus_plant.components import wilson
 from hhbus_plant.components.wilson import leakage_flow, torque_loss
 from hhbus_plant.hst import point_constants
@@ -118,7 +118,7 @@ class _IdleTable:
 
 
 # the sources the kernels' machine code embeds (hhbus_common.kernels.sources_key): the HST point
-SOURCE_KEY = sources_key(sys.modules[__name__], hst_point, plant_kernels, wilson, _max)
+SOURCE_KEY = sources_key(sys.modules[__name__], qs, plant_kernels, wilson, _max)
 _LIMITS = (qs.E_LIMIT_PRESSURE_RELIEF, qs.E_LIMIT_MOTOR_SPEED, qs.E_LIMIT_PUMP_SPEED, qs.E_LIMIT_EMOTOR_TORQUE,
            qs.E_LIMIT_EMOTOR_POWER, qs.E_LIMIT_EMOTOR_SPEED, qs.E_LIMIT_MOTOR_TORQUE)   # hst.LIMIT_NAMES
 (L_RELIEF, L_MOTOR_SPEED, L_PUMP_SPEED, L_EM_TORQUE, L_EM_POWER, L_EM_SPEED, L_MOTOR_TORQUE) = _LIMITS
