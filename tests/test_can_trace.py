@@ -68,16 +68,33 @@ def test_the_trace_holds_both_directions_and_the_interface_is_registered(trace):
     assert max(s.vehicle_speed for s in states) > 0.5
 
 
+def signals(msg, protocol):
+    """(identifier, raw signal values) of a frame without its E2E bytes (checksum, alive counter)."""
+    raw = protocol.by_id[msg.arbitration_id].message.decode(bytes(msg.data), scaling=False, decode_choices=False)
+    return msg.arbitration_id, {k: v for k, v in raw.items() if k not in ("Checksum", "AliveCounter")}
+
+
 class ReplayingBench:
     """The bench of a recorded trace: waits for each frame the gateway sent in the recording and answers
-    it with the frames the bench sent then (verbatim: data, alive counters, checksums)."""
+    it with the frames the bench sent then (verbatim: data, alive counters, checksums).
 
-    def __init__(self, frames, bus):
+    A frame the recorded gateway sent again (the same signals: a lockstep resend after ``resend_s``
+    without an answer, which a loaded machine causes) is one turn with the answers of both; the replay's
+    gateway never resends (its resend_s is longer than the test), so frames compare by their signals,
+    as the alive counters then run apart by the recording's resends."""
+
+    def __init__(self, frames, bus, protocol):
         self.bus = bus
-        self.turns = []  # (gateway frame, [the bench's answer frames])
+        self.protocol = protocol
+        self.turns = []  # (gateway frame's signals, [the bench's answer frames])
+        self.recorded_resends = 0
         for msg in frames:
             if not msg.is_rx:
-                self.turns.append((msg, []))
+                sent = signals(msg, protocol)
+                if self.turns and self.turns[-1][0] == sent:
+                    self.recorded_resends += 1
+                else:
+                    self.turns.append((sent, []))
             elif self.turns:
                 self.turns[-1][1].append(msg)
         self.matched = self.mismatched = 0
@@ -93,11 +110,11 @@ class ReplayingBench:
             if msg is None:
                 continue
             expected, answers = self.turns[turn]
-            if msg.arbitration_id == expected.arbitration_id and bytes(msg.data) == bytes(expected.data):
+            if signals(msg, self.protocol) == expected:
                 self.matched += 1
             else:
                 self.mismatched += 1
-                self.first_mismatch = self.first_mismatch or (turn, msg, expected)
+                self.first_mismatch = self.first_mismatch or (turn, signals(msg, self.protocol), expected)
             for answer in answers:
                 self.bus.send(can.Message(arbitration_id=answer.arbitration_id, data=answer.data, is_fd=True,
                                           bitrate_switch=True, is_extended_id=False))
@@ -107,7 +124,7 @@ class ReplayingBench:
 def test_a_recorded_blf_replays_against_the_gateway(trace):
     """The gateway's core (CanPlant, in the closed loop of the recording) against the bench's recorded
     answers, both on the TCP segment through python-can's interface hhbus_tcp: it sends every frame of
-    the recording again, byte for byte, and assembles the recorded states."""
+    the recording again, signal for signal, and assembles the recorded states."""
     from hhbus_analysis.simulation import run_closed_loop
     from hhbus_can_bench.can_plant import CanPlant
     from hhbus_driver.cycle_node import truncate_cycle
@@ -118,12 +135,12 @@ def test_a_recorded_blf_replays_against_the_gateway(trace):
     hub = CanTcpHub("127.0.0.1", 0)
     bench_bus = can.Bus(interface="hhbus_tcp", channel=hub.channel)
     gateway_bus = can.Bus(interface="hhbus_tcp", channel=hub.channel)
-    bench = ReplayingBench(frames, bench_bus)
+    protocol = BenchProtocol()
+    bench = ReplayingBench(frames, bench_bus, protocol)
     try:
-        protocol = BenchProtocol()
         cycle = truncate_cycle(load_cycle("sort1", dt=0.01), SECONDS)
-        result = run_closed_loop(cycle, "fuzzy", load_parameters(), dt=0.01,
-                                 plant=CanPlant(gateway_bus, 100.0, protocol, step_timeout_s=10.0))
+        plant = CanPlant(gateway_bus, 100.0, protocol, step_timeout_s=60.0, resend_s=60.0)
+        result = run_closed_loop(cycle, "fuzzy", load_parameters(), dt=0.01, plant=plant)
         bench.thread.join(timeout=10.0)
     finally:
         bench.stop.set()
@@ -132,6 +149,7 @@ def test_a_recorded_blf_replays_against_the_gateway(trace):
         hub.close()
     assert bench.mismatched == 0, bench.first_mismatch
     assert bench.matched == len(bench.turns)
+    assert plant.resent_commands == 0 and plant.counters.bad_frames == 0
     recorded, _ = decode_states([m for m in frames if m.is_rx], protocol)
     by_step = {s.step: s for s in recorded}  # a resent command is answered with the same state again
     assert [s.step for s in result.states] == sorted(by_step)

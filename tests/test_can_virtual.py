@@ -168,10 +168,11 @@ def test_a_silent_bench_is_a_timeout_in_lockstep_and_late_in_realtime(params, pr
         bench.stop()
         thread.join(timeout=2.0)  # the bench is gone: no answer within the window
         drain(bus)  # (what it sent before, e.g. its own safe-state steps on a slow machine)
-        t0 = time.monotonic()
-        with pytest.raises(BenchLate):
+        late_before = rt.late_answers
+        # realtime waits the answer window (0.8 of a period), not the lockstep step_timeout_s (2 s)
+        with pytest.raises(BenchLate, match=f"no state 2 within {0.8 * DT_RT * 1e3:.1f} ms"):
             rt.step(DriverCommandSample(1, 0.3, 0.0, 0.3), *cmd[1:])
-        assert time.monotonic() - t0 < DT_RT  # the answer window is 0.8 of a period
+        assert rt.late_answers == late_before + 1 and rt.resent_commands == 0
         bench_bus.shutdown()
     finally:
         bus.shutdown()

@@ -130,10 +130,23 @@ class DiscoveryGate:
                 self._note_strangers(topic, self._endpoints(topic, "publishers"))
 
     def _note_strangers(self, topic: str, endpoints: list[str]) -> None:
-        new = [e for e in endpoints if e not in self._known.get(topic, set())]
+        """Endpoints whose GID was not on ``topic`` at the gate are strangers; one noted before its
+        node's name was known (ros_discovery_info lags the endpoint, over a second on a loaded
+        machine) is renamed once the name arrives."""
+        known = {_gid(e) for e in self._known.get(topic, set())}
+        new = [e for e in endpoints if _gid(e) not in known]
         if new:
             seen = self.strangers.setdefault(topic, [])
-            seen.extend(e for e in new if e not in seen)
+            for e in new:
+                same = next((i for i, s in enumerate(seen) if _gid(s) == _gid(e)), None)
+                if same is None:
+                    seen.append(e)
+                elif UNKNOWN_NODE in seen[same] and UNKNOWN_NODE not in e:
+                    seen[same] = e
+
+    def strangers_unnamed(self) -> bool:
+        """Whether a stranger is still known by its GID only (its node's name has not arrived)."""
+        return any(UNKNOWN_NODE in e for seen in self.strangers.values() for e in seen)
 
     def missing(self) -> list[str]:
         out = []
@@ -212,3 +225,8 @@ class DiscoveryGate:
                 pub.wait_for_all_acked(Duration(seconds=timeout_s))
             except Exception:  # noqa: BLE001 - best effort at shutdown
                 pass
+
+
+def _gid(endpoint: str) -> str:
+    """The GID of an endpoint description '<namespace>/<node> (gid ...)'."""
+    return endpoint.rpartition("(gid ")[2]

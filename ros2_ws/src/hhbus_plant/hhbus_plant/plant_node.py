@@ -471,9 +471,13 @@ class Realtime:
         if work > node.dt:
             self.overruns += 1
         if node.fault is not None and now - node.fault_since >= node.fault_exit_after_s:
+            intruder = node.fault.startswith("stranger")
+            if intruder and node.gate.strangers_unnamed() and now - node.fault_since < node.fault_exit_after_s + STRANGER_NAME_WAIT_S:
+                return  # the safe state is held while the stranger's node name is on its way
+            if intruder:
+                node.fault = _intruder_fault(node.gate.strangers) or node.fault
             node.finished = True
             node.report_diagnostics()
-            intruder = node.fault.startswith("stranger")
             named = intruder or node.fault.startswith(QOS_FAULTS)
             node.finish(EXIT_INTRUDER if intruder else EXIT_STALE,
                         f"safe state held {node.fault_exit_after_s:g} s after "
@@ -535,7 +539,7 @@ class Realtime:
         intruders = {t: list(e) for t, e in list(node.gate.strangers.items()) if t in COMMAND_TOPICS}
         if not intruders:
             return
-        node.fault = "stranger on " + "; ".join(f"{t}: {', '.join(e)}" for t, e in sorted(intruders.items()))
+        node.fault = _intruder_fault(intruders)
         node.fault_since, node.safe_since_step = now, k
         text = (f"{node.fault}: a publisher the graph does not have joined a command topic; safe state "
                 f"from step {k} (accelerator 0, brake {node.safe_brake:g}, displacement held)")
@@ -567,6 +571,17 @@ class Realtime:
 
 
 POLICIES = {"lockstep": Lockstep, "realtime": Realtime}
+
+#: s beyond fault_exit_after_s the safe state is held while a stranger is known by its GID only
+#: (its ros_discovery_info lagged its endpoint by over 1 s in CI), so the exit names its node
+STRANGER_NAME_WAIT_S = 5.0
+
+
+def _intruder_fault(strangers: dict[str, list[str]]) -> str:
+    """'stranger on <topic>: <endpoints>' for the command topics among the gate's strangers."""
+    intruders = {t: e for t, e in strangers.items() if t in COMMAND_TOPICS and e}
+    return ("stranger on " + "; ".join(f"{t}: {', '.join(e)}" for t, e in sorted(intruders.items()))
+            if intruders else "")
 
 
 def main(args=None) -> int:
