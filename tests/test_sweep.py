@@ -325,7 +325,7 @@ parameters:
     scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
                                   "--port", str(port), "--no-dashboard"], **quiet)
     worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1",
-                               "--no-dashboard"], **quiet)
+                               "--host", "127.0.0.1", "--no-dashboard"], **quiet)
     out = tmp_path / "out"
     try:
         proc = subprocess.Popen([sys.executable, "-m", "hhbus_bringup.cli", "sweep", str(spec), "--out", str(out),
@@ -379,7 +379,7 @@ def test_a_worker_from_a_checkout_with_other_model_code_is_refused(setup, tmp_pa
     cluster = sw.local_cluster(1)
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(other), os.environ.get("PYTHONPATH", "")]))
     worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", cluster.scheduler_address,
-                               "--nthreads", "1", "--no-dashboard", "--name", "other"], env=env, cwd=tmp_path,
+                               "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard", "--name", "other"], env=env, cwd=tmp_path,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     client = Client(cluster)
     try:

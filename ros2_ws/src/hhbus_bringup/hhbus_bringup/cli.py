@@ -84,7 +84,9 @@ def _broken(name: str, error: str):
     return run
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The CLI's parser: every command's, or only `command`'s when it is given (the invoked one: the
+    other command modules, with their imports, ~1 s, are then not loaded)."""
     parser = argparse.ArgumentParser(
         prog=PROG,
         description=(
@@ -94,6 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     subparsers = parser.add_subparsers(dest="command", metavar="<command>", title="commands")
     for name, module_name, fallback_help in COMMANDS:
+        if command is not None and name != command:
+            continue
         module, error = _load_command(module_name)
         if module is not None:
             sub = module.add_parser(subparsers)
@@ -105,10 +109,16 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _prestart(argv: list[str]) -> None:
-    """The invoked command's `prestart(argv)`, if its module has one, before the parser is built (which
-    imports every command module: ~1.5 s): compare starts its process pool's forkserver there (issue 26)."""
+def _invoked(argv: list[str]) -> str | None:
+    """The command `argv` names (its first word), None for none or an unknown one."""
     name = argv[0] if argv else None
+    return name if any(command == name for command, _m, _h in COMMANDS) else None
+
+
+def _prestart(argv: list[str]) -> None:
+    """The invoked command's `prestart(argv)`, if its module has one, before the parser is built:
+    compare starts its process pool's forkserver there (issue 26)."""
+    name = _invoked(argv)
     for command, module_name, _ in COMMANDS:
         if command == name:
             module, _error = _load_command(module_name)
@@ -120,8 +130,9 @@ def _prestart(argv: list[str]) -> None:
 def main(argv: list[str] | None = None) -> int:
     # the CLI draws into files: the Agg backend, chosen here and nowhere in the library (issue 27)
     os.environ.setdefault("MPLBACKEND", "Agg")
-    _prestart(list(sys.argv[1:] if argv is None else argv))
-    parser = build_parser()
+    words = list(sys.argv[1:] if argv is None else argv)
+    _prestart(words)
+    parser = build_parser(_invoked(words))
     args = parser.parse_args(argv)
     run = getattr(args, "_run", None)
     if run is None:
@@ -140,5 +151,23 @@ def main(argv: list[str] | None = None) -> int:
     return int(status or 0)
 
 
+def _exit(status: int) -> None:
+    """End the process with `status`. After a command whose module sets ``FAST_EXIT`` (its outputs all
+    written and closed by then: compare, results) the interpreter's teardown of numba's and LLVM's
+    objects (0.5 s) is skipped: the atexit handlers run, stdout and stderr are flushed, then os._exit."""
+    name = _invoked(sys.argv[1:])
+    module = next((sys.modules.get(m) for c, m, _h in COMMANDS if c == name), None)
+    if getattr(module, "FAST_EXIT", False):
+        import atexit
+        atexit._run_exitfuncs()
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (OSError, ValueError):  # a closed pipe: nothing more can be said on it
+                pass
+        os._exit(status)
+    sys.exit(status)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    _exit(main())

@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
-import skfuzzy
 
 from hhbus_common.errors import FisError
 
@@ -19,6 +18,7 @@ from .model import Term, Variable, trapezoid_corners
 
 def sample_mf(term: Term, x: np.ndarray) -> np.ndarray:
     """Membership of ``term`` on the array ``x`` via the skfuzzy primitive."""
+    import skfuzzy  # deferred: scikit-fuzzy imports scipy.spatial (0.1-0.2 s); a warm system's samples are cached
     x = np.asarray(x, dtype=float)
     p, m = term.params, skfuzzy.membership
     k = term.kind

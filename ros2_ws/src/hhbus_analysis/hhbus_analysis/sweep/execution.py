@@ -62,7 +62,9 @@ WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": N
 
 
 def local_cluster(workers: int | None = None):
-    """A LocalCluster on 127.0.0.1 (worker processes, one thread each, dashboard off)."""
+    """A LocalCluster on 127.0.0.1 (worker processes, one thread each, dashboard off). The scheduler's
+    HTTP server (its API, which distributed always starts) takes a free port of 127.0.0.1, not 8787:
+    two clusters at once (parallel tests, two sweeps) do not collide."""
     import dask  # deferred: dask and distributed, heavy; only a sweep on a cluster needs them
     from distributed import LocalCluster
 
@@ -73,7 +75,7 @@ def local_cluster(workers: int | None = None):
     try:
         with dask.config.set(WORKER_CONFIG):
             return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                dashboard_address=None, silence_logs=40)
+                                dashboard_address="127.0.0.1:0", silence_logs=40)
     finally:
         signal.signal(signal.SIGINT, previous)
 

@@ -21,6 +21,7 @@ from pathlib import Path
 from hhbus_bringup.commands import add_maps_argument, data_directory
 
 NAME = "compare"
+FAST_EXIT = True  # its outputs are written and closed when run() returns (hhbus_bringup.cli._exit)
 
 
 def prestart(argv: list[str]) -> None:
