@@ -20,10 +20,8 @@ from __future__ import annotations
 import math
 import sys
 import time as _time
-import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -31,11 +29,11 @@ from numba import njit
 from hhbus_analysis.simulation import ClosedLoopResult
 from hhbus_analysis.variants import Variant, variant as find_variant
 from hhbus_common.errors import ArgumentError
+from hhbus_common.kernels import call_tree, recompile_call_tree, sources_key
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION, CycleReferenceSample, DriverCommandSample, HstCommandSample,
                                   PlantStateSample)
 from hhbus_driver.kernels import driver_inputs, driver_pedals
 from hhbus_fuzzy.kernels import NEEDS_GRID_SUMS, NON_FINITE, evaluate_kernel
-from hhbus_hst_ctrl import kernels as hst_kernels
 from hhbus_hst_ctrl.kernels import (FIXED, FUZZY, IDEAL, N_STATE, PI, POWER_SPLIT, S_BLOCKED_DISCHARGE, S_BLOCKED_REGENERATION,
                                     S_LOCK_SINCE, S_LOCKED, power_split_displacements, power_split_valve_mode,
                                     S_COAST_FOR, S_ESTIMATOR_ACCELERATION, S_ESTIMATOR_SPEED, S_MOTOR_FRACTION,
@@ -68,24 +66,13 @@ REFERENCE_NAMES = ("reference_speed", "reference_acceleration", "road_grade")
 
 # numba's on-disk cache of a kernel tracks its own file only, not the kernels it calls in other files:
 # the machine code of this loop (and of the driver's and the strategy's kernels, which call the
-# plant's and the map's) would keep an old plant step, fuzzy or map kernel after those files change. The
-# sources they are compiled from, hashed: a cached loop compiled from other sources is recompiled
-# (`_recompile_if_stale`), callees first.
-_DEPENDENCY_MODULES = ("hhbus_common.kernels", "hhbus_common.signals", "hhbus_fuzzy.defuzzify", "hhbus_fuzzy.kernels",
-                       "hhbus_plant.maps.kernels", "hhbus_plant.components.sensors", "hhbus_plant.components.wilson",
-                       "hhbus_plant.components.step_kernel", "hhbus_plant.plant_kernels",
-                       "hhbus_plant.quasi_static_kernel", "hhbus_plant.electric_kernel",
-                       "hhbus_plant.power_split_kernel", "hhbus_plant.accumulator",
-                       "hhbus_plant.idle", "hhbus_driver.kernels", "hhbus_hst_ctrl.constants", "hhbus_hst_ctrl.kernels",
-                       __name__)
-DEPENDENCIES_KEY = zlib.crc32(b"".join(Path(sys.modules[name].__file__).read_bytes() for name in _DEPENDENCY_MODULES))
+# plant's and the map's) would keep an old plant step, fuzzy or map kernel after those files change.
+# DEPENDENCIES_KEY (set below the loop kernels) hashes the files of every njit function the loops call
+# (hhbus_common.kernels.call_tree, read from the code) and of the modules whose constants they compile
+# in: a cached loop compiled from other sources is recompiled with its call tree (`_recompile_if_stale`).
+_CONSTANT_MODULES = ("hhbus_common.signals", "hhbus_fuzzy.defuzzify", "hhbus_plant.components.sensors",
+                     "hhbus_plant.accumulator", "hhbus_plant.idle", "hhbus_hst_ctrl.constants")
 _fresh: set = set()   # the loop kernels checked in this process (_recompile_if_stale)
-
-
-@njit(cache=True)
-def dependencies_key():
-    """DEPENDENCIES_KEY as compiled (a cache compiled from other sources differs)."""
-    return DEPENDENCIES_KEY
 
 
 @dataclass
@@ -528,42 +515,19 @@ def run_compiled(cycle, params, dt: float, data=None, variant="fuzzy", loop=None
 
 
 def _recompile_if_stale(kernel, arguments) -> None:
-    """Once per process and loop kernel: load it (a run of no steps on copies), and recompile it and
-    its callees, callees first, when the DEPENDENCIES_KEY it was compiled with (its return value) is
-    not the sources' now (numba's cache follows a function's own file only)."""
+    """Once per process and loop kernel: load it (a run of no steps on copies), and recompile it with
+    every njit function it calls (hhbus_common.kernels.recompile_call_tree) when the DEPENDENCIES_KEY it
+    was compiled with (its return value) is not the sources' now."""
     empty = [a[:0] if i < 3 else (a.copy() if isinstance(a, np.ndarray) else a) for i, a in enumerate(arguments)]
     if kernel(*empty) != DEPENDENCIES_KEY:
-        hst = hst_kernels
-        k, map_ints, map_floats = arguments[14].copy(), arguments[17], arguments[18]
-        driver_inputs(1.0, 0.1, 0.9, 0.3, 2.0, False, 10.0, 9.81, 0.0)  # loaded, to be recompiled
-        driver_pedals(0.5, 0.0, 0.1, 1.0, 0.3, 0.0, 0.0, 0.01)
-        hst.strategy_reference(1.0, 1.0, map_ints, map_floats), hst.torque_floor(k, 1.0, 1.0)
-        hst.relative_error(k, 1.0, 1.0), hst.motor_torque_loss(k, 1.0, 1.0), hst._limited(k, 0.5, 1.0, 1.0)
-        hst.fuzzy_strategy_inputs(k, 1.0, 1.0, 1.0, 1.0), hst.fuzzy_motor_fraction(k, 0.1, 1.0, 1.0, 1.0, 0.5, 0.0, 0.0)
-        hst.ideal_displacements(True, 0.5, 0.5, 1.0, 1.0), hst.pi_motor_fraction(k, 0.1, 0.0, 0.5, 1.0, 1.0)
-        hst.tractive_torque_estimate(k, 1.0, 0.1), hst.estimator_update(k, 1.0, 0.9, 0.1)
-        hst.thesis_inputs(k, 1.0, 1.0, 1.0, map_ints, map_floats), hst.ready_motor_fraction(k, 1.0)
-        hst.strategy_command(k, 1.0, 1.0, 1.0, 1.0, 0.0, 0.0)
-        hst.assist_capacity(k, 1e7, 1.0), hst.wanted_mode(k, 0, 0.0, 0.5, 0.5, 1.0, 1.0, 1e7)
-        hst._blocked_after(1.0, 0.01), hst.power_split_valve_mode(k, 0.0)
-        hst.power_split_displacements(k, True, 0.5, 0.5, 1.0, 1.0, 0.0, True, 1.0)
-        hst.valve_mode_select(k, 0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5, 0.5, 1.0, 1.0, 1e7)
-        _fuzzy_output(np.zeros(3), arguments[4], arguments[5], arguments[6], arguments[7])
-        rows = arguments[25]
-        _controllers_step(rows[0].copy(), arguments[3], 0.0, 0.0, 0.0, np.empty(3), *arguments[4:9], np.zeros(3),
-                          arguments[9], *arguments[10:15], arguments[15].copy(), *arguments[16:19])
-        _store(np.empty((1, 3)), np.empty((1, 5)), 0, 0.0, 0.0, 0.0, 1.0, 1.0, 0.0, True, 0)
-        for callee in (driver_inputs, driver_pedals, hst.strategy_reference, hst.motor_torque_loss, hst.torque_floor,
-                       hst.relative_error, hst._limited, hst.fuzzy_strategy_inputs, hst.fuzzy_motor_fraction,
-                       hst.ideal_displacements, hst.pi_motor_fraction, hst.tractive_torque_estimate,
-                       hst.estimator_update, hst.thesis_inputs, hst.ready_motor_fraction, hst.strategy_command,
-                       hst.assist_capacity,
-                       hst.wanted_mode, hst._blocked_after, hst.valve_mode_select, hst.power_split_displacements,
-                       hst.power_split_valve_mode, _fuzzy_output, _controllers_step,
-                       _store, kernel, dependencies_key):   # callees first
-            if hasattr(callee, "recompile"):
-                callee.recompile()
+        recompile_call_tree(kernel)
     _fresh.add(kernel)
+
+
+#: the modules the loops' machine code comes from: every njit function they call, and _CONSTANT_MODULES
+DEPENDENCY_MODULES = tuple(sorted({getattr(d, "py_func", d).__module__ for loop in (closed_loop_kernel, kernel_plant_loop)
+                                   for d in call_tree(loop)} | set(_CONSTANT_MODULES)))
+DEPENDENCIES_KEY = sources_key(*(sys.modules[name] for name in DEPENDENCY_MODULES))
 
 
 __all__ = ["run_compiled", "compiled_support", "build_loop", "closed_loop_kernel", "kernel_plant_loop", "CompiledLoopResult",

@@ -13,7 +13,7 @@ import sys
 import types
 import zlib
 
-from numba import njit
+from numba import config as numba_config, njit
 from numba.core.dispatcher import Dispatcher
 
 
@@ -48,6 +48,68 @@ def sources_key(*modules) -> int:
     return key
 
 
+def call_tree(function) -> list:
+    """The njit dispatchers `function` (one) calls, directly or through others, through every module,
+    each after the ones it calls (callees first), `function` last. Read from the Python source's code
+    objects: a global name or a module attribute that is a dispatcher, and a closure's dispatchers."""
+    order, seen = [], set()
+
+    def visit(dispatcher):
+        if id(dispatcher) in seen:
+            return
+        seen.add(id(dispatcher))
+        for callee in _callees(dispatcher):
+            visit(callee)
+        order.append(dispatcher)
+
+    visit(function)
+    return order
+
+
+def _is_kernel(value) -> bool:
+    """An njit dispatcher; with NUMBA_DISABLE_JIT (njit then returns the function) a function of hhbus."""
+    if isinstance(value, Dispatcher):
+        return True
+    return (numba_config.DISABLE_JIT and isinstance(value, types.FunctionType)
+            and getattr(value, "__module__", "").startswith("hhbus"))
+
+
+def _callees(dispatcher) -> list:
+    py = getattr(dispatcher, "py_func", dispatcher)
+    names, codes = [], [py.__code__]
+    while codes:   # the function's code and any nested code (comprehensions, inner functions)
+        code = codes.pop()
+        names += [n for n in code.co_names if n not in names]
+        codes += [c for c in code.co_consts if isinstance(c, types.CodeType)]
+    found = [cell.cell_contents for cell in py.__closure__ or () if _is_kernel(cell.cell_contents)]
+    for name in names:
+        value = py.__globals__.get(name)
+        if _is_kernel(value):
+            found.append(value)
+        elif isinstance(value, types.ModuleType):   # `module.kernel(...)`: the attribute names are in co_names
+            found += [v for n in names if _is_kernel(v := getattr(value, n, None))]
+    unique = {id(d): d for d in found if d is not dispatcher}
+    return list(unique.values())
+
+
+def recompile_call_tree(*functions) -> int:
+    """Recompile `functions` and every njit function they call, once their machine code is stale (a
+    key compiled into them differs from their sources' now): numba's cache follows a function's own
+    file only, so a caller's cached code, and a callee's loaded with it, keep an old callee after that
+    callee's file changed. Every on-disk cache of the call trees is dropped first (a callee with no
+    machine code in this process is then compiled afresh as its caller compiles), then those with
+    machine code in this process are recompiled, callees first. Returns how many were recompiled."""
+    tree = list({id(d): d for f in functions for d in call_tree(f)}.values())
+    for dispatcher in tree:
+        dispatcher._cache.flush()   # numba's per-function cache (a NullCache without cache=True)
+    recompiled = 0
+    for dispatcher in tree:
+        if dispatcher.signatures:
+            dispatcher.recompile()
+            recompiled += 1
+    return recompiled
+
+
 def uncompiled(function):
     """The Python source of an njit `function` with every njit function it calls, through every
     module, uncompiled too: NUMBA_DISABLE_JIT=1 for one call tree, in a process that compiles the
@@ -67,4 +129,4 @@ def _uncompiled(function, namespaces: dict):
     return types.FunctionType(py.__code__, namespace, py.__name__, py.__defaults__, py.__closure__)
 
 
-__all__ = ["_max", "_min", "py_max", "py_min", "sources_key", "uncompiled"]
+__all__ = ["_max", "_min", "py_max", "py_min", "sources_key", "call_tree", "recompile_call_tree", "uncompiled"]

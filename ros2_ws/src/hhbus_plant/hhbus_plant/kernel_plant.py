@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from hhbus_common.kernels import uncompiled
+from hhbus_common.kernels import recompile_call_tree, uncompiled
 from hhbus_common.signals import VALVE_MODES, PlantStateSample, from_fields
 from hhbus_plant.plant_kernels import (ENERGY_TERMS, FRAME_CONSTANTS, N_ROW, N_STATE, ROW_NAMES, S_ENERGY,
                                        SCRATCH_SIZE, STATE_NAMES, battery_table)
@@ -194,8 +194,7 @@ class KernelPlant:
         self._step_kernel(self._constants, 0, self._unused, self._battery_table, self._unused, vector,
                           np.empty(N_ROW), np.zeros(SCRATCH_SIZE), 0.1, 0.0, 1.0, 1.0, 0, True, 0.0)
         if hasattr(self._source_key, "recompile") and self._source_key() != self.SOURCE_KEY:
-            for kernel in (self._source_key, self._step_kernel, self._replay_kernel):
-                kernel.recompile()
+            recompile_call_tree(self._source_key, self._step_kernel, self._replay_kernel)
         KernelPlant._fresh_classes.add(cls)
 
     def reset(self, initial_speed: float = 0.0) -> None:
