@@ -127,13 +127,32 @@ def _prestart(argv: list[str]) -> None:
                 hook(list(argv[1:]))
 
 
+def _stop_prestarted_pool() -> None:
+    """End the process pool's forkserver a `prestart` hook started, if it runs: after a usage error it
+    would go on importing and warming kernels for seconds after this process exited."""
+    forkserver = sys.modules.get("multiprocessing.forkserver")
+    pid = getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None)
+    if pid:
+        import signal
+        try:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        except (ProcessLookupError, ChildProcessError):
+            pass
+        forkserver._forkserver._forkserver_pid = None
+
+
 def main(argv: list[str] | None = None) -> int:
     # the CLI draws into files: the Agg backend, chosen here and nowhere in the library (issue 27)
     os.environ.setdefault("MPLBACKEND", "Agg")
     words = list(sys.argv[1:] if argv is None else argv)
     _prestart(words)
     parser = build_parser(_invoked(words))
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit:   # a usage error (exit 2) or --help (exit 0): a prestarted pool is not needed
+        _stop_prestarted_pool()
+        raise
     run = getattr(args, "_run", None)
     if run is None:
         parser.print_help(sys.stderr if args.command is None else sys.stdout)
@@ -142,6 +161,7 @@ def main(argv: list[str] | None = None) -> int:
         status = run(args)
     except HhbusError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
+        _stop_prestarted_pool()
         return 2
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
