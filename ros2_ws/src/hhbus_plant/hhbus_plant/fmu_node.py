@@ -11,14 +11,13 @@ refused at construction, before any step (one line, exit 2).
 from __future__ import annotations
 
 from hhbus_node_shell.graph_node import declare, run_node
+from hhbus_plant.fmu.fmu_plant import FmuPlant
 from hhbus_plant.plant_node import PlantNode
 
 
 class FmuPlantNode(PlantNode):
     def __init__(self):
         super().__init__()  # node name plant_node: the contract's status name and parameter section
-        from hhbus_plant.fmu.fmu_plant import FmuPlant
-
         path = str(declare(self, "fmu_path", ""))
         fmu_map = str(declare(self, "fmu_map", ""))
         if not path:

@@ -15,14 +15,16 @@ TRANSMISSIONS = ("hst", "power_split", "electric")
 
 def make_transmission_plant(params, dt: float, transmission: str = "hst", plant_model: str | None = None):
     """The plant of `transmission` (one of TRANSMISSIONS); `plant_model` applies to the HST only."""
+    # deferred: only the chosen plant's modules and numba kernels load (plant_node imports this module
+    # at its start, before its parameters name the transmission)
     if transmission == "hst":
         from hhbus_plant.dynamic_plant import make_plant
         return make_plant(params, dt, plant_model or None)
     if transmission == "power_split":
-        from hhbus_plant.power_split_plant import PowerSplitPlant
+        from hhbus_plant.power_split_plant import PowerSplitPlant  # deferred: as above
         return PowerSplitPlant(params, dt)
     if transmission == "electric":
-        from hhbus_plant.electric_drive import ElectricDrivePlant
+        from hhbus_plant.electric_drive import ElectricDrivePlant  # deferred: as above
         return ElectricDrivePlant(params, dt)
     raise ArgumentError(f"transmission {transmission!r} is not one of {', '.join(TRANSMISSIONS)}")
 

@@ -20,16 +20,21 @@ import sys
 import tempfile
 from pathlib import Path
 
+import hhbus_common
+import hhbus_plant
 from hhbus_common.data_directory import INPUT_FILES, DataDirectory
+from hhbus_common.errors import ArgumentError
+from hhbus_plant import params as p
+from hhbus_plant.dynamic_plant import make_plant
 from hhbus_plant.fmu import contract
 from hhbus_plant.fmu.slave import CONFIG_FILE, PACKAGES, tree_hash
+from hhbus_plant.params import load_parameters
 
 SLAVE_MODULE = "hhbus_plant_fmu"  # the script's name inside the FMU (pythonfmu's slavemodule.txt)
 MODEL_IDENTIFIER = "HhbusPlant"   # the slave class: the FMU's modelIdentifier and binary's name
 
 
 def _package_root() -> Path:
-    import hhbus_plant
     return Path(hhbus_plant.__file__).resolve().parent.parent
 
 
@@ -50,8 +55,6 @@ def source_files(root: Path) -> list[str]:
 
 
 def _package_dirs() -> dict[str, Path]:
-    import hhbus_common
-    import hhbus_plant
     return {"hhbus_common": Path(hhbus_common.__file__).resolve().parent,
             "hhbus_plant": Path(hhbus_plant.__file__).resolve().parent}
 
@@ -72,8 +75,6 @@ def message_units() -> dict[str, dict[str, tuple[str, str]]]:
 
 
 def _parameter_table(params) -> dict:
-    from hhbus_plant import params as p
-
     ranges = {**{f"vehicle.{k}": v for k, v in p._VEHICLE_KEYS.items()}}
     table = {}
     for name, (_section, _field, unit, text) in contract.PARAMETERS.items():
@@ -91,17 +92,13 @@ def export_fmu(out: str | os.PathLike, plant_model: str = "dynamic", data: str |
                dt: float = 0.01) -> Path:
     """Write the plant (`plant_model`: dynamic | quasi_static; parameters from the data directory
     `data`; step `dt` s) as an FMI 2.0 co-simulation FMU to `out`; returns its path."""
-    from pythonfmu import FmuBuilder
-
-    from hhbus_plant.dynamic_plant import make_plant
-    from hhbus_plant.params import load_parameters
+    from pythonfmu import FmuBuilder  # deferred: pythonfmu's builder, only for an export
 
     data = DataDirectory.resolve(data)
     params = load_parameters(data)
     make_plant(params, dt, plant_model)  # ParameterError / ValueError now, not inside the FMU
     out = Path(out)
     if out.suffix != ".fmu":
-        from hhbus_common.errors import ArgumentError
         raise ArgumentError(f"argument --out: {out} does not end in .fmu")
     dirs = _package_dirs()
     with tempfile.TemporaryDirectory(prefix="hhbus_fmu_") as tmp:

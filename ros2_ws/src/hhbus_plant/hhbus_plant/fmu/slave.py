@@ -89,6 +89,8 @@ class HhbusPlant(Fmi2Slave):
         self.resource_dir = Path(self.resources)
         self.config = json.loads((self.resource_dir / CONFIG_FILE).read_text())
         self.source = _use_sources(self.resource_dir, self.config)
+        # deferred (this whole file): this is the FMU's script; hhbus_plant is imported only after
+        # _use_sources chose the host's sources or put the bundled copy first on sys.path
         from hhbus_plant.params import load_parameters
 
         self.version = self.config.get("version", "")
@@ -169,6 +171,7 @@ class HhbusPlant(Fmi2Slave):
 
     # ---------------------------------------------------------------- the plant
     def _build(self) -> None:
+        # deferred: the plant's code after _use_sources (see __init__)
         from hhbus_plant.dynamic_plant import make_plant
         from hhbus_plant.fmu.contract import STEP_SIZE, with_parameters
 
@@ -196,7 +199,7 @@ class HhbusPlant(Fmi2Slave):
                      f"step_size {self.dt!r} s (the plant's dt); state unchanged at step {self.k}",
                      Fmi2Status.error)
             return False
-        from hhbus_common.signals import DriverCommandSample, HstCommandSample
+        from hhbus_common.signals import DriverCommandSample, HstCommandSample  # deferred: after _use_sources
 
         i, k = self.inputs, self.k
         driver = DriverCommandSample(step=k, accelerator_pedal=float(i["driver.accelerator_pedal"]),

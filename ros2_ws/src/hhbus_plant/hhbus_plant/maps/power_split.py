@@ -183,6 +183,9 @@ def main(argv=None) -> int:
     import argparse
     import sys
 
+    # kept here: this module is hashed into the power split map's provenance (POWER_SPLIT_MODULES, as
+    # its syntax tree); moving these to the top would make every built map stale. Nothing deferred
+    # (the module's top loads all three modules already)
     from hhbus_common.errors import HhbusError
     from hhbus_plant.maps.store import save_map
     from hhbus_plant.params import load_parameters
