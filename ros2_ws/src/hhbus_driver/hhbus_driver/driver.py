@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from hhbus_plant.params import BusParameters
+from hhbus_common.data_directory import DataDirectory
 from hhbus_common.errors import ArgumentError
 from hhbus_common.signals import CycleReferenceSample, DriverCommandSample, PlantStateSample, measured
 from hhbus_driver import kernels
@@ -118,7 +119,8 @@ def make_driver(params: BusParameters, dt: float, data=None, fis_path=None, vari
     """The fuzzy driver reading driver.fis (variant ``ours``) or driver_thesis.fis (``thesis``: eq. 7.1
     error, no look-ahead) of `data` (a DataDirectory or path; default: the directory `params` came
     from), or `fis_path`; options: see FuzzyDriver."""
-    from hhbus_common.data_directory import DataDirectory
+    # deferred: the fuzzy engine (hhbus_fuzzy, 15-20 ms) loads when a driver is built, not at the start
+    # of ./hhbus run, whose launcher imports this module through the driver registry
     from hhbus_fuzzy.fis import read_fis_warm
 
     if variant not in DRIVER_VARIANTS:

@@ -27,9 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
+from hhbus_common.figures import pyplot
 from hhbus_plant.hst import max_tractive_torque
-from hhbus_plant.params import BusParameters
-from hhbus_plant.vehicle import tractive_force, tractive_torque, wheel_speed
+from hhbus_plant.params import BusParameters, load_parameters
+from hhbus_plant.vehicle import road_load, tractive_force, tractive_torque, wheel_speed
 
 KMH = 1.0 / 3.6
 
@@ -72,7 +73,6 @@ def signed_pedal(params: BusParameters, speed, acceleration, road_grade=0.0):
 def zero_brake_deceleration(params: BusParameters, speed, road_grade=0.0) -> np.ndarray:
     """Deceleration (m/s^2, > 0) that rolling + drag (+ grade) give alone: the edge of fig 7.6's
     zero region (brake = 0 for any deceleration up to this)."""
-    from hhbus_plant.vehicle import road_load
     return np.asarray(road_load(params.vehicle, speed, road_grade).total, dtype=float) / params.vehicle.mass
 
 
@@ -96,7 +96,6 @@ def pedal_maps(params: BusParameters, speed=None, acceleration=None) -> PedalMap
 
 def plot_pedal_maps(params: BusParameters, directory) -> list[Path]:
     """docs/figures/pedal_accelerator.png (fig 7.5 + the linear-model map) and pedal_brake.png (fig 7.6)."""
-    from hhbus_common.figures import pyplot
     plt = pyplot()  # the backend is the caller's (the CLI: Agg)
 
     directory = Path(directory)
@@ -142,7 +141,6 @@ def plot_pedal_maps(params: BusParameters, directory) -> list[Path]:
 def main(argv=None) -> int:
     """python -m hhbus_driver.pedal_maps [figure directory] (default docs/figures)."""
     import sys
-    from hhbus_plant.params import load_parameters
     argv = sys.argv[1:] if argv is None else argv
     directory = argv[0] if argv else Path(__file__).resolve().parents[4] / "docs" / "figures"
     params = load_parameters()

@@ -37,6 +37,8 @@ class FuzzyThesisStrategy(Strategy):
     default_coast_policy = "hold"
 
     def __init__(self, params, dt, optimal_map=None, fis_path=None, regeneration=False, coast_policy=None):
+        # deferred: the fuzzy engine (hhbus_fuzzy, 15-20 ms) loads when this strategy is built, not when
+        # the registry's look-up imports every strategy module (./hhbus run --help lists the strategies)
         from hhbus_fuzzy.fis import read_fis_warm
 
         if fis_path is None:

@@ -34,6 +34,8 @@ class PowerSplitStrategy(Strategy):
     def __init__(self, params, dt, optimal_map=None, regeneration: bool = False, coast_policy=None, split=None):
         """`optimal_map`: the power split's map (one whose metadata says another transmission, the
         HST's, is replaced by the power split's of the parameters' data directory)."""
+        # deferred: the power split's model and map modules (10-20 ms) load only when this strategy is
+        # built; the registry's first look-up (every node's start) and the launcher import this module
         from hhbus_plant.maps.power_split import load_power_split_map
         from hhbus_plant.power_split import load_power_split
 
