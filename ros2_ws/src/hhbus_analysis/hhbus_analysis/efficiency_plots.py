@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hhbus_common.figures import pyplot
 from hhbus_plant import emotor as em
 from hhbus_plant import hydraulic_units as hu
 from hhbus_plant.params import BAR, RPM, BusParameters
@@ -25,7 +26,6 @@ def calibration_figures(params: BusParameters) -> dict[str, float]:
 
 
 def plot_efficiency_maps(params: BusParameters, directory) -> list[Path]:
-    from hhbus_common.figures import pyplot
     plt = pyplot()  # the backend is the caller's (the CLI: Agg)
 
     directory = Path(directory)

@@ -44,7 +44,18 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from hhbus_analysis.control_quality import cruise_mask
+from hhbus_common.data_directory import DataDirectory
 from hhbus_common.signals import VALVE_MODE_DRIVE, CycleReferenceSample, PlantStateSample
+from hhbus_driver.cycles import load_cycle
+from hhbus_driver.driver import make_driver
+from hhbus_hst_ctrl.strategies import make_strategy
+from hhbus_plant.components.step_kernel import (ROW_NAMES, S_ACCELERATION, S_SPEED, STATE_NAMES, T_ENCODER,
+                                                T_QUANTUM, T_SIGMA)
+from hhbus_plant.dynamic_plant import DynamicPlant, sample_from_row
+from hhbus_plant.hst import max_tractive_torque
+from hhbus_plant.maps import load_map
+from hhbus_plant.vehicle import tractive_torque
 
 DT = 0.01                 # s, the loop's step (lockstep at 100 Hz)
 SETTLE_S = 3.0            # s, fast states settled with the vehicle speed held (12 line time constants)
@@ -113,9 +124,6 @@ class LinearisablePlant:
     noise, quantisation and encoder timing left out (no slope)."""
 
     def __init__(self, params, dt: float = DT):
-        from hhbus_plant.components.step_kernel import ROW_NAMES, STATE_NAMES, T_ENCODER, T_QUANTUM, T_SIGMA
-        from hhbus_plant.dynamic_plant import DynamicPlant
-
         self.params, self.dt = params, float(dt)
         self.plant = plant = DynamicPlant(params, dt)
         table = plant._sensor_table.copy()
@@ -139,7 +147,6 @@ class LinearisablePlant:
         return plant._vector.copy(), row.copy()
 
     def sample(self, row) -> PlantStateSample:
-        from hhbus_plant.dynamic_plant import sample_from_row
         return sample_from_row(np.asarray(row, dtype=float))
 
 
@@ -167,9 +174,6 @@ def trim(lp: LinearisablePlant, optimal_map, torque: float, speed: float, grade:
          settle_s: float = SETTLE_S) -> OperatingPoint | None:
     """The operating point at (torque demand, vehicle speed), or None where the map has no
     feasible optimum or the pedal cannot ask for the torque."""
-    from hhbus_plant.components.step_kernel import S_SPEED
-    from hhbus_plant.hst import max_tractive_torque
-
     w_opt, dm, dp, _, feasible = optimal_map.lookup_values(float(torque), float(speed), nearest=False)
     if not feasible or not math.isfinite(dm):
         return None
@@ -551,11 +555,6 @@ class LoopAnalyser:
 
     def __init__(self, params, strategy_name: str = "fuzzy", driver_variant: str = "ours", data=None,
                  optimal_map=None, strategy=None, driver=None, dt: float = DT):
-        from hhbus_driver.driver import make_driver
-        from hhbus_hst_ctrl.strategies import make_strategy
-        from hhbus_plant.maps import load_map
-        from hhbus_common.data_directory import DataDirectory
-
         self.params, self.dt = params, float(dt)
         self.strategy_name, self.driver_variant = strategy_name, driver_variant
         data = DataDirectory.resolve(data if data is not None else params.source_directory, check=False)
@@ -568,8 +567,6 @@ class LoopAnalyser:
     def blocks(self, point: OperatingPoint):
         """The linear plant, strategy and driver about `point` (python-control systems named
         plant, strategy, driver) and the sample fields they exchange; the driver's trim error."""
-        from hhbus_plant.components.step_kernel import S_ACCELERATION
-
         sample = self.plant.sample(point.row)
         acceleration = float(point.x[S_ACCELERATION])
         strategy = Machine(warm_strategy(self.strategy, sample, point, acceleration), STRATEGY_OUTPUTS)
@@ -632,9 +629,6 @@ def cruise_points(cycle, params, max_points: int = 6) -> list[tuple[float, float
     `hhbus_analysis.control_quality.cruise_mask` defines it, the cruise samples merged by speed
     (CRUISE_MERGE), the longest `max_points` that drive; the torque the road load there (eq. 5.9,
     5.11, a = 0)."""
-    from hhbus_analysis.control_quality import cruise_mask
-    from hhbus_plant.vehicle import tractive_torque
-
     v, g, dt = np.asarray(cycle.speed, float), np.asarray(cycle.grade, float), float(cycle.dt)
     groups: list[list] = []   # [speed sum, grade sum, samples]
     for k in np.flatnonzero(cruise_mask(v, dt)):
@@ -697,8 +691,6 @@ def _severity(p: PointAnalysis, loop: str):
 def study(params, strategy_name: str = "fuzzy", driver_variant: str = "ours", cycles=CRUISE_CYCLES,
           torques: int = 8, speeds: int = 8, data=None, analyser=None, progress=None) -> LoopStudy:
     """Both loops of one strategy and driver over the map's grid and the cycles' cruise points."""
-    from hhbus_driver.cycles import load_cycle
-
     an = analyser or LoopAnalyser(params, strategy_name, driver_variant, data=data)
     grid_nodes = grid_points(an.map, torques, speeds)
     cruise = []
@@ -826,8 +818,6 @@ def held_speed_run(analyser: LoopAnalyser, torque: float, speed: float, grade: f
     quantisation), the accelerator at the point's, the vehicle speed held, Dm kicked by `kick`.
     A limit cycle shows as a peak-to-peak that stays; its period is the mean zero-crossing period
     of the last half."""
-    from hhbus_plant.components.step_kernel import S_SPEED
-
     point = trim(analyser.plant, analyser.map, torque, speed, grade)
     if point is None:
         return None

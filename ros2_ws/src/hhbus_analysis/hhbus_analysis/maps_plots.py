@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hhbus_common.figures import pyplot
 from hhbus_plant.maps import OptimalMap
 
 #: file stem -> (field, colour-bar label, title)
@@ -24,7 +25,6 @@ FIGURES = {
 
 def plot_maps(omap: OptimalMap, out_dir, title_suffix: str = "") -> list[Path]:
     """Write one PNG per entry of FIGURES into out_dir; infeasible mesh points stay blank."""
-    from hhbus_common.figures import pyplot
     plt = pyplot()  # the backend is the caller's (the CLI: Agg)
 
     out_dir = Path(out_dir)

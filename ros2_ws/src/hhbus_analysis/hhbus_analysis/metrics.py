@@ -9,6 +9,8 @@ import math
 
 import numpy as np
 
+from hhbus_analysis.control_quality import control_quality
+
 J_PER_KWH = 3.6e6
 BAR = 1e5
 DRIVING_SPEED = 0.5  # m/s: the e-motor speed error counts only while driving above this speed
@@ -72,7 +74,6 @@ def summarize(*, cycle: str, strategy: str, mode: str, rate_hz: float, time, veh
     if energy_idle_coast_loss is not None:
         summary["idle_coast_loss_kwh"] = float(np.asarray(energy_idle_coast_loss)[-1]) / J_PER_KWH if len(energy_idle_coast_loss) else 0.0
     if control is not None:
-        from hhbus_analysis.control_quality import control_quality
         summary.update(control_quality(time=time, reference_speed=reference_speed, vehicle_speed=vehicle_speed,
                                        emotor_speed=emotor_speed, optimal_emotor_speed=optimal_emotor_speed,
                                        distance=distance, tractive_torque=tractive_torque, pressure=pressure,

@@ -12,6 +12,8 @@ import numpy as np
 
 from hhbus_analysis.control_quality import STATE_COLUMNS
 from hhbus_analysis.metrics import summarize
+from hhbus_driver.driver import make_driver
+from hhbus_hst_ctrl.strategies import make_strategy
 from hhbus_plant.dynamic_plant import make_plant
 from hhbus_common.signals import (CycleReferenceSample, DriverCommandSample, HstCommandSample,
                                  PlantStateSample)
@@ -73,10 +75,8 @@ def run_closed_loop(cycle, strategy_name: str, params, dt: float | None = None, 
     if abs(cycle.dt - dt) > 1e-12:
         cycle = cycle.resample(dt)
     if driver is None:
-        from hhbus_driver.driver import make_driver
         driver = make_driver(params, dt, data=data)
     if strategy is None:
-        from hhbus_hst_ctrl.strategies import make_strategy
         strategy = make_strategy(strategy_name, params, dt, optimal_map=optimal_map, data=data)
     if plant is None:
         # params.plant.model (dynamic | quasi_static); both have the accumulator's valve modes
