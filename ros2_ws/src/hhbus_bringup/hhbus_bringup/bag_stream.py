@@ -25,8 +25,9 @@ from typing import Iterator
 import numpy as np
 
 from hhbus_common.errors import HhbusError
+from hhbus_common.signals import PlantStateSample
 from hhbus_bringup.bag import (_MESSAGE_HEAD, _MESSAGE_HEAD_FIXED, _MESSAGE_RECORD, BagError, _as_decoded,
-                               _chunk_records, _decode_columns, _fixed_layout)
+                               _chunk_records, _decode_columns, _fixed_layout, reading, typestore)
 
 ROWS = 4096  # rows per batch (~2.5 MB of PlantState columns; the batch's decoding holds a few times that)
 CACHE_CHUNKS = 160  # decompressed chunks the cursors share (64 KiB each in the recorder's bags: 10 MiB)
@@ -280,8 +281,6 @@ def aligned_batches(source: BagSource, rows: int = ROWS) -> Iterator[dict[str, n
     """Batches of the run's plant states by rising step, every PlantState field and, per AUX entry,
     `<key>.<field>` at step k + offset (NaN where missing), as floats (hhbus_bringup.report.aligned).
     Raises NotStreamable when a topic's steps do not rise strictly, BagError without states."""
-    from hhbus_common.signals import PlantStateSample
-
     if "/hhbus/plant/state" not in source.msgtypes or not source.counts.get("/hhbus/plant/state"):
         raise BagError(f"{source.directory}: the bag holds no /hhbus/plant/state message")
     states = source.cursor("/hhbus/plant/state", rows)
@@ -314,7 +313,6 @@ class open_source:
     def __enter__(self) -> BagSource:
         from rosbags.highlevel import AnyReader
 
-        from hhbus_bringup.bag import reading, typestore
         self._reading = reading(self.path)
         directory = self._reading.__enter__()
         try:

@@ -15,6 +15,10 @@ from pathlib import Path
 from hhbus_analysis.compare import SERIES, VariantResult, add_savings, run_variant
 from hhbus_analysis.metrics import J_PER_KWH
 from hhbus_analysis.variants import NAMED, variant as parse_variant
+from hhbus_bringup.launcher import RunConfig, launch
+from hhbus_bringup.report import aligned, bag_summary, load_bag_series
+from hhbus_bringup.run_summary import relief_pressure_of
+from hhbus_common.errors import HhbusError
 
 
 # no graph counterpart: the electric bus has no graph plant
@@ -23,11 +27,6 @@ IN_PROCESS_ONLY = tuple(v.name for v in NAMED if v.transmission == "electric")
 
 def _graph_variant(variant: str, cycle: str, rate_hz: float, maps_dir, workdir: Path,
                    plant_model: str = "", coast_policy: str | None = None) -> VariantResult:
-    from hhbus_bringup.launcher import RunConfig, launch
-    from hhbus_bringup.report import aligned, bag_summary, load_bag_series
-    from hhbus_bringup.run_summary import relief_pressure_of
-    from hhbus_common.errors import HhbusError
-
     v = parse_variant(variant).with_coast_policy(coast_policy)
     strategy, regeneration, coast_policy = v.strategy, v.regeneration, v.coast_policy
     node_params = {"plant": {"transmission": v.transmission}}

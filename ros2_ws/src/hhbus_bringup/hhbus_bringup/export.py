@@ -107,6 +107,7 @@ def _numeric(text: str):
 
 def load_tables(path, topics=None) -> list[TopicTable]:
     """The tables of ``topics`` (default: every topic of the bag), in the bag's topic order."""
+    # deferred: rosbags and mcap (hhbus_bringup.bag); ./hhbus --help imports this module for FORMATS
     from hhbus_bringup.bag import BagError, bag_dir, read_columns, read_messages, read_raw, topic_counts
 
     try:
@@ -258,7 +259,7 @@ WRITERS = {"mf4": write_mf4, "parquet": write_parquet, "csv": write_csv}
 
 def default_output(path, fmt: str) -> Path:
     """Beside the bag: RUN/export.mf4, RUN/export_parquet/, RUN/export_csv/."""
-    from hhbus_bringup.bag import bag_dir
+    from hhbus_bringup.bag import bag_dir  # deferred: as in load_tables
 
     return bag_dir(path).parent / _DEFAULT_NAMES[fmt]
 

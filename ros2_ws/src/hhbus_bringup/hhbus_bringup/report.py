@@ -21,6 +21,11 @@ import numpy as np
 
 from hhbus_analysis.control_quality import STATE_COLUMNS, cruise_window
 from hhbus_analysis.metrics import summarize
+from hhbus_analysis.metrics_stream import StreamMismatch
+from hhbus_bringup.bag import BagError, read_columns
+from hhbus_bringup.bag_stream import NotStreamable
+from hhbus_bringup.report_stream import LINES, digest_bag
+from hhbus_common.figures import FigureWriter, pyplot
 from hhbus_common.signals import (CycleReferenceSample, DriverCommandSample, HstCommandSample,
                                  PlantStateSample)
 
@@ -39,8 +44,6 @@ def load_bag_series(path) -> dict[str, dict[str, np.ndarray]]:
     arrays per field (hhbus_bringup.bag.read_columns), not into a message object per message; a
     field the bag's definitions lack (a bag recorded before it was added) is its sample default."""
     from dataclasses import MISSING
-
-    from hhbus_bringup.bag import BagError, read_columns
 
     columns = read_columns(path, list(TOPICS))
     if "/hhbus/plant/state" not in columns:
@@ -173,9 +176,6 @@ def write_report(bag_path, out_dir, title: str | None = None, data: dict | None 
     bounded memory; neither: the bag is streamed (read whole when it cannot be: steps twice or out
     of order). `relief_pressure` (Pa): the run's relief cracking pressure, for the summary and the
     cruise zoom (None: not known)."""
-    from hhbus_common.figures import FigureWriter, pyplot
-    from hhbus_bringup.report_stream import LINES
-
     plt = pyplot()
     out_dir = Path(out_dir)
     if data is None and digest is None:
@@ -317,10 +317,6 @@ def write_report(bag_path, out_dir, title: str | None = None, data: dict | None 
 def streamed_digest(bag_path, out_dir=None, **options):
     """report_stream.digest_bag(bag_path, out_dir, **options), or None when the bag cannot be
     streamed (steps twice or out of order, a step that changes: the caller reads it whole)."""
-    from hhbus_analysis.metrics_stream import StreamMismatch
-    from hhbus_bringup.bag_stream import NotStreamable
-    from hhbus_bringup.report_stream import digest_bag
-
     try:
         return digest_bag(bag_path, out_dir, **options)
     except (NotStreamable, StreamMismatch):

@@ -23,6 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from hhbus_analysis.metrics_stream import COLUMNS, CruiseFinder, StreamingSummary, StreamMismatch
+from hhbus_bringup.bag_stream import aligned_batches, open_source
+
 FIGURE_WIDTH_IN = 10.0  # every time plot of the report (hhbus_bringup.report)
 NAN_EDGES_PER_BUCKET = 8  # gap edges kept per bucket beyond its four points (a line broken more often: its first ones)
 
@@ -198,8 +201,6 @@ def report_series(b: dict) -> dict:
 
 def summary_rows(b: dict) -> dict:
     """bag_summary's rows (step >= 1) of one aligned batch, the columns summarize takes, by its names."""
-    from hhbus_analysis.metrics_stream import COLUMNS
-
     keep = b["step"] >= 1
     whole = bool(keep.all())
     named = {"reference_speed": "reference.reference_speed", "optimal_emotor_speed": "hst.reference_emotor_speed"}
@@ -226,8 +227,6 @@ def digest_bag(bag, out_dir=None, *, summary: dict | None = None, rpm_per_rad_s:
     """One pass over `bag`; `summary`: StreamingSummary's arguments (cycle, strategy, mode, rate_hz,
     relief_pressure); `out_dir`: where report_series.npz goes (None: not written, no zoom series).
     Raises NotStreamable / StreamMismatch for a bag to read whole."""
-    from hhbus_analysis.metrics_stream import CruiseFinder, StreamingSummary, StreamMismatch
-    from hhbus_bringup.bag_stream import aligned_batches, open_source
     if plots:  # (the plant's models: 65 MB of imports)
         from hhbus_analysis.run_plots import OVERLAY, EnergyBreakdown, OperatingPoints
 

@@ -7,6 +7,12 @@ from dataclasses import asdict
 from pathlib import Path
 
 from hhbus_analysis.variants import variant_name
+from hhbus_common.data_directory import DataDirectory
+from hhbus_common.errors import HhbusError
+from hhbus_common.files import atomic_write
+from hhbus_common.signals import PLANT_MODEL_DYNAMIC, PLANT_MODEL_QUASI_STATIC
+from hhbus_hst_ctrl.strategies import coast_policy_of
+from hhbus_plant.params import load_parameters
 
 
 def diagnostic_level(value) -> int:
@@ -22,6 +28,8 @@ def _finite(value):
 
 def plant_diagnostics(bag) -> dict:
     """The last /diagnostics values of plant_node in the bag (real-time factor, timing stats)."""
+    # deferred: rosbags and mcap (hhbus_bringup.bag) load when the summary is written, after the run
+    # (the launcher's probe imports this module as the run starts)
     from hhbus_bringup.bag import read_messages
     last = {}
     level_max = 0
@@ -48,8 +56,6 @@ def _num(text, default=None):
 
 def plant_model_name(state: dict) -> str:
     """The plant model the bag's states name (PlantState.plant_model of the last state)."""
-    from hhbus_common.signals import PLANT_MODEL_DYNAMIC, PLANT_MODEL_QUASI_STATIC
-
     values = state.get("plant_model")
     if values is None or not len(values):
         return "unknown"
@@ -68,9 +74,6 @@ def run_name(work: Path) -> str:
 def relief_pressure_of(maps_dir) -> float | None:
     """The relief valve's cracking pressure (Pa, transmission.relief_pressure_bar) of the data
     directory `maps_dir` ("" or None: the default); None when its parameters do not load."""
-    from hhbus_common.data_directory import DataDirectory
-    from hhbus_common.errors import HhbusError
-    from hhbus_plant.params import load_parameters
     try:
         return float(load_parameters(DataDirectory.resolve(maps_dir)).transmission.relief_pressure)
     except (HhbusError, OSError):
@@ -79,9 +82,9 @@ def relief_pressure_of(maps_dir) -> float | None:
 
 def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: str,
                   recovered, plots: bool = True, extra: dict | None = None) -> dict:
+    # deferred: the bag's modules (rosbags, mcap) and the report's, after the run (see plant_diagnostics)
     from hhbus_bringup.bag import topic_counts
     from hhbus_bringup.report import bag_summary, load_bag_series, streamed_digest, write_report
-    from hhbus_hst_ctrl.strategies import coast_policy_of
 
     relief = relief_pressure_of(cfg.maps_dir)
     head = {"cycle": str(cfg.cycle), "strategy": variant_name(cfg.strategy, cfg.regeneration), "mode": cfg.mode,
@@ -134,6 +137,5 @@ def write_summary(bag: Path, work: Path, cfg, wall: float, code: int, message: s
         report = write_report(bag, work, title=run_name(work), data=data, relief_pressure=relief, digest=digest)
         summary["plots"] = [Path(p).name for p in report["figures"]]
     summary = {k: _finite(x) for k, x in summary.items()}
-    from hhbus_common.files import atomic_write
     atomic_write(work / "summary.json", json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return summary
