@@ -15,9 +15,9 @@ TRANSMISSIONS = ("hst", "power_split", "electric")
 
 def make_transmission_plant(params, dt: float, transmission: str = "hst", plant_model: str | None = None):
     """The plant of `transmission` (one of TRANSMISSIONS); `plant_model` applies to the HST only."""
-    # deferred: only the chosen plant's modules and numba kernels load (plant_node imports this module
-    # at its start, before its parameters name the transmission)
     if transmission == "hst":
+        # deferred: only the chosen plant's modules and numba kernels load (plant_node imports this
+        # module at its start, before its parameters name the transmission)
         from hhbus_plant.dynamic_plant import make_plant
         return make_plant(params, dt, plant_model or None)
     if transmission == "power_split":
