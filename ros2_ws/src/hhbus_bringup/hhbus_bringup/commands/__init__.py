@@ -17,6 +17,8 @@ def add_maps_argument(parser) -> None:
 
 def data_directory(args):
     """The DataDirectory of ``args.maps``, resolved and checked once (ParameterError names a missing file)."""
+    # deferred: hhbus_common.data_directory (dataclasses and what it pulls in, ~0.15 s) loads when a
+    # command runs, not when ./hhbus --help imports every command module (this package first)
     from hhbus_common.data_directory import DataDirectory
 
     return DataDirectory.resolve(getattr(args, "maps", None))

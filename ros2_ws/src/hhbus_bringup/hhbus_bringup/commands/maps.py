@@ -121,6 +121,7 @@ class ProgressBar:
 
 
 def _build(args) -> int:
+    # deferred (./hhbus --help): numpy, numba (as in every subcommand here)
     from hhbus_plant import maps
     from hhbus_plant.params import load_parameters
 
@@ -149,6 +150,7 @@ def _build(args) -> int:
 
 
 def _show(args) -> int:
+    # deferred (./hhbus --help): numpy, numba
     from hhbus_plant import maps
     from hhbus_plant.params import load_parameters
 
@@ -192,6 +194,7 @@ def _show(args) -> int:
 
 
 def _plot(args) -> int:
+    # deferred (./hhbus --help): numpy, numba, matplotlib
     from hhbus_plant import maps
     from hhbus_analysis.maps_plots import plot_maps
 
@@ -205,6 +208,7 @@ def _plot(args) -> int:
 
 
 def _saving(args) -> int:
+    # deferred (./hhbus --help): numpy, numba, matplotlib
     from hhbus_driver.cycles import load_cycle
     from hhbus_plant import maps
     from hhbus_analysis import map_studies

@@ -15,13 +15,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from hhbus_common.figures import FORMATS  # no matplotlib: figures imports pyplot where it draws
+
 NAME = "report"
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(NAME, help="summary and plots of a recorded run",
                               description=__doc__.split("\n\n")[1])
-    from hhbus_common.figures import FORMATS
     p.add_argument("bag", type=Path, nargs="+", help="rosbag2 directory or run directory (several: overlaid)")
     p.add_argument("--out", type=Path, default=None,
                    help="output directory (default: report/ beside the bag; several bags: runs/report-overlay)")
@@ -47,6 +48,7 @@ def _run_figures(states, bag: Path, writer, energy=None) -> None:
     """The run's operating points on the efficiency maps and its energy breakdown (issue 27);
     `states`: the run's state series or its streamed run_plots.OperatingPoints, `energy` its
     energy breakdown when streamed."""
+    # deferred (./hhbus --help imports every command module): numpy, matplotlib, the plant's models
     from hhbus_analysis.run_plots import plot_energy_breakdown, plot_operating_points
     from hhbus_common.data_directory import DataDirectory
     from hhbus_plant.params import load_parameters
@@ -59,6 +61,7 @@ def _run_figures(states, bag: Path, writer, energy=None) -> None:
 def _overlay(bags: list, runs_of: list, out: Path, fmt: str) -> list:
     """report_overlay and report_energy of several runs into `out`; `runs_of`: per bag, (overlay
     series, energy breakdown or the state series)."""
+    # deferred (./hhbus --help): numpy, matplotlib, the plant's models
     from hhbus_analysis.run_plots import plot_energy_breakdown, plot_overlay
     from hhbus_common.figures import FigureWriter
 
@@ -77,7 +80,7 @@ def _overlay(bags: list, runs_of: list, out: Path, fmt: str) -> list:
 def run(args: argparse.Namespace) -> int:
     """Each bag in one pass in bounded memory (hhbus_bringup.report_stream, issue 30); a bag that
     cannot be streamed (steps twice or out of order) is read whole."""
-    from hhbus_bringup.bag import bag_dir
+    from hhbus_bringup.bag import bag_dir  # deferred (./hhbus --help): rosbags, mcap, numpy
 
     bags = [bag_dir(b) for b in args.bag]  # every bag checked before anything is drawn
     runs_of = []
@@ -91,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _report_one(bag: Path, out: Path | None, fmt: str, overlay: bool = False):
     """The report of one bag; returns what the overlay needs of it (its series, its energy)."""
+    # deferred (./hhbus --help): rosbags, mcap, numpy, the analysis and the plant's models
     from hhbus_bringup.report import load_bag_series, streamed_digest, write_report
     from hhbus_bringup.run_summary import relief_pressure_of
     from hhbus_common.figures import FigureWriter

@@ -48,7 +48,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    from hhbus_common.files import atomic_write
+    from hhbus_common.files import atomic_write  # deferred (./hhbus --help): PyYAML (~80 ms) in hhbus_common.files
     atomic_write(path, text)
 
 
@@ -57,6 +57,7 @@ def summary_table(all_results: dict) -> str:
     (`.quasi_static`), "-" where it ran quasi-static already (the bounds) or is not in QUASI_STATIC_BESIDE;
     the ripple columns: e-motor speed and electric power ripple in steady cruise (issue 24,
     hhbus_analysis.control_quality), "-" for the bounds."""
+    # deferred (./hhbus --help): the studies import numba and the physics
     from hhbus_analysis.compare import format_value, quasi_static_values, thesis_text
 
     lines = ["| cycle | variant | energy kWh | kWh/km | saving vs fixed | QS energy kWh | QS saving vs fixed | % of bound | "

@@ -12,6 +12,7 @@ import argparse
 from pathlib import Path
 
 from hhbus_bringup.commands import add_maps_argument, data_directory
+from hhbus_common.errors import ArgumentError
 
 NAME = "select"
 
@@ -33,9 +34,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    # deferred (./hhbus --help imports every command module): numpy, numba, PyYAML, matplotlib
     from hhbus_analysis.catalogue import load_catalogue
     from hhbus_analysis import selection as sel
-    from hhbus_common.errors import ArgumentError
     from hhbus_common.files import write_json_atomic
     from hhbus_driver.cycles import load_cycle
     from hhbus_plant.params import load_parameters
@@ -57,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
     mapper = None
     try:
         if args.workers or args.scheduler:
+            # deferred: dask.distributed, only with --workers or --scheduler
             from distributed import Client
             from hhbus_analysis.sweep import local_cluster
             cluster = None if args.scheduler else local_cluster(args.workers)

@@ -12,6 +12,7 @@ import json
 from pathlib import Path
 
 from hhbus_bringup.commands import add_maps_argument, data_directory
+from hhbus_common.errors import ArgumentError
 
 NAME = "size"
 
@@ -32,8 +33,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    # deferred (./hhbus --help imports every command module): numpy, numba, PyYAML, matplotlib
     from hhbus_driver.cycles import load_cycle
-    from hhbus_common.errors import ArgumentError
+    from hhbus_common.files import atomic_write
     from hhbus_plant.params import load_parameters
     from hhbus_analysis.sizing import plot_sizing, size_components
 
@@ -70,7 +72,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"wrote {path}")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        from hhbus_common.files import atomic_write
         atomic_write(args.json, json.dumps(report.as_dict(), indent=2))
         print(f"wrote {args.json}")
     print("all components pass" if report.passed else "FAILS: " + ", ".join(r.name for r in report.requirements if not r.passed))

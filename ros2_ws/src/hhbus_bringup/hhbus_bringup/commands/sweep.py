@@ -13,6 +13,7 @@ import json
 from pathlib import Path
 
 from hhbus_bringup.commands import add_maps_argument, data_directory
+from hhbus_common.errors import ArgumentError
 
 NAME = "sweep"
 
@@ -32,10 +33,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
+    # deferred (./hhbus --help imports every command module): numpy, numba, PyYAML, matplotlib, dask
     from hhbus_analysis.catalogue import load_catalogue
     from hhbus_analysis import sweep as sw
-    from hhbus_common.errors import ArgumentError
-    from hhbus_common.files import write_json_atomic
+    from hhbus_common.files import atomic_write, write_json_atomic
     from hhbus_plant.params import load_parameters
 
     if args.workers is not None and not 1 <= args.workers <= 512:
@@ -83,7 +84,6 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {cycle:<14} saving {b['nominal_pct']:.1f} % (band {b['min_pct']:.1f} .. {b['max_pct']:.1f} %, "
               f"{b['runs']} runs)")
     if bands:
-        from hhbus_common.files import atomic_write
         atomic_write(out / "sensitivity.md", sw.sensitivity_markdown(rows, spec))
         figures.append(out / "sensitivity.md")
     summary = {"spec": spec.path, "name": spec.name, "runs": len(runs), "ok": len(rows), "bands": bands,
