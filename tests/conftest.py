@@ -56,3 +56,36 @@ def pytest_xdist_make_scheduler(config, log):
     from xdist.scheduler import LoadFileScheduling
     config.option.loadscopereorder = False  # the collection's order (above), not the number of tests
     return LoadFileScheduling(config, log)
+
+
+class SignalStateLeak(UserWarning):
+    """A test left the process's SIGINT/SIGTERM handling other than it found it (restored after it)."""
+
+
+@pytest.fixture(autouse=True)
+def _signal_state_kept(request):
+    """Every test leaves SIGINT and SIGTERM as it found them (handler and mask): a test that ignored or
+    blocked SIGINT in the pytest process made later tests' children (a sweep, can.logger) run through
+    their Ctrl-C, as a process inherits an ignored or blocked signal. A change is restored and reported
+    as a SignalStateLeak warning naming the test."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    watched = (signal.SIGINT, signal.SIGTERM)
+    handlers = {s: signal.getsignal(s) for s in watched}
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    yield
+    changed = [f"{signal.Signals(s).name} handler {signal.getsignal(s)!r} (was {h!r})"
+               for s, h in handlers.items() if signal.getsignal(s) != h]
+    now = signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+    if set(now) & set(watched) != set(mask) & set(watched):
+        changed.append(f"blocked {sorted(signal.Signals(s).name for s in now)} (was {sorted(signal.Signals(s).name for s in mask)})")
+    for s, h in handlers.items():
+        if h is not None and signal.getsignal(s) != h:
+            signal.signal(s, h)
+    if changed:
+        import warnings
+        warnings.warn(SignalStateLeak(f"{request.node.nodeid} left {'; '.join(changed)}: restored"))
