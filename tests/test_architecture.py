@@ -193,3 +193,124 @@ def test_every_node_module_is_listed_as_ros():
 def test_a_name_that_does_not_exist_is_caught(bad, fragment):
     with pytest.raises((AttributeError, ModuleNotFoundError), match=fragment):
         _resolve(bad)
+
+
+#: files whose deferred hhbus imports may stay without a comment (none: issue 25 section 4)
+UNCOMMENTED_ALLOWED: set[str] = set()
+
+
+def _comment_lines(source: str) -> tuple[set[int], set[int]]:
+    """(lines holding a comment, lines holding nothing but a comment), 1-based, from the tokens."""
+    import io
+    import tokenize
+    comments, code = set(), set()
+    for tok in tokenize.generate_tokens(io.StringIO(source).readline):
+        if tok.type == tokenize.COMMENT:
+            comments.add(tok.start[0])
+        elif tok.type not in (tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT, tokenize.ENDMARKER):
+            code.update(range(tok.start[0], tok.end[0] + 1))
+    return comments, comments - code
+
+
+def _is_internal(node: ast.Import | ast.ImportFrom) -> bool:
+    if isinstance(node, ast.ImportFrom):
+        return bool(node.level) or (node.module or "").split(".")[0].startswith("hhbus")
+    return any(a.name.split(".")[0].startswith("hhbus") for a in node.names)
+
+
+def _import_blocks(body: list[ast.stmt]):
+    """The runs of consecutive import statements in one statement list."""
+    block: list[ast.stmt] = []
+    for stmt in body:
+        if isinstance(stmt, (ast.Import, ast.ImportFrom)):
+            block.append(stmt)
+            continue
+        if block:
+            yield block
+        block = []
+    if block:
+        yield block
+
+
+def deferred_imports(source: str) -> tuple[int, list[tuple[int, bool]]]:
+    """(the internal imports at module level, [(line, commented) of each internal import in a function]).
+
+    An import in a function counts as commented when a comment stands on its own lines, or on the line
+    directly above it or above the contiguous block of imports it belongs to (import statements one
+    after another, blank lines between them allowed; the comment a line of its own above this import
+    or one before it in the block, or the comment of the header line that opens the block's body:
+    ``try:  # deferred: ...``)."""
+    tree = ast.parse(source)
+    comments, alone = _comment_lines(source)
+    lines = source.splitlines()
+    in_function: set[int] = set()
+    for fn in ast.walk(tree):
+        if isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+            in_function |= {id(n) for n in ast.walk(fn) if isinstance(n, (ast.Import, ast.ImportFrom))}
+    top = 0
+    found: list[tuple[int, bool]] = []
+    for node in ast.walk(tree):
+        for field in ("body", "orelse", "finalbody", "handlers"):
+            body = getattr(node, field, None)
+            if not isinstance(body, list):
+                continue
+            for block in _import_blocks([s for s in body if isinstance(s, ast.stmt)]):
+                above = block[0].lineno - 1
+                header = above >= 1 and above in comments and lines[above - 1].split("#", 1)[0].rstrip().endswith(":")
+                block_commented = header
+                for stmt in block:
+                    # a comment line directly above this import, or above one before it in the block
+                    block_commented = block_commented or (stmt.lineno - 1) in alone
+                    if not _is_internal(stmt):
+                        continue
+                    if id(stmt) not in in_function:
+                        top += 1
+                        continue
+                    own = any(n in comments for n in range(stmt.lineno, stmt.end_lineno + 1))
+                    found.append((stmt.lineno, own or block_commented))
+    return top, found
+
+
+def test_a_deferred_import_says_why():
+    """Issue 25 section 4: imports sit at the top of each module; an hhbus import inside a function says in
+    a comment (on its line, or above its block) what it defers and why: a heavy optional dependency at
+    the CLI's or a node's start, or an import circle."""
+    top = inner = 0
+    offences = []
+    for path in sorted(SRC.rglob("*.py")):
+        rel = path.relative_to(SRC)
+        if path.name == "setup.py" or any(p in ("build", "install", "log") for p in rel.parts[1:2]):
+            continue
+        n_top, found = deferred_imports(path.read_text())
+        top += n_top
+        inner += len(found)
+        if str(rel) in UNCOMMENTED_ALLOWED:
+            continue
+        offences += [f"{rel}:{line}" for line, commented in found if not commented]
+    share = 100 * inner / max(top + inner, 1)
+    assert not offences, (f"internal imports: {top} at module top, {inner} in functions ({share:.0f} %); "
+                          f"{len(offences)} in functions without a comment saying what they defer:\n"
+                          + "\n".join(offences))
+
+
+@pytest.mark.parametrize("source, expected", [
+    ("def f():\n    from hhbus_plant import x\n", [(2, False)]),
+    ("def f():\n    from hhbus_plant import x  # deferred: numba\n", [(2, True)]),
+    ("def f():\n    # deferred: numba\n    from hhbus_plant import x\n    import numpy\n    from hhbus_common import y\n",
+     [(3, True), (5, True)]),
+    ("def f():\n    # deferred: numba\n    from hhbus_plant import x\n\n    from hhbus_common import y\n",
+     [(3, True), (5, True)]),
+    ("def f():\n    # deferred: numba\n    from hhbus_plant import x\n    y = 1\n    from hhbus_common import y\n",
+     [(3, True), (5, False)]),
+    ("def f():\n    x = 1  # one\n    from hhbus_plant import x\n", [(3, False)]),
+    ("def f():\n    import sys\n    from hhbus_plant import x\n    # deferred: numba\n    from hhbus_common import y\n",
+     [(3, False), (5, True)]),
+    ("def f():\n    # deferred: numba\n    if x:\n        from hhbus_plant import x\n", [(4, False)]),
+    ("def f():\n    s = '# not a comment'\n    from hhbus_plant import x\n", [(3, False)]),
+    ("def f():\n    try:  # deferred: fmpy\n        from hhbus_plant import x\n    except ImportError:\n        pass\n",
+     [(3, True)]),
+    ("def f():\n    from . import x\n", [(2, False)]),
+    ("import numpy\nfrom hhbus_plant import x\ndef f():\n    import numpy\n", []),
+])
+def test_the_deferred_import_check_reads_comments_and_blocks(source, expected):
+    assert deferred_imports(source)[1] == expected

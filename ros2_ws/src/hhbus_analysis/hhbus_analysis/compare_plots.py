@@ -12,6 +12,8 @@ from pathlib import Path
 
 from hhbus_analysis.compare_tables import format_value
 from hhbus_analysis.control_quality import cruise_window
+from hhbus_analysis.study_pool import Job
+from hhbus_common.figures import FigureWriter, pyplot
 
 FIGURES = ("compare_speed.png", "compare_emotor_displacement.png", "compare_power.png", "compare_cruise_zoom.png",
            "compare_energy.png", "compare_accumulator.png")
@@ -73,8 +75,6 @@ def slim(results, name: str) -> list:
 def figure_jobs(results, directory, cycle_name: str, names=None) -> list:
     """The figures of `results` (`names`: those of them; default all) as study_pool jobs (`draw_figure`,
     each with its slimmed results), in FIGURES order; each job's result is the figure's path."""
-    from hhbus_analysis.study_pool import Job
-
     cost = {"compare_energy.png": 0.2, "compare_cruise_zoom.png": 0.6, "compare_accumulator.png": 0.5}
     return [Job(draw_figure, (name, slim(results, name), str(directory), cycle_name), {}, name.split(".")[0],
                 cost.get(name, 1.0)) for name in figure_names(results) if names is None or name in names]
@@ -87,8 +87,6 @@ def plot_comparison(results: list[VariantResult], directory, cycle_name: str) ->
 
 def draw_figure(figure: str, results: list[VariantResult], directory, cycle_name: str) -> Path:
     """Figure `figure` (one of FIGURES) of `results` into `directory`; its path."""
-    from hhbus_common.figures import FigureWriter, pyplot
-
     plt = pyplot()
     writer = FigureWriter(directory)
     bounds = [r for r in results if not r.series]

@@ -18,6 +18,7 @@ from hhbus_analysis.simulation import ClosedLoopResult, run_closed_loop
 from hhbus_analysis.variants import Variant
 from hhbus_common.errors import ArgumentError
 from hhbus_common.signals import DriverCommandSample, HstCommandSample
+from hhbus_plant.dynamic_plant import sample_from_row
 
 COMPILED, OBJECTS, AUTO = "compiled", "objects", "auto"
 LOOPS = (AUTO, COMPILED, OBJECTS)
@@ -83,8 +84,6 @@ def run_loop(v: Variant, cycle, params, dt: float, *, driver, strategy, plant, d
 
 def _as_closed_loop(run, cycle, strategy_name: str) -> ClosedLoopResult:
     """A compiled run as a ClosedLoopResult of samples (where compiled_loop has no `closed_loop()`)."""
-    from hhbus_plant.dynamic_plant import sample_from_row  # the plant's own row -> sample
-
     result = ClosedLoopResult(cycle_name=run.cycle_name, strategy=strategy_name, dt=run.dt, wall_time=run.wall_time,
                               plant=run.plant)
     result.states = [sample_from_row(row) for row in run.states]

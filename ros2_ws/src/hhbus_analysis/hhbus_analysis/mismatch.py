@@ -27,6 +27,7 @@ from hhbus_analysis.plant_draws import (FACTOR_RANGE, LOAD_CAPACITY, SENSOR_RANG
                                         perturbed)
 from hhbus_analysis.variants import DRIVE_VARIANTS, variant
 from hhbus_common.errors import ArgumentError
+from hhbus_common.figures import FigureWriter, pyplot
 
 METRICS = ("energy_electric_kwh", "saving_pct", "speed_error_pct", "em_speed_error_pct")
 DEFAULT_VARIANTS = DRIVE_VARIANTS  # the HST's drive-mode variants with our driver (hhbus_analysis.variants)
@@ -118,8 +119,6 @@ def table_text(result: dict, markdown: bool = False) -> str:
 
 def plot_mismatch(result: dict, directory) -> list:
     """Energy and saving of every variant on every plant (points) with the mean (bar)."""
-    from hhbus_common.figures import FigureWriter, pyplot  # deferred: matplotlib
-
     plt = pyplot()
     writer = FigureWriter(directory)
     variants = list(result["stats"])

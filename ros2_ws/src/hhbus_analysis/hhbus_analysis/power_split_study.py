@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from hhbus_common.errors import HhbusError
+from hhbus_common.figures import FigureWriter, pyplot
 from hhbus_plant.maps import load_map
 from hhbus_plant.maps.power_split import build_power_split_map, load_power_split_map
 from hhbus_plant.params import load_parameters
@@ -73,8 +74,6 @@ def hydraulic_share(params, split_only) -> list[float]:
 def plot_efficiency_comparison(hst, power_split, split_only, out_dir) -> Path:
     """docs/figures/power_split_efficiency.png: fig 7.4 for the HST, the power split, the splitting
     mode alone, and the splitting mode's gain over the HST (percentage points)."""
-    from hhbus_common.figures import FigureWriter, pyplot  # deferred: matplotlib
-
     plt = pyplot()
     kmh = hst.speed * 3.6
     fig, axes = plt.subplots(2, 2, figsize=(12, 8.5), sharex=True, sharey=True)

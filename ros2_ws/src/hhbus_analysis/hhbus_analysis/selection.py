@@ -17,6 +17,7 @@ import numpy as np
 from hhbus_analysis.catalogue import Catalogue, component_mass, with_components
 from hhbus_analysis.map_studies import ideal_saving
 from hhbus_analysis.sizing import Requirement, size_components
+from hhbus_common.figures import FigureWriter, pyplot
 from hhbus_plant import emotor as em
 from hhbus_plant.maps import build_optimal_map
 from hhbus_plant.params import RPM, BusParameters
@@ -198,8 +199,6 @@ def table_text(report: SelectionReport, top: int = 15) -> str:
 def plot_selection(report: SelectionReport, cycle, params: BusParameters, catalogue: Catalogue, directory) -> list:
     """Figs 6.3-6.6 for the whole catalogue: the cycle's requirement (thesis units, the parameter set's
     gear, Dm = 1 and each pump fraction) against every unit's limits; and the energy-mass scatter."""
-    from hhbus_common.figures import FigureWriter, pyplot  # deferred: matplotlib
-
     plt = pyplot()
     writer = FigureWriter(directory)
     sizing = size_components(cycle, params)

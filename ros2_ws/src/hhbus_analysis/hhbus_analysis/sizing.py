@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hhbus_common.figures import FigureWriter, pyplot
 from hhbus_plant import emotor as em
 from hhbus_plant.hydraulic_units import leakage_flow
 from hhbus_plant.params import BAR, RPM, BusParameters
@@ -128,8 +129,6 @@ def size_components(cycle, params: BusParameters, pump_fractions=(1.0, 0.9)) -> 
 
 def plot_sizing(report: SizingReport, params: BusParameters, directory) -> list:
     """Figures like 6.3 (motor), 6.4 (pump), 6.5/6.6 (e-motor torque and power) as PNG."""
-    from hhbus_common.figures import FigureWriter, pyplot  # deferred: matplotlib
-
     plt = pyplot()
     writer = FigureWriter(directory)
     save, paths = writer.save, writer.paths

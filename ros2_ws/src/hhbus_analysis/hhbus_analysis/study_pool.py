@@ -26,6 +26,8 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from typing import Callable
 
+from hhbus_common.errors import ArgumentError
+
 POOL_CONTEXT = "forkserver"  # no fork of a process with threads; the server imports PRELOAD once
 # the modules the forkserver imports once for every worker; pool_warmup loads the compiled loop's kernels
 # in the server, so a worker forked from it does not load (or compile) them again
@@ -86,7 +88,6 @@ class Progress:
 
 def check_workers(workers) -> int:
     """`workers` as a positive int (None: one per core); ArgumentError otherwise."""
-    from hhbus_common.errors import ArgumentError
     if workers is None:
         return os.cpu_count() or 1
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:

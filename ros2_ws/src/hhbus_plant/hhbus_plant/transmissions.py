@@ -9,6 +9,7 @@ Every one has Plant's interface, so the loop, the nodes and the graph run any of
 from __future__ import annotations
 
 from hhbus_common.errors import ArgumentError
+from hhbus_plant.params import load_parameters
 
 TRANSMISSIONS = ("hst", "power_split", "electric")
 
@@ -33,8 +34,6 @@ def warm_up() -> None:
     """Compile (or load) the quasi-static plants' step kernels into numba's cache (tools/setup.sh):
     one quasi-static HST plant, one electric bus and one power split of the repository's parameters
     (each construction loads, checks and, when stale, recompiles its kernels: KernelPlant._fresh)."""
-    from hhbus_plant.params import load_parameters  # deferred as the plants above
-
     params = load_parameters()
     for transmission in TRANSMISSIONS:
         make_transmission_plant(params, 0.01, transmission, "quasi_static").step_row(0.5, 0.0, 1.0, 1.0, 0, True, 0.0)

@@ -11,6 +11,8 @@ import numpy as np
 from hhbus_analysis.selection import pareto_front
 from hhbus_analysis.sweep.spec import SweepSpec
 from hhbus_analysis.sweep.store import ResultStore
+from hhbus_common.figures import FigureWriter, pyplot
+
 
 def study_rows(store_or_rows) -> list[dict]:
     rows = store_or_rows.rows.values() if isinstance(store_or_rows, ResultStore) else store_or_rows
@@ -68,8 +70,6 @@ def sensitivity_markdown(rows: list[dict], spec: SweepSpec) -> str:
 def plot_tornado(rows: list[dict], spec: SweepSpec, directory) -> list:
     """Tornado of the saving's sensitivities per cycle: for each parameter the change of the saving
     (percentage points) at each of its values against the nominal run."""
-    from hhbus_common.figures import FigureWriter, pyplot  # deferred: matplotlib
-
     plt = pyplot()
     writer = FigureWriter(directory)
     table = sensitivity_table(rows, spec)
@@ -101,8 +101,6 @@ def plot_tornado(rows: list[dict], spec: SweepSpec, directory) -> list:
 
 def plot_pareto(rows: list[dict], directory, name: str = "pareto.png") -> list:
     """Energy against component mass over every successful run, the Pareto front in red."""
-    from hhbus_common.figures import FigureWriter, pyplot  # deferred: matplotlib
-
     plt = pyplot()
     writer = FigureWriter(directory)
     fig, ax = plt.subplots(figsize=(7, 4.5))

@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 
 from hhbus_bringup.commands import add_maps_argument, data_directory
+from hhbus_common.errors import ArgumentError
 
 NAME = "compare"
 FAST_EXIT = True  # its outputs are written and closed when run() returns (hhbus_bringup.cli._exit)
@@ -36,14 +37,15 @@ def prestart(argv: list[str]) -> None:
             return
     if (os.cpu_count() or 1) == 1:
         return
+    # deferred: the pool's module only where a forkserver is started
     from hhbus_analysis.study_pool import prestart as start_forkserver
     start_forkserver(figures=True)
 
 
 def _workers(text: str) -> int:
     """--workers: a positive number of processes (hhbus_analysis.batch.check_workers)."""
+    # deferred: numpy, numba and the loop's modules load after prestart has started the forkserver, and not at ./hhbus --help (issue 26)
     from hhbus_analysis.batch import check_workers
-    from hhbus_common.errors import ArgumentError
     try:
         return check_workers(int(text))
     except (ValueError, ArgumentError) as exc:
@@ -51,6 +53,7 @@ def _workers(text: str) -> int:
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    # deferred: the registry (its strategies' modules) only when compare's parser is built, not for another command
     from hhbus_analysis.variants import VARIANTS, choices_text
 
     p = subparsers.add_parser(NAME, help="compare displacement strategies on a cycle",
@@ -99,9 +102,9 @@ def _json_safe(value):
 
 
 def run(args: argparse.Namespace) -> int:
+    # deferred: numpy, numba and the loop's modules load after prestart has started the forkserver, and not at ./hhbus --help (issue 26)
     from hhbus_analysis import compare as cmp
     from hhbus_driver.cycles import load_cycle
-    from hhbus_common.errors import ArgumentError
 
     if not 10.0 <= args.rate <= 1000.0:
         raise ArgumentError(f"--rate {args.rate:g} Hz is outside 10..1000 Hz")
@@ -112,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         except ArgumentError as exc:
             raise ArgumentError(f"--variants: {exc}") from None
     variants = cmp.select_transmissions(variants, args.transmission)
-    from hhbus_hst_ctrl.strategies import COAST_POLICIES
+    from hhbus_hst_ctrl.strategies import COAST_POLICIES  # deferred: as cmp above
     if args.coast_policy is not None and args.coast_policy not in COAST_POLICIES:
         raise ArgumentError(f"--coast-policy: unknown policy {args.coast_policy!r} (choose from {', '.join(COAST_POLICIES)})")
     if args.graph and "electric" in variants:
@@ -122,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
     data = data_directory(args)
     if args.mismatch is not None:
         return _run_mismatch(args, cycle, data, variants)
-    from hhbus_plant.params import load_parameters
+    from hhbus_plant.params import load_parameters  # deferred: as cmp above
     plant_model = cmp.with_plant_model(load_parameters(data), args.plant_model).plant.model
     out = args.out or Path("runs") / f"compare-{cycle.name}"
     dt = 1.0 / args.rate
@@ -131,12 +134,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"compare: {done}/{total} done ({name})", file=sys.stderr, flush=True)
 
     if args.graph:
-        from hhbus_bringup.compare_graph import compare_graph
+        from hhbus_bringup.compare_graph import compare_graph  # deferred: rclpy, only with --graph
         results = compare_graph(args.cycle, variants, args.rate, data, progress=progress, plant_model=plant_model,
                                 coast_policy=args.coast_policy)
     else:
         # the runs and the DP bounds on the quasi-static plant (hhbus_analysis.dp_bound) on one pool, which
         # draws the figures too, one per job, each as soon as the runs it plots are in (_Figures)
+        # deferred: as cmp above
         from hhbus_analysis.compare_plots import FIGURES, draw_figure
         from hhbus_analysis.study_pool import Progress, StudyPool
         jobs = cmp.variant_jobs(args.cycle, variants, dt, data, plant_model, (), args.coast_policy, 0.0, args.loop,
@@ -174,7 +178,7 @@ class _Figures:
     energy bars (and any figure left) once every result is in, from compare.collect's rows (`.rows`)."""
 
     def __init__(self, jobs, variants, directory: Path, cycle_name: str):
-        from hhbus_analysis.compare_plots import figure_needs
+        from hhbus_analysis.compare_plots import figure_needs  # deferred: as run()'s
 
         self.jobs, self.variants, self.directory, self.cycle_name = jobs, variants, directory, cycle_name
         self.results: list = [None] * len(jobs)
@@ -185,6 +189,7 @@ class _Figures:
         self.rows = None
 
     def __call__(self, i: int, result) -> list:
+        # deferred: as run()'s
         from hhbus_analysis import compare as cmp
         from hhbus_analysis.compare_plots import figure_jobs
 
@@ -207,7 +212,7 @@ class _Figures:
 def _report(args, cycle, results, plant_model: str, out: Path, tmp: Path, figures=None) -> int:
     """The tables on stdout; compare.json, compare.md and the figures (`figures`: already drawn into
     `tmp`; None: drawn here) into `tmp`, which then becomes `out` (all at once)."""
-    from hhbus_analysis import compare as cmp
+    from hhbus_analysis import compare as cmp  # deferred: as run()'s
 
     mode = "ROS 2 graph, lockstep" if args.graph else "in-process"
     print(f"\n{cycle.name} ({cycle.duration:.0f} s, {cycle.distance / 1e3:.2f} km), {mode}, {args.rate:g} Hz\n")
@@ -234,9 +239,9 @@ def _report(args, cycle, results, plant_model: str, out: Path, tmp: Path, figure
 
 def _run_mismatch(args, cycle, data, variants) -> int:
     """`--mismatch N`: hhbus_analysis.mismatch, table on stdout, mismatch.json/.md/.png in --out."""
+    # deferred: as run()'s
     from hhbus_analysis import compare as cmp
     from hhbus_analysis import mismatch as mm
-    from hhbus_common.errors import ArgumentError
     from hhbus_common.files import atomic_write
 
     if args.graph:
