@@ -11,7 +11,9 @@ from graph_support import hhbus_run, requires_ros
 
 pytestmark = requires_ros
 
-CYCLE, DURATION, RATE = "square", 60.0, 100.0  # launch, cruise, regenerative stop (34-41 s), assisted launch (55 s)
+# launch, regenerative stop (from 17.4 s), assisted launch (from 45.3 s). square's launch at 55 s is no longer
+# assisted: its 70 % pedal outgrows the 0.25-full accumulator while the motor pre-strokes (docs/controller.md)
+CYCLE, DURATION, RATE = "sort1", 50.0, 100.0
 
 
 @pytest.fixture(scope="module")

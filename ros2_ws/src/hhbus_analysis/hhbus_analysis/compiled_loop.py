@@ -57,7 +57,8 @@ from hhbus_plant.quasi_static_kernel import qs_step_kernel
 # the row columns the driver and the strategy read (passed to the kernel: not compiled in)
 SENSED_COLUMNS = ("vehicle_speed", "sensed_vehicle_speed", "emotor_speed", "sensed_emotor_speed",
                   "tractive_torque_demand", "brake_pedal", "accelerator_pedal", "accumulator_state_of_charge",
-                  "accumulator_pressure", "valve_mode")
+                  "accumulator_pressure", "valve_mode", "motor_displacement_fraction",
+                  "sensed_motor_displacement_fraction")
 DRIVER_COMMAND_NAMES = ("accelerator_pedal", "brake_pedal", "pedal_compression")
 HST_COMMAND_NAMES = ("motor_displacement_fraction", "pump_displacement_fraction", "reference_emotor_speed",
                      "emotor_enabled", "valve_mode")
@@ -252,15 +253,19 @@ def _controllers_step(row, columns, speed, acceleration, grade, x, driver_ints, 
         x_p = 1.0
     x_m, x_p, enabled, st[S_COAST_FOR] = strategy_command(strategy_k, x_m, x_p, demand, v_measured, row[brake_col],
                                                           st[S_COAST_FOR])
-    st[S_MOTOR_FRACTION], st[S_PUMP_FRACTION] = x_m, x_p
     valve_mode = VALVE_MODE_DRIVE
     if regeneration:    # ValveModeSelector.select on the state the strategy saw
-        requested, st[S_SINCE_CHANGE], st[S_BLOCKED_REGENERATION], st[S_BLOCKED_DISCHARGE] = valve_mode_select(
-            strategy_k, int(st[S_REQUESTED_MODE]), st[S_SINCE_CHANGE], st[S_BLOCKED_REGENERATION],
-            st[S_BLOCKED_DISCHARGE], row[mode_col], row[brake_col], row[accelerator_col], row[soc_col], v_measured,
-            demand, row[accumulator_col])
+        xm_col, sxm_col = columns[10], columns[11]
+        x_m_measured = row[sxm_col] if math.isfinite(row[sxm_col]) else row[xm_col]
+        requested, st[S_SINCE_CHANGE], st[S_BLOCKED_REGENERATION], st[S_BLOCKED_DISCHARGE], prestroke = \
+            valve_mode_select(strategy_k, int(st[S_REQUESTED_MODE]), st[S_SINCE_CHANGE], st[S_BLOCKED_REGENERATION],
+                              st[S_BLOCKED_DISCHARGE], row[mode_col], row[brake_col], row[accelerator_col],
+                              row[soc_col], v_measured, demand, row[accumulator_col], x_m_measured)
         st[S_REQUESTED_MODE] = requested
         valve_mode = requested
+        if prestroke == prestroke:   # a DISCHARGE's pre-stroke commands Dm (Strategy.command)
+            x_m = prestroke
+    st[S_MOTOR_FRACTION], st[S_PUMP_FRACTION] = x_m, x_p
     return accelerator, brake, compression, x_m, x_p, optimal_speed, enabled, valve_mode
 
 

@@ -43,7 +43,10 @@ from hhbus_plant.maps.kernels import lookup_kernel
  K_REGENERATION_MAX_SOC, K_REGENERATION_RESUME_SOC, K_BRAKE_DEADBAND, K_REGENERATION_BRAKE_ON,
  K_REENGAGE_SPEED, K_REENGAGE_POWER,
  # the power split's strategy
- K_MAP_MAX_TORQUE, K_REGENERATE, N_CONSTANTS) = range(46)
+ K_MAP_MAX_TORQUE, K_REGENERATE,
+ # the transients (docs/controller.md "The launch assist's start and re-entry, and pi's torque floor")
+ K_ASSIST_START_SPEED, K_ASSIST_MIN_SPEED, K_ASSIST_REENTRY_HOLD, K_REFUSED_ENDS, K_PI_FLOOR_PRESSURE, K_REENGAGE_BRAKE, K_PRESTROKE_TOLERANCE,
+ N_CONSTANTS) = range(53)
 COAST_POLICY_CODES = {name: code for code, name in enumerate(C.COAST_POLICIES)}   # hold 0, destroke 1, freewheel 2
 STRATEGY_CODES = {"fixed": 0, "ideal": 1, "fuzzy": 2, "pi": 3, "fuzzy_thesis": 4,   # the compiled loop's switch
                   "power_split": 5}
@@ -95,6 +98,17 @@ def strategy_constants(strategy) -> np.ndarray:
     k[K_MAP_MAX_TORQUE] = (float(reference.map.torque[-1]) if reference is not None and reference.map is not None
                            else math.inf)
     k[K_REGENERATE] = 1.0 if getattr(strategy, "regenerate", False) else 0.0
+    # the launch assist begins at a launch, once moving, and not again soon after it ended; a refused mode is
+    # given up at once; pi's torque floor; the re-engagement's released pedal (the strategy's attributes:
+    # bench/valve_modes.py BEFORE sets the behaviour before them)
+    k[K_ASSIST_START_SPEED] = getattr(strategy, "assist_start_speed", C.ASSIST_START_SPEED)
+    k[K_ASSIST_MIN_SPEED] = getattr(strategy, "assist_min_speed", C.ASSIST_MIN_SPEED)
+    k[K_ASSIST_REENTRY_HOLD] = getattr(strategy, "assist_reentry_hold", C.ASSIST_REENTRY_HOLD)
+    k[K_REFUSED_ENDS] = 1.0 if getattr(strategy, "refused_ends_request", True) else 0.0
+    k[K_PI_FLOOR_PRESSURE] = getattr(strategy, "floor_pressure_margin", C.PRESSURE_MARGIN) * p.max_pressure
+    k[K_REENGAGE_BRAKE] = getattr(strategy, "reengage_brake_released", C.REENGAGE_BRAKE_RELEASED)
+    # the discharge's pre-stroke: the valve opens once Dm is within this share of the accumulator's Dm (inf: at once)
+    k[K_PRESTROKE_TOLERANCE] = getattr(strategy, "prestroke_tolerance", C.PRESTROKE_TOLERANCE)
     return k
 
 
@@ -133,16 +147,22 @@ def motor_torque_loss(k, pressure, speed):
 
 
 @njit(cache=True)
+def motor_fraction_carrying(k, demand, pressure, measured_speed):
+    """The Dm whose torque at `pressure` carries the tractive torque `demand` (eq. 5.5 solved for x:
+    the demand through the differential plus the motor's torque loss there, over D_m p)."""
+    w_m = measured_speed / k[K_WHEEL_RADIUS] * k[K_DIFFERENTIAL_RATIO]
+    hydraulic = demand / (k[K_DIFFERENTIAL_RATIO] * k[K_DIFFERENTIAL_EFFICIENCY])
+    return (hydraulic + motor_torque_loss(k, pressure, w_m)) / (k[K_MOTOR_DISPLACEMENT] * pressure)
+
+
+@njit(cache=True)
 def torque_floor(k, demand, measured_speed):
     """The smallest Dm carrying the demand at PRESSURE_MARGIN x the pressure limit (eq. 5.5 solved
     for x at that pressure, the motor's torque loss there). At standstill the e-motor speed does not
     depend on Dm, so speed feedback alone cannot open the motor for a launch: this floor does."""
     if not demand > 0.0:
         return k[K_MOTOR_MIN_FRACTION]
-    pressure = k[K_FLOOR_PRESSURE]
-    w_m = measured_speed / k[K_WHEEL_RADIUS] * k[K_DIFFERENTIAL_RATIO]
-    hydraulic = demand / (k[K_DIFFERENTIAL_RATIO] * k[K_DIFFERENTIAL_EFFICIENCY])
-    return (hydraulic + motor_torque_loss(k, pressure, w_m)) / (k[K_MOTOR_DISPLACEMENT] * pressure)
+    return motor_fraction_carrying(k, demand, k[K_FLOOR_PRESSURE], measured_speed)
 
 
 @njit(cache=True)
@@ -163,9 +183,17 @@ def ideal_displacements(driving, optimal_motor_fraction, optimal_pump_fraction, 
 @njit(cache=True)
 def pi_motor_fraction(k, error, previous_error, motor_fraction, demand, measured_speed):
     """`pi`: the velocity-form PI on the relative e-motor speed error, dDm = -(Kp de + Ki e dt),
-    within [max(min fraction, torque floor), 1]."""
+    within [max(min fraction, torque floor), 1], its torque floor at its own pressure margin
+    (PI_FLOOR_PRESSURE_MARGIN x the limit; `torque_floor`'s eq. 5.5 at that pressure). As a pedal
+    fades at a low speed the PI follows the map's optimum down to Dm ~0.3; a hard press then leaves
+    it on the floor, which rises with the demand faster than the servo strokes, so the pressure
+    overshoots the floor's: at 0.9 x 350 bar that was 340.6 bar (vecto_urban_9m 1779.3 s)."""
     delta = -(k[K_PROPORTIONAL_GAIN] * (error - previous_error) + k[K_INTEGRAL_GAIN] * error * k[K_DT])
-    return _limited(k, motor_fraction + delta, demand, measured_speed)
+    x_m = motor_fraction + delta
+    low = k[K_MOTOR_MIN_FRACTION]
+    if demand > 0.0:
+        low = _max(low, motor_fraction_carrying(k, demand, k[K_PI_FLOOR_PRESSURE], measured_speed))
+    return _min(_max(x_m, low), 1.0)
 
 
 @njit(cache=True)
@@ -257,7 +285,9 @@ def strategy_command(k, x_m, x_p, demand, measured_speed, brake_pedal, coast_for
     x_m_min = k[K_MOTOR_MIN_FRACTION]
     policy = k[K_COAST_POLICY]
     if policy != 0.0 and settled:
-        reengage = policy == 1.0 and not brake_pedal > 0.0 and not measured_speed > k[K_REENGAGE_SPEED]
+        # released: at or below REENGAGE_BRAKE_RELEASED (the driver's pedal rests at ~1e-18, not 0)
+        reengage = (policy == 1.0 and not brake_pedal > k[K_REENGAGE_BRAKE]
+                    and not measured_speed > k[K_REENGAGE_SPEED])
         if not measured_speed > k[K_DESTROKE_MIN_SPEED]:
             x_m = 1.0
         elif reengage:
@@ -284,9 +314,10 @@ def wanted_mode(k, requested, brake_pedal, accelerator_pedal, state_of_charge, m
     regeneration speed with room in the accumulator -> REGENERATION, with hysteresis on the pedal
     (it begins past REGENERATION_BRAKE_ON, ends at BRAKE_PEDAL_DEADBAND) and on the state of charge
     (once full, REGENERATION_MAX_STATE_OF_CHARGE, it resumes below
-    REGENERATION_RESUME_STATE_OF_CHARGE); accelerating below the launch-assist speed with energy in
-    the accumulator and a demand it can carry -> DISCHARGE (with hysteresis while discharging);
-    otherwise DRIVE."""
+    REGENERATION_RESUME_STATE_OF_CHARGE); a launch (begun once moving, above ASSIST_MIN_SPEED, and
+    below ASSIST_START_SPEED; going on below
+    the launch-assist speed) with energy in the accumulator and a demand it can carry -> DISCHARGE
+    (with hysteresis while discharging); otherwise DRIVE."""
     regenerating = requested == VALVE_MODE_REGENERATION
     if (brake_pedal > (k[K_BRAKE_DEADBAND] if regenerating else k[K_REGENERATION_BRAKE_ON])
             and measured_speed >= k[K_MIN_REGENERATION_SPEED]
@@ -294,7 +325,8 @@ def wanted_mode(k, requested, brake_pedal, accelerator_pedal, state_of_charge, m
         return VALVE_MODE_REGENERATION
     discharging = requested == VALVE_MODE_DISCHARGE
     if (accelerator_pedal > (k[K_ASSIST_ACCELERATOR_OFF] if discharging else k[K_ASSIST_ACCELERATOR_ON])
-            and measured_speed < k[K_LAUNCH_ASSIST_SPEED]
+            and measured_speed < (k[K_LAUNCH_ASSIST_SPEED] if discharging else k[K_ASSIST_START_SPEED])
+            and (discharging or measured_speed > k[K_ASSIST_MIN_SPEED])
             and state_of_charge > (k[K_ASSIST_MIN_SOC] if discharging else k[K_ASSIST_START_SOC])
             and demand < assist_capacity(k, accumulator_pressure, measured_speed) * (
                 k[K_ASSIST_MARGIN_OFF] if discharging else k[K_ASSIST_MARGIN_ON])):
@@ -312,17 +344,40 @@ def _blocked_after(time_left, dt):
 
 
 @njit(cache=True)
+def prestroke_motor_fraction(k, demand, accumulator_pressure, measured_speed):
+    """The Dm a DISCHARGE begins at: the one carrying the demand at the accumulator's pressure (at
+    most PRESSURE_MARGIN x the limit: the line reaches that pressure in DRIVE before the valve opens),
+    within [min fraction, 1]."""
+    pressure = _min(accumulator_pressure, k[K_FLOOR_PRESSURE])
+    x_m = motor_fraction_carrying(k, _max(demand, 0.0), pressure, measured_speed)
+    return _min(_max(x_m, k[K_MOTOR_MIN_FRACTION]), 1.0)
+
+
+@njit(cache=True)
 def valve_mode_select(k, requested, since_change, blocked_regeneration, blocked_discharge, state_mode, brake_pedal,
-                      accelerator_pedal, state_of_charge, measured_speed, demand, accumulator_pressure):
+                      accelerator_pedal, state_of_charge, measured_speed, demand, accumulator_pressure,
+                      motor_fraction):
     """ValveModeSelector.select: (the mode requested, the time since it changed, the time each of
     REGENERATION and DISCHARGE stays blocked). A mode is held MODE_DWELL s (a change of the brake
     pedal's regeneration aside); one the plant refused (`state_mode` not the mode requested a step
-    before) is not requested again for REFUSED_HOLD s."""
+    before) is not requested again for REFUSED_HOLD s and is given up at once. A DISCHARGE that
+    ended is not begun again for ASSIST_REENTRY_HOLD s (a launch's wavering pedal toggled it every
+    0.5-2 s on vecto_urban_9m).
+
+    A DISCHARGE begins with a pre-stroke: while the measured `motor_fraction` is more than
+    PRESTROKE_TOLERANCE (relative) from `prestroke_motor_fraction`, DRIVE stays requested and the
+    last value returned is that Dm for the strategy to command (NaN otherwise: the valve opens, and
+    in DISCHARGE the plant sets Dm for the pedal's torque), so that the line
+    is at about the accumulator's pressure, and the motor's torque the demand, when valve A opens.
+    Opened at the drive loop's Dm (0.78 at 56 bar, bogota_urban 710.6 s), the accumulator's 298 bar
+    gave 5.4 x the demanded torque, the bus lurched at 1.1 m/s^2, the driver lifted off and the
+    discharge ended 0.2 s later, every 2.3 s."""
     dt = k[K_DT]
     since_change += dt
     blocked_regeneration = _blocked_after(blocked_regeneration, dt)
     blocked_discharge = _blocked_after(blocked_discharge, dt)
-    if requested != VALVE_MODE_DRIVE and state_mode != requested and since_change > dt:   # the plant refused it
+    refused = requested != VALVE_MODE_DRIVE and state_mode != requested and since_change > dt
+    if refused:   # the plant refused it
         if requested == VALVE_MODE_REGENERATION:
             blocked_regeneration = k[K_REFUSED_HOLD]
         else:
@@ -333,9 +388,18 @@ def valve_mode_select(k, requested, since_change, blocked_regeneration, blocked_
             or (wanted == VALVE_MODE_DISCHARGE and blocked_discharge > 0.0)):
         wanted = VALVE_MODE_DRIVE
     pedal_changed = (wanted == VALVE_MODE_REGENERATION) != (requested == VALVE_MODE_REGENERATION)
-    if wanted != requested and (since_change >= k[K_MODE_DWELL] or pedal_changed):
+    change = wanted != requested and (since_change >= k[K_MODE_DWELL] or pedal_changed
+                                      or (refused and k[K_REFUSED_ENDS] != 0.0))
+    prestroke = math.nan
+    if change and wanted == VALVE_MODE_DISCHARGE and requested == VALVE_MODE_DRIVE:
+        target = prestroke_motor_fraction(k, demand, accumulator_pressure, measured_speed)
+        if abs(motor_fraction - target) > k[K_PRESTROKE_TOLERANCE] * target:   # not there yet: DRIVE, stroking
+            change, prestroke = False, target
+    if change:
+        if requested == VALVE_MODE_DISCHARGE:
+            blocked_discharge = _max(blocked_discharge, k[K_ASSIST_REENTRY_HOLD])
         requested, since_change = wanted, 0.0
-    return requested, since_change, blocked_regeneration, blocked_discharge
+    return requested, since_change, blocked_regeneration, blocked_discharge, prestroke
 
 
 @njit(cache=True)
@@ -367,6 +431,6 @@ def power_split_valve_mode(k, brake_pedal):
 
 
 __all__ = ["power_split_displacements", "power_split_valve_mode", "strategy_constants", "strategy_reference", "relative_error", "fuzzy_strategy_inputs",
-           "motor_torque_loss", "torque_floor", "ideal_displacements", "pi_motor_fraction", "fuzzy_motor_fraction",
+           "motor_torque_loss", "motor_fraction_carrying", "torque_floor", "prestroke_motor_fraction", "ideal_displacements", "pi_motor_fraction", "fuzzy_motor_fraction",
            "tractive_torque_estimate", "estimator_update", "thesis_inputs", "ready_motor_fraction", "strategy_command", "assist_capacity",
            "wanted_mode", "valve_mode_select", "COAST_POLICY_CODES", "STRATEGY_CODES"]

@@ -71,7 +71,8 @@ from hhbus_hst_ctrl.constants import (ASSIST_ACCELERATOR, ASSIST_MIN_STATE_OF_CH
                                       ASSIST_START_STATE_OF_CHARGE, ASSIST_TORQUE_MARGIN, COAST_DELAY,
                                       COAST_POLICIES, DESTROKE_MIN_SPEED, EMOTOR_SPEED_FLOOR, REENGAGE_SPEED,
                                       REENGAGE_POWER, FUZZY_PROPORTIONAL_GAIN, FUZZY_SCHEDULE_FRACTION, LAUNCH_ASSIST_SPEED,
-                                      MODE_DWELL, PI_INTEGRAL_GAIN, PI_PROPORTIONAL_GAIN, PRESSURE_MARGIN,
+                                      MODE_DWELL, PI_FLOOR_PRESSURE_MARGIN, PI_INTEGRAL_GAIN, PI_PROPORTIONAL_GAIN,
+                                      PRESSURE_MARGIN,
                                       REFUSED_HOLD, THESIS_CONTROLLER_FIS)
 from hhbus_hst_ctrl.contract import GuardedStrategy
 from hhbus_hst_ctrl.registry import builtin_strategy_names, find_strategy, register_strategy
@@ -106,17 +107,18 @@ class ValveModeSelector:
         """Tractive torque the accumulator can give at its pressure, full motor displacement (eq. 5.5)."""
         return _kernels.assist_capacity(self._constants, state.accumulator_pressure, measured(state, "vehicle_speed"))
 
-    def select(self, state: PlantStateSample) -> int:
+    def select(self, state: PlantStateSample) -> tuple[int, float]:
+        """(the valve mode requested, the Dm of a DISCHARGE's pre-stroke or NaN: kernels.valve_mode_select)."""
         blocked = self.blocked
-        requested, self.since_change, regeneration, discharge = _kernels.valve_mode_select(
+        requested, self.since_change, regeneration, discharge, prestroke = _kernels.valve_mode_select(
             self._constants, self.requested, self.since_change, blocked.get(VALVE_MODE_REGENERATION, 0.0),
             blocked.get(VALVE_MODE_DISCHARGE, 0.0), state.valve_mode, state.brake_pedal, state.accelerator_pedal,
             state.accumulator_state_of_charge, measured(state, "vehicle_speed"), state.tractive_torque_demand,
-            state.accumulator_pressure)
+            state.accumulator_pressure, measured(state, "motor_displacement_fraction"))
         self.blocked = {m: t for m, t in ((VALVE_MODE_REGENERATION, regeneration), (VALVE_MODE_DISCHARGE, discharge))
                         if t > 0.0}
         self.requested = int(requested)
-        return self.requested
+        return self.requested, float(prestroke)
 
 
 class _Reference:
@@ -182,12 +184,14 @@ class Strategy:
         x_m, x_p, enabled, self.coast_for = _kernels.strategy_command(
             self._command_constants, x_m, x_p, state.tractive_torque_demand, measured(state, "vehicle_speed"),
             state.brake_pedal, self.coast_for)
+        valve_mode, prestroke = self.modes.select(state) if self.modes else (VALVE_MODE_DRIVE, math.nan)
+        if prestroke == prestroke:   # a DISCHARGE's pre-stroke (kernels.valve_mode_select) commands Dm
+            x_m = prestroke
         self.motor_fraction, self.pump_fraction = x_m, x_p
         return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_m),
                                 pump_displacement_fraction=float(x_p),
                                 reference_emotor_speed=optimum[0] if optimum else math.nan,
-                                valve_mode=self.modes.select(state) if self.modes else VALVE_MODE_DRIVE,
-                                emotor_enabled=bool(enabled))
+                                valve_mode=valve_mode, emotor_enabled=bool(enabled))
 
 
 @register_strategy("fixed")
@@ -238,10 +242,12 @@ class _SpeedTracker(Strategy):
 
 @register_strategy("pi")
 class PiStrategy(_SpeedTracker):
-    """Velocity-form PI on the relative e-motor speed error: dDm = -(Kp de + Ki e dt)."""
+    """Velocity-form PI on the relative e-motor speed error: dDm = -(Kp de + Ki e dt), its torque floor
+    at `floor_pressure_margin` x the pressure limit (kernels.pi_motor_fraction)."""
     name = "pi"
     proportional_gain = PI_PROPORTIONAL_GAIN  # 1 per unit relative error
     integral_gain = PI_INTEGRAL_GAIN          # 1/s per unit relative error
+    floor_pressure_margin = PI_FLOOR_PRESSURE_MARGIN  # the floor's pressure, x the limit (PRESSURE_MARGIN: 340.6 bar)
 
     def _displacements(self, state, optimum):
         if optimum is None:
@@ -268,7 +274,7 @@ class FuzzyStrategy(_SpeedTracker):
 
     def __init__(self, params, dt, optimal_map=None, fis_path=None, regeneration=False, coast_policy=None):
         """`fis_path`: the controller's .fis (default: hst_controller.fis of the parameters' data directory)."""
-        from hhbus_fuzzy.fis import read_fis_warm
+        from hhbus_fuzzy.fis import read_fis_warm  # deferred: the fuzzy engine (15-20 ms) only for a fuzzy strategy
 
         # warm (caches built), read once per process while the file is unchanged
         self.system = read_fis_warm(fis_path or DataDirectory.resolve(params.source_directory, check=False).controller_fis)
