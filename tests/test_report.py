@@ -19,16 +19,16 @@ from hhbus_plant.params import load_parameters
 ROOT = Path(__file__).resolve().parents[1]
 FIGURES = {"report_speed.png", "report_pedals.png", "report_emotor_speed.png", "report_displacement.png",
            "report_power.png", "report_pressure_efficiency.png", "report_accumulator.png",
-           "report_cruise_zoom.png"}  # the square signal's cruise (issue 24)
+           "report_cruise_zoom.png"}  # the cycle's cruise (issue 24)
 
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     params = load_parameters().with_plant("quasi_static")  # the quasi-static plant's numbers, whatever the default
-    cycle = load_cycle("square")
+    cycle = load_cycle("sort1")
     short = cycle.resample(0.01)
     from dataclasses import replace
-    n = 6000  # 60 s: a launch, a cruise, a regenerative stop
+    n = 5000  # 50 s: a launch, a cruise, a regenerative stop (from 17 s), an assisted launch (from 45 s)
     short = replace(short, time=short.time[:n], speed=short.speed[:n], acceleration=short.acceleration[:n], grade=short.grade[:n])
     strategy = make_strategy("fuzzy", params, 0.01, regeneration=True)
     result = run_closed_loop(short, "fuzzy", params, 0.01, strategy=strategy)
