@@ -40,12 +40,11 @@ say() { echo "[setup] $*"; }
 die() { echo "[setup] error: $*" >&2; exit 1; }
 
 sha_of_files() {
-    # sha256 over the names and contents of the given files (sorted, stable).
-    local f
-    for f in "$@"; do
-        printf '%s\n' "${f#"$ROOT"/}"
-        sha256sum < "$f"
-    done | sha256sum | cut -d' ' -f1
+    # sha256 over the names (relative to the root: a moved checkout keeps its stamps) and contents of
+    # the given files, in one sha256sum process (one per file took ~0.1 s of every ./hhbus call)
+    local f rel=()
+    for f in "$@"; do rel+=("${f#"$ROOT"/}"); done
+    (cd "$ROOT" && sha256sum -- "${rel[@]}") | sha256sum | cut -d' ' -f1
 }
 
 requirements_key() {
@@ -59,7 +58,7 @@ build_key() {
             -type f \( -name package.xml -o -name setup.py -o -name setup.cfg -o -name CMakeLists.txt \
                        -o -name '*.msg' -o -name '*.srv' -o -name '*.action' -o -path '*/resource/*' \) -print \
         | LC_ALL=C sort)
-    files+=("${BASH_SOURCE[0]}")
+    files+=("$ROOT/tools/setup.sh")
     { sha_of_files "${files[@]}"; cat "$REQ_STAMP" 2>/dev/null || true; } | sha256sum | cut -d' ' -f1
 }
 
@@ -81,7 +80,7 @@ if [[ ! -x "$VENV/bin/python" ]]; then
     "$PYTHON" -m venv "$VENV"
     rm -f "$REQ_STAMP"
 fi
-venv_ver="$("$VENV/bin/python" -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null || echo '?')"
+venv_ver="$("$VENV/bin/python" -S -c 'import sys; print("%d.%d" % sys.version_info[:2])' 2>/dev/null || echo '?')"  # -S: not the wheels' .pth (80 ms)
 [[ "$venv_ver" == "3.11" ]] || die "$VENV has Python $venv_ver, not 3.11; remove it and run again"
 
 # The ros_wheels_bootstrapper .pth re-executes every interpreter of the venv to set
