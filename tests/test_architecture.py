@@ -111,6 +111,8 @@ def test_every_other_code_name_is_defined_in_a_named_module():
         except (ImportError, AttributeError):
             continue
         objects = [obj] + ([v for v in vars(obj).values()] if inspect.ismodule(obj) else [])
+        if inspect.ismodule(obj):   # a module named whole is known by its own name too (`gateway_node`),
+            known.add(obj.__name__.rsplit(".", 1)[-1])   # whether or not its package imported it before
         for o in objects:
             known.add(getattr(o, "__name__", ""))
             if inspect.ismodule(o):

@@ -43,12 +43,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 from numba import njit
 
-from hhbus_common.kernels import _max, _min, sources_key
+from hhbus_common.kernels import _max, _min, call_tree, recompile_call_tree, sources_key
 from hhbus_analysis.metrics import J_PER_KWH
 from hhbus_plant import accumulator as ac
 from hhbus_plant import hst_point as qs
 from hhbus_plant import idle, plant_kernels
-from hhbus_plant.components import wilson
 from hhbus_plant.components.wilson import leakage_flow, torque_loss
 from hhbus_plant.hst import point_constants
 from hhbus_plant.hst_point import evaluate_point
@@ -117,8 +116,9 @@ class _IdleTable:
         return np.interp(np.abs(pump_speed), self.speed, self.power)
 
 
-# the sources the kernels' machine code embeds (hhbus_common.kernels.sources_key): the HST point
-SOURCE_KEY = sources_key(sys.modules[__name__], qs, plant_kernels, wilson, _max)
+# SOURCE_KEY (set below the kernels) hashes the files of every njit function they call
+# (hhbus_common.kernels.call_tree, read from the code) and of the modules whose constants they compile
+_CONSTANT_MODULES = ("hhbus_plant.plant_kernels",)
 _LIMITS = (qs.E_LIMIT_PRESSURE_RELIEF, qs.E_LIMIT_MOTOR_SPEED, qs.E_LIMIT_PUMP_SPEED, qs.E_LIMIT_EMOTOR_TORQUE,
            qs.E_LIMIT_EMOTOR_POWER, qs.E_LIMIT_EMOTOR_SPEED, qs.E_LIMIT_MOTOR_TORQUE)   # hst.LIMIT_NAMES
 (L_RELIEF, L_MOTOR_SPEED, L_PUMP_SPEED, L_EM_TORQUE, L_EM_POWER, L_EM_SPEED, L_MOTOR_TORQUE) = _LIMITS
@@ -218,10 +218,8 @@ def _kernel_inputs(params: BusParameters, demand: CycleDemand, idle_table: _Idle
     embeds other sources than the files they call into hold now (numba's cache follows a function's
     own file only)."""
     if not _FRESH:
-        if source_key() != SOURCE_KEY:
-            for kernel in (source_key, grid_costs, drive_bound_kernel, best_drive_kernel,
-                           regeneration_bound_kernel):
-                kernel.recompile()
+        if source_key() != SOURCE_KEY:   # every cache of the kernels' call trees flushed, then recompiled
+            recompile_call_tree(source_key, *_KERNELS)
         _FRESH.append(True)
     return (point_constants(params), np.ascontiguousarray(demand.torque, dtype=float),
             np.ascontiguousarray(demand.speed, dtype=float),
@@ -350,6 +348,15 @@ def regeneration_bound_kernel(c, torque, speed, motor_acc, drives, carries, volu
                 options[i] = _min(options[i], idle * dt + np.interp(new_volume, volumes, cost_to_go))
         cost_to_go[:] = options
     return cost_to_go[-1], uncarried
+
+
+
+#: the kernels whose machine code SOURCE_KEY vouches for, and the modules it comes from: every njit
+#: function they call (hhbus_common.kernels.call_tree) and _CONSTANT_MODULES
+_KERNELS = (grid_costs, drive_bound_kernel, best_drive_kernel, regeneration_bound_kernel)
+SOURCE_MODULES = tuple(sorted({getattr(d, "py_func", d).__module__ for kernel in _KERNELS for d in call_tree(kernel)}
+                              | {__name__} | set(_CONSTANT_MODULES)))
+SOURCE_KEY = sources_key(*(sys.modules[name] for name in SOURCE_MODULES))
 
 
 def converged(bound, params: BusParameters, cycle, dt: float | None = None, grid: int | None = None) -> BoundResult:
