@@ -182,3 +182,21 @@ def test_cruise_ripple_per_strategy(strategy):
     assert s["cruise_s"] > 20.0
     assert s["em_speed_ripple_pct"] <= 0.3, s["em_speed_ripple_pct"]
     assert s["power_ripple_pct"] <= 1.0, s["power_ripple_pct"]
+
+
+def test_mode_change_jerk_counts_the_steps_within_its_window_of_a_change():
+    """A 1 m/s^2 step of the acceleration at a valve-mode change is 1 / dt m/s^3; one 0.5 s after the
+    change, outside MODE_CHANGE_WINDOW_S, is not counted; no change: NaN."""
+    from hhbus_analysis.control_quality import MODE_CHANGE_WINDOW_S, mode_change_steps
+    dt = 0.01
+    t = np.arange(200) * dt
+    mode = np.where(t >= 0.5, 1.0, 0.0)        # one change, at sample 50
+    a = np.zeros(200)
+    a[50:] += 0.2                              # 0.2 m/s^2 as the mode changes
+    a[100:] += 1.0                             # 1 m/s^2 0.5 s later
+    changes, largest, last = mode_change_steps(t, mode, a)
+    assert (changes, last) == (1, t[50]) and largest == pytest.approx(0.2)
+    a[60:] += 0.5                              # 0.1 s after the change: inside the window
+    assert mode_change_steps(t, mode, a)[1] == pytest.approx(0.5)
+    assert 0.1 < MODE_CHANGE_WINDOW_S < 0.5
+    assert mode_change_steps(t, np.zeros(200), a)[:2] == (0, -math.inf)

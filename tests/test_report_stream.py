@@ -21,7 +21,8 @@ EXACT = {"cycle", "strategy", "mode", "duration_s", "distance_km", "energy_elect
          "kwh_per_km", "max_pressure_bar", "limit_violations", "cruise_s", "launches",
          "launch_accelerator_reversals_max", "launch_accelerator_reversals_median", "launch_accelerator_overshoot_max",
          "launch_accelerator_overshoot_median", "launch_pressure_p2p_bar_max", "launch_pressure_p2p_bar_median",
-         "pedal_flips", "relief_energy_j", "relief_open_s", "relief_pressure_bar", "max_pressure_of_relief_pct"}
+         "pedal_flips", "relief_energy_j", "relief_open_s", "relief_pressure_bar", "max_pressure_of_relief_pct",
+         "valve_mode_changes", "mode_change_jerk_max_m_s3"}
 REL = 1e-12
 
 
@@ -64,7 +65,8 @@ def synthetic_run(n=40_000, dt=0.01, seed=1):
     rows = {"time": t, "vehicle_speed": v, "reference_speed": ref, "distance": d, "energy_electric": e,
             "energy_wheel_positive": 0.8 * e, "emotor_speed": w, "optimal_emotor_speed": w_opt,
             "tractive_torque": acc - brk, "pressure": p, "limit_violations": np.cumsum(p > 60e5),
-            "valve_mode": np.where((t > 250) & (t < 252), 1, 0),
+            "valve_mode": np.where(((t > 250) & (t < 252)) | ((t > 30) & (t < 30.2)), 1, 0),
+            "vehicle_acceleration": np.diff(v, prepend=v[0]) / dt + rng.normal(0, 0.01, n),
             "emotor_electric_power": 1e4 * acc + rng.normal(0, 100, n),
             "motor_displacement_fraction": np.clip(0.5 + 0.3 * np.sin(t / 7), 0, 1),
             "pump_displacement_fraction": np.clip(0.9 + 0.1 * np.sin(t / 3), 0, 1),
@@ -101,6 +103,7 @@ def test_streamed_summary_equals_the_whole_arrays(sizes, monkeypatch):
     whole = whole_summary(rows)
     if sizes != [1]:  # (row by row: the first 60 s only, one launch)
         assert whole["launches"] >= 3 and whole["pedal_flips"] >= 1 and whole["cruise_s"] > 50
+    assert whole["valve_mode_changes"] == (4 if sizes != [1] else 2) and whole["mode_change_jerk_max_m_s3"] > 0
     assert_same(streamed_summary(rows, sizes), whole)
 
 

@@ -35,7 +35,9 @@ CONTROL_COLUMNS = (("em_speed_ripple_pct", "EM speed ripple %", "{:.2f}"), ("pow
                    ("launches", "launches", "{:d}"), ("launch_accelerator_reversals_max", "launch reversals max", "{:.0f}"),
                    ("launch_accelerator_overshoot_max", "launch overshoot max", "{:.2f}"),
                    ("launch_pressure_p2p_bar_max", "launch p p-p max bar", "{:.0f}"),
-                   ("pedal_flips", "pedal flips", "{:d}"), ("max_pressure_of_relief_pct", "max p % of relief", "{:.1f}"),
+                   ("pedal_flips", "pedal flips", "{:d}"), ("valve_mode_changes", "mode changes", "{:d}"),
+                   ("mode_change_jerk_max_m_s3", "mode-change jerk max m/s3", "{:.0f}"),
+                   ("max_pressure_of_relief_pct", "max p % of relief", "{:.1f}"),
                    ("relief_energy_j", "relief J", "{:.0f}"))
 
 

@@ -36,6 +36,12 @@ and the commands of that step (hhbus_analysis.metrics.summarize pairs them). Def
 - **pedal flips** (`pedal_flips`): a pedal is pressed above PEDAL_ON; a flip is a change from the
   brake alone to the accelerator alone, or back, with less than FLIP_DWELL_S (0.3 s) between them
   (samples with neither pedal pressed, or both). A count per run.
+- **valve-mode change jerk** (`mode_change_jerk`): the largest |a(k) - a(k-1)| / dt of the vehicle's
+  acceleration (PlantState.vehicle_acceleration; m/s^3) at the samples within MODE_CHANGE_WINDOW_S
+  (0.3 s) of the last change of the plant's valve mode (PlantState.valve_mode, the sample where it
+  changed included), the worst over the run (NaN without a change), and the number of changes. The
+  handovers between the accumulator and the e-motor (docs/controller.md) show here; the run's other
+  steps (a launch, a stop at standstill) do not.
 - **relief valve**: the energy dissipated in it over the run (PlantState.energy_relief, J; the
   dynamic plant's line integrates int p Q_relief dt, the quasi-static plant clamps the pressure and
   reports 0), the seconds with flow through it, and the run's highest pressure as a share of its
@@ -59,10 +65,11 @@ PLATEAU_S = 1.0  # s
 LAUNCH_MAX_S = 20.0  # s
 LAUNCH_PRESSURE_WINDOW_S = 2.5  # s
 FLIP_DWELL_S = 0.3  # s
+MODE_CHANGE_WINDOW_S = 0.3  # s after a change of the valve mode that its jerk counts
 DRIVING_SPEED = 0.5  # m/s, as hhbus_analysis.metrics: the e-motor speed error counts above it
 # the PlantState fields control_quality reads beyond the run metrics' (summarize's `control`)
 STATE_COLUMNS = ("emotor_electric_power", "motor_displacement_fraction", "pump_displacement_fraction",
-                 "accelerator_pedal", "brake_pedal", "energy_relief", "relief_flow")
+                 "accelerator_pedal", "brake_pedal", "energy_relief", "relief_flow", "vehicle_acceleration")
 
 
 def step_of(time) -> float:
@@ -234,6 +241,23 @@ def pedal_flips(accelerator, brake, dt: float) -> int:
     return int(np.count_nonzero(gap < FLIP_DWELL_S - 1e-9))
 
 
+def mode_change_steps(time, valve_mode, vehicle_acceleration, last_change=-math.inf):
+    """`mode_change_jerk`'s part of samples 1.. of the arrays against the sample before each (sample 0
+    only as that; a caller that streams gives its last row again first, and `last_change` from its
+    previous call): (the number of changes, the largest |a(k) - a(k-1)| within MODE_CHANGE_WINDOW_S of
+    the last change, -inf without one, the time of the last change)."""
+    t = np.asarray(time, dtype=float)
+    m = np.asarray(valve_mode, dtype=float)
+    a = np.asarray(vehicle_acceleration, dtype=float)
+    if t.size < 2:
+        return 0, -math.inf, last_change
+    changed = m[1:] != m[:-1]
+    last = np.maximum.accumulate(np.r_[last_change, np.where(changed, t[1:], -math.inf)])[1:]
+    inside = t[1:] - last <= MODE_CHANGE_WINDOW_S
+    step = np.abs(a[1:] - a[:-1])[inside]
+    return int(np.count_nonzero(changed)), float(np.max(step)) if step.size else -math.inf, float(last[-1])
+
+
 def _worst_median(values, prefix: str, scale: float = 1.0) -> dict:
     finite = np.asarray([x for x in values if math.isfinite(x)], dtype=float)
     if not finite.size:
@@ -244,7 +268,7 @@ def _worst_median(values, prefix: str, scale: float = 1.0) -> dict:
 def control_quality(*, time, reference_speed, vehicle_speed, emotor_speed, optimal_emotor_speed,
                     emotor_electric_power, pressure, motor_displacement_fraction, pump_displacement_fraction,
                     accelerator_pedal, brake_pedal, distance, tractive_torque, valve_mode=None,
-                    energy_relief=None, relief_flow=None, relief_pressure=None) -> dict:
+                    energy_relief=None, relief_flow=None, relief_pressure=None, vehicle_acceleration=None) -> dict:
     """The control-quality keys of summary.json (SI in, the units in the key names out)."""
     time = np.asarray(time, dtype=float)
     dt = step_of(time)
@@ -270,6 +294,10 @@ def control_quality(*, time, reference_speed, vehicle_speed, emotor_speed, optim
         **_worst_median([r["pressure_p2p"] for r in runs], "launch_pressure_p2p_bar", BAR),
         "pedal_flips": pedal_flips(accelerator_pedal, brake_pedal, dt),
     }
+    if valve_mode is not None and vehicle_acceleration is not None:
+        changes, largest, _ = mode_change_steps(time, valve_mode, vehicle_acceleration)
+        out["valve_mode_changes"] = changes
+        out["mode_change_jerk_max_m_s3"] = largest / dt if changes else math.nan
     if energy_relief is not None:
         out["relief_energy_j"] = float(np.asarray(energy_relief, dtype=float)[-1])
     if relief_flow is not None:

@@ -178,6 +178,7 @@ class StreamingSummary:
         self.alone = None  # (global index, accelerator?) of the last sample with one pedal alone
         self.press = _Press()
         self.launches: list[dict] = []
+        self.mode_changes, self.mode_jerk, self.mode_last_change = 0, -math.inf, -math.inf  # mode_change_steps
 
     # -------------------------------------------------------------------------------- input
     def add(self, batch: dict) -> None:
@@ -254,6 +255,15 @@ class StreamingSummary:
         n_all = self.avail if final else None
         base = self.base
         col = self.buf
+        # the valve-mode change jerk: rows [max(a, 1), b) against the row before each (kept: behind >= 2)
+        lo = max(a, 1)
+        if b > lo:
+            sl_mode = slice(lo - 1 - base, b - base)
+            changes, largest, self.mode_last_change = cq.mode_change_steps(
+                col["time"][sl_mode], col["valve_mode"][sl_mode], col["vehicle_acceleration"][sl_mode],
+                self.mode_last_change)
+            self.mode_changes += changes
+            self.mode_jerk = max(self.mode_jerk, largest)
         half_c, half_m, plateau_n, lmax, p2p_n = self.windows
         sl = slice(a - base, b - base)
         ref = col["reference_speed"]
@@ -423,6 +433,8 @@ class StreamingSummary:
             **cq._worst_median([r["overshoot"] for r in runs], "launch_accelerator_overshoot"),
             **cq._worst_median([r["pressure_p2p"] for r in runs], "launch_pressure_p2p_bar", BAR),
             "pedal_flips": int(flips),
+            "valve_mode_changes": self.mode_changes,
+            "mode_change_jerk_max_m_s3": self.mode_jerk / dt if self.mode_changes else math.nan,
             "relief_energy_j": float(self.last["energy_relief"]),
             "relief_open_s": float(self.counts["relief_open"]) * dt,
         }
