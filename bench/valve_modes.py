@@ -7,8 +7,8 @@ speed (`assist_start_speed` = LAUNCH_ASSIST_SPEED), begun again at once after it
 (`assist_reentry_hold` 0), the PI's torque floor at PRESSURE_MARGIN (`floor_pressure_margin`) and `destroke`'s
 re-engagement at a brake pedal of exactly 0 (`reengage_brake_released` 0), a discharge begun at
 standstill (`assist_min_speed` -inf), a refused one requested on to the end of its dwell
-(`refused_ends_request` False) and valve A opened at once, at the drive loop's Dm
-(`prestroke_tolerance` inf). `after` is the defaults.
+(`refused_ends_request` False) and valve A opened at once, at the drive loop's Dm, for a DISCHARGE
+or a REGENERATION (`prestroke_tolerance` inf). `after` is the defaults.
 
 For each cycle and variant: energy (kWh/km), the highest line pressure, the requested valve-mode
 changes (all, those within MODE_CHATTER s of the one before, and the plant's own: it falls back to
@@ -51,7 +51,8 @@ BEFORE = {"assist_start_speed": LAUNCH_ASSIST_SPEED, "assist_min_speed": -math.i
           "refused_ends_request": False, "floor_pressure_margin": PRESSURE_MARGIN, "reengage_brake_released": 0.0,
           "prestroke_tolerance": math.inf}
 POLICIES = {"before": BEFORE, "after": {}}
-KEYS = ("kwh_per_km", "max_pressure_bar", "em_speed_error_pct", "em_speed_ripple_pct", "power_ripple_pct")
+KEYS = ("kwh_per_km", "max_pressure_bar", "em_speed_error_pct", "em_speed_ripple_pct", "power_ripple_pct",
+        "mode_change_jerk_max_m_s3")
 
 
 def mode_figures(run, dt: float = DT) -> dict:
@@ -166,8 +167,10 @@ def main() -> None:
             keys = list(figures[policies[0]])
             print(f"{cycle_name:14s} {name:12s} " + "  ".join(
                 f"{key}=" + "->".join(f"{figures[label][key]:.4g}" for label in policies) for key in keys), flush=True)
+    finite = {run: {label: {k: (v if not isinstance(v, float) or math.isfinite(v) else None) for k, v in f.items()}
+                    for label, f in figures.items()} for run, figures in out.items()}   # NaN (no change): null
     text = json.dumps({"policies": {label: {k: (v if math.isfinite(v) else "inf") for k, v in POLICIES[label].items()}
-                                    for label in policies}, "figures": out})
+                                    for label in policies}, "figures": finite}, allow_nan=False)
     if args.json:
         atomic_write(args.json, text + "\n")
     print(text)

@@ -8,7 +8,9 @@ strategy's attributes restore (bench/valve_modes.py BEFORE):
   ASSIST_REENTRY_HOLD s after it ended (vecto_urban_9m's wavering launches);
 - pi's torque floor at PI_FLOOR_PRESSURE_MARGIN (vecto_urban_9m 1779.3 s: 340.6 bar);
 - `destroke` re-engages at the driver's released pedal, which rests at ~1e-18, not 0;
-- a DISCHARGE's valve opens once Dm carries the demand at the accumulator's pressure (the pre-stroke).
+- a DISCHARGE's valve opens once Dm carries the demand at the accumulator's pressure, a REGENERATION's
+  once Dm brakes with the driver's brake torque (the pre-stroke);
+  at 1 m/s a REGENERATION opened at once made a 30-50 ms limit cycle with the line's trapped pressure.
 
 On the compiled loop (equal to the in-process loop bit for bit: tests/test_compiled_loop.py). No ROS.
 """
@@ -171,3 +173,31 @@ def test_pi_pressure_after_a_fade_on_vecto(params):
     highest = {label: float(_run(params, "vecto_urban_9m", 1790.0, "pi", policy).series("pressure").max()) / 1e5
                for label, policy in (("before", BEFORE), ("after", {}))}
     assert highest["before"] > 335.0 and highest["after"] < 320.0, highest   # 340.6 -> ~300 bar
+
+
+def test_a_regeneration_begins_with_a_prestroke_to_the_brake_torque(k):
+    from hhbus_common.signals import VALVE_MODE_REGENERATION as REGEN
+    speed, brake = 5.0, 0.05       # a light pedal at 18 km/h
+    target = kernels.regeneration_motor_fraction(k, brake, ACCUMULATOR, speed)
+    assert 0.0 < target < 0.5
+    args = (k, DRIVE, 1.0, 0.0, 0.0, DRIVE, brake, 0.0, 0.5, speed, 0.0, ACCUMULATOR)
+    requested, *_, stroke = kernels.valve_mode_select(*args, 0.9)            # the drive loop's Dm: stroking
+    assert requested == DRIVE and stroke == target
+    requested, *_, stroke = kernels.valve_mode_select(*args, target)         # there: the valve opens
+    assert requested == REGEN and np.isnan(stroke)
+    stronger = kernels.regeneration_motor_fraction(k, 2 * brake, ACCUMULATOR, speed)
+    assert stronger > target       # the brake torque's Dm rises with the pedal
+
+
+def test_no_regeneration_limit_cycle_at_its_minimum_speed_on_vecto(params):
+    """fuzzy+regen, vecto_urban_9m 1317-1319 s: the bus at 1 m/s with the brake on. Opened at once, a
+    REGENERATION began at 1.01 m/s, braked the bus below 1.0 in a step, ended, and the line's trapped
+    pressure drove it back above 1.0: a change every 30-50 ms, the acceleration -2.6 / +1.1 m/s^2.
+    With the pre-stroke it does not begin there."""
+    changes = {}
+    for label, policy in (("before", {"prestroke_tolerance": np.inf}), ("after", {})):
+        run = _run(params, "vecto_urban_9m", 1319.0, "fuzzy+regen", policy)
+        t, mode = run.series("time"), run.series("valve_mode")
+        window = t[1:] >= 1317.0
+        changes[label] = int((np.diff(mode)[window] != 0).sum())
+    assert changes["before"] >= 10 and changes["after"] <= 1, changes

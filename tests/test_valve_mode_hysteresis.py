@@ -63,13 +63,14 @@ def test_a_full_accumulator_is_charged_again_only_below_the_resume_level(k):
 def _mode_changes(params, hysteresis=True):
     """The times (s) of fuzzy+regen's requested valve-mode changes over bogota_urban's first 660 s,
     compiled; without `hysteresis` the selector as before it (no deadband, regeneration from any
-    brake pedal, charging to full again at once)."""
+    brake pedal, charging to full again at once, valve A opened without a pre-stroke)."""
     cycle = load_cycle("bogota_urban", dt=DT).head(660.0)
     loop = build_loop(cycle, params, DT, variant="fuzzy+regen")
     if not hysteresis:
         strategy = loop[2]
         strategy.brake_deadband = strategy.regeneration_brake_on = 0.0
         strategy.regeneration_resume_soc = REGENERATION_MAX_STATE_OF_CHARGE
+        strategy.prestroke_tolerance = np.inf   # and valve A opened at once, as then (no pre-stroke)
     run = run_compiled(cycle, params, DT, variant="fuzzy+regen", loop=loop)
     requested = run.hst_commands[:, 4]
     assert (requested == REGENERATION).any()                   # it regenerates

@@ -24,7 +24,9 @@ ASSIST_MIN_SPEED = 0.1  # m/s: a discharge begins only once the bus moves (the p
 ASSIST_REENTRY_HOLD = 2.0  # s: after a discharge ends no new one begins for this long (the launch's pedal wavers)
 PRESTROKE_TOLERANCE = 0.15  # 1: a DISCHARGE's valve opens once the measured Dm is within 15 % of the Dm carrying the
 #   demand at the accumulator's pressure (kernels.valve_mode_select's pre-stroke; the motor's torque then within ~15 %
-#   of the demand as the valve opens). Opened at once, at the drive loop's Dm, it gave 5.4 x the demand
+#   of the demand as the valve opens). Opened at once, at the drive loop's Dm, it gave 5.4 x the demand. The same for
+#   a REGENERATION, at the Dm of the driver's brake torque (opened at once: 4 x a light pedal's braking)
+PRESTROKE_MIN_BAND = 0.02  # 1: the pre-stroke's band is at least this wide (a sensed Dm's noise never holds a mode off)
 ASSIST_ACCELERATOR = (0.15, 0.10)  # a discharge begins above 15 % accelerator and ends below 10 %: it
 #   assists launches and accelerations, not a cruise (issue 24: a discharge running out in cruise was a
 #   mode-switch transient of 14-30 % power ripple)

@@ -45,8 +45,8 @@ from hhbus_plant.maps.kernels import lookup_kernel
  # the power split's strategy
  K_MAP_MAX_TORQUE, K_REGENERATE,
  # the transients (docs/controller.md "The launch assist's start and re-entry, and pi's torque floor")
- K_ASSIST_START_SPEED, K_ASSIST_MIN_SPEED, K_ASSIST_REENTRY_HOLD, K_REFUSED_ENDS, K_PI_FLOOR_PRESSURE, K_REENGAGE_BRAKE, K_PRESTROKE_TOLERANCE,
- N_CONSTANTS) = range(53)
+ K_ASSIST_START_SPEED, K_ASSIST_MIN_SPEED, K_ASSIST_REENTRY_HOLD, K_REFUSED_ENDS, K_PI_FLOOR_PRESSURE, K_REENGAGE_BRAKE, K_PRESTROKE_TOLERANCE, K_MAX_BRAKING_FORCE,
+ N_CONSTANTS) = range(54)
 COAST_POLICY_CODES = {name: code for code, name in enumerate(C.COAST_POLICIES)}   # hold 0, destroke 1, freewheel 2
 STRATEGY_CODES = {"fixed": 0, "ideal": 1, "fuzzy": 2, "pi": 3, "fuzzy_thesis": 4,   # the compiled loop's switch
                   "power_split": 5}
@@ -109,6 +109,7 @@ def strategy_constants(strategy) -> np.ndarray:
     k[K_REENGAGE_BRAKE] = getattr(strategy, "reengage_brake_released", C.REENGAGE_BRAKE_RELEASED)
     # the discharge's pre-stroke: the valve opens once Dm is within this share of the accumulator's Dm (inf: at once)
     k[K_PRESTROKE_TOLERANCE] = getattr(strategy, "prestroke_tolerance", C.PRESTROKE_TOLERANCE)
+    k[K_MAX_BRAKING_FORCE] = v.max_braking_force   # N at a full brake pedal (mu m g): the regeneration's pre-stroke
     return k
 
 
@@ -354,6 +355,20 @@ def prestroke_motor_fraction(k, demand, accumulator_pressure, measured_speed):
 
 
 @njit(cache=True)
+def regeneration_motor_fraction(k, brake_pedal, accumulator_pressure, measured_speed):
+    """The Dm a REGENERATION begins at: the one whose pumping torque at the accumulator's pressure is
+    the driver's brake torque (the pedal x mu m g at the wheels, through the differential: the plant's
+    own target in REGENERATION, docs/dynamic_plant.md), eq. 5.5 with the torque loss on the shaft's
+    side, within [min fraction, 1]."""
+    w_m = measured_speed / k[K_WHEEL_RADIUS] * k[K_DIFFERENTIAL_RATIO]
+    wanted = brake_pedal * k[K_MAX_BRAKING_FORCE] * k[K_WHEEL_RADIUS] * k[K_DIFFERENTIAL_EFFICIENCY] / k[
+        K_DIFFERENTIAL_RATIO]
+    pressure = _max(accumulator_pressure, 1.0)
+    x_m = (wanted - motor_torque_loss(k, pressure, w_m)) / (k[K_MOTOR_DISPLACEMENT] * pressure)
+    return _min(_max(x_m, k[K_MOTOR_MIN_FRACTION]), 1.0)
+
+
+@njit(cache=True)
 def valve_mode_select(k, requested, since_change, blocked_regeneration, blocked_discharge, state_mode, brake_pedal,
                       accelerator_pedal, state_of_charge, measured_speed, demand, accumulator_pressure,
                       motor_fraction):
@@ -364,14 +379,19 @@ def valve_mode_select(k, requested, since_change, blocked_regeneration, blocked_
     ended is not begun again for ASSIST_REENTRY_HOLD s (a launch's wavering pedal toggled it every
     0.5-2 s on vecto_urban_9m).
 
-    A DISCHARGE begins with a pre-stroke: while the measured `motor_fraction` is more than
-    PRESTROKE_TOLERANCE (relative) from `prestroke_motor_fraction`, DRIVE stays requested and the
+    A DISCHARGE or a REGENERATION begins with a pre-stroke: while the measured `motor_fraction` is
+    more than PRESTROKE_TOLERANCE (relative; at least PRESTROKE_MIN_BAND) from the Dm the mode begins
+    at (`prestroke_motor_fraction`, `regeneration_motor_fraction`), DRIVE stays requested and the
     last value returned is that Dm for the strategy to command (NaN otherwise: the valve opens, and
     in DISCHARGE the plant sets Dm for the pedal's torque), so that the line
     is at about the accumulator's pressure, and the motor's torque the demand, when valve A opens.
     Opened at the drive loop's Dm (0.78 at 56 bar, bogota_urban 710.6 s), the accumulator's 298 bar
     gave 5.4 x the demanded torque, the bus lurched at 1.1 m/s^2, the driver lifted off and the
-    discharge ended 0.2 s later, every 2.3 s."""
+    discharge ended 0.2 s later, every 2.3 s. A REGENERATION opened at the drive loop's Dm braked
+    with 4 x a light pedal's torque (vecto_urban_9m 204.57 s: 0.34 -> 1.31 m/s^2), and at 1.01 m/s
+    it braked the bus below the minimum regeneration speed in one step; the selector ended it, the
+    line's trapped pressure drove the bus back above it, and it began again, every 30-50 ms
+    (vecto_urban_9m 1317.4 s: -2.6 / +1.1 m/s^2 while the driver braked)."""
     dt = k[K_DT]
     since_change += dt
     blocked_regeneration = _blocked_after(blocked_regeneration, dt)
@@ -391,9 +411,13 @@ def valve_mode_select(k, requested, since_change, blocked_regeneration, blocked_
     change = wanted != requested and (since_change >= k[K_MODE_DWELL] or pedal_changed
                                       or (refused and k[K_REFUSED_ENDS] != 0.0))
     prestroke = math.nan
-    if change and wanted == VALVE_MODE_DISCHARGE and requested == VALVE_MODE_DRIVE:
-        target = prestroke_motor_fraction(k, demand, accumulator_pressure, measured_speed)
-        if abs(motor_fraction - target) > k[K_PRESTROKE_TOLERANCE] * target:   # not there yet: DRIVE, stroking
+    if change and requested == VALVE_MODE_DRIVE and wanted != VALVE_MODE_DRIVE:
+        if wanted == VALVE_MODE_DISCHARGE:
+            target = prestroke_motor_fraction(k, demand, accumulator_pressure, measured_speed)
+        else:
+            target = regeneration_motor_fraction(k, brake_pedal, accumulator_pressure, measured_speed)
+        if abs(motor_fraction - target) > _max(k[K_PRESTROKE_TOLERANCE] * target, C.PRESTROKE_MIN_BAND):
+            # not there yet: DRIVE, stroking
             change, prestroke = False, target
     if change:
         if requested == VALVE_MODE_DISCHARGE:
@@ -431,6 +455,6 @@ def power_split_valve_mode(k, brake_pedal):
 
 
 __all__ = ["power_split_displacements", "power_split_valve_mode", "strategy_constants", "strategy_reference", "relative_error", "fuzzy_strategy_inputs",
-           "motor_torque_loss", "motor_fraction_carrying", "torque_floor", "prestroke_motor_fraction", "ideal_displacements", "pi_motor_fraction", "fuzzy_motor_fraction",
+           "motor_torque_loss", "motor_fraction_carrying", "torque_floor", "prestroke_motor_fraction", "regeneration_motor_fraction", "ideal_displacements", "pi_motor_fraction", "fuzzy_motor_fraction",
            "tractive_torque_estimate", "estimator_update", "thesis_inputs", "ready_motor_fraction", "strategy_command", "assist_capacity",
            "wanted_mode", "valve_mode_select", "COAST_POLICY_CODES", "STRATEGY_CODES"]
