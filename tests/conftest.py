@@ -62,6 +62,14 @@ class SignalStateLeak(UserWarning):
     """A test left the process's SIGINT/SIGTERM handling other than it found it (restored after it)."""
 
 
+@pytest.fixture(scope="session")
+def params():
+    """The repository's parameter set (maps/, hhbus_plant.params.load_parameters), loaded once: a
+    frozen BusParameters, shared by every test that does not load its own."""
+    from hhbus_plant.params import load_parameters  # deferred: the plant's package after sys.path is set above
+    return load_parameters()
+
+
 @pytest.fixture(autouse=True)
 def _signal_state_kept(request):
     """Every test leaves SIGINT and SIGTERM as it found them (handler and mask): a test that ignored or

@@ -43,11 +43,6 @@ def _sort1(seconds: int) -> DrivingCycle:
     return DrivingCycle.from_speed(f"sort1_{seconds}s", f"first {seconds} s of sort1", full.speed[:n], full.dt)
 
 
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
-
-
 def _assert_close(expected: np.ndarray, actual: np.ndarray, names, what: str) -> None:
     assert expected.shape == actual.shape, (what, expected.shape, actual.shape)
     both_nan = np.isnan(expected) & np.isnan(actual)

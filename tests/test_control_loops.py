@@ -20,7 +20,7 @@ from hhbus_driver.driver import FuzzyDriver, make_driver
 from hhbus_fuzzy.fis import read_fis
 from hhbus_hst_ctrl import kernels
 from hhbus_hst_ctrl.strategies import make_strategy
-from hhbus_plant.params import load_parameters
+
 
 DT = 0.01
 DATA = Path(__file__).resolve().parent / "data"
@@ -30,11 +30,6 @@ EM_RIPPLE_PCT, POWER_RIPPLE_PCT = 0.3, 1.0
 LAUNCH_REVERSALS, LAUNCH_PRESSURE_P2P_BAR = 1, 120.0
 EM_LOOP_PM_DEG, EM_LOOP_GM, EM_LOOP_OVERSHOOT_PCT, EM_LOOP_SETTLING_S = 40.0, 2.0, 40.0, 1.5
 SPEED_LOOP_PM_DEG, SPEED_LOOP_OVERSHOOT_PCT, SPEED_LOOP_SETTLING_S = 45.0, 10.0, 12.0
-
-
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
 
 
 def _quality(result) -> dict:

@@ -27,7 +27,7 @@ from hhbus_hst_ctrl.constants import (ASSIST_ACCELERATOR, ASSIST_REENTRY_HOLD, A
                                       COAST_DELAY, LAUNCH_ASSIST_SPEED, MODE_DWELL, PI_FLOOR_PRESSURE_MARGIN,
                                       PRESSURE_MARGIN)
 from hhbus_hst_ctrl.strategies import make_strategy
-from hhbus_plant.params import load_parameters
+
 
 DT = 0.01
 DRIVE, DISCHARGE = VALVE_MODE_DRIVE, VALVE_MODE_DISCHARGE
@@ -35,11 +35,6 @@ BEFORE = {"assist_start_speed": LAUNCH_ASSIST_SPEED, "assist_min_speed": -np.inf
           "refused_ends_request": False, "floor_pressure_margin": PRESSURE_MARGIN, "reengage_brake_released": 0.0,
           "prestroke_tolerance": np.inf}
 ACCUMULATOR = 250e5   # Pa: a charged accumulator that carries a light demand
-
-
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
 
 
 @pytest.fixture(scope="module")

@@ -29,11 +29,6 @@ from hhbus_plant.plant import Plant
 DT = 0.01
 
 
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
-
-
 def _ideal(params):
     return replace(params, sensors=replace(params.sensors, ideal=True))
 

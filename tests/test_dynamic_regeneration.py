@@ -25,11 +25,6 @@ from test_dynamic_plant import _stiff  # stiff oil, fast servos and inverter, id
 DT = 0.01
 
 
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
-
-
 def _step(plant, k, acc, brk, mode, x_m=1.0, x_p=1.0, grade=0.0):
     return plant.step(DriverCommandSample(k, acc, brk, acc - brk), HstCommandSample(k, x_m, x_p, math.nan, mode), grade)
 

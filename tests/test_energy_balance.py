@@ -19,17 +19,12 @@ from hhbus_analysis.variants import variant as find_variant
 from hhbus_driver.cycles import DrivingCycle, list_cycles, load_cycle
 from hhbus_plant.electric_drive import ElectricDrivePlant
 from hhbus_plant.dynamic_plant import DynamicPlant
-from hhbus_plant.params import PLANT_MODELS, load_parameters
+from hhbus_plant.params import PLANT_MODELS
 from hhbus_plant.plant import Plant
 
 BALANCE_SECONDS = 60.0  # every cycle's first launch, cruise and stop; whole cycles: test_dynamic_plant, test_regeneration
 DT = 0.01
 VARIANTS = ("fixed", "ideal", "fuzzy", "pi", "fuzzy+regen", "electric")
-
-
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
 
 
 def _short(name):

@@ -13,15 +13,10 @@ from hhbus_fuzzy.fis import read_fis
 from hhbus_hst_ctrl.estimator import (NOMINAL_MECHANICAL_EFFICIENCY, AccelerationTorqueEstimator,
                                       tractive_torque_from_pressure)
 from hhbus_hst_ctrl.strategies import STRATEGIES, make_strategy
-from hhbus_plant.params import load_parameters
+
 from hhbus_plant.vehicle import tractive_torque
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
 
 
 def _state(**values):

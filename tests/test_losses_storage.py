@@ -11,13 +11,8 @@ from hhbus_plant import accumulator as ac
 from hhbus_plant import battery as bt
 from hhbus_plant import idle
 from hhbus_plant.hst import evaluate_hst_point
-from hhbus_plant.params import BAR, load_parameters
+from hhbus_plant.params import BAR
 from hhbus_plant.plant import Plant
-
-
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
 
 
 def test_parameters_are_sourced_ranges_and_the_off_set_is_off(params):

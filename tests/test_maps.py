@@ -20,11 +20,6 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def params():
-    return load_parameters()
-
-
-@pytest.fixture(scope="module")
 def small_map(params):
     return maps.build_optimal_map(params, 12, 10, 9, 7, chunk_bytes=20_000)
 

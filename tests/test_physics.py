@@ -18,11 +18,6 @@ from hhbus_plant.solver import solve_backward
 from hhbus_plant.vehicle import road_load, tractive_force, tractive_torque
 
 
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
-
-
 def _cycle(speed, dt=0.1, grade=0.0):
     speed = np.asarray(speed, dtype=float)
     return SimpleNamespace(time=np.arange(speed.size) * dt, speed=speed,

@@ -44,11 +44,6 @@ RTOL = 1e-12
 
 
 @pytest.fixture(scope="module")
-def params():
-    return load_parameters()
-
-
-@pytest.fixture(scope="module")
 def loop_commands(params):
     """The commands of a closed loop (fuzzy driver, fuzzy strategy with regeneration and the
     freewheel coast policy) over sort1's first 80 s (its second launch is assisted by the accumulator:

@@ -36,11 +36,6 @@ def _rows_close(actual, expected, rtol=1e-12):
     return bool((same | (np.abs(actual - expected) <= rtol * np.maximum(np.abs(actual), np.abs(expected)))).all())
 
 
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
-
-
 def _plant(case, params, **kwargs):
     plant = record.case_plant(case, params)
     if kwargs:

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from hhbus_plant.components.step_kernel import ROW_NAMES
-from hhbus_plant.params import load_parameters
+
 
 ROOT = Path(__file__).resolve().parent.parent
 _spec = importlib.util.spec_from_file_location("record_plant_rows", ROOT / "tools" / "record_plant_rows.py")
@@ -37,11 +37,6 @@ def assert_rows_equal(actual: np.ndarray, expected: np.ndarray, what: str) -> No
         k, j = np.argwhere(bad)[0]
         raise AssertionError(f"{what}: {int(bad.sum())} values differ; first at row {k} ({ROW_NAMES[j]}): "
                              f"{actual[k, j]!r} != {expected[k, j]!r}")
-
-
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
 
 
 def test_fixture_names_its_commit():

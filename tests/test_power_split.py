@@ -16,13 +16,8 @@ from hhbus_plant import power_split as ps_model
 from hhbus_plant.maps import read_map
 from hhbus_plant.maps.power_split import (build_power_split_map, default_power_split_map_path,
                                           load_power_split_map, power_split_staleness, split_axes)
-from hhbus_plant.params import load_parameters
+
 from hhbus_plant.power_split_plant import PowerSplitPlant
-
-
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
 
 
 @pytest.fixture(scope="module")

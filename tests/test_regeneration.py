@@ -9,15 +9,10 @@ from hhbus_driver.driver import make_driver
 from hhbus_hst_ctrl.strategies import make_strategy
 from hhbus_plant import accumulator as ac
 from hhbus_plant.electric_drive import ElectricDrivePlant, load_electric_drive
-from hhbus_plant.params import load_parameters
+
 from hhbus_plant.plant import Plant
 from hhbus_common.signals import (VALVE_MODE_DISCHARGE, VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION,
                                  DriverCommandSample, HstCommandSample)
-
-
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
 
 
 def _run(plant, params, strategy, cycle):

@@ -22,14 +22,9 @@ from hhbus_hst_ctrl import kernels
 from hhbus_hst_ctrl.constants import (COAST_DELAY, DESTROKE_MIN_SPEED, PRESSURE_MARGIN,
                                       REENGAGE_POWER, REENGAGE_SPEED)
 from hhbus_hst_ctrl.strategies import make_strategy
-from hhbus_plant.params import load_parameters
+
 
 DT = 0.01
-
-
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
 
 
 def _settled(params, policy):

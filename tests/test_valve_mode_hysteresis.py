@@ -21,15 +21,10 @@ from hhbus_hst_ctrl import kernels
 from hhbus_hst_ctrl.constants import (BRAKE_PEDAL_DEADBAND, REGENERATION_BRAKE_ON, REGENERATION_MAX_STATE_OF_CHARGE,
                                       REGENERATION_RESUME_STATE_OF_CHARGE)
 from hhbus_hst_ctrl.strategies import make_strategy
-from hhbus_plant.params import load_parameters
+
 
 DT = 0.01
 DRIVE, REGENERATION = VALVE_MODE_DRIVE, VALVE_MODE_REGENERATION
-
-
-@pytest.fixture(scope="module")
-def params():
-    return load_parameters()
 
 
 @pytest.fixture(scope="module")
