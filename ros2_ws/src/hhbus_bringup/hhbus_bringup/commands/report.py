@@ -20,6 +20,11 @@ from hhbus_common.figures import FORMATS  # no matplotlib: figures imports pyplo
 NAME = "report"
 
 
+def _finite(value):
+    """`value`, or None where it is missing or NaN (printed as "-")."""
+    return value if isinstance(value, (int, float)) and value == value else None
+
+
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(NAME, help="summary and plots of a recorded run",
                               description=__doc__.split("\n\n")[1])
@@ -125,6 +130,8 @@ def _report_one(bag: Path, out: Path | None, fmt: str, overlay: bool = False):
           f"{fmt(s.get('em_speed_tracking_error_pct'), '.2f')} %; {s.get('launches', 0)} launches, "
           f"at worst {fmt(s.get('launch_accelerator_reversals_max'), '.0f')} accelerator reversals and "
           f"{fmt(s.get('launch_pressure_p2p_bar_max'), '.0f')} bar peak-to-peak; {s.get('pedal_flips', 0)} pedal flips; "
+          f"{s.get('valve_mode_changes', 0)} valve-mode changes, at worst "
+          f"{fmt(_finite(s.get('mode_change_jerk_max_m_s3')), '.0f')} m/s^3 of jerk after one; "
           f"relief valve {fmt(s.get('relief_energy_j'), '.0f')} J")
     for path in result["figures"]:
         print(f"wrote {path}")
