@@ -15,7 +15,9 @@ changes (all, those within MODE_CHATTER s of the one before, and the plant's own
 DRIVE where it cannot run the mode requested), the discharges begun above
 ASSIST_START_SPEED, and the e-motor's electric power about each change of the plant's valve mode:
 its largest step over one 10 ms step within STEP_WINDOW s of the change (kW), and the largest
-excursion from its value before the change (kW), both the worst over the run.
+excursion from its value before the change (kW), both the worst over the run. And the vehicle's
+jerk: the median over the REGENERATIONs' ends of the largest |da| / dt within 0.3 s of the end,
+and the run's 99th percentile.
 
     tools/env.sh python bench/valve_modes.py [--cycles bogota_urban,sort3,vecto_urban_9m]
         [--variants fuzzy,pi,fuzzy+regen] [--policies before,after] [--start-speeds 6,8,10] [--json FILE]
@@ -37,9 +39,10 @@ import math
 import numpy as np
 
 from hhbus_analysis.compiled_loop import build_loop, run_compiled
+from hhbus_analysis.control_quality import MODE_CHANGE_WINDOW_S
 from hhbus_analysis.variants import variant
 from hhbus_common.files import atomic_write
-from hhbus_common.signals import VALVE_MODE_DISCHARGE
+from hhbus_common.signals import VALVE_MODE_DISCHARGE, VALVE_MODE_REGENERATION
 from hhbus_driver.cycles import load_cycle
 from hhbus_hst_ctrl.constants import ASSIST_START_SPEED, LAUNCH_ASSIST_SPEED, PRESSURE_MARGIN
 from hhbus_plant.params import load_parameters
@@ -70,7 +73,15 @@ def mode_figures(run, dt: float = DT) -> dict:
         step_kw = max(step_kw, float(np.abs(np.diff(span)).max()) / 1e3)
         excursion_kw = max(excursion_kw, float(np.abs(span - span[0]).max()) / 1e3)
     plant_changes = int((np.diff(mode) != 0).sum())
-    return {"mode_changes": int(len(changes)), "plant_mode_changes": plant_changes, "mode_changes_within_chatter": int((gaps < MODE_CHATTER).sum()),
+    # the jerk after each REGENERATION's end (the largest |da| / dt over the 0.3 s from its last step, as
+    # control_quality's window) against the run's own: its 99th percentile (docs/controller.md, "Left")
+    jerk = np.abs(np.diff(run.series("vehicle_acceleration"))) / dt
+    span = int(round(MODE_CHANGE_WINDOW_S / dt))
+    ends = np.flatnonzero((np.diff(mode) != 0) & (mode[:-1] == VALVE_MODE_REGENERATION))   # jerk[i]: i -> i + 1
+    after_ends = [float(jerk[i:i + span + 1].max()) for i in ends]
+    return {"regeneration_end_jerk_median_m_s3": float(np.median(after_ends)) if after_ends else math.nan,
+            "jerk_p99_m_s3": float(np.percentile(jerk, 99)),
+            "mode_changes": int(len(changes)), "plant_mode_changes": plant_changes, "mode_changes_within_chatter": int((gaps < MODE_CHATTER).sum()),
             "discharges": int(len(begun)), "discharges_above_start_speed": int((speed[begun] >= ASSIST_START_SPEED).sum()),
             "mode_change_power_step_kw": step_kw, "mode_change_power_excursion_kw": excursion_kw}
 

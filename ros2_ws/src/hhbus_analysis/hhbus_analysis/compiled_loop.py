@@ -263,7 +263,7 @@ def _controllers_step(row, columns, speed, acceleration, grade, x, driver_ints, 
                               row[soc_col], v_measured, demand, row[accumulator_col], x_m_measured)
         st[S_REQUESTED_MODE] = requested
         valve_mode = requested
-        if prestroke == prestroke:   # a DISCHARGE's pre-stroke commands Dm (Strategy.command)
+        if prestroke == prestroke:   # a pre-stroke before valve A opens commands Dm (Strategy.command)
             x_m = prestroke
     st[S_MOTOR_FRACTION], st[S_PUMP_FRACTION] = x_m, x_p
     return accelerator, brake, compression, x_m, x_p, optimal_speed, enabled, valve_mode

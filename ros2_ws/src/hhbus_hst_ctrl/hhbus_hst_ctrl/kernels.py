@@ -107,7 +107,7 @@ def strategy_constants(strategy) -> np.ndarray:
     k[K_REFUSED_ENDS] = 1.0 if getattr(strategy, "refused_ends_request", True) else 0.0
     k[K_PI_FLOOR_PRESSURE] = getattr(strategy, "floor_pressure_margin", C.PRESSURE_MARGIN) * p.max_pressure
     k[K_REENGAGE_BRAKE] = getattr(strategy, "reengage_brake_released", C.REENGAGE_BRAKE_RELEASED)
-    # the discharge's pre-stroke: the valve opens once Dm is within this share of the accumulator's Dm (inf: at once)
+    # the pre-stroke: valve A opens once Dm is within this share of the Dm the mode begins at (inf: at once)
     k[K_PRESTROKE_TOLERANCE] = getattr(strategy, "prestroke_tolerance", C.PRESTROKE_TOLERANCE)
     k[K_MAX_BRAKING_FORCE] = v.max_braking_force   # N at a full brake pedal (mu m g): the regeneration's pre-stroke
     return k
@@ -167,9 +167,12 @@ def torque_floor(k, demand, measured_speed):
 
 
 @njit(cache=True)
-def _limited(k, x_m, demand, measured_speed):
-    """Dm within [max(min fraction, torque floor), 1]."""
-    low = _max(k[K_MOTOR_MIN_FRACTION], torque_floor(k, demand, measured_speed))
+def _limited(k, x_m, demand, measured_speed, floor_pressure):
+    """Dm within [max(min fraction, the torque floor at `floor_pressure`), 1] (`torque_floor` at
+    that pressure: the Dm carrying the demand there, eq. 5.5)."""
+    low = k[K_MOTOR_MIN_FRACTION]
+    if demand > 0.0:
+        low = _max(low, motor_fraction_carrying(k, demand, floor_pressure, measured_speed))
     return _min(_max(x_m, low), 1.0)
 
 
@@ -190,11 +193,7 @@ def pi_motor_fraction(k, error, previous_error, motor_fraction, demand, measured
     it on the floor, which rises with the demand faster than the servo strokes, so the pressure
     overshoots the floor's: at 0.9 x 350 bar that was 340.6 bar (vecto_urban_9m 1779.3 s)."""
     delta = -(k[K_PROPORTIONAL_GAIN] * (error - previous_error) + k[K_INTEGRAL_GAIN] * error * k[K_DT])
-    x_m = motor_fraction + delta
-    low = k[K_MOTOR_MIN_FRACTION]
-    if demand > 0.0:
-        low = _max(low, motor_fraction_carrying(k, demand, k[K_PI_FLOOR_PRESSURE], measured_speed))
-    return _min(_max(x_m, low), 1.0)
+    return _limited(k, motor_fraction + delta, demand, measured_speed, k[K_PI_FLOOR_PRESSURE])
 
 
 @njit(cache=True)
@@ -212,7 +211,7 @@ def fuzzy_motor_fraction(k, rate, motor_fraction, demand, measured_speed, optima
     delta = rate * k[K_RATE_LIMIT] * k[K_DT] * (schedule / k[K_SCHEDULE_FRACTION] if scheduled else 1.0)
     if math.isfinite(previous_error):
         delta -= k[K_PROPORTIONAL_GAIN] * schedule * (error - previous_error)
-    return _limited(k, motor_fraction + delta, demand, measured_speed)
+    return _limited(k, motor_fraction + delta, demand, measured_speed, k[K_FLOOR_PRESSURE])
 
 
 @njit(cache=True)

@@ -108,7 +108,7 @@ class ValveModeSelector:
         return _kernels.assist_capacity(self._constants, state.accumulator_pressure, measured(state, "vehicle_speed"))
 
     def select(self, state: PlantStateSample) -> tuple[int, float]:
-        """(the valve mode requested, the Dm of a DISCHARGE's pre-stroke or NaN: kernels.valve_mode_select)."""
+        """(the valve mode requested, the Dm of a pre-stroke or NaN: kernels.valve_mode_select)."""
         blocked = self.blocked
         requested, self.since_change, regeneration, discharge, prestroke = _kernels.valve_mode_select(
             self._constants, self.requested, self.since_change, blocked.get(VALVE_MODE_REGENERATION, 0.0),
@@ -185,7 +185,7 @@ class Strategy:
             self._command_constants, x_m, x_p, state.tractive_torque_demand, measured(state, "vehicle_speed"),
             state.brake_pedal, self.coast_for)
         valve_mode, prestroke = self.modes.select(state) if self.modes else (VALVE_MODE_DRIVE, math.nan)
-        if prestroke == prestroke:   # a DISCHARGE's pre-stroke (kernels.valve_mode_select) commands Dm
+        if prestroke == prestroke:   # a pre-stroke before valve A opens (kernels.valve_mode_select) commands Dm
             x_m = prestroke
         self.motor_fraction, self.pump_fraction = x_m, x_p
         return HstCommandSample(step=state.step, motor_displacement_fraction=float(x_m),

@@ -20,11 +20,6 @@ from hhbus_common.figures import FORMATS  # no matplotlib: figures imports pyplo
 NAME = "report"
 
 
-def _finite(value):
-    """`value`, or None where it is missing or NaN (printed as "-")."""
-    return value if isinstance(value, (int, float)) and value == value else None
-
-
 def add_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(NAME, help="summary and plots of a recorded run",
                               description=__doc__.split("\n\n")[1])
@@ -119,7 +114,7 @@ def _report_one(bag: Path, out: Path | None, fmt: str, overlay: bool = False):
         kept = (data["state"], data["state"])
     result["figures"] = list(result["figures"]) + writer.paths
     s = result["summary"]
-    fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
+    fmt = lambda v, f: "-" if v is None or v != v else format(v, f)  # noqa: E731 (None, NaN: "-")
     print(f"{bag}: {fmt(s['duration_s'], '.1f')} s, {fmt(s['distance_km'], '.3f')} km, "
           f"{fmt(s['energy_electric_kwh'], '.4f')} kWh ({fmt(s['kwh_per_km'], '.3f')} kWh/km), "
           f"speed error {fmt(s['speed_error_pct'], '.2f')} %, e-motor speed error {fmt(s['em_speed_error_pct'], '.2f')} %, "
@@ -131,7 +126,7 @@ def _report_one(bag: Path, out: Path | None, fmt: str, overlay: bool = False):
           f"at worst {fmt(s.get('launch_accelerator_reversals_max'), '.0f')} accelerator reversals and "
           f"{fmt(s.get('launch_pressure_p2p_bar_max'), '.0f')} bar peak-to-peak; {s.get('pedal_flips', 0)} pedal flips; "
           f"{s.get('valve_mode_changes', 0)} valve-mode changes, at worst "
-          f"{fmt(_finite(s.get('mode_change_jerk_max_m_s3')), '.0f')} m/s^3 of jerk after one; "
+          f"{fmt(s.get('mode_change_jerk_max_m_s3'), '.0f')} m/s^3 of jerk after one; "
           f"relief valve {fmt(s.get('relief_energy_j'), '.0f')} J")
     for path in result["figures"]:
         print(f"wrote {path}")
