@@ -25,11 +25,19 @@ from hhbus_node_shell.qos import graph_qos
 
 
 REPLAY_SETTLE_S = 0.5  # s after the subscriptions matched before the first message
+#: s the replay waits, after its last message, for every subscriber to acknowledge every message.
+#: A reliable sample lost in transport (a starved reader's socket buffer full) is resent at the
+#: writer's next heartbeat; leaving earlier destroys the writer with the repair still due, and the
+#: subscriber never sees the tail of the bag (a CI run once lost a controller's last 191 states).
+REPLAY_ACK_TIMEOUT_S = 30.0
 
 
 def replay(bag, topics=None, rate: float = 1.0, wait_subscribers: int = 1, discovery_timeout_s: float = 30.0,
-           progress=None, domain_id: int | None = None) -> dict[str, int]:
-    """Republish ``bag``; returns the number of messages published per topic."""
+           progress=None, domain_id: int | None = None,
+           ack_timeout_s: float = REPLAY_ACK_TIMEOUT_S) -> dict[str, int]:
+    """Republish ``bag``; returns the number of messages published per topic, once every matched
+    subscriber has acknowledged all of them (a BagError naming the topics when one has not within
+    ``ack_timeout_s``)."""
     if not (rate > 0):
         raise ArgumentError(f"argument --rate: {rate!r} must be > 0 (1 = original timing)")
     available = topic_counts(bag)
@@ -81,8 +89,12 @@ def replay(bag, topics=None, rate: float = 1.0, wait_subscribers: int = 1, disco
             sent[topic] += 1
             if progress is not None:
                 progress(topic, ts)
-        for pub in pubs.values():
-            pub.wait_for_all_acked(Duration(seconds=5.0))
+        ack_deadline = time.monotonic() + ack_timeout_s
+        unacked = [t for t, pub in pubs.items()
+                   if not pub.wait_for_all_acked(Duration(seconds=max(ack_deadline - time.monotonic(), 0.0)))]
+        if unacked:
+            raise BagError(f"replay: the subscribers of {', '.join(unacked)} did not acknowledge every message "
+                           f"within {ack_timeout_s:g} s of the last one; they may have missed some")
     finally:
         node.destroy_node()
         if own_context:
