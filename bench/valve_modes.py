@@ -165,7 +165,7 @@ def main() -> None:
         policies.append(f"start={speed:g}")
     unknown = [p for p in policies if p not in POLICIES]
     if unknown or not policies:
-        parser.error(f"--policies: unknown {', '.join(unknown) or '(none given)'} (choose from before, after)")
+        parser.error(f"--policies: unknown {', '.join(unknown) or '(none given)'} (choose from {', '.join(POLICIES)})")
     params = load_parameters()
     if args.figure:
         figure(params, args.figure)

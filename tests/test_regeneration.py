@@ -109,3 +109,31 @@ def test_electric_drive_parameters_are_validated(tmp_path):
     from hhbus_common.errors import ParameterError
     with pytest.raises(ParameterError, match="electric_drive.reduction_ratio"):
         load_electric_drive(tmp_path)
+
+
+def test_regeneration_end_vents_the_line_so_the_brake_is_not_answered_by_a_push(params):
+    """Valve B moving back to DRIVE (sec. 5.1.2) opens the port that carried the accumulator's pressure
+    to the reservoir: the braking bus is not pushed forward by it (it was, by +5.2 kN and a 0.87 m/s^2
+    drop of deceleration in one step), and the line's compression energy is booked as a valve loss."""
+    from hhbus_plant.dynamic_plant import DynamicPlant
+    plant = DynamicPlant(params, 0.01, initial_speed=10.0)
+    states, x_m, k = [], 1.0, 0
+    for mode, steps in ((VALVE_MODE_REGENERATION, 150), (VALVE_MODE_DRIVE, 5)):
+        for _ in range(steps):
+            states.append(plant.step(DriverCommandSample(k, 0.0, 0.3, -0.3),
+                                     HstCommandSample(k, x_m, 0.2, math.nan, mode), 0.0))
+            x_m, k = states[-1].motor_displacement_fraction, k + 1
+        if mode == VALVE_MODE_REGENERATION:
+            valve_loss_before = plant.energy_balance()["valve_loss"]
+    last_regen, first_drive = states[149], states[150]
+    assert last_regen.valve_mode == VALVE_MODE_REGENERATION and first_drive.valve_mode == VALVE_MODE_DRIVE
+    assert last_regen.pressure > 100e5 and last_regen.line_stored_energy > 100.0
+    assert first_drive.pressure < 1e5  # the line starts at the reservoir, not at 160 bar
+    brake_force = first_drive.friction_brake_force
+    assert all(s.tractive_force < 0.01 * brake_force for s in states[150:])
+    jerk = abs(first_drive.vehicle_acceleration - last_regen.vehicle_acceleration) / 0.01
+    assert jerk < 10.0, jerk  # the friction brake takes over the same pedal: no lurch
+    booked = plant.energy_balance()["valve_loss"] - valve_loss_before
+    assert booked == pytest.approx(last_regen.line_stored_energy, rel=0.01)  # the vented C p^2 / 2 (and the 5 steps' own)
+    e = plant.energy_balance()
+    assert abs(e["residual"]) < 0.005 * abs(e["kinetic_change"]), e

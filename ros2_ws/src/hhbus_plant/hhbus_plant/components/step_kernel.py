@@ -864,12 +864,21 @@ def _plant_step(c, n, sensor_table, battery_table, noise, state, row, scratch, w
         hyd_demand = 0.0
     if not enabled:
         hyd_demand = 0.0
+    line_pressure = state[S_PRESSURE]
+    if regenerating != (state[S_MODE] == 1.0):
+        # valve B moves (sec. 5.1.2, fig. 5.1-5.2): the motor's pressurised port changes sides. Its
+        # inlet carries the line in DRIVE and DISCHARGE, its outlet (to valve A) in REGENERATION;
+        # the port left is opened to the reservoir and the one taken starts there, so the line's
+        # compression energy is throttled away (a valve loss): the pressure a regeneration leaves
+        # in the line never drives the motor forward in the DRIVE after it
+        state[S_ENERGY_VALVE_LOSS] += 0.5 * c[C_LINE_C] * line_pressure * line_pressure
+        line_pressure = 0.0
     # road load of the grade (hhbus_plant.vehicle.road_load at 1 m/s: rolling, drag coefficient, grade)
     rolling = c[C_ROLLING_WEIGHT] * math.cos(grade)
     grade_force = c[C_WEIGHT] * math.sin(grade)
     _substeps(c, n, x_m_cmd, x_p_cmd, open_valve, regenerating, enabled, hyd_demand, motor_torque_limit,
               envelope, brake_command, rolling, c[C_DRAG], grade_force, state[S_X_M], state[S_X_P],
-              state[S_V_M], state[S_V_P], state[S_PRESSURE], w_em0, state[S_EMOTOR_TORQUE],
+              state[S_V_M], state[S_V_P], line_pressure, w_em0, state[S_EMOTOR_TORQUE],
               state[S_ACCELERATION], speed, state[S_SPEED_REFERENCE], gas_volume, gas_temperature, scratch, work)
     o = scratch
     w_em = o[O_W_EM]
