@@ -188,11 +188,13 @@ def test_no_regeneration_limit_cycle_at_its_minimum_speed_on_vecto(params):
     """fuzzy+regen, vecto_urban_9m 1317-1319 s: the bus at 1 m/s with the brake on. Opened at once, a
     REGENERATION began at 1.01 m/s, braked the bus below 1.0 in a step, ended, and the line's trapped
     pressure drove it back above 1.0: a change every 30-50 ms, the acceleration -2.6 / +1.1 m/s^2.
-    With the pre-stroke it does not begin there."""
+    Two remedies each hold it off now: with the pre-stroke it does not begin there, and the plant
+    vents the line at valve B's switch, so opened at once it begins and ends once or twice (there
+    is no trapped pressure left to drive the bus back above 1.0)."""
     changes = {}
     for label, policy in (("before", {"prestroke_tolerance": np.inf}), ("after", {})):
         run = _run(params, "vecto_urban_9m", 1319.0, "fuzzy+regen", policy)
         t, mode = run.series("time"), run.series("valve_mode")
         window = t[1:] >= 1317.0
         changes[label] = int((np.diff(mode)[window] != 0).sum())
-    assert changes["before"] >= 10 and changes["after"] <= 1, changes
+    assert changes["before"] <= 3 and changes["after"] == 0, changes
