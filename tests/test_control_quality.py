@@ -200,3 +200,18 @@ def test_mode_change_jerk_counts_the_steps_within_its_window_of_a_change():
     assert mode_change_steps(t, mode, a)[1] == pytest.approx(0.5)
     assert 0.1 < MODE_CHANGE_WINDOW_S < 0.5
     assert mode_change_steps(t, np.zeros(200), a)[:2] == (0, -math.inf)
+
+
+def test_window_extremes_equal_scipys_running_filters():
+    """The cruise mask's running max / min (van Herk / Gil-Werman in numpy) equal scipy.ndimage's
+    maximum_filter1d / minimum_filter1d (mode "nearest") bit for bit, at every length and width."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+    rng = np.random.default_rng(7)
+    for n in (1, 2, 3, 5, 50, 201, 202, 1000, 4321):
+        for half in (0, 1, 2, 7, 100, 300):
+            x = rng.normal(size=n)
+            if n > 3:
+                x[rng.integers(0, n, 3)] = -1e9   # the mask's NaN stand-in
+            high, low = cq._window_extremes(x, half)
+            assert np.array_equal(high, maximum_filter1d(x, 2 * half + 1, mode="nearest")), (n, half)
+            assert np.array_equal(low, minimum_filter1d(x, 2 * half + 1, mode="nearest")), (n, half)

@@ -702,3 +702,30 @@ def test_invalid_terms_raise_fis_error(term, match):
     out = Variable("y", 0.0, 1.0, (Term("t", "trimf", (0, 0.5, 1)),))
     with pytest.raises(FisError, match=match):
         FuzzySystem("bad", [v], [out], [Rule((1,), (1,))])
+
+
+def test_sampled_trapezoids_equal_skfuzzys_bit_for_bit():
+    """sample_mf's trimf and trapmf (TrapezoidTerms over the universe, no scikit-fuzzy import) equal
+    skfuzzy.membership's samples bit for bit: 5,000 random terms, vertical edges, shoulders at and
+    beyond the range, corners on a sample and feet outside the universe."""
+    rng = np.random.default_rng(3)
+    for _ in range(5000):
+        lo, hi = sorted(rng.uniform(-5.0, 5.0, 2))
+        if hi - lo < 1e-3:
+            continue
+        kind = "trimf" if rng.random() < 0.5 else "trapmf"
+        n = 3 if kind == "trimf" else 4
+        points = np.sort(rng.uniform(lo - 2.0, hi + 2.0, n))
+        universe = np.linspace(lo, hi, int(rng.integers(2, 400)))
+        if rng.random() < 0.3:
+            points[1] = points[0]            # a vertical left edge
+        if rng.random() < 0.3:
+            points[-1] = points[-2]          # a vertical right edge
+        if rng.random() < 0.2:
+            points[0] = lo                   # a shoulder at the range's end
+        if rng.random() < 0.3:
+            points[int(rng.integers(0, n))] = universe[int(rng.integers(0, universe.size))]   # on a sample
+        points = np.sort(points)
+        term = Term("t", kind, tuple(float(p) for p in points))
+        reference = getattr(skfuzzy.membership, kind)(universe, list(points))
+        assert np.array_equal(sample_mf(term, universe), reference), (kind, points, lo, hi, universe.size)

@@ -82,11 +82,25 @@ def _half(seconds: float, dt: float) -> int:
     return max(0, int(round(seconds / dt)))
 
 
+def _running_max(x: np.ndarray, half: int) -> np.ndarray:
+    """max of x over [k - half, k + half], the edges extended by their values (scipy.ndimage's
+    maximum_filter1d, mode "nearest"), in O(n) by van Herk / Gil-Werman: each window of 2 half + 1
+    samples spans two blocks of that length, so it is the max of one block's suffix maximum and the
+    next one's prefix maximum. Exact (a max rounds nothing); no scipy.ndimage import (0.2 s)."""
+    size = 2 * half + 1
+    y = np.concatenate((np.full(half, x[0]), x, np.full(half, x[-1]), np.full((-(x.size + 2 * half)) % size, -np.inf)))
+    blocks = y.reshape(-1, size)
+    prefix = np.maximum.accumulate(blocks, axis=1).ravel()
+    suffix = np.maximum.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].ravel()
+    return np.maximum(suffix[:x.size], prefix[size - 1:size - 1 + x.size])
+
+
 def _window_extremes(x: np.ndarray, half: int):
     """Running max and min of x over [k - half, k + half] (edges: the samples that exist)."""
-    from scipy.ndimage import maximum_filter1d, minimum_filter1d
-    size = 2 * half + 1
-    return maximum_filter1d(x, size, mode="nearest"), minimum_filter1d(x, size, mode="nearest")
+    x = np.asarray(x, dtype=float)
+    if x.size == 0:
+        return x.copy(), x.copy()
+    return _running_max(x, half), -_running_max(-x, half)
 
 
 def cruise_mask(reference_speed, dt: float) -> np.ndarray:

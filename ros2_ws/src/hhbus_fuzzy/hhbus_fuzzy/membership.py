@@ -1,9 +1,13 @@
-"""Membership functions: sampled with scikit-fuzzy's primitives, and evaluated at crisp points.
+"""Membership functions: sampled on the output universes, and evaluated at crisp points.
 
-``sample_mf`` samples a term on an array with ``skfuzzy.membership`` (the output universes).
 The crisp-point evaluators (fuzzification of the inputs, MATLAB's semantics) are vectorised
-copies of the same formulas over all terms of one kind at once: bit-identical to skfuzzy for
-trimf/trapmf, within 1e-15 for the smooth kinds (tests/test_fuzzy_engine.py).
+copies of scikit-fuzzy's formulas over all terms of one kind at once: bit-identical to skfuzzy for
+trimf/trapmf, within 1e-15 for the smooth kinds (tests/test_fuzzy_engine.py). ``sample_mf``
+samples a term on an array: a trimf or trapmf through the same evaluator (`TrapezoidTerms`,
+bit-identical to ``skfuzzy.membership``'s samples: tests/test_fuzzy_engine.py), every other kind
+with ``skfuzzy.membership`` itself. Our .fis files are trimf and trapmf only, so building them
+imports no scikit-fuzzy (which imports scipy.linalg and scipy.spatial: 0.3-0.4 s of every node's
+and every study worker's start).
 """
 from __future__ import annotations
 
@@ -17,15 +21,16 @@ from .model import Term, Variable, trapezoid_corners
 
 
 def sample_mf(term: Term, x: np.ndarray) -> np.ndarray:
-    """Membership of ``term`` on the array ``x`` via the skfuzzy primitive."""
-    import skfuzzy  # deferred: scikit-fuzzy imports scipy.spatial (0.1-0.2 s); a warm system's samples are cached
+    """Membership of ``term`` on the array ``x`` (ascending): a trimf or trapmf by `TrapezoidTerms`
+    over x's range, any other kind by its skfuzzy primitive."""
     x = np.asarray(x, dtype=float)
-    p, m = term.params, skfuzzy.membership
     k = term.kind
-    if k == "trimf":
-        return m.trimf(x, list(p))
-    if k == "trapmf":
-        return m.trapmf(x, list(p))
+    if k in ("trimf", "trapmf"):
+        if x.size == 0:
+            return np.zeros(0)
+        return TrapezoidTerms([0], [trapezoid_corners(term)], [float(x.min())], [float(x.max())])(x[:, None])[:, 0]
+    import skfuzzy  # deferred: scikit-fuzzy imports scipy.linalg and scipy.spatial (0.3-0.4 s), only for the smooth kinds
+    p, m = term.params, skfuzzy.membership
     if k == "gaussmf":
         return m.gaussmf(x, p[1], p[0])
     if k == "gauss2mf":
