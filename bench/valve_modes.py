@@ -8,7 +8,8 @@ speed (`assist_start_speed` = LAUNCH_ASSIST_SPEED), begun again at once after it
 re-engagement at a brake pedal of exactly 0 (`reengage_brake_released` 0), a discharge begun at
 standstill (`assist_min_speed` -inf), a refused one requested on to the end of its dwell
 (`refused_ends_request` False) and valve A opened at once, at the drive loop's Dm, for a DISCHARGE
-or a REGENERATION (`prestroke_tolerance` inf). `after` is the defaults.
+or a REGENERATION (`prestroke_tolerance` inf), a DISCHARGE's valve opened whatever the line's pressure
+(`equalised_pressure_ratio` 0; alone: `unequalised`). `after` is the defaults.
 
 For each cycle and variant: energy (kWh/km), the highest line pressure, the requested valve-mode
 changes (all, those within MODE_CHATTER s of the one before, and the plant's own: it falls back to
@@ -25,8 +26,9 @@ and the run's 99th percentile.
 --start-speeds adds one policy per speed (m/s): the defaults with `assist_start_speed` at that speed
 (`start=8`), the sweep behind ASSIST_START_SPEED. `--figure DIR`: DIR/valve_modes.png, fuzzy+regen's
 e-motor power and valve mode on bogota_urban 240-290 s, pi's line pressure on vecto_urban_9m
-1776-1784 s, before and after, and fuzzy+regen's tractive torque on bogota_urban 707-722 s with valve A
-opened at once and after the pre-stroke.
+1776-1784 s, before and after, fuzzy+regen's tractive torque on bogota_urban 707-722 s with valve A
+opened at once and after the pre-stroke, and at the launch of 681.3-683 s opened at any line pressure
+and after the line reached the accumulator's.
 
 Last line: the figures as one JSON object.
 """
@@ -52,8 +54,8 @@ MODE_CHATTER = 2.0   # s: a requested change this soon after the one before coun
 STEP_WINDOW = 0.5    # s after a change of the plant's valve mode
 BEFORE = {"assist_start_speed": LAUNCH_ASSIST_SPEED, "assist_min_speed": -math.inf, "assist_reentry_hold": 0.0,
           "refused_ends_request": False, "floor_pressure_margin": PRESSURE_MARGIN, "reengage_brake_released": 0.0,
-          "prestroke_tolerance": math.inf}
-POLICIES = {"before": BEFORE, "after": {}}
+          "prestroke_tolerance": math.inf, "equalised_pressure_ratio": 0.0}
+POLICIES = {"before": BEFORE, "after": {}, "unequalised": {"equalised_pressure_ratio": 0.0}}
 KEYS = ("kwh_per_km", "max_pressure_bar", "em_speed_error_pct", "em_speed_ripple_pct", "power_ripple_pct",
         "mode_change_jerk_max_m_s3")
 
@@ -103,14 +105,20 @@ def figure(params, directory) -> None:
     from hhbus_common.figures import FigureWriter, pyplot  # deferred: matplotlib, only with --figure
 
     plt = pyplot()
-    fig, axes = plt.subplots(4, 1, figsize=(9, 11))
+    fig, axes = plt.subplots(5, 1, figsize=(9, 13.5))
     cases = (("bogota_urban", "fuzzy+regen", 240.0, 290.0), ("vecto_urban_9m", "pi", 1776.0, 1784.0),
-             ("bogota_urban", "fuzzy+regen", 707.0, 722.0))
-    for (cycle_name, name, start, end), rows in zip(cases, ((axes[0], axes[1]), (axes[2],), (axes[3],))):
+             ("bogota_urban", "fuzzy+regen", 707.0, 722.0), ("bogota_urban", "fuzzy+regen", 681.3, 683.0))
+    for (cycle_name, name, start, end), rows in zip(cases, ((axes[0], axes[1]), (axes[2],), (axes[3],), (axes[4],))):
         cycle = load_cycle(cycle_name, dt=DT).head(end)
-        # the pre-stroke's panel: the defaults with valve A opened at once against the defaults
-        labels = ((("valve opened at once", {"prestroke_tolerance": math.inf}, "C3"), ("after", {}, "C0"))
-                  if name != "pi" and start > 700.0 else (("before", BEFORE, "C3"), ("after", {}, "C0")))
+        # the pre-stroke's panel: the defaults with valve A opened at once against the defaults; the launch's
+        # panel: the defaults with valve A opened whatever the line's pressure against the defaults
+        if 680.0 < start < 707.0:
+            labels = (("opened at any line pressure", POLICIES["unequalised"], "C3"), ("after", {}, "C0"))
+        elif name == "pi" or start < 700.0:
+            labels = (("before", BEFORE, "C3"), ("after", {}, "C0"))
+        else:
+            labels = (("valve opened at once", {"prestroke_tolerance": math.inf, "equalised_pressure_ratio": 0.0}, "C3"),
+                      ("after", {}, "C0"))
         for label, policy, style in labels:
             v = variant(name)
             loop = build_loop(cycle, params, DT, variant=v)
@@ -122,7 +130,7 @@ def figure(params, directory) -> None:
             if name == "pi":
                 rows[0].plot(t[window], run.series("pressure")[window] / 1e5, style, lw=1.0, label=label)
                 continue
-            if start > 700.0:   # the pre-stroke: the tractive torque against the demand as valve A opens
+            if start > 680.0:   # the pre-stroke, the launch: the tractive torque against the demand as valve A opens
                 rows[0].plot(t[window], run.series("tractive_torque")[window] / 1e3, style, lw=1.0, label=label)
                 rows[0].plot(t[window], run.series("tractive_torque_demand")[window] / 1e3, style, lw=0.8, ls=":",
                              label=f"{label}: demand")
@@ -134,6 +142,8 @@ def figure(params, directory) -> None:
     axes[2].axhline(0.9 * params.max_pressure / 1e5, color="0.5", ls="--", lw=0.8, label="0.9 x limit")
     axes[2].set(title="pi, vecto_urban_9m: line pressure after the fade at 1778.9 s", ylabel="bar")
     axes[3].set(title="fuzzy+regen, bogota_urban: tractive torque as discharges begin (creep at 3.3 m/s)",
+                ylabel="kN m")
+    axes[4].set(title="fuzzy+regen, bogota_urban: tractive torque as a launch's discharge begins (682 s)",
                 ylabel="kN m")
     for ax in axes:
         ax.set_xlabel("time (s)")

@@ -33,7 +33,7 @@ DT = 0.01
 DRIVE, DISCHARGE = VALVE_MODE_DRIVE, VALVE_MODE_DISCHARGE
 BEFORE = {"assist_start_speed": LAUNCH_ASSIST_SPEED, "assist_min_speed": -np.inf, "assist_reentry_hold": 0.0,
           "refused_ends_request": False, "floor_pressure_margin": PRESSURE_MARGIN, "reengage_brake_released": 0.0,
-          "prestroke_tolerance": np.inf}
+          "prestroke_tolerance": np.inf, "equalised_pressure_ratio": 0.0}
 ACCUMULATOR = 250e5   # Pa: a charged accumulator that carries a light demand
 
 
@@ -61,7 +61,7 @@ def _select(k, requested, since, blocked_discharge, state_mode, accelerator, spe
     if motor_fraction is None:
         motor_fraction = kernels.prestroke_motor_fraction(k, demand, ACCUMULATOR, speed)
     return kernels.valve_mode_select(k, requested, since, 0.0, blocked_discharge, state_mode, 0.0, accelerator,
-                                     0.5, speed, demand, ACCUMULATOR, motor_fraction)[:4]
+                                     0.5, speed, demand, ACCUMULATOR, motor_fraction, ACCUMULATOR, False)[:4]
 
 
 def test_a_discharge_ended_is_not_begun_again_at_once(k):
@@ -85,12 +85,29 @@ def test_a_discharge_begins_with_a_prestroke(k):
     target = kernels.prestroke_motor_fraction(k, demand, ACCUMULATOR, speed)
     assert 0.0 < target < 0.5    # the accumulator's pressure is several times a light launch's
     args = (k, DRIVE, 1.0, 0.0, 0.0, DRIVE, 0.0, 0.3, 0.5, speed, demand, ACCUMULATOR)
-    requested, *_, prestroke = kernels.valve_mode_select(*args, 0.8)          # the drive loop's Dm
+    requested, *_, prestroke = kernels.valve_mode_select(*args, 0.8, ACCUMULATOR, False)   # the drive loop's Dm
     assert requested == DRIVE and prestroke == target
-    requested, *_, prestroke = kernels.valve_mode_select(*args, 1.1 * target)  # within PRESTROKE_TOLERANCE
+    requested, *_, prestroke = kernels.valve_mode_select(*args, 1.1 * target, ACCUMULATOR, False)  # within tolerance
     assert requested == DISCHARGE and np.isnan(prestroke)                     # the valve opens: the plant's Dm
     assert np.isnan(kernels.valve_mode_select(k, DRIVE, 1.0, 0.0, 0.0, DRIVE, 0.0, 0.05, 0.5, speed, demand,
-                                              ACCUMULATOR, 0.8)[4])                # no discharge wanted: none
+                                              ACCUMULATOR, 0.8, ACCUMULATOR, False)[4])   # no discharge wanted: none
+
+
+def test_a_discharge_opens_once_the_line_is_at_the_accumulators_pressure(k):
+    """Stroked, valve A still waits for the line to reach EQUALISED_PRESSURE_RATIO x the accumulator's
+    pressure (the torque steps by Dm (p_acc - p_line) as it opens), unless the e-motor is at its
+    envelope and DRIVE can raise the pressure no further."""
+    from hhbus_hst_ctrl.constants import EQUALISED_PRESSURE_RATIO
+    demand, speed = 0.3 * 3000.0, 1.0
+    target = kernels.prestroke_motor_fraction(k, demand, ACCUMULATOR, speed)
+    args = (k, DRIVE, 1.0, 0.0, 0.0, DRIVE, 0.0, 0.3, 0.5, speed, demand, ACCUMULATOR, target)
+    low = 0.99 * EQUALISED_PRESSURE_RATIO * ACCUMULATOR
+    requested, *_, prestroke = kernels.valve_mode_select(*args, low, False)   # the line still rising
+    assert requested == DRIVE and prestroke == target                          # DRIVE at the stroked Dm
+    requested, *_, prestroke = kernels.valve_mode_select(*args, low, True)    # the e-motor can give no more
+    assert requested == DISCHARGE and np.isnan(prestroke)
+    requested, *_, prestroke = kernels.valve_mode_select(*args, EQUALISED_PRESSURE_RATIO * ACCUMULATOR, False)
+    assert requested == DISCHARGE and np.isnan(prestroke)
 
 
 def test_the_prestroke_opens_the_valve_at_the_demanded_torque(params):
@@ -98,7 +115,8 @@ def test_the_prestroke_opens_the_valve_at_the_demanded_torque(params):
     drive loop's Dm the tractive torque rose to 5.4 x the demand and the driver lifted off, every 2.3 s;
     with the pre-stroke the torque at each opening stays within 1.5 x the demand."""
     worst = {}
-    for label, policy in (("at once", {"prestroke_tolerance": np.inf}), ("prestroke", {})):
+    for label, policy in (("at once", {"prestroke_tolerance": np.inf, "equalised_pressure_ratio": 0.0}),
+                          ("prestroke", {})):
         run = _run(params, "bogota_urban", 722.0, "fuzzy+regen", policy)
         t, mode = run.series("time"), run.series("valve_mode")
         torque, demand = run.series("tractive_torque"), run.series("tractive_torque_demand")
@@ -176,9 +194,9 @@ def test_a_regeneration_begins_with_a_prestroke_to_the_brake_torque(k):
     target = kernels.regeneration_motor_fraction(k, brake, ACCUMULATOR, speed)
     assert 0.0 < target < 0.5
     args = (k, DRIVE, 1.0, 0.0, 0.0, DRIVE, brake, 0.0, 0.5, speed, 0.0, ACCUMULATOR)
-    requested, *_, stroke = kernels.valve_mode_select(*args, 0.9)            # the drive loop's Dm: stroking
+    requested, *_, stroke = kernels.valve_mode_select(*args, 0.9, 0.0, False)  # the drive loop's Dm: stroking
     assert requested == DRIVE and stroke == target
-    requested, *_, stroke = kernels.valve_mode_select(*args, target)         # there: the valve opens
+    requested, *_, stroke = kernels.valve_mode_select(*args, target, 0.0, False)  # there: it opens (line at 0)
     assert requested == REGEN and np.isnan(stroke)
     stronger = kernels.regeneration_motor_fraction(k, 2 * brake, ACCUMULATOR, speed)
     assert stronger > target       # the brake torque's Dm rises with the pedal

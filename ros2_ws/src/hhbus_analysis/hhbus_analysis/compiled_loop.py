@@ -58,7 +58,8 @@ from hhbus_plant.quasi_static_kernel import qs_step_kernel
 SENSED_COLUMNS = ("vehicle_speed", "sensed_vehicle_speed", "emotor_speed", "sensed_emotor_speed",
                   "tractive_torque_demand", "brake_pedal", "accelerator_pedal", "accumulator_state_of_charge",
                   "accumulator_pressure", "valve_mode", "motor_displacement_fraction",
-                  "sensed_motor_displacement_fraction")
+                  "sensed_motor_displacement_fraction", "pressure", "sensed_pressure", "limit_emotor_torque",
+                  "limit_emotor_power")
 DRIVER_COMMAND_NAMES = ("accelerator_pedal", "brake_pedal", "pedal_compression")
 HST_COMMAND_NAMES = ("motor_displacement_fraction", "pump_displacement_fraction", "reference_emotor_speed",
                      "emotor_enabled", "valve_mode")
@@ -257,10 +258,14 @@ def _controllers_step(row, columns, speed, acceleration, grade, x, driver_ints, 
     if regeneration:    # ValveModeSelector.select on the state the strategy saw
         xm_col, sxm_col = columns[10], columns[11]
         x_m_measured = row[sxm_col] if math.isfinite(row[sxm_col]) else row[xm_col]
+        p_col, sp_col = columns[12], columns[13]
+        p_measured = row[sp_col] if math.isfinite(row[sp_col]) else row[p_col]
+        emotor_limited = row[columns[14]] != 0.0 or row[columns[15]] != 0.0
         requested, st[S_SINCE_CHANGE], st[S_BLOCKED_REGENERATION], st[S_BLOCKED_DISCHARGE], prestroke = \
             valve_mode_select(strategy_k, int(st[S_REQUESTED_MODE]), st[S_SINCE_CHANGE], st[S_BLOCKED_REGENERATION],
                               st[S_BLOCKED_DISCHARGE], row[mode_col], row[brake_col], row[accelerator_col],
-                              row[soc_col], v_measured, demand, row[accumulator_col], x_m_measured)
+                              row[soc_col], v_measured, demand, row[accumulator_col], x_m_measured, p_measured,
+                              emotor_limited)
         st[S_REQUESTED_MODE] = requested
         valve_mode = requested
         if prestroke == prestroke:   # a pre-stroke before valve A opens commands Dm (Strategy.command)

@@ -26,6 +26,9 @@ PRESTROKE_TOLERANCE = 0.15  # 1: a DISCHARGE's valve opens once the measured Dm 
 #   demand at the accumulator's pressure (kernels.valve_mode_select's pre-stroke; the motor's torque then within ~15 %
 #   of the demand as the valve opens). Opened at once, at the drive loop's Dm, it gave 5.4 x the demand. The same for
 #   a REGENERATION, at the Dm of the driver's brake torque (opened at once: 4 x a light pedal's braking)
+EQUALISED_PRESSURE_RATIO = 0.85  # 1: a DISCHARGE's valve A opens once the line is at this x the accumulator's pressure
+#   (kernels.valve_mode_select): the motor's torque steps by Dm (p_acc - p_line) as it opens (a launch opened at 178 of
+#   326 bar: 1.63 -> 2.82 kN m in 10 ms, bogota_urban 682.00 s); not while the e-motor is at its envelope
 PRESTROKE_MIN_BAND = 0.02  # 1: the pre-stroke's band is at least this wide (a sensed Dm's noise never holds a mode off)
 ASSIST_ACCELERATOR = (0.15, 0.10)  # a discharge begins above 15 % accelerator and ends below 10 %: it
 #   assists launches and accelerations, not a cruise (issue 24: a discharge running out in cruise was a

@@ -46,7 +46,8 @@ from hhbus_plant.maps.kernels import lookup_kernel
  K_MAP_MAX_TORQUE, K_REGENERATE,
  # the transients (docs/controller.md "The launch assist's start and re-entry, and pi's torque floor")
  K_ASSIST_START_SPEED, K_ASSIST_MIN_SPEED, K_ASSIST_REENTRY_HOLD, K_REFUSED_ENDS, K_PI_FLOOR_PRESSURE, K_REENGAGE_BRAKE, K_PRESTROKE_TOLERANCE, K_MAX_BRAKING_FORCE,
- N_CONSTANTS) = range(54)
+ K_EQUALISED_PRESSURE_RATIO,
+ N_CONSTANTS) = range(55)
 COAST_POLICY_CODES = {name: code for code, name in enumerate(C.COAST_POLICIES)}   # hold 0, destroke 1, freewheel 2
 STRATEGY_CODES = {"fixed": 0, "ideal": 1, "fuzzy": 2, "pi": 3, "fuzzy_thesis": 4,   # the compiled loop's switch
                   "power_split": 5}
@@ -110,6 +111,8 @@ def strategy_constants(strategy) -> np.ndarray:
     # the pre-stroke: valve A opens once Dm is within this share of the Dm the mode begins at (inf: at once)
     k[K_PRESTROKE_TOLERANCE] = getattr(strategy, "prestroke_tolerance", C.PRESTROKE_TOLERANCE)
     k[K_MAX_BRAKING_FORCE] = v.max_braking_force   # N at a full brake pedal (mu m g): the regeneration's pre-stroke
+    # a DISCHARGE's valve A opens once the line is at this share of the accumulator's pressure (0: at any)
+    k[K_EQUALISED_PRESSURE_RATIO] = getattr(strategy, "equalised_pressure_ratio", C.EQUALISED_PRESSURE_RATIO)
     return k
 
 
@@ -370,7 +373,7 @@ def regeneration_motor_fraction(k, brake_pedal, accumulator_pressure, measured_s
 @njit(cache=True)
 def valve_mode_select(k, requested, since_change, blocked_regeneration, blocked_discharge, state_mode, brake_pedal,
                       accelerator_pedal, state_of_charge, measured_speed, demand, accumulator_pressure,
-                      motor_fraction):
+                      motor_fraction, line_pressure, emotor_limited):
     """ValveModeSelector.select: (the mode requested, the time since it changed, the time each of
     REGENERATION and DISCHARGE stays blocked). A mode is held MODE_DWELL s (a change of the brake
     pedal's regeneration aside); one the plant refused (`state_mode` not the mode requested a step
@@ -384,6 +387,11 @@ def valve_mode_select(k, requested, since_change, blocked_regeneration, blocked_
     last value returned is that Dm for the strategy to command (NaN otherwise: the valve opens, and
     in DISCHARGE the plant sets Dm for the pedal's torque), so that the line
     is at about the accumulator's pressure, and the motor's torque the demand, when valve A opens.
+    A DISCHARGE's valve also waits for the line's pressure (`line_pressure`, measured) to reach
+    EQUALISED_PRESSURE_RATIO x the accumulator's (the lower of it and the pressure margin the
+    pre-stroke's Dm is for), unless the e-motor is at its envelope (`emotor_limited`: DRIVE can
+    raise it no further): the torque steps by Dm (p_acc - p_line) as it opens, and at a launch the
+    line was still at 178 of 326 bar (bogota_urban 682.00 s: 1.63 -> 2.82 kN m in one step).
     Opened at the drive loop's Dm (0.78 at 56 bar, bogota_urban 710.6 s), the accumulator's 298 bar
     gave 5.4 x the demanded torque, the bus lurched at 1.1 m/s^2, the driver lifted off and the
     discharge ended 0.2 s later, every 2.3 s. A REGENERATION opened at the drive loop's Dm braked
@@ -417,6 +425,10 @@ def valve_mode_select(k, requested, since_change, blocked_regeneration, blocked_
             target = regeneration_motor_fraction(k, brake_pedal, accumulator_pressure, measured_speed)
         if abs(motor_fraction - target) > _max(k[K_PRESTROKE_TOLERANCE] * target, C.PRESTROKE_MIN_BAND):
             # not there yet: DRIVE, stroking
+            change, prestroke = False, target
+        elif (wanted == VALVE_MODE_DISCHARGE and not emotor_limited
+              and line_pressure < k[K_EQUALISED_PRESSURE_RATIO] * _min(accumulator_pressure, k[K_FLOOR_PRESSURE])):
+            # stroked, the line not yet at the accumulator's pressure: DRIVE raises it at the stroked Dm
             change, prestroke = False, target
     if change:
         if requested == VALVE_MODE_DISCHARGE:

@@ -114,7 +114,8 @@ class ValveModeSelector:
             self._constants, self.requested, self.since_change, blocked.get(VALVE_MODE_REGENERATION, 0.0),
             blocked.get(VALVE_MODE_DISCHARGE, 0.0), state.valve_mode, state.brake_pedal, state.accelerator_pedal,
             state.accumulator_state_of_charge, measured(state, "vehicle_speed"), state.tractive_torque_demand,
-            state.accumulator_pressure, measured(state, "motor_displacement_fraction"))
+            state.accumulator_pressure, measured(state, "motor_displacement_fraction"), measured(state, "pressure"),
+            bool(state.limit_emotor_torque or state.limit_emotor_power))
         self.blocked = {m: t for m, t in ((VALVE_MODE_REGENERATION, regeneration), (VALVE_MODE_DISCHARGE, discharge))
                         if t > 0.0}
         self.requested = int(requested)
