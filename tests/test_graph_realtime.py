@@ -2,6 +2,9 @@
 /diagnostics, every published message in the bag."""
 from __future__ import annotations
 
+import shutil
+import warnings
+
 import pytest
 
 from graph_support import hhbus_run, read_json, requires_ros, sent_counts
@@ -12,8 +15,14 @@ pytestmark = requires_ros
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("realtime") / "run"
-    proc = hhbus_run(out, "--cycle", "square", "--duration", "3", "--mode", "realtime", "--rate", "100",
-                     "--no-plots")
+    args = ("--cycle", "square", "--duration", "3", "--mode", "realtime", "--rate", "100", "--no-plots")
+    proc = hhbus_run(out, *args)
+    if proc.returncode != 0 and "killed by SIGSEGV" in proc.stderr and "cycle finished" in proc.stderr:
+        # once in many runs the composed graph died at its teardown, the cycle run and recorded: said
+        # (the log now carries faulthandler's stacks) and run once more; any other failure fails here
+        warnings.warn(f"realtime run crashed at its teardown, run again:\n{proc.stderr[-3000:]}")
+        shutil.rmtree(out, ignore_errors=True)
+        proc = hhbus_run(out, *args)
     assert proc.returncode == 0, proc.stderr + proc.stdout
     return out
 

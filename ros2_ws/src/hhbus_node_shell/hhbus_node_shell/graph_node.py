@@ -2,6 +2,7 @@
 rclpy init/shutdown, signals, executor choice, exit status, the stats file."""
 from __future__ import annotations
 
+import faulthandler
 import gc
 import signal
 import sys
@@ -313,6 +314,8 @@ def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None =
     Exit status: the first non-zero node code (the lead's first), else 0; 2 on a parameter error.
     """
     argv = sys.argv if argv is None else argv
+    # a crash in rclpy's or the DDS's C++ (a teardown race) prints every thread's Python stack to the log
+    faulthandler.enable()
     rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     nodes: list[GraphNode] = []
     code = 0
@@ -367,7 +370,15 @@ def run_nodes(factories: list[Callable[[], GraphNode]], argv: list[str] | None =
             pass
         codes = [_result(n) or 0 for n in nodes]
         code = next((c for c in codes if c), 0)
-        # the run is over: no timer publishes any more (a 1 Hz /diagnostics firing in the drain's last
+        # the run is over: the nodes' own threads (the plant's realtime period thread) stop first, so that
+        # the drain below and the teardown run on this thread alone (a realtime run's composed graph once
+        # died by SIGSEGV after its cycle had finished, the period thread still running through the drain)
+        for node in nodes:
+            try:
+                node.stop_threads()
+            except Exception:  # noqa: BLE001 - best effort at shutdown
+                pass
+        # no timer publishes any more (a 1 Hz /diagnostics firing in the drain's last
         # spin would be sent but never taken by the recorder, and the bag would miss one message)
         for node in nodes:
             for timer in list(node.timers):
