@@ -15,7 +15,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-from hhbus_node_shell.graph_node import run_nodes
+from hhbus_node_shell.graph_node import exit_process, run_nodes
 
 #: node key -> (module, class) of every node that may be composed
 NODE_CLASSES = {
@@ -56,4 +56,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    exit_process(main())

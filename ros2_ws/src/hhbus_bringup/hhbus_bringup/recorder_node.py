@@ -19,7 +19,7 @@ import os
 import time
 
 from hhbus_node_shell.cdr import cdr_stamp_ns
-from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
+from hhbus_node_shell.graph_node import GraphNode, declare, exit_process, expected_counts, run_node, steady_clock
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_KEYS, TOPIC_TYPES
 
@@ -136,4 +136,4 @@ def main(args=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    exit_process(main())

@@ -19,7 +19,7 @@ from __future__ import annotations
 import time
 
 from hhbus_common.data_directory import DataDirectory
-from hhbus_node_shell.graph_node import declare, run_node
+from hhbus_node_shell.graph_node import declare, exit_process, run_node
 from hhbus_plant.params import load_parameters
 from hhbus_plant.plant_node import EXIT_STALE, EXIT_TIMEOUT, PlantNode
 from hhbus_can_bench.bench import BenchSimulator
@@ -131,4 +131,4 @@ def main(args=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    exit_process(main())

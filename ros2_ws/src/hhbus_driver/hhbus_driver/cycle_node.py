@@ -15,7 +15,7 @@ from hhbus_msgs.msg import CycleReference, PlantState
 
 from hhbus_node_shell.cdr import SampleCodec, cdr_step
 from hhbus_node_shell.conversions import step_stamp_ns
-from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
+from hhbus_node_shell.graph_node import GraphNode, declare, exit_process, expected_counts, run_node, steady_clock
 from hhbus_node_shell.topics import TOPIC_REFERENCE, TOPIC_STATE
 from hhbus_common.signals import CycleReferenceSample
 from hhbus_driver.cycles import load_cycle
@@ -90,4 +90,4 @@ def main(args=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    exit_process(main())

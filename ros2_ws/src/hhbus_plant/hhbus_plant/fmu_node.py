@@ -10,7 +10,7 @@ refused at construction, before any step (one line, exit 2).
 """
 from __future__ import annotations
 
-from hhbus_node_shell.graph_node import declare, run_node
+from hhbus_node_shell.graph_node import declare, exit_process, run_node
 from hhbus_plant.fmu.fmu_plant import FmuPlant
 from hhbus_plant.plant_node import PlantNode
 
@@ -42,4 +42,4 @@ def main(args=None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    exit_process(main())
