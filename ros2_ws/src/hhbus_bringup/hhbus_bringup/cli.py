@@ -25,6 +25,7 @@ from pathlib import Path
 from types import ModuleType
 
 from hhbus_common.errors import HhbusError
+from hhbus_common.process_exit import exit_process
 
 PROG = "hhbus"
 
@@ -178,14 +179,7 @@ def _exit(status: int) -> None:
     name = _invoked(sys.argv[1:])
     module = next((sys.modules.get(m) for c, m, _h in COMMANDS if c == name), None)
     if getattr(module, "FAST_EXIT", False):
-        import atexit
-        atexit._run_exitfuncs()
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (OSError, ValueError):  # a closed pipe: nothing more can be said on it
-                pass
-        os._exit(status)
+        exit_process(status)
     sys.exit(status)
 
 

@@ -15,7 +15,8 @@ from __future__ import annotations
 import importlib
 import sys
 
-from hhbus_node_shell.graph_node import exit_process, run_nodes
+from hhbus_common.process_exit import exit_process
+from hhbus_node_shell.graph_node import run_nodes
 
 #: node key -> (module, class) of every node that may be composed
 NODE_CLASSES = {

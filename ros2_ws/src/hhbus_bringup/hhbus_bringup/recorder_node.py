@@ -19,7 +19,8 @@ import os
 import time
 
 from hhbus_node_shell.cdr import cdr_stamp_ns
-from hhbus_node_shell.graph_node import GraphNode, declare, exit_process, expected_counts, run_node, steady_clock
+from hhbus_common.process_exit import exit_process
+from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_KEYS, TOPIC_TYPES
 

@@ -19,7 +19,8 @@ from __future__ import annotations
 import time
 
 from hhbus_common.data_directory import DataDirectory
-from hhbus_node_shell.graph_node import declare, exit_process, run_node
+from hhbus_common.process_exit import exit_process
+from hhbus_node_shell.graph_node import declare, run_node
 from hhbus_plant.params import load_parameters
 from hhbus_plant.plant_node import EXIT_STALE, EXIT_TIMEOUT, PlantNode
 from hhbus_can_bench.bench import BenchSimulator

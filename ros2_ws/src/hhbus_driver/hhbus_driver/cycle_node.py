@@ -15,7 +15,8 @@ from hhbus_msgs.msg import CycleReference, PlantState
 
 from hhbus_node_shell.cdr import SampleCodec, cdr_step
 from hhbus_node_shell.conversions import step_stamp_ns
-from hhbus_node_shell.graph_node import GraphNode, declare, exit_process, expected_counts, run_node, steady_clock
+from hhbus_common.process_exit import exit_process
+from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
 from hhbus_node_shell.topics import TOPIC_REFERENCE, TOPIC_STATE
 from hhbus_common.signals import CycleReferenceSample
 from hhbus_driver.cycles import load_cycle

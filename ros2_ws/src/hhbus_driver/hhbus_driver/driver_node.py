@@ -14,7 +14,8 @@ from __future__ import annotations
 from hhbus_msgs.msg import CycleReference, DriverCommand, PlantState
 
 from hhbus_node_shell.cdr import SampleCodec, cdr_stamp_ns, cdr_step
-from hhbus_node_shell.graph_node import GraphNode, declare, exit_process, expected_counts, run_node
+from hhbus_common.process_exit import exit_process
+from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node
 from hhbus_node_shell.topics import TOPIC_DRIVER, TOPIC_REFERENCE, TOPIC_STATE
 from hhbus_common.data_directory import DataDirectory
 from hhbus_common.errors import ParameterError

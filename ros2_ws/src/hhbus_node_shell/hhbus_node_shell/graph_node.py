@@ -2,10 +2,8 @@
 rclpy init/shutdown, signals, executor choice, exit status, the stats file."""
 from __future__ import annotations
 
-import atexit
 import faulthandler
 import gc
-import os
 import signal
 import sys
 from typing import Callable
@@ -267,21 +265,6 @@ def make_executor(name: str):
     if name == "single":
         return SingleThreadedExecutor()
     raise ValueError(f"parameter 'executor': unknown executor {name!r} (expected 'events' or 'single')")
-
-
-def exit_process(code: int) -> None:
-    """End a node process with `code` once its main returned: the atexit handlers run and stdout and
-    stderr are flushed, then os._exit, without the interpreter's finalization. Everything a node
-    writes (the bag, the stats file, a CAN trace) is closed by then (run_nodes); the finalization only
-    tears down rclpy's and Fast DDS's C++ objects, and a loaded realtime composed graph died there
-    by SIGSEGV once in about 30 runs (after its stats were written; no Python frame left to print)."""
-    atexit._run_exitfuncs()
-    for stream in (sys.stdout, sys.stderr):
-        try:
-            stream.flush()
-        except (OSError, ValueError):  # a closed pipe: nothing more can be said on it
-            pass
-    os._exit(code)
 
 
 def run_node(factory: Callable[[], GraphNode], argv: list[str] | None = None) -> int:

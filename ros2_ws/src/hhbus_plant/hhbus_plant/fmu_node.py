@@ -10,7 +10,8 @@ refused at construction, before any step (one line, exit 2).
 """
 from __future__ import annotations
 
-from hhbus_node_shell.graph_node import declare, exit_process, run_node
+from hhbus_common.process_exit import exit_process
+from hhbus_node_shell.graph_node import declare, run_node
 from hhbus_plant.fmu.fmu_plant import FmuPlant
 from hhbus_plant.plant_node import PlantNode
 

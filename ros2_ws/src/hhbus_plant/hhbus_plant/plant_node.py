@@ -46,7 +46,8 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from hhbus_node_shell.cdr import SampleCodec, cdr_stamp_ns, clock_cdr
 from hhbus_node_shell.conversions import stamp_of, step_stamp_ns, time_of_ns
-from hhbus_node_shell.graph_node import GraphNode, declare, exit_process, expected_counts, run_node, steady_clock
+from hhbus_common.process_exit import exit_process
+from hhbus_node_shell.graph_node import GraphNode, declare, expected_counts, run_node, steady_clock
 from hhbus_node_shell.qos import graph_qos
 from hhbus_node_shell.topics import TOPIC_CLOCK, TOPIC_DRIVER, TOPIC_HST, TOPIC_REFERENCE, TOPIC_STATE
 from hhbus_common.data_directory import DataDirectory
