@@ -72,6 +72,19 @@ class Slow(Strategy):
         return 1.0, 1.0
 
 
+class WarmsUp(Strategy):
+    """Spends 0.9 s CPU in its first call (a kernel compiled on a cold cache), then nothing."""
+    warm = False
+
+    def _displacements(self, state, optimum):
+        if not WarmsUp.warm:
+            WarmsUp.warm = True
+            end = __import__("time").process_time() + 0.9
+            while __import__("time").process_time() < end:
+                pass
+        return 1.0, 1.0
+
+
 class Peeks(Strategy):
     """Records what it was given: the contract hides the plant's unmeasurable quantities."""
     seen = []
@@ -182,6 +195,13 @@ def test_the_safe_command_holds_the_displacements_and_cuts_the_torque(bad):
     assert (safe.motor_displacement_fraction, safe.pump_displacement_fraction) == (ok.motor_displacement_fraction,
                                                                                    ok.pump_displacement_fraction)
     assert safe.emotor_enabled is False and safe.valve_mode == 0 and math.isnan(safe.reference_emotor_speed)
+
+
+def test_the_warm_up_is_not_judged(bad):
+    """A first call that compiles (0.9 s, 9 ms per call over the first window: the CI failure of
+    stop 35 on a cold numba cache) is the warm-up; the windows after it are judged."""
+    figures = check_strategy(f"{bad}:WarmsUp", duration_s=3.0, coast_policies=("hold",))["coast_policies"]["hold"]
+    assert figures["warmup_cpu_us_per_call"] > 5000 > figures["cpu_us_per_call"] > 0
 
 
 @pytest.mark.parametrize("name", [n for n in strategies.builtin_names() if n != "power_split"] + ["my_controller"])

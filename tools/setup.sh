@@ -183,6 +183,7 @@ else
         'import hhbus_fuzzy.kernels as f, hhbus_plant.maps.kernels as m, hhbus_plant.dynamic_plant as s
 f.warm_up(); m.warm_up(); s.warm_up()
 import hhbus_plant.transmissions as t; t.warm_up()  # the quasi-static, electric and power-split steps
+import hhbus_analysis.conformance as c; c.warm_up()  # the strategy kernels as Python calls them
 from hhbus_analysis.compiled_loop import run_compiled
 from hhbus_driver.cycles import load_cycle
 from hhbus_plant.params import load_parameters

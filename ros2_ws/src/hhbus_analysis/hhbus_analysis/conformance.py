@@ -99,11 +99,27 @@ def check_strategy(name: str, maps_dir=None, dt: float = 0.01, cycle: str = "sor
         if policy != "freewheel" and not all(c.emotor_enabled for c in commands):
             raise StrategyContractError(f"strategy {name!r}: coast_policy {policy!r} switched the inverter off")
         figures["coast_policies"][policy] = {"coasting_steps": len(coasting),
-                                             "cpu_us_per_call": round(1e6 * strategy.cpu_per_call_s, 2)}
+                                             "cpu_us_per_call": round(1e6 * strategy.cpu_per_call_s, 2),
+                                             "warmup_cpu_us_per_call": round(1e6 * strategy.warmup_cpu_per_call_s, 2)}
     strategy = _build(name, params, dt, data, "regeneration=True", regeneration=True)
     commands, _ = _loop(strategy, params, data, ref, n, dt)
     figures["regeneration_valve_modes"] = sorted({c.valve_mode for c in commands})
     return figures
+
+
+def warm_up(steps: int = 3) -> None:
+    """Fill numba's on-disk cache for the Python-called strategy kernels: each built-in HST strategy
+    (power_split drives its own plant) for `steps` closed-loop steps, with and without regeneration.
+    tools/setup.sh calls it, so that a fresh clone's first command is not a compilation (0.85 s)."""
+    data = DataDirectory.resolve(None)
+    params = load_parameters(data)
+    ref = load_cycle("sort1", dt=0.01)
+    from hhbus_hst_ctrl.registry import builtin_strategy_names
+    for name in builtin_strategy_names():
+        if name == "power_split":
+            continue
+        for options in ({}, {"regeneration": True}):
+            _loop(make_strategy(name, params, 0.01, data=data, **options), params, data, ref, steps, 0.01)
 
 
 def main(argv=None) -> int:

@@ -12,7 +12,10 @@ must answer, and the guard that holds a plugin to it.
   `reference_emotor_speed` finite or NaN (never inf), `emotor_enabled` a bool.
 - Rate: one call per period dt (the run's rate, 10-1000 Hz); the mean CPU time of a call over
   every window of WINDOW calls stays under `budget_s` (default BUDGET_SHARE x dt), else the
-  plugin is too slow for realtime.
+  plugin is too slow for realtime. The first window is the warm-up (a numba kernel compiled on a
+  cold cache, first-call imports, caches filled: 0.85 s for the first call of `fixed` on a fresh
+  clone): its mean is reported as `warmup_cpu_per_call_s`, not judged; a realtime run warms up
+  before its clock starts.
 - `reset()` brings it back to its state at construction (a run calls it before step 0).
 
 `GuardedStrategy` wraps a plugin (every strategy that is not built in): it checks each command and
@@ -73,6 +76,7 @@ class GuardedStrategy:
         self.last_valid: HstCommandSample | None = None
         self._spent, self._calls, self._window_start = 0.0, 0, 0
         self.cpu_per_call_s = math.nan  # the last full window's mean
+        self.warmup_cpu_per_call_s = math.nan  # the first window's: not judged
 
     def __getattr__(self, name):
         return getattr(self.inner, name)
@@ -112,9 +116,14 @@ class GuardedStrategy:
         if not isinstance(cmd.emotor_enabled, bool):
             self._fail(state, f"emotor_enabled = {cmd.emotor_enabled!r} is not a bool")
         if self._calls - self._window_start >= WINDOW:
-            self.cpu_per_call_s = self._spent / (self._calls - self._window_start)
+            mean = self._spent / (self._calls - self._window_start)
+            warmup = self._window_start == 0
             self._spent, self._window_start = 0.0, self._calls
-            if self.cpu_per_call_s > self.budget_s:
+            if warmup:
+                self.warmup_cpu_per_call_s = mean
+            else:
+                self.cpu_per_call_s = mean
+            if not warmup and mean > self.budget_s:
                 self._fail(state, f"too slow for realtime: {1e6 * self.cpu_per_call_s:.0f} us CPU per call over "
                                   f"the last {WINDOW} calls, budget {1e6 * self.budget_s:.0f} us "
                                   f"({100 * BUDGET_SHARE:.0f} % of the {1e3 * self.dt:g} ms period)")
