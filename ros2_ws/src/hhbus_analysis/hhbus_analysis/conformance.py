@@ -23,6 +23,7 @@ from hhbus_driver.cycles import load_cycle
 from hhbus_driver.driver import make_driver
 from hhbus_hst_ctrl.contract import GuardedStrategy, StrategyContractError
 from hhbus_hst_ctrl import strategies as _strategies
+from hhbus_hst_ctrl.registry import builtin_strategy_names
 from hhbus_hst_ctrl.strategies import COAST_POLICIES, DESTROKE_MIN_SPEED, make_strategy
 from hhbus_plant.dynamic_plant import make_plant
 from hhbus_plant.params import PlantModelParameters, load_parameters
@@ -114,7 +115,6 @@ def warm_up(steps: int = 3) -> None:
     data = DataDirectory.resolve(None)
     params = load_parameters(data)
     ref = load_cycle("sort1", dt=0.01)
-    from hhbus_hst_ctrl.registry import builtin_strategy_names
     for name in builtin_strategy_names():
         if name == "power_split":
             continue
