@@ -27,6 +27,10 @@ class FigureWriter:
         self.paths: list[Path] = []
 
     def save(self, fig, name: str) -> Path:
+        for ax in fig.axes:  # a legend inside its axes moves no margin: not placed twice ('best': ~20 % of a figure)
+            legend = ax.get_legend()
+            if legend is not None and legend.get_bbox_to_anchor() is ax.bbox:
+                legend.set_in_layout(False)
         fig.tight_layout()
         # tight_layout leaves a placeholder layout engine, for which savefig lays out and draws the whole
         # figure once more before it renders (~25 % of a figure's time); the same pixels without it (issue 26)
