@@ -56,7 +56,7 @@ class FuzzySystem:
 
     Compiled parts (read-only): ``memberships`` (input fuzzification), ``firing`` (rule
     firing), ``output_terms`` (per output, the sampled terms), ``kernels`` (the packed tables
-    and the numba kernels, compiled or loaded from their cache here, or None where no part of
+    and the numba kernels, loaded from their on-disk cache at the first evaluation, or None where no part of
     them applies), ``compiled`` (``kernels`` where they apply to the whole system, else None).
     """
 

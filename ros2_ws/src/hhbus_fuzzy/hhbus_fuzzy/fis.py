@@ -53,10 +53,12 @@ _WARM: dict = {}
 
 
 def read_fis_warm(path) -> FuzzySystem:
-    """`read_fis(path)` evaluated once (its compiled tables and caches built), kept per process while the
-    file's size and modification time are unchanged; each call returns its own shallow copy (the tables
+    """`read_fis(path)` (its tables built) kept per process while the file's size and modification
+    time are unchanged; each call returns its own shallow copy (the tables
     shared, the attributes its own). A study builds a driver and a strategy at every run: the parse
-    and the tables once instead (~0.1 s a file)."""
+    and the tables once instead (~0.1 s a file). The numba kernels load at the first evaluation
+    (~0.2 s a system): a study on the compiled loop never evaluates here and never loads them; a
+    realtime graph's first steps run at the answers' pace (the plant's `rt_warmup_s`)."""
     path = Path(path)
     try:
         st = path.stat()
@@ -66,7 +68,6 @@ def read_fis_warm(path) -> FuzzySystem:
     system = _WARM.get(key) if key is not None else None
     if system is None:
         system = read_fis(path)
-        system.evaluate([0.5 * (v.lo + v.hi) for v in system.inputs])  # warm-up: the engine's caches
         if key is not None:
             _WARM[key] = system
     return copy.copy(system)

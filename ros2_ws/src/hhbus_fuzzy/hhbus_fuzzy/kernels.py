@@ -366,11 +366,11 @@ class CompiledSystem:
         ints[:HEADER_SIZE] = header
         compiled = cls(ints, np.array(p.floats, dtype=np.float64), len(inputs), sparse, centroids,
                        point_weights, list(output_terms), methods, clipped_levels)
-        compiled.warm_up([0.5 * (v.lo + v.hi) for v in inputs])
         return compiled
 
     def warm_up(self, x) -> None:
-        """Compile (or load from the on-disk cache) before the first realtime period."""
+        """Compile (or load from the on-disk cache) now rather than at the first evaluation (setup's
+        `warm_up`; `build` leaves it to the first evaluation, which a compiled-loop study never makes)."""
         if self.whole:
             self.evaluate(x)
         self.evaluate_parts(x)
