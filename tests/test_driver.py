@@ -204,6 +204,37 @@ def test_error_sign_drives_the_pedal(params):
     assert slow.step == 3
 
 
+def test_a_stop_is_braked_to_standstill_below_the_sensors_range(params):
+    """Braking to a stop, the wheel-speed sensor reads 0 under one pulse per timeout (~0.2 m/s) while
+    the reference still moves: a 0 is no speed to close a gap to, so the driver keeps the cycle's
+    deceleration (e = 0). Before, "too slow" released the brake there (0.13 -> 0 in 3 steps, 45 m/s^3)
+    and the bus rolled on unbraked. A launch (a_ref > 0) and the thesis driver keep their error."""
+    from hhbus_driver.kernels import driver_inputs
+    acceleration, _, error = driver_inputs(0.4, -0.83, 0.0, 0.2, 2.0, False, 10.0, 9.81, 0.0)
+    assert error == 0.0 and acceleration == pytest.approx(-0.83)
+    assert driver_inputs(0.4, 0.8, 0.0, 0.2, 2.0, False, 10.0, 9.81, 0.0)[2] < 0.0       # a launch: too slow
+    assert driver_inputs(0.4, -0.83, 0.0, 0.0, 2.0, True, 0.0, 0.0, 0.0)[2] < 0.0        # eq. 7.1 as printed
+    assert driver_inputs(0.4, -0.83, 0.05, 0.2, 2.0, False, 10.0, 9.81, 0.0)[2] < 0.0    # a reading: its gap
+    ref = CycleReferenceSample(3, 0.4, -0.83, 0.0)
+    braking = make_driver(params, 0.01, tau=0.0).command(ref, _state(params, 0.0))
+    assert braking.brake_pedal > 0.05 and braking.accelerator_pedal == 0.0
+
+
+def test_every_stop_of_a_cycle_is_braked_to_standstill():
+    """On the dynamic plant (its wheel-speed sensor), each of sort1's stops: from the step the sensor
+    reads 0 to the one the bus stands (speed < 0.1 m/s), the brake stays pressed (before: released
+    at the sensor's 0, the bus rolling on unbraked for up to 2 s)."""
+    from hhbus_analysis.compare import run_variant
+    a = run_variant("fuzzy", "sort1", keep_run=True).run.arrays()
+    v, sensed, brake, t = a["vehicle_speed"], a["sensed_vehicle_speed"], a["brake_pedal"], a["time"]
+    stops = np.flatnonzero((v[:-1] >= 0.1) & (v[1:] < 0.1)) + 1
+    assert len(stops) >= 3
+    for k in stops:
+        blind = np.flatnonzero(sensed[:k] > 0.0)[-1] + 1  # the first step of the sensor's 0
+        assert k - blind >= 5, f"the stop at {t[k]:.2f} s: {k - blind} steps below the sensor's range"
+        assert np.all(brake[blind:k] > 0.05), f"the brake released below the sensor's range before the stop at {t[k]:.2f} s"
+
+
 def test_driver_presses_the_whole_pedal(params):
     """The AccFull shoulder (issue 14): far too slow on a hard launch -> most of the accelerator, past
     the table's top (AccVeryHigh 0.55). Issue 24: the rule pulls with weight 0.3, so 0.88 here; at

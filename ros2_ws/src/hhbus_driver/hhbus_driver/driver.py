@@ -135,8 +135,7 @@ def make_driver(params: BusParameters, dt: float, data=None, fis_path=None, vari
         options.setdefault("error_acceleration", 0.0)
         options.setdefault("gravity", 0.0)
         options.setdefault("pedal_dwell", 0.0)
-    # warm (the engine's first evaluation builds its caches: now, not in the first realtime period),
-    # and read once per process while the file is unchanged
+    # read once per process while the file is unchanged (its kernels load at the first evaluation)
     system = read_fis_warm(Path(fis_path))
     return FuzzyDriver(dt, system, **options)
 

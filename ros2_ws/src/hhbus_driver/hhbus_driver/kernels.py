@@ -36,12 +36,19 @@ def driver_inputs(reference_speed, reference_acceleration, measured_speed, looka
     ahead (fig 7.5's pedal map is the flat road's; eq. 5.9's grade force over the mass; `gravity` 0:
     none) and K_e = `error_acceleration` (m/s^2 per unit relative error: below v_floor the speed gap
     is closed in v_floor / K_e s, above it the gain falls as 1 / v_ref like the error's); a_ref alone
-    when both are 0 (the thesis' driver)."""
+    when both are 0 (the thesis' driver). Ours, braking to a stop (a_ref < 0) with the sensor at 0
+    (below its range, or stopped): e = 0, the cycle's deceleration alone (docs/driver.md)."""
     v_ref = _max(_finite(reference_speed), 0.0)
     a_ref = _finite(reference_acceleration)
     v = _max(_finite(measured_speed), 0.0)
     target = _max(v_ref + a_ref * lookahead, 0.0)
     error = (v - target) / _max(v if error_actual else v_ref, v_floor)
+    if not error_actual and v == 0.0 and a_ref < 0.0:
+        # braking to a stop below the wheel-speed sensor's range (it reads 0 under one pulse per
+        # timeout, ~0.2 m/s): a 0 is no speed the driver can close a gap to, so the driver follows
+        # the cycle's deceleration (e = 0), where "too slow" released the brake 0.2 m/s before
+        # every stop (a 40-54 m/s^3 step, the bus rolling on unbraked)
+        error = 0.0
     acceleration = a_ref + gravity * math.sin(_finite(road_grade)) - error_acceleration * error
     return acceleration, v_ref * KMH_PER_MPS, error
 
