@@ -108,14 +108,25 @@ def test_square_signal():
     assert np.allclose(np.interp(cycle.time, fine.time, fine.speed), cycle.speed, atol=1e-9)
 
 
+# sha256 of the shared reference files (../shared/cycles, beside the checkout on the workplace's
+# machines, not in a clone): a clone checks the packaged copy against them
+SHARED_SHA256 = {"sort1": "47fea624348a95552ed3f4ba0072268a60119441d86cb86f99a2cdd421f52a4a",
+                 "sort2": "2e4a8971d8092d099a4a636c74a1ec4c23f2e3726a89a03c5e102c5f38d0c145",
+                 "sort3": "d652a2d2c2540ff3e70c69a9fdef652972f4cc2742b19357a164bd5dcc1ba5bd"}
+
+
 @pytest.mark.parametrize("name", ["sort1", "sort2", "sort3"])
 def test_sort_files_match_shared_reference(name):
+    """The packaged SORT file is the shared reference byte for byte (the file itself where it is
+    present, its sha256 in a clone), and load_cycle reads it as an independent reader does."""
+    import hashlib
     reference = SHARED_CYCLES / f"{name}.csv"
-    if not reference.exists():
-        pytest.skip("shared reference data not present")
     packaged = cycles.DATA_DIR / f"{name}.csv"
-    assert packaged.read_bytes() == reference.read_bytes()
-    time_s, speed_kmh = read_reference(reference)
+    if reference.exists():
+        assert hashlib.sha256(reference.read_bytes()).hexdigest() == SHARED_SHA256[name]
+        assert packaged.read_bytes() == reference.read_bytes()
+    assert hashlib.sha256(packaged.read_bytes()).hexdigest() == SHARED_SHA256[name]
+    time_s, speed_kmh = read_reference(packaged)
     cycle = load_cycle(name)
     assert cycle.dt == 1.0
     assert np.array_equal(cycle.time, time_s - time_s[0])
