@@ -729,3 +729,27 @@ def test_sampled_trapezoids_equal_skfuzzys_bit_for_bit():
         term = Term("t", kind, tuple(float(p) for p in points))
         reference = getattr(skfuzzy.membership, kind)(universe, list(points))
         assert np.array_equal(sample_mf(term, universe), reference), (kind, points, lo, hi, universe.size)
+
+
+def test_kernels_load_at_the_first_evaluation_or_at_warm_up():
+    """A built system loads no kernel (a study on the compiled loop never evaluates one in Python:
+    the process pool's warm-up 0.89 -> 0.48 s); `warm_up()` loads them, as the driver and controller
+    nodes do at configure, so that their first answer is not a load. In a fresh process."""
+    import subprocess
+    import sys
+    code = (
+        "from hhbus_fuzzy import kernels as K\n"
+        "from hhbus_plant.params import load_parameters\n"
+        "from hhbus_driver.driver import make_driver\n"
+        "from hhbus_hst_ctrl.strategies import make_strategy\n"
+        "params = load_parameters()\n"
+        "driver, strategy = make_driver(params, 0.01), make_strategy('fuzzy', params, 0.01)\n"
+        "assert not K.evaluate_kernel.signatures, 'loaded at build'\n"
+        "driver.warm_up()\n"
+        "assert K.evaluate_kernel.signatures, 'not loaded by warm_up'\n"
+        "before = (strategy.motor_fraction, strategy.pump_fraction)\n"
+        "strategy.warm_up()\n"
+        "assert (strategy.motor_fraction, strategy.pump_fraction) == before\n"
+        "print('ok')\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr[-2000:]

@@ -93,6 +93,10 @@ class FuzzyDriver:
         self._side = 0.0          # the pedal last pressed: 1 accelerator, -1 brake, 0 none yet
         self._released_for = 0.0  # s both pedals have been released
 
+    def warm_up(self) -> None:
+        """The fuzzy system's kernels loaded now (FuzzySystem.warm_up; the driver node at configure)."""
+        self.system.warm_up()
+
     def fuzzy_pedal(self, acceleration: float, speed_kmh: float, error: float) -> float:
         """The system's crisp signed pedal for one input vector (inputs clipped to the universes)."""
         inputs = self._inputs

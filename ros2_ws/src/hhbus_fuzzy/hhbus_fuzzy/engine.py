@@ -128,6 +128,15 @@ class FuzzySystem:
                 f"outputs={list(self.output_names)}, rules={len(self.rules)})")
 
     # --- evaluation ----------------------------------------------------------
+    def warm_up(self) -> None:
+        """Load the numba kernels now (one evaluation at the middle of every input's universe, and
+        the kernels' parts), not at the first evaluation: a node calls it at configure, so that its
+        first answer to a realtime graph or a bench is not a ~0.2 s load. Pure: no state changes."""
+        middle = [0.5 * (v.lo + v.hi) for v in self.inputs]
+        if self.kernels is not None:
+            self.kernels.warm_up(middle)
+        self.evaluate(middle)
+
     def check_input(self, x: Sequence[float]) -> np.ndarray:
         """``x`` as an array; FisError unless it is one vector of finite inputs."""
         x = np.asarray(x, dtype=float)

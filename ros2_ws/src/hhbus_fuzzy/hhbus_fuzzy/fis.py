@@ -57,8 +57,8 @@ def read_fis_warm(path) -> FuzzySystem:
     time are unchanged; each call returns its own shallow copy (the tables
     shared, the attributes its own). A study builds a driver and a strategy at every run: the parse
     and the tables once instead (~0.1 s a file). The numba kernels load at the first evaluation
-    (~0.2 s a system): a study on the compiled loop never evaluates here and never loads them; a
-    realtime graph's first steps run at the answers' pace (the plant's `rt_warmup_s`)."""
+    (~0.2 s a system), or at `FuzzySystem.warm_up()`, which the driver and controller nodes call at
+    configure; a study on the compiled loop never evaluates here and never loads them."""
     path = Path(path)
     try:
         st = path.stat()

@@ -169,6 +169,13 @@ class Strategy:
         self._command_constants = _kernels.strategy_constants(self)
         self.reset()
 
+    def warm_up(self) -> None:
+        """A fuzzy system's kernels (`self.system`, where the strategy has one) loaded now, not at the
+        first command (FuzzySystem.warm_up; the controller node at configure). State unchanged."""
+        system = getattr(self, "system", None)
+        if system is not None:
+            system.warm_up()
+
     def reset(self) -> None:
         self.motor_fraction = 1.0
         self.pump_fraction = 1.0
