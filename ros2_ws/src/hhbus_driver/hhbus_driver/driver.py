@@ -125,7 +125,7 @@ def make_driver(params: BusParameters, dt: float, data=None, fis_path=None, vari
     from), or `fis_path`; options: see FuzzyDriver."""
     # deferred: the fuzzy engine (hhbus_fuzzy, 15-20 ms) loads when a driver is built, not at the start
     # of ./hhbus run, whose launcher imports this module through the driver registry
-    from hhbus_fuzzy.fis import read_fis_warm
+    from hhbus_fuzzy.fis import read_fis_cached
 
     if variant not in DRIVER_VARIANTS:
         raise ArgumentError(f"unknown driver {variant!r} (choose from {', '.join(DRIVER_VARIANTS)})")
@@ -140,7 +140,7 @@ def make_driver(params: BusParameters, dt: float, data=None, fis_path=None, vari
         options.setdefault("gravity", 0.0)
         options.setdefault("pedal_dwell", 0.0)
     # read once per process while the file is unchanged (its kernels load at the first evaluation)
-    system = read_fis_warm(Path(fis_path))
+    system = read_fis_cached(Path(fis_path))
     return FuzzyDriver(dt, system, **options)
 
 

@@ -48,9 +48,7 @@ class DriverNode(GraphNode):
             self.driver = make_named_driver(self.variant, load_parameters(data), 1.0 / self.rate_hz, data=data)
         except PluginError as exc:
             raise ParameterError(f"parameter 'driver_variant': {exc}") from None
-        warm_up = getattr(self.driver, "warm_up", None)  # its kernels now, not in the first answer
-        if callable(warm_up):
-            warm_up()
+        self.warm_up_core(self.driver)  # its kernels now, not in the first answer
         self.pub = self.gate.add_publisher(self.graph_publisher(DriverCommand, TOPIC_DRIVER), self.subs["driver"])
         self.graph_subscription(CycleReference, TOPIC_REFERENCE, self._on_reference)
         self.graph_subscription(PlantState, TOPIC_STATE, self._on_state)

@@ -52,7 +52,7 @@ def _vector(path, line, key, text):
 _WARM: dict = {}
 
 
-def read_fis_warm(path) -> FuzzySystem:
+def read_fis_cached(path) -> FuzzySystem:
     """`read_fis(path)` (its tables built) kept per process while the file's size and modification
     time are unchanged; each call returns its own shallow copy (the tables
     shared, the attributes its own). A study builds a driver and a strategy at every run: the parse

@@ -39,11 +39,11 @@ class FuzzyThesisStrategy(Strategy):
     def __init__(self, params, dt, optimal_map=None, fis_path=None, regeneration=False, coast_policy=None):
         # deferred: the fuzzy engine (hhbus_fuzzy, 15-20 ms) loads when this strategy is built, not when
         # the registry's look-up imports every strategy module (./hhbus run --help lists the strategies)
-        from hhbus_fuzzy.fis import read_fis_warm
+        from hhbus_fuzzy.fis import read_fis_cached
 
         if fis_path is None:
             fis_path = DataDirectory.resolve(params.source_directory, check=False).root / CONTROLLER_FIS
-        self.system = read_fis_warm(fis_path)   # warm (caches), read once per process while unchanged
+        self.system = read_fis_cached(fis_path)   # read once per process while unchanged
         if len(self.system.input_names) != 3 or len(self.system.output_names) != 1:
             raise ArgumentError(f"{self.system.source}: the thesis controller needs 3 inputs (tractive torque, "
                                 f"velocity, e-motor speed error) and 1 output, got {self.system.input_names}")

@@ -51,9 +51,7 @@ class HstCtrlNode(GraphNode):
         data = DataDirectory.resolve(self.maps_dir)
         self.strategy = make_strategy(self.strategy_name, load_parameters(data), 1.0 / self.rate_hz, data=data,
                                       regeneration=self.regeneration, coast_policy=self.coast_policy or None)
-        warm_up = getattr(self.strategy, "warm_up", None)  # its kernels now, not in the first answer
-        if callable(warm_up):
-            warm_up()
+        self.warm_up_core(self.strategy)  # its kernels now, not in the first answer
         self.pub = self.gate.add_publisher(self.graph_publisher(HstCommand, TOPIC_HST), self.subs["hst"])
         self.graph_subscription(PlantState, TOPIC_STATE, self._on_state)
 

@@ -282,10 +282,10 @@ class FuzzyStrategy(_SpeedTracker):
 
     def __init__(self, params, dt, optimal_map=None, fis_path=None, regeneration=False, coast_policy=None):
         """`fis_path`: the controller's .fis (default: hst_controller.fis of the parameters' data directory)."""
-        from hhbus_fuzzy.fis import read_fis_warm  # deferred: the fuzzy engine (15-20 ms) only for a fuzzy strategy
+        from hhbus_fuzzy.fis import read_fis_cached  # deferred: the fuzzy engine (15-20 ms) only for a fuzzy strategy
 
         # warm (caches built), read once per process while the file is unchanged
-        self.system = read_fis_warm(fis_path or DataDirectory.resolve(params.source_directory, check=False).controller_fis)
+        self.system = read_fis_cached(fis_path or DataDirectory.resolve(params.source_directory, check=False).controller_fis)
         names = tuple(self.system.input_names)
         if len(names) != 3 or len(self.system.output_names) != 1:
             raise ArgumentError(f"{self.system.source}: the HST controller needs 3 inputs (tractive torque, "

@@ -213,6 +213,15 @@ class GraphNode(LifecycleNode):
                     return
 
     # -- lifecycle
+    @staticmethod
+    def warm_up_core(core) -> None:
+        """`core.warm_up()` where the core has one (the driver's and the strategies' fuzzy kernels):
+        called at configure, so that the node's first answer to a realtime graph or a bench is not a
+        first-call cost."""
+        warm_up = getattr(core, "warm_up", None)
+        if callable(warm_up):
+            warm_up()
+
     def finish(self, code: int, reason: str = "") -> None:
         if reason:
             (self.get_logger().error if code else self.get_logger().info)(reason)
