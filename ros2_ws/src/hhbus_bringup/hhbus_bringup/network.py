@@ -41,6 +41,12 @@ MAX_INITIAL_PEERS = 32
 PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")  # Fast DDS 2.x reads the first
 RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
 LOOPBACK_PROFILE_NAME = "fastdds_loopback.xml"
+#: s between a reliable writer's heartbeats while a sample is unacknowledged (Fast DDS' default: 3 s).
+#: A reader in another process acknowledges at the next heartbeat, so a node ending its run waited
+#: up to 1 s per publisher for its last samples' acks (before_exit; ~2 s at the end of every run,
+#: and the fault diagnostic 1.9-2.9 s); a repair of a lost sample also waits for it. No heartbeat is
+#: sent while everything is acknowledged.
+HEARTBEAT_PERIOD_S = 0.05
 
 
 def profile_xml(network_addresses: tuple[str, ...] = ()) -> str:
@@ -86,6 +92,11 @@ def profile_xml(network_addresses: tuple[str, ...] = ()) -> str:
         <useBuiltinTransports>false</useBuiltinTransports>
       </rtps>
     </participant>
+    <data_writer profile_name="hhbus_writer" is_default_profile="true">
+      <times>
+        <heartbeatPeriod><sec>0</sec><nanosec>{round(HEARTBEAT_PERIOD_S * 1e9)}</nanosec></heartbeatPeriod>
+      </times>
+    </data_writer>
   </profiles>
 </dds>
 """

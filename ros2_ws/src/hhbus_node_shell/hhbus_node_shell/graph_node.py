@@ -240,10 +240,11 @@ class GraphNode(LifecycleNode):
 
         A node that ends with a fault first waits until its /diagnostics (the fatal diagnostic)
         are acknowledged by every reader (the recorder, the launcher's probe), up to
-        FAULT_DIAGNOSTIC_ACK_S: a reliable reader acknowledges at the writer's next heartbeat
-        (Fast DDS: every 3 s; measured 1.9-2.9 s after the fault), so the 1 s below always ended
-        first, and a sample that is still unacknowledged when its writer leaves the graph can be
-        lost (the bag then missed the lockstep timeout's ERROR under load)."""
+        FAULT_DIAGNOSTIC_ACK_S: a reliable reader in another process acknowledges at the writer's
+        next heartbeat (Fast DDS' default period 3 s: 1.9-2.9 s after the fault; the run's profile
+        sets 50 ms, hhbus_bringup.network.HEARTBEAT_PERIOD_S), and a sample still unacknowledged
+        when its writer leaves the graph can be lost (the bag then missed the lockstep timeout's
+        ERROR under load)."""
         if self.done.done() and self.done.result():
             try:
                 self._diag_pub.wait_for_all_acked(Duration(seconds=FAULT_DIAGNOSTIC_ACK_S))
