@@ -3,6 +3,7 @@ stranger on a command topic after the gates opened puts a realtime run into the 
 from __future__ import annotations
 
 import os
+import signal
 import socket
 import time
 
@@ -36,7 +37,8 @@ def _stepping(work) -> bool:
 
 def test_running_graph_listens_on_the_loopback_only(tmp_path):
     """A run of a process per node (the launcher's probe, the live view too): sockets listed while
-    it runs, none on another address than 127.0.0.1."""
+    it runs, none on another address than 127.0.0.1; then stopped (SIGINT: the run's summary still
+    written), as the rest of the cycle adds nothing to what is listed."""
     out = tmp_path / "run"
     proc = start_hhbus_run(out, "--cycle", "bogota_urban", "--duration", "100", "--processes", "separate",
                            "--no-plots", "--live", "--live-port", "0")
@@ -49,9 +51,10 @@ def test_running_graph_listens_on_the_loopback_only(tmp_path):
         assert len(pids) == 6, pids  # the launcher, recorder, cycle, driver, controller, plant
         found = _sockets(pids)
         assert proc.poll() is None, "the run ended before its sockets were listed"
+        proc.send_signal(signal.SIGINT)
     finally:
         stdout, stderr = proc.communicate(timeout=400)
-    assert proc.returncode == 0, stderr + stdout
+    assert proc.returncode == 130, stderr + stdout  # interrupted: nodes stopped, bag finalised
     assert len(found) >= 4 * 6, found  # DDS: at least 4 UDP sockets per participant
     elsewhere = [s for s in found if s[2] != "127.0.0.1"]
     assert not elsewhere, f"sockets not on the loopback: {elsewhere}"
