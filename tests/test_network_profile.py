@@ -2,6 +2,7 @@
 --network one, and --network's errors."""
 from __future__ import annotations
 
+import os
 import socket
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -74,3 +75,53 @@ def test_network_flag_errors_name_the_interfaces(spec, message):
         network.interface_address(spec)
     assert str(err.value).startswith("argument --network: ")
     assert message in str(err.value) and "lo 127.0.0.1" in str(err.value)
+
+
+def test_the_profile_sets_the_writers_heartbeat():
+    root = ET.fromstring(network.profile_xml())
+    writer = root.find(".//f:data_writer", NS)
+    assert writer is not None and writer.get("is_default_profile") == "true"
+    period = writer.find("f:times/f:heartbeatPeriod", NS)
+    assert int(period.find("f:sec", NS).text) + int(period.find("f:nanosec", NS).text) * 1e-9 == network.HEARTBEAT_PERIOD_S
+
+
+def test_a_reader_in_another_process_acknowledges_within_the_heartbeat(tmp_path):
+    """A reliable sample read in another process (in a run: the launcher's probe, a separate node) is
+    acknowledged at the writer's next heartbeat: within 1.5 s with the profile's 50 ms, where Fast
+    DDS' default 3 s made every node's exit wait out its 1 s ack timeout per publisher
+    (GraphNode.before_exit). A recorder process reads; each of five states, written one after the
+    other, is acknowledged within 1.5 s (the default 3 s fails it from the second on). (Two participants of one process would not show it: Fast DDS
+    delivers between them intra-process and acknowledges at once.)"""
+    from graph_support import graph_env, requires_ros, ros_available, unique_domain_id, wait_for
+    if not ros_available():
+        pytest.skip(requires_ros.kwargs["reason"])
+    if os.environ.get(network.PROFILE_ENV[0]) != str(network.loopback_profile_path()):
+        pytest.skip("a DDS profile other than the shipped one is in force")
+    import subprocess
+    import sys
+
+    import rclpy
+    from hhbus_msgs.msg import PlantState
+    from rclpy.duration import Duration
+
+    from hhbus_node_shell.qos import graph_qos
+
+    domain = unique_domain_id()
+    reader = subprocess.Popen([sys.executable, "-m", "hhbus_bringup.recorder_node", "--ros-args",
+                               "-p", f"output:={tmp_path / 'bag'}", "-p", "topics:=['/hhbus/plant/state']"],
+                              env=graph_env(domain), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=domain)
+    try:
+        node = rclpy.create_node("ack_writer", context=context)
+        pub = node.create_publisher(PlantState, "/hhbus/plant/state", graph_qos())
+        wait_for(lambda: pub.get_subscription_count() >= 1, 60, "the recorder's subscription")
+        acked = []
+        for k in range(5):
+            pub.publish(PlantState(step=k))
+            acked.append(pub.wait_for_all_acked(Duration(seconds=1.5)))
+        assert all(acked), acked
+    finally:
+        rclpy.shutdown(context=context)
+        reader.terminate()
+        reader.wait(timeout=30)
