@@ -90,8 +90,9 @@ def test_a_reader_in_another_process_acknowledges_within_the_heartbeat(tmp_path)
     acknowledged at the writer's next heartbeat: within 1.5 s with the profile's 50 ms, where Fast
     DDS' default 3 s made every node's exit wait out its 1 s ack timeout per publisher
     (GraphNode.before_exit). A recorder process reads; each of five states, written one after the
-    other, is acknowledged within 1.5 s (the default 3 s fails it from the second on). (Two participants of one process would not show it: Fast DDS
-    delivers between them intra-process and acknowledges at once.)"""
+    other, is acknowledged within 1.5 s (the default 3 s fails it from the second on). Two
+    participants of one process would not show it: Fast DDS delivers between them intra-process and
+    acknowledges at once."""
     from graph_support import graph_env, requires_ros, ros_available, unique_domain_id, wait_for
     if not ros_available():
         pytest.skip(requires_ros.kwargs["reason"])
