@@ -18,20 +18,22 @@ for _pkg in sorted(_SRC.iterdir()) if _SRC.is_dir() else []:
 # order. The ROS graph files are units like any other: each run leases a ROS domain of its own
 # (hhbus_bringup.domains), so graph tests on several workers at once are isolated. The order only
 # decides when a file runs, never what it proves; a stale table costs wall time, not results.
-# `pytest tests -n 3 --dist loadfile --durations=0 -p no:cacheprovider` at 007a342 (issue 26's test time),
-# load 1.6-5.7, 11 min 28 s: each file's setup + call + teardown summed, the files of 8 s or more
+# `make test PYTEST_ARGS="-q -n 3 --dist loadfile -p no:cacheprovider --durations=0"` at stop 37 (446 s of
+# pytest, load about 2): each file's setup + call + teardown summed, the files of 7 s or more
 _FILE_SECONDS = {
-    "test_plugins.py": 177, "test_graph_network.py": 112, "test_sweep.py": 112, "test_data_directory.py": 93,
-    "test_graph_thesis.py": 88, "test_graph_lockstep.py": 83, "test_graph_faults.py": 81, "test_can_graph.py": 64,
-    "test_api.py": 64, "test_graph_isolation.py": 64, "test_freewheel.py": 63, "test_plant_kernel.py": 60,
-    "test_compiled_loop.py": 55, "test_fuzz_parsers.py": 53, "test_strategies.py": 51, "test_can_trace.py": 47,
-    "test_report.py": 45, "test_graph_replay.py": 38, "test_results_table.py": 36, "test_graph_regeneration.py": 33,
-    "test_sizing.py": 28, "test_cycles.py": 27, "test_fuzzy_engine.py": 26, "test_report_stream.py": 25,
-    "test_graph_qos_watchdog.py": 24, "test_graph_lifecycle.py": 21, "test_selection.py": 20, "test_mismatch.py": 20,
-    "test_bag_disk_full.py": 20, "test_can_faults.py": 19, "test_compare_figures.py": 17,
-    "test_graph_run_args.py": 15, "test_graph_power_split.py": 14, "test_live_view.py": 14,
-    "test_graph_realtime.py": 12, "test_install_tree.py": 12, "test_export.py": 11, "test_loop_analysis.py": 11,
-    "test_graph_fmu.py": 10, "test_plant_kernels.py": 9, "test_workspace_cli.py": 8,
+    "test_plugins.py": 118, "test_sweep.py": 79, "test_graph_thesis.py": 58, "test_graph_faults.py": 56,
+    "test_graph_lockstep.py": 51, "test_can_graph.py": 45, "test_graph_isolation.py": 44, "test_api.py": 43,
+    "test_graph_network.py": 42, "test_plant_kernel.py": 39, "test_compiled_loop.py": 34, "test_fmu.py": 32,
+    "test_data_directory.py": 31, "test_freewheel.py": 28, "test_fuzz_parsers.py": 27, "test_can_trace.py": 24,
+    "test_report.py": 24, "test_fuzzy_engine.py": 23, "test_strategies.py": 22, "test_report_stream.py": 19,
+    "test_can_faults.py": 18, "test_graph_replay.py": 17, "test_graph_lifecycle.py": 17,
+    "test_graph_qos_watchdog.py": 17, "test_graph_regeneration.py": 15, "test_sizing.py": 14,
+    "test_results_table.py": 14, "test_graph_run_args.py": 13, "test_install_tree.py": 13,
+    "test_control_transients.py": 12, "test_cycles.py": 11, "test_compare_figures.py": 11,
+    "test_bag_disk_full.py": 11, "test_loop_analysis.py": 10, "test_architecture.py": 10,
+    "test_graph_power_split.py": 10, "test_graph_realtime.py": 10, "test_selection.py": 10,
+    "test_live_view.py": 9, "test_plant_kernels.py": 9, "test_dp_bound.py": 9, "test_control_loops.py": 9,
+    "test_can_tcp.py": 8, "test_mismatch.py": 8
 }
 
 
