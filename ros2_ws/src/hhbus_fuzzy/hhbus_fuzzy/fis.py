@@ -49,7 +49,7 @@ def _vector(path, line, key, text):
     return tuple(float(p) for p in parts)
 
 
-_WARM: dict = {}
+_CACHE: dict = {}
 
 
 def read_fis_cached(path) -> FuzzySystem:
@@ -65,11 +65,11 @@ def read_fis_cached(path) -> FuzzySystem:
         key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
     except OSError:
         key = None
-    system = _WARM.get(key) if key is not None else None
+    system = _CACHE.get(key) if key is not None else None
     if system is None:
         system = read_fis(path)
         if key is not None:
-            _WARM[key] = system
+            _CACHE[key] = system
     return copy.copy(system)
 
 

@@ -284,7 +284,7 @@ class FuzzyStrategy(_SpeedTracker):
         """`fis_path`: the controller's .fis (default: hst_controller.fis of the parameters' data directory)."""
         from hhbus_fuzzy.fis import read_fis_cached  # deferred: the fuzzy engine (15-20 ms) only for a fuzzy strategy
 
-        # warm (caches built), read once per process while the file is unchanged
+        # read once per process while the file is unchanged (its kernels load at the first command or warm_up)
         self.system = read_fis_cached(fis_path or DataDirectory.resolve(params.source_directory, check=False).controller_fis)
         names = tuple(self.system.input_names)
         if len(names) != 3 or len(self.system.output_names) != 1:
